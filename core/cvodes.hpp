@@ -21,6 +21,7 @@
 #include "core/dual.hpp"
 #include "core/error.hpp"
 #include "core/inputs.hpp"
+#include "core/model_traits.hpp"
 #include "core/observer.hpp"
 #include "core/status.hpp"
 #include "core/eigen_linsol.hpp"
@@ -38,12 +39,6 @@ struct CvodesOptions {
   // Throws InputError naming the field, value and rule.
   void validate() const;
 };
-
-// Number of root functions a model declares (M::NG), 0 if it declares none.
-template <class M>
-constexpr int n_roots() {
-  if constexpr (requires { M::NG; }) return M::NG; else return 0;
-}
 
 template <class M>
 class Cvodes {

@@ -105,6 +105,20 @@ struct Kink {
   }
 };
 
+// A state-dependent kink located by a root function: x' = 1 while x < p[0], 3 after; g = x - p[0].
+// x(t) = t up to t* = p[0], then p[0] + 3 (t - p[0]).
+struct StateKink {
+  static constexpr std::string_view name = "state-kink";
+  static constexpr int NX = 1, NP = 1, NU = 0, NG = 1;
+  static double state_scale(int) { return 1.0; }
+  template <class T> static void initial_state(const T*, T* x) { x[0] = T(0.0); }
+  double next_breakpoint(double, const double*) const { return kInf; }
+  template <class T, class V> void rhs(const V&, const V&, const T* x, const T* p, const V*, T* dx) const {
+    dx[0] = select(x[0] < p[0], T(1.0), T(3.0));
+  }
+  void roots(double, const double* x, const double* p, const double*, double* g) const { g[0] = x[0] - p[0]; }
+};
+
 // x' = u(t) with the instance's own piecewise-linear input.
 struct Integrate {
   static constexpr std::string_view name = "integrate";
@@ -308,6 +322,32 @@ TEST(BatchAnalytic, PerLaneBreakpointsAreHitExactly) {
     ASSERT_TRUE(out[i].ok()) << out[i].message;
     EXPECT_NEAR(out[i].x_end[0], 2 * ps[i][0] - 2.0, 1e-12);
     EXPECT_NE(std::find(logs[i].ends.begin(), logs[i].ends.end(), ps[i][0]), logs[i].ends.end());
+  }
+}
+
+TEST(BatchAnalytic, PerLaneValveEventsAreLocatedAndRestartedFrom) {
+  // 11 lanes, each with its own state-dependent kink at t* = x* = p0: every lane reports one
+  // event (SimOutcome::restarts), an accepted step ends at t* (within 1e-8 s; ~1e-9 is found, the
+  // zero being re-located on redone steps) and x(2) = p0 + 3 (2 - p0) to 1e-8: the redone step ends on the kink, so the
+  // RHS is constant on every step and RODAS4 is exact up to the root location.
+  StateKink m;
+  std::vector<std::vector<double>> ps;
+  for (int k = 0; k < 11; ++k) ps.push_back({0.15 + 0.131 * k});
+  std::vector<StepLog<StateKink>> logs(ps.size());
+  std::vector<std::vector<Observer*>> obs(ps.size());
+  std::vector<BatchJob> jobs;
+  for (size_t i = 0; i < ps.size(); ++i) {
+    obs[i] = {&logs[i]};
+    jobs.push_back(BatchJob{ps[i], nullptr, 0.0, 2.0, {}, obs[i]});
+  }
+  auto out = run_in_order(m, jobs, BatchOptions{});
+  for (size_t i = 0; i < ps.size(); ++i) {
+    ASSERT_TRUE(out[i].ok()) << out[i].message;
+    EXPECT_EQ(out[i].restarts, 1) << "lane " << i;
+    EXPECT_NEAR(out[i].x_end[0], ps[i][0] + 3 * (2.0 - ps[i][0]), 1e-8) << "lane " << i;
+    double nearest = kInf;
+    for (double t : logs[i].ends) nearest = std::min(nearest, std::abs(t - ps[i][0]));
+    EXPECT_LT(nearest, 1e-8) << "lane " << i;
   }
 }
 

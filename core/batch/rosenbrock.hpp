@@ -22,7 +22,20 @@
 // (the midpoint of the current smooth segment) selects the RHS piece; inputs are evaluated lane
 // by lane from each instance's own InputSignals. After every accepted step the lane's observers
 // (core/observer.hpp: BeatReadings, Sampler, SteadyState ...) see the step through a scalar
-// DenseView of RODAS4's dense output. A lane whose right-hand side or state turns non-finite,
+// DenseView of RODAS4's dense output.
+//
+// Valve events (models with root functions, core/model_traits.hpp): after every accepted step
+// the lane's roots g(t, x) are evaluated at the step's end; where a component changed sign, its
+// zero is located on the lane's dense output by the Illinois variant of regula falsi (to
+// 100 u max(|t|, |h|), as CVODES). The step is then not taken: it is redone so that it ends
+// exactly on the earliest zero (its stages all on the old smooth piece), and the lane restarts
+// there on the next piece, as the CVODES path restarts at CV_ROOT_RETURN. A zero located on a
+// step across a kink is only as close as that step's dense output: a redone step that still
+// crosses it is located and redone again (at most 4 times), one that stops short of it lets the
+// next (short) step find it again. Zeros within
+// 100 u max(|t|, |h|) of a step's start are not redone. SimOutcome::restarts counts completed
+// crossings.
+// A lane whose right-hand side or state turns non-finite,
 // whose step size collapses below h_min, or which exhausts max_steps is stopped with its
 // SimStatus and message; the others go on. Observers may also stop their lane (return false).
 //
@@ -55,6 +68,7 @@
 #include "core/error.hpp"
 #include "core/inputs.hpp"
 #include "core/math.hpp"
+#include "core/model_traits.hpp"
 #include "core/observer.hpp"
 #include "core/status.hpp"
 
@@ -88,6 +102,7 @@ struct BatchStats {
   long attempts = 0;    // step attempts of lanes holding an instance
   long accepted = 0;
   long rejected = 0;
+  long redone = 0;      // steps redone to end on a located root (valve event)
 };
 
 // RODAS4 coefficients (Hairer & Wanner 1996, sec. IV.7; rodas.f ROCOE, METH = 1).
@@ -143,6 +158,7 @@ class RosenbrockBatch {
   using mask = typename Pack::batch_bool_type;
   static constexpr int L = static_cast<int>(Pack::size);  // lanes
   static constexpr int NX = M::NX, NP = M::NP, NU = M::NU > 0 ? M::NU : 1;
+  static constexpr int NG = n_roots<M>(), NGA = NG > 0 ? NG : 1;
 
   RosenbrockBatch(const M& model, const BatchOptions& opt) : model_(model), opt_(opt) {
     opt_.validate();
@@ -174,8 +190,13 @@ class RosenbrockBatch {
     bool ghost_ready = false;
     const BatchJob* src = nullptr;  // job whose parameters/inputs the lane computes with
     double t = 0, t_end = 0, seg_end = 0, t_seg = 0;
+    double event_t = std::numeric_limits<double>::infinity();  // located zero the next step ends on
+    int event_c = -1;     // which component
+    int redos = 0;        // redone steps for this zero
+    bool clip_event = false;  // this attempt ends on event_t (not on seg_end)
     double h = 0, h_prop = 0, h_try = 0, h_acc = 0, err_acc = 0;
-    long steps = 0, acc_in_seg = 0;
+    long steps = 0, acc_in_seg = 0, events = 0;
+    std::array<double, NGA> g{};  // root functions at t (NG > 0)
     int n_singular = 0;
     bool clipped = false, reject = false, last_nonfinite = false;
   };
@@ -211,6 +232,10 @@ class RosenbrockBatch {
   void make_ghost(int l, int from);
   void step(std::span<SimOutcome> out);
   void decide(int l, double err, bool bad_rhs, bool singular, bool finite, std::span<SimOutcome> out);
+  void lane_roots(int l, double t, const double* x, double* g) const;
+  // Earliest zero of lane l's roots on its step [t_old, t_old + h] (state at the end in y1_), or
+  // false. Sets ln.event_t and ln.event_c; g1 = the roots at the step's end.
+  bool locate_event(int l, double t_old, double h, std::array<double, NGA>& g1);
   static double root4(double v) { return std::sqrt(std::sqrt(v)); }  // v^(1/4), cheaper than pow
   static std::string num(double v) {
     char b[32];
@@ -286,7 +311,70 @@ void RosenbrockBatch<M, Pack>::load(int l, long j, const BatchJob& job) {
   ln.t = job.t0;
   ln.t_end = job.t_end;
   ln.h = opt_.h_init;
+  if constexpr (NG > 0) lane_roots(l, ln.t, x.data(), ln.g.data());
   start_segment(l);
+}
+
+template <class M, class Pack>
+void RosenbrockBatch<M, Pack>::lane_roots(int l, double t, const double* x, double* g) const {
+  double u[NU] = {};
+  const BatchJob& job = *lanes_[l].src;
+  if constexpr (M::NU > 0) job.inputs->eval(t, u);
+  model_.roots(t, x, job.params.data(), u, g);
+}
+
+// See the header ("Valve events").
+template <class M, class Pack>
+bool RosenbrockBatch<M, Pack>::locate_event(int l, double t_old, double h, std::array<double, NGA>& g1) {
+  Lane& ln = lanes_[l];
+  const double t1 = t_old + h;
+  std::array<double, NX> x;
+  for (int i = 0; i < NX; ++i) x[i] = y1_[i][l];
+  std::array<double, NGA> gm{};
+  lane_roots(l, t1, x.data(), g1.data());
+  const LaneView view(*this, l, t_old, h);
+  const double ttol = 100 * uround * std::max(std::abs(t1), std::abs(h));
+  auto g_at = [&](double t, int c) {
+    view.state(t, x.data());
+    lane_roots(l, t, x.data(), gm.data());
+    return gm[c];
+  };
+  double t_root = t1;
+  int which = -1;
+  for (int c = 0; c < NG; ++c) {
+    const double g0 = ln.g[c];
+    if (g0 == 0 || g1[c] == 0 || (g0 < 0) == (g1[c] < 0)) continue;
+    double a = t_old, ga = g0, b = t1, gb = g1[c];
+    int side = 0;
+    for (int it = 0; it < 100 && b - a > ttol; ++it) {  // Illinois: b always on the new side
+      double tm = b - gb * (b - a) / (gb - ga);
+      tm = std::min(std::max(tm, a + 0.5 * ttol), b - 0.5 * ttol);
+      const double g = g_at(tm, c);
+      if (g == 0) {
+        b = tm;
+        break;
+      }
+      if ((g < 0) == (gb < 0)) {
+        b = tm;
+        gb = g;
+        if (side == -1) ga *= 0.5;
+        side = -1;
+      } else {
+        a = tm;
+        ga = g;
+        if (side == 1) gb *= 0.5;
+        side = 1;
+      }
+    }
+    if (b < t_root) {
+      t_root = b;
+      which = c;
+    }
+  }
+  if (which < 0 || !(t_root < t1 - ttol) || !(t_root > t_old + ttol)) return false;
+  ln.event_t = t_root;
+  ln.event_c = which;
+  return true;
 }
 
 template <class M, class Pack>
@@ -315,6 +403,7 @@ void RosenbrockBatch<M, Pack>::finish(int l, SimStatus st, const std::string& ms
   o.message = msg;
   o.t_reached = ln.t;
   o.steps = ln.steps;
+  o.restarts = ln.events;
   o.x_end.resize(NX);
   for (int i = 0; i < NX; ++i) o.x_end[i] = x_[i][l];
   ln.job = -1;
@@ -350,8 +439,10 @@ void RosenbrockBatch<M, Pack>::step(std::span<SimOutcome> out) {
     double h = ln.h;
     if (opt_.h_max > 0) h = std::min(h, opt_.h_max);
     ln.h_prop = h;
-    ln.clipped = ln.t + 1.0001 * h >= ln.seg_end;
-    if (ln.clipped) h = ln.seg_end - ln.t;
+    const double stop = std::min(ln.seg_end, ln.event_t);
+    ln.clipped = ln.t + 1.0001 * h >= stop;
+    ln.clip_event = ln.clipped && ln.event_t < ln.seg_end;
+    if (ln.clipped) h = stop - ln.t;
     ln.h_try = h;
     tmp_[0][l] = ln.t;
     tmp_[1][l] = h;
@@ -496,7 +587,21 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
              out);
     return;
   }
-  // Accepted.
+  // Accepted, unless a root function changed sign inside: then redo it to end on the zero.
+  std::array<double, NGA> g1{};
+  if constexpr (NG > 0) {
+    // A redone step that still crosses the zero locates it again, closer (at most 4 redos).
+    const bool may_locate = !ln.clip_event || ln.redos < 4;
+    if (!may_locate) {
+      std::array<double, NX> x;
+      for (int i = 0; i < NX; ++i) x[i] = y1_[i][l];
+      lane_roots(l, ln.t + h, x.data(), g1.data());
+    } else if (locate_event(l, ln.t, h, g1)) {
+      ++ln.redos;
+      ++stats_.redone;
+      return;  // ln.h unchanged: the redo is clipped to the zero
+    }
+  }
   ++stats_.accepted;
   double fac = std::max(fac_min, std::min(fac_max, root4(err) / safe));
   if (ln.acc_in_seg > 0) {  // Gustafsson's predictive controller (rodas.f PRED)
@@ -506,6 +611,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
   double h_new = h / fac;
   if (ln.reject) h_new = std::min(h_new, h);
   if (ln.clipped) h_new = std::max(h_new, ln.h_prop);  // a clipped step says nothing against the proposal
+  if (ln.clip_event) ln.acc_in_seg = -1;  // a restart: no step history across the kink (0 below)
   ln.h_acc = h;
   ln.err_acc = std::max(1e-2, err);
   ++ln.acc_in_seg;
@@ -514,13 +620,25 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
   ln.last_nonfinite = false;
   ln.h = h_new;
   const double t_old = ln.t;
-  ln.t = ln.clipped ? ln.seg_end : ln.t + h;
+  ln.t = ln.clipped ? (ln.clip_event ? ln.event_t : ln.seg_end) : ln.t + h;
   ++ln.steps;
   for (int i = 0; i < NX; ++i) x_[i][l] = y1_[i][l];
+  if constexpr (NG > 0) {
+    if (ln.clip_event) {
+      // Short of the zero (it was located on a step across the kink, to that step's accuracy):
+      // the next step crosses it within a short distance and locates it again, more closely.
+      const int c = ln.event_c;
+      if (g1[c] == 0 || (g1[c] < 0) != (ln.g[c] < 0)) ++ln.events;
+      ln.event_t = std::numeric_limits<double>::infinity();
+      ln.event_c = -1;
+      ln.redos = 0;
+    }
+    ln.g = g1;
+  }
 
   bool go_on = true;
   try {
-    LaneView view(*this, l, t_old, ln.t - t_old);
+    LaneView view(*this, l, t_old, h);
     for (Observer* o : ln.src->observers) go_on = o->on_step(t_old, ln.t, ln.t_seg, view) && go_on;
   } catch (const std::exception& e) {
     finish(l, SimStatus::SolverError, std::string("observer failed at t=") + num(ln.t) + " s: " + e.what(), out);
@@ -535,7 +653,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
            "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + num(ln.t) + " s", out);
     return;
   }
-  if (ln.clipped) start_segment(l);
+  if (ln.clipped && !ln.clip_event) start_segment(l);
 }
 
 }  // namespace cvsid::batch
