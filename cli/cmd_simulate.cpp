@@ -38,6 +38,18 @@ struct SimulateArgs {
 
 constexpr double kDefaultSteadyTol = 1e-3;
 
+// --until-steady [TOL]: the tolerance (default 1e-3), or 0 when the option is absent.
+double steady_tol(const SimulateArgs& a) {
+  if (a.o_steady->count() == 0) return 0.0;
+  const std::string v = a.until_steady.empty() ? "" : a.until_steady.front();
+  if (v.empty()) return kDefaultSteadyTol;
+  size_t used = 0;
+  double tol = 0;
+  try { tol = std::stod(v, &used); } catch (const std::exception&) { used = 0; }
+  if (used != v.size() || !(tol > 0)) throw InputError("--until-steady=" + v + ": must be a tolerance > 0 (mmHg, ml/s)");
+  return tol;
+}
+
 std::string resolved(const SimulateArgs& a, const std::vector<double>& p, std::span<const ParamInfo> table) {
   std::ostringstream os;
   os.precision(17);
@@ -55,14 +67,8 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   const double T = M::beat_period(0.0, p.data(), nullptr);
   SimulationSpec spec;
   if (a.o_steady->count() > 0) {
-    const std::string v = a.until_steady.empty() ? "" : a.until_steady.front();
-    spec.steady_tol = kDefaultSteadyTol;
-    if (!v.empty()) {
-      size_t used = 0;
-      try { spec.steady_tol = std::stod(v, &used); } catch (const std::exception&) { used = 0; }
-      if (used != v.size() || !(spec.steady_tol > 0))
-        throw InputError("--until-steady=" + v + ": must be a tolerance > 0 (mmHg, ml/s)");
-    }
+    spec.steady_tol = steady_tol(a);
+    if (a.max_beats < 2) throw InputError("--max-beats=" + std::to_string(a.max_beats) + ": must be >= 2");
     spec.t_end = a.max_beats * T;
   } else if (a.o_duration->count() > 0) {
     if (!(a.duration > 0)) throw InputError("--duration=" + std::to_string(a.duration) + ": must be > 0 s");
@@ -175,7 +181,10 @@ void add_simulate(CLI::App& app, Common& common) {
                         ->check(CLI::IsMember({"cvodes", "batch"}));
   sub->callback([a, &common, o_sample] {
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
-      if (a->o_steady->count() > 0) throw InputError("--until-steady: not available with --batch");
+      if (a->o_steady->count() > 0 && a->model != "open-loop")
+        throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");
+      if (a->o_steady->count() > 0 && a->max_beats < 2)
+        throw InputError("--max-beats=" + std::to_string(a->max_beats) + ": must be >= 2");
       if (a->o_duration->count() > 0 && !(a->duration > 0))
         throw InputError("--duration=" + std::to_string(a->duration) + ": must be > 0 s");
       if (a->o_beats->count() > 0 && a->beats < 1) throw InputError("--beats=" + std::to_string(a->beats) + ": must be >= 1");
@@ -183,7 +192,8 @@ void add_simulate(CLI::App& app, Common& common) {
         throw InputError("--sample-every=" + std::to_string(a->sample_every) + ": must be > 0 s");
       simulate_batch({a->model, a->valves, a->batch, a->o_integrator->count() > 0 ? a->integrator : "batch", a->inputs,
                       a->protocol, a->o_beats->count() > 0 ? a->beats : 0, a->o_duration->count() > 0 ? a->duration : 0.0,
-                      o_sample->count() > 0 ? a->sample_every : 0.0, a->rtol, a->atol, a->sets, a->out},
+                      o_sample->count() > 0 ? a->sample_every : 0.0, a->rtol, a->atol, a->sets, a->out,
+                      steady_tol(*a), a->max_beats},
                      common);
       return;
     }

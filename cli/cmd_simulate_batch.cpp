@@ -27,13 +27,17 @@ namespace cvsid::cli {
 
 namespace {
 
-// Progress on stderr: counts instances whose integration reached t_end (every 10 %). One object
-// per instance (observer contract); they share only the atomic counter, so any thread may call.
+// Progress on stderr: counts instances whose integration reached t_end or (with --until-steady)
+// their steady state (every 10 %). One object per instance (observer contract), listed after the
+// instance's SteadyState; they share only the atomic counter, so any thread may call.
+template <class M>
 class Progress final : public Observer {
  public:
-  Progress(std::atomic<long>& done, long total, double t_end) : done_(done), total_(total), t_end_(t_end) {}
+  Progress(std::atomic<long>& done, long total, double t_end, const SteadyState<M>* steady = nullptr)
+      : done_(done), total_(total), t_end_(t_end), steady_(steady) {}
   bool on_step(double, double t_hi, double, const DenseView&) override {
-    if (t_hi >= t_end_) {
+    if (!counted_ && (t_hi >= t_end_ || (steady_ != nullptr && steady_->steady))) {
+      counted_ = true;
       const long d = ++done_;
       if (d * 10 / total_ != (d - 1) * 10 / total_)
         std::fprintf(stderr, "  %ld/%ld instances done\n", d, total_);
@@ -45,6 +49,8 @@ class Progress final : public Observer {
   std::atomic<long>& done_;
   long total_;
   double t_end_;
+  const SteadyState<M>* steady_;
+  bool counted_ = false;
 };
 
 struct Instances {
@@ -112,6 +118,7 @@ std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_ev
   std::ostringstream os;
   os.precision(17);
   os << "model = \"" << a.model << "\"\nvalves = \"" << a.valves << "\"\nbatch = \"" << a.csv << "\"\ninstances = " << n
+     << "\nuntil_steady = " << a.steady_tol << "\nmax_beats = " << a.max_beats
      << "\nintegrator = \"" << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nt_end_s = " << t_end
      << "\nreading_every_s = " << reading_every << "\ninputs = \"" << a.inputs << "\"\nprotocol = \"" << a.protocol
      << "\"\n[base_params]  # every row starts from these\n";
@@ -126,18 +133,30 @@ std::vector<double> base_params(const SimulateBatchArgs& a) {
   return base;
 }
 
+// With a.steady_tol > 0 (--until-steady, fixed-period models) every instance runs until its own
+// periodic steady state (SteadyState, as `simulate --until-steady`), at most a.max_beats of its own
+// beat period, and its one reading is the steady beat (reading_time_s = NaN: the time differs per
+// instance, see steady_time_s); otherwise all run to t_end and are read every reading_every s.
 template <class M>
 void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, const Common& common,
          const std::vector<double>& base, double t_end, double reading_every) {
-  if (!(t_end > 0)) throw InputError("--duration=" + std::to_string(t_end) + ": must be > 0 s");
-  if (!(reading_every > 0 && reading_every <= t_end))
+  const bool steady = a.steady_tol > 0;
+  if (!steady && !(t_end > 0)) throw InputError("--duration=" + std::to_string(t_end) + ": must be > 0 s");
+  if (!steady && !(reading_every > 0 && reading_every <= t_end))
     throw InputError("--sample-every=" + std::to_string(reading_every) + ": must be within (0, " +
                      std::to_string(t_end) + "] s (one beat-wise reading every S seconds)");
   const Instances in = read_instances(a.csv, M::params(), base, std::string(M::name));
   const size_t N = in.ids.size();
   std::vector<double> times;
-  for (long k = 1; k * reading_every <= t_end * (1 + 1e-12); ++k) times.push_back(k * reading_every);
-  const size_t R = times.size();
+  if (!steady)
+    for (long k = 1; k * reading_every <= t_end * (1 + 1e-12); ++k) times.push_back(k * reading_every);
+  const size_t R = steady ? 1 : times.size();
+  std::vector<double> t_end_of(N, t_end), period(N, 0.0);
+  if (steady)
+    for (size_t i = 0; i < N; ++i) {
+      period[i] = M::beat_period(0.0, in.params[i].data(), nullptr);
+      t_end_of[i] = a.max_beats * period[i];
+    }
 
   batch::BatchOptions bopt;
   bopt.rtol = a.rtol;
@@ -152,17 +171,31 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
 
   const std::vector<std::string> sites{"ao", "sa"};
   std::vector<std::unique_ptr<BeatReadings<M>>> readings(N);
+  std::vector<std::unique_ptr<SteadyState<M>>> steadies(N);
   std::atomic<long> done{0};
-  std::vector<Progress> progress(N, Progress(done, static_cast<long>(N), t_end));
-  std::vector<std::array<Observer*, 2>> obs(N);
+  std::vector<std::unique_ptr<Progress<M>>> progress(N);
+  std::vector<std::vector<Observer*>> obs(N);
   std::vector<batch::BatchJob> jobs(N);
   for (size_t i = 0; i < N; ++i) {
-    readings[i] = std::make_unique<BeatReadings<M>>(model, in.params[i], sig, times, sites, 0.0);
-    obs[i] = {readings[i].get(), &progress[i]};
-    jobs[i] = batch::BatchJob{in.params[i], sig, 0.0, t_end, {}, obs[i]};
+    std::vector<double> ti = times;
+    if (steady)  // a reading at the end of every beat: the one where the instance became steady is kept
+      for (int k = 1; k <= a.max_beats; ++k) ti.push_back(k * period[i]);
+    readings[i] = std::make_unique<BeatReadings<M>>(model, in.params[i], sig, std::move(ti), sites, 0.0);
+    obs[i] = {readings[i].get()};
+    if (steady) {
+      steadies[i] = std::make_unique<SteadyState<M>>(model, in.params[i], 0.0, a.steady_tol);
+      obs[i].push_back(steadies[i].get());
+    }
+    progress[i] = std::make_unique<Progress<M>>(done, static_cast<long>(N), t_end_of[i], steadies[i].get());
+    obs[i].push_back(progress[i].get());
+    jobs[i] = batch::BatchJob{in.params[i], sig, 0.0, t_end_of[i], {}, obs[i]};
   }
-  std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, %.6g s each, integrator %s, %d thread(s)...\n", N,
-               std::string(M::name).c_str(), t_end, a.integrator.c_str(), common.threads);
+  if (steady)
+    std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, each until steady (tol %g, at most %d beats), integrator %s, %d thread(s)...\n",
+                 N, std::string(M::name).c_str(), a.steady_tol, a.max_beats, a.integrator.c_str(), common.threads);
+  else
+    std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, %.6g s each, integrator %s, %d thread(s)...\n", N,
+                 std::string(M::name).c_str(), t_end, a.integrator.c_str(), common.threads);
   const auto t0 = std::chrono::steady_clock::now();
   const std::vector<SimOutcome> out = a.integrator == "batch"
                                           ? batch::run_batch(model, std::span<const batch::BatchJob>(jobs), bopt, common.threads)
@@ -177,30 +210,52 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   tab.instance_id = in.ids;
   for (const auto& p : M::params()) tab.param_names.push_back(p.name);
   for (const auto& p : in.params) tab.params.insert(tab.params.end(), p.begin(), p.end());
-  size_t failed = 0;
-  for (const auto& o : out) {
+  size_t failed = 0, unsteady = 0;
+  for (size_t i = 0; i < N; ++i) {
+    const SimOutcome& o = out[i];
     tab.status.push_back(static_cast<std::int64_t>(o.status));
-    tab.message.push_back(o.message);
+    std::string msg = o.message;
+    if (steady && o.ok() && !steadies[i]->steady) {
+      ++unsteady;
+      msg = "not steady within --max-beats=" + std::to_string(a.max_beats) + " (last change " +
+            std::to_string(steadies[i]->change) + ")";
+    }
+    tab.message.push_back(msg);
     tab.steps.push_back(o.steps);
     failed += o.ok() ? 0 : 1;
   }
-  tab.reading_time = times;
+  tab.reading_time = steady ? std::vector<double>{std::numeric_limits<double>::quiet_NaN()} : times;
   for (size_t s = 0; s < sites.size(); ++s)
     for (const char* kind : {"sbp_", "dbp_", "map_"}) {
-      std::vector<double> v(N * R);
+      std::vector<double> v(N * R, std::numeric_limits<double>::quiet_NaN());
       for (size_t i = 0; i < N; ++i) {
         const ReadingSeries& rs = readings[i]->series()[s];
         const std::vector<double>& src = kind[0] == 's' ? rs.sbp : kind[0] == 'd' ? rs.dbp : rs.map;
-        std::copy(src.begin(), src.end(), v.begin() + static_cast<long>(i * R));  // NaN where not reached
+        if (!steady) {
+          std::copy(src.begin(), src.end(), v.begin() + static_cast<long>(i * R));  // NaN where not reached
+        } else if (steadies[i]->steady) {
+          v[i] = src[static_cast<size_t>(steadies[i]->beats() - 1)];  // the beat that ended steady
+        }
       }
       tab.observables.emplace_back(kind + sites[s], std::move(v));
     }
+  if (steady)
+    for (size_t i = 0; i < N; ++i) {
+      const bool ok = steadies[i]->steady;
+      tab.steady.push_back(ok ? 1 : 0);
+      tab.beats.push_back(steadies[i]->beats());
+      tab.steady_change.push_back(steadies[i]->change);
+      tab.steady_time.push_back(ok ? steadies[i]->beats() * period[i] : std::numeric_limits<double>::quiet_NaN());
+    }
   results::write_batch(file, tab);
   file.close();
-  std::fprintf(stderr, "cvsid simulate --batch: %zu instances, %zu failed, %.3f s wall (%.0f simulated s/s) -> %s\n", N,
-               failed, wall, N * t_end / std::max(wall, 1e-9), a.out.c_str());
-  for (size_t i = 0; i < N && failed > 0; ++i)
-    if (!out[i].ok()) std::fprintf(stderr, "  %s: %s\n", in.ids[i].c_str(), out[i].message.c_str());
+  double simulated = 0;
+  for (const SimOutcome& o : out) simulated += o.t_reached;
+  std::fprintf(stderr, "cvsid simulate --batch: %zu instances, %zu failed%s, %.3f s wall (%.0f simulated s/s) -> %s\n", N,
+               failed, steady ? (", " + std::to_string(unsteady) + " not steady").c_str() : "", wall,
+               simulated / std::max(wall, 1e-9), a.out.c_str());
+  for (size_t i = 0; i < N && failed + unsteady > 0; ++i)
+    if (!tab.message[i].empty()) std::fprintf(stderr, "  %s: %s\n", in.ids[i].c_str(), tab.message[i].c_str());
 }
 
 }  // namespace
@@ -215,6 +270,10 @@ void simulate_batch(const SimulateBatchArgs& a, const Common& common) {
     const auto base = base_params<models::OpenLoop>(a);
     const double T = models::OpenLoop::beat_period(0.0, base.data(), nullptr);  // base period (rows may change T)
     if (a.beats < 0) throw InputError("--beats=" + std::to_string(a.beats) + ": must be >= 1");
+    if (a.steady_tol > 0 && a.reading_every > 0)
+      throw InputError("--sample-every: not used with --until-steady (the one reading is the steady beat)");
+    if (a.steady_tol > 0 && (a.beats > 0 || a.duration > 0))
+      throw InputError("--until-steady: excludes --beats and --duration (each instance runs to its own steady state)");
     const double t_end = a.duration > 0 ? a.duration : (a.beats > 0 ? a.beats : 40) * T;
     run(a, m, nullptr, common, base, t_end, a.reading_every > 0 ? a.reading_every : T);
   } else if (a.model == "closed-loop") {

@@ -20,6 +20,8 @@ struct SimulateBatchArgs {
   double rtol = 1e-6, atol = 1e-6;
   std::vector<std::string> sets;         // --set NAME=VALUE: the base every row starts from
   std::string out;
+  double steady_tol = 0;                 // --until-steady TOL (open-loop): each instance runs to its own
+  int max_beats = 2000;                  //   periodic steady state, at most max_beats of its own period
 };
 
 // Throws InputError for bad input ("<csv>:<line>:<column>: ..." for the batch file). Failing

@@ -14,6 +14,10 @@ void write_batch(File& f, const BatchTable& t) {
   need(t.params.size() == N * P, "params must be N x P");
   need(t.status.size() == N && t.message.size() == N && t.steps.size() == N, "status/message/steps must have N entries");
   for (const auto& [name, v] : t.observables) need(v.size() == N * R, "observable " + name + " must be N x R");
+  const bool steady = !t.steady.empty();
+  need(steady ? (t.steady.size() == N && t.beats.size() == N && t.steady_change.size() == N && t.steady_time.size() == N)
+              : (t.beats.empty() && t.steady_change.empty() && t.steady_time.empty()),
+       "steady/beats/steady_change/steady_time must all have N entries or all be empty");
   const std::string g(schema::kBatch);
   f.create_group(g);
   f.write_attr_string(g, "model", t.model);
@@ -28,6 +32,12 @@ void write_batch(File& f, const BatchTable& t) {
   f.write_ints(g + "/steps", t.steps);
   f.write_doubles(g + "/reading_time_s", t.reading_time);
   for (const auto& [name, v] : t.observables) f.write_doubles(g + "/observables/" + name, v, {N, R});
+  if (steady) {
+    f.write_ints(g + "/steady", t.steady);
+    f.write_ints(g + "/beats", t.beats);
+    f.write_doubles(g + "/steady_change", t.steady_change);
+    f.write_doubles(g + "/steady_time_s", t.steady_time);
+  }
 }
 
 }  // namespace cvsid::results

@@ -2,6 +2,7 @@
 // docs/schema.md:
 //   /batch/instance_id (N) str, param_names (P) str, params (N,P), status (N) int, message (N) str,
 //   steps (N) int, reading_time_s (R), observables/<name> (N,R) (e.g. sbp_ao, dbp_sa, map_ao);
+//   with --until-steady also steady (N) int, beats (N) int, steady_change (N), steady_time_s (N);
 //   attributes of /batch: model, integrator, rtol, atol.
 // Plain C++ inputs (no core/batch types), so studies can write the same table. Shapes are
 // checked (std::invalid_argument on a mismatch). Not thread-safe (HDF5): call from one thread
@@ -28,6 +29,10 @@ struct BatchTable {
   std::vector<double> reading_time;       // (R) s
   // name -> (N, R) row-major values in the name's unit (mmHg for sbp_/dbp_/map_); NaN = missing.
   std::vector<std::pair<std::string, std::vector<double>>> observables;
+  // --until-steady only (all four (N) or all empty): steady reached (0/1), beats simulated,
+  // last beat-to-beat change (mmHg, ml/s), end time of the steady beat (s; NaN when not steady).
+  std::vector<std::int64_t> steady, beats;
+  std::vector<double> steady_change, steady_time;
 };
 
 void write_batch(File& f, const BatchTable& t);

@@ -757,3 +757,46 @@ TEST(BatchCli, WritesBatchGroupWithBothIntegrators) {
   const size_t dbp_sa = 3 * 4;  // dbp_sa follows the 3 x 4 sbp_ao values
   EXPECT_GT(sbp[0][dbp_sa + 2 * 4 + 3], sbp[0][dbp_sa + 0 * 4 + 3] + 1.0);
 }
+
+TEST(BatchCli, UntilSteadyRunsEachInstanceToItsOwnSteadyBeat) {
+  // --until-steady with --batch: every instance stops at its own periodic steady state. The
+  // default instance's steady beat is MODEL.md's model A reference (timed valves, "beat 200":
+  // ao 119.55/80.51 mmHg) within 0.05 mmHg, with both integrators; a higher R_Sar raises DBP;
+  // an instance that cannot settle within --max-beats is reported per instance, the batch succeeds.
+  const std::string csv = write_file("test_batch_steady.csv",
+                                     "instance_id,R_Sar\n"
+                                     "base,1267e5\n"
+                                     "high_R,1500e5\n");
+  for (std::string integ : {"batch", "cvodes"}) {
+    const std::string out = std::string(CVSID_BINARY_DIR) + "/test_batch_steady_" + integ + ".h5";
+    const auto r = run_cli("--threads 2 simulate --model open-loop --until-steady --max-beats 400 --batch " + csv +
+                               " --integrator " + integ + " --out " + out,
+                           "steady_" + integ);
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto f = results::File::open(out, results::Mode::ReadOnly);
+    EXPECT_EQ(f.read_ints("/batch/steady").data, (std::vector<std::int64_t>{1, 1}));
+    const auto beats = f.read_ints("/batch/beats").data;
+    ASSERT_EQ(beats.size(), 2u);
+    EXPECT_GT(beats[0], 10);
+    EXPECT_LT(beats[0], 400);
+    const auto ts = f.read_doubles("/batch/steady_time_s").data;
+    EXPECT_NEAR(ts[0], beats[0] * 0.75, 1e-9);  // MODEL.md: T = 0.75 s (80 bpm)
+    const auto sbp = f.read_doubles("/batch/observables/sbp_ao");
+    const auto dbp = f.read_doubles("/batch/observables/dbp_ao");
+    EXPECT_EQ(sbp.dims, (std::vector<size_t>{2, 1}));
+    EXPECT_NEAR(sbp.data[0], 119.55, 0.05) << integ;
+    EXPECT_NEAR(dbp.data[0], 80.51, 0.05) << integ;
+    EXPECT_GT(dbp.data[1], dbp.data[0] + 0.1) << integ;  // higher peripheral resistance: higher DBP
+    EXPECT_LT(f.read_doubles("/batch/steady_change").data[0], 1e-3);
+  }
+  const std::string out = std::string(CVSID_BINARY_DIR) + "/test_batch_unsteady.h5";
+  const auto r = run_cli("simulate --model open-loop --until-steady --max-beats 3 --batch " + csv + " --out " + out, "unsteady");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("2 not steady"), std::string::npos) << r.err;
+  auto f = results::File::open(out, results::Mode::ReadOnly);
+  EXPECT_EQ(f.read_ints("/batch/steady").data, (std::vector<std::int64_t>{0, 0}));
+  EXPECT_NE(f.read_strings("/batch/message")[0].find("not steady within --max-beats=3"), std::string::npos);
+  EXPECT_TRUE(std::isnan(f.read_doubles("/batch/observables/sbp_ao").data[0]));
+  const auto bad = run_cli("simulate --model open-loop --until-steady --beats 5 --batch " + csv + " --out " + out, "steady_beats");
+  EXPECT_EQ(bad.code, 2);
+}
