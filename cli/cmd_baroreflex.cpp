@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "cli/commands.hpp"
+#include "core/batch/rosenbrock.hpp"
 #include "core/error.hpp"
 #include "core/models/baroreflex.hpp"
 #include "data/bp_csv.hpp"
@@ -17,7 +18,7 @@ namespace cvsid::cli {
 namespace {
 
 struct BaroreflexArgs {
-  std::string bp, out;
+  std::string bp, out, integrator = "cvodes";
   std::vector<std::string> sets;
   double sample_every = 1.0, rtol = 1e-8, atol = 1e-10;
 };
@@ -26,7 +27,7 @@ std::string resolved(const BaroreflexArgs& a, const std::vector<double>& p) {
   const auto table = models::Baroreflex::params();
   std::ostringstream os;
   os.precision(17);
-  os << "model = \"baroreflex\"\nbp = \"" << a.bp << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
+  os << "model = \"baroreflex\"\nbp = \"" << a.bp << "\"\nintegrator = \"" << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
      << "\nsample_every = " << a.sample_every << "\n[params]\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
   return os.str();
@@ -41,13 +42,18 @@ void run(const BaroreflexArgs& a, const Common& common) {
   opt.rtol = a.rtol;
   opt.atol = a.atol;
   opt.validate();
+  batch::BatchOptions bopt;
+  bopt.rtol = a.rtol;
+  bopt.atol = a.atol;
+  if (a.integrator == "batch") bopt.validate();
   const data::BpReadings bp = data::read_bp_readings(a.bp);  // validates; InputError names file:line
   if (bp.time_s.size() < 2)
     throw InputError(a.bp + ": model B needs at least two readings spanning a positive time (got 1)");
   const PiecewiseLinear map = models::map_signal(bp.time_s, bp.sbp_mmHg, bp.dbp_mmHg);
   // Create the output first: an unwritable --out fails before any work is done.
   auto file = results::File::create(a.out, {CVSID_VERSION, common.command_line, resolved(a, p), {}});
-  const SimulationResult r = models::simulate_baroreflex(p, map, opt, a.sample_every);
+  const SimulationResult r = a.integrator == "batch" ? models::simulate_baroreflex(p, map, bopt, a.sample_every)
+                                                      : models::simulate_baroreflex(p, map, opt, a.sample_every);
   results::write_simulation(file, r, std::string(Baroreflex::name));
   file.write_attr_string("/simulation", "inputs", a.bp);
   file.close();
@@ -81,6 +87,8 @@ void add_baroreflex(CLI::App& app, Common& common) {
   sub->add_option("--sample-every", a->sample_every, "output grid spacing in s (default 1)");
   sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-8)");
   sub->add_option("--atol", a->atol, "absolute tolerance of the dimensionless states (default 1e-10)");
+  sub->add_option("--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)")
+      ->check(CLI::IsMember({"cvodes", "batch"}));
   sub->add_option("--out", a->out, "output HDF5 file")->required();
   sub->callback([a, &common] { run(*a, common); });
 }

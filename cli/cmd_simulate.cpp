@@ -197,8 +197,6 @@ void add_simulate(CLI::App& app, Common& common) {
                      common);
       return;
     }
-    if (a->integrator == "batch" && a->model == "controller")
-      throw InputError("--integrator batch: not wired for --model controller (use cvodes)");
     if (a->model == "closed-loop") {
       run_closed_loop(*a, common, o_sample->count() > 0);
     } else if (a->model == "open-loop") {
@@ -210,7 +208,7 @@ void add_simulate(CLI::App& app, Common& common) {
       for (auto* o : {a->o_beats, a->o_steady})
         if (o->count() > 0) throw InputError(o->get_name() + ": not used by --model controller (use --duration S)");
       simulate_controller(a->inputs, a->sets, a->o_duration->count() ? a->duration : 0.0, o_sample->count() ? a->sample_every : 0.0,
-                          a->rtol, a->atol, a->out, common);
+                          a->rtol, a->atol, a->integrator, a->out, common);
     } else {
       throw InputError("--model " + a->model + ": unknown model (known: open-loop, closed-loop, controller)");
     }

@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "cli/commands.hpp"
+#include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/models/controller.hpp"
 #include "results/simulation_io.hpp"
@@ -12,7 +13,8 @@
 namespace cvsid::cli {
 
 void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s,
-                         double sample_every_s, double rtol, double atol, const std::string& out, const Common& common) {
+                         double sample_every_s, double rtol, double atol, const std::string& integrator,
+                         const std::string& out, const Common& common) {
   using models::Controller;
   if (inputs.empty())
     throw InputError("--model controller needs --inputs REF.csv (time_s,p_ref_mmHg, or time_s,sbp_mmHg,dbp_mmHg: P_ref = MAP)");
@@ -28,15 +30,21 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   opt.rtol = rtol;
   opt.atol = atol;
   opt.validate();
+  const batch::BatchOptions bopt{rtol, atol};
+  if (integrator == "batch") bopt.validate();
   std::ostringstream cfg;
   cfg.precision(17);
   cfg << "model = \"controller\"\ninputs = \"" << inputs << "\"\nt0_s = " << t0 << "\nt_end_s = " << t_end
-      << "\nrtol = " << rtol << "\natol = " << atol << "\nsample_every = " << dt << "\n[params]\n";
+      << "\nintegrator = \"" << integrator << "\"\nrtol = " << rtol << "\natol = " << atol << "\nsample_every = " << dt << "\n[params]\n";
   for (size_t i = 0; i < p.size(); ++i)
     cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
   // Create the output first: an unwritable --out fails before any work is done.
   auto file = results::File::create(out, {CVSID_VERSION, common.command_line, cfg.str(), {}});
-  const SimulationResult r = models::simulate_controller(p, studies::as_signal(ref), t0, t_end, dt, opt);
+  const PiecewiseLinear sig = studies::as_signal(ref);
+  const SimulationResult r =
+      integrator == "batch"  // RODAS4 on one SIMD lane (core/batch/solo.hpp)
+          ? models::simulate_controller<batch::Solo<Controller>>(p, sig, t0, t_end, dt, bopt)
+          : models::simulate_controller(p, sig, t0, t_end, dt, opt);
   results::write_simulation(file, r, std::string(Controller::name));
   file.write_attr_double("/simulation", "alpha", p[Controller::alpha]);
   file.write_attr_string("/simulation", "inputs", inputs);

@@ -102,14 +102,15 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
 }
 
 // A run over [t0, t_end] from the model's initial state, sampled every sample_dt (no beats):
-// models B and C, whose outputs are signals rather than beat-wise readings.
-template <class M>
+// models B and C, whose outputs are signals rather than beat-wise readings. Integrator and
+// Options as for simulate().
+template <class M, class Integrator = Cvodes<M>, class Options = CvodesOptions>
 SimulationResult simulate_sampled(const M& model, const std::vector<double>& p, const InputSignals* inputs,
-                                  const CvodesOptions& opt, double t0, double t_end, double sample_dt) {
+                                  const Options& opt, double t0, double t_end, double sample_dt) {
   SimulationResult res;
   for (auto n : M::state_names()) res.state_names.push_back(n);
   for (auto n : M::observable_names()) res.obs_names.push_back(n);
-  Cvodes<M> cv(model, p, inputs, opt);
+  Integrator cv(model, p, inputs, opt);
   Sampler<M> sampler(model, p, inputs, t0, t_end, sample_dt);
   Observer* obs[] = {&sampler};
   res.outcome = cv.run(t0, cv.initial_state(), t_end, obs);

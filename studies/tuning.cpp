@@ -6,6 +6,7 @@
 #include <sstream>
 #include <toml++/toml.h>
 
+#include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/models/controller.hpp"
 #include "data/bp_csv.hpp"
@@ -121,7 +122,7 @@ std::string resolved_toml(const TuneConfig& c) {
   std::ostringstream os;
   os.precision(17);
   os << "[reference]\nfile = " << quoted(c.reference_file) << "\n\n[simulation]\nduration_s = " << c.duration_s
-     << "\nsample_every_s = " << c.sample_every_s << "\nrtol = " << c.rtol << "\natol_ml = " << c.atol_ml << "\n"
+     << "\nsample_every_s = " << c.sample_every_s << "\nintegrator = " << quoted(c.integrator) << "\nrtol = " << c.rtol << "\natol_ml = " << c.atol_ml << "\n"
      << (std::isnan(c.step_duration_s) ? "# step_duration_s: automatic (25 time constants of the slowest pole)\n"
                                        : "step_duration_s = " + num(c.step_duration_s) + "\n")
      << "step_samples = " << c.step_samples << "\n\n[params]\n";
@@ -201,7 +202,13 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
 
   c.duration_s = span;
   if (const toml::table* s = rd.table(root, "simulation", "simulation")) {
-    rd.only(*s, "simulation.", {"duration_s", "sample_every_s", "rtol", "atol_ml", "step_duration_s", "step_samples"});
+    rd.only(*s, "simulation.",
+            {"integrator", "duration_s", "sample_every_s", "rtol", "atol_ml", "step_duration_s", "step_samples"});
+    if (const toml::node* n = s->get("integrator")) {
+      c.integrator = rd.string(*n, "simulation.integrator");
+      if (c.integrator != "cvodes" && c.integrator != "batch")
+        rd.fail(n, "simulation.integrator", "\"" + c.integrator + "\": must be \"cvodes\" or \"batch\"");
+    }
     auto pos = [](double v) { return v > 0; };
     rd.number(*s, "duration_s", "simulation.duration_s", c.duration_s, pos, "must be > 0 s");
     rd.number(*s, "sample_every_s", "simulation.sample_every_s", c.sample_every_s, pos, "must be > 0 s");
@@ -327,9 +334,14 @@ Evaluation evaluate(const TuneConfig& c, const std::vector<double>& p, bool trac
     return ev;
   }
   const CvodesOptions opt = solver_options(c);
+  const batch::BatchOptions bopt{c.rtol, c.atol_ml};
+  auto run = [&](const PiecewiseLinear& ref, double t0, double t1, double dt, double p_ref0) {
+    return c.integrator == "batch" ? models::simulate_controller<batch::Solo<C>>(p, ref, t0, t1, dt, bopt, p_ref0)
+                                   : models::simulate_controller(p, ref, t0, t1, dt, opt, p_ref0);
+  };
   // Tracking of the reference, from the steady state of its first sample.
   const double t0 = c.reference.time_s.front();
-  auto r = models::simulate_controller(p, as_signal(c.reference), t0, t0 + c.duration_s, c.sample_every_s, opt);
+  auto r = run(as_signal(c.reference), t0, t0 + c.duration_s, c.sample_every_s, std::numeric_limits<double>::quiet_NaN());
   if (!r.outcome.ok()) {
     ev.status = r.outcome.status;
     ev.message = "reference run: " + r.outcome.message;
@@ -349,7 +361,7 @@ Evaluation evaluate(const TuneConfig& c, const std::vector<double>& p, bool trac
   ev.metrics[PEAK_U] = umax;
   // Unit step of P_ref from rest; its end value is the steady state to e^-25 unless configured.
   const double Ts = std::isnan(c.step_duration_s) ? std::clamp(25.0 / -ev.max_pole_real, 1.0, 3600.0) : c.step_duration_s;
-  auto s = models::simulate_controller(p, PiecewiseLinear{{0.0}, {1.0}}, 0.0, Ts, Ts / c.step_samples, opt, 0.0);
+  auto s = run(PiecewiseLinear{{0.0}, {1.0}}, 0.0, Ts, Ts / c.step_samples, 0.0);
   if (!s.outcome.ok()) {
     ev.status = s.outcome.status;
     ev.message = "step run: " + s.outcome.message;

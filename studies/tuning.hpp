@@ -23,7 +23,8 @@
 // "<file>:<line>: <key>: <rule>"):
 //   [reference]  file = "REF.csv"    (required; relative to the config; time_s,p_ref_mmHg, or
 //                                     time_s,sbp_mmHg,dbp_mmHg and then P_ref = MAP)
-//   [simulation] duration_s (default: the reference's span), sample_every_s = 1, rtol = 1e-8,
+//   [simulation] integrator = "cvodes" | "batch", duration_s (default: the reference's span),
+//                sample_every_s = 1, rtol = 1e-8,
 //                atol_ml = 1e-8, step_duration_s (default: see above), step_samples = 20000
 //   [params]     NAME = VALUE       fixed model C parameters (defaults: MODEL.md)
 //   [grid]       NAME = [v, ...] | {from, to, count, scale = "linear"|"log"}   Cartesian product;
@@ -88,6 +89,7 @@ struct TuneConfig {
   std::vector<double> params;     // model C parameters: defaults + [params]
   double duration_s = 0;          // s, from the first reference sample (resolved)
   double sample_every_s = 1.0;    // s
+  std::string integrator = "cvodes";  // [simulation] integrator: "cvodes" (BDF) | "batch" (RODAS4)
   double rtol = 1e-8, atol_ml = 1e-8;
   double step_duration_s = std::numeric_limits<double>::quiet_NaN();  // NaN: automatic
   int step_samples = 20000;

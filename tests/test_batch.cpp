@@ -800,3 +800,45 @@ TEST(BatchCli, UntilSteadyRunsEachInstanceToItsOwnSteadyBeat) {
   const auto bad = run_cli("simulate --model open-loop --until-steady --beats 5 --batch " + csv + " --out " + out, "steady_beats");
   EXPECT_EQ(bad.code, 2);
 }
+
+TEST(BatchCli, ControllerRunsOnEitherIntegrator) {
+  // `simulate --model controller --integrator batch|cvodes`: the same /simulation (1 s samples
+  // of p_sa) from both integrators within 1e-3 mmHg, CVODES at rtol 1e-9 as the reference.
+  const std::string ref = write_file("test_batch_ref.csv", "time_s,p_ref_mmHg\n0,95\n60,95\n120,130\n300,130\n");
+  std::vector<std::vector<double>> p_sa;
+  for (std::string integ : {"batch", "cvodes"}) {
+    const std::string out = std::string(CVSID_BINARY_DIR) + "/test_batch_ctrl_" + integ + ".h5";
+    const std::string tol = integ == "cvodes" ? " --rtol 1e-9 --atol 1e-9" : "";
+    const auto r = run_cli("simulate --model controller --inputs " + ref + " --integrator " + integ + tol + " --out " + out,
+                           "ctrl_" + integ);
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto f = results::File::open(out, results::Mode::ReadOnly);
+    p_sa.push_back(f.read_doubles("/simulation/observables/p_sa").data);
+    EXPECT_EQ(p_sa.back().size(), 301u);
+  }
+  ASSERT_EQ(p_sa[0].size(), p_sa[1].size());
+  double worst = 0;
+  for (size_t k = 0; k < p_sa[0].size(); ++k) worst = std::max(worst, std::abs(p_sa[0][k] - p_sa[1][k]));
+  EXPECT_LT(worst, 1e-3);
+  // 180 s after the last ramp P_sa has settled at G(0) P_ref (Eq 4.1: G(0) = alpha / (alpha + 1 + K_p/K_r)).
+  const auto pc = default_params(models::Controller::params());
+  EXPECT_NEAR(p_sa[0].back(), models::Controller::dc_gain(pc.data()) * 130.0, 1e-3);
+}
+
+TEST(BatchCli, BaroreflexRunsOnEitherIntegrator) {
+  // `cvsid baroreflex --integrator batch|cvodes` on the thesis treadmill series
+  // (data/sets/thesis/tmt.csv): the same Emax(t) on the 1 s grid within 1e-5 mmHg/ml.
+  std::vector<std::vector<double>> emax;
+  for (std::string integ : {"batch", "cvodes"}) {
+    const std::string out = std::string(CVSID_BINARY_DIR) + "/test_batch_baro_" + integ + ".h5";
+    const auto r = run_cli("baroreflex --bp " + std::string(CVSID_SOURCE_DIR) + "/data/sets/thesis/tmt.csv --integrator " +
+                               integ + " --out " + out,
+                           "baro_" + integ);
+    ASSERT_EQ(r.code, 0) << r.err;
+    auto f = results::File::open(out, results::Mode::ReadOnly);
+    emax.push_back(f.read_doubles("/simulation/observables/emax").data);
+  }
+  ASSERT_EQ(emax[0].size(), emax[1].size());
+  ASSERT_GT(emax[0].size(), 100u);
+  for (size_t k = 0; k < emax[0].size(); ++k) EXPECT_NEAR(emax[0][k], emax[1][k], 1e-5) << k;
+}

@@ -158,6 +158,30 @@ TEST(Tuning, OvershootBoundLimitsTheTrackingOptimum) {
   }
 }
 
+TEST(Tuning, BatchIntegratorGivesTheSameMetrics) {
+  // [simulation] integrator = "batch" (RODAS4, core/batch): the steady-state error is Eq 4.1's
+  // 1 - G(0), and every metric agrees with the CVODES run of the same grid.
+  const std::string body =
+      "duration_s = 20\nsample_every_s = 0.5\nrtol = 1e-9\natol_ml = 1e-9\nstep_samples = 2000\n"
+      "[grid]\nalpha = [3, 8.5, 19.42, 40]\n";
+  const auto rc = st::run_tune(config("[simulation]\nintegrator = \"cvodes\"\n" + body), 2);
+  auto cb = config("[simulation]\nintegrator = \"batch\"\n" + body);
+  const auto rb = st::run_tune(cb, 2);
+  ASSERT_EQ(rb.stable.size(), 4u);
+  const size_t Q = rb.metric_names.size();
+  for (size_t i = 0; i < 4; ++i) {
+    ASSERT_EQ(rb.status[i], 0) << rb.message[i];
+    auto p = cb.params;
+    p[C::alpha] = rb.grid[i];
+    EXPECT_NEAR(rb.metrics[i * Q + metric("steady_state_error")], 1 - C::dc_gain(p.data()), 1e-6) << i;
+    for (size_t q = 0; q < Q; ++q) {
+      const double b = rb.metrics[i * Q + q], c = rc.metrics[i * Q + q];
+      const double tol = rb.metric_names[q] == "settling_time_s" ? 1.01 * (c / 2000 + 1e-3) : 1e-4 * (1 + std::abs(c));
+      EXPECT_NEAR(b, c, tol) << rb.metric_names[q] << " alpha " << rb.grid[i];
+    }
+  }
+}
+
 TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
   auto expect_error = [](const std::string& body, std::vector<std::string> parts) {
     try {
@@ -171,6 +195,7 @@ TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
   const std::string grid = "[grid]\nalpha = [5]\n";
   expect_error("[simulation]\nrtoll = 1e-8\n" + grid, {"test.toml:4:", "simulation.rtoll", "unknown key", "rtol"});
   expect_error("[simulation]\nrtol = 2\n" + grid, {"simulation.rtol", "within (0, 1)"});
+  expect_error("[simulation]\nintegrator = \"rk4\"\n" + grid, {"test.toml:4:", "simulation.integrator", "\"cvodes\" or \"batch\""});
   expect_error("[grid]\nalpha = [5, -1]\n", {"test.toml:4:", "grid.alpha", "alpha=-1", "must be > 0"});
   expect_error("[grid]\nK_x = [5]\n", {"grid.K_x", "not a model C parameter", "alpha,R_c"});
   expect_error("[grid]\nalpha = { from = 1, to = 10 }\n", {"grid.alpha.count", "missing"});

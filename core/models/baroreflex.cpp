@@ -1,5 +1,7 @@
 #include "core/models/baroreflex.hpp"
 
+#include "core/batch/solo.hpp"
+
 #include <algorithm>
 #include <limits>
 #include <string>
@@ -59,8 +61,10 @@ PiecewiseLinear map_signal(std::span<const double> time_s, std::span<const doubl
   return m;
 }
 
-SimulationResult simulate_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map,
-                                     const CvodesOptions& opt, double sample_dt) {
+namespace {
+template <class Integrator, class Options>
+SimulationResult run_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map, const Options& opt,
+                                double sample_dt) {
   if (map.t.size() < 2)
     throw InputError("model B needs at least two blood-pressure readings spanning a positive time (got " +
                      std::to_string(map.t.size()) + ")");
@@ -71,7 +75,18 @@ SimulationResult simulate_baroreflex(const std::vector<double>& p, const Piecewi
   const Baroreflex model(map);
   const InputSignals inputs{{map}};
   const double t0 = map.t.front(), t_end = map.t.back();
-  return simulate_sampled(model, p, &inputs, opt, t0, t_end, sample_dt);
+  return simulate_sampled<Baroreflex, Integrator>(model, p, &inputs, opt, t0, t_end, sample_dt);
+}
+}  // namespace
+
+SimulationResult simulate_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map,
+                                     const CvodesOptions& opt, double sample_dt) {
+  return run_baroreflex<Cvodes<Baroreflex>>(p, map, opt, sample_dt);
+}
+
+SimulationResult simulate_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map,
+                                     const batch::BatchOptions& opt, double sample_dt) {
+  return run_baroreflex<batch::Solo<Baroreflex>>(p, map, opt, sample_dt);
 }
 
 }  // namespace cvsid::models

@@ -24,6 +24,10 @@
 #include "core/params.hpp"
 #include "core/simulate.hpp"
 
+namespace cvsid::batch {
+struct BatchOptions;
+}
+
 namespace cvsid::models {
 
 struct Baroreflex {
@@ -102,5 +106,8 @@ PiecewiseLinear map_signal(std::span<const double> time_s, std::span<const doubl
 // result.outcome (the samples up to the failure are kept), never thrown.
 SimulationResult simulate_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map,
                                      const CvodesOptions& opt, double sample_dt = 1.0);
+// The same on the batch integrator (RODAS4 on one SIMD lane, core/batch/solo.hpp).
+SimulationResult simulate_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map,
+                                     const batch::BatchOptions& opt, double sample_dt = 1.0);
 
 }  // namespace cvsid::models

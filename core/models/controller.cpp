@@ -87,14 +87,4 @@ double Controller::alpha_critical(const double* p) {
   return (c0_crit - (p[K_p] + p[K_r]) * p[K_c]) / (p[K_r] * p[K_c]);
 }
 
-SimulationResult simulate_controller(const std::vector<double>& p, const PiecewiseLinear& p_ref, double t0,
-                                     double t_end, double sample_dt, const CvodesOptions& opt, double p_ref_initial) {
-  if (p.size() != static_cast<size_t>(Controller::NP)) throw InputError("simulate_controller: wrong number of parameters");
-  if (!(t_end > t0)) throw InputError("simulate_controller: t_end must be after t0");
-  Controller m;
-  m.p_ref0 = std::isnan(p_ref_initial) ? p_ref.at(t0) : p_ref_initial;
-  InputSignals inputs{{p_ref}};
-  return simulate_sampled(m, p, &inputs, opt, t0, t_end, sample_dt);
-}
-
 }  // namespace cvsid::models

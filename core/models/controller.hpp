@@ -21,6 +21,7 @@
 // Thread-safety: a Controller value is immutable after construction; rhs() is pure.
 #pragma once
 #include <array>
+#include <cmath>
 #include <complex>
 #include <limits>
 #include <span>
@@ -28,6 +29,7 @@
 #include <vector>
 
 #include "core/cvodes.hpp"
+#include "core/error.hpp"
 #include "core/inputs.hpp"
 #include "core/params.hpp"
 #include "core/simulate.hpp"
@@ -110,9 +112,19 @@ struct Controller {
 // One run of model C driven by P_ref (mmHg, piecewise linear), sampled every sample_dt on
 // [t0, t_end]. The run starts at the steady state of p_ref_initial (mmHg; NaN: P_ref(t0)).
 // Returns the samples (states SI, observables as observable_names()) and the integrator's
-// outcome; numerical failures are a status, never an exception.
+// outcome; numerical failures are a status, never an exception. Integrator/Options: CVODES by
+// default, or simulate_controller<batch::Solo<Controller>>(..., batch::BatchOptions{...}) for
+// the batch integrator (core/batch/solo.hpp).
+template <class Integrator = Cvodes<Controller>, class Options = CvodesOptions>
 SimulationResult simulate_controller(const std::vector<double>& p, const PiecewiseLinear& p_ref, double t0,
-                                     double t_end, double sample_dt, const CvodesOptions& opt,
-                                     double p_ref_initial = std::numeric_limits<double>::quiet_NaN());
+                                     double t_end, double sample_dt, const Options& opt,
+                                     double p_ref_initial = std::numeric_limits<double>::quiet_NaN()) {
+  if (p.size() != static_cast<size_t>(Controller::NP)) throw InputError("simulate_controller: wrong number of parameters");
+  if (!(t_end > t0)) throw InputError("simulate_controller: t_end must be after t0");
+  Controller m;
+  m.p_ref0 = std::isnan(p_ref_initial) ? p_ref.at(t0) : p_ref_initial;
+  InputSignals inputs{{p_ref}};
+  return simulate_sampled<Controller, Integrator>(m, p, &inputs, opt, t0, t_end, sample_dt);
+}
 
 }  // namespace cvsid::models
