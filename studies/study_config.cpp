@@ -19,6 +19,7 @@
 #include "data/csv.hpp"
 #include "data/protocols.hpp"
 #include "studies/study.hpp"
+#include "studies/toml_reader.hpp"
 
 namespace cvsid::studies {
 
@@ -32,101 +33,10 @@ std::string num(double v) {  // shortest text that reads back as the same double
   if (s.find_first_of(".eni") == std::string::npos) s += ".0";  // TOML floats stay floats
   return s;
 }
-std::string short_num(double v) {  // for output names: 820 -> "820", 0.5 -> "0.5"
-  char b[32];
-  std::snprintf(b, sizeof b, "%g", v);
-  return b;
-}
-std::string quoted(const std::string& s) {
-  std::string q = "\"";
-  for (char ch : s) q += (ch == '"' || ch == '\\') ? std::string("\\") + ch : std::string(1, ch);
-  return q + "\"";
-}
+std::string short_num(double v) { return TomlReader::short_num(v); }  // for output names: 820 -> "820"
+std::string quoted(const std::string& s) { return toml_quoted(s); }
 
-// Every message is "<file>[:<line>]: <dotted key>: <rule>".
-struct Reader {
-  std::string source;
-
-  [[noreturn]] void fail(const toml::node* n, const std::string& key, const std::string& rule) const {
-    std::string where = source;
-    if (n && n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
-    throw InputError(where + ": " + key + ": " + rule);
-  }
-  void only(const toml::table& t, const std::string& prefix, std::initializer_list<std::string_view> known) const {
-    for (auto&& [k, v] : t)
-      if (std::find(known.begin(), known.end(), k.str()) == known.end()) {
-        std::string list;
-        for (auto s : known) list += (list.empty() ? "" : ", ") + std::string(s);
-        fail(&v, prefix + std::string(k.str()), "unknown key (known: " + list + ")");
-      }
-  }
-  const toml::table* table(const toml::table& t, std::string_view k, const std::string& key) const {
-    const toml::node* n = t.get(k);
-    if (!n) return nullptr;
-    if (!n->is_table()) fail(n, key, "must be a table");
-    return n->as_table();
-  }
-  double number(const toml::node& n, const std::string& key) const {
-    if (!n.is_number()) fail(&n, key, "must be a number");
-    const double v = *n.value<double>();
-    if (!std::isfinite(v)) fail(&n, key, "must be finite");
-    return v;
-  }
-  // Optional number `k` of t, kept in `out` when absent; `ok` is the rule, `rule` its text.
-  template <class Ok>
-  void number(const toml::table& t, std::string_view k, const std::string& key, double& out, Ok ok,
-              const std::string& rule) const {
-    const toml::node* n = t.get(k);
-    if (!n) return;
-    const double v = number(*n, key);
-    if (!ok(v)) fail(n, key, short_num(v) + " " + rule);
-    out = v;
-  }
-  long integer(const toml::table& t, std::string_view k, const std::string& key, long def, long lo, long hi) const {
-    const toml::node* n = t.get(k);
-    if (!n) return def;
-    if (!n->is_integer()) fail(n, key, "must be an integer");
-    const long v = static_cast<long>(*n->value<int64_t>());
-    if (v < lo || v > hi) fail(n, key, std::to_string(v) + " must be within " + std::to_string(lo) + ".." + std::to_string(hi));
-    return v;
-  }
-  std::string string(const toml::node& n, const std::string& key) const {
-    if (!n.is_string()) fail(&n, key, "must be a string");
-    return *n.value<std::string>();
-  }
-  std::string string(const toml::table& t, std::string_view k, const std::string& key, const std::string& def,
-                     std::initializer_list<std::string_view> allowed = {}) const {
-    const toml::node* n = t.get(k);
-    if (!n) return def;
-    std::string v = string(*n, key);
-    if (allowed.size() && std::find(allowed.begin(), allowed.end(), v) == allowed.end()) {
-      std::string list;
-      for (auto s : allowed) list += (list.empty() ? "" : ", ") + std::string(s);
-      fail(n, key, "\"" + v + "\" must be one of " + list);
-    }
-    return v;
-  }
-  std::vector<double> numbers(const toml::node& n, const std::string& key) const {
-    std::vector<double> v;
-    if (const toml::array* a = n.as_array()) {
-      for (const toml::node& e : *a) v.push_back(number(e, key));
-    } else {
-      v.push_back(number(n, key));
-    }
-    return v;
-  }
-  // Wraps a std::invalid_argument / InputError of a validate() into "<where>: <key>: <what>".
-  template <class F>
-  void checked(const toml::node* n, const std::string& key, F&& f) const {
-    try {
-      f();
-    } catch (const std::invalid_argument& e) {
-      fail(n, key, e.what());
-    } catch (const InputError& e) {
-      fail(n, key, e.what());
-    }
-  }
-};
+using Reader = TomlReader;
 
 struct Builder {
   Reader rd;

@@ -11,6 +11,7 @@
 #include "core/models/controller.hpp"
 #include "data/bp_csv.hpp"
 #include "data/csv.hpp"
+#include "studies/toml_reader.hpp"
 
 namespace cvsid::studies {
 
@@ -30,60 +31,9 @@ std::string num(double v) {
   return os.str();
 }
 
-std::string join(std::span<const std::string_view> names) {
-  std::string s;
-  for (auto n : names) s += (s.empty() ? "" : ", ") + std::string(n);
-  return s;
-}
 
-// Config reader: every message is "<file>[:<line>]: <dotted key>: <rule>".
-struct Reader {
-  std::string source;
-
-  [[noreturn]] void fail(const toml::node* n, const std::string& key, const std::string& rule) const {
-    std::string where = source;
-    if (n && n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
-    throw InputError(where + ": " + key + ": " + rule);
-  }
-  void only(const toml::table& t, const std::string& prefix, std::initializer_list<std::string_view> known) const {
-    for (auto&& [k, v] : t)
-      if (std::find(known.begin(), known.end(), k.str()) == known.end())
-        fail(&v, prefix + std::string(k.str()), "unknown key (known: " + join({known.begin(), known.size()}) + ")");
-  }
-  const toml::table* table(const toml::table& t, std::string_view k, const std::string& key) const {
-    const toml::node* n = t.get(k);
-    if (!n) return nullptr;
-    if (!n->is_table()) fail(n, key, "must be a table");
-    return n->as_table();
-  }
-  double number(const toml::node& n, const std::string& key) const {
-    if (!n.is_number()) fail(&n, key, "must be a number");
-    const double v = *n.value<double>();
-    if (!std::isfinite(v)) fail(&n, key, "must be finite");
-    return v;
-  }
-  // Optional number with a rule; `ok` is the rule, `rule` its text.
-  template <class Ok>
-  void number(const toml::table& t, std::string_view k, const std::string& key, double& out, Ok ok,
-              const std::string& rule) const {
-    const toml::node* n = t.get(k);
-    if (!n) return;
-    const double v = number(*n, key);
-    if (!ok(v)) fail(n, key, num(v) + " " + rule);
-    out = v;
-  }
-  int integer(const toml::table& t, std::string_view k, const std::string& key, int def, long lo, long hi) const {
-    const toml::node* n = t.get(k);
-    if (!n) return def;
-    if (!n->is_integer()) fail(n, key, "must be an integer");
-    const long v = static_cast<long>(*n->value<int64_t>());
-    if (v < lo || v > hi) fail(n, key, std::to_string(v) + " must be within " + std::to_string(lo) + ".." + std::to_string(hi));
-    return static_cast<int>(v);
-  }
-  std::string string(const toml::node& n, const std::string& key) const {
-    if (!n.is_string()) fail(&n, key, "must be a string");
-    return *n.value<std::string>();
-  }
+// Config reader: TomlReader (studies/toml_reader.hpp) plus model C parameter look-ups.
+struct Reader : TomlReader {
   int param(const toml::node& n, std::string_view name, const std::string& key) const {
     const int i = find_param(C::params(), name);
     if (i < 0) fail(&n, key, "not a model C parameter (known: " + param_names(C::params()) + ")");
@@ -112,11 +62,7 @@ std::string metric_list() {
   return s;
 }
 
-std::string quoted(const std::string& s) {
-  std::string q = "\"";
-  for (char ch : s) q += (ch == '"' || ch == '\\') ? std::string("\\") + ch : std::string(1, ch);
-  return q + "\"";
-}
+std::string quoted(const std::string& s) { return toml_quoted(s); }
 
 std::string resolved_toml(const TuneConfig& c) {
   std::ostringstream os;
@@ -204,11 +150,7 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
   if (const toml::table* s = rd.table(root, "simulation", "simulation")) {
     rd.only(*s, "simulation.",
             {"integrator", "duration_s", "sample_every_s", "rtol", "atol_ml", "step_duration_s", "step_samples"});
-    if (const toml::node* n = s->get("integrator")) {
-      c.integrator = rd.string(*n, "simulation.integrator");
-      if (c.integrator != "cvodes" && c.integrator != "batch")
-        rd.fail(n, "simulation.integrator", "\"" + c.integrator + "\": must be \"cvodes\" or \"batch\"");
-    }
+    c.integrator = rd.string(*s, "integrator", "simulation.integrator", c.integrator, {"cvodes", "batch"});
     auto pos = [](double v) { return v > 0; };
     rd.number(*s, "duration_s", "simulation.duration_s", c.duration_s, pos, "must be > 0 s");
     rd.number(*s, "sample_every_s", "simulation.sample_every_s", c.sample_every_s, pos, "must be > 0 s");

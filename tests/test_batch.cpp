@@ -21,6 +21,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/batch/run_batch.hpp"
@@ -157,6 +158,21 @@ std::vector<SimOutcome> run_in_order(const M& m, const std::vector<BatchJob>& jo
   auto integ = std::make_unique<RosenbrockBatch<M>>(m, o);  // tens of KB: not on the stack
   integ->run(jobs, out);
   return out;
+}
+
+// One job per parameter set over [0, t_end] (no inputs), each with a StepLog; in order, default options.
+template <class M>
+std::pair<std::vector<SimOutcome>, std::vector<StepLog<M>>> run_logged(const M& m, const std::vector<std::vector<double>>& ps,
+                                                                       double t_end) {
+  std::vector<StepLog<M>> logs(ps.size());
+  std::vector<std::vector<Observer*>> obs(ps.size());
+  std::vector<BatchJob> jobs;
+  for (size_t i = 0; i < ps.size(); ++i) {
+    obs[i] = {&logs[i]};
+    jobs.push_back(BatchJob{ps[i], nullptr, 0.0, t_end, {}, obs[i]});
+  }
+  auto out = run_in_order(m, jobs, BatchOptions{});
+  return {std::move(out), std::move(logs)};
 }
 
 // ---- model A helpers ------------------------------------------------------------------------
@@ -307,17 +323,9 @@ TEST(BatchAnalytic, ObservedOrderIsFour) {
 TEST(BatchAnalytic, PerLaneBreakpointsAreHitExactly) {
   // 13 lanes, each with its own breakpoint tb: x(2) = 2 tb - 2 (exact: the RHS is constant on
   // each piece), and one accepted step ends exactly at tb.
-  Kink m;
   std::vector<std::vector<double>> ps;
   for (int k = 0; k < 13; ++k) ps.push_back({0.1 + 0.137 * k});
-  std::vector<StepLog<Kink>> logs(ps.size());
-  std::vector<std::vector<Observer*>> obs(ps.size());
-  std::vector<BatchJob> jobs;
-  for (size_t i = 0; i < ps.size(); ++i) {
-    obs[i] = {&logs[i]};
-    jobs.push_back(BatchJob{ps[i], nullptr, 0.0, 2.0, {}, obs[i]});
-  }
-  auto out = run_in_order(m, jobs, BatchOptions{});
+  const auto [out, logs] = run_logged(Kink{}, ps, 2.0);
   for (size_t i = 0; i < ps.size(); ++i) {
     ASSERT_TRUE(out[i].ok()) << out[i].message;
     EXPECT_NEAR(out[i].x_end[0], 2 * ps[i][0] - 2.0, 1e-12);
@@ -328,19 +336,11 @@ TEST(BatchAnalytic, PerLaneBreakpointsAreHitExactly) {
 TEST(BatchAnalytic, PerLaneValveEventsAreLocatedAndRestartedFrom) {
   // 11 lanes, each with its own state-dependent kink at t* = x* = p0: every lane reports one
   // event (SimOutcome::restarts), an accepted step ends at t* (within 1e-8 s; ~1e-9 is found, the
-  // zero being re-located on redone steps) and x(2) = p0 + 3 (2 - p0) to 1e-8: the redone step ends on the kink, so the
-  // RHS is constant on every step and RODAS4 is exact up to the root location.
-  StateKink m;
+  // zero being re-located on redone steps) and x(2) = p0 + 3 (2 - p0) to 1e-8: the redone step
+  // ends on the kink, so the RHS is constant on every step and RODAS4 is exact up to the root.
   std::vector<std::vector<double>> ps;
   for (int k = 0; k < 11; ++k) ps.push_back({0.15 + 0.131 * k});
-  std::vector<StepLog<StateKink>> logs(ps.size());
-  std::vector<std::vector<Observer*>> obs(ps.size());
-  std::vector<BatchJob> jobs;
-  for (size_t i = 0; i < ps.size(); ++i) {
-    obs[i] = {&logs[i]};
-    jobs.push_back(BatchJob{ps[i], nullptr, 0.0, 2.0, {}, obs[i]});
-  }
-  auto out = run_in_order(m, jobs, BatchOptions{});
+  const auto [out, logs] = run_logged(StateKink{}, ps, 2.0);
   for (size_t i = 0; i < ps.size(); ++i) {
     ASSERT_TRUE(out[i].ok()) << out[i].message;
     EXPECT_EQ(out[i].restarts, 1) << "lane " << i;

@@ -3,6 +3,7 @@
 // core/error.hpp); a good run writes /simulation whose beat-wise readings equal the library call
 // (core/simulate.hpp) bit for bit. Outputs go to <build>/test_out/cli/.
 #include <gtest/gtest.h>
+#include <unistd.h>
 #include <sys/wait.h>
 
 #include <cstdlib>
@@ -32,8 +33,11 @@ struct Result {
 };
 
 // Runs `cvsid <args>` with stdout/stderr redirected to files in the build tree.
+// The capture files are per process and call: ctest runs these tests in parallel processes.
 Result cvsid(const std::string& args) {
-  const fs::path err = out_dir() / "stderr.txt", out = out_dir() / "stdout.txt";
+  static int calls = 0;
+  const std::string tag = std::to_string(getpid()) + "_" + std::to_string(++calls);
+  const fs::path err = out_dir() / ("stderr_" + tag + ".txt"), out = out_dir() / ("stdout_" + tag + ".txt");
   const std::string cmd = std::string("'") + CVSID_EXE + "' " + args + " >'" + out.string() + "' 2>'" + err.string() + "'";
   const int w = std::system(cmd.c_str());
   std::ifstream f(err);

@@ -3,6 +3,7 @@
 // T1(s), closed-loop poles and Routh-Hurwitz stability, parameter sensitivities, and the
 // `cvsid simulate --model controller` command.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <complex>
@@ -259,7 +260,8 @@ std::filesystem::path out_dir() {
 }
 
 int run(const std::string& args, std::string* err = nullptr) {
-  const auto e = out_dir() / "stderr.txt";
+  static int calls = 0;  // per process and call: ctest runs these tests in parallel processes
+  const auto e = out_dir() / ("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++calls) + ".txt");
   const int rc = std::system((std::string(CVSID_EXE) + " " + args + " 2> " + e.string()).c_str());
   if (err) {
     std::ifstream f(e);

@@ -3,6 +3,7 @@
 #pragma once
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdlib>
 #include <cstring>
@@ -42,8 +43,10 @@ struct CliRun {
   std::string err;  // stderr
 };
 // `<prefix> cvsid <args>` with stderr captured (prefix: e.g. an mpirun command line).
+// The stderr file is per process and call: ctest runs the study tests in parallel processes.
 inline CliRun run_cvsid(const std::string& args, const std::string& prefix = "") {
-  const fs::path err = out_dir() / "stderr.txt";
+  static int calls = 0;
+  const fs::path err = out_dir() / ("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++calls) + ".txt");
   const std::string cmd = prefix + " '" + CVSID_EXE + "' " + args + " >/dev/null 2>'" + err.string() + "'";
   const int w = std::system(cmd.c_str());
   return {WIFEXITED(w) ? WEXITSTATUS(w) : -1, slurp(err)};

@@ -1,0 +1,117 @@
+// The TOML config reader shared by `cvsid study` (study_config.cpp) and `cvsid tune`
+// (tuning.cpp): typed look-ups on toml++ nodes whose every failure is an InputError
+// "<file>[:<line>]: <dotted key>: <rule>". Internal to cvsid_studies (not installed).
+#pragma once
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <initializer_list>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <toml++/toml.h>
+#include <vector>
+
+#include "core/error.hpp"
+
+namespace cvsid::studies {
+
+// "\"text\"" with TOML escapes for '"' and '\\'.
+inline std::string toml_quoted(const std::string& s) {
+  std::string q = "\"";
+  for (char ch : s) q += (ch == '"' || ch == '\\') ? std::string("\\") + ch : std::string(1, ch);
+  return q + "\"";
+}
+
+struct TomlReader {
+  std::string source;  // the config file's name, first part of every message
+
+  static std::string list(std::initializer_list<std::string_view> names) {
+    std::string s;
+    for (auto n : names) s += (s.empty() ? "" : ", ") + std::string(n);
+    return s;
+  }
+  static std::string short_num(double v) {  // 820 -> "820", 0.5 -> "0.5"
+    char b[32];
+    std::snprintf(b, sizeof b, "%g", v);
+    return b;
+  }
+  [[noreturn]] void fail(const toml::node* n, const std::string& key, const std::string& rule) const {
+    std::string where = source;
+    if (n && n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
+    throw InputError(where + ": " + key + ": " + rule);
+  }
+  // Rejects keys of t not in `known` ("<prefix><key>: unknown key (known: ...)").
+  void only(const toml::table& t, const std::string& prefix, std::initializer_list<std::string_view> known) const {
+    for (auto&& [k, v] : t)
+      if (std::find(known.begin(), known.end(), k.str()) == known.end())
+        fail(&v, prefix + std::string(k.str()), "unknown key (known: " + list(known) + ")");
+  }
+  const toml::table* table(const toml::table& t, std::string_view k, const std::string& key) const {
+    const toml::node* n = t.get(k);
+    if (!n) return nullptr;
+    if (!n->is_table()) fail(n, key, "must be a table");
+    return n->as_table();
+  }
+  double number(const toml::node& n, const std::string& key) const {
+    if (!n.is_number()) fail(&n, key, "must be a number");
+    const double v = *n.value<double>();
+    if (!std::isfinite(v)) fail(&n, key, "must be finite");
+    return v;
+  }
+  // Optional number `k` of t, kept in `out` when absent; `ok` is the rule, `rule` its text.
+  template <class Ok>
+  void number(const toml::table& t, std::string_view k, const std::string& key, double& out, Ok ok,
+              const std::string& rule) const {
+    const toml::node* n = t.get(k);
+    if (!n) return;
+    const double v = number(*n, key);
+    if (!ok(v)) fail(n, key, short_num(v) + " " + rule);
+    out = v;
+  }
+  long integer(const toml::table& t, std::string_view k, const std::string& key, long def, long lo, long hi) const {
+    const toml::node* n = t.get(k);
+    if (!n) return def;
+    if (!n->is_integer()) fail(n, key, "must be an integer");
+    const long v = static_cast<long>(*n->value<int64_t>());
+    if (v < lo || v > hi) fail(n, key, std::to_string(v) + " must be within " + std::to_string(lo) + ".." + std::to_string(hi));
+    return v;
+  }
+  std::string string(const toml::node& n, const std::string& key) const {
+    if (!n.is_string()) fail(&n, key, "must be a string");
+    return *n.value<std::string>();
+  }
+  // Optional string `k` of t (def when absent), one of `allowed` unless that is empty.
+  std::string string(const toml::table& t, std::string_view k, const std::string& key, const std::string& def,
+                     std::initializer_list<std::string_view> allowed = {}) const {
+    const toml::node* n = t.get(k);
+    if (!n) return def;
+    std::string v = string(*n, key);
+    if (allowed.size() && std::find(allowed.begin(), allowed.end(), v) == allowed.end())
+      fail(n, key, "\"" + v + "\" must be one of " + list(allowed));
+    return v;
+  }
+  // A number or an array of numbers.
+  std::vector<double> numbers(const toml::node& n, const std::string& key) const {
+    std::vector<double> v;
+    if (const toml::array* a = n.as_array()) {
+      for (const toml::node& e : *a) v.push_back(number(e, key));
+    } else {
+      v.push_back(number(n, key));
+    }
+    return v;
+  }
+  // Runs f(); a std::invalid_argument / InputError it throws becomes "<where>: <key>: <what>".
+  template <class F>
+  void checked(const toml::node* n, const std::string& key, F&& f) const {
+    try {
+      f();
+    } catch (const std::invalid_argument& e) {
+      fail(n, key, e.what());
+    } catch (const InputError& e) {
+      fail(n, key, e.what());
+    }
+  }
+};
+
+}  // namespace cvsid::studies
