@@ -38,9 +38,11 @@ struct SimulateArgs {
 
 constexpr double kDefaultSteadyTol = 1e-3;
 
-// --until-steady [TOL]: the tolerance (default 1e-3), or 0 when the option is absent.
+// --until-steady [TOL]: the tolerance (default 1e-3), or 0 when the option is absent; checks
+// --max-beats with it.
 double steady_tol(const SimulateArgs& a) {
   if (a.o_steady->count() == 0) return 0.0;
+  if (a.max_beats < 2) throw InputError("--max-beats=" + std::to_string(a.max_beats) + ": must be >= 2");
   const std::string v = a.until_steady.empty() ? "" : a.until_steady.front();
   if (v.empty()) return kDefaultSteadyTol;
   size_t used = 0;
@@ -68,7 +70,6 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   SimulationSpec spec;
   if (a.o_steady->count() > 0) {
     spec.steady_tol = steady_tol(a);
-    if (a.max_beats < 2) throw InputError("--max-beats=" + std::to_string(a.max_beats) + ": must be >= 2");
     spec.t_end = a.max_beats * T;
   } else if (a.o_duration->count() > 0) {
     if (!(a.duration > 0)) throw InputError("--duration=" + std::to_string(a.duration) + ": must be > 0 s");
@@ -183,8 +184,6 @@ void add_simulate(CLI::App& app, Common& common) {
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
       if (a->o_steady->count() > 0 && a->model != "open-loop")
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");
-      if (a->o_steady->count() > 0 && a->max_beats < 2)
-        throw InputError("--max-beats=" + std::to_string(a->max_beats) + ": must be >= 2");
       if (a->o_duration->count() > 0 && !(a->duration > 0))
         throw InputError("--duration=" + std::to_string(a->duration) + ": must be > 0 s");
       if (a->o_beats->count() > 0 && a->beats < 1) throw InputError("--beats=" + std::to_string(a->beats) + ": must be >= 1");

@@ -57,16 +57,16 @@ inline void expect_same_study(const std::string& a, const std::string& b) {
   using cvsid::results::File;
   using cvsid::results::Mode;
   const File fa = File::open(a, Mode::ReadOnly), fb = File::open(b, Mode::ReadOnly);
-  std::vector<std::string> todo{"/study"}, seen;
-  while (!todo.empty()) {
-    const std::string g = todo.back();
-    todo.pop_back();
+  std::vector<std::string> pending{"/study"}, seen;
+  while (!pending.empty()) {
+    const std::string g = pending.back();
+    pending.pop_back();
     const auto names = fa.list(g);
     EXPECT_EQ(names, fb.list(g)) << g;
     for (const auto& n : names) {
       const std::string p = g + "/" + n;
       if (n == "sobol" || n == "morris" || n == "covariates") {
-        todo.push_back(p);
+        pending.push_back(p);
         continue;
       }
       seen.push_back(p);
