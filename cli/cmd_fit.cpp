@@ -23,7 +23,9 @@ struct FitArgs {
   std::vector<std::string> sets, bounds;
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false;
+  std::string sens_errcon = "on";
   double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
+  fitting::FitOptions tol;  // Ceres termination tolerances (defaults of FitOptions)
 };
 
 std::vector<std::string> split(const std::string& s, char sep) {
@@ -78,6 +80,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   fo.global = a.global;
   fo.profile = a.profile;
   fo.max_iterations = a.max_iterations;
+  fo.function_tolerance = a.tol.function_tolerance;
+  fo.parameter_tolerance = a.tol.parameter_tolerance;
   fo.validate(static_cast<int>(table.size()));
   for (size_t k = 0; k < fo.free.size(); ++k)
     if (!(p0[fo.free[k]] >= fo.lower[k] && p0[fo.free[k]] <= fo.upper[k]))
@@ -88,6 +92,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   CvodesOptions co;
   co.rtol = a.rtol;
   co.atol = a.atol;
+  co.sens_error_control = a.sens_errcon == "on";
   co.validate();
   const data::Cohort cohort = data::read_cohort(a.cohort);
 
@@ -96,7 +101,9 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   cfg << "model = \"" << a.model << "\"\ncohort = \"" << a.cohort << "\"\nfree = \"" << a.free << "\"\nsite = \""
       << (a.site.empty() ? "manifest" : a.site) << "\"\nmultistart = " << a.multistart << "\nglobal = " << a.global
       << "\nprofile = " << a.profile << "\nsigma = " << a.sigma << "\nrtol = " << a.rtol << "\natol = " << a.atol
-      << "\nmax_iterations = " << a.max_iterations << "\nuntil = " << a.until << "\n[bounds]\n";
+      << "\nsens_errcon = \"" << a.sens_errcon << "\"\nmax_iterations = " << a.max_iterations
+      << "\nfunction_tolerance = " << fo.function_tolerance << "\nparameter_tolerance = " << fo.parameter_tolerance
+      << "\nuntil = " << a.until << "\n[bounds]\n";
   for (size_t k = 0; k < fo.free.size(); ++k)
     cfg << table[fo.free[k]].name << " = [" << fo.lower[k] << ", " << fo.upper[k] << "]\n";
   cfg << "[params]\n";
@@ -163,7 +170,15 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance (default 1e-6)");
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default 1e-6)");
+  sub->add_option("--sens-errcon", a->sens_errcon,
+                  "on: sensitivities take part in the integrator's error test (default, CVodeSetSensErrCon); "
+                  "off: steps are chosen on the state alone (fewer steps; the Jacobian keeps the state's accuracy)")
+      ->check(CLI::IsMember({"on", "off"}));
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
+  sub->add_option("--function-tolerance", a->tol.function_tolerance,
+                  "Ceres: stop when the cost changes by less than this fraction (default 1e-10)");
+  sub->add_option("--parameter-tolerance", a->tol.parameter_tolerance,
+                  "Ceres: stop when the log-parameter step is below this fraction (default 1e-8)");
   sub->add_option("--until", a->until, "fit only readings up to T_S seconds");
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
       ->check(CLI::Range(1, 1024));

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <utility>
 #include <mutex>
 #include <nlopt.hpp>
 #include <random>
@@ -144,6 +145,9 @@ void FitOptions::validate(int n_model_params) const {
   if (global_evals < 1) throw InputError("global_evals=" + std::to_string(global_evals) + ": must be >= 1");
   if (profile_points < 1) throw InputError("profile_points=" + std::to_string(profile_points) + ": must be >= 1");
   if (max_iterations < 1) throw InputError("max_iterations=" + std::to_string(max_iterations) + ": must be >= 1");
+  for (auto [name, v] : {std::pair{"function_tolerance", function_tolerance}, std::pair{"gradient_tolerance", gradient_tolerance},
+                         std::pair{"parameter_tolerance", parameter_tolerance}})
+    if (!(v > 0 && v < 1)) throw InputError(std::string(name) + "=" + num(v) + ": must be within (0, 1)");
   if (!(corr_threshold > 0 && corr_threshold < 1))
     throw InputError("corr_threshold=" + num(corr_threshold) + ": must be within (0, 1)");
 }

@@ -191,6 +191,17 @@ TEST(Fitting, SensitivityJacobianMatchesCentralDifferences) {
   ASSERT_TRUE(fitting::residuals(*prob, pp, k2, 1.0, rp, nullptr, &msg)) << msg;
   ASSERT_TRUE(fitting::residuals(*prob, pm, k2, 1.0, rm, nullptr, &msg)) << msg;
   for (size_t k = 0; k < r.size(); ++k) EXPECT_NEAR(J[k], (rp[k] - rm[k]) / (2 * h), 0.01 * std::abs(J[k])) << k;
+  // `fit --sens-errcon off` (sensitivities left out of the error test, steps chosen on the
+  // state) at the fits' default tolerance 1e-6: measured, the DBP entries drift by up to 3.0%
+  // from the differences (with the error test on at 1e-6: 0.2%), so it is checked within 5%
+  // here and documented as a trade of Jacobian accuracy for 1.2-1.4x fewer steps.
+  auto loose = opt;
+  loose.rtol = loose.atol = 1e-6;
+  loose.sens_error_control = false;
+  auto prob_off = fitting::make_closed_loop_problem(in, 0.0, data, "ao", loose);
+  std::vector<double> r_off, J_off;
+  ASSERT_TRUE(fitting::residuals(*prob_off, p1, k2, 1.0, r_off, &J_off, &msg)) << msg;
+  for (size_t k = 0; k < r.size(); ++k) EXPECT_NEAR(J_off[k], (rp[k] - rm[k]) / (2 * h), 0.05 * std::abs(J[k])) << k;
   // Model C: residual Jacobian (natural units, weighted by sigma = 2) within 1e-4.
   using C = models::Controller;
   std::vector<double> times;
@@ -341,4 +352,13 @@ TEST(FitCli, ControllerCohortAndBadFree) {
   std::ifstream e2(err);
   const std::string msg((std::istreambuf_iterator<char>(e2)), {});
   EXPECT_NE(msg.find("unknown parameter(s) foo,bar for model controller (known: alpha,"), std::string::npos) << msg;
+
+  // A Ceres tolerance outside (0, 1) is refused naming the field and the rule.
+  const std::string bad_tol = std::string(CVSID_EXE) + " fit --cohort " + (dir / "patients.csv").string() +
+                              " --model controller --free alpha --function-tolerance 0 --out " + (dir / "bad.h5").string() +
+                              " 2> " + err.string();
+  EXPECT_EQ(WEXITSTATUS(std::system(bad_tol.c_str())), 2);
+  std::ifstream e3(err);
+  const std::string msg3((std::istreambuf_iterator<char>(e3)), {});
+  EXPECT_NE(msg3.find("function_tolerance=0: must be within (0, 1)"), std::string::npos) << msg3;
 }
