@@ -2,6 +2,9 @@
 """Self-test of scripts/plot.py: fake results files of every kind, written with h5py in a temp dir.
 
 Usage: /usr/bin/python3 scripts/test_plot.py      (prints 'N passed, M failed'; exit 0 iff M == 0)
+Also checks scripts/merge_fits.py: two parts join into one /fit (rows, traces and profiles in
+order, and plot.py draws it); duplicate patient ids and differing free parameters are refused
+with exit 2 and a one-line message naming the file and the rule.
 Checks, per kind: plot.py exits 0 without warnings, prints the PNGs it writes, and each expected PNG
 exists and is non-empty; sparse files skip figures without crashing; files that are missing, not
 HDF5 or not schema "cvsid-results" give a non-zero exit and a one-line message.
@@ -16,6 +19,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PLOT = os.path.join(HERE, "plot.py")
+MERGE = os.path.join(HERE, "merge_fits.py")
 STR = h5py.string_dtype()
 MMHG = 133.322368
 
@@ -138,10 +142,10 @@ def write_batch(path):
         g["status"] = st
 
 
-def write_fit(path, n=14, with_profiles=True):
-    rng = np.random.default_rng(2)
-    names = ["K1", "T1", "K2", "T2"]
-    ids = [f"P{100 + i:05d}" for i in range(n)]
+def write_fit(path, n=14, with_profiles=True, first_id=100, names=("K1", "T1", "K2", "T2")):
+    rng = np.random.default_rng(2 + first_id)
+    names = list(names)
+    ids = [f"P{first_id + i:05d}" for i in range(n)]
     est = np.array([2.0, 4.0, 0.48, 10.0]) * (1 + 0.1 * rng.normal(size=(n, 4)))
     se = 0.05 * np.abs(est)
     se[4, 1] = np.nan  # not identifiable
@@ -281,6 +285,42 @@ class Runner:
                    repr(msg))
 
 
+def merge_checks(t, tmp):
+    a, b = os.path.join(tmp, "part_a.h5"), os.path.join(tmp, "part_b.h5")
+    write_fit(a, n=5, first_id=100)
+    write_fit(b, n=6, first_id=200)
+    out = os.path.join(tmp, "merged.h5")
+    r = subprocess.run([sys.executable, MERGE, out, a, b], capture_output=True, text=True)
+    t.check("merge: exit 0", r.returncode == 0, r.stderr.strip())
+    t.check("merge: prints the count", "11 patients from 2 files" in r.stdout, r.stdout)
+    if r.returncode == 0:
+        with h5py.File(out, "r") as m, h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
+            ids = [s.decode() for s in m["fit/patient_id"][()]]
+            want = [s.decode() for s in fa["fit/patient_id"][()]] + [s.decode() for s in fb["fit/patient_id"][()]]
+            t.check("merge: patient ids in order", ids == want, f"{ids} vs {want}")
+            est = np.concatenate([fa["fit/estimate"][()], fb["fit/estimate"][()]])
+            t.check("merge: estimates concatenated", np.array_equal(m["fit/estimate"][()], est, equal_nan=True))
+            t.check("merge: sex kept", [s.decode() for s in m["fit/sex"][()]][:2] == ["F", "M"])
+            t.check("merge: every trace copied", sorted(m["fit/traces"]) == sorted(want))
+            t.check("merge: profiles concatenated", m["fit/profiles/K2/value"].shape == (11, 15)
+                    and float(m["fit/profiles/K2/threshold"][()]) == 103.84)
+            t.check("merge: schema root attribute", m.attrs["schema"] == "cvsid-results")
+        rp = run_plot(out, os.path.join(tmp, "out_merged"))
+        t.check("merge: plot.py draws the merged file", rp.returncode == 0 and "fit_K2_vs_age.png" in rp.stdout,
+                rp.stderr.strip())
+    for name, parts, fragment in (("duplicate ids", [a, a], "already in an earlier part"),
+                                  ("other params", [a, None], "param_names")):
+        if parts[1] is None:
+            parts[1] = os.path.join(tmp, "part_c.h5")
+            write_fit(parts[1], n=5, first_id=300, names=("K2", "T2"))
+        r = subprocess.run([sys.executable, MERGE, os.path.join(tmp, "bad_merge.h5")] + parts,
+                           capture_output=True, text=True)
+        msg = r.stderr.strip()
+        t.check(f"merge {name}: exit 2 with a one-line message naming the file",
+                r.returncode == 2 and fragment in msg and os.path.basename(parts[1]) in msg and len(msg.splitlines()) == 1,
+                f"rc={r.returncode} {msg!r}")
+
+
 def main():
     with tempfile.TemporaryDirectory(prefix="cvsid_test_plot_") as tmp:
         t = Runner(tmp)
@@ -369,6 +409,8 @@ def main():
         with h5py.File(noattr, "w") as f:
             f["simulation/time_s"] = np.arange(3.0)
         t.bad("no_schema", noattr, "not a cvsid results file")
+
+        merge_checks(t, tmp)
 
         print(f"{t.passed} passed, {t.failed} failed")
         return 0 if t.failed == 0 else 1
