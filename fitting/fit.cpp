@@ -31,7 +31,11 @@ std::string num(double v) {
   return b;
 }
 
-// Everything one patient's fit shares: the problem, the log-space map and the counters.
+// Everything one patient's fit shares: the problem, the log-space map, the counters and the
+// last evaluation. Ceres asks for the same point more than once (the projected line search of a
+// bounded problem evaluates the candidate, which is then evaluated again; the Jacobian of an
+// accepted step; the optimum's Jacobian below): a request at the identical theta is served from
+// that last evaluation when it holds what is asked, so no simulation is repeated.
 struct Ctx {
   const Problem& problem;
   std::vector<double> p;  // full parameter vector; free entries overwritten from theta
@@ -39,6 +43,10 @@ struct Ctx {
   double sigma;
   long sims = 0;
   std::string last_failure;
+  struct Last {
+    std::vector<double> theta, r, jac;  // jac empty: residuals only
+    Prediction pred;
+  } last;
 
   std::vector<double> full(const double* theta) {
     std::vector<double> q = p;
@@ -47,18 +55,31 @@ struct Ctx {
   }
   // Weighted residuals and (optionally) their Jacobian in log space, row-major n x P.
   bool eval(const double* theta, std::vector<double>& r, std::vector<double>* jac_log, Prediction* pred = nullptr) {
+    const size_t P = free.size();
+    if (last.theta.size() == P && std::equal(theta, theta + P, last.theta.begin()) && (!jac_log || !last.jac.empty())) {
+      r = last.r;
+      if (jac_log) *jac_log = last.jac;
+      if (pred) *pred = last.pred;
+      return true;
+    }
     const std::vector<double> q = full(theta);
     ++sims;
     std::string msg;
-    if (!residuals(problem, q, free, sigma, r, jac_log, &msg, pred)) {
+    Prediction local;
+    Prediction& pr = pred ? *pred : local;
+    last.theta.clear();
+    if (!residuals(problem, q, free, sigma, r, jac_log, &msg, &pr)) {
       last_failure = msg;
       return false;
     }
     if (jac_log) {
-      const size_t P = free.size();
       for (size_t k = 0; k < r.size(); ++k)
         for (size_t j = 0; j < P; ++j) (*jac_log)[k * P + j] *= q[free[j]];  // d/dln p = p d/dp
     }
+    last.theta.assign(theta, theta + P);
+    last.r = r;
+    last.jac = jac_log ? *jac_log : std::vector<double>{};
+    last.pred = pr;
     return true;
   }
 };
@@ -110,6 +131,9 @@ Solve solve(Ctx& c, std::vector<double> theta, int n, const std::vector<double>&
   so.function_tolerance = opt.function_tolerance;
   so.gradient_tolerance = opt.gradient_tolerance;
   so.parameter_tolerance = opt.parameter_tolerance;
+  // The projected line search of a bounded problem: cost-only (quadratic) interpolation, so it
+  // asks for residuals, not for a Jacobian (a sensitivity run) at every trial point.
+  so.line_search_interpolation_type = ceres::QUADRATIC;
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;
   so.num_threads = 1;
@@ -211,7 +235,7 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     if (!(p0[opt.free[i]] > 0)) throw InputError(std::string(table[opt.free[i]].name) + ": start must be > 0 (log-space fit)");
     theta0[i] = std::clamp(std::log(p0[opt.free[i]]), lo[i], hi[i]);
   }
-  Ctx c{problem, p0, opt.free, sigma, 0, {}};
+  Ctx c{problem, p0, opt.free, sigma, 0, {}, {}};
   auto finish = [&] {
     S.simulations = c.sims;
     S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
