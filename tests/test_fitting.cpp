@@ -247,6 +247,12 @@ TEST(Fitting, RecoversTruthFromNoiseFreeData) {
     EXPECT_NEAR(res.estimate[i] / t, 1.0, 0.005) << M::params()[fo.free[i]].name << " = " << res.estimate[i] << " vs " << t;
   }
   EXPECT_LT(res.summary.rmse_mmHg, 1e-2);
+  // Cost per Levenberg-Marquardt iteration: at most one plain run (the bounded line search's
+  // trial point, which the candidate evaluation then gets from the kept last evaluation) and one
+  // run with sensitivities (the accepted point); the start adds one of each, the optimum's
+  // Jacobian is the kept one. Measured: 33 simulations for 17 iterations (before the kept
+  // evaluation and the cost-only line search: 45 for 13 on a cuff fit).
+  EXPECT_LE(res.summary.simulations, 2L * res.summary.iterations + 2);
 }
 
 // (d) MODEL.md: K1 and K2 form a ridge — only the loop gain K2 (K1 - 1) is determined. At the
