@@ -1,7 +1,8 @@
 #!/bin/sh
 # Issue 6 (c)/(e) on the bundled synthetic cohort (6 patients, full 17 min protocol), too slow
 # for the CI test budget: fits K2, T1, T2 on the 5 s beat data and on the 60 s cuff data, with
-# profiles on the cuff data, then checks against the truth in <id>_meta.json:
+# profiles on the cuff data when PROFILE=1 (16 re-optimisations per parameter; without them the non-identifiable
+# flag is the Wald rule: the 95 % interval leaves the bounds), then checks against the truth in <id>_meta.json:
 #   beat: K2 within 10% for >= 5 of 6; every parameter's 95% interval covers the truth >= 5 of 6
 #   cuff: K2's interval covers the truth >= 5 of 6; T1, T2 flagged non-identifiable.
 # Usage: bench/fit_cohort.sh [BUILD_DIR] [THREADS] [UNTIL_S]   (defaults build, 2, full protocol)
@@ -12,7 +13,7 @@ S=$ROOT/data/sets/synthetic
 OUT=${OUT:-$(mktemp -d)}
 UNTIL=${U:+--until $U}
 time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients.csv" --model closed-loop --free K2,T1,T2 --threads "$T" $UNTIL --out "$OUT/beat.h5"
-time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients_cuff.csv" --model closed-loop --free K2,T1,T2 --profile --threads "$T" $UNTIL --out "$OUT/cuff.h5"
+time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients_cuff.csv" --model closed-loop --free K2,T1,T2 ${PROFILE:+--profile} --threads "$T" $UNTIL --out "$OUT/cuff.h5"
 /usr/bin/python3 - "$S" "$OUT/beat.h5" "$OUT/cuff.h5" <<'PY'
 import sys, json, h5py, numpy as np
 S, beat, cuff = sys.argv[1:]
