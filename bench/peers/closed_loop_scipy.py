@@ -404,6 +404,15 @@ def fit(inputs, t, sbp_d, dbp_d, method, rtol, atol, use_jac, fit_method, diff_s
     return res, wall, count["sims"]
 
 
+def emit(result, as_json, lines):
+    """Writes the result as JSON (--json) or as the given human-readable lines."""
+    if as_json:
+        json.dump(result, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(lines))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="SciPy peer of MODEL.md model D: simulate or fit K2, T1, T2 of P00100.")
     ap.add_argument("--inputs", default=os.path.join(DATA, "P00100_inputs.csv"), help="time_s,hr_bpm,workload CSV")
@@ -448,14 +457,9 @@ def main(argv=None):
                "params": {n: p[n] for n in FREE}, "wall_s": wall, **stats,
                "time_s": t.tolist(), "sbp_mmHg": sbp.tolist(), "dbp_mmHg": dbp.tolist(),
                "final_state": dict(zip(STATE_NAMES, xend.tolist()))}
-        if a.json:
-            json.dump(res, sys.stdout, indent=1)
-            sys.stdout.write("\n")
-        else:
-            print(f"model D, {a.method}, rtol={a.rtol:g}, atol={a.atol:g}: {t[-1]:g} s in {wall:.2f} s, "
-                  f"{stats['steps']} steps")
-            for tk, s, d in zip(t, sbp, dbp):
-                print(f"  t={tk:7.1f}  SBP {s:8.3f}  DBP {d:8.3f}")
+        emit(res, a.json, [f"model D, {a.method}, rtol={a.rtol:g}, atol={a.atol:g}: {t[-1]:g} s in {wall:.2f} s, "
+                           f"{stats['steps']} steps"]
+             + [f"  t={tk:7.1f}  SBP {s:8.3f}  DBP {d:8.3f}" for tk, s, d in zip(t, sbp, dbp)])
         return 0
 
     t, sbp_d, dbp_d = read_beat(a.beat, a.until)
@@ -472,12 +476,8 @@ def main(argv=None):
            "n_simulations": sims, "wall_s": wall, "until_s": a.until if math.isfinite(a.until) else None,
            "t_end_s": float(t[-1]), "n_readings": int(t.size), "n_residuals": int(2 * t.size),
            "status": int(res.status), "success": bool(res.success), "message": res.message}
-    if a.json:
-        json.dump(out, sys.stdout, indent=1)
-        sys.stdout.write("\n")
-    else:
-        print(f"estimate {est}  cost {res.cost:.4f}  nfev {res.nfev} njev {res.njev} simulations {sims} "
-              f"wall {wall:.1f} s  ({res.message})")
+    emit(out, a.json, [f"estimate {est}  cost {res.cost:.4f}  nfev {res.nfev} njev {res.njev} simulations {sims} "
+                       f"wall {wall:.1f} s  ({res.message})"])
     return 0
 
 
