@@ -172,7 +172,8 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default 1e-6)");
   sub->add_option("--sens-errcon", a->sens_errcon,
                   "on: sensitivities take part in the integrator's error test (default, CVodeSetSensErrCon); "
-                  "off: steps are chosen on the state alone (fewer steps; the Jacobian keeps the state's accuracy)")
+                  "off: steps are chosen on the state alone (measured: 1.2-1.4x fewer steps, Jacobian entries within 3 % "
+                  "of central differences instead of 0.2 %)")
       ->check(CLI::IsMember({"on", "off"}));
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
   sub->add_option("--function-tolerance", a->tol.function_tolerance,
