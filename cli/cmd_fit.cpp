@@ -25,7 +25,8 @@ struct FitArgs {
   bool profile = false, global = false;
   std::string sens_errcon = "on";
   double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
-  fitting::FitOptions tol;  // Ceres termination tolerances (defaults of FitOptions)
+  double function_tolerance = fitting::FitOptions{}.function_tolerance;    // Ceres stopping rules
+  double parameter_tolerance = fitting::FitOptions{}.parameter_tolerance;
 };
 
 std::vector<std::string> split(const std::string& s, char sep) {
@@ -80,8 +81,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   fo.global = a.global;
   fo.profile = a.profile;
   fo.max_iterations = a.max_iterations;
-  fo.function_tolerance = a.tol.function_tolerance;
-  fo.parameter_tolerance = a.tol.parameter_tolerance;
+  fo.function_tolerance = a.function_tolerance;
+  fo.parameter_tolerance = a.parameter_tolerance;
   fo.validate(static_cast<int>(table.size()));
   for (size_t k = 0; k < fo.free.size(); ++k)
     if (!(p0[fo.free[k]] >= fo.lower[k] && p0[fo.free[k]] <= fo.upper[k]))
@@ -176,9 +177,9 @@ void add_fit(CLI::App& app, Common& common) {
                   "of central differences instead of 0.2 %)")
       ->check(CLI::IsMember({"on", "off"}));
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
-  sub->add_option("--function-tolerance", a->tol.function_tolerance,
+  sub->add_option("--function-tolerance", a->function_tolerance,
                   "Ceres: stop when the cost changes by less than this fraction (default 1e-10)");
-  sub->add_option("--parameter-tolerance", a->tol.parameter_tolerance,
+  sub->add_option("--parameter-tolerance", a->parameter_tolerance,
                   "Ceres: stop when the log-parameter step is below this fraction (default 1e-8)");
   sub->add_option("--until", a->until, "fit only readings up to T_S seconds");
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
