@@ -5,3 +5,6 @@ target_compile_definitions(bench_open_loop PRIVATE CVSID_SOURCE_DIR="${PROJECT_S
 add_executable(bench_batch_vs_cvodes batch_vs_cvodes.cpp)  # core/batch vs per-instance CVODES (plain timed main)
 target_link_libraries(bench_batch_vs_cvodes PRIVATE cvsid_core OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)
 target_compile_definitions(bench_batch_vs_cvodes PRIVATE CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_executable(bench_sensitivity_cost sensitivity_cost.cpp)  # cost and accuracy of a fit's kinds of run (plain timed main)
+target_link_libraries(bench_sensitivity_cost PRIVATE cvsid_fitting cvsid_data)
+target_compile_definitions(bench_sensitivity_cost PRIVATE CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

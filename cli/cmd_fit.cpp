@@ -23,7 +23,7 @@ struct FitArgs {
   std::vector<std::string> sets, bounds;
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false;
-  std::string sens_errcon = "on";
+  std::string sens_errcon = "optimum";
   double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
   double function_tolerance = fitting::FitOptions{}.function_tolerance;    // Ceres stopping rules
   double parameter_tolerance = fitting::FitOptions{}.parameter_tolerance;
@@ -83,6 +83,9 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   fo.max_iterations = a.max_iterations;
   fo.function_tolerance = a.function_tolerance;
   fo.parameter_tolerance = a.parameter_tolerance;
+  fo.sens_errcon = a.sens_errcon == "on"    ? fitting::SensErrcon::on
+                   : a.sens_errcon == "off" ? fitting::SensErrcon::off
+                                            : fitting::SensErrcon::at_optimum;
   fo.validate(static_cast<int>(table.size()));
   for (size_t k = 0; k < fo.free.size(); ++k)
     if (!(p0[fo.free[k]] >= fo.lower[k] && p0[fo.free[k]] <= fo.upper[k]))
@@ -93,7 +96,6 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   CvodesOptions co;
   co.rtol = a.rtol;
   co.atol = a.atol;
-  co.sens_error_control = a.sens_errcon == "on";
   co.validate();
   const data::Cohort cohort = data::read_cohort(a.cohort);
 
@@ -172,10 +174,10 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance (default 1e-6)");
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default 1e-6)");
   sub->add_option("--sens-errcon", a->sens_errcon,
-                  "on: sensitivities take part in the integrator's error test (default, CVodeSetSensErrCon); "
-                  "off: steps are chosen on the state alone (measured: 1.2-1.4x fewer steps, Jacobian entries within 3 % "
-                  "of central differences instead of 0.2 %)")
-      ->check(CLI::IsMember({"on", "off"}));
+                  "whether the sensitivities take part in the integrator's error test (CVodeSetSensErrCon): "
+                  "optimum (default): not while iterating, yes in the run at the optimum that gives the covariance; "
+                  "on: every run; off: no run (fitting/README.md has the measured cost and accuracy)")
+      ->check(CLI::IsMember({"optimum", "on", "off"}));
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
   sub->add_option("--function-tolerance", a->function_tolerance,
                   "Ceres: stop when the cost changes by less than this fraction (default 1e-10)");

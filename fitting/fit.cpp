@@ -32,54 +32,75 @@ std::string num(double v) {
 }
 
 // Everything one patient's fit shares: the problem, the log-space map, the counters and the
-// last evaluation. Ceres asks for the same point more than once (the projected line search of a
-// bounded problem evaluates the candidate, which is then evaluated again; the Jacobian of an
-// accepted step; the optimum's Jacobian below): a request at the identical theta is served from
-// that last evaluation when it holds what is asked, so no simulation is repeated.
+// last evaluations. Every run for Ceres carries sensitivities, so the costs the optimiser
+// compares all come from runs of one kind and an accepted candidate's Jacobian is already there.
+// Ceres asks for the same point more than once (a bounded problem's line search evaluates the
+// candidate, which is then evaluated again; the Jacobian of an accepted step; a rejected step's
+// point again after the search): a request at an identical theta is served from the last
+// kKept evaluations when one holds what is asked, so no simulation is repeated.
 struct Ctx {
+  static constexpr size_t kKept = 4;
   const Problem& problem;
   std::vector<double> p;  // full parameter vector; free entries overwritten from theta
   const std::vector<int>& free;
   double sigma;
+  bool sens_errcon;       // sensitivity error test of the runs made while iterating
   long sims = 0;
   std::string last_failure;
-  struct Last {
+  struct Kept {
     std::vector<double> theta, r, jac;  // jac empty: residuals only
+    bool errcon = false;
     Prediction pred;
-  } last;
+  };
+  std::vector<Kept> kept;  // most recent last
 
   std::vector<double> full(const double* theta) {
     std::vector<double> q = p;
     for (size_t i = 0; i < free.size(); ++i) q[free[i]] = std::exp(theta[i]);
     return q;
   }
-  // Weighted residuals and (optionally) their Jacobian in log space, row-major n x P.
+  // Weighted residuals and their Jacobian in log space (row-major n x P) from one run with
+  // sensitivities; jac_log may be null (the Jacobian is still computed and kept).
   bool eval(const double* theta, std::vector<double>& r, std::vector<double>* jac_log, Prediction* pred = nullptr) {
+    return run(theta, r, jac_log, pred, true, sens_errcon);
+  }
+  // Residuals only, from a run without sensitivities (the global search).
+  bool eval_cost(const double* theta, std::vector<double>& r) { return run(theta, r, nullptr, nullptr, false, false); }
+  // The optimum's run for the covariance, with the sensitivity error test as asked.
+  bool eval_final(const double* theta, std::vector<double>& r, std::vector<double>& jac_log, Prediction& pred,
+                  bool errcon) {
+    return run(theta, r, &jac_log, &pred, true, errcon);
+  }
+
+ private:
+  bool run(const double* theta, std::vector<double>& r, std::vector<double>* jac_log, Prediction* pred,
+           bool with_jacobian, bool errcon) {
     const size_t P = free.size();
-    if (last.theta.size() == P && std::equal(theta, theta + P, last.theta.begin()) && (!jac_log || !last.jac.empty())) {
-      r = last.r;
-      if (jac_log) *jac_log = last.jac;
-      if (pred) *pred = last.pred;
-      return true;
-    }
+    for (auto it = kept.rbegin(); it != kept.rend(); ++it)
+      if (std::equal(theta, theta + P, it->theta.begin()) &&
+          (!with_jacobian || (!it->jac.empty() && it->errcon == errcon))) {
+        r = it->r;
+        if (jac_log) *jac_log = it->jac;
+        if (pred) *pred = it->pred;
+        return true;
+      }
     const std::vector<double> q = full(theta);
     ++sims;
     std::string msg;
-    Prediction local;
-    Prediction& pr = pred ? *pred : local;
-    last.theta.clear();
-    if (!residuals(problem, q, free, sigma, r, jac_log, &msg, &pr)) {
+    Kept k;
+    if (!residuals(problem, q, free, sigma, k.r, with_jacobian ? &k.jac : nullptr, &msg, &k.pred, errcon)) {
       last_failure = msg;
       return false;
     }
-    if (jac_log) {
-      for (size_t k = 0; k < r.size(); ++k)
-        for (size_t j = 0; j < P; ++j) (*jac_log)[k * P + j] *= q[free[j]];  // d/dln p = p d/dp
-    }
-    last.theta.assign(theta, theta + P);
-    last.r = r;
-    last.jac = jac_log ? *jac_log : std::vector<double>{};
-    last.pred = pr;
+    for (size_t i = 0; i < k.jac.size() / std::max<size_t>(P, 1); ++i)
+      for (size_t j = 0; j < P; ++j) k.jac[i * P + j] *= q[free[j]];  // d/dln p = p d/dp
+    k.theta.assign(theta, theta + P);
+    k.errcon = errcon;
+    r = k.r;
+    if (jac_log) *jac_log = k.jac;
+    if (pred) *pred = k.pred;
+    if (kept.size() == kKept) kept.erase(kept.begin());
+    kept.push_back(std::move(k));
     return true;
   }
 };
@@ -131,8 +152,13 @@ Solve solve(Ctx& c, std::vector<double> theta, int n, const std::vector<double>&
   so.function_tolerance = opt.function_tolerance;
   so.gradient_tolerance = opt.gradient_tolerance;
   so.parameter_tolerance = opt.parameter_tolerance;
-  // The projected line search of a bounded problem: cost-only (quadratic) interpolation, so it
-  // asks for residuals, not for a Jacobian (a sensitivity run) at every trial point.
+  // A bounded problem gets a projected Armijo line search along every LM step (Ceres'
+  // TrustRegionMinimizer::DoLineSearch, self-described as "not terribly effective", issue 187):
+  // on a step the trust region will reject anyway it backtracks up to 20 times, a simulation
+  // each. One trial (the full step, which the candidate evaluation then reuses) leaves the
+  // trust region to do the shrinking; the steps are still projected onto the bounds (Plus).
+  // Quadratic interpolation needs costs only, never a Jacobian at a trial point.
+  so.max_num_line_search_step_size_iterations = 1;
   so.line_search_interpolation_type = ceres::QUADRATIC;
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;
@@ -177,10 +203,11 @@ void FitOptions::validate(int n_model_params) const {
 }
 
 bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
-               std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred) {
+               std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred,
+               bool sens_error_control) {
   Prediction local;
   Prediction& pr = pred ? *pred : local;
-  const SimOutcome o = problem.simulate(p, jac ? free : std::vector<int>{}, pr);
+  const SimOutcome o = problem.simulate(p, jac ? free : std::vector<int>{}, pr, sens_error_control);
   if (!o.ok()) {
     if (msg) *msg = o.message;
     return false;
@@ -235,15 +262,16 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     if (!(p0[opt.free[i]] > 0)) throw InputError(std::string(table[opt.free[i]].name) + ": start must be > 0 (log-space fit)");
     theta0[i] = std::clamp(std::log(p0[opt.free[i]]), lo[i], hi[i]);
   }
-  Ctx c{problem, p0, opt.free, sigma, 0, {}, {}};
+  Ctx c{problem, p0, opt.free, sigma, opt.sens_errcon == SensErrcon::on, 0, {}, {}};
   auto finish = [&] {
     S.simulations = c.sims;
     S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     return res;
   };
-  // Residual count from one plain run at the start (also catches a failing start early).
+  // Residual count from one run at the start (also catches a failing start early); with a
+  // single start it is Ceres' first evaluation, so it carries the sensitivities.
   std::vector<double> r;
-  if (!c.eval(theta0.data(), r, nullptr)) {
+  if (!(opt.multistart <= 1 ? c.eval(theta0.data(), r, nullptr) : c.eval_cost(theta0.data(), r))) {
     S.termination = "FAILURE";
     S.message = "simulation at the start failed: " + c.last_failure;
     return finish();
@@ -279,7 +307,7 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     auto f = [](const std::vector<double>& th, std::vector<double>&, void* data) -> double {
       auto& cc = *static_cast<Ctx*>(data);
       std::vector<double> rr;
-      if (!cc.eval(th.data(), rr, nullptr)) return std::numeric_limits<double>::max();
+      if (!cc.eval_cost(th.data(), rr)) return std::numeric_limits<double>::max();
       double s = 0;
       for (double v : rr) s += v * v;
       return 0.5 * s;
@@ -313,10 +341,11 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   S.message = best.summary.message;
   S.cost = best.summary.final_cost;
 
-  // Jacobian and readings at the optimum (one run with sensitivities).
+  // Jacobian and readings at the optimum (one run with sensitivities; served from the last
+  // evaluation when that was the optimum with the error test asked for here).
   std::vector<double> J;
   Prediction pr;
-  if (!c.eval(best.theta.data(), r, &J, &pr)) {
+  if (!c.eval_final(best.theta.data(), r, J, pr, opt.sens_errcon != SensErrcon::off)) {
     S.status = 2;
     S.message = "simulation at the optimum failed: " + c.last_failure;
     return finish();

@@ -8,6 +8,11 @@
 //   parameters  the free ones in log space, theta = ln p, within [ln lower, ln upper]
 //               (default bounds [default/10, default*10]); the others fixed at their values.
 //   Jacobian    dr/dtheta = p * (d model/dp) / sigma from CVODES forward sensitivities.
+//               Every run the optimiser asks for carries sensitivities, so all costs it
+//               compares come from runs of one kind and an accepted point's Jacobian is already
+//               there. Sensitivity error test (SensErrcon): at_optimum (default) leaves the
+//               sensitivities out of CVODES' error test while iterating and includes them in the
+//               run at the optimum whose Jacobian gives the covariance; on / off: every run.
 //   multistart  N > 1: N Latin-hypercube starts in the log bounds (seeded by seed + patient
 //               index, so results do not depend on thread count), each polished by Ceres; the
 //               lowest cost is kept. global: an NLopt (GN_DIRECT_L) search on the cost first,
@@ -31,6 +36,9 @@
 
 namespace cvsid::fitting {
 
+// Whether the forward sensitivities take part in CVODES' local error test (CVodeSetSensErrCon).
+enum class SensErrcon { on, off, at_optimum };
+
 struct FitOptions {
   std::vector<int> free;           // indices into the model's parameter table (>= 1)
   std::vector<double> lower, upper;  // natural units per free parameter; empty = default/10, *10
@@ -44,6 +52,7 @@ struct FitOptions {
   double function_tolerance = 1e-10, gradient_tolerance = 1e-10, parameter_tolerance = 1e-8;
   unsigned long seed = 20240601;   // multistart stream: seed + patient index
   double corr_threshold = 0.95;    // pairs with |corr| above it are reported
+  SensErrcon sens_errcon = SensErrcon::at_optimum;  // see the header comment
   // Throws InputError naming the field, its value and the rule.
   void validate(int n_model_params) const;
 };
@@ -83,10 +92,11 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
 
 // Builds the residual vector (and optionally the Jacobian d r / d p_free in natural units,
 // row-major n x P) at p — the same assembly fit_patient uses; exposed for gradient tests.
-// pred (optional) receives the model values. Returns false (message in *msg) when the
-// simulation fails.
+// pred (optional) receives the model values; sens_error_control as for Problem::simulate.
+// Returns false (message in *msg) when the simulation fails.
 bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
-               std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred = nullptr);
+               std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred = nullptr,
+               bool sens_error_control = true);
 
 // Cohort: make(i) builds patient i's problem (may throw: that patient gets status 2 and the
 // message), p0(i) its start, sigma(i) its noise sd (NaN unknown). Runs on `threads` OpenMP

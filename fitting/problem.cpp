@@ -28,9 +28,12 @@ class BeatProblem final : public Problem {
   }
   std::span<const ParamInfo> params() const override { return M::params(); }
   std::string model_name() const override { return std::string(M::name); }
-  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out) const override {
+  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
+                      bool sens_error_control) const override {
     M model;
-    Cvodes<M> cv(model, p, &in_, opt_);
+    CvodesOptions co = opt_;
+    co.sens_error_control = sens_error_control;
+    Cvodes<M> cv(model, p, &in_, co);
     if (!sens.empty()) cv.enable_sensitivities(sens);
     BeatReadings<M> br(model, p, &in_, data_.time_s, {site_}, t0_, 1e-3, !sens.empty());
     br.set_sensitivity_params(sens);
@@ -112,10 +115,13 @@ class ControllerProblem final : public Problem {
   }
   std::span<const ParamInfo> params() const override { return M::params(); }
   std::string model_name() const override { return std::string(M::name); }
-  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out) const override {
+  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
+                      bool sens_error_control) const override {
     M model;
     model.p_ref0 = in_.channels[0].at(t0_);  // start at the steady state of the first reference
-    Cvodes<M> cv(model, p, &in_, opt_);
+    CvodesOptions co = opt_;
+    co.sens_error_control = sens_error_control;
+    Cvodes<M> cv(model, p, &in_, co);
     if (!sens.empty()) cv.enable_sensitivities(sens);
     PointReadings<M> pr(model, p, &in_, data_.time_s, observable_index<M>("p_sa"), sens);
     Observer* obs[] = {&pr};

@@ -53,8 +53,15 @@ class Problem {
   virtual std::string model_name() const = 0;
   const Readings& data() const { return data_; }
   // Simulates with the full parameter vector p (the model's NP values). sens: parameter
-  // indices whose sensitivities are wanted (may be empty). Numerical failure is a status.
-  virtual SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out) const = 0;
+  // indices whose sensitivities are wanted (may be empty). sens_error_control: whether the
+  // sensitivities take part in CVODES' local error test (CVodeSetSensErrCon); it replaces the
+  // problem's CvodesOptions::sens_error_control for this call, so a fit can choose per run.
+  // Numerical failure is a status.
+  virtual SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
+                              bool sens_error_control) const = 0;
+  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out) const {
+    return simulate(p, sens, out, true);
+  }
 
  protected:
   Readings data_;

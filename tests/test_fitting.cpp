@@ -191,16 +191,15 @@ TEST(Fitting, SensitivityJacobianMatchesCentralDifferences) {
   ASSERT_TRUE(fitting::residuals(*prob, pp, k2, 1.0, rp, nullptr, &msg)) << msg;
   ASSERT_TRUE(fitting::residuals(*prob, pm, k2, 1.0, rm, nullptr, &msg)) << msg;
   for (size_t k = 0; k < r.size(); ++k) EXPECT_NEAR(J[k], (rp[k] - rm[k]) / (2 * h), 0.01 * std::abs(J[k])) << k;
-  // `fit --sens-errcon off` (sensitivities left out of the error test, steps chosen on the
-  // state) at the fits' default tolerance 1e-6: measured, the DBP entries drift by up to 3.0%
-  // from the differences (with the error test on at 1e-6: 0.2%), so it is checked within 5%
-  // here and documented as a trade of Jacobian accuracy for 1.2-1.4x fewer steps.
+  // Sensitivities left out of the error test (steps chosen on the state: what `fit` uses
+  // while iterating, --sens-errcon optimum/off) at the fits' default tolerance 1e-6: measured,
+  // the DBP entries drift by up to 3.0% from the differences (with the error test on at 1e-6:
+  // 0.2%), so it is checked within 5% here; the covariance run at the optimum keeps the test on.
   auto loose = opt;
   loose.rtol = loose.atol = 1e-6;
-  loose.sens_error_control = false;
   auto prob_off = fitting::make_closed_loop_problem(in, 0.0, data, "ao", loose);
   std::vector<double> r_off, J_off;
-  ASSERT_TRUE(fitting::residuals(*prob_off, p1, k2, 1.0, r_off, &J_off, &msg)) << msg;
+  ASSERT_TRUE(fitting::residuals(*prob_off, p1, k2, 1.0, r_off, &J_off, &msg, nullptr, false)) << msg;
   for (size_t k = 0; k < r.size(); ++k) EXPECT_NEAR(J_off[k], (rp[k] - rm[k]) / (2 * h), 0.05 * std::abs(J[k])) << k;
   // Model C: residual Jacobian (natural units, weighted by sigma = 2) within 1e-4.
   using C = models::Controller;
@@ -247,12 +246,14 @@ TEST(Fitting, RecoversTruthFromNoiseFreeData) {
     EXPECT_NEAR(res.estimate[i] / t, 1.0, 0.005) << M::params()[fo.free[i]].name << " = " << res.estimate[i] << " vs " << t;
   }
   EXPECT_LT(res.summary.rmse_mmHg, 1e-2);
-  // Cost per Levenberg-Marquardt iteration: at most one plain run (the bounded line search's
-  // trial point, which the candidate evaluation then gets from the kept last evaluation) and one
-  // run with sensitivities (the accepted point); the start adds one of each, the optimum's
-  // Jacobian is the kept one. Measured: 33 simulations for 17 iterations (before the kept
-  // evaluation and the cost-only line search: 45 for 13 on a cuff fit).
-  EXPECT_LE(res.summary.simulations, 2L * res.summary.iterations + 2);
+  // Cost per Levenberg-Marquardt iteration: one run with sensitivities (the trial point of the
+  // bounded line search, limited to that one trial, which the candidate evaluation and, when
+  // accepted, the Jacobian request get from the kept evaluations); plus the start, the last
+  // trial (Ceres stops on a tolerance before it records that iteration) and the optimum's run
+  // with the sensitivity error test on. Measured: 26 simulations for 23 recorded iterations;
+  // session 3 (a plain trial run and a sensitivity run per accepted step): 33 for 17; before
+  // that 45 for 13 on a cuff fit (the line search backtracked on rejected steps).
+  EXPECT_LE(res.summary.simulations, res.summary.iterations + 3L);
 }
 
 // (d) MODEL.md: K1 and K2 form a ridge — only the loop gain K2 (K1 - 1) is determined. At the
