@@ -23,7 +23,7 @@ struct FitArgs {
   std::vector<std::string> sets, bounds;
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false;
-  std::string sens_errcon = "optimum";
+  std::string sens_errcon = "on", trial_runs = "plain";
   double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
   double function_tolerance = fitting::FitOptions{}.function_tolerance;    // Ceres stopping rules
   double parameter_tolerance = fitting::FitOptions{}.parameter_tolerance;
@@ -86,6 +86,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   fo.sens_errcon = a.sens_errcon == "on"    ? fitting::SensErrcon::on
                    : a.sens_errcon == "off" ? fitting::SensErrcon::off
                                             : fitting::SensErrcon::at_optimum;
+  fo.trial_runs = a.trial_runs == "sens" ? fitting::TrialRuns::with_sensitivities : fitting::TrialRuns::plain;
   fo.validate(static_cast<int>(table.size()));
   for (size_t k = 0; k < fo.free.size(); ++k)
     if (!(p0[fo.free[k]] >= fo.lower[k] && p0[fo.free[k]] <= fo.upper[k]))
@@ -104,7 +105,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   cfg << "model = \"" << a.model << "\"\ncohort = \"" << a.cohort << "\"\nfree = \"" << a.free << "\"\nsite = \""
       << (a.site.empty() ? "manifest" : a.site) << "\"\nmultistart = " << a.multistart << "\nglobal = " << a.global
       << "\nprofile = " << a.profile << "\nsigma = " << a.sigma << "\nrtol = " << a.rtol << "\natol = " << a.atol
-      << "\nsens_errcon = \"" << a.sens_errcon << "\"\nmax_iterations = " << a.max_iterations
+      << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs << "\"\nmax_iterations = " << a.max_iterations
       << "\nfunction_tolerance = " << fo.function_tolerance << "\nparameter_tolerance = " << fo.parameter_tolerance
       << "\nuntil = " << a.until << "\n[bounds]\n";
   for (size_t k = 0; k < fo.free.size(); ++k)
@@ -175,9 +176,14 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default 1e-6)");
   sub->add_option("--sens-errcon", a->sens_errcon,
                   "whether the sensitivities take part in the integrator's error test (CVodeSetSensErrCon): "
-                  "optimum (default): not while iterating, yes in the run at the optimum that gives the covariance; "
-                  "on: every run; off: no run (fitting/README.md has the measured cost and accuracy)")
-      ->check(CLI::IsMember({"optimum", "on", "off"}));
+                  "on (default): in every run; off: in none; optimum: only in the run at the optimum that gives the "
+                  "covariance (fitting/README.md has the measured cost and accuracy)")
+      ->check(CLI::IsMember({"on", "off", "optimum"}));
+  sub->add_option("--trial-runs", a->trial_runs,
+                  "plain (default): trial points without sensitivities, one sensitivity run per accepted point; "
+                  "sens: every run with sensitivities (cheaper when sensitivities cost little beside a plain run, "
+                  "e.g. --sens-errcon off on sparse cuff data)")
+      ->check(CLI::IsMember({"plain", "sens"}));
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
   sub->add_option("--function-tolerance", a->function_tolerance,
                   "Ceres: stop when the cost changes by less than this fraction (default 1e-10)");

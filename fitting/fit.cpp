@@ -32,11 +32,11 @@ std::string num(double v) {
 }
 
 // Everything one patient's fit shares: the problem, the log-space map, the counters and the
-// last evaluations. Every run for Ceres carries sensitivities, so the costs the optimiser
-// compares all come from runs of one kind and an accepted candidate's Jacobian is already there.
-// Ceres asks for the same point more than once (a bounded problem's line search evaluates the
-// candidate, which is then evaluated again; the Jacobian of an accepted step; a rejected step's
-// point again after the search): a request at an identical theta is served from the last
+// last evaluations. Trial points (Ceres asks for residuals only) are plain runs, or — with
+// sens_trials — runs with sensitivities, so an accepted candidate's Jacobian is already there
+// (FitOptions::trial_runs). Ceres asks for the same point more than once (a bounded problem's
+// line search evaluates the candidate, which is then evaluated again; the Jacobian of an
+// accepted step): a request at an identical theta is served from the last
 // kKept evaluations when one holds what is asked, so no simulation is repeated.
 struct Ctx {
   static constexpr size_t kKept = 4;
@@ -45,6 +45,7 @@ struct Ctx {
   const std::vector<int>& free;
   double sigma;
   bool sens_errcon;       // sensitivity error test of the runs made while iterating
+  bool sens_trials;       // trial points run with sensitivities too
   long sims = 0;
   std::string last_failure;
   struct Kept {
@@ -59,10 +60,11 @@ struct Ctx {
     for (size_t i = 0; i < free.size(); ++i) q[free[i]] = std::exp(theta[i]);
     return q;
   }
-  // Weighted residuals and their Jacobian in log space (row-major n x P) from one run with
-  // sensitivities; jac_log may be null (the Jacobian is still computed and kept).
+  // Weighted residuals and (jac_log non-null, or sens_trials) their Jacobian in log space,
+  // row-major n x P.
   bool eval(const double* theta, std::vector<double>& r, std::vector<double>* jac_log, Prediction* pred = nullptr) {
-    return run(theta, r, jac_log, pred, true, sens_errcon);
+    const bool sens = jac_log || sens_trials;
+    return run(theta, r, jac_log, pred, sens, sens && sens_errcon);
   }
   // Residuals only, from a run without sensitivities (the global search).
   bool eval_cost(const double* theta, std::vector<double>& r) { return run(theta, r, nullptr, nullptr, false, false); }
@@ -262,16 +264,17 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     if (!(p0[opt.free[i]] > 0)) throw InputError(std::string(table[opt.free[i]].name) + ": start must be > 0 (log-space fit)");
     theta0[i] = std::clamp(std::log(p0[opt.free[i]]), lo[i], hi[i]);
   }
-  Ctx c{problem, p0, opt.free, sigma, opt.sens_errcon == SensErrcon::on, 0, {}, {}};
+  Ctx c{problem, p0, opt.free, sigma, opt.sens_errcon == SensErrcon::on, opt.trial_runs == TrialRuns::with_sensitivities,
+        0, {}, {}};
   auto finish = [&] {
     S.simulations = c.sims;
     S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     return res;
   };
   // Residual count from one run at the start (also catches a failing start early); with a
-  // single start it is Ceres' first evaluation, so it carries the sensitivities.
-  std::vector<double> r;
-  if (!(opt.multistart <= 1 ? c.eval(theta0.data(), r, nullptr) : c.eval_cost(theta0.data(), r))) {
+  // single start it is Ceres' first evaluation, which asks for the Jacobian too.
+  std::vector<double> r, J0;
+  if (!(opt.multistart <= 1 ? c.eval(theta0.data(), r, &J0) : c.eval_cost(theta0.data(), r))) {
     S.termination = "FAILURE";
     S.message = "simulation at the start failed: " + c.last_failure;
     return finish();

@@ -8,11 +8,11 @@
 //   parameters  the free ones in log space, theta = ln p, within [ln lower, ln upper]
 //               (default bounds [default/10, default*10]); the others fixed at their values.
 //   Jacobian    dr/dtheta = p * (d model/dp) / sigma from CVODES forward sensitivities.
-//               Every run the optimiser asks for carries sensitivities, so all costs it
-//               compares come from runs of one kind and an accepted point's Jacobian is already
-//               there. Sensitivity error test (SensErrcon): at_optimum (default) leaves the
-//               sensitivities out of CVODES' error test while iterating and includes them in the
-//               run at the optimum whose Jacobian gives the covariance; on / off: every run.
+//               Trial points (TrialRuns): plain runs (default), then one run with sensitivities
+//               at each accepted point; or every run with sensitivities, so an accepted point's
+//               Jacobian is already there. Sensitivity error test (SensErrcon): on (default) in
+//               every sensitivity run; off in none; at_optimum only in the run at the optimum
+//               whose Jacobian gives the covariance.
 //   multistart  N > 1: N Latin-hypercube starts in the log bounds (seeded by seed + patient
 //               index, so results do not depend on thread count), each polished by Ceres; the
 //               lowest cost is kept. global: an NLopt (GN_DIRECT_L) search on the cost first,
@@ -38,6 +38,8 @@ namespace cvsid::fitting {
 
 // Whether the forward sensitivities take part in CVODES' local error test (CVodeSetSensErrCon).
 enum class SensErrcon { on, off, at_optimum };
+// What a trial point (Ceres asks for residuals only) is simulated with.
+enum class TrialRuns { plain, with_sensitivities };
 
 struct FitOptions {
   std::vector<int> free;           // indices into the model's parameter table (>= 1)
@@ -52,7 +54,8 @@ struct FitOptions {
   double function_tolerance = 1e-10, gradient_tolerance = 1e-10, parameter_tolerance = 1e-8;
   unsigned long seed = 20240601;   // multistart stream: seed + patient index
   double corr_threshold = 0.95;    // pairs with |corr| above it are reported
-  SensErrcon sens_errcon = SensErrcon::at_optimum;  // see the header comment
+  SensErrcon sens_errcon = SensErrcon::on;      // see the header comment
+  TrialRuns trial_runs = TrialRuns::plain;       // see the header comment
   // Throws InputError naming the field, its value and the rule.
   void validate(int n_model_params) const;
 };

@@ -246,14 +246,15 @@ TEST(Fitting, RecoversTruthFromNoiseFreeData) {
     EXPECT_NEAR(res.estimate[i] / t, 1.0, 0.005) << M::params()[fo.free[i]].name << " = " << res.estimate[i] << " vs " << t;
   }
   EXPECT_LT(res.summary.rmse_mmHg, 1e-2);
-  // Cost per Levenberg-Marquardt iteration: one run with sensitivities (the trial point of the
-  // bounded line search, limited to that one trial, which the candidate evaluation and, when
-  // accepted, the Jacobian request get from the kept evaluations); plus the start, the last
-  // trial (Ceres stops on a tolerance before it records that iteration) and the optimum's run
-  // with the sensitivity error test on. Measured: 26 simulations for 23 recorded iterations;
-  // session 3 (a plain trial run and a sensitivity run per accepted step): 33 for 17; before
-  // that 45 for 13 on a cuff fit (the line search backtracked on rejected steps).
-  EXPECT_LE(res.summary.simulations, res.summary.iterations + 3L);
+  // Cost per Levenberg-Marquardt iteration (default --trial-runs plain): one plain run (the
+  // trial point of the bounded line search, limited to that one trial, which the candidate
+  // evaluation gets from the kept evaluations) and, when accepted, one run with sensitivities;
+  // plus the start, the last trial (Ceres stops on a tolerance before it records that
+  // iteration) and its Jacobian. Measured with every run carrying sensitivities
+  // (--trial-runs sens --sens-errcon optimum): 26 simulations for 23 recorded iterations;
+  // session 3: 33 for 17; before that 45 for 13 on a cuff fit (the line search backtracked on
+  // rejected steps, a simulation per trial).
+  EXPECT_LE(res.summary.simulations, 2L * res.summary.iterations + 3);
 }
 
 // (d) MODEL.md: K1 and K2 form a ridge — only the loop gain K2 (K1 - 1) is determined. At the
@@ -368,4 +369,21 @@ TEST(FitCli, ControllerCohortAndBadFree) {
   std::ifstream e3(err);
   const std::string msg3((std::istreambuf_iterator<char>(e3)), {});
   EXPECT_NE(msg3.find("function_tolerance=0: must be within (0, 1)"), std::string::npos) << msg3;
+
+  // Every run with sensitivities and none in the error test (the UCI settings) reaches the same
+  // truth; an unknown --trial-runs value is refused naming the option.
+  const fs::path out2 = dir / "fits_sens.h5";
+  const std::string sens = std::string(CVSID_EXE) + " fit --cohort " + (dir / "patients.csv").string() +
+                           " --model controller --free alpha --rtol 1e-8 --atol 1e-8 --trial-runs sens --sens-errcon off"
+                           " --out " + out2.string() + " 2> " + err.string();
+  ASSERT_EQ(std::system(sens.c_str()), 0) << sens;
+  EXPECT_NEAR(results::File::open(out2.string(), results::Mode::ReadOnly).read_doubles("/fit/estimate").data[0], 12.0,
+              12.0 * 1e-4);
+  const std::string bad_trial = std::string(CVSID_EXE) + " fit --cohort " + (dir / "patients.csv").string() +
+                                " --model controller --free alpha --trial-runs often --out " + (dir / "bad.h5").string() +
+                                " 2> " + err.string();
+  EXPECT_NE(std::system(bad_trial.c_str()), 0);
+  std::ifstream e4(err);
+  const std::string msg4((std::istreambuf_iterator<char>(e4)), {});
+  EXPECT_NE(msg4.find("--trial-runs"), std::string::npos) << msg4;
 }
