@@ -780,6 +780,10 @@ class Plotter:
                             label=f"{lab} (n = {int(m.sum())})")
             ax.set_xlabel("age (years)")
             ax.set_ylabel(label(pname))
+            # Fits work in log space (intervals exp(theta +- 1.96 se), symmetric on a log axis).
+            shown = est[(st != 2) & np.isfinite(est[:, j]), j]
+            if shown.size and (shown > 0).all():
+                ax.set_yscale("log")
             ax.set_title(f"Fit: {pname} vs age by sex (95% CI)")
             ax.grid(alpha=0.3)
             ax.legend(loc="best", fontsize=8)
