@@ -8,3 +8,5 @@ target_compile_definitions(bench_batch_vs_cvodes PRIVATE CVSID_SOURCE_DIR="${PRO
 add_executable(bench_sensitivity_cost sensitivity_cost.cpp)  # cost and accuracy of a fit's kinds of run (plain timed main)
 target_link_libraries(bench_sensitivity_cost PRIVATE cvsid_fitting cvsid_data)
 target_compile_definitions(bench_sensitivity_cost PRIVATE CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_executable(bench_step_profile step_profile.cpp)  # where model D's CVODES steps go within a beat (plain main)
+target_link_libraries(bench_step_profile PRIVATE cvsid_core)
