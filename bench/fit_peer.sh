@@ -44,7 +44,7 @@ print(f"fit one patient (P00100, model D, free K2,T1,T2, readings <= {until} s: 
       f"{2 * pe['n_readings']} residuals), one core each, same machine, same invocation")
 print(f"truth      K2=0.4325, T1=3.0823, T2=10.9338")
 print(f"cvsid      {fmt(c_est)}  cost {f['cost'][0]:.4f}  status {f['status'][0]} ({f['message'].asstr()[0]})")
-print(f"           iterations {f['iterations'][0]}, simulations {f['n_simulations'][0]} (with sensitivities), "
+print(f"           iterations {f['iterations'][0]}, simulations {f['n_simulations'][0]} (plain and with sensitivities: --trial-runs), "
       f"fit wall_s {f['wall_s'][0]:.2f}, process wall {cw:.2f} s")
 print(f"peer       {fmt(pe['estimate'])}  cost {pe['cost']:.4f}  status {pe['status']} ({pe['message']})")
 print(f"           {pe['fit_method']} nfev {pe['nfev']}, njev {pe['njev']}, simulations {pe['n_simulations']} "
