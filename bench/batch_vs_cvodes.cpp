@@ -38,6 +38,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/bench_util.hpp"
 #include "core/batch/run_batch.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/readings.hpp"
@@ -52,19 +53,10 @@ using cvsid::models::OpenLoop;
 
 constexpr double kT = 0.75;  // s, default beat period (not varied)
 
-double cpu_now() {
-  timespec ts;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
+using cvsid::bench::cpu_now;
 double wall_now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
-std::vector<double> parse_list(const std::string& s) {
-  std::vector<double> v;
-  std::stringstream ss(s);
-  for (std::string tok; std::getline(ss, tok, ',');) v.push_back(std::stod(tok));
-  return v;
-}
+using cvsid::bench::number_list;
 
 std::vector<std::vector<double>> random_params(int n, unsigned seed) {
   std::mt19937_64 rng(seed);
@@ -167,11 +159,11 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     auto next = [&] { return i + 1 < argc ? std::string(argv[++i]) : std::string(); };
     if (a == "--beats") beats = std::stoi(next());
-    else if (a == "--sizes") sizes = parse_list(next());
+    else if (a == "--sizes") sizes = number_list(next());
     else if (a == "--cvodes-cap") cap = std::stoi(next());
     else if (a == "--full") full = true;
     else if (a == "--batch-rtol") batch_rtol = std::stod(next());
-    else if (a == "--cvodes-rtols") cvodes_rtols = parse_list(next());
+    else if (a == "--cvodes-rtols") cvodes_rtols = number_list(next());
     else if (a == "--threads") threads = std::stoi(next());
     else if (a == "--no-peer") peer = false;
   }

@@ -23,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/bench_util.hpp"
 #include "core/models/closed_loop.hpp"
 #include "data/cohort.hpp"
 #include "fitting/problem.hpp"
@@ -30,20 +31,8 @@
 namespace {
 
 using M = cvsid::models::ClosedLoop;
-
-double cpu_now() {
-  timespec ts;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
-
-std::vector<std::string> split(const std::string& s) {
-  std::vector<std::string> v;
-  std::stringstream ss(s);
-  for (std::string x; std::getline(ss, x, ',');)
-    if (!x.empty()) v.push_back(x);
-  return v;
-}
+using cvsid::bench::cpu_now;
+using cvsid::bench::split_list;
 
 struct Run {
   double cpu = 0;
@@ -91,7 +80,7 @@ int main(int argc, char** argv) {
   const auto& pt = c.patients[patient];
   const auto d = cvsid::data::load_patient(pt, c.source);
   std::vector<int> sens;
-  for (const auto& n : split(free)) {
+  for (const auto& n : split_list(free)) {
     const int k = cvsid::find_param(M::params(), n);
     if (k < 0) {
       std::fprintf(stderr, "--free: unknown parameter %s\n", n.c_str());
@@ -106,7 +95,7 @@ int main(int argc, char** argv) {
               pt.id.c_str(), cohort.c_str(), ref.pr.sbp.size(), d.measurements.time_s.back(), free.c_str(), ref_rtol,
               ref.cpu, ref.steps);
   std::printf("| rtol | run | cpu s | steps | SBP last (mmHg) | dSBP, dDBP last / dp | dev vs ref |\n|---|---|---|---|---|---|---|\n");
-  for (const auto& rs : split(rtols)) {
+  for (const auto& rs : split_list(rtols)) {
     const double rtol = std::stod(rs);
     for (int kind = 0; kind < 3; ++kind) {
       const Run r = kind == 0 ? run(d, pt.site, rtol, {}, true) : run(d, pt.site, rtol, sens, kind == 1);

@@ -10,13 +10,11 @@
 //
 // atol = rtol (ml, ml/s), as `cvsid fit --rtol R --atol R`; MODEL.md's default parameters and
 // initial state. CPU time of this process. Lines starting with '|' are the summary table.
-#include <time.h>
-
 #include <cstdio>
-#include <sstream>
 #include <string>
 #include <vector>
 
+#include "bench/bench_util.hpp"
 #include "core/cvodes.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/params.hpp"
@@ -24,20 +22,8 @@
 namespace {
 
 using M = cvsid::models::ClosedLoop;
-
-double cpu_now() {
-  timespec ts;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
-
-std::vector<double> numbers(const std::string& s) {
-  std::vector<double> v;
-  std::stringstream ss(s);
-  for (std::string x; std::getline(ss, x, ',');)
-    if (!x.empty()) v.push_back(std::stod(x));
-  return v;
-}
+using cvsid::bench::cpu_now;
+using cvsid::bench::number_list;
 
 // Counts the accepted steps starting in each bin of the cardiac cycle after t_from.
 class PhaseHistogram final : public cvsid::Observer {
@@ -82,8 +68,8 @@ int main(int argc, char** argv) {
   std::printf("| rtol | max order | CPU s | steps/beat | restarts/beat | err-test fails/beat | conv fails/beat |\n");
   std::vector<std::string> names;
   std::vector<std::vector<long>> hist;
-  for (double rtol : numbers(rtols))
-    for (double order : numbers(orders)) {
+  for (double rtol : number_list(rtols))
+    for (double order : number_list(orders)) {
       cvsid::CvodesOptions o;
       o.rtol = o.atol = rtol;
       o.max_order = static_cast<int>(order);
