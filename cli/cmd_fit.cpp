@@ -23,7 +23,8 @@ struct FitArgs {
   std::vector<std::string> sets, bounds;
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false;
-  std::string sens_errcon = "on", trial_runs = "plain";
+  std::string sens_errcon = "on", trial_runs = "plain", integrator;
+  bool cvodes_knobs_given = false;  // --sens-errcon or --trial-runs on the command line
   double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
   double function_tolerance = fitting::FitOptions{}.function_tolerance;    // Ceres stopping rules
   double parameter_tolerance = fitting::FitOptions{}.parameter_tolerance;
@@ -94,6 +95,14 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
                        ": start outside its bounds");
   if (!a.site.empty() && a.site != "ao" && a.site != "sa") throw InputError("--site " + a.site + ": must be ao or sa");
   if (!(a.until > 0)) throw InputError("--until: must be > 0 s");
+  // The fit kernel (lanes) is model D's default; model C always runs on CVODES.
+  const std::string integ = !a.integrator.empty() ? a.integrator : (controller ? "cvodes" : "lanes");
+  if (controller && integ == "lanes")
+    throw InputError("--integrator lanes: applies to --model closed-loop only (model C is fitted with cvodes)");
+  if (integ == "lanes" && a.cvodes_knobs_given)
+    throw InputError("--sens-errcon/--trial-runs: apply to --integrator cvodes only (the lanes kernel's derivatives "
+                     "come with every run)");
+  const fitting::FitIntegrator integrator = integ == "lanes" ? fitting::FitIntegrator::lanes : fitting::FitIntegrator::cvodes;
   CvodesOptions co;
   co.rtol = a.rtol;
   co.atol = a.atol;
@@ -104,7 +113,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   cfg.precision(17);
   cfg << "model = \"" << a.model << "\"\ncohort = \"" << a.cohort << "\"\nfree = \"" << a.free << "\"\nsite = \""
       << (a.site.empty() ? "manifest" : a.site) << "\"\nmultistart = " << a.multistart << "\nglobal = " << a.global
-      << "\nprofile = " << a.profile << "\nsigma = " << a.sigma << "\nrtol = " << a.rtol << "\natol = " << a.atol
+      << "\nprofile = " << a.profile << "\nsigma = " << a.sigma << "\nintegrator = \"" << integ << "\"\nrtol = " << a.rtol
+      << "\natol = " << a.atol
       << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs << "\"\nmax_iterations = " << a.max_iterations
       << "\nfunction_tolerance = " << fo.function_tolerance << "\nparameter_tolerance = " << fo.parameter_tolerance
       << "\nuntil = " << a.until << "\n[bounds]\n";
@@ -122,7 +132,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   job.make = [&](size_t i) -> std::unique_ptr<fitting::Problem> {
     if (controller) return fitting::make_controller_problem(pts[i], co, a.until);
     const data::PatientData d = data::load_patient(pts[i], cohort.source);
-    return fitting::make_closed_loop_problem(d, a.site.empty() ? pts[i].site : a.site, co, a.until);
+    return fitting::make_closed_loop_problem(d, a.site.empty() ? pts[i].site : a.site, co, a.until, integrator);
   };
   const auto t0 = std::chrono::steady_clock::now();
   const int threads = a.threads > 0 ? a.threads : common.threads;
@@ -131,8 +141,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
     std::fprintf(stderr, "cvsid fit: %zu/%zu patients done, %.0f s elapsed, ETA %.0f s\n", done, total, el,
                  el / done * (total - done));
   };
-  std::fprintf(stderr, "cvsid fit: %zu patients, model %s, free %s, %d thread(s)\n", pts.size(), a.model.c_str(),
-               a.free.c_str(), threads);
+  std::fprintf(stderr, "cvsid fit: %zu patients, model %s, free %s, integrator %s, %d thread(s)\n", pts.size(),
+               a.model.c_str(), a.free.c_str(), integ.c_str(), threads);
   auto results = fitting::fit_cohort(job, fo, threads, progress);
 
   results::FitTable t;
@@ -172,28 +182,33 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--set", a->sets, "NAME=VALUE: fix a MODEL.md parameter (repeatable); also the start of free ones");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
-  sub->add_option("--rtol", a->rtol, "integrator relative tolerance (default 1e-6)");
+  sub->add_option("--integrator", a->integrator,
+                  "lanes (default for closed-loop): the fit kernel, readings and their derivatives from one SIMD "
+                  "pass (fitting/README.md); cvodes: CVODES forward sensitivities, the reference path")
+      ->check(CLI::IsMember({"lanes", "cvodes"}));
+  sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default 1e-6)");
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default 1e-6)");
-  sub->add_option("--sens-errcon", a->sens_errcon,
-                  "whether the sensitivities take part in the integrator's error test (CVodeSetSensErrCon): "
-                  "on (default): in every run; off: in none; optimum: only in the run at the optimum that gives the "
-                  "covariance (fitting/README.md has the measured cost and accuracy)")
-      ->check(CLI::IsMember({"on", "off", "optimum"}));
-  sub->add_option("--trial-runs", a->trial_runs,
-                  "plain (default): trial points without sensitivities, one sensitivity run per accepted point; "
-                  "sens: every run with sensitivities (cheaper when sensitivities cost little beside a plain run, "
-                  "e.g. --sens-errcon off on sparse cuff data)")
-      ->check(CLI::IsMember({"plain", "sens"}));
+  auto* errcon = sub->add_option("--sens-errcon", a->sens_errcon,
+                                 "--integrator cvodes: whether the sensitivities take part in the integrator's error "
+                                 "test (CVodeSetSensErrCon): on (default): in every run; off: in none; optimum: only in "
+                                 "the run at the optimum that gives the covariance")
+                     ->check(CLI::IsMember({"on", "off", "optimum"}));
+  auto* trials = sub->add_option("--trial-runs", a->trial_runs,
+                                 "--integrator cvodes: plain (default): trial points without sensitivities, one "
+                                 "sensitivity run per accepted point; sens: every run with sensitivities")
+                     ->check(CLI::IsMember({"plain", "sens"}));
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
   sub->add_option("--function-tolerance", a->function_tolerance,
-                  "Ceres: stop when the cost changes by less than this fraction (default 1e-10)");
+                  "Ceres: stop when the cost changes by less than this fraction; 0 (default): statistical, a "
+                  "change below 5e-4 chi-square units");
   sub->add_option("--parameter-tolerance", a->parameter_tolerance,
-                  "Ceres: stop when the log-parameter step is below this fraction (default 1e-8)");
+                  "Ceres: stop when the log-parameter step is below this fraction (default 1e-4)");
   sub->add_option("--until", a->until, "fit only readings up to T_S seconds");
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
       ->check(CLI::Range(1, 1024));
   sub->add_option("--out", a->out, "output HDF5 file")->required();
-  sub->callback([a, &common] {
+  sub->callback([a, &common, errcon, trials] {
+    a->cvodes_knobs_given = errcon->count() > 0 || trials->count() > 0;
     if (a->model == "controller") run(*a, models::Controller::params(), common);
     else run(*a, models::ClosedLoop::params(), common);
   });

@@ -49,9 +49,18 @@ class BeatReadings final : public Observer {
  public:
   // times: strictly increasing reading times (s). sites: e.g. {"ao", "sa"}. t0: start of the run
   // (windows reaching before t0 are clipped to start at t0). max_dt: grid spacing bound (s).
+  // extrema: Grid (the definition above: 1 ms grid joined by step points), or Exact: per
+  // integrator step, the extrema of the dense output itself (ExactStep below), the mean by
+  // Simpson's 3/8 rule on the step. Exact readings equal the grid's within its interpolation
+  // error (~5e-3 mmHg at the sharpest turn, after the aortic valve opens) and, unlike them, are
+  // smooth functions of the parameters with derivatives those of the true extremum (the
+  // parameter sensitivity at a stationary point): what fitting needs.
+  enum class Extrema { Grid, Exact };
   BeatReadings(const M& model, std::span<const double> p, const InputSignals* inputs, std::vector<double> times,
-               std::vector<std::string> sites, double t0, double max_dt = 1e-3, bool with_sens = false)
-      : model_(model), p_(p.begin(), p.end()), inputs_(inputs), times_(std::move(times)), with_sens_(with_sens) {
+               std::vector<std::string> sites, double t0, double max_dt = 1e-3, bool with_sens = false,
+               Extrema extrema = Extrema::Grid)
+      : model_(model), p_(p.begin(), p.end()), inputs_(inputs), times_(std::move(times)), with_sens_(with_sens),
+        exact_(extrema == Extrema::Exact) {
     for (auto& s : sites) {
       site_obs_.push_back(observable_index<M>("p_" + s));
       series_.push_back(ReadingSeries{s, {}, {}, {}, {}, {}, {}});
@@ -83,6 +92,18 @@ class BeatReadings final : public Observer {
     std::array<double, M::NX> x{};
     std::vector<double> obs(M::observable_names().size());
     std::vector<std::array<double, M::NX>> s(ns);
+    if (exact_) {
+      for (size_t k = first_; k < times_.size() && start_[k] <= t_hi; ++k) {
+        const double a = std::max(t_lo, start_[k]), b = std::min(t_hi, times_[k]);
+        if (b >= a) exact_step(k, a, b, t_seg, dense, ns);
+        if (t_hi >= times_[k]) {
+          next_j_[k] = n_[k] + 1;
+          finish(k, ns);
+        }
+      }
+      while (first_ < times_.size() && next_j_[first_] > n_[first_]) ++first_;
+      return true;
+    }
     for (size_t k = first_; k < times_.size() && start_[k] <= t_hi; ++k) {
       // The step's end point inside the window also counts for max/min (not for the mean):
       // extrema narrower than the grid (the aortic dip at a timed valve opening) are caught.
@@ -163,13 +184,86 @@ class BeatReadings final : public Observer {
     model_.template observables<Dual<double>, double>(t, t_seg, xd.data(), pd.data(), u, out.data());
     return out[obs].d;
   }
+  // Site pressures (and their sensitivities, [site][q]) at time t of the current step.
+  void eval_point(double t, double t_seg, const DenseView& dense, int ns, double* P, double* dP) {
+    std::array<double, M::NX> x{};
+    dense.state(t, x.data());
+    std::array<double, (M::NU > 0 ? M::NU : 1)> u{};
+    if constexpr (M::NU > 0) inputs_->eval(t, u.data());
+    obs_.resize(M::observable_names().size());
+    model_.template observables<double, double>(t, t_seg, x.data(), p_.data(), u.data(), obs_.data());
+    std::array<double, M::NX> sq{};
+    for (int q = 0; q < ns; ++q) {
+      dense.sensitivity(t, q, sq.data());
+      for (size_t si = 0; si < series_.size(); ++si)
+        dP[si * ns + q] = pressure_sens(t, t_seg, x.data(), sq.data(), u.data(), site_obs_[si], sens_param(q));
+    }
+    for (size_t si = 0; si < series_.size(); ++si) P[si] = obs_[site_obs_[si]];
+  }
+  // Window k's part [a, b] of one step: the pressure at a, b and four equally spaced points
+  // (a cubic through them: exact for RODAS4's cubic dense output of a pressure linear in the
+  // state, as P = K V), the cubic's stationary points inside, evaluated on the dense output, as
+  // max/min candidates; the integral by Simpson's 3/8 rule on the four points.
+  void exact_step(size_t k, double a, double b, double t_seg, const DenseView& dense, int ns) {
+    const size_t S = series_.size();
+    std::vector<double>& P = ex_P_;
+    std::vector<double>& dP = ex_dP_;
+    P.resize(4 * S);
+    dP.resize(4 * S * ns);
+    const double len = b - a;
+    const int npts = len > 0 ? 4 : 1;
+    for (int i = 0; i < npts; ++i)
+      eval_point(i == 3 ? b : a + i * len / 3, t_seg, dense, ns, &P[i * S], &dP[i * S * ns]);
+    auto offer = [&](Acc& acc, double v, const double* dv) {
+      if (v > acc.max) {
+        acc.max = v;
+        std::copy(dv, dv + ns, acc.dmax.begin());
+      }
+      if (v < acc.min) {
+        acc.min = v;
+        std::copy(dv, dv + ns, acc.dmin.begin());
+      }
+    };
+    std::vector<double> Pc(S), dPc(S * ns);
+    for (size_t si = 0; si < S; ++si) {
+      Acc& acc = acc_[k * S + si];
+      for (int i = 0; i < npts; ++i) offer(acc, P[i * S + si], &dP[(i * S + si) * ns]);
+      if (npts == 1) continue;
+      const double f0 = P[si], f1 = P[S + si], f2 = P[2 * S + si], f3 = P[3 * S + si];
+      acc.sum += len / 8 * (f0 + 3 * f1 + 3 * f2 + f3);
+      for (int q = 0; q < ns; ++q)
+        acc.dsum[q] += len / 8 * (dP[si * ns + q] + 3 * dP[(S + si) * ns + q] + 3 * dP[(2 * S + si) * ns + q] +
+                                  dP[(3 * S + si) * ns + q]);
+      // p(u) = f0 + d1 u + d2 u (u - 1) + d3 u (u - 1) (u - 2), u = 3 (t - a) / len in [0, 3].
+      const double d1 = f1 - f0, d2 = (f2 - 2 * f1 + f0) / 2, d3 = (f3 - 3 * f2 + 3 * f1 - f0) / 6;
+      const double A = 3 * d3, B = 2 * d2 - 6 * d3, C = d1 - d2 + 2 * d3;
+      double roots[2];
+      int nr = 0;
+      const double scale = std::abs(A) + std::abs(B) + std::abs(C);
+      if (std::abs(A) > 1e-12 * scale) {
+        const double disc = B * B - 4 * A * C;
+        if (disc >= 0) {
+          const double sq = std::sqrt(disc), qq = -0.5 * (B + (B >= 0 ? sq : -sq));
+          roots[nr++] = qq / A;
+          if (qq != 0) roots[nr++] = C / qq;
+        }
+      } else if (std::abs(B) > 1e-12 * scale) {
+        roots[nr++] = -C / B;
+      }
+      for (int r = 0; r < nr; ++r)
+        if (roots[r] > 0 && roots[r] < 3) {
+          eval_point(a + roots[r] * len / 3, t_seg, dense, ns, Pc.data(), dPc.data());
+          offer(acc, Pc[si], &dPc[si * ns]);
+        }
+    }
+  }
   void finish(size_t k, int ns) {
     for (size_t si = 0; si < series_.size(); ++si) {
       Acc& a = acc_[k * series_.size() + si];
       ReadingSeries& sr = series_[si];
       sr.sbp[k] = a.max;
       sr.dbp[k] = a.min;
-      sr.map[k] = a.sum / n_[k];
+      sr.map[k] = exact_ ? a.sum / (times_[k] - start_[k]) : a.sum / n_[k];
       if (ns > 0) {
         if (sr.dsbp.empty()) {
           sr.dsbp.assign(times_.size() * ns, 0.0);
@@ -179,7 +273,7 @@ class BeatReadings final : public Observer {
         for (int q = 0; q < ns; ++q) {
           sr.dsbp[k * ns + q] = a.dmax[q];
           sr.ddbp[k * ns + q] = a.dmin[q];
-          sr.dmap[k * ns + q] = a.dsum[q] / n_[k];
+          sr.dmap[k * ns + q] = exact_ ? a.dsum[q] / (times_[k] - start_[k]) : a.dsum[q] / n_[k];
         }
       }
       a = Acc{};  // release memory
@@ -196,7 +290,8 @@ class BeatReadings final : public Observer {
   std::vector<Acc> acc_;
   std::vector<int> sens_idx_;
   size_t first_ = 0;
-  bool with_sens_;
+  bool with_sens_, exact_;
+  std::vector<double> obs_, ex_P_, ex_dP_;  // scratch of the exact mode
 };
 
 // States and observables on the grid t_a, t_a + dt, ... <= t_b.

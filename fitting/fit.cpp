@@ -46,11 +46,13 @@ struct Ctx {
   double sigma;
   bool sens_errcon;       // sensitivity error test of the runs made while iterating
   bool sens_trials;       // trial points run with sensitivities too
+  double tol_scale = 1;   // the integrator tolerance factor of the current stage
   long sims = 0;
   std::string last_failure;
   struct Kept {
     std::vector<double> theta, r, jac;  // jac empty: residuals only
     bool errcon = false;
+    double tol_scale = 1;
     Prediction pred;
   };
   std::vector<Kept> kept;  // most recent last
@@ -71,6 +73,7 @@ struct Ctx {
   // The optimum's run for the covariance, with the sensitivity error test as asked.
   bool eval_final(const double* theta, std::vector<double>& r, std::vector<double>& jac_log, Prediction& pred,
                   bool errcon) {
+    tol_scale = 1;
     return run(theta, r, &jac_log, &pred, true, errcon);
   }
 
@@ -79,7 +82,7 @@ struct Ctx {
            bool with_jacobian, bool errcon) {
     const size_t P = free.size();
     for (auto it = kept.rbegin(); it != kept.rend(); ++it)
-      if (std::equal(theta, theta + P, it->theta.begin()) &&
+      if (std::equal(theta, theta + P, it->theta.begin()) && it->tol_scale == tol_scale &&
           (!with_jacobian || (!it->jac.empty() && it->errcon == errcon))) {
         r = it->r;
         if (jac_log) *jac_log = it->jac;
@@ -90,7 +93,8 @@ struct Ctx {
     ++sims;
     std::string msg;
     Kept k;
-    if (!residuals(problem, q, free, sigma, k.r, with_jacobian ? &k.jac : nullptr, &msg, &k.pred, errcon)) {
+    if (!residuals(problem, q, free, sigma, k.r, with_jacobian ? &k.jac : nullptr, &msg, &k.pred,
+                   RunSettings{errcon, tol_scale})) {
       last_failure = msg;
       return false;
     }
@@ -98,6 +102,7 @@ struct Ctx {
       for (size_t j = 0; j < P; ++j) k.jac[i * P + j] *= q[free[j]];  // d/dln p = p d/dp
     k.theta.assign(theta, theta + P);
     k.errcon = errcon;
+    k.tol_scale = tol_scale;
     r = k.r;
     if (jac_log) *jac_log = k.jac;
     if (pred) *pred = k.pred;
@@ -134,7 +139,7 @@ struct Solve {
 
 // One Ceres LM solve from theta (in place); `held` >= 0 keeps that coordinate fixed.
 Solve solve(Ctx& c, std::vector<double> theta, int n, const std::vector<double>& lo, const std::vector<double>& hi,
-            const FitOptions& opt, int held = -1) {
+            const FitOptions& opt, double ftol, int held = -1) {
   const int P = static_cast<int>(theta.size());
   for (int i = 0; i < P; ++i) theta[i] = std::clamp(theta[i], lo[i], hi[i]);
   ceres::Problem pb;
@@ -151,7 +156,7 @@ Solve solve(Ctx& c, std::vector<double> theta, int n, const std::vector<double>&
   so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   so.linear_solver_type = ceres::DENSE_QR;
   so.max_num_iterations = opt.max_iterations;
-  so.function_tolerance = opt.function_tolerance;
+  so.function_tolerance = ftol;
   so.gradient_tolerance = opt.gradient_tolerance;
   so.parameter_tolerance = opt.parameter_tolerance;
   // A bounded problem gets a projected Armijo line search along every LM step (Ceres'
@@ -199,7 +204,11 @@ void FitOptions::validate(int n_model_params) const {
   if (max_iterations < 1) throw InputError("max_iterations=" + std::to_string(max_iterations) + ": must be >= 1");
   for (auto [name, v] : {std::pair{"function_tolerance", function_tolerance}, std::pair{"gradient_tolerance", gradient_tolerance},
                          std::pair{"parameter_tolerance", parameter_tolerance}})
-    if (!(v > 0 && v < 1)) throw InputError(std::string(name) + "=" + num(v) + ": must be within (0, 1)");
+    if (!(v > 0 && v < 1) && !(v == 0 && std::string(name) == "function_tolerance"))
+      throw InputError(std::string(name) + "=" + num(v) + ": must be within (0, 1)" +
+                       (std::string(name) == "function_tolerance" ? " (or 0: the statistical rule)" : ""));
+  if (!(coarse_tol_scale >= 0 && coarse_tol_scale <= 1e4))
+    throw InputError("coarse_tol_scale=" + num(coarse_tol_scale) + ": must be within [0, 1e4] (0 = automatic)");
   if (!(corr_threshold > 0 && corr_threshold < 1))
     throw InputError("corr_threshold=" + num(corr_threshold) + ": must be within (0, 1)");
 }
@@ -207,9 +216,15 @@ void FitOptions::validate(int n_model_params) const {
 bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
                std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred,
                bool sens_error_control) {
+  return residuals(problem, p, free, sigma, r, jac, msg, pred, RunSettings{sens_error_control, 1.0});
+}
+
+bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
+               std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred,
+               const RunSettings& run) {
   Prediction local;
   Prediction& pr = pred ? *pred : local;
-  const SimOutcome o = problem.simulate(p, jac ? free : std::vector<int>{}, pr, sens_error_control);
+  const SimOutcome o = problem.simulate(p, jac ? free : std::vector<int>{}, pr, run);
   if (!o.ok()) {
     if (msg) *msg = o.message;
     return false;
@@ -264,8 +279,11 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     if (!(p0[opt.free[i]] > 0)) throw InputError(std::string(table[opt.free[i]].name) + ": start must be > 0 (log-space fit)");
     theta0[i] = std::clamp(std::log(p0[opt.free[i]]), lo[i], hi[i]);
   }
-  Ctx c{problem, p0, opt.free, sigma, opt.sens_errcon == SensErrcon::on, opt.trial_runs == TrialRuns::with_sensitivities,
-        0, {}, {}};
+  const bool free_jac = problem.derivatives_free();
+  Ctx c{problem, p0, opt.free, sigma, opt.sens_errcon == SensErrcon::on,
+        free_jac || opt.trial_runs == TrialRuns::with_sensitivities};
+  const double coarse = opt.coarse_tol_scale > 0 ? opt.coarse_tol_scale : (free_jac ? 100.0 : 1.0);
+  c.tol_scale = coarse;
   auto finish = [&] {
     S.simulations = c.sims;
     S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
@@ -285,6 +303,17 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     S.termination = "FAILURE";
     S.message = "fewer readings (" + std::to_string(n) + ") than free parameters";
     return finish();
+  }
+  // Statistical stopping (FitOptions::function_tolerance = 0): |d cost| < 5e-4 s^2, one
+  // chi-square unit of 2 cost being s^2 — the noise variance, 1 with a known sigma, else
+  // about 2 cost / (n - P) — as a fraction of the cost (Ceres' rule is relative). The start's
+  // cost is larger than the optimum's, so the rule is stricter than it needs to be.
+  double ftol = opt.function_tolerance;
+  if (!(ftol > 0)) {
+    double cost0 = 0;
+    for (double v : r) cost0 += 0.5 * v * v;
+    ftol = known_sigma ? 5e-4 / std::max(cost0, 1e-300) : 1e-3 / std::max(1, n - static_cast<int>(P));
+    ftol = std::clamp(ftol, 1e-12, 1e-2);
   }
 
   // Starts: the given point, or Latin-hypercube points in the log box (per-patient stream).
@@ -328,8 +357,15 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   Solve best;
   bool have = false;
   for (const auto& st : starts) {
-    Solve s = solve(c, st, n, lo, hi, opt);
+    c.tol_scale = coarse;
+    Solve s = solve(c, st, n, lo, hi, opt, ftol);
     S.iterations += std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
+    if (coarse != 1 && s.summary.IsSolutionUsable()) {  // polish at the given tolerances
+      c.tol_scale = 1;
+      Solve f = solve(c, s.theta, n, lo, hi, opt, ftol);
+      S.iterations += std::max(0, static_cast<int>(f.summary.iterations.size()) - 1);
+      s = std::move(f);
+    }
     if (!s.summary.IsSolutionUsable()) continue;
     if (!have || s.summary.final_cost < best.summary.final_cost) best = std::move(s), have = true;
   }
@@ -410,7 +446,8 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
         std::vector<double> th = best.theta;
         for (int j = 1; j <= K && D > 0; ++j) {
           th[i] = std::clamp(best.theta[i] + side * D * std::ldexp(1.0, j - K), lo[i], hi[i]);
-          Solve s = solve(c, th, n, lo, hi, opt, static_cast<int>(i));
+          c.tol_scale = 1;
+          Solve s = solve(c, th, n, lo, hi, opt, ftol, static_cast<int>(i));
           S.iterations += std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
           if (!s.summary.IsSolutionUsable()) break;
           th = s.theta;  // warm start of the next point

@@ -7,12 +7,18 @@
 //               noise variance estimated from the residuals, s^2 = SSR / (n - P).
 //   parameters  the free ones in log space, theta = ln p, within [ln lower, ln upper]
 //               (default bounds [default/10, default*10]); the others fixed at their values.
-//   Jacobian    dr/dtheta = p * (d model/dp) / sigma from CVODES forward sensitivities.
-//               Trial points (TrialRuns): plain runs (default), then one run with sensitivities
+//   Jacobian    dr/dtheta = p * (d model/dp) / sigma: from the lanes kernel's differences
+//               (fitting/problem.hpp FitIntegrator::lanes, every run carries it), or from CVODES
+//               forward sensitivities.
+//               CVODES trial points (TrialRuns): plain runs (default), then one run with sensitivities
 //               at each accepted point; or every run with sensitivities, so an accepted point's
 //               Jacobian is already there. Sensitivity error test (SensErrcon): on (default) in
 //               every sensitivity run; off in none; at_optimum only in the run at the optimum
 //               whose Jacobian gives the covariance.
+//   stages      each start iterates at coarse integrator tolerances (coarse_tol_scale), then is
+//               polished at the given ones, where the covariance is taken.
+//   stopping    statistical by default: cost changes below 5e-4 chi-square units, log-parameter
+//               steps below 1e-4 (FitOptions).
 //   multistart  N > 1: N Latin-hypercube starts in the log bounds (seeded by seed + patient
 //               index, so results do not depend on thread count), each polished by Ceres; the
 //               lowest cost is kept. global: an NLopt (GN_DIRECT_L) search on the cost first,
@@ -51,7 +57,16 @@ struct FitOptions {
   bool profile = false;            // profile likelihoods
   int profile_points = 8;          // points per side (geometric towards the bound)
   int max_iterations = 50;         // Ceres iterations per start
-  double function_tolerance = 1e-10, gradient_tolerance = 1e-10, parameter_tolerance = 1e-8;
+  // Ceres' stopping rules. function_tolerance 0 (default): statistical — stop once an
+  // iteration changes the cost by less than 5e-4 chi-square units (a change no test could
+  // see); > 0: Ceres' relative rule as given. parameter_tolerance: the log-parameter step,
+  // relative; 1e-4 is far below any standard error a fit reports (>= 1e-2 in log units).
+  double function_tolerance = 0, gradient_tolerance = 1e-10, parameter_tolerance = 1e-4;
+  // Iterate first with the integrator's tolerances multiplied by this (> 1: coarse), then
+  // polish and take the covariance at the given tolerances. 0 (default): 100 for problems whose
+  // derivatives come free with a run (the lanes kernel, accurate at rtol 1e-4), 1 otherwise
+  // (CVODES sensitivities are poor at coarse tolerances).
+  double coarse_tol_scale = 0;
   unsigned long seed = 20240601;   // multistart stream: seed + patient index
   double corr_threshold = 0.95;    // pairs with |corr| above it are reported
   SensErrcon sens_errcon = SensErrcon::on;      // see the header comment
@@ -95,11 +110,14 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
 
 // Builds the residual vector (and optionally the Jacobian d r / d p_free in natural units,
 // row-major n x P) at p — the same assembly fit_patient uses; exposed for gradient tests.
-// pred (optional) receives the model values; sens_error_control as for Problem::simulate.
+// pred (optional) receives the model values; run as for Problem::simulate.
 // Returns false (message in *msg) when the simulation fails.
 bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
                std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred = nullptr,
-               bool sens_error_control = true);
+               const RunSettings& run = {});
+bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
+               std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred,
+               bool sens_error_control);
 
 // Cohort: make(i) builds patient i's problem (may throw: that patient gets status 2 and the
 // message), p0(i) its start, sigma(i) its noise sd (NaN unknown). Runs on `threads` OpenMP

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 
+#include "core/batch/group_rodas.hpp"
 #include "core/dual.hpp"
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
@@ -15,6 +16,20 @@ namespace cvsid::fitting {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// Fitted readings are the exact extrema of the dense output (core/readings.hpp, Extrema::Exact):
+// smooth in the parameters, with the derivatives of the true extremum. On the 1 ms grid the
+// max/min hop between grid points as the parameters change, and where the pressure turns
+// sharply (just after the aortic valve opens) the grid points' sensitivities differ by tens of
+// percent, so grid readings' derivatives depend on which point wins.
+constexpr auto kExtrema = BeatReadings<models::ClosedLoop>::Extrema::Exact;
+
+// The problem's CVODES options with a run's settings applied.
+CvodesOptions settings(CvodesOptions co, const RunSettings& run) {
+  co.sens_error_control = run.sens_error_control;
+  co.rtol *= run.tol_scale;
+  co.atol *= run.tol_scale;
+  return co;
+}
 
 // Model D (or any model with beat-wise readings): BeatReadings at one site.
 template <class M>
@@ -29,13 +44,12 @@ class BeatProblem final : public Problem {
   std::span<const ParamInfo> params() const override { return M::params(); }
   std::string model_name() const override { return std::string(M::name); }
   SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
-                      bool sens_error_control) const override {
+                      const RunSettings& run) const override {
     M model;
-    CvodesOptions co = opt_;
-    co.sens_error_control = sens_error_control;
+    const CvodesOptions co = settings(opt_, run);
     Cvodes<M> cv(model, p, &in_, co);
     if (!sens.empty()) cv.enable_sensitivities(sens);
-    BeatReadings<M> br(model, p, &in_, data_.time_s, {site_}, t0_, 1e-3, !sens.empty());
+    BeatReadings<M> br(model, p, &in_, data_.time_s, {site_}, t0_, 1e-3, !sens.empty(), kExtrema);
     br.set_sensitivity_params(sens);
     Observer* obs[] = {&br};
     SimOutcome o = cv.run(t0_, cv.initial_state(), data_.time_s.back(), obs);
@@ -56,6 +70,101 @@ class BeatProblem final : public Problem {
   double t0_;
   std::string site_;
   CvodesOptions opt_;
+};
+
+// Model D on the fit kernel: lane 0 the nominal point, then for each sensitivity parameter q
+// the points p_q (1 + delta) and p_q (1 - delta) (central differences), or p_q (1 + delta) only
+// when 1 + 2 ns lanes do not fit in a pack (forward differences, more groups when even 1 + ns
+// do not). The lanes share one step and event sequence (group_rodas.hpp), so the differences
+// are derivatives of the discrete solution: delta can be small without tolerance noise.
+template <class M>
+class LanesBeatProblem final : public Problem {
+ public:
+  using Kernel = batch::GroupRodas<M>;
+  static constexpr int L = Kernel::L;
+  static constexpr double kCentral = 1e-4, kForward = 1e-6;  // relative perturbations
+
+  LanesBeatProblem(InputSignals in, double t0, Readings r, std::string site, const CvodesOptions& opt)
+      : in_(std::move(in)), t0_(t0), site_(std::move(site)) {
+    data_ = std::move(r);
+    if (data_.time_s.empty()) throw InputError("no readings to fit");
+    if (data_.time_s.front() <= t0_) throw InputError("readings must start after the first input sample");
+    bo_.rtol = opt.rtol;
+    bo_.atol = opt.atol;
+    bo_.max_steps = opt.max_steps;
+    bo_.h_max = opt.h_max;
+    bo_.validate();
+  }
+  std::span<const ParamInfo> params() const override { return M::params(); }
+  std::string model_name() const override { return std::string(M::name); }
+  bool derivatives_free() const override { return true; }
+  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
+                      const RunSettings& run) const override {
+    const size_t ns = sens.size(), R = data_.time_s.size();
+    const bool central = 1 + 2 * ns <= static_cast<size_t>(L);
+    const size_t per_group = central ? ns : static_cast<size_t>(L - 1);
+    const double delta = central ? kCentral : kForward;
+    out.dsbp.assign(R * ns, 0.0);
+    out.ddbp.assign(R * ns, 0.0);
+    SimOutcome total;
+    M model;
+    batch::BatchOptions bo = bo_;
+    bo.rtol *= run.tol_scale;
+    bo.atol *= run.tol_scale;
+    auto kernel = std::make_unique<Kernel>(model, bo);
+    for (size_t first = 0; first == 0 || first < ns; first += std::max<size_t>(per_group, 1)) {
+      const size_t n_here = std::min(per_group, ns - first);
+      std::vector<std::vector<double>> lanes(1, std::vector<double>(p.begin(), p.end()));
+      for (size_t j = 0; j < n_here; ++j) {
+        const int q = sens[first + j];
+        for (double sgn : central ? std::vector<double>{1.0, -1.0} : std::vector<double>{1.0}) {
+          lanes.emplace_back(p.begin(), p.end());
+          lanes.back()[q] = p[q] * (1 + sgn * delta);
+        }
+      }
+      std::vector<std::unique_ptr<BeatReadings<M>>> br;
+      std::vector<std::vector<Observer*>> obs;
+      for (const auto& lp : lanes) {
+        br.push_back(std::make_unique<BeatReadings<M>>(model, lp, &in_, data_.time_s, std::vector<std::string>{site_}, t0_,
+                                                       1e-3, false, kExtrema));
+        obs.push_back({br.back().get()});
+      }
+      SimOutcome o = kernel->run(lanes, &in_, t0_, data_.time_s.back(), obs);
+      for (const auto& b : br)
+        if (o.ok() && !b->complete()) {
+          o.status = SimStatus::SolverError;
+          o.message = "run ended before the last reading";
+        }
+      if (first == 0) {
+        total = o;
+        out.sbp = br[0]->series()[0].sbp;
+        out.dbp = br[0]->series()[0].dbp;
+      } else {
+        total.steps += o.steps;
+        if (!o.ok()) total = o;
+      }
+      if (!o.ok()) return total;
+      for (size_t j = 0; j < n_here; ++j) {
+        const int q = sens[first + j];
+        const size_t col = first + j;
+        const auto& up = br[1 + (central ? 2 * j : j)]->series()[0];
+        const auto& dn = central ? br[2 + 2 * j]->series()[0] : br[0]->series()[0];
+        const double step = (central ? 2 : 1) * delta * p[q];
+        for (size_t k = 0; k < R; ++k) {
+          out.dsbp[k * ns + col] = (up.sbp[k] - dn.sbp[k]) / step;
+          out.ddbp[k * ns + col] = (up.dbp[k] - dn.dbp[k]) / step;
+        }
+      }
+      if (ns == 0) break;
+    }
+    return total;
+  }
+
+ private:
+  InputSignals in_;
+  double t0_;
+  std::string site_;
+  batch::BatchOptions bo_;
 };
 
 // Point values of one observable (and their sensitivities) at the reading times.
@@ -116,11 +225,10 @@ class ControllerProblem final : public Problem {
   std::span<const ParamInfo> params() const override { return M::params(); }
   std::string model_name() const override { return std::string(M::name); }
   SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
-                      bool sens_error_control) const override {
+                      const RunSettings& run) const override {
     M model;
     model.p_ref0 = in_.channels[0].at(t0_);  // start at the steady state of the first reference
-    CvodesOptions co = opt_;
-    co.sens_error_control = sens_error_control;
+    const CvodesOptions co = settings(opt_, run);
     Cvodes<M> cv(model, p, &in_, co);
     if (!sens.empty()) cv.enable_sensitivities(sens);
     PointReadings<M> pr(model, p, &in_, data_.time_s, observable_index<M>("p_sa"), sens);
@@ -156,17 +264,20 @@ Readings truncate(Readings r, double until_s, const std::string& who) {
 }
 
 std::unique_ptr<Problem> make_closed_loop_problem(const InputSignals& inputs, double t0, Readings r,
-                                                  const std::string& site, const CvodesOptions& opt) {
+                                                  const std::string& site, const CvodesOptions& opt,
+                                                  FitIntegrator integrator) {
+  if (integrator == FitIntegrator::lanes)
+    return std::make_unique<LanesBeatProblem<models::ClosedLoop>>(inputs, t0, std::move(r), site, opt);
   return std::make_unique<BeatProblem<models::ClosedLoop>>(inputs, t0, std::move(r), site, opt);
 }
 
 std::unique_ptr<Problem> make_closed_loop_problem(const data::PatientData& d, const std::string& site,
-                                                  const CvodesOptions& opt, double until_s) {
+                                                  const CvodesOptions& opt, double until_s, FitIntegrator integrator) {
   InputSignals in;
   in.channels = {PiecewiseLinear{d.inputs.time_s, d.inputs.hr_bpm}, PiecewiseLinear{d.inputs.time_s, d.inputs.workload}};
   Readings r{d.measurements.time_s, d.measurements.sbp_mmHg, d.measurements.dbp_mmHg};
   return make_closed_loop_problem(in, d.inputs.time_s.front(), truncate(std::move(r), until_s, d.measurements.source),
-                                  site, opt);
+                                  site, opt, integrator);
 }
 
 std::unique_ptr<Problem> make_controller_problem(const PiecewiseLinear& p_ref, Readings r, const CvodesOptions& opt) {

@@ -46,21 +46,42 @@ struct Prediction {
   std::vector<double> sbp, dbp, dsbp, ddbp;
 };
 
+// How model D's readings and their parameter derivatives are computed.
+//   lanes   the fit kernel (core/batch/group_rodas.hpp): the nominal point and its parameter
+//           perturbations in the SIMD lanes of one pack, sharing one step and event sequence;
+//           derivatives are central (forward when the lanes do not suffice) differences of the
+//           lanes, so a run with derivatives costs about what a run without them does.
+//   cvodes  CVODES (BDF) with forward sensitivities: the reference path.
+enum class FitIntegrator { lanes, cvodes };
+
+// Settings a fit chooses per run.
+struct RunSettings {
+  // CVODES path: whether the sensitivities take part in the local error test
+  // (CVodeSetSensErrCon); replaces CvodesOptions::sens_error_control for this call.
+  bool sens_error_control = true;
+  // Multiplies the problem's rtol and atol (> 0): a fit iterates coarsely first (fit.hpp).
+  double tol_scale = 1.0;
+};
+
 class Problem {
  public:
   virtual ~Problem() = default;
+  // True when a run with derivatives costs no more than one without (the fit then asks for the
+  // Jacobian with every evaluation).
+  virtual bool derivatives_free() const { return false; }
   virtual std::span<const ParamInfo> params() const = 0;  // the model's table (names, defaults)
   virtual std::string model_name() const = 0;
   const Readings& data() const { return data_; }
   // Simulates with the full parameter vector p (the model's NP values). sens: parameter
-  // indices whose sensitivities are wanted (may be empty). sens_error_control: whether the
-  // sensitivities take part in CVODES' local error test (CVodeSetSensErrCon); it replaces the
-  // problem's CvodesOptions::sens_error_control for this call, so a fit can choose per run.
-  // Numerical failure is a status.
+  // indices whose derivatives are wanted (may be empty). Numerical failure is a status.
   virtual SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
-                              bool sens_error_control) const = 0;
+                              const RunSettings& run) const = 0;
+  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out,
+                      bool sens_error_control) const {
+    return simulate(p, sens, out, RunSettings{sens_error_control, 1.0});
+  }
   SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, Prediction& out) const {
-    return simulate(p, sens, out, true);
+    return simulate(p, sens, out, RunSettings{});
   }
 
  protected:
@@ -71,11 +92,14 @@ class Problem {
 Readings truncate(Readings r, double until_s, const std::string& who);
 
 // Model D from a loaded patient (inputs HR/workload, readings at patient.site).
+// opt.rtol / opt.atol are the integrator's tolerances for either integrator.
 std::unique_ptr<Problem> make_closed_loop_problem(const data::PatientData& d, const std::string& site,
-                                                  const CvodesOptions& opt, double until_s);
+                                                  const CvodesOptions& opt, double until_s,
+                                                  FitIntegrator integrator = FitIntegrator::cvodes);
 // Model D from explicit series (tests, benchmarks).
 std::unique_ptr<Problem> make_closed_loop_problem(const InputSignals& inputs, double t0, Readings r,
-                                                  const std::string& site, const CvodesOptions& opt);
+                                                  const std::string& site, const CvodesOptions& opt,
+                                                  FitIntegrator integrator = FitIntegrator::cvodes);
 // Model C: P_ref(t) (mmHg, piecewise linear) and the measured p_sa readings.
 std::unique_ptr<Problem> make_controller_problem(const PiecewiseLinear& p_ref, Readings r, const CvodesOptions& opt);
 // Model C from a manifest row: inputs is a `time_s,p_ref_mmHg` CSV, or — when the manifest has

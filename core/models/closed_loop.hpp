@@ -83,8 +83,13 @@ struct ClosedLoop {
     T_ emax, sigma, b_prime, b_b, R_sar, E_lv, E_rv;
   };
 
+  // Auxiliary quantities. The discrete states (valves open/closed, systole/diastole, beat
+  // index) are decided from the state (held == nullptr: diode valves, tau from frac(phi)) or
+  // taken from `held` (the held-mode form below, for integrators that switch them only at
+  // located events).
   template <class T_, class V>
-  Aux<T_> aux(const V& /*t*/, const T_* x, const T_* p, const V* u) const {
+  Aux<T_> aux(const V& t, const T_* x, const T_* p, const V* u, const V* held = nullptr) const {
+    (void)t;
     using std::floor;
     using std::sin;
     using std::sqrt;
@@ -94,9 +99,15 @@ struct ClosedLoop {
     A::compartment_pressures(x, p, K_svn, a.c);
     // Cardiac phase: T = 60/HR, tau = frac(phi) T, Tsys = 0.34 s sqrt(T / 0.75 s).
     const V Tb = 60.0 / hr;
-    const T_ tau = (x[phi] - floor(value_of(x[phi]))) * Tb;
     const V Ts = 0.34 * sqrt(Tb / 0.75);
-    const T_ act = select(tau < Ts, sin(units::pi * tau / Ts), T_(0.0));
+    T_ act;
+    if (held == nullptr) {
+      const T_ tau = (x[phi] - floor(value_of(x[phi]))) * Tb;
+      act = select(tau < Ts, sin(units::pi * tau / Ts), T_(0.0));
+    } else {
+      const T_ tau = (x[phi] - held[kBeat]) * Tb;
+      act = held[kSystole] * sin(units::pi * tau / Ts);
+    }
     // Baroreflex driven by the filtered arterial pressure Pbar (Pa -> mmHg).
     a.b_prime = baro::s_curve(x[Pbar] * (1.0 / units::mmHg), p[P_mid], p[k_s]);
     a.b_b = baro::baroreceptor_out(p[K1], a.b_prime, x[x1]);
@@ -107,7 +118,15 @@ struct ClosedLoop {
     const double to_pa = units::mmHg / units::ml;         // (mmHg/ml) * m^3 -> Pa
     a.c.P_lv = a.E_lv * x[V_lv] * to_pa;
     a.c.P_rv = a.E_rv * x[V_rv] * to_pa;
-    A::diode_valves(p, a.c);
+    if (held == nullptr) {
+      A::diode_valves(p, a.c);
+    } else {  // Q = dP (g_closed + open (g_open - g_closed)): the held valve state, no sign test
+      const T_ g_open = 1.0 / p[R_open], g_closed = 1.0 / p[R_closed], dg = g_open - g_closed;
+      a.c.Q_av = (a.c.P_lv - a.c.P_ao) * (g_closed + held[kAv] * dg);
+      a.c.Q_mv = (a.c.P_la - a.c.P_lv) * (g_closed + held[kMv] * dg);
+      a.c.Q_tv = (a.c.P_ra - a.c.P_rv) * (g_closed + held[kTv] * dg);
+      a.c.Q_pvalve = (a.c.P_rv - a.c.P_pa) * (g_closed + held[kPv] * dg);
+    }
     using std::exp;
     a.R_sar = p[R_Sar] / (1.0 + p[k_w] * w) * exp(-p[G_R] * (a.sigma - p[sigma_0]));
     return a;
@@ -115,7 +134,55 @@ struct ClosedLoop {
 
   template <class T_, class V>
   void rhs(const V& t, const V& /*t_seg*/, const T_* x, const T_* p, const V* u, T_* dx) const {
-    const Aux<T_> a = aux(t, x, p, u);
+    derivatives(aux(t, x, p, u), x, p, u, dx);
+  }
+
+  // ---- Held-mode form (core/batch/group_rodas.hpp) -----------------------------------------
+  // The same equations with the discrete states held fixed between located events, as AMICI
+  // does with Heaviside variables: no sign test inside the right-hand side, so no step
+  // straddles a kink, and the event times are located per instance (they depend smoothly on
+  // the parameters, which is what differences across lanes need).
+  // held[kAv..kPv]: valve open (1) / closed (0); held[kSystole]: 1 in systole; held[kBeat]: the
+  // beat index k (tau = (phi - k) T). Event c happens when events()[c] < 0:
+  //   valves   open: dP, closed: -dP            (Pa)       -> the valve flips
+  //   systole  in systole: Tsys - tau, else 1   (s)        -> diastole
+  //   beat     k + 1 - phi                      (beats)    -> k + 1, systole
+  // At each of these the right-hand side is continuous (Q = 0 at dP = 0; a(tau) = 0 at tau = 0
+  // and tau = Tsys), so the state needs no jump and the sensitivities no jump term.
+  enum Held : int { kAv, kMv, kTv, kPv, kSystole, kBeat, NH };
+  static constexpr int NE = NH;  // one event function per held state
+
+  // Held states that agree with the state-decided form at (t, x).
+  void held_init(double t, const double* x, const double* p, const double* u, double* held) const {
+    const Aux<double> a = aux(t, x, p, u);
+    held[kAv] = a.c.P_lv - a.c.P_ao > 0 ? 1 : 0;
+    held[kMv] = a.c.P_la - a.c.P_lv > 0 ? 1 : 0;
+    held[kTv] = a.c.P_ra - a.c.P_rv > 0 ? 1 : 0;
+    held[kPv] = a.c.P_rv - a.c.P_pa > 0 ? 1 : 0;
+    held[kBeat] = std::floor(x[phi]);
+    const double Tb = 60.0 / u[0];
+    held[kSystole] = (x[phi] - held[kBeat]) * Tb < 0.34 * std::sqrt(Tb / 0.75) ? 1 : 0;
+  }
+  void events(double t, const double* x, const double* p, const double* u, const double* held, double* g) const {
+    const Aux<double> a = aux(t, x, p, u, held);
+    const double dP[4] = {a.c.P_lv - a.c.P_ao, a.c.P_la - a.c.P_lv, a.c.P_ra - a.c.P_rv, a.c.P_rv - a.c.P_pa};
+    for (int c = kAv; c <= kPv; ++c) g[c] = held[c] != 0 ? dP[c] : -dP[c];
+    const double Tb = 60.0 / u[0];
+    g[kSystole] = held[kSystole] != 0 ? 0.34 * std::sqrt(Tb / 0.75) - (x[phi] - held[kBeat]) * Tb : 1.0;
+    g[kBeat] = held[kBeat] + 1.0 - x[phi];
+  }
+  static void switch_held(int c, double* held) {
+    if (c <= kPv) held[c] = held[c] != 0 ? 0 : 1;
+    else if (c == kSystole) held[kSystole] = 0;
+    else { held[kBeat] += 1; held[kSystole] = 1; }
+  }
+  template <class T_, class V>
+  void rhs_held(const V& t, const T_* x, const T_* p, const V* u, const V* held, T_* dx) const {
+    derivatives(aux(t, x, p, u, held), x, p, u, dx);
+  }
+
+  template <class T_, class V>
+  void derivatives(const Aux<T_>& a, const T_* x, const T_* p, const V* u, T_* dx) const {
     A::circulation_dx(x, p, a.c, a.R_sar, dx);
     dx[V_lv] = a.c.Q_mv - a.c.Q_av;
     dx[V_rv] = a.c.Q_tv - a.c.Q_pvalve;

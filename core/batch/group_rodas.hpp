@@ -1,0 +1,680 @@
+// The fit kernel: one instance and its parameter perturbations integrated in the lanes of one
+// SIMD pack that share ONE step sequence and ONE event sequence, so that differences across
+// lanes are derivatives of the discretised solution (internal numerical differentiation,
+// H. G. Bock, "Numerical treatment of inverse problems in chemical reaction kinetics", 1981):
+// smooth in the parameters, free of the tolerance noise that differences of independent
+// adaptive runs carry.
+//
+// Method: RODAS4 as in core/batch/rosenbrock.hpp (Hairer & Wanner 1996, sec. IV.7), with
+//   - one step size for the group: accept/reject on the largest lane error, the next step from
+//     that error (Hairer-Wanner controller with Gustafsson's predictive correction);
+//   - held modes: the model's discrete states (model D: the four valves, systole, beat index;
+//     ClosedLoop::rhs_held) are fixed during a step and switched only at located events, so no
+//     step straddles a kink and the right-hand side is smooth on every step;
+//   - events located per lane: when any lane's event function turns negative on a step, the
+//     group's earliest event (component c) is chosen and EVERY lane locates its own zero of
+//     component c on its dense output (Illinois regula falsi; extrapolated slightly past the
+//     step end for a lane whose zero lies just beyond it); the step is redone with each lane
+//     ending on its own zero, and component c switches in every lane. The event time therefore
+//     depends smoothly on each lane's parameters, and since the right-hand side is continuous
+//     at every event of model D, the differences already contain the event-time derivative;
+//   - input knots (the piecewise-linear HR / workload samples, common to all lanes) and the
+//     end time are breakpoints every lane lands on exactly;
+//   - the Jacobian df/dx exact from dual numbers, compressed: columns that share no row are
+//     seeded together (greedy colouring of the sparsity pattern found on the first run), so
+//     model D's 20 columns cost a handful of dual evaluations;
+//   - the linear systems solved by a sparse LU without pivoting on that pattern in a
+//     minimum-degree order (factor_w, solve_w).
+// Lane 0 holds the nominal instance; lanes 1.. the perturbed ones; unused lanes are frozen
+// copies of lane 0 whose results are discarded. Observers see each lane's accepted steps through
+// a scalar DenseView, as with the other integrators.
+//
+// A failure of any lane (non-finite state, step collapse, step budget, observer error) stops the
+// group with that status: the derivatives need every lane.
+//
+// Model concept: the held-mode form (ClosedLoop: NH, NE, held_init, events, switch_held,
+// rhs_held), plus NX, NP, NU, state_scale and initial_state. No I/O or threads; one object per
+// thread.
+#pragma once
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <limits>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/batch/rosenbrock.hpp"
+#include "core/batch/simd.hpp"
+#include "core/dual.hpp"
+#include "core/error.hpp"
+#include "core/inputs.hpp"
+#include "core/observer.hpp"
+#include "core/status.hpp"
+
+namespace cvsid::batch {
+
+// Models with held modes (see the header).
+template <class M>
+concept HeldModeModel = requires(const M& m, double t, const double* x, const double* p, const double* u,
+                                 double* h, double* g) {
+  { M::NH } -> std::convertible_to<int>;
+  { M::NE } -> std::convertible_to<int>;
+  m.held_init(t, x, p, u, h);
+  m.events(t, x, p, u, h, g);
+  M::switch_held(0, h);
+};
+
+// Work counters of one GroupRodas (summed over runs).
+struct GroupStats {
+  long attempts = 0, accepted = 0, rejected = 0, redone = 0, events = 0, jac_evals = 0;
+};
+
+template <HeldModeModel M, class Pack = xsimd::batch<double>>
+class GroupRodas {
+ public:
+  static constexpr int L = static_cast<int>(Pack::size);
+  static constexpr int NX = M::NX, NP = M::NP, NU = M::NU > 0 ? M::NU : 1, NH = M::NH, NE = M::NE;
+  using mask = typename Pack::batch_bool_type;
+
+  GroupRodas(const M& model, const BatchOptions& opt) : model_(model), opt_(opt) {
+    opt_.validate();
+    for (int i = 0; i < NX; ++i) atol_[i] = opt_.atol * M::state_scale(i);
+  }
+
+  // Integrates lane_params.size() (1..L) instances sharing the inputs from t0 to t_end, each
+  // from the model's initial state; observers[l] see lane l's steps (may be fewer than lanes).
+  SimOutcome run(std::span<const std::vector<double>> lane_params, const InputSignals* inputs, double t0,
+                 double t_end, std::span<const std::vector<Observer*>> observers);
+
+  const GroupStats& stats() const { return stats_; }
+  int colours() const { return n_colours_; }
+
+ private:
+  static constexpr double uround = std::numeric_limits<double>::epsilon();
+  static constexpr double safe = 0.9, fac_min = 1.0 / 6.0, fac_max = 5.0;
+
+  class LaneView final : public DenseView {
+   public:
+    LaneView(const GroupRodas& g, int lane, double t0, double h) : g_(g), l_(lane), t0_(t0), h_(h) {}
+    void state(double t, double* x) const override { g_.dense(l_, (t - t0_) / h_, x); }
+    void sensitivity(double, int, double*) const override {
+      throw LibraryError("the fit kernel gives derivatives as lane differences, not sensitivities");
+    }
+    int n_sensitivities() const override { return 0; }
+
+   private:
+    const GroupRodas& g_;
+    int l_;
+    double t0_, h_;
+  };
+
+  // RODAS4 dense output of lane l's last step at fraction s (s > 1 extrapolates).
+  void dense(int l, double s, double* x) const {
+    for (int i = 0; i < NX; ++i)
+      x[i] = y0_[i][l] * (1 - s) + s * (y1_[i][l] + (1 - s) * (c3_[i][l] + s * c4_[i][l]));
+  }
+  void lane_events(int l, double t, const double* x, double* g) const {
+    double u[NU] = {};
+    if constexpr (M::NU > 0) inputs_->eval(t, u);
+    model_.events(t, x, params_[l].data(), u, held_[l].data(), g);
+  }
+  void find_pattern();
+  void attempt();
+  // Zero of lane l's event c on its last step, as a fraction of the step in (0, s_max]; NaN if
+  // none is bracketed there. g0: the value at the step start.
+  double locate(int l, int c, double g0, double s_max) const;
+  double next_knot(double t) const;
+  static std::string num(double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.9g", v);
+    return b;
+  }
+
+  M model_;
+  BatchOptions opt_;
+  std::array<double, NX> atol_{};
+  GroupStats stats_{};
+  const InputSignals* inputs_ = nullptr;
+  int n_lanes_ = 0;  // lanes holding an instance
+  std::array<std::vector<double>, L> params_;
+  std::array<std::array<double, NH>, L> held_{};
+  std::array<std::array<double, NE>, L> g_{};  // event functions at the lane's t
+  std::array<double, L> t_{}, h_lane_{};
+  // Jacobian colouring: colour_of_[j], and for each (row i, colour k) the column it belongs to.
+  bool have_pattern_ = false;
+  int n_colours_ = 0;
+  std::array<int, NX> colour_of_{};
+  std::array<std::array<int, NX>, NX> col_of_{};  // [k][i] column of colour k touching row i, -1 none
+  // Sparse LU of W = I / (gamma h) - J without pivoting, in a minimum-degree order: W is
+  // dominated by its diagonal at the step sizes the error control allows (a passive network's
+  // Jacobian plus a weak, slow reflex loop), so no pivot is needed; a lane whose pivot vanishes
+  // is reported singular and its step halved. perm_[r] is the state of row/column r; the lists
+  // hold the entries of the filled pattern, row-major [r * NX + c].
+  std::array<int, NX> perm_{};
+  std::vector<int> jac_pos_;     // for each state entry (i, j) of J's pattern: its position (r, c), packed
+  std::vector<int> jac_src_;     // ... and the (colour k, row i) it is read from: k * NX + i
+  std::vector<int> lu_nz_;       // every filled (r, c), r * NX + c (zeroed before each assembly)
+  std::array<std::vector<int>, NX> below_, right_, above_;  // per pivot k: rows r > k, columns c > k, rows r < k
+  alignas(64) std::array<Pack, NX * NX> w_{};
+  std::array<Pack, NX> w_inv_{};
+  void factor_w();
+  void solve_w(Pack* b) const;
+
+  alignas(64) double x_[NX][L] = {};
+  alignas(64) double p_soa_[NP][L] = {};
+  alignas(64) double hd_soa_[NH][L] = {};
+  alignas(64) double y0_[NX][L] = {}, y1_[NX][L] = {}, c3_[NX][L] = {}, c4_[NX][L] = {};
+  alignas(64) double tmp_[8][L] = {};
+
+  Pack tp_{}, hp_{};
+  std::array<Pack, NP> p_{};
+  std::array<Dual<Pack>, NP> pd_{};
+  std::array<Pack, NH> hm_{};
+  std::array<std::array<Pack, NU>, 6> u_{};
+  std::array<Pack, NX> x_p_{}, f0_{}, ft_{}, ys_{}, fs_{}, ynew_{};
+  std::array<std::array<Pack, NX>, 6> k_{};
+  std::array<Dual<Pack>, NX> xd_{}, dxd_{};
+  std::array<Pack, NX * NX> jd_{};  // compressed Jacobian [colour][row]
+  Pack err_{};
+  mask bad_{}, singular_{}, finite_{};
+};
+
+// ---- implementation -------------------------------------------------------------------------
+
+// Sparsity of df/dx from dense dual Jacobians at a few scattered states (systole, every valve
+// open and closed, non-zero flows: no entry is zero there by accident), then a greedy colouring
+// of the columns (two columns share a colour when no row has both).
+template <HeldModeModel M, class Pack>
+void GroupRodas<M, Pack>::find_pattern() {
+  std::array<std::array<bool, NX>, NX> nz{};
+  const std::vector<double>& p = params_[0];
+  std::array<double, NX> x0{};
+  model_.template initial_state<double>(p.data(), x0.data());
+  double u[NU] = {};
+  if constexpr (M::NU > 0) inputs_->eval(t_[0], u);
+  for (int probe = 0; probe < 4; ++probe) {
+    std::array<Dual<double>, NX> xd, dxd;
+    std::array<Dual<double>, NP> pd;
+    for (int k = 0; k < NP; ++k) pd[k] = Dual<double>(p[k]);
+    std::array<double, NH> held{};
+    for (int k = 0; k < NH; ++k) held[k] = (probe + k) % 2;  // valves open and closed across probes
+    std::array<double, NX> xs = x0;
+    for (int i = 0; i < NX; ++i) {
+      const double f = 1.0 + 0.1 * std::sin(1.7 * i + 2.3 * probe);
+      xs[i] = x0[i] != 0 ? x0[i] * f : f * 1e-5 * M::state_scale(i);
+    }
+    if constexpr (requires { M::kSystole; }) {
+      held[M::kSystole] = 1;
+      held[M::kBeat] = 0;
+      xs[M::phi] = 0.1 + 0.05 * probe;  // inside systole
+    }
+    for (int j = 0; j < NX; ++j) {
+      for (int i = 0; i < NX; ++i) xd[i] = Dual<double>(xs[i], i == j ? 1.0 : 0.0);
+      model_.template rhs_held<Dual<double>, double>(t_[0], xd.data(), pd.data(), u, held.data(), dxd.data());
+      for (int i = 0; i < NX; ++i)
+        if (dxd[i].d != 0 || !std::isfinite(dxd[i].d)) nz[i][j] = true;
+    }
+  }
+  n_colours_ = 0;
+  for (auto& row : col_of_) row.fill(-1);
+  for (int j = 0; j < NX; ++j) {
+    int k = 0;
+    for (;; ++k) {
+      bool clash = false;
+      for (int i = 0; i < NX && !clash; ++i) clash = nz[i][j] && k < n_colours_ && col_of_[k][i] >= 0;
+      if (!clash) break;
+    }
+    colour_of_[j] = k;
+    n_colours_ = std::max(n_colours_, k + 1);
+    for (int i = 0; i < NX; ++i)
+      if (nz[i][j]) col_of_[k][i] = j;
+  }
+  // Minimum-degree order on the symmetrised pattern of W (diagonal always present).
+  std::array<std::array<bool, NX>, NX> g{};
+  for (int i = 0; i < NX; ++i)
+    for (int j = 0; j < NX; ++j) g[i][j] = i != j && (nz[i][j] || nz[j][i]);
+  std::array<bool, NX> done{};
+  for (int r = 0; r < NX; ++r) {
+    int best = -1, best_deg = NX + 1;
+    for (int v = 0; v < NX; ++v) {
+      if (done[v]) continue;
+      int deg = 0;
+      for (int w = 0; w < NX; ++w) deg += !done[w] && g[v][w];
+      if (deg < best_deg) best = v, best_deg = deg;
+    }
+    perm_[r] = best;
+    done[best] = true;
+    for (int a = 0; a < NX; ++a)  // eliminating `best` joins its remaining neighbours
+      for (int b = 0; b < NX; ++b)
+        if (a != b && !done[a] && !done[b] && g[best][a] && g[best][b]) g[a][b] = true;
+  }
+  std::array<int, NX> pos{};
+  for (int r = 0; r < NX; ++r) pos[perm_[r]] = r;
+  std::array<std::array<bool, NX>, NX> f{};
+  for (int i = 0; i < NX; ++i) {
+    f[pos[i]][pos[i]] = true;
+    for (int j = 0; j < NX; ++j)
+      if (nz[i][j]) f[pos[i]][pos[j]] = true;
+  }
+  for (int k = 0; k < NX; ++k)  // symbolic elimination: the fill
+    for (int r = k + 1; r < NX; ++r)
+      if (f[r][k])
+        for (int c = k + 1; c < NX; ++c)
+          if (f[k][c]) f[r][c] = true;
+  jac_pos_.clear();
+  jac_src_.clear();
+  lu_nz_.clear();
+  for (int i = 0; i < NX; ++i)
+    for (int j = 0; j < NX; ++j)
+      if (nz[i][j]) {
+        jac_pos_.push_back(pos[i] * NX + pos[j]);
+        jac_src_.push_back(colour_of_[j] * NX + i);
+      }
+  for (int k = 0; k < NX; ++k) {
+    below_[k].clear();
+    right_[k].clear();
+    above_[k].clear();
+    for (int r = 0; r < NX; ++r) {
+      if (f[r][k] && r > k) below_[k].push_back(r);
+      if (f[r][k] && r < k) above_[k].push_back(r);
+      if (f[k][r] && r > k) right_[k].push_back(r);
+    }
+    for (int c = 0; c < NX; ++c)
+      if (f[k][c]) lu_nz_.push_back(k * NX + c);
+  }
+  have_pattern_ = true;
+  if (std::getenv("CVSID_KERNEL_DEBUG")) {
+    int nnz = 0;
+    for (int k = 0; k < NX; ++k) nnz += below_[k].size() + right_[k].size() + 1;
+    std::fprintf(stderr, "fit kernel: %d colours, J nnz %zu, LU nnz %d\n", n_colours_, jac_pos_.size(), nnz);
+  }
+}
+
+template <HeldModeModel M, class Pack>
+void GroupRodas<M, Pack>::factor_w() {
+  for (int k = 0; k < NX; ++k) {
+    const Pack inv = Pack(1.0) / w_[k * NX + k];
+    w_inv_[k] = inv;
+    for (int r : below_[k]) {
+      const Pack l = w_[r * NX + k] * inv;
+      w_[r * NX + k] = l;
+      for (int c : right_[k]) w_[r * NX + c] = w_[r * NX + c] - l * w_[k * NX + c];
+    }
+  }
+}
+
+template <HeldModeModel M, class Pack>
+void GroupRodas<M, Pack>::solve_w(Pack* b) const {
+  std::array<Pack, NX> v;
+  for (int r = 0; r < NX; ++r) v[r] = b[perm_[r]];
+  for (int k = 0; k < NX; ++k)
+    for (int r : below_[k]) v[r] = v[r] - w_[r * NX + k] * v[k];
+  for (int k = NX - 1; k >= 0; --k) {
+    v[k] = v[k] * w_inv_[k];
+    for (int r : above_[k]) v[r] = v[r] - w_[r * NX + k] * v[k];
+  }
+  for (int r = 0; r < NX; ++r) b[perm_[r]] = v[r];
+}
+
+template <HeldModeModel M, class Pack>
+double GroupRodas<M, Pack>::next_knot(double t) const {
+  double b = std::numeric_limits<double>::infinity();
+  if constexpr (M::NU > 0)
+    for (const PiecewiseLinear& ch : inputs_->channels) {
+      auto it = std::upper_bound(ch.t.begin(), ch.t.end(), t);
+      if (it != ch.t.end()) b = std::min(b, *it);
+    }
+  return b;
+}
+
+template <HeldModeModel M, class Pack>
+double GroupRodas<M, Pack>::locate(int l, int c, double g0, double s_max) const {
+  std::array<double, NX> x;
+  std::array<double, NE> g;
+  const double t0 = t_[l], h = h_lane_[l];
+  auto g_at = [&](double s) {
+    dense(l, s, x.data());
+    lane_events(l, t0 + s * h, x.data(), g.data());
+    return g[c];
+  };
+  double a = 0, ga = g0, b = s_max, gb = g_at(s_max);
+  if (!(ga > 0) || !(gb < 0)) return std::numeric_limits<double>::quiet_NaN();
+  const double stol = 100 * uround * std::max(std::abs(t0), std::abs(h)) / h;
+  int side = 0;
+  for (int it = 0; it < 100 && b - a > stol; ++it) {  // Illinois: b always on the event side
+    double sm = b - gb * (b - a) / (gb - ga);
+    sm = std::min(std::max(sm, a + 0.5 * stol), b - 0.5 * stol);
+    const double gm = g_at(sm);
+    if (gm < 0) {
+      b = sm;
+      gb = gm;
+      if (side == -1) ga *= 0.5;
+      side = -1;
+    } else {
+      a = sm;
+      ga = gm;
+      if (side == 1) gb *= 0.5;
+      side = 1;
+    }
+  }
+  return b;
+}
+
+// One RODAS4 attempt of every lane from t_[l] over h_lane_[l] with the held modes; fills
+// y0_/y1_/c3_/c4_ and err_, bad_, singular_, finite_.
+template <HeldModeModel M, class Pack>
+void GroupRodas<M, Pack>::attempt() {
+  using R = Rodas4;
+  ++stats_.attempts;
+  for (int l = 0; l < L; ++l) {
+    tmp_[0][l] = t_[l];
+    tmp_[1][l] = h_lane_[l];
+  }
+  tp_ = Pack::load_aligned(tmp_[0]);
+  hp_ = Pack::load_aligned(tmp_[1]);
+  for (int i = 0; i < NX; ++i) x_p_[i] = Pack::load_aligned(x_[i]);
+  for (int k = 0; k < NH; ++k) hm_[k] = Pack::load_aligned(hd_soa_[k]);
+  // Every lane shares the inputs, and no step crosses an input knot (knots are breakpoints),
+  // so each channel is one linear piece over the whole attempt: y_a + slope (t - t_a).
+  std::array<double, NU> ya{}, ta{}, slope{};
+  if constexpr (M::NU > 0)
+    for (int c = 0; c < NU; ++c) {
+      const PiecewiseLinear& ch = inputs_->channels[c];
+      const double t = t_[0];
+      if (ch.t.empty()) continue;
+      if (t <= ch.t.front() || t >= ch.t.back() || ch.t.size() == 1) {
+        ya[c] = t <= ch.t.front() ? ch.y.front() : ch.y.back();
+        ta[c] = t;
+        continue;
+      }
+      const size_t i = static_cast<size_t>(std::upper_bound(ch.t.begin(), ch.t.end(), t) - ch.t.begin()) - 1;
+      ya[c] = ch.y[i];
+      ta[c] = ch.t[i];
+      slope[c] = (ch.y[i + 1] - ch.y[i]) / (ch.t[i + 1] - ch.t[i]);
+    }
+  auto inputs_at = [&](int slot, const Pack& t) {
+    if constexpr (M::NU > 0)
+      for (int c = 0; c < NU; ++c) u_[slot][c] = Pack(ya[c]) + Pack(slope[c]) * (t - Pack(ta[c]));
+  };
+  const Pack delta = xsimd::sqrt(Pack(uround) * xsimd::max(Pack(1e-5), xsimd::abs(tp_)));
+  inputs_at(0, tp_);
+  inputs_at(1, tp_ + Pack(R::c2) * hp_);
+  inputs_at(2, tp_ + Pack(R::c3) * hp_);
+  inputs_at(3, tp_ + Pack(R::c4) * hp_);
+  inputs_at(4, tp_ + hp_);
+  inputs_at(5, tp_ + delta);
+  auto f = [&](const Pack& t, const Pack* x, const Pack* u, Pack* dx) {
+    model_.template rhs_held<Pack, Pack>(t, x, p_.data(), u, hm_.data(), dx);
+  };
+
+  // Compressed exact Jacobian: one dual evaluation per colour; jd_[k * NX + i] is row i of
+  // colour k's directional derivative.
+  bad_ = mask(false);
+  for (int k = 0; k < n_colours_; ++k) {
+    for (int i = 0; i < NX; ++i) xd_[i] = Dual<Pack>(x_p_[i], Pack(colour_of_[i] == k ? 1.0 : 0.0));
+    model_.template rhs_held<Dual<Pack>, Pack>(tp_, xd_.data(), pd_.data(), u_[0].data(), hm_.data(), dxd_.data());
+    if (k == 0)
+      for (int i = 0; i < NX; ++i) f0_[i] = dxd_[i].v;
+    for (int i = 0; i < NX; ++i) {
+      jd_[k * NX + i] = dxd_[i].d;
+      bad_ = bad_ | !xsimd::isfinite(dxd_[i].d) | !xsimd::isfinite(dxd_[i].v);
+    }
+  }
+  ++stats_.jac_evals;
+  f(tp_ + delta, x_p_.data(), u_[5].data(), fs_.data());
+  for (int i = 0; i < NX; ++i) ft_[i] = (fs_[i] - f0_[i]) / delta;
+  // W = I / (gamma h) - J on the filled pattern, factorised without pivoting.
+  const Pack fac = Pack(1.0) / (hp_ * Pack(R::gamma));
+  for (int e : lu_nz_) w_[e] = Pack(0.0);
+  for (size_t e = 0; e < jac_pos_.size(); ++e) w_[jac_pos_[e]] = -jd_[jac_src_[e]];
+  for (int r = 0; r < NX; ++r) w_[r * NX + r] = w_[r * NX + r] + fac;
+  factor_w();
+  singular_ = mask(false);
+  for (int k = 0; k < NX; ++k) singular_ = singular_ | !xsimd::isfinite(w_inv_[k]);
+
+  const Pack& h = hp_;
+  const Pack hc21 = Pack(R::c21) / h, hc31 = Pack(R::c31) / h, hc32 = Pack(R::c32) / h;
+  const Pack hc41 = Pack(R::c41) / h, hc42 = Pack(R::c42) / h, hc43 = Pack(R::c43) / h;
+  const Pack hc51 = Pack(R::c51) / h, hc52 = Pack(R::c52) / h, hc53 = Pack(R::c53) / h, hc54 = Pack(R::c54) / h;
+  const Pack hc61 = Pack(R::c61) / h, hc62 = Pack(R::c62) / h, hc63 = Pack(R::c63) / h, hc64 = Pack(R::c64) / h,
+             hc65 = Pack(R::c65) / h;
+  const Pack hd1 = h * Pack(R::d1), hd2 = h * Pack(R::d2), hd3 = h * Pack(R::d3), hd4 = h * Pack(R::d4);
+  auto& k1 = k_[0];
+  auto& k2 = k_[1];
+  auto& k3 = k_[2];
+  auto& k4 = k_[3];
+  auto& k5 = k_[4];
+  auto& k6 = k_[5];
+  for (int i = 0; i < NX; ++i) k1[i] = f0_[i] + hd1 * ft_[i];
+  solve_w(k1.data());
+  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a21) * k1[i];
+  f(tp_ + Pack(R::c2) * h, ys_.data(), u_[1].data(), fs_.data());
+  for (int i = 0; i < NX; ++i) k2[i] = fs_[i] + hd2 * ft_[i] + hc21 * k1[i];
+  solve_w(k2.data());
+  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a31) * k1[i] + Pack(R::a32) * k2[i];
+  f(tp_ + Pack(R::c3) * h, ys_.data(), u_[2].data(), fs_.data());
+  for (int i = 0; i < NX; ++i) k3[i] = fs_[i] + hd3 * ft_[i] + hc31 * k1[i] + hc32 * k2[i];
+  solve_w(k3.data());
+  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a41) * k1[i] + Pack(R::a42) * k2[i] + Pack(R::a43) * k3[i];
+  f(tp_ + Pack(R::c4) * h, ys_.data(), u_[3].data(), fs_.data());
+  for (int i = 0; i < NX; ++i) k4[i] = fs_[i] + hd4 * ft_[i] + hc41 * k1[i] + hc42 * k2[i] + hc43 * k3[i];
+  solve_w(k4.data());
+  for (int i = 0; i < NX; ++i)
+    ys_[i] = x_p_[i] + Pack(R::a51) * k1[i] + Pack(R::a52) * k2[i] + Pack(R::a53) * k3[i] + Pack(R::a54) * k4[i];
+  const Pack t1 = tp_ + h;
+  f(t1, ys_.data(), u_[4].data(), fs_.data());
+  for (int i = 0; i < NX; ++i) k5[i] = fs_[i] + hc51 * k1[i] + hc52 * k2[i] + hc53 * k3[i] + hc54 * k4[i];
+  solve_w(k5.data());
+  for (int i = 0; i < NX; ++i) ys_[i] = ys_[i] + k5[i];
+  f(t1, ys_.data(), u_[4].data(), fs_.data());
+  for (int i = 0; i < NX; ++i) k6[i] = fs_[i] + hc61 * k1[i] + hc62 * k2[i] + hc63 * k3[i] + hc64 * k4[i] + hc65 * k5[i];
+  solve_w(k6.data());
+
+  Pack sum(0.0);
+  finite_ = mask(true);
+  const Pack rtol(opt_.rtol);
+  for (int i = 0; i < NX; ++i) {
+    ynew_[i] = ys_[i] + k6[i];
+    finite_ = finite_ & xsimd::isfinite(ynew_[i]);
+    const Pack sk = Pack(atol_[i]) + rtol * xsimd::max(xsimd::abs(x_p_[i]), xsimd::abs(ynew_[i]));
+    const Pack e = k6[i] / sk;
+    sum = sum + e * e;
+  }
+  err_ = xsimd::sqrt(sum / Pack(double(NX)));
+  for (int i = 0; i < NX; ++i) {
+    x_p_[i].store_aligned(y0_[i]);
+    ynew_[i].store_aligned(y1_[i]);
+    (Pack(R::d21) * k1[i] + Pack(R::d22) * k2[i] + Pack(R::d23) * k3[i] + Pack(R::d24) * k4[i] + Pack(R::d25) * k5[i])
+        .store_aligned(c3_[i]);
+    (Pack(R::d31) * k1[i] + Pack(R::d32) * k2[i] + Pack(R::d33) * k3[i] + Pack(R::d34) * k4[i] + Pack(R::d35) * k5[i])
+        .store_aligned(c4_[i]);
+  }
+}
+
+template <HeldModeModel M, class Pack>
+SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_params, const InputSignals* inputs,
+                                    double t0, double t_end, std::span<const std::vector<Observer*>> observers) {
+  if (lane_params.empty() || lane_params.size() > static_cast<size_t>(L))
+    throw InputError("fit kernel: 1.." + std::to_string(L) + " lanes per group, got " + std::to_string(lane_params.size()));
+  for (const auto& p : lane_params)
+    if (p.size() != static_cast<size_t>(NP))
+      throw InputError("fit kernel: a lane has " + std::to_string(p.size()) + " parameters, model " +
+                       std::string(M::name) + " needs " + std::to_string(NP));
+  if (M::NU > 0 && (inputs == nullptr || inputs->channels.size() != static_cast<size_t>(M::NU)))
+    throw InputError("fit kernel: needs " + std::to_string(M::NU) + " input channels");
+  if (!(t_end > t0)) throw InputError("fit kernel: t_end must be > t0");
+  inputs_ = inputs;
+  n_lanes_ = static_cast<int>(lane_params.size());
+  SimOutcome out;
+  for (int l = 0; l < L; ++l) {
+    params_[l] = lane_params[l < n_lanes_ ? l : 0];
+    std::array<double, NX> x{};
+    model_.template initial_state<double>(params_[l].data(), x.data());
+    for (int i = 0; i < NX; ++i) x_[i][l] = x[i];
+    for (int k = 0; k < NP; ++k) p_soa_[k][l] = params_[l][k];
+    t_[l] = t0;
+    double u[NU] = {};
+    if constexpr (M::NU > 0) inputs_->eval(t0, u);
+    model_.held_init(t0, x.data(), params_[l].data(), u, held_[l].data());
+    for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
+    lane_events(l, t0, x.data(), g_[l].data());
+  }
+  for (int k = 0; k < NP; ++k) {
+    p_[k] = Pack::load_aligned(p_soa_[k]);
+    pd_[k] = Dual<Pack>(p_[k]);
+  }
+  if (!have_pattern_) find_pattern();
+
+  auto fail = [&](SimStatus st, std::string msg) {
+    out.status = st;
+    out.message = std::move(msg);
+    out.t_reached = t_[0];
+    return out;
+  };
+  double h = opt_.h_init, h_acc = 0, err_acc = 0;
+  bool have_history = false, last_rejected = false;
+  int n_singular = 0;
+  // Event the next attempt ends on: per-lane fractions of that attempt (event_c >= 0).
+  int event_c = -1, redos = 0;
+  std::array<double, L> event_t{};
+  double stop = std::min(next_knot(t0), t_end);
+  for (;;) {
+    // Step sizes of this attempt: common h, every lane landing exactly on a breakpoint or on
+    // its own zero of the event being located.
+    double hp = h;
+    if (opt_.h_max > 0) hp = std::min(hp, opt_.h_max);
+    const bool to_stop = event_c < 0 && t_[0] + 1.0001 * hp >= stop;
+    for (int l = 0; l < L; ++l)
+      h_lane_[l] = event_c >= 0 ? event_t[l] - t_[l] : (to_stop ? stop - t_[l] : hp);
+    attempt();
+    err_.store_aligned(tmp_[3]);
+    xsimd::select(bad_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[4]);
+    xsimd::select(singular_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[5]);
+    xsimd::select(finite_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[6]);
+    double err = 0;
+    bool bad = false, singular = false, finite = true;
+    for (int l = 0; l < n_lanes_; ++l) {
+      err = std::max(err, std::isfinite(tmp_[3][l]) ? tmp_[3][l] : std::numeric_limits<double>::infinity());
+      bad = bad || tmp_[4][l] != 0;
+      singular = singular || tmp_[5][l] != 0;
+      finite = finite && tmp_[6][l] != 0;
+    }
+    if (bad) return fail(SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + num(t_[0]) + " s");
+    const double h_used = h_lane_[0];
+    if (singular || !finite || !(err <= 1.0)) {
+      ++stats_.rejected;
+      last_rejected = true;
+      if (singular && ++n_singular >= 5)
+        return fail(SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(t_[0]) + " s");
+      const double base = event_c >= 0 ? std::max(h_used, 1e-3 * h) : hp;
+      h = (singular || !finite || !std::isfinite(err)) ? base * fac_min
+                                                       : base / std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
+      event_c = -1;  // re-detect from the shorter step
+      redos = 0;
+      if (h < opt_.h_min || 0.1 * h <= std::abs(t_[0]) * uround)
+        return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse,
+                    "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_[0]) + " s");
+      continue;
+    }
+    // Event functions at each lane's step end.
+    std::array<std::array<double, NE>, L> g1;
+    for (int l = 0; l < L; ++l) {
+      std::array<double, NX> x;
+      for (int i = 0; i < NX; ++i) x[i] = y1_[i][l];
+      lane_events(l, t_[l] + h_lane_[l], x.data(), g1[l].data());
+    }
+    if (event_c < 0) {
+      // Earliest event over the lanes that hold an instance (fraction of the step).
+      int c_best = -1;
+      double s_best = 2;
+      for (int l = 0; l < n_lanes_; ++l)
+        for (int c = 0; c < NE; ++c)
+          if (g1[l][c] < 0 && g_[l][c] > 0) {
+            const double s = locate(l, c, g_[l][c], 1.0);
+            if (std::isfinite(s) && s < s_best) s_best = s, c_best = c;
+          }
+      const double stol = 100 * uround * std::max(std::abs(t_[0]), std::abs(h_used)) / h_used;
+      if (c_best >= 0 && s_best > stol && s_best < 1 - stol && redos < 4) {
+        // Every lane ends the redone step on its own zero of c_best.
+        for (int l = 0; l < L; ++l) {
+          double s = std::numeric_limits<double>::quiet_NaN();
+          if (l < n_lanes_ && g_[l][c_best] > 0) {
+            s = g1[l][c_best] < 0 ? locate(l, c_best, g_[l][c_best], 1.0) : locate(l, c_best, g_[l][c_best], 1.25);
+          }
+          if (!std::isfinite(s)) s = s_best;  // not bracketed (or a ghost lane): the group's fraction
+          event_t[l] = t_[l] + s * h_lane_[l];
+        }
+        event_c = c_best;
+        ++redos;
+        ++stats_.redone;
+        continue;
+      }
+    }
+    // Accept.
+    ++stats_.accepted;
+    ++out.steps;
+    const bool was_event = event_c >= 0;
+    double fac = std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
+    if (have_history) {
+      const double fg = (h_acc / h_used) * std::sqrt(std::sqrt(err * err / err_acc)) / safe;
+      fac = std::max(fac, std::max(fac_min, std::min(fac_max, fg)));
+    }
+    double h_new = h_used / fac;
+    if (last_rejected) h_new = std::min(h_new, h_used);
+    if (was_event || to_stop) h_new = std::max(h_new, hp);  // a clipped step says nothing against h
+    have_history = !was_event;
+    h_acc = h_used;
+    err_acc = std::max(1e-2, err);
+    last_rejected = false;
+    n_singular = 0;
+    h = h_new;
+    for (int l = 0; l < L; ++l) {
+      const double t_old = t_[l];
+      t_[l] = (was_event ? event_t[l] : (to_stop ? stop : t_[l] + h_lane_[l]));
+      for (int i = 0; i < NX; ++i) x_[i][l] = y1_[i][l];
+      // Switch the located event in every lane, and any other event this lane's step ended past.
+      bool switched = false;
+      for (int c = 0; c < NE; ++c)
+        if (c == event_c || g1[l][c] < 0) {
+          M::switch_held(c, held_[l].data());
+          switched = true;
+        }
+      if (switched) {
+        std::array<double, NX> x;
+        for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
+        for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
+        lane_events(l, t_[l], x.data(), g1[l].data());
+        if (l == 0) ++out.restarts;
+      }
+      g_[l] = g1[l];
+      if (l < static_cast<int>(observers.size()) && !observers[l].empty()) {
+        const LaneView view(*this, l, t_old, h_lane_[l]);
+        try {
+          for (Observer* o : observers[l]) o->on_step(t_old, t_[l], t_[l], view);
+        } catch (const std::exception& e) {
+          return fail(SimStatus::SolverError, std::string("observer failed at t=") + num(t_[l]) + " s: " + e.what());
+        }
+      }
+    }
+    if (was_event) ++stats_.events;
+    event_c = -1;
+    redos = 0;
+    if (to_stop) {
+      if (stop >= t_end) break;
+      stop = std::min(next_knot(stop), t_end);
+    }
+    if (out.steps >= opt_.max_steps)
+      return fail(SimStatus::TooManySteps,
+                  "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + num(t_[0]) + " s");
+  }
+  out.t_reached = t_[0];
+  out.x_end.resize(NX);
+  for (int i = 0; i < NX; ++i) out.x_end[i] = x_[i][0];
+  return out;
+}
+
+}  // namespace cvsid::batch
