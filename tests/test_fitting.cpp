@@ -361,14 +361,14 @@ TEST(FitCli, ControllerCohortAndBadFree) {
   const std::string msg((std::istreambuf_iterator<char>(e2)), {});
   EXPECT_NE(msg.find("unknown parameter(s) foo,bar for model controller (known: alpha,"), std::string::npos) << msg;
 
-  // A Ceres tolerance outside (0, 1) is refused naming the field and the rule.
+  // A Ceres tolerance outside (0, 1) (0: the statistical rule) is refused naming the field and the rule.
   const std::string bad_tol = std::string(CVSID_EXE) + " fit --cohort " + (dir / "patients.csv").string() +
-                              " --model controller --free alpha --function-tolerance 0 --out " + (dir / "bad.h5").string() +
+                              " --model controller --free alpha --function-tolerance 1.5 --out " + (dir / "bad.h5").string() +
                               " 2> " + err.string();
   EXPECT_EQ(WEXITSTATUS(std::system(bad_tol.c_str())), 2);
   std::ifstream e3(err);
   const std::string msg3((std::istreambuf_iterator<char>(e3)), {});
-  EXPECT_NE(msg3.find("function_tolerance=0: must be within (0, 1)"), std::string::npos) << msg3;
+  EXPECT_NE(msg3.find("function_tolerance=1.5: must be within (0, 1) (or 0: the statistical rule)"), std::string::npos) << msg3;
 
   // Every run with sensitivities and none in the error test (the UCI settings) reaches the same
   // truth; an unknown --trial-runs value is refused naming the option.

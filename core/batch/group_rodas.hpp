@@ -26,7 +26,10 @@
 //   - the linear systems solved by a sparse LU without pivoting on that pattern in a
 //     minimum-degree order (factor_w, solve_w).
 // Lane 0 holds the nominal instance; lanes 1.. the perturbed ones; unused lanes are frozen
-// copies of lane 0 whose results are discarded. Observers see each lane's accepted steps through
+// copies of lane 0 whose results are discarded. The lanes should stay close (a fit's
+// perturbations): each lane's zero of an event is sought within a quarter step past the group's
+// step (a lane without one there ends the step with the group and switches on its own event
+// function); lanes that reach an input knot first wait there for the others. Observers see each lane's accepted steps through
 // a scalar DenseView, as with the other integrators.
 //
 // A failure of any lane (non-finite state, step collapse, step budget, observer error) stops the
@@ -40,7 +43,6 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <exception>
 #include <limits>
 #include <span>
@@ -91,7 +93,11 @@ class GroupRodas {
                  double t_end, std::span<const std::vector<Observer*>> observers);
 
   const GroupStats& stats() const { return stats_; }
+  // Structure found on the first run: Jacobian colours (dual evaluations per step), non-zeros
+  // of J and of the filled LU factors (of NX * NX).
   int colours() const { return n_colours_; }
+  int jacobian_nonzeros() const { return static_cast<int>(jac_pos_.size()); }
+  int lu_nonzeros() const { return static_cast<int>(lu_nz_.size()); }
 
  private:
   static constexpr double uround = std::numeric_limits<double>::epsilon();
@@ -144,6 +150,7 @@ class GroupRodas {
   std::array<std::array<double, NH>, L> held_{};
   std::array<std::array<double, NE>, L> g_{};  // event functions at the lane's t
   std::array<double, L> t_{}, h_lane_{};
+  double t_ref_ = 0;  // time of a lane that is not waiting at a breakpoint (attempt's input piece)
   // Jacobian colouring: colour_of_[j], and for each (row i, colour k) the column it belongs to.
   bool have_pattern_ = false;
   int n_colours_ = 0;
@@ -287,11 +294,6 @@ void GroupRodas<M, Pack>::find_pattern() {
       if (f[k][c]) lu_nz_.push_back(k * NX + c);
   }
   have_pattern_ = true;
-  if (std::getenv("CVSID_KERNEL_DEBUG")) {
-    int nnz = 0;
-    for (int k = 0; k < NX; ++k) nnz += below_[k].size() + right_[k].size() + 1;
-    std::fprintf(stderr, "fit kernel: %d colours, J nnz %zu, LU nnz %d\n", n_colours_, jac_pos_.size(), nnz);
-  }
 }
 
 template <HeldModeModel M, class Pack>
@@ -384,7 +386,7 @@ void GroupRodas<M, Pack>::attempt() {
   if constexpr (M::NU > 0)
     for (int c = 0; c < NU; ++c) {
       const PiecewiseLinear& ch = inputs_->channels[c];
-      const double t = t_[0];
+      const double t = t_ref_;
       if (ch.t.empty()) continue;
       if (t <= ch.t.front() || t >= ch.t.back() || ch.t.size() == 1) {
         ya[c] = t <= ch.t.front() ? ch.y.front() : ch.y.back();
@@ -541,15 +543,38 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   // Event the next attempt ends on: per-lane fractions of that attempt (event_c >= 0).
   int event_c = -1, redos = 0;
   std::array<double, L> event_t{};
+  std::array<bool, L> located{};  // the lane found its own zero of event_c
   double stop = std::min(next_knot(t0), t_end);
+  // A lane that has landed on `stop` (an input knot or the end) waits there, its lane computed
+  // but discarded, until every lane has: no lane crosses a knot, so the inputs are one linear
+  // piece per attempt for every lane (attempt()).
+  std::array<bool, L> waiting{}, lands{};
+  auto ref_lane = [&] {
+    for (int l = 0; l < L; ++l)
+      if (!waiting[l]) return l;
+    return 0;
+  };
   for (;;) {
-    // Step sizes of this attempt: common h, every lane landing exactly on a breakpoint or on
+    // Step sizes of this attempt: common h, each lane landing exactly on the breakpoint or on
     // its own zero of the event being located.
     double hp = h;
     if (opt_.h_max > 0) hp = std::min(hp, opt_.h_max);
-    const bool to_stop = event_c < 0 && t_[0] + 1.0001 * hp >= stop;
-    for (int l = 0; l < L; ++l)
-      h_lane_[l] = event_c >= 0 ? event_t[l] - t_[l] : (to_stop ? stop - t_[l] : hp);
+    bool any_lands = false;
+    for (int l = 0; l < L; ++l) {
+      lands[l] = false;
+      if (waiting[l]) {
+        h_lane_[l] = hp;  // computed, discarded
+      } else if (event_c >= 0) {
+        h_lane_[l] = event_t[l] - t_[l];
+      } else if (t_[l] + 1.0001 * hp >= stop) {
+        h_lane_[l] = stop - t_[l];
+        lands[l] = any_lands = true;
+      } else {
+        h_lane_[l] = hp;
+      }
+    }
+    const int r0 = ref_lane();
+    t_ref_ = t_[r0];
     attempt();
     err_.store_aligned(tmp_[3]);
     xsimd::select(bad_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[4]);
@@ -558,31 +583,33 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     double err = 0;
     bool bad = false, singular = false, finite = true;
     for (int l = 0; l < n_lanes_; ++l) {
+      if (waiting[l]) continue;
       err = std::max(err, std::isfinite(tmp_[3][l]) ? tmp_[3][l] : std::numeric_limits<double>::infinity());
       bad = bad || tmp_[4][l] != 0;
       singular = singular || tmp_[5][l] != 0;
       finite = finite && tmp_[6][l] != 0;
     }
-    if (bad) return fail(SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + num(t_[0]) + " s");
-    const double h_used = h_lane_[0];
+    if (bad) return fail(SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + num(t_ref_) + " s");
+    const double h_used = h_lane_[r0];
     if (singular || !finite || !(err <= 1.0)) {
       ++stats_.rejected;
       last_rejected = true;
       if (singular && ++n_singular >= 5)
-        return fail(SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(t_[0]) + " s");
-      const double base = event_c >= 0 ? std::max(h_used, 1e-3 * h) : hp;
+        return fail(SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s");
+      const double base = event_c >= 0 ? std::max(h_used, 1e-3 * h) : std::min(hp, h_used);
       h = (singular || !finite || !std::isfinite(err)) ? base * fac_min
                                                        : base / std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
       event_c = -1;  // re-detect from the shorter step
       redos = 0;
-      if (h < opt_.h_min || 0.1 * h <= std::abs(t_[0]) * uround)
+      if (h < opt_.h_min || 0.1 * h <= std::abs(t_ref_) * uround)
         return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse,
-                    "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_[0]) + " s");
+                    "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s");
       continue;
     }
     // Event functions at each lane's step end.
     std::array<std::array<double, NE>, L> g1;
     for (int l = 0; l < L; ++l) {
+      if (waiting[l]) continue;
       std::array<double, NX> x;
       for (int i = 0; i < NX; ++i) x[i] = y1_[i][l];
       lane_events(l, t_[l] + h_lane_[l], x.data(), g1[l].data());
@@ -592,21 +619,23 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       int c_best = -1;
       double s_best = 2;
       for (int l = 0; l < n_lanes_; ++l)
-        for (int c = 0; c < NE; ++c)
+        for (int c = 0; c < NE && !waiting[l]; ++c)
           if (g1[l][c] < 0 && g_[l][c] > 0) {
             const double s = locate(l, c, g_[l][c], 1.0);
             if (std::isfinite(s) && s < s_best) s_best = s, c_best = c;
           }
-      const double stol = 100 * uround * std::max(std::abs(t_[0]), std::abs(h_used)) / h_used;
+      const double stol = 100 * uround * std::max(std::abs(t_ref_), std::abs(h_used)) / h_used;
       if (c_best >= 0 && s_best > stol && s_best < 1 - stol && redos < 4) {
-        // Every lane ends the redone step on its own zero of c_best.
+        // Every lane ends the redone step on its own zero of c_best (ghosts, copies of lane 0,
+        // on lane 0's). A lane without one nearby (far from the others) ends at the group's
+        // fraction and switches only if its own event function says so.
         for (int l = 0; l < L; ++l) {
           double s = std::numeric_limits<double>::quiet_NaN();
-          if (l < n_lanes_ && g_[l][c_best] > 0) {
+          if (!waiting[l] && g_[l][c_best] > 0)
             s = g1[l][c_best] < 0 ? locate(l, c_best, g_[l][c_best], 1.0) : locate(l, c_best, g_[l][c_best], 1.25);
-          }
-          if (!std::isfinite(s)) s = s_best;  // not bracketed (or a ghost lane): the group's fraction
-          event_t[l] = t_[l] + s * h_lane_[l];
+          located[l] = std::isfinite(s);
+          if (!std::isfinite(s)) s = s_best;
+          if (!waiting[l]) event_t[l] = t_[l] + s * h_lane_[l];
         }
         event_c = c_best;
         ++redos;
@@ -625,21 +654,23 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     }
     double h_new = h_used / fac;
     if (last_rejected) h_new = std::min(h_new, h_used);
-    if (was_event || to_stop) h_new = std::max(h_new, hp);  // a clipped step says nothing against h
-    have_history = !was_event;
+    if (was_event || any_lands) h_new = std::max(h_new, hp);  // a clipped step says nothing against h
+    have_history = !was_event && !any_lands;
     h_acc = h_used;
     err_acc = std::max(1e-2, err);
     last_rejected = false;
     n_singular = 0;
     h = h_new;
     for (int l = 0; l < L; ++l) {
+      if (waiting[l]) continue;
       const double t_old = t_[l];
-      t_[l] = (was_event ? event_t[l] : (to_stop ? stop : t_[l] + h_lane_[l]));
+      t_[l] = was_event ? event_t[l] : (lands[l] ? stop : t_[l] + h_lane_[l]);
+      if (lands[l]) waiting[l] = true;
       for (int i = 0; i < NX; ++i) x_[i][l] = y1_[i][l];
       // Switch the located event in every lane, and any other event this lane's step ended past.
       bool switched = false;
       for (int c = 0; c < NE; ++c)
-        if (c == event_c || g1[l][c] < 0) {
+        if ((c == event_c && located[l]) || g1[l][c] < 0) {
           M::switch_held(c, held_[l].data());
           switched = true;
         }
@@ -651,6 +682,17 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
         if (l == 0) ++out.restarts;
       }
       g_[l] = g1[l];
+      if constexpr (requires { model_.implausible(0.0, x_[0], x_[0], x_[0], x_[0]); })
+        if (l < n_lanes_) {
+          std::array<double, NX> x;
+          for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
+          double u[NU] = {};
+          if constexpr (M::NU > 0) inputs_->eval(t_[l], u);
+          if (const char* what = model_.implausible(t_[l], x.data(), params_[l].data(), u, held_[l].data()))
+            return fail(SimStatus::NonFinite, std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) +
+                                                  ", " + num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) +
+                                                  " s (lane " + std::to_string(l) + ")");
+        }
       if (l < static_cast<int>(observers.size()) && !observers[l].empty()) {
         const LaneView view(*this, l, t_old, h_lane_[l]);
         try {
@@ -663,13 +705,16 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     if (was_event) ++stats_.events;
     event_c = -1;
     redos = 0;
-    if (to_stop) {
+    bool all_there = true;
+    for (int l = 0; l < n_lanes_; ++l) all_there = all_there && waiting[l];
+    if (all_there) {
       if (stop >= t_end) break;
       stop = std::min(next_knot(stop), t_end);
+      waiting.fill(false);
     }
     if (out.steps >= opt_.max_steps)
       return fail(SimStatus::TooManySteps,
-                  "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + num(t_[0]) + " s");
+                  "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + num(t_ref_) + " s");
   }
   out.t_reached = t_[0];
   out.x_end.resize(NX);

@@ -171,6 +171,21 @@ struct ClosedLoop {
     g[kSystole] = held[kSystole] != 0 ? 0.34 * std::sqrt(Tb / 0.75) - (x[phi] - held[kBeat]) * Tb : 1.0;
     g[kBeat] = held[kBeat] + 1.0 - x[phi];
   }
+  // Plausible band of the compartment and ventricular pressures (mmHg): a state outside it (or
+  // non-finite) is a failed instance, not a result (docs/model.md "Limits").
+  static constexpr double kPlausibleLow = -50, kPlausibleHigh = 400;
+  // nullptr when every pressure at (t, x) lies in the band, else the first offending name.
+  const char* implausible(double t, const double* x, const double* p, const double* u, const double* held) const {
+    const Aux<double> a = aux(t, x, p, u, held);
+    const double* P[10] = {&a.c.P_ao, &a.c.P_sa, &a.c.P_sv, &a.c.P_ra, &a.c.P_pa,
+                           &a.c.P_par, &a.c.P_pv, &a.c.P_la, &a.c.P_lv, &a.c.P_rv};
+    static constexpr const char* names[10] = {"p_ao", "p_sa", "p_sv", "p_ra", "p_pa", "p_par", "p_pv", "p_la", "p_lv", "p_rv"};
+    for (int i = 0; i < 10; ++i) {
+      const double mm = *P[i] / units::mmHg;
+      if (!(mm >= kPlausibleLow && mm <= kPlausibleHigh)) return names[i];
+    }
+    return nullptr;
+  }
   static void switch_held(int c, double* held) {
     if (c <= kPv) held[c] = held[c] != 0 ? 0 : 1;
     else if (c == kSystole) held[kSystole] = 0;

@@ -1,0 +1,277 @@
+// The fit kernel (core/batch/group_rodas.hpp) and the lanes fit path (fitting/problem.hpp
+// FitIntegrator::lanes), against independent references computed here:
+//   - model D's held-mode right-hand side equals the state-decided one where the modes agree;
+//   - readings on the bundled synthetic cohort vs CVODES at rtol 1e-10 (same reading
+//     definition, docs/model.md "Observables"): within 0.05 mmHg;
+//   - the Jacobian (lane differences) vs central differences of CVODES runs at rtol 1e-10:
+//     within 1e-3 of each column's largest entry;
+//   - lanes far apart (events at different times in different lanes, several events in one
+//     group step) each equal their own CVODES run;
+//   - a failing lane fails the group with a status and a message, and the patient's fit with
+//     status 2; pressures outside the plausible band fail the run; a bound holds the estimate.
+// CI budget: readings to 60-120 s of the 17 min protocol (the full protocol is
+// bench/fit_kernel.cpp's job).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <nlohmann/json.hpp>
+
+#include "core/batch/group_rodas.hpp"
+#include "core/cvodes.hpp"
+#include "core/models/closed_loop.hpp"
+#include "core/readings.hpp"
+#include "data/cohort.hpp"
+#include "fitting/fit.hpp"
+
+using namespace cvsid;
+using M = models::ClosedLoop;
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kSynth = fs::path(CVSID_SOURCE_DIR) / "data/sets/synthetic";
+
+struct Patient {
+  data::PatientData d;
+  std::string site;
+};
+
+Patient patient(size_t i) {
+  const auto c = data::read_cohort(kSynth / "patients.csv");
+  return {data::load_patient(c.patients.at(i), c.source), c.patients.at(i).site};
+}
+
+CvodesOptions tol(double r) {
+  CvodesOptions o;
+  o.rtol = o.atol = r;
+  return o;
+}
+
+InputSignals inputs(const data::PatientData& d) {
+  InputSignals s;
+  s.channels = {PiecewiseLinear{d.inputs.time_s, d.inputs.hr_bpm}, PiecewiseLinear{d.inputs.time_s, d.inputs.workload}};
+  return s;
+}
+
+std::vector<double> times_until(const data::PatientData& d, double until) {
+  std::vector<double> t;
+  for (double x : d.measurements.time_s)
+    if (x <= until) t.push_back(x);
+  return t;
+}
+
+// Readings of CVODES at rtol with the fit's reading definition (exact extrema).
+ReadingSeries cvodes_readings(const Patient& pt, const std::vector<double>& p, double until, double rtol) {
+  M model;
+  const InputSignals in = inputs(pt.d);
+  Cvodes<M> cv(model, p, &in, tol(rtol));
+  const auto times = times_until(pt.d, until);
+  BeatReadings<M> br(model, p, &in, times, {pt.site}, pt.d.inputs.time_s.front(), 1e-3, false,
+                     BeatReadings<M>::Extrema::Exact);
+  Observer* obs[] = {&br};
+  const auto o = cv.run(pt.d.inputs.time_s.front(), cv.initial_state(), times.back(), obs);
+  EXPECT_TRUE(o.ok()) << o.message;
+  EXPECT_TRUE(br.complete());
+  return br.series()[0];
+}
+
+TEST(FitKernel, HeldModeRhsEqualsStateDecidedRhs) {
+  // Source: the held-mode form is the same equations (closed_loop.hpp); where the held states
+  // are those the state implies, every derivative is equal.
+  const M m;
+  const auto p = default_params(M::params());
+  std::array<double, M::NX> x{};
+  M::initial_state(p.data(), x.data());
+  const double u[2] = {95.0, 0.3};
+  for (double phi : {0.05, 0.2, 0.55, 1.3}) {
+    x[M::phi] = phi;
+    x[M::V_lv] = 0.9e-4 + 0.4e-4 * phi;  // valves in different states across phi
+    double held[M::NH], dx_held[M::NX], dx[M::NX];
+    m.held_init(0.0, x.data(), p.data(), u, held);
+    m.rhs_held<double, double>(0.0, x.data(), p.data(), u, held, dx_held);
+    m.rhs<double, double>(0.0, 0.0, x.data(), p.data(), u, dx);
+    for (int i = 0; i < M::NX; ++i) EXPECT_DOUBLE_EQ(dx_held[i], dx[i]) << "state " << i << " phi " << phi;
+    double g[M::NE];
+    m.events(0.0, x.data(), p.data(), u, held, g);
+    for (int c = 0; c < M::NE; ++c) EXPECT_GE(g[c], 0.0) << "event " << c << " already due at phi " << phi;
+  }
+}
+
+TEST(FitKernel, ReadingsMatchTightCvodesOnTheSyntheticCohort) {
+  // Source: CVODES at rtol = atol = 1e-10 is the reference solution of the same equations; the
+  // acceptance bound is 0.05 mmHg (max over readings), at the default fit tolerance 1e-6 and
+  // at the coarse tolerance 1e-4 of the first iterations.
+  const auto c = data::read_cohort(kSynth / "patients.csv");
+  for (size_t i = 0; i < c.patients.size(); ++i) {
+    const Patient pt = patient(i);
+    const auto p = default_params(M::params());
+    const ReadingSeries ref = cvodes_readings(pt, p, 60, 1e-10);
+    for (double r : {1e-6, 1e-4}) {
+      auto prob = fitting::make_closed_loop_problem(pt.d, pt.site, tol(r), 60, fitting::FitIntegrator::lanes);
+      fitting::Prediction pr;
+      const auto o = prob->simulate(p, {}, pr);
+      ASSERT_TRUE(o.ok()) << o.message;
+      ASSERT_EQ(pr.sbp.size(), ref.sbp.size());
+      for (size_t k = 0; k < ref.sbp.size(); ++k) {
+        EXPECT_NEAR(pr.sbp[k], ref.sbp[k], 0.05) << c.patients[i].id << " rtol " << r << " reading " << k;
+        EXPECT_NEAR(pr.dbp[k], ref.dbp[k], 0.05) << c.patients[i].id << " rtol " << r << " reading " << k;
+      }
+    }
+  }
+}
+
+TEST(FitKernel, JacobianMatchesCentralDifferencesOfTightCvodes) {
+  // Source: central differences (steps 1e-3 and 2e-3 in ln p) of CVODES runs at rtol 1e-10.
+  // Entries where the two steps disagree are not smooth there (an extremum at its window's
+  // edge) and are left out; at most a few are.
+  const Patient pt = patient(0);
+  const auto p = default_params(M::params());
+  const std::vector<int> free = {find_param(M::params(), "K2"), find_param(M::params(), "T1"),
+                                 find_param(M::params(), "T2")};
+  const double until = 120;
+  auto prob = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-6), until, fitting::FitIntegrator::lanes);
+  fitting::Prediction pr;
+  ASSERT_TRUE(prob->simulate(p, free, pr).ok());
+  const size_t R = pr.sbp.size(), ns = free.size();
+  size_t left_out = 0;
+  for (size_t q = 0; q < ns; ++q) {
+    std::vector<std::vector<double>> jref(2);
+    for (int s = 0; s < 2; ++s) {
+      const double h = s == 0 ? 1e-3 : 2e-3;
+      auto up = p, dn = p;
+      up[free[q]] *= std::exp(h);
+      dn[free[q]] *= std::exp(-h);
+      const ReadingSeries a = cvodes_readings(pt, up, until, 1e-10), b = cvodes_readings(pt, dn, until, 1e-10);
+      for (size_t k = 0; k < R; ++k) {
+        jref[s].push_back((a.sbp[k] - b.sbp[k]) / (2 * h));
+        jref[s].push_back((a.dbp[k] - b.dbp[k]) / (2 * h));
+      }
+    }
+    double cmax = 0;
+    for (double v : jref[0]) cmax = std::max(cmax, std::abs(v));
+    ASSERT_GT(cmax, 0);
+    for (size_t k = 0; k < R; ++k)
+      for (int w = 0; w < 2; ++w) {
+        const size_t row = 2 * k + w;
+        if (std::abs(jref[0][row] - jref[1][row]) > 5e-4 * cmax) {
+          ++left_out;
+          continue;
+        }
+        const double lanes = (w == 0 ? pr.dsbp : pr.ddbp)[k * ns + q] * p[free[q]];
+        EXPECT_NEAR(lanes, jref[0][row], 1e-3 * cmax) << M::params()[free[q]].name << " reading " << k << " " << w;
+      }
+  }
+  EXPECT_LE(left_out, 2 * R * ns / 10);
+}
+
+TEST(FitKernel, LanesWithDifferentEventTimesEachMatchTheirOwnCvodesRun) {
+  // Lanes some percent apart (more than a fit's perturbations) have their valve and phase
+  // events at different times: every group step that locates one event locates it in every
+  // lane at that lane's own time, and different events of different lanes fall into one group
+  // step. Each lane must still be its own solution (reference: CVODES at rtol 1e-10, 0.05 mmHg).
+  const Patient pt = patient(1);
+  const auto p0 = default_params(M::params());
+  std::vector<std::vector<double>> lanes;
+  const int k2 = find_param(M::params(), "K2"), t1 = find_param(M::params(), "T1"),
+            tm = find_param(M::params(), "tau_map"), rs = find_param(M::params(), "R_Sar");
+  for (auto [f2, f1, fm, fr] : {std::array{1.0, 1.0, 1.0, 1.0}, std::array{1.05, 1.1, 1.0, 1.0},
+                                std::array{0.95, 0.9, 0.97, 1.0}, std::array{1.0, 1.0, 1.03, 1.02},
+                                std::array{1.02, 1.0, 1.0, 0.98}}) {
+    auto p = p0;
+    p[k2] *= f2, p[t1] *= f1, p[tm] *= fm, p[rs] *= fr;
+    lanes.push_back(p);
+  }
+  const double until = 40;
+  const auto times = times_until(pt.d, until);
+  const InputSignals in = inputs(pt.d);
+  const double t0 = pt.d.inputs.time_s.front();
+  M model;
+  batch::BatchOptions bo;
+  bo.rtol = bo.atol = 1e-6;
+  auto kernel = std::make_unique<batch::GroupRodas<M>>(model, bo);
+  const size_t n = std::min(lanes.size(), static_cast<size_t>(kernel->L));
+  lanes.resize(n);
+  std::vector<std::unique_ptr<BeatReadings<M>>> br;
+  std::vector<std::vector<Observer*>> obs;
+  for (const auto& lp : lanes) {
+    br.push_back(std::make_unique<BeatReadings<M>>(model, lp, &in, times, std::vector<std::string>{pt.site}, t0, 1e-3,
+                                                   false, BeatReadings<M>::Extrema::Exact));
+    obs.push_back({br.back().get()});
+  }
+  const auto o = kernel->run(lanes, &in, t0, times.back(), obs);
+  ASSERT_TRUE(o.ok()) << o.message;
+  EXPECT_GT(kernel->stats().events, 0);
+  for (size_t l = 0; l < n; ++l) {
+    ASSERT_TRUE(br[l]->complete());
+    const ReadingSeries ref = cvodes_readings(pt, lanes[l], until, 1e-10);
+    for (size_t k = 0; k < times.size(); ++k) {
+      EXPECT_NEAR(br[l]->series()[0].sbp[k], ref.sbp[k], 0.05) << "lane " << l << " reading " << k;
+      EXPECT_NEAR(br[l]->series()[0].dbp[k], ref.dbp[k], 0.05) << "lane " << l << " reading " << k;
+    }
+  }
+}
+
+TEST(FitKernel, AFailingLaneFailsTheGroupWithAStatus) {
+  // A non-finite parameter (Emax_rv = NaN) makes the right-hand side non-finite: the group stops
+  // with a failure status and a message, not a throw, and a fit of that patient is a status-2
+  // result naming the failure.
+  const Patient pt = patient(0);
+  auto p = default_params(M::params());
+  p[find_param(M::params(), "Emax_rv")] = std::numeric_limits<double>::quiet_NaN();
+  auto prob = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-6), 30, fitting::FitIntegrator::lanes);
+  fitting::Prediction pr;
+  const auto o = prob->simulate(p, {find_param(M::params(), "K2")}, pr);
+  EXPECT_EQ(o.status, SimStatus::NonFinite);
+  EXPECT_NE(o.message.find("non-finite"), std::string::npos) << o.message;
+  fitting::FitOptions fo;
+  fo.free = {find_param(M::params(), "K2")};
+  const auto res = fitting::fit_patient(*prob, p, 3.0, fo);
+  EXPECT_EQ(res.summary.status, 2);
+  EXPECT_NE(res.summary.message.find("simulation at the start failed"), std::string::npos) << res.summary.message;
+}
+
+TEST(FitKernel, PressuresOutsideThePlausibleBandFailTheRun) {
+  // L1 = 100 mmHg/ml (Emax about 124 mmHg/ml) against a systemic resistance 1000 times the
+  // default: the heart pumps the blood into the arteries and the pressures leave the band
+  // [-50, 400] mmHg (closed_loop.hpp kPlausibleLow/High); the run fails with the pressure named
+  // instead of returning readings of thousands of mmHg.
+  const Patient pt = patient(0);
+  auto p = default_params(M::params());
+  p[find_param(M::params(), "L1")] = 100;
+  p[find_param(M::params(), "R_Sar")] *= 1000;
+  auto prob = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-6), 30, fitting::FitIntegrator::lanes);
+  fitting::Prediction pr;
+  const auto o = prob->simulate(p, {}, pr);
+  EXPECT_EQ(o.status, SimStatus::NonFinite);
+  EXPECT_NE(o.message.find("left the plausible band"), std::string::npos) << o.message;
+}
+
+TEST(FitKernel, FitEqualsTheCvodesPathAndRespectsBounds) {
+  // Source: the CVODES path (forward sensitivities) on the same data; the lanes fit must reach
+  // the same K2 within 0.3 % and its standard error within 5 %. With an upper bound below that
+  // estimate the estimate sits on the bound.
+  const Patient pt = patient(0);
+  const auto p = default_params(M::params());
+  const int k2 = find_param(M::params(), "K2");
+  fitting::FitOptions fo;
+  fo.free = {k2};
+  fo.lower = {0.048};
+  fo.upper = {4.8};
+  auto lanes = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-6), 120, fitting::FitIntegrator::lanes);
+  auto cv = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-6), 120, fitting::FitIntegrator::cvodes);
+  const auto a = fitting::fit_patient(*lanes, p, 3.0, fo);
+  const auto b = fitting::fit_patient(*cv, p, 3.0, fo);
+  ASSERT_EQ(a.summary.status, 0) << a.summary.message;
+  ASSERT_EQ(b.summary.status, 0) << b.summary.message;
+  EXPECT_NEAR(a.estimate[0], b.estimate[0], 3e-3 * b.estimate[0]);
+  EXPECT_NEAR(a.std_error[0], b.std_error[0], 0.05 * b.std_error[0]);
+  fo.upper = {0.8 * a.estimate[0]};
+  const auto c = fitting::fit_patient(*lanes, p, 3.0, fo);
+  EXPECT_NEAR(c.estimate[0], fo.upper[0], 1e-9 * fo.upper[0]);
+  EXPECT_EQ(c.identifiable[0], 0);
+}
+
+}  // namespace
