@@ -1,5 +1,5 @@
 // Batch integrator (core/batch: RODAS4 on SIMD lanes) versus per-instance CVODES on model A
-// (MODEL.md, timed valves), in one run: simulated beats per second per core for N = 1, 8, 64,
+// (docs/model.md, timed valves), in one run: simulated beats per second per core for N = 1, 8, 64,
 // 1024 instances of 40 beats each, the accuracy each reaches, and 1 -> 2 thread scaling.
 //
 //   bench_batch_vs_cvodes [--beats B] [--sizes 1,8,64,1024] [--cvodes-cap M] [--full]

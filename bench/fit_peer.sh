@@ -1,7 +1,7 @@
 #!/bin/sh
 # "Fit one patient with model D": cvsid against its SciPy peer (bench/peers/closed_loop_scipy.py).
 # The same problem for both: patient P00100 (5 s beat data, aortic site, sigma 3 mmHg), readings
-# with time <= UNTIL_S, free K2, T1, T2 in log space from MODEL.md's defaults (0.48, 4, 10), bounds
+# with time <= UNTIL_S, free K2, T1, T2 in log space from docs/model.md's defaults (0.48, 4, 10), bounds
 # [default/10, default*10], rtol = atol = 1e-6. cvsid: `cvsid fit` (Ceres Levenberg-Marquardt,
 # Jacobian from CVODES forward sensitivities, BDF). Peer: scipy.optimize.least_squares (trf,
 # '2-point' finite-difference Jacobian) on solve_ivp (Radau, analytic ODE Jacobian).

@@ -1,9 +1,9 @@
-// Model A (open-loop circulation, MODEL.md) on one core: simulated beats per second of cvsid
+// Model A (open-loop circulation, docs/model.md) on one core: simulated beats per second of cvsid
 // (core/simulate.hpp: CVODES BDF, exact dual-number Jacobian, beat-wise readings at ao and sa,
 // last beat sampled every 1 ms) against the SciPy peer bench/peers/open_loop_scipy.py
 // (solve_ivp Radau with an analytic Jacobian, same equations, breakpoints and tolerances), which
 // this process runs through Debian's /usr/bin/python3. Also the beat-40 max/min of both against
-// MODEL.md's reference (independent solver, one decimal).
+// docs/model.md's reference (independent solver, one decimal).
 //
 //   bench_open_loop [--beats N] [--peer-method Radau|LSODA] [--no-peer] [Google Benchmark flags]
 //
@@ -40,7 +40,7 @@ int g_beats = 200;
 
 const char* mode_name(ValveMode m) { return m == ValveMode::Timed ? "timed" : "pressure"; }
 
-// `beats` beats from MODEL.md's initial state at the benchmark tolerances, readings at `sites`.
+// `beats` beats from docs/model.md's initial state at the benchmark tolerances, readings at `sites`.
 cvsid::SimulationResult simulate(ValveMode mode, int beats, std::vector<std::string> sites = {"ao", "sa"}) {
   OpenLoop m;
   m.valves = mode;
@@ -110,7 +110,7 @@ Peer run_peer(ValveMode mode, int beats, const std::string& method, const std::s
   return {nlohmann::json::parse(text), children_cpu_s() - c0};
 }
 
-// MODEL.md "Reference (independent solver, beat 40 from the initial state)", mmHg max/min.
+// docs/model.md "Reference (independent solver, beat 40 from the initial state)", mmHg max/min.
 const std::map<std::string, std::array<double, 2>>& reference(ValveMode mode) {
   static const std::map<std::string, std::array<double, 2>> timed{
       {"ao", {119.6, 80.5}}, {"sa", {103.0, 81.1}}, {"pa", {20.8, 7.2}}, {"par", {15.8, 7.2}}};
@@ -153,7 +153,7 @@ int main(int argc, char** argv) {
     const auto& a = rep.acc[std::string("open_loop/") + mode_name(m)];
     if (a.iterations == 0) continue;  // filtered out
     const double wall = g_beats * a.iterations / a.real_s, cpu = g_beats * a.iterations / a.cpu_s;
-    // Beat-40 accuracy against MODEL.md (and against the peer).
+    // Beat-40 accuracy against docs/model.md (and against the peer).
     const auto ours = simulate(m, 40, {"ao", "sa", "pa", "par"});
     std::map<std::string, std::array<double, 2>> mine;
     for (const auto& s : ours.readings) mine[s.site] = {s.sbp.back(), s.dbp.back()};
@@ -162,7 +162,7 @@ int main(int argc, char** argv) {
       for (int k = 0; k < 2; ++k) dev_ours = std::max(dev_ours, std::abs(mine[site][k] - mm[k]));
     std::printf("\nmodel A, %s valves, rtol %g, atol %g ml: cvsid %.1f beats/s (wall), %.1f beats/s (cpu)\n",
                 mode_name(m), kRtol, kAtol, wall, cpu);
-    std::printf("beat 40 max/min mmHg (MODEL.md | cvsid%s):\n", peer ? " | scipy on a 0.1 ms grid" : "");
+    std::printf("beat 40 max/min mmHg (docs/model.md | cvsid%s):\n", peer ? " | scipy on a 0.1 ms grid" : "");
     Peer p40, prate;
     if (peer) {
       try {
@@ -202,7 +202,7 @@ int main(int argc, char** argv) {
     rows.push_back(row);
   }
   std::printf("\n| benchmark | cvsid beats/s wall | cvsid beats/s cpu | peer | peer beats/s wall | peer beats/s cpu "
-              "| ratio wall | ratio cpu | beat-40 max dev vs MODEL.md cvsid (mmHg) | peer (mmHg) | cvsid-peer (mmHg) |\n"
+              "| ratio wall | ratio cpu | beat-40 max dev vs docs/model.md cvsid (mmHg) | peer (mmHg) | cvsid-peer (mmHg) |\n"
               "|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& r : rows) std::printf("%s\n", r.c_str());
   benchmark::Shutdown();

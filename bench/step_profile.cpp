@@ -8,7 +8,7 @@
 //   bench_step_profile [--rtols 1e-3,1e-4,1e-6] [--orders 5] [--hr 80] [--workload 0]
 //                      [--duration 60]
 //
-// atol = rtol (ml, ml/s), as `cvsid fit --rtol R --atol R`; MODEL.md's default parameters and
+// atol = rtol (ml, ml/s), as `cvsid fit --rtol R --atol R`; docs/model.md's default parameters and
 // initial state. CPU time of this process. Lines starting with '|' are the summary table.
 #include <cstdio>
 #include <string>

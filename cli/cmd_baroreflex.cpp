@@ -1,4 +1,4 @@
-// `cvsid baroreflex --bp FILE.csv [--set NAME=VALUE ...] --out F.h5`: model B (MODEL.md "Model B")
+// `cvsid baroreflex --bp FILE.csv [--set NAME=VALUE ...] --out F.h5`: model B (docs/model.md "Model B")
 // driven by recorded blood-pressure readings; writes MAP, B', B_b, S, Emax and ESP on a 1 s grid
 // over the record as /simulation (docs/schema.md, model attribute "baroreflex").
 #include <algorithm>
@@ -83,7 +83,7 @@ void add_baroreflex(CLI::App& app, Common& common) {
   sub->add_option("--bp", a->bp, "blood-pressure readings CSV: time_s,sbp_mmHg,dbp_mmHg (# comment lines allowed)")
       ->required();
   sub->add_option("--set", a->sets,
-                  "NAME=VALUE: set a MODEL.md parameter (repeatable): " + param_names(models::Baroreflex::params()));
+                  "NAME=VALUE: set a docs/model.md parameter (repeatable): " + param_names(models::Baroreflex::params()));
   sub->add_option("--sample-every", a->sample_every, "output grid spacing in s (default 1)");
   sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-8)");
   sub->add_option("--atol", a->atol, "absolute tolerance of the dimensionless states (default 1e-10)");

@@ -164,12 +164,12 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--model", a->model, "closed-loop (model D) or controller (model C)")
       ->required()
       ->check(CLI::IsMember({"closed-loop", "controller"}));
-  sub->add_option("--free", a->free, "comma-separated MODEL.md names of the fitted parameters, e.g. K2,T1,T2")->required();
+  sub->add_option("--free", a->free, "comma-separated docs/model.md names of the fitted parameters, e.g. K2,T1,T2")->required();
   sub->add_option("--site", a->site, "measurement site ao or sa (default: the manifest's site column)");
   sub->add_option("--multistart", a->multistart, "N Latin-hypercube starts in the log bounds, each polished (default 1)");
   sub->add_flag("--global", a->global, "NLopt DIRECT-L global search before the Ceres polish");
   sub->add_flag("--profile", a->profile, "profile likelihood of each free parameter (identifiability)");
-  sub->add_option("--set", a->sets, "NAME=VALUE: fix a MODEL.md parameter (repeatable); also the start of free ones");
+  sub->add_option("--set", a->sets, "NAME=VALUE: fix a docs/model.md parameter (repeatable); also the start of free ones");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance (default 1e-6)");

@@ -1,4 +1,4 @@
-// `cvsid simulate`: one instance of a model (MODEL.md A–D), integrated with CVODES, written as
+// `cvsid simulate`: one instance of a model (docs/model.md A–D), integrated with CVODES, written as
 // /simulation (docs/schema.md).
 #include <cmath>
 #include <memory>
@@ -154,7 +154,7 @@ void add_simulate(CLI::App& app, Common& common) {
   sub->add_option("--model", a->model, "open-loop (model A) | closed-loop (model D) | controller (model C)")->required();
   sub->add_option("--inputs", a->inputs, "closed-loop: input protocol CSV time_s,hr_bpm,workload; controller: reference CSV "
                   "time_s,p_ref_mmHg or BP readings time_s,sbp_mmHg,dbp_mmHg (P_ref = MAP)");
-  sub->add_option("--protocol", a->protocol, "closed-loop: built-in protocol rest|walk|run|bruce (MODEL.md)");
+  sub->add_option("--protocol", a->protocol, "closed-loop: built-in protocol rest|walk|run|bruce (docs/model.md)");
   sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)");
   sub->add_option("--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)")
       ->check(CLI::IsMember({"timed", "pressure"}));
@@ -172,9 +172,9 @@ void add_simulate(CLI::App& app, Common& common) {
                                    "sampling interval of the recorded states in s (default 0.001; closed-loop 0.01)");
   sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-6)");
   sub->add_option("--atol", a->atol, "absolute tolerance in ml and ml/s (default 1e-6)");
-  sub->add_option("--set", a->sets, "NAME=VALUE: set a MODEL.md parameter (repeatable); units as in MODEL.md");
+  sub->add_option("--set", a->sets, "NAME=VALUE: set a docs/model.md parameter (repeatable); units as in docs/model.md");
   sub->add_option("--out", a->out, "output HDF5 file")->required();
-  sub->add_option("--batch", a->batch, "CSV with one row per instance: optional first column instance_id, then MODEL.md "
+  sub->add_option("--batch", a->batch, "CSV with one row per instance: optional first column instance_id, then docs/model.md "
                   "parameter names (absent ones keep their default/--set value); writes /batch with beat-wise "
                   "SBP/DBP/MAP at ao and sa every --sample-every s (default: every beat)");
   a->o_integrator = sub->add_option("--integrator", a->integrator, "cvodes (BDF, default for one instance) or batch (RODAS4 "

@@ -55,7 +55,7 @@ class Progress final : public Observer {
 
 struct Instances {
   std::vector<std::string> ids;
-  std::vector<std::vector<double>> params;  // (N) x NP, MODEL.md units
+  std::vector<std::vector<double>> params;  // (N) x NP, docs/model.md units
 };
 
 // CsvTable reports "<src>:<line>: <what>"; the batch file's messages also name the column.
@@ -74,7 +74,7 @@ double cell_number(const data::CsvTable& t, size_t row, size_t col) {
 }
 
 // One row per instance: optional first column instance_id, then any of the model's parameter
-// names; absent parameters keep the base value (MODEL.md default + --set).
+// names; absent parameters keep the base value (docs/model.md default + --set).
 Instances read_instances(const std::string& path, std::span<const ParamInfo> table, const std::vector<double>& base,
                          const std::string& model_name) {
   const data::CsvTable t = data::read_csv(path);

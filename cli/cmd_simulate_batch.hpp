@@ -11,7 +11,7 @@ namespace cvsid::cli {
 
 struct SimulateBatchArgs {
   std::string model, valves = "timed";   // as `simulate`
-  std::string csv;                       // --batch: instance_id (optional, first), then MODEL.md names
+  std::string csv;                       // --batch: instance_id (optional, first), then docs/model.md names
   std::string integrator = "batch";      // batch | cvodes
   std::string inputs, protocol;          // closed-loop: one input protocol shared by all instances
   int beats = 0;                         // 0: not given (default 40 beats of the base period)

@@ -1,4 +1,4 @@
-// `cvsid simulate --model controller`: model C (MODEL.md "Model C") driven by a reference
+// `cvsid simulate --model controller`: model C (docs/model.md "Model C") driven by a reference
 // pressure file, written as /simulation (docs/schema.md). Called from cli/cmd_simulate.cpp.
 #include <cstdio>
 #include <sstream>

@@ -13,7 +13,7 @@ int main(int argc, char** argv) {
   for (int i = 0; i < argc; ++i) common.command_line += (i ? " " : "") + std::string(argv[i]);
   CLI::App app{"cvsid " CVSID_VERSION
                " — cardiovascular + baroreflex simulation, identification and parameter studies.\n"
-               "Models (../shared/MODEL.md): open-loop (A), baroreflex (B), controller (C), closed-loop (D).\n"
+               "Models (docs/model.md): open-loop (A), baroreflex (B), controller (C), closed-loop (D).\n"
                "Every result is an HDF5 file (schema: docs/schema.md); `cvsid plot` draws it."};
   app.require_subcommand(1);
   app.set_version_flag("--version", CVSID_VERSION);

@@ -1,5 +1,5 @@
-// Parameter tables: every model names its parameters exactly as MODEL.md does, with the unit
-// MODEL.md states and a validity rule. A model's parameters live in a flat array indexed by the
+// Parameter tables: every model names its parameters exactly as docs/model.md does, with the unit
+// docs/model.md states and a validity rule. A model's parameters live in a flat array indexed by the
 // model's enum (so one table serves --set, batch CSVs, fitting and sensitivity seeding).
 #pragma once
 #include <span>
@@ -13,9 +13,9 @@ namespace cvsid {
 enum class Rule { Positive, NonNegative, Any, Fraction };  // Fraction: within [0, 1]
 
 struct ParamInfo {
-  const char* name;   // MODEL.md name, e.g. "K_Sao"
+  const char* name;   // docs/model.md name, e.g. "K_Sao"
   const char* unit;   // unit of the stored value, e.g. "N/m^5"
-  double value;       // MODEL.md default
+  double value;       // docs/model.md default
   Rule rule;
   const char* what;   // one-line description
 };

@@ -1,4 +1,4 @@
-// Observers that turn dense output into what users read (MODEL.md "Observables"):
+// Observers that turn dense output into what users read (docs/model.md "Observables"):
 //   BeatReadings  — beat-wise SBP/DBP/MAP at chosen sites for readings at times t_k: the
 //                   max / min / mean of the site's pressure over the preceding beat
 //                   [t_k - T(t_k), t_k], on a uniform grid of spacing <= 1 ms (both ends

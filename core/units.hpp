@@ -1,4 +1,4 @@
-// Unit conversions (MODEL.md "Units"): the engine works in SI inside (Pa, m^3, s);
+// Unit conversions (docs/model.md "Units"): the engine works in SI inside (Pa, m^3, s);
 // pressures are reported in mmHg, volumes in ml, flows in ml/s.
 #pragma once
 

@@ -17,7 +17,7 @@
 //   5. beat i spans onset i to onset i+1 on the RAW samples: SBP = max and DBP = min over the
 //      closed window [onset_i, onset_i+1], MAP = mean over [onset_i, onset_i+1), HR =
 //      60 / (onset_i+1 - onset_i). The reading's time is onset_i+1 (the end of the beat), matching
-//      MODEL.md's observables (max/min over the beat preceding t_k).
+//      docs/model.md's observables (max/min over the beat preceding t_k).
 // NaN samples (invalid codes, null segments) split the waveform into runs that are analysed
 // separately; no beat spans a gap. Beats with HR outside [min_hr_bpm, max_hr_bpm], pulse pressure
 // below min_pulse_mmHg, or SBP/DBP outside 0-300 mmHg are rejected and counted in n_rejected

@@ -11,7 +11,7 @@
 //   sigma_mmHg  (optional; empty cell = absent) measurement noise sd, finite and > 0 mmHg;
 //   p_ref_column (optional; empty = absent) which reading of the measurements file is the
 //               controller reference P_ref of model C: sbp_mmHg, dbp_mmHg or map_mmHg
-//               (MAP = DBP + (SBP - DBP)/3, as MODEL.md model B);
+//               (MAP = DBP + (SBP - DBP)/3, as docs/model.md model B);
 //   at least one patient.
 //
 // Batch contract: read_cohort() checks only the manifest and opens no patient file, so a bad

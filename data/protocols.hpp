@@ -10,7 +10,7 @@
 // which is evaluated at every grid time t_n = n * dt_s (no numerical integration, no error
 // accumulation). tau = 0 means no lag (y = target). Samples run from 0 to the total duration
 // inclusive (the total must be a whole number of dt_s), so the result has total/dt_s + 1 rows.
-// Between samples the engine interpolates linearly (MODEL.md model D inputs).
+// Between samples the engine interpolates linearly (docs/model.md model D inputs).
 //
 // Built-ins (all on a 1 s grid by default):
 //   rest   5 min at HR 80 bpm, w 0 (constant).
@@ -19,7 +19,7 @@
 //          [project choice: the thesis (Fig 4.8) records 30 min of walking and running but gives
 //          no heart rate or intensity; these targets are Bruce stages 1 and 3 of the default
 //          bruce protocol, i.e. the same HR-workload relation.]
-//   bruce  MODEL.md's "Bruce-like test" for model D: 2 min at HR 80, w 0; four 3 min stages at HR
+//   bruce  docs/model.md's "Bruce-like test" for model D: 2 min at HR 80, w 0; four 3 min stages at HR
 //          100/120/140/160 and w 0.25/0.5/0.75/1; 3 min recovery at HR 95, w 0; lags 30 s (HR)
 //          and 20 s (w). 17 min, 1021 samples. Stage k of n has HR target
 //          hr_rest + (hr_peak - hr_rest) k/n and workload target k/n.

@@ -7,15 +7,15 @@
 //     r = (model - data) / sigma   for every measured SBP and every measured DBP reading.
 //
 //   BeatProblem<M>      models with beat-wise readings (model D): SBP/DBP at the patient's site
-//                       (ao or sa) per MODEL.md "Observables" (core/readings.hpp BeatReadings),
+//                       (ao or sa) per docs/model.md "Observables" (core/readings.hpp BeatReadings),
 //                       driven by the patient's HR/workload inputs. The run starts at the first
 //                       input sample from the model's initial state.
 //   ControllerProblem   model C: data are (t, measured p_sa) with p_sa = the MAP of the readings
-//                       (DBP + (SBP - DBP)/3, MODEL.md model B), model value p_sa(t) at the
+//                       (DBP + (SBP - DBP)/3, docs/model.md model B), model value p_sa(t) at the
 //                       reading time (the model has no heartbeat); P_ref(t) is the input. For it
 //                       the prediction's sbp holds p_sa and dbp is NaN (not used).
 //
-// Units: times s, pressures mmHg, parameters MODEL.md units (the models' tables).
+// Units: times s, pressures mmHg, parameters docs/model.md units (the models' tables).
 // Thread-safety: a Problem is immutable after construction; simulate() is const and builds its
 // own integrator, so one Problem may be evaluated from one thread at a time per call and
 // different Problems from different threads concurrently.

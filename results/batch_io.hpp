@@ -21,8 +21,8 @@ struct BatchTable {
   std::string model, integrator;          // attributes: "open-loop", "batch" | "cvodes"
   double rtol = 0, atol = 0;              // attributes: integrator tolerances
   std::vector<std::string> instance_id;   // (N)
-  std::vector<std::string> param_names;   // (P), MODEL.md names
-  std::vector<double> params;             // (N, P) row-major, MODEL.md units
+  std::vector<std::string> param_names;   // (P), docs/model.md names
+  std::vector<double> params;             // (N, P) row-major, docs/model.md units
   std::vector<std::int64_t> status;       // (N) SimStatus codes (0 ok)
   std::vector<std::string> message;       // (N) empty when ok
   std::vector<std::int64_t> steps;        // (N) accepted integrator steps

@@ -112,7 +112,7 @@ def strs(f, path, required=True):
     return [str(decode(x)) for x in v.reshape(-1)]
 
 
-# units of MODEL.md parameters (as named in --set and in /fit, /study, /tune param_names)
+# units of docs/model.md parameters (as named in --set and in /fit, /study, /tune param_names)
 PARAM_UNITS = {
     "K1": "–", "T1": "s", "K2": "mmHg/ml", "T2": "s", "G_h": "–", "G_n": "–", "D0": "–",
     "L1": "mmHg/ml", "ESV": "ml", "P_mid": "mmHg", "k_s": "mmHg", "alpha": "–",

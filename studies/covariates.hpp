@@ -6,8 +6,8 @@
 //   sex_female  1 for women, 0 for men
 //   ref         the parameter's reference value: its value in the sample before the covariate
 //               model (the design's value if the parameter is a design factor, else the
-//               configured/MODEL.md value)
-//   <NAME>      any model parameter (MODEL.md name), also before the covariate model
+//               configured/docs/model.md value)
+//   <NAME>      any model parameter (docs/model.md name), also before the covariate model
 // so rules never see each other's results and their order does not matter.
 // Grammar (C-like precedence, lowest first):  c ? a : b  (right-assoc) | || | && | == != |
 // < <= > >= | + - | * / | unary - + ! | ^ (power, right-assoc, binds tighter than unary minus) |
@@ -15,7 +15,7 @@
 // Comparisons and logic give 1 or 0; a value is true when != 0. Both branches of ?: are
 // evaluated (a formula is pure, so this only matters for the cost).
 //
-// The default model is MODEL.md's "Age and sex" (Kardos 2001; Laitinen 1998):
+// The default model is docs/model.md's "Age and sex" (Kardos 2001; Laitinen 1998):
 //   K2 = ref * exp(-0.03 * (age - 40)) * (sex_female == 1 && age < 50 ? 0.7 : 1)
 // i.e. K2(age, sex) = K2_ref exp(-0.03 (age - 40)) f_sex, f_sex = 0.7 for women under 50, else 1.
 //
@@ -66,7 +66,7 @@ class CovariateModel {
   // covariate_model.K2"). InputError for an unknown parameter or a bad formula.
   CovariateModel(std::span<const ParamInfo> table, const std::vector<std::pair<std::string, std::string>>& rules,
                  const std::string& context);
-  // The model with MODEL.md's default rule (kDefaultCovariateParam = kDefaultCovariateFormula).
+  // The model with docs/model.md's default rule (kDefaultCovariateParam = kDefaultCovariateFormula).
   static CovariateModel model_default(std::span<const ParamInfo> table);
   // Applies every rule to `params` (values of the whole table, in table order).
   void apply(double age, double sex_female, std::span<double> params) const;

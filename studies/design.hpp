@@ -52,7 +52,7 @@ enum StreamPurpose : std::uint64_t { kLhsPermutation = 1, kLhsJitter = 2, kMorri
 enum class Dist { Uniform, LogUniform, Normal, LogNormal, Categorical };
 
 struct Factor {
-  std::string name;             // model parameter (MODEL.md name), "age" or "sex"
+  std::string name;             // model parameter (docs/model.md name), "age" or "sex"
   std::string unit;             // unit of the values (for messages and the resolved config)
   Dist dist = Dist::Uniform;
   // uniform / log-uniform: a = min, b = max (log-uniform: 0 < a); normal: a = mean, b = sd > 0;

@@ -28,12 +28,12 @@
 //   [parameters] NAME = { dist = "uniform"|"log-uniform", min, max [, levels] }
 //                     | { dist = "normal", mean, sd } | { dist = "lognormal", median, sigma_log }
 //                     | [min, max]  (uniform)
-//   [fixed]      NAME = value       (parameters held at a value other than MODEL.md's)
+//   [fixed]      NAME = value       (parameters held at a value other than docs/model.md's)
 //   [covariates] age = years | { min, max [, levels] } (uniform);  sex = "M" | "F" | ["M", "F"]
 //                (a varied covariate is a design factor: columns "age" and "sex" (1 = female));
 //                fixed defaults age 40, sex "M".
 //   [covariate_model] NAME = "formula" (studies/covariates.hpp). With [covariates] and no
-//                [covariate_model], MODEL.md's default K2(age, sex) applies; an empty
+//                [covariate_model], docs/model.md's default K2(age, sex) applies; an empty
 //                [covariate_model] table means no covariate effect.
 //   [design]     type = "grid" (levels = 3 per factor unless the factor says) | "lhs" (N) |
 //                "sobol" (N base samples: M = N (P + 2); bootstrap = 1000, confidence = 0.95) |
@@ -42,7 +42,7 @@
 //                  ...) over a window: window = "all" | "exercise" | a phase name, or from_s/to_s;
 //                  "range" gives two outputs (<name>_min, <name>_max)
 //                | kind = "peak_sbp" (max of p_<site> over the window = the highest beat SBP)
-//                | kind = "sbp"|"dbp"|"map" (beat-wise, MODEL.md Observables) at site = "ao"|"sa"...
+//                | kind = "sbp"|"dbp"|"map" (beat-wise, docs/model.md Observables) at site = "ao"|"sa"...
 //                  at at_s = t | [t, ...] or at = "stage_ends" (the end of every phase)
 //                | kind = "recovery_time": the time after the end of exercise until the beat MAP at
 //                  site (readings every every_s = 1 s) is first within tolerance_mmHg = 5 of its
@@ -50,7 +50,7 @@
 //                name = "..." optional (default from kind, observable/site, window or time).
 //
 // Outputs are NaN for a failed sample. Status per sample: core/status.hpp codes, plus
-// kStatusInvalid (a sampled parameter breaks its MODEL.md rule; not simulated) and
+// kStatusInvalid (a sampled parameter breaks its docs/model.md rule; not simulated) and
 // kStatusNotRun (not computed yet: only in files of an interrupted run).
 //
 // Bit-identity: a sample's parameters depend only on (config, sample index); its simulation

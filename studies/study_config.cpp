@@ -352,7 +352,7 @@ struct Builder {
     std::string where = rd.source;
     if (model && model->source().begin.line > 0) where += ":" + std::to_string(model->source().begin.line);
     c.covariate_model = CovariateModel(c.table(), rules, where + ": covariate_model");
-    res << "\n[covariate_model]" << (model ? "" : "  # MODEL.md default (Kardos 2001, Laitinen 1998)") << "\n";
+    res << "\n[covariate_model]" << (model ? "" : "  # docs/model.md default (Kardos 2001, Laitinen 1998)") << "\n";
     for (const auto& [name, f] : rules) res << name << " = " << quoted(f) << "\n";
   }
 

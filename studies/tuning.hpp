@@ -1,4 +1,4 @@
-// Controller-gain tuning study for model C (MODEL.md "Model C"; `cvsid tune`).
+// Controller-gain tuning study for model C (docs/model.md "Model C"; `cvsid tune`).
 //
 // Question it answers: which controller gain alpha (and stiffness K_c, or any other model C
 // parameter) makes the arterial pressure follow a reference — e.g. the thesis' TMT MAP —
@@ -26,7 +26,7 @@
 //   [simulation] integrator = "cvodes" | "batch", duration_s (default: the reference's span),
 //                sample_every_s = 1, rtol = 1e-8,
 //                atol_ml = 1e-8, step_duration_s (default: see above), step_samples = 20000
-//   [params]     NAME = VALUE       fixed model C parameters (defaults: MODEL.md)
+//   [params]     NAME = VALUE       fixed model C parameters (defaults: docs/model.md)
 //   [grid]       NAME = [v, ...] | {from, to, count, scale = "linear"|"log"}   Cartesian product;
 //                axes ordered as the model's parameter table (alpha, R_c, K_c, I_c, I_p, ...)
 //   [optimize]   minimize = "alpha" (a free parameter) | a metric name;  xtol_rel = 1e-6,

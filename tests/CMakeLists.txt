@@ -6,7 +6,6 @@ function(cvsid_test name)
   add_dependencies(${name} cvsid)  # tests run the executable (CVSID_EXE)
   target_compile_definitions(${name} PRIVATE
     CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    CVSID_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared"
     CVSID_BINARY_DIR="${PROJECT_BINARY_DIR}"
     CVSID_EXE="$<TARGET_FILE:cvsid>")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -1,6 +1,6 @@
 // Model B (core/models/baroreflex.hpp) and `cvsid baroreflex` (cli/cmd_baroreflex.cpp).
 // Sources of the numbers:
-//   - MODEL.md "Model B": the Emax ranges this model gives on data/sets/thesis (to 3 decimals),
+//   - docs/model.md "Model B": the Emax ranges this model gives on data/sets/thesis (to 3 decimals),
 //     the thesis-reported ranges (Fig 4.9-4.11), ESV = 50 ml, the initial steady state.
 //   - Closed forms of the linear stages for a MAP step (derived in the tests below).
 //   - Central finite differences for the dual-number derivatives.
@@ -64,8 +64,8 @@ SimulationResult run_series(const std::string& name, double rtol = 1e-8) {
 struct SeriesCase {
   const char* name;
   double t_last;                       // s, last reading of the file
-  double model_lo, model_hi;           // MODEL.md "On the reconstructed series ... this model gives"
-  double thesis_lo, thesis_hi;         // MODEL.md "Thesis-reported ranges (Fig 4.9-4.11)"
+  double model_lo, model_hi;           // docs/model.md "On the reconstructed series ... this model gives"
+  double thesis_lo, thesis_hi;         // docs/model.md "Thesis-reported ranges (Fig 4.9-4.11)"
 };
 
 void PrintTo(const SeriesCase& c, std::ostream* os) { *os << c.name; }
@@ -276,7 +276,7 @@ TEST(BaroreflexCommand, WritesTheOneSecondGridAndPrintsTheRanges) {
   const fs::path h5 = out_dir() / "rest.h5";
   const CmdResult r = cvsid_cmd("baroreflex --bp '" + bp.string() + "' --out '" + h5.string() + "'", "ok");
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.err.find("Emax 1.957-1.994 mmHg/ml"), std::string::npos) << r.err;  // MODEL.md rest range
+  EXPECT_NE(r.err.find("Emax 1.957-1.994 mmHg/ml"), std::string::npos) << r.err;  // docs/model.md rest range
   const SimulationResult lib = run_series("rest");
   auto f = cvsid::results::File::open(h5.string(), cvsid::results::Mode::ReadOnly);
   EXPECT_EQ(f.read_attr_string("/simulation", "model"), "baroreflex");

@@ -6,8 +6,8 @@
 //     a per-lane breakpoint;
 //     x' = u(t) for piecewise-linear inputs (the trapezoid rule is exact);
 //   - RODAS4's order 4 (Hairer & Wanner 1996, sec. IV.7): error ratio 2^4 when the step halves;
-//   - model A (MODEL.md): beat-40 SBP/DBP from CVODES at rtol 1e-10 as the reference (tolerance
-//     0.05 mmHg from the issue); MODEL.md's beat-40 reference values (ao 119.6/80.5 timed);
+//   - model A (docs/model.md): beat-40 SBP/DBP from CVODES at rtol 1e-10 as the reference (tolerance
+//     0.05 mmHg from the issue); docs/model.md's beat-40 reference values (ao 119.6/80.5 timed);
 //   - bit-identity: memcmp of results across batch layouts and thread counts (DESIGN.md).
 #include <gtest/gtest.h>
 
@@ -177,7 +177,7 @@ std::pair<std::vector<SimOutcome>, std::vector<StepLog<M>>> run_logged(const M& 
 
 // ---- model A helpers ------------------------------------------------------------------------
 
-// Every elastance, resistance and inertance of MODEL.md's model A table (K_*, segment R_*, I_*)
+// Every elastance, resistance and inertance of docs/model.md's model A table (K_*, segment R_*, I_*)
 // drawn uniformly within +-30 % of its default; valve and source parameters stay at defaults.
 std::vector<std::vector<double>> random_params(int n, unsigned seed) {
   std::mt19937_64 rng(seed);
@@ -432,7 +432,7 @@ INSTANTIATE_TEST_SUITE_P(BothValveModes, BatchVsCvodes, ::testing::Values(ValveM
                          [](const auto& info) { return info.param == ValveMode::Timed ? "timed" : "pressure"; });
 
 TEST(BatchModelA, DefaultParametersReproduceModelMdBeat40) {
-  // MODEL.md reference (independent solver, beat 40, timed valves): ao 119.6/80.5, sa 103.0/81.1,
+  // docs/model.md reference (independent solver, beat 40, timed valves): ao 119.6/80.5, sa 103.0/81.1,
   // printed to 0.1 mmHg; its beat-200 value 119.55 (and CVODES at rtol 1e-10: 119.545) show the
   // 119.6 is 119.545 rounded twice, so the tolerance is one unit of the printed digit.
   OpenLoop m;
@@ -448,7 +448,7 @@ TEST(BatchModelA, DefaultParametersReproduceModelMdBeat40) {
   EXPECT_NEAR(sa.dbp[0], 81.1, 0.1);
 }
 
-// ---- the other models of MODEL.md run unchanged (model concept only) ---------------------------
+// ---- the other models of docs/model.md run unchanged (model concept only) ---------------------------
 
 TEST(BatchOtherModels, ClosedLoopPerLaneHeartRateMatchesCvodes) {
   // Model D, 20 s, each instance with its own HR/workload inputs (per-lane inputs): beat-wise
@@ -493,7 +493,7 @@ TEST(BatchOtherModels, ClosedLoopPerLaneHeartRateMatchesCvodes) {
 
 TEST(BatchOtherModels, ControllerSettlesAtEq41SteadyStateGain) {
   // Model C from the steady state of P_ref = 90 mmHg, then P_ref = 100 mmHg: after 10 s
-  // P_sa = K_r q = G(0) * 100 mmHg with G(0) = alpha / (alpha + 1 + K_p/K_r) (MODEL.md, Eq 4.1).
+  // P_sa = K_r q = G(0) * 100 mmHg with G(0) = alpha / (alpha + 1 + K_p/K_r) (docs/model.md, Eq 4.1).
   models::Controller m;
   m.p_ref0 = 90.0;
   std::vector<std::vector<double>> ps;
@@ -561,7 +561,7 @@ TEST(BatchSolo, SimulateDriverRunsOnTheBatchIntegrator) {
   ASSERT_FALSE(b.readings.empty());
   EXPECT_NEAR(b.readings[0].sbp.back(), c.readings[0].sbp.back(), 0.05);
   EXPECT_NEAR(b.readings[0].dbp.back(), c.readings[0].dbp.back(), 0.05);
-  // MODEL.md periodic steady state (beat 200, rtol 1e-9), timed valves: ao 119.55/80.51.
+  // docs/model.md periodic steady state (beat 200, rtol 1e-9), timed valves: ao 119.55/80.51.
   EXPECT_NEAR(b.readings[0].sbp.back(), 119.55, 0.02);
   EXPECT_NEAR(b.readings[0].dbp.back(), 80.51, 0.02);
 }
@@ -760,7 +760,7 @@ TEST(BatchCli, WritesBatchGroupWithBothIntegrators) {
 
 TEST(BatchCli, UntilSteadyRunsEachInstanceToItsOwnSteadyBeat) {
   // --until-steady with --batch: every instance stops at its own periodic steady state. The
-  // default instance's steady beat is MODEL.md's model A reference (timed valves, "beat 200":
+  // default instance's steady beat is docs/model.md's model A reference (timed valves, "beat 200":
   // ao 119.55/80.51 mmHg) within 0.05 mmHg, with both integrators; a higher R_Sar raises DBP;
   // an instance that cannot settle within --max-beats is reported per instance, the batch succeeds.
   const std::string csv = write_file("test_batch_steady.csv",
@@ -780,7 +780,7 @@ TEST(BatchCli, UntilSteadyRunsEachInstanceToItsOwnSteadyBeat) {
     EXPECT_GT(beats[0], 10);
     EXPECT_LT(beats[0], 400);
     const auto ts = f.read_doubles("/batch/steady_time_s").data;
-    EXPECT_NEAR(ts[0], beats[0] * 0.75, 1e-9);  // MODEL.md: T = 0.75 s (80 bpm)
+    EXPECT_NEAR(ts[0], beats[0] * 0.75, 1e-9);  // docs/model.md: T = 0.75 s (80 bpm)
     const auto sbp = f.read_doubles("/batch/observables/sbp_ao");
     const auto dbp = f.read_doubles("/batch/observables/dbp_ao");
     EXPECT_EQ(sbp.dims, (std::vector<size_t>{2, 1}));

@@ -65,7 +65,7 @@ TEST(cli, UnknownModelIsNamedAndKnownOnesListed) {
 }
 
 TEST(cli, UnknownParameterIsNamedAndKnownOnesListed) {
-  // The list is the whole MODEL.md table of model A, first and last names included.
+  // The list is the whole docs/model.md table of model A, first and last names included.
   expect_input_error(kSim + "--set K_XX=1", {"unknown parameter 'K_XX'", "open-loop", "known: K_Sao,R_Sao,", ",T,Tsys)"});
 }
 
@@ -165,7 +165,7 @@ TEST(cli, GoodRunWritesTheLibraryResult) {
         EXPECT_EQ(v.back(), ref.back()) << k << "_" << lib.readings[s].site << " at beat 40";
       }
     EXPECT_EQ(lib.readings.front().site, "ao");
-    // and the value is model A's beat 40 (MODEL.md: ao max 119.6 timed; R_Sar lowers it)
+    // and the value is model A's beat 40 (docs/model.md: ao max 119.6 timed; R_Sar lowers it)
     if (c.valves == cvsid::models::ValveMode::Timed) {
       EXPECT_NEAR(lib.readings.front().sbp.back(), 119.6, 0.5);
     }

@@ -1,5 +1,5 @@
 // Model C (overwhelming controller) against its transfer function, Eq 4.1 of the thesis
-// (MODEL.md "Model C"): steady-state gain, frequency response, the thesis' printed expansion of
+// (docs/model.md "Model C"): steady-state gain, frequency response, the thesis' printed expansion of
 // T1(s), closed-loop poles and Routh-Hurwitz stability, parameter sensitivities, and the
 // `cvsid simulate --model controller` command.
 #include <gtest/gtest.h>
@@ -21,7 +21,7 @@ namespace {
 using cvsid::models::Controller;
 using C = Controller;
 using cd = std::complex<double>;
-constexpr double kMmHg = 133.322368;  // MODEL.md "Units"
+constexpr double kMmHg = 133.322368;  // docs/model.md "Units"
 
 std::vector<double> defaults() { return cvsid::default_params(C::params()); }
 
@@ -43,7 +43,7 @@ double obs(const cvsid::SimulationResult& r, size_t row, const char* name) {
 }
 
 TEST(Controller, ParameterTableIsMODELmd) {
-  // Table 4.2 (controller) and MODEL.md's plant mapping onto model A's table.
+  // Table 4.2 (controller) and docs/model.md's plant mapping onto model A's table.
   const auto p = defaults();
   const auto names = cvsid::param_names(C::params());
   EXPECT_EQ(names, "alpha,R_c,K_c,I_c,I_p,R_p,K_p,K_r");
@@ -64,7 +64,7 @@ TEST(Controller, ParameterTableIsMODELmd) {
 }
 
 TEST(Controller, InitialStateIsTheSteadyStateOfMODELmd) {
-  // MODEL.md: q = G(0) P_ref / K_r, q_c = (K_p + K_r) q / (alpha K_c), f = g = 0 is an
+  // docs/model.md: q = G(0) P_ref / K_r, q_c = (K_p + K_r) q / (alpha K_c), f = g = 0 is an
   // equilibrium; there P_sa = G(0) P_ref and u = (1 + K_p/K_r) P_sa.
   const auto p = defaults();
   C m;
@@ -80,7 +80,7 @@ TEST(Controller, InitialStateIsTheSteadyStateOfMODELmd) {
   EXPECT_EQ(dx[C::q_c], 0.0);
   m.observables(0.0, 0.0, x, p.data(), u, out);
   const double G0 = 8.5 / (8.5 + 1 + 1.33e6 / 6e7);
-  EXPECT_NEAR(G0, 0.8927, 5e-5);  // MODEL.md: "the steady-state gain is 0.8927"
+  EXPECT_NEAR(G0, 0.8927, 5e-5);  // docs/model.md: "the steady-state gain is 0.8927"
   EXPECT_NEAR(out[0], G0 * 100, 1e-12 * 100);
   EXPECT_NEAR(out[1], (1 + 1.33e6 / 6e7) * out[0], 1e-12 * 100);
   EXPECT_EQ(out[2], 100.0);
@@ -89,7 +89,7 @@ TEST(Controller, InitialStateIsTheSteadyStateOfMODELmd) {
 TEST(Controller, SteadyStateGainIsEq41AtZeroFrequency) {
   // From rest (x = 0) under a constant P_ref of 100 mmHg, P_sa settles at G(0) P_ref with
   // G(0) = alpha / (alpha + 1 + K_p / K_r) (Eq 4.1 at s = 0) — to 1e-8 relative. Several
-  // (alpha, K_c) pairs: G(0) does not depend on K_c (MODEL.md note).
+  // (alpha, K_c) pairs: G(0) does not depend on K_c (docs/model.md note).
   for (auto [alpha, K_c] : {std::pair{8.5, 1e10}, {3.0, 1e10}, {40.0, 1e11}, {8.5, 1e9}}) {
     auto p = defaults();
     p[C::alpha] = alpha;
@@ -148,7 +148,7 @@ TEST(Controller, FrequencyResponseMatchesEq41) {
 
 TEST(Controller, ThesisExpansionOfT1EqualsFactoredForm) {
   // The 12 terms of T1(s) as printed in thesis Eq 4.1 (section 4.2.3), with parameters that
-  // differ by decades so that a wrong term cannot hide, against MODEL.md's factored form.
+  // differ by decades so that a wrong term cannot hide, against docs/model.md's factored form.
   std::vector<double> p(C::NP);
   p[C::I_p] = 1.7e5, p[C::R_p] = 3.1e6, p[C::K_p] = 2.3e6, p[C::K_r] = 4.1e7;
   p[C::I_c] = 1.3e4, p[C::R_c] = 7.0e6, p[C::K_c] = 5.0e9, p[C::alpha] = 8.5;
@@ -273,9 +273,9 @@ int run(const std::string& args, std::string* err = nullptr) {
 }
 
 TEST(ControllerCli, TracksTheTmtMapAndAcceptsBothReferenceFormats) {
-  // thesis TMT readings (../shared/data/thesis/tmt.csv): 128/85 at 0 s ... 160/100 at 720 s.
-  // MAP = DBP + (SBP - DBP)/3 (MODEL.md model B): 99.333 at 0 s, 104 at 180 s.
-  const std::string tmt = std::string(CVSID_SHARED_DIR) + "/data/thesis/tmt.csv";
+  // thesis TMT readings (data/sets/thesis/tmt.csv): 128/85 at 0 s ... 160/100 at 720 s.
+  // MAP = DBP + (SBP - DBP)/3 (docs/model.md model B): 99.333 at 0 s, 104 at 180 s.
+  const std::string tmt = std::string(CVSID_SOURCE_DIR) + "/data/sets/thesis/tmt.csv";
   const auto d = out_dir();
   {
     std::ofstream f(d / "pref.csv");

@@ -36,7 +36,7 @@ std::vector<double> rk4_lag(const std::function<double(double)>& target, double 
   return out;
 }
 
-// MODEL.md's Bruce-like test targets (before the lags).
+// docs/model.md's Bruce-like test targets (before the lags).
 double bruce_hr_target(double t) {
   if (t < 120) return 80;
   if (t < 840) return 100 + 20 * std::floor((t - 120) / 180);

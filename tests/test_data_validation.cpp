@@ -346,7 +346,7 @@ TEST(data_pref, FromReadings) {
   b.dbp_mmHg = {81, 70, 90};
   const PrefSeries map = pref_from_readings(b, "map_mmHg");
   EXPECT_EQ(map.time_s, (std::vector<double>{0, 10}));
-  EXPECT_DOUBLE_EQ(map.p_ref_mmHg[0], 81 + (120 - 81) / 3.0);  // MODEL.md model B's MAP
+  EXPECT_DOUBLE_EQ(map.p_ref_mmHg[0], 81 + (120 - 81) / 3.0);  // docs/model.md model B's MAP
   EXPECT_EQ(pref_from_readings(b, "dbp_mmHg").p_ref_mmHg, (std::vector<double>{81, 70, 90}));
   EXPECT_EQ(error_of([&] { pref_from_readings(b, "hr"); }),
             "m.csv: p_ref_column='hr' must be sbp_mmHg, dbp_mmHg or map_mmHg");

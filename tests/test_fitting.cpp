@@ -86,7 +86,7 @@ constexpr double SBP_REST = 115.5652, DBP_REST = 76.4909, SIGMA_REST = 0.127297,
 
 }  // namespace
 
-// MODEL.md model D: "The loop conserves blood volume" and "At HR 80, w 0: aorta about
+// docs/model.md model D: "The loop conserves blood volume" and "At HR 80, w 0: aorta about
 // 115.6/76.5 mmHg, sigma about 0.127, Emax about 1.968 mmHg/ml after 60 s".
 TEST(ModelD, RestReferenceAndVolumeConservation) {
   M m;
@@ -114,7 +114,7 @@ TEST(ModelD, RestReferenceAndVolumeConservation) {
   const double emax = sm.obs[last * nobs + observable_index<M>("emax")];
   std::printf("model D rest @60 s: %.4f/%.4f mmHg sigma %.5f emax %.5f, max volume drift %.2e\n", sbp, dbp, sigma, emax,
               worst);
-  // MODEL.md's rounded reference values.
+  // docs/model.md's rounded reference values.
   EXPECT_NEAR(sbp, 115.6, 0.5);
   EXPECT_NEAR(dbp, 76.5, 0.5);
   EXPECT_NEAR(sigma, 0.127, 0.002);
@@ -257,7 +257,7 @@ TEST(Fitting, RecoversTruthFromNoiseFreeData) {
   EXPECT_LE(res.summary.simulations, 2L * res.summary.iterations + 3);
 }
 
-// (d) MODEL.md: K1 and K2 form a ridge — only the loop gain K2 (K1 - 1) is determined. At the
+// (d) docs/model.md: K1 and K2 form a ridge — only the loop gain K2 (K1 - 1) is determined. At the
 // truth, on the first 300 s of noise-free data with sigma 1 mmHg, their correlation exceeds 0.95
 // and the summary reports the pair.
 TEST(Fitting, K1K2NotSeparatelyIdentifiable) {

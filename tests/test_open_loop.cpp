@@ -1,6 +1,6 @@
-// Model A (core/models/open_loop.hpp) against MODEL.md "Model A": the reference values of the
+// Model A (core/models/open_loop.hpp) against docs/model.md "Model A": the reference values of the
 // independent solver at beat 40 and at the periodic steady state (beat 200), the qualitative facts
-// MODEL.md lists, the exact dual-number Jacobian against central differences, and tolerance
+// docs/model.md lists, the exact dual-number Jacobian against central differences, and tolerance
 // convergence. Beat n is [(n-1) T, n T]; its max/min/mean come from core/readings.hpp
 // (BeatReadings at reading time n T), exactly as `cvsid simulate` reports them.
 #include <gtest/gtest.h>
@@ -28,7 +28,7 @@ using cvsid::Sampler;
 using cvsid::models::OpenLoop;
 using cvsid::models::ValveMode;
 
-constexpr double kT = 0.75;  // s, MODEL.md beat period (80 bpm)
+constexpr double kT = 0.75;  // s, docs/model.md beat period (80 bpm)
 
 struct Stats {
   double max, min, mean;  // mmHg over one beat
@@ -46,7 +46,7 @@ struct BeatRun {
 
 const std::vector<std::string> kSites{"ao", "sa", "sv", "ra", "pa", "par", "pv", "la", "lv"};
 
-// Integrates model A from MODEL.md's initial state to the end of beat n and returns beat n's
+// Integrates model A from docs/model.md's initial state to the end of beat n and returns beat n's
 // readings at every site (and, with sample_dt > 0, samples of beat n on that grid).
 BeatRun integrate(ValveMode mode, int n, double rtol, double atol_ml, double sample_dt = 0) {
   OpenLoop m;
@@ -71,7 +71,7 @@ BeatRun integrate(ValveMode mode, int n, double rtol, double atol_ml, double sam
   return r;
 }
 
-// Beat 40 from the initial state (MODEL.md "Reference (independent solver, beat 40 ...)"),
+// Beat 40 from the initial state (docs/model.md "Reference (independent solver, beat 40 ...)"),
 // mmHg max/min, within 0.5 mmHg as issue 2 asks.
 TEST(open_loop, Beat40ReferenceTimed) {
   const BeatRun r = integrate(ValveMode::Timed, 40, 1e-8, 1e-8);
@@ -91,7 +91,7 @@ TEST(open_loop, Beat40ReferencePressure) {
   EXPECT_NEAR(r.beat.at("sa").min, 81.9, 0.5);
 }
 
-// Periodic steady state: beat 200 at rtol 1e-9 (MODEL.md's table, two decimals). The tolerance
+// Periodic steady state: beat 200 at rtol 1e-9 (docs/model.md's table, two decimals). The tolerance
 // 0.01 mmHg is the table's rounding (0.005) plus 0.005 for the reference's 1 ms grid; the engine
 // agrees within 0.0049 mmHg (several reference values sit near a rounding boundary, e.g. ao max
 // 119.545 printed 119.55).
@@ -130,12 +130,12 @@ TEST(open_loop, PeriodicSteadyStatePressure) {
   EXPECT_NEAR(b.at("sv").mean, 9.50, tol);
 }
 
-// MODEL.md's qualitative facts, on beat 40 sampled every 0.1 ms, in both valve modes.
+// docs/model.md's qualitative facts, on beat 40 sampled every 0.1 ms, in both valve modes.
 class Qualitative : public ::testing::TestWithParam<ValveMode> {};
 
 TEST_P(Qualitative, DiastolicNear80WhileLvFallsTo5) {
   const BeatRun r = integrate(GetParam(), 40, 1e-8, 1e-8);
-  EXPECT_NEAR(r.beat.at("lv").min, 5.0, 1e-9);  // LV source diastole Pd_lv (MODEL.md)
+  EXPECT_NEAR(r.beat.at("lv").min, 5.0, 1e-9);  // LV source diastole Pd_lv (docs/model.md)
   for (const char* s : {"ao", "sa"}) {
     EXPECT_GT(r.beat.at(s).min, 75.0) << s;
     EXPECT_LT(r.beat.at(s).min, 85.0) << s;

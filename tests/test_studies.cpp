@@ -8,9 +8,9 @@
 //   linear model     y = sum c_i x_i with independent x_i: S1_i = ST_i = c_i^2 Var(x_i) / sum_j
 //                    c_j^2 Var(x_j); every Morris elementary effect is exactly c_i (dy/dx_i).
 //   LHS              McKay et al. 1979: every column has one point in each of the M strata.
-//   covariates       MODEL.md "Age and sex": K2 = K2_ref exp(-0.03 (age - 40)) f_sex, f_sex = 0.7
+//   covariates       docs/model.md "Age and sex": K2 = K2_ref exp(-0.03 (age - 40)) f_sex, f_sex = 0.7
 //                    for women under 50, else 1.
-//   model D outputs  MODEL.md "Model D": at HR 80, w 0 the aorta reads about 115.6/76.5 mmHg and
+//   model D outputs  docs/model.md "Model D": at HR 80, w 0 the aorta reads about 115.6/76.5 mmHg and
 //                    Emax about 1.968 mmHg/ml after 60 s.
 //   resume, threads  the contract of studies/study.hpp: /study datasets bit-identical for any
 //                    thread count, batch size or resume point.
@@ -372,7 +372,7 @@ to_s = 60
                                            "rest.toml", out_dir());
   const Design d = make_design(c.design, c.factors);
   ASSERT_EQ(d.M, 2u);
-  EXPECT_EQ(d.values[0], 0.48);  // grid end points are exact: sample 0 is MODEL.md's default
+  EXPECT_EQ(d.values[0], 0.48);  // grid end points are exact: sample 0 is docs/model.md's default
   const std::vector<std::size_t> rows{0, 1};
   std::vector<double> y(2 * 4);
   std::vector<std::int64_t> st(2);

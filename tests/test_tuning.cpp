@@ -58,7 +58,7 @@ double step_response(const std::vector<double>& p, double t) {
 TEST(Tuning, MetricsMatchEq41InClosedForm) {
   // A constant reference of 100 mmHg held for 20 s: the loop sits at its steady state, so the
   // tracking error is (1 - G(0)) 100 mmHg throughout and u = (1 + K_p/K_r) G(0) 100 mmHg
-  // (MODEL.md). The unit step's steady-state error is 1 - G(0); its overshoot and 2% settling
+  // (docs/model.md). The unit step's steady-state error is 1 - G(0); its overshoot and 2% settling
   // time equal those of the closed-form step response above.
   auto c = config(
       "[simulation]\nduration_s = 20\nsample_every_s = 0.5\nrtol = 1e-10\natol_ml = 1e-10\n"

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Independent peer of MODEL.md model D (closed loop: circulation + baroreflex), integrated and
+"""Independent peer of docs/model.md model D (closed loop: circulation + baroreflex), integrated and
 fitted with SciPy: the benchmark "fit one patient with model D" (bench/fit_peer.sh).
 
 Run with Debian's interpreter (numpy, scipy):
@@ -7,7 +7,7 @@ Run with Debian's interpreter (numpy, scipy):
     /usr/bin/python3 bench/peers/closed_loop_scipy.py --simulate-only --until 60 --reading-every 5 \\
         --K2 0.4325030956432231 --T1 3.082259447210881 --T2 10.93381201328887 --json
 
-What it computes (exactly MODEL.md "Model D", as core/models/closed_loop.hpp implements it):
+What it computes (exactly docs/model.md "Model D", as core/models/closed_loop.hpp implements it):
   20 states in SI: V_ao V_sa V_sv V_ra V_pa V_par V_pv V_la (m^3), Q_ao Q_sa Q_sv Q_pa Q_par Q_pv
   (m^3/s), V_lv V_rv (m^3), Pbar (Pa), x1, S (-), phi (beats). Model A's circulation with
   elastance ventricles E(tau) = Emin + (Emax - Emin) sin(pi tau / Tsys) for tau < Tsys
@@ -17,8 +17,8 @@ What it computes (exactly MODEL.md "Model D", as core/models/closed_loop.hpp imp
   Emax = L1 D0 - sigma and R_Sar(t) = R_Sar / (1 + k_w w) exp(-G_R (sigma - sigma_0)); exercise
   sets K_Svn(t) = K_Svn (1 + k_v w) and G_h(t) = G_h (1 - g_w w). Inputs HR(t) (bpm) and w(t)
   are piecewise linear through the inputs CSV (held constant outside it); the run starts at the
-  CSV's first time with MODEL.md's initial state.
-  Readings (core/readings.hpp BeatReadings, MODEL.md "Observables"): SBP/DBP at time t_k are the
+  CSV's first time with docs/model.md's initial state.
+  Readings (core/readings.hpp BeatReadings, docs/model.md "Observables"): SBP/DBP at time t_k are the
   max/min of p_ao over [t_k - 60/HR(t_k), t_k] (clipped at the start of the run) on a uniform
   grid of spacing <= 1 ms with both ends, plus the solver's step points inside the window. The
   run ends at the last reading time.
@@ -37,7 +37,7 @@ How it integrates:
   them as roots and restarts).
 
 The fit: scipy.optimize.least_squares (--fit-method trf with the C++ bounds [default/10,
-default*10], or lm unbounded) over theta = ln(K2, T1, T2) from MODEL.md's defaults (0.48, 4, 10)
+default*10], or lm unbounded) over theta = ln(K2, T1, T2) from docs/model.md's defaults (0.48, 4, 10)
 as `cvsid fit` does, residuals (model - data) / 3 mmHg for SBP and DBP at every reading with
 time <= --until, Jacobian by least_squares' '2-point' finite differences. Its relative step is
 --diff-step (default 1e-2 in ln p): SciPy's default sqrt(eps) ~ 1.5e-8 is far below the noise an
@@ -107,7 +107,7 @@ def s_curve(map_mmhg, p):
 
 
 def initial_state(p):
-    """MODEL.md: pressures ao 95, sa 92, sv 11, ra 3, pa 12, par 10, pv 6, la 5 mmHg (resting
+    """docs/model.md: pressures ao 95, sa 92, sv 11, ra 3, pa 12, par 10, pv 6, la 5 mmHg (resting
     elastances), flows 0, V_lv = V_rv = 120 ml, Pbar = 92 mmHg, x1 = S = B'(92), phi = 0."""
     x = np.zeros(N)
     for i, (k, mmhg) in enumerate(zip(["K_Sao", "K_Sar", "K_Svn", "K_Sra", "K_PAR", "K_Par", "K_Pvn", "K_Pla"],
@@ -414,7 +414,7 @@ def emit(result, as_json, lines):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="SciPy peer of MODEL.md model D: simulate or fit K2, T1, T2 of P00100.")
+    ap = argparse.ArgumentParser(description="SciPy peer of docs/model.md model D: simulate or fit K2, T1, T2 of P00100.")
     ap.add_argument("--inputs", default=os.path.join(DATA, "P00100_inputs.csv"), help="time_s,hr_bpm,workload CSV")
     ap.add_argument("--beat", default=os.path.join(DATA, "P00100_beat.csv"), help="time_s,sbp_mmHg,dbp_mmHg CSV (ao)")
     ap.add_argument("--until", type=float, default=math.inf, help="use readings with time <= S only (default all)")

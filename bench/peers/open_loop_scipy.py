@@ -1,10 +1,10 @@
 #!/usr/bin/python3
-"""Independent peer of MODEL.md model A (open-loop circulation), integrated with SciPy.
+"""Independent peer of docs/model.md model A (open-loop circulation), integrated with SciPy.
 
 Run with Debian's interpreter (numpy, scipy):
     /usr/bin/python3 bench/peers/open_loop_scipy.py --beats 40 --valves timed --rtol 1e-8 --atol 1e-6 --json
 
-What it computes (exactly MODEL.md, model A):
+What it computes (exactly docs/model.md, model A):
   14 states in SI: V_ao V_sa V_sv V_ra V_pa V_par V_pv V_la (m^3), Q_ao Q_sa Q_sv Q_pa Q_par Q_pv (m^3/s).
   Ventricles are semi-sinusoidal pressure sources; valves are modulated resistances
   (R_open = 1e5, R_closed = 1e13 Ns/m^5), either `timed` (Table 3.2 intervals of tau,
@@ -36,7 +36,7 @@ from scipy.integrate import solve_ivp
 MMHG = 133.322368  # Pa per mmHg
 ML = 1e-6  # m^3 per ml
 
-# ---- parameters (SI), MODEL.md model A table ----
+# ---- parameters (SI), docs/model.md model A table ----
 K = {  # elastances N/m^5 = Pa/m^3
     "ao": 4.44e8, "sa": 6.0e7, "sv": 1.33e6, "ra": 2e7,
     "pa": 14.92e8, "par": 5e7, "pv": 3.33e6, "la": 2e7,
@@ -238,7 +238,7 @@ def run(beats, mode, method, rtol, atol_ml, use_jac=True, grid_s=1e-3):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="SciPy peer of MODEL.md model A (open-loop circulation).")
+    ap = argparse.ArgumentParser(description="SciPy peer of docs/model.md model A (open-loop circulation).")
     ap.add_argument("--beats", type=int, default=40, help="number of beats to integrate (default 40)")
     ap.add_argument("--valves", choices=["timed", "pressure"], default="timed")
     ap.add_argument("--method", choices=["Radau", "LSODA", "BDF"], default="Radau")

@@ -87,7 +87,7 @@ struct BatchOptions {
 
 // One instance to integrate. The spans and pointers must outlive the run.
 struct BatchJob {
-  std::span<const double> params;         // M::NP values, MODEL.md units
+  std::span<const double> params;         // M::NP values, docs/model.md units
   const InputSignals* inputs = nullptr;   // M::NU channels; may be null when M::NU == 0
   double t0 = 0.0;                        // s
   double t_end = 0.0;                     // s, > t0

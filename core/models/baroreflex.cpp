@@ -12,7 +12,7 @@
 namespace cvsid::models {
 
 namespace {
-// MODEL.md "Model B": S-curve [reconstruction] and Table 4.1; ESV = 50 ml.
+// docs/model.md "Model B": S-curve [reconstruction] and Table 4.1; ESV = 50 ml.
 constexpr ParamInfo kParams[Baroreflex::NP] = {
     {"P_mid", "mmHg", 104, Rule::Positive, "S-curve centre (MAP of steepest baroreceptor response)"},
     {"k_s", "mmHg", 18, Rule::Positive, "S-curve width"},
@@ -56,7 +56,7 @@ PiecewiseLinear map_signal(std::span<const double> time_s, std::span<const doubl
     if (k > 0 && !(time_s[k] > time_s[k - 1]))
       throw InputError("map_signal: reading times must be strictly increasing (reading " + std::to_string(k) + ")");
     m.t.push_back(time_s[k]);
-    m.y.push_back(dbp_mmHg[k] + (sbp_mmHg[k] - dbp_mmHg[k]) / 3.0);  // MODEL.md MAP_k
+    m.y.push_back(dbp_mmHg[k] + (sbp_mmHg[k] - dbp_mmHg[k]) / 3.0);  // docs/model.md MAP_k
   }
   return m;
 }

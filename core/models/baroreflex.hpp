@@ -1,4 +1,4 @@
-// Model B — forward baroreflex (MODEL.md "Model B"; thesis 4.2.1–4.2.2, Fig 4.5/4.6, Table 4.1).
+// Model B — forward baroreflex (docs/model.md "Model B"; thesis 4.2.1–4.2.2, Fig 4.5/4.6, Table 4.1).
 //
 // Recorded blood pressure drives the reflex open loop: MAP(t) -> S-curve B' -> baroreceptor
 // (K1, T1) -> B_b -> CVCC (G_h G_n) -> N -> sympathetic lag (T2) -> S -> effector
@@ -6,7 +6,7 @@
 // State (2, dimensionless): x1 (baroreceptor lag), S (sympathetic activity).
 // Input (NU = 1): u[0] = MAP(t) in mmHg, piecewise linear through the readings'
 // MAP_k = DBP_k + (SBP_k - DBP_k)/3 and held constant outside the record (map_signal()).
-// Parameters: MODEL.md's names and units (mmHg, s, mmHg/ml, ml).
+// Parameters: docs/model.md's names and units (mmHg, s, mmHg/ml, ml).
 // Initial state: the steady state at MAP(t_0): x1 = B'_0, S = G_h G_n (K1 - 1) B'_0.
 // The RHS is smooth except at the input's knots (the reading times): next_breakpoint()
 // returns them so the integrator never steps across a kink of MAP(t).
@@ -102,7 +102,7 @@ PiecewiseLinear map_signal(std::span<const double> time_s, std::span<const doubl
 // Integrates model B over the record [map.t.front(), map.t.back()] from the initial steady
 // state and samples states and observables every sample_dt s from t_0 (the grid
 // t_0 + k sample_dt <= t_last). Needs at least two samples in `map` (InputError otherwise);
-// `p` has Baroreflex::NP values in MODEL.md units. Numerical failure is reported in
+// `p` has Baroreflex::NP values in docs/model.md units. Numerical failure is reported in
 // result.outcome (the samples up to the failure are kept), never thrown.
 SimulationResult simulate_baroreflex(const std::vector<double>& p, const PiecewiseLinear& map,
                                      const CvodesOptions& opt, double sample_dt = 1.0);

@@ -1,5 +1,5 @@
 // Baroreflex building blocks shared by model B (forward baroreflex, core/models/baroreflex.hpp)
-// and model D (closed loop, core/models/closed_loop.hpp). MODEL.md "Model B": pure, templated.
+// and model D (closed loop, core/models/closed_loop.hpp). docs/model.md "Model B": pure, templated.
 //   S-curve        B' = 1 / (1 + exp(-(MAP - P_mid) / k_s))            (MAP, P_mid, k_s in mmHg)
 //   baroreceptor   T1 dx1/dt = B' - x1,   B_b = K1 B' - x1
 //   sympathetic    T2 dS/dt = G_h G_n B_b - S

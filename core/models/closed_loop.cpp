@@ -2,7 +2,7 @@
 
 namespace cvsid::models {
 
-// Defaults: MODEL.md "Model D" (circulation as model A, baroreflex as model B / Table 4.1).
+// Defaults: docs/model.md "Model D" (circulation as model A, baroreflex as model B / Table 4.1).
 static std::vector<ParamInfo> make_params() {
   std::vector<ParamInfo> v(OpenLoop::params().begin(), OpenLoop::params().begin() + OpenLoop::R_closed + 1);
   const ParamInfo extra[] = {

@@ -1,4 +1,4 @@
-// Model D — closed loop: circulation + baroreflex (MODEL.md "Model D", the identification model).
+// Model D — closed loop: circulation + baroreflex (docs/model.md "Model D", the identification model).
 //
 // Model A's circulation with elastance ventricles and pressure-driven valves, plus model B
 // sensing filtered systemic-arterial pressure and setting LV contractility (Emax) and the
@@ -50,7 +50,7 @@ struct ClosedLoop {
     return 1.0;
   }
 
-  // MODEL.md: pressures ao 95, sa 92, sv 11, ra 3, pa 12, par 10, pv 6, la 5 mmHg (volumes from
+  // docs/model.md: pressures ao 95, sa 92, sv 11, ra 3, pa 12, par 10, pv 6, la 5 mmHg (volumes from
   // the resting elastances); flows 0; V_lv = V_rv = 120 ml; Pbar = 92 mmHg; x1 = S = B'(92); phi = 0.
   template <class T_> static void initial_state(const T_* p, T_* x) {
     const double pressures[8] = {95, 92, 11, 3, 12, 10, 6, 5};

@@ -19,7 +19,7 @@
 namespace cvsid::models {
 
 namespace {
-// The plant's defaults are model A's numbers (MODEL.md Model C), taken from its table by name so
+// The plant's defaults are model A's numbers (docs/model.md Model C), taken from its table by name so
 // the two models cannot drift apart.
 double open_loop_default(const char* name) {
   const int i = find_param(OpenLoop::params(), name);

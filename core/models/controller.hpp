@@ -1,4 +1,4 @@
-// Model C — overwhelming controller in place of the ANS (MODEL.md "Model C"; thesis 4.2.3,
+// Model C — overwhelming controller in place of the ANS (docs/model.md "Model C"; thesis 4.2.3,
 // Eq 4.1, Table 4.2).
 //
 // Plant: one series I_p, R_p, K_p, K_r path whose volume q charges the arterial elastance K_r.
@@ -8,7 +8,7 @@
 //     I_c dg/dt = P_ref(t) - K_r q - R_c g - K_c q_c,        dq_c/dt = g
 //     P_sa = K_r q,   u = alpha K_c q_c
 // State (4, SI): f [m^3/s], q [m^3], g [m^3/s], q_c [m^3].  Input (NU = 1): u[0] = P_ref(t) in
-// mmHg (piecewise linear; converted to Pa inside).  Parameters: MODEL.md's names and SI units;
+// mmHg (piecewise linear; converted to Pa inside).  Parameters: docs/model.md's names and SI units;
 // the plant defaults are read from model A's table (I_p = I_Sao, R_p = R_Sao, K_p = K_Svn,
 // K_r = K_Sar), the controller's are Table 4.2.
 //
@@ -89,7 +89,7 @@ struct Controller {
   }
 
   // ---- Eq 4.1 in closed form (p: the model's parameter array) ----
-  // T1(s) in the factored form of MODEL.md.
+  // T1(s) in the factored form of docs/model.md.
   static std::complex<double> T1(const double* p, std::complex<double> s);
   // G(s) = alpha T2 / (T1(s) + alpha T2).
   static std::complex<double> transfer(const double* p, std::complex<double> s);

@@ -5,7 +5,7 @@
 namespace cvsid::models {
 
 namespace {
-// MODEL.md Model A table (systemic rows are MODEL.md's reconstruction) and source/valve rows.
+// docs/model.md Model A table (systemic rows are docs/model.md's reconstruction) and source/valve rows.
 constexpr ParamInfo kParams[OpenLoop::NP] = {
     {"K_Sao", "N/m^5", 4.44e8, Rule::Positive, "aortic elastance"},
     {"R_Sao", "Ns/m^5", 60e5, Rule::Positive, "aortic resistance"},

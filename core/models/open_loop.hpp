@@ -1,8 +1,8 @@
-// Model A — open-loop circulation (MODEL.md "Model A"; thesis ch. 3, Fig 3.3/3.4).
+// Model A — open-loop circulation (docs/model.md "Model A"; thesis ch. 3, Fig 3.3/3.4).
 //
 // Eight capacitive compartments (P = K V, zero unstressed volume) joined by six series R-I
 // segments, driven by semi-sinusoidal ventricular pressure sources through four valves.
-// State (14, SI): V_ao..V_la [m^3], Q_ao..Q_pv [m^3/s].  Parameters: MODEL.md's names and
+// State (14, SI): V_ao..V_la [m^3], Q_ao..Q_pv [m^3/s].  Parameters: docs/model.md's names and
 // units (SI for K, R, I; mmHg for the source pressures; s for T and Tsys).
 //
 // Valves: Q = dP / R with R = R_open when open and R_closed when closed.
@@ -53,7 +53,7 @@ struct OpenLoop {
   // Scale of each state in SI per "user unit" (ml, ml/s): atol_i = atol * state_scale(i).
   static double state_scale(int i) { (void)i; return units::ml; }
 
-  // MODEL.md initial state: pressures ao 90, sa 88, sv 5, ra 4, pa 12, par 11, pv 6, la 5 mmHg.
+  // docs/model.md initial state: pressures ao 90, sa 88, sv 5, ra 4, pa 12, par 11, pv 6, la 5 mmHg.
   template <class T_> static void initial_state(const T_* p, T_* x) {
     const double pressures[8] = {90, 88, 5, 4, 12, 11, 6, 5};
     const int K[8] = {K_Sao, K_Sar, K_Svn, K_Sra, K_PAR, K_Par, K_Pvn, K_Pla};
@@ -113,7 +113,7 @@ struct OpenLoop {
     a.Q_tv = dP_tv * select(dP_tv > 0.0, g_open, g_closed);
     a.Q_pvalve = dP_pv * select(dP_pv > 0.0, g_open, g_closed);
   }
-  // The 14 circulation derivatives (MODEL.md "Equations"); R_sar is the systemic arterial
+  // The 14 circulation derivatives (docs/model.md "Equations"); R_sar is the systemic arterial
   // resistance in effect (model D's vasomotor effector changes it).
   template <class T_>
   static void circulation_dx(const T_* x, const T_* p, const Aux<T_>& a, const T_& R_sar, T_* dx) {
