@@ -1,6 +1,8 @@
 cmake_minimum_required(VERSION 3.25)
 # C must be enabled: SUNDIALS' nvecopenmp target links OpenMP::OpenMP_C.
 project(cvsid VERSION 0.1.0 LANGUAGES C CXX)
+include(GNUInstallDirs)
+include(cmake/version.cmake)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -10,7 +12,10 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
-option(CVSID_NATIVE "Compile for the host CPU (-march=native: AVX2/AVX-512 SIMD lanes)" ON)
+# Portable by default: the compiler's x86-64 baseline, so an installed or packaged build runs on any
+# x86-64 node (a binary built with -march=native on a login node can die with SIGILL on an older
+# compute node). scripts/demo, scripts/test and local benchmarks pass -DCVSID_NATIVE=ON.
+option(CVSID_NATIVE "Compile for the host CPU only (-march=native: AVX2/AVX-512 SIMD lanes)" OFF)
 option(CVSID_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(CVSID_BUILD_BENCH "Build the benchmarks" ON)
 option(CVSID_WITH_MPI "Build MPI distribution of studies (OpenMPI)" ON)
@@ -49,6 +54,7 @@ add_subdirectory(results)
 add_subdirectory(fitting)
 add_subdirectory(studies)
 add_subdirectory(cli)
+include(cmake/install.cmake)  # cmake --install: executable, plot script, docs, exported package cvsid::
 if(CVSID_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED CONFIG)

@@ -10,9 +10,9 @@ src=$(dirname "$here")
 build=$src/build-bench
 if [ "${1:-}" = "--build" ]; then build=$2; shift 2; fi
 if [ -f "$build/CMakeCache.txt" ]; then
-  cmake -S "$src" -B "$build" -DCVSID_BUILD_BENCH=ON >/dev/null
+  cmake -S "$src" -B "$build" -DCVSID_BUILD_BENCH=ON -DCVSID_NATIVE=ON >/dev/null
 else
-  cmake -S "$src" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCVSID_BUILD_BENCH=ON -DCVSID_BUILD_TESTS=OFF >/dev/null
+  cmake -S "$src" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCVSID_BUILD_BENCH=ON -DCVSID_BUILD_TESTS=OFF -DCVSID_NATIVE=ON >/dev/null
 fi
 targets=""
 for f in "$here"/*.cpp; do targets="$targets bench_$(basename "$f" .cpp)"; done

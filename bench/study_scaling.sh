@@ -18,7 +18,7 @@ if [ "${1:-}" = "--build" ]; then build=$2; shift 2; fi
 N=${1:-160}
 cvsid=$build/cli/cvsid
 if [ ! -x "$cvsid" ]; then
-  cmake -S "$src" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCVSID_BUILD_TESTS=OFF -DCVSID_WITH_MPI=ON >/dev/null
+  cmake -S "$src" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCVSID_BUILD_TESTS=OFF -DCVSID_WITH_MPI=ON -DCVSID_NATIVE=ON >/dev/null
   cmake --build "$build" --target cvsid -j"$(nproc)"
 fi
 work=$build/bench/study_scaling

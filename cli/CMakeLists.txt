@@ -1,7 +1,7 @@
 # cvsid — the command-line executable: argument parsing and wiring only (cli/commands.hpp).
 add_executable(cvsid main.cpp cmd_simulate.cpp cmd_plot.cpp)
 target_link_libraries(cvsid PRIVATE cvsid_core cvsid_results CLI11::CLI11)
-target_compile_definitions(cvsid PRIVATE CVSID_VERSION="${PROJECT_VERSION}" CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_compile_definitions(cvsid PRIVATE CVSID_VERSION="${CVSID_VERSION_STRING}" CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # Each further subcommand adds its source and libraries here, one line each:
 # target_sources(cvsid PRIVATE cmd_<name>.cpp)
 # target_link_libraries(cvsid PRIVATE cvsid_<lib>)
@@ -19,3 +19,6 @@ if(CVSID_WITH_MPI)  # cmd_study.cpp: `mpirun -np N cvsid study` (per-rank files 
   target_link_libraries(cvsid PRIVATE MPI::MPI_CXX)
   target_compile_definitions(cvsid PRIVATE CVSID_HAVE_MPI)
 endif()
+# Installed layout: `cvsid plot` finds scripts/plot.py at this path relative to the executable.
+file(RELATIVE_PATH CVSID_PLOT_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_DATADIR}/cvsid/plot.py")
+target_compile_definitions(cvsid PRIVATE CVSID_PLOT_FROM_BIN="${CVSID_PLOT_FROM_BIN}")

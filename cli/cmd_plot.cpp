@@ -1,5 +1,7 @@
 // `cvsid plot F.h5 --out DIR`: draws PNG figures of whatever F.h5 holds with scripts/plot.py
 // (Debian's /usr/bin/python3 with matplotlib + h5py; CVSID_PYTHON / CVSID_PLOT_SCRIPT override).
+// The script is looked up beside an installed executable first (CVSID_PLOT_FROM_BIN, e.g.
+// ../share/cvsid/plot.py), then in the source tree the executable was built from.
 #include <cstdlib>
 #include <filesystem>
 
@@ -14,6 +16,18 @@ static std::string quote(const std::string& s) {
   return q + "'";
 }
 
+// The installed copy if it exists (works without the source tree), else the source tree's.
+static std::string plot_script() {
+  if (const char* script = std::getenv("CVSID_PLOT_SCRIPT")) return script;
+  std::error_code ec;
+  const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const auto installed = (exe.parent_path() / CVSID_PLOT_FROM_BIN).lexically_normal();
+    if (std::filesystem::exists(installed, ec)) return installed.string();
+  }
+  return CVSID_SOURCE_DIR "/scripts/plot.py";
+}
+
 void add_plot(CLI::App& app, Common&) {
   auto* sub = app.add_subcommand("plot", "draw PNG figures of a results file (any group it holds)");
   auto file = std::make_shared<std::string>();
@@ -23,9 +37,8 @@ void add_plot(CLI::App& app, Common&) {
   sub->callback([file, out] {
     if (!std::filesystem::exists(*file)) throw InputError(*file + ": no such results file");
     const char* py = std::getenv("CVSID_PYTHON");
-    const char* script = std::getenv("CVSID_PLOT_SCRIPT");
     std::string cmd = quote(py ? py : "/usr/bin/python3") + " " +
-                      quote(script ? script : CVSID_SOURCE_DIR "/scripts/plot.py") + " " + quote(*file) +
+                      quote(plot_script()) + " " + quote(*file) +
                       " --out " + quote(*out);
     int rc = std::system(cmd.c_str());
     if (rc != 0) throw InputError(*file + ": plotting failed (scripts/plot.py exit status " + std::to_string(rc) + ")");

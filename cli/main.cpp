@@ -1,11 +1,21 @@
 // The `cvsid` executable: parses arguments, wires subcommands (cli/cmd_*.cpp) and maps errors
 // to exit codes: 0 success, 2 bad input (one line "cvsid: error: ..."), 3 library/internal.
 #include <cstdio>
+#include <cstdlib>
 #include <exception>
 #include <string>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+
+// CVSID_PARSE_ONLY=1: parse and check the command line (options, types, ranges, requirements,
+// exclusions) but run no subcommand. tests/check_docs.py checks every command the docs cite so.
+static void parse_only(CLI::App& app) {
+  for (CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) {
+    sub->callback([] {});
+    parse_only(*sub);
+  }
+}
 
 int main(int argc, char** argv) {
   using namespace cvsid;
@@ -26,6 +36,7 @@ int main(int argc, char** argv) {
   cli::add_baroreflex(app, common);
   cli::add_fit(app, common);
   cli::add_study(app, common);
+  if (std::getenv("CVSID_PARSE_ONLY")) parse_only(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

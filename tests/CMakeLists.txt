@@ -42,3 +42,14 @@ file(MAKE_DIRECTORY ${PROJECT_BINARY_DIR}/test_out/plot_script)
 add_test(NAME plot_script COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/test_plot.py)
 set_tests_properties(plot_script PROPERTIES TIMEOUT 300 ENVIRONMENT
   "TMPDIR=${PROJECT_BINARY_DIR}/test_out/plot_script;MPLCONFIGDIR=${PROJECT_BINARY_DIR}/test_out/plot_script")
+# --- the repository stands on its own (tests/check_tree.cmake), the docs' commands parse and their
+# `ctest -R` citations match tests (tests/check_docs.py), the install and exported package work
+# for an outside project (tests/consumer_test.cmake builds tests/consumer/ against an install).
+find_package(Git REQUIRED)
+add_test(NAME tree_stands_alone COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DGIT=${GIT_EXECUTABLE}
+  -P ${PROJECT_SOURCE_DIR}/tests/check_tree.cmake)
+add_test(NAME docs_commands COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/check_docs.py ${PROJECT_SOURCE_DIR}
+  $<TARGET_FILE:cvsid> ${CMAKE_CTEST_COMMAND} ${PROJECT_BINARY_DIR})
+add_test(NAME install_consumer COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DSRC=${PROJECT_SOURCE_DIR}
+  -DWORK=${PROJECT_BINARY_DIR}/test_out/install_consumer -P ${PROJECT_SOURCE_DIR}/tests/consumer_test.cmake)
+set_tests_properties(docs_commands install_consumer PROPERTIES TIMEOUT 600)
