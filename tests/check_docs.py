@@ -10,7 +10,8 @@ extracts, from code blocks and `inline code`:
     requirements, exclusions) and run nothing; it must exit 0. Lines that are synopses (they
     contain `[`, `|` or `...` outside quotes, or an upper-case placeholder such as FILE.csv)
     are skipped and counted.
-  - `ctest -R PATTERN` citations: `ctest -N -R PATTERN` in BUILD_DIR must list at least one test.
+  - `ctest -R PATTERN` citations (placeholders such as PATTERN or <name> are skipped):
+    `ctest -N -R PATTERN` in BUILD_DIR must list at least one test.
 Fails (exit 1) listing file, line and command of every failure; prints what it checked.
 """
 import os
@@ -106,6 +107,9 @@ def main():
                         failures.append(f"{rel}:{no}: `{piece}`: -R without a pattern")
                         continue
                     pattern = words[i + 1]
+                    if re.fullmatch(r"[A-Z][A-Z0-9_]*", pattern) or "<" in pattern:  # PATTERN, <name>
+                        skipped += 1
+                        continue
                     patterns += 1
                     r = subprocess.run([ctest, "-N", "-R", pattern], cwd=build, capture_output=True, text=True)
                     m = re.search(r"Total Tests:\s*(\d+)", r.stdout)

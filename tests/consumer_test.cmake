@@ -21,6 +21,14 @@ run("${CMAKE_COMMAND}" -S "${SRC}/tests/consumer" -B "${WORK}/consumer" -DCMAKE_
 run("${CMAKE_COMMAND}" --build "${WORK}/consumer")
 run("${WORK}/consumer/consumer")
 message(STATUS "${out}")
-# The installed executable finds the installed plot script (no source tree needed).
 run("${prefix}/bin/cvsid" --version)
 message(STATUS "installed cvsid --version: ${out}")
+# The installed `cvsid plot` runs the installed script, not the source tree's: with /bin/echo as
+# the interpreter it prints the script path it would run (any existing file passes as input).
+set(ENV{CVSID_PYTHON} /bin/echo)
+run("${prefix}/bin/cvsid" plot "${prefix}/share/doc/cvsid/README.md" --out "${WORK}/plots")
+string(FIND "${out}" "${prefix}/share/cvsid/plot.py" at)
+if(at EQUAL -1)
+  message(FATAL_ERROR "installed cvsid plot does not use ${prefix}/share/cvsid/plot.py: ${out}")
+endif()
+message(STATUS "installed cvsid plot runs ${prefix}/share/cvsid/plot.py")
