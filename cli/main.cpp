@@ -9,13 +9,10 @@
 #include "core/error.hpp"
 
 // CVSID_PARSE_ONLY=1: parse and check the command line (options, types, ranges, requirements,
-// exclusions) but run no subcommand. tests/check_docs.py checks every command the docs cite so.
-static void parse_only(CLI::App& app) {
-  for (CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) {
-    sub->callback([] {});
-    parse_only(*sub);
-  }
-}
+// exclusions) but run no subcommand: the main app's parse-complete callback runs after every
+// check and before any subcommand callback, and stops there. tests/check_docs.py checks every
+// command the docs cite so.
+struct ParseOnlyDone {};
 
 int main(int argc, char** argv) {
   using namespace cvsid;
@@ -36,9 +33,11 @@ int main(int argc, char** argv) {
   cli::add_baroreflex(app, common);
   cli::add_fit(app, common);
   cli::add_study(app, common);
-  if (std::getenv("CVSID_PARSE_ONLY")) parse_only(app);
+  if (std::getenv("CVSID_PARSE_ONLY")) app.parse_complete_callback([] { throw ParseOnlyDone{}; });
   try {
     app.parse(argc, argv);
+  } catch (const ParseOnlyDone&) {
+    return 0;
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {

@@ -7,7 +7,8 @@ Reads README.md, docs/*.md and the folder READMEs (every git-tracked *.md but CH
 extracts, from code blocks and `inline code`:
   - `cvsid ...` commands: each is run from SOURCE_DIR with CVSID_PARSE_ONLY=1, which makes cvsid
     parse and check the whole command line (subcommand, options, value types, ranges,
-    requirements, exclusions) and run nothing; it must exit 0. Lines that are synopses (they
+    requirements, exclusions) and run nothing; it must exit 0. Inline spans count as commands
+    when they have --out, --help or --version (else they name a command in prose). Synopses (they
     contain `[`, `|` or `...` outside quotes, or an upper-case placeholder such as FILE.csv)
     are skipped and counted.
   - `ctest -R PATTERN` citations (placeholders such as PATTERN or <name> are skipped):
@@ -34,8 +35,8 @@ def doc_files(src):
 
 
 def code_lines(text):
-    """(line number, code) for every line of a fenced or indented code block, and every inline
-    `code` span elsewhere; backslash continuations are joined."""
+    """(line number, code, in_block) for every line of a fenced or indented code block, and every
+    inline `code` span elsewhere; backslash continuations are joined."""
     out = []
     lines = text.split("\n")
     fenced = False
@@ -55,9 +56,9 @@ def code_lines(text):
             if code.endswith("\\"):
                 pending, pending_no = code[:-1].rstrip(), no
                 continue
-            out.append((no, code))
+            out.append((no, code, True))
         else:
-            out += [(no, m) for m in re.findall(r"`([^`]+)`", line)]
+            out += [(no, m, False) for m in re.findall(r"`([^`]+)`", line)]
     return out
 
 
@@ -82,7 +83,7 @@ def main():
     for rel in doc_files(src):
         with open(os.path.join(src, rel), encoding="utf-8") as f:
             text = f.read()
-        for no, code in code_lines(text):
+        for no, code, in_block in code_lines(text):
             for piece in re.split(r"\s*(?:&&|;)\s*", strip_comment(code)):
                 try:
                     words = shlex.split(piece)
@@ -93,7 +94,10 @@ def main():
                     words = words[words.index("cvsid"):]
                 if words[:1] == ["cvsid"] or (words and words[0].endswith("/cvsid") and "build" in words[0]):
                     args = words[1:]
-                    if not args or is_synopsis(args):
+                    # Inline text names commands (`cvsid fit`, `cvsid simulate --model controller`);
+                    # an inline span is an invocation when it writes (--out) or asks --help/--version.
+                    mention = not in_block and not ({"--out", "--help", "--version"} & set(args))
+                    if not args or mention or is_synopsis(args):
                         skipped += 1
                         continue
                     r = subprocess.run([exe] + args, cwd=src, env=env, capture_output=True, text=True)
@@ -115,7 +119,7 @@ def main():
                     m = re.search(r"Total Tests:\s*(\d+)", r.stdout)
                     if r.returncode != 0 or not m or int(m.group(1)) == 0:
                         failures.append(f"{rel}:{no}: `ctest -R {pattern}` matches no test")
-    print(f"check_docs: {ran} cvsid commands parsed, {skipped} synopsis lines skipped, "
+    print(f"check_docs: {ran} cvsid commands parsed, {skipped} synopses, placeholders and prose mentions skipped, "
           f"{patterns} ctest -R patterns checked")
     for f in failures:
         print(f)
