@@ -1,7 +1,7 @@
 // Where model D's CVODES steps go within a beat: steps, restarts (valve and phase kinks, see
 // core/cvodes.hpp), error-test and convergence failures per beat, and the steps in each 50 ms
 // of the cardiac cycle over the last 10 beats, at constant HR and workload, for each
-// combination of tolerance and BDF order limit. The numbers behind README's "Cost, measured"
+// combination of tolerance and BDF order limit. The numbers behind docs/benchmarks.md's model D step rows
 // paragraph: the step count has a floor set by the ~12 kinks per beat (BDF restarts at order 1
 // after each and climbs back one order at a time), not by the accuracy asked for.
 //

@@ -12,8 +12,8 @@
 //     (96.15 bpm), 95.5765 bpm after parabolic refinement;
 //   - beat series: measured with this detector (24 beats; mean HR 95.5049, SBP 84.1396,
 //     DBP 41.9417, MAP 55.8742), consistent with the independent estimates above and with
-//     scipy.signal.find_peaks (mean peak 84.10, HR from troughs 95.49 bpm) and the shared
-//     README's "about 96 bpm, ABP about 85/41 mmHg".
+//     scipy.signal.find_peaks (mean peak 84.10, HR from troughs 95.49 bpm) and the dataset's
+//     description (data/sets/mimic_041/PROVENANCE.md): "about 96 bpm, ABP about 85/41 mmHg".
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
