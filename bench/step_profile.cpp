@@ -1,14 +1,14 @@
 // Where model D's CVODES steps go within a beat: steps, restarts (valve and phase kinks, see
 // core/cvodes.hpp), error-test and convergence failures per beat, and the steps in each 50 ms
 // of the cardiac cycle over the last 10 beats, at constant HR and workload, for each
-// combination of tolerance and BDF order limit. The numbers behind README's "Cost, measured"
+// combination of tolerance and BDF order limit. The numbers behind docs/benchmarks.md's model D step rows
 // paragraph: the step count has a floor set by the ~12 kinks per beat (BDF restarts at order 1
 // after each and climbs back one order at a time), not by the accuracy asked for.
 //
 //   bench_step_profile [--rtols 1e-3,1e-4,1e-6] [--orders 5] [--hr 80] [--workload 0]
 //                      [--duration 60]
 //
-// atol = rtol (ml, ml/s), as `cvsid fit --rtol R --atol R`; MODEL.md's default parameters and
+// atol = rtol (ml, ml/s), as `cvsid fit --rtol R --atol R`; docs/model.md's default parameters and
 // initial state. CPU time of this process. Lines starting with '|' are the summary table.
 #include <cstdio>
 #include <string>

@@ -1,11 +1,18 @@
 // The `cvsid` executable: parses arguments, wires subcommands (cli/cmd_*.cpp) and maps errors
 // to exit codes: 0 success, 2 bad input (one line "cvsid: error: ..."), 3 library/internal.
 #include <cstdio>
+#include <cstdlib>
 #include <exception>
 #include <string>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+
+// CVSID_PARSE_ONLY=1: parse and check the command line (options, types, ranges, requirements,
+// exclusions) but run no subcommand: the main app's parse-complete callback runs after every
+// check and before any subcommand callback, and stops there. tests/check_docs.py checks every
+// command the docs cite so.
+struct ParseOnlyDone {};
 
 int main(int argc, char** argv) {
   using namespace cvsid;
@@ -13,7 +20,7 @@ int main(int argc, char** argv) {
   for (int i = 0; i < argc; ++i) common.command_line += (i ? " " : "") + std::string(argv[i]);
   CLI::App app{"cvsid " CVSID_VERSION
                " — cardiovascular + baroreflex simulation, identification and parameter studies.\n"
-               "Models (../shared/MODEL.md): open-loop (A), baroreflex (B), controller (C), closed-loop (D).\n"
+               "Models (docs/model.md): open-loop (A), baroreflex (B), controller (C), closed-loop (D).\n"
                "Every result is an HDF5 file (schema: docs/schema.md); `cvsid plot` draws it."};
   app.require_subcommand(1);
   app.set_version_flag("--version", CVSID_VERSION);
@@ -26,8 +33,11 @@ int main(int argc, char** argv) {
   cli::add_baroreflex(app, common);
   cli::add_fit(app, common);
   cli::add_study(app, common);
+  if (std::getenv("CVSID_PARSE_ONLY")) app.parse_complete_callback([] { throw ParseOnlyDone{}; });
   try {
     app.parse(argc, argv);
+  } catch (const ParseOnlyDone&) {
+    return 0;
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {
