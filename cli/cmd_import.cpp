@@ -1,16 +1,20 @@
-// `cvsid import wfdb RECORD --out F.csv [--channel ABP]`: per-beat SBP/DBP/MAP/HR of a WFDB
-// record's ABP channel (data/wfdb.hpp, data/abp_beats.hpp), as a BP reading CSV plus columns.
-// `cvsid import uci-heart FILE --out DIR`: a cohort manifest + per-patient inputs and measurements
-// from the UCI heart 76-attribute file (data/uci_heart.hpp); skipped patients and the reason
-// for each are listed in DIR/import_report.csv.
+// `cvsid import wfdb RECORD [--channel NAME] [--out F.csv] [--cohort-dir DIR --age A --sex S
+// [--patient-id ID] [--protocol P | --workload-channel NAME]] [quality options]`: per-beat
+// SBP/DBP/MAP/HR of a WFDB record's arterial pressure channel (data/wfdb.hpp,
+// data/abp_beats.hpp) as a CSV, and/or a fittable cohort row (data/wfdb_import.hpp).
+// `cvsid import uci-heart FILE --out DIR [--database NAME]`: a cohort manifest + per-patient
+// inputs and measurements from a UCI heart 76-attribute file (data/uci_heart.hpp); skipped
+// patients and the reason for each are listed in DIR/import_report.csv.
 #include <cstdio>
 #include <fstream>
 #include <memory>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "data/protocols.hpp"
 #include "data/uci_heart.hpp"
 #include "data/wfdb.hpp"
+#include "data/wfdb_import.hpp"
 
 namespace cvsid::cli {
 
@@ -19,28 +23,98 @@ void add_import(CLI::App& app, Common&) {
   sub->require_subcommand(1);
 
   auto* w = sub->add_subcommand("wfdb", "per-beat SBP/DBP/MAP/HR from a WFDB record's arterial pressure channel");
-  auto rec = std::make_shared<std::string>();
-  auto wout = std::make_shared<std::string>();
-  auto channel = std::make_shared<std::string>("ABP");
-  w->add_option("record", *rec, "record path without extension (dir/name), multi-segment records included")->required();
-  w->add_option("--channel", *channel, "signal description of the arterial pressure channel (default ABP)");
-  w->add_option("--out", *wout, "output CSV: time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm")->required();
-  w->callback([rec, wout, channel] {
-    const data::WfdbRecord r = data::read_wfdb(std::filesystem::path(*rec));
-    const data::BeatSeries b = data::record_beats(r, *channel);
-    std::ofstream os(*wout);
-    if (!os) throw InputError(*wout + ": cannot create output file");
-    os << "# per-beat readings of " << *rec << " channel " << *channel << " (cvsid import wfdb)\n";
-    os << "time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm\n";
-    char line[160];
-    for (size_t k = 0; k < b.time_s.size(); ++k) {
-      std::snprintf(line, sizeof line, "%.4f,%.2f,%.2f,%.2f,%.2f\n", b.time_s[k], b.sbp_mmHg[k], b.dbp_mmHg[k],
-                    b.map_mmHg[k], b.hr_bpm[k]);
-      os << line;
+  struct WfdbArgs {
+    std::string rec, out, cohort_dir, sex, protocol;
+    data::WfdbImportOptions o;
+  };
+  auto a = std::make_shared<WfdbArgs>();
+  auto& o = a->o;
+  auto& q = o.beats;
+  w->add_option("record", a->rec, "record path without extension (dir/name), multi-segment records included")->required();
+  w->add_option("--channel", o.channel,
+                "signal description of the arterial pressure channel (default: the first of ABP, ART, AOBP, BP, "
+                "IABP, AO, FAP, UAP, RAD present, any case)");
+  w->add_option("--out", a->out, "output CSV: time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm");
+  w->add_option("--cohort-dir", a->cohort_dir,
+                "write <id>_measurements.csv, <id>_inputs.csv and append a row to DIR/patients.csv");
+  w->add_option("--patient-id", o.patient_id, "manifest patient_id (default: the record name)");
+  w->add_option("--age", o.age, "patient age in years (required with --cohort-dir)");
+  w->add_option("--sex", a->sex, "M or F (required with --cohort-dir)");
+  w->add_option("--site", o.site, "measurement site ao or sa (default ao)");
+  w->add_option("--protocol", a->protocol, "workload from a built-in protocol (rest, walk, run, bruce) from t = 0");
+  w->add_option("--workload-channel", o.workload_channel, "workload from a signal of the record (values in [0,1])");
+  w->add_option("--hr-smooth", o.hr_smooth_s, "HR moving-average window of the inputs file in s (default 10)");
+  w->add_option("--min-hr", q.min_hr_bpm, "reject beats below this HR, bpm (default 20)");
+  w->add_option("--max-hr", q.max_hr_bpm, "reject beats above this HR, bpm (default 250)");
+  w->add_option("--min-pulse", q.min_pulse_mmHg, "reject beats with SBP-DBP below this, mmHg (default 5)");
+  w->add_option("--max-pulse", q.max_pulse_mmHg, "reject beats with SBP-DBP above this, mmHg (default 150)");
+  w->add_option("--min-dbp", q.min_pressure_mmHg, "reject beats with DBP below this, mmHg (default 0)");
+  w->add_option("--max-sbp", q.max_pressure_mmHg, "reject beats with SBP above this, mmHg (default 300)");
+  w->add_option("--flat", q.flat_s, "reject beats with a flat stretch this long, s (default 0.5)");
+  w->add_option("--flat-range", q.flat_range_mmHg, "'flat' = pressure range at most this, mmHg (default 0.5)");
+  w->add_option("--clip-samples", q.clip_samples, "reject beats with this many samples in a row at an ADC limit (default 3)");
+  w->add_option("--max-dsbp", q.max_delta_sbp_mmHg, "reject beat-to-beat SBP jumps above this, mmHg (default 20)");
+  w->add_option("--max-ddbp", q.max_delta_dbp_mmHg, "reject beat-to-beat DBP jumps above this, mmHg (default 20)");
+  w->add_option("--max-dduration", q.max_delta_duration_s,
+                "reject beat-to-beat duration changes above this, s (default 0.667)");
+  w->callback([a] {
+    if (a->out.empty() && a->cohort_dir.empty()) throw InputError("import wfdb: give --out, --cohort-dir or both");
+    auto& o = a->o;
+    try {
+      o.beats.validate();
+    } catch (const std::invalid_argument& e) {
+      throw InputError(std::string("import wfdb: ") + e.what());
     }
-    if (!os) throw InputError(*wout + ": write failed");
-    std::fprintf(stderr, "cvsid import wfdb: %zu beats (%zu intervals rejected) -> %s\n", b.time_s.size(),
-                 b.n_rejected, wout->c_str());
+    data::BeatSeries b;
+    std::string channel;
+    std::vector<std::string> warnings;
+    if (!a->cohort_dir.empty()) {
+      if (a->sex != "M" && a->sex != "F") throw InputError("import wfdb: --sex='" + a->sex + "' must be M or F");
+      o.sex = a->sex.front();
+      if (!a->protocol.empty() && !o.workload_channel.empty()) {
+        throw InputError("import wfdb: --protocol and --workload-channel are exclusive");
+      }
+      data::InputSeries proto;
+      if (!a->protocol.empty()) proto = data::protocol_by_name(a->protocol);
+      data::WfdbImportResult r;
+      try {
+        r = data::import_wfdb_to_cohort(std::filesystem::path(a->rec), a->cohort_dir, o,
+                                        a->protocol.empty() ? nullptr : &proto);
+      } catch (const std::invalid_argument& e) {
+        throw InputError(std::string("import wfdb: ") + e.what());
+      }
+      b = std::move(r.beats);
+      channel = r.channel;
+      warnings = r.warnings;
+      std::fprintf(stderr, "cvsid import wfdb: patient %s -> %s (%zu rows), %s, %s\n", r.patient_id.c_str(),
+                   r.manifest.string().c_str(), r.manifest_rows, r.inputs.string().c_str(),
+                   r.measurements.string().c_str());
+    } else {
+      const data::WfdbRecord r = data::read_wfdb(std::filesystem::path(a->rec), o.read);
+      channel = data::pressure_channel(r, o.channel).name;
+      b = data::record_beats(r, channel, o.beats);
+      warnings = r.warnings;
+    }
+    for (const auto& x : warnings) std::fprintf(stderr, "cvsid: warning: %s\n", x.c_str());
+    if (!a->out.empty()) {
+      std::ofstream os(a->out);
+      if (!os) throw InputError(a->out + ": cannot create output file");
+      os << "# per-beat readings of " << a->rec << " channel " << channel << " (cvsid import wfdb)\n";
+      os << "time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm\n";
+      char line[160];
+      for (size_t k = 0; k < b.time_s.size(); ++k) {
+        std::snprintf(line, sizeof line, "%.4f,%.2f,%.2f,%.2f,%.2f\n", b.time_s[k], b.sbp_mmHg[k], b.dbp_mmHg[k],
+                      b.map_mmHg[k], b.hr_bpm[k]);
+        os << line;
+      }
+      if (!os) throw InputError(a->out + ": write failed");
+    }
+    const auto& x = b.rejected;
+    std::fprintf(stderr,
+                 "cvsid import wfdb: channel %s: %zu beats of %zu onsets; rejected %zu: clipped %zu, flat %zu, "
+                 "pressure %zu, pulse %zu, hr %zu, jump %zu; gaps %zu (%.1f s)%s%s\n",
+                 channel.c_str(), b.time_s.size(), b.n_onsets, b.n_rejected, x.clipped, x.flat, x.pressure, x.pulse,
+                 x.hr, x.jump, x.gap, x.gap_s, a->out.empty() ? "" : " -> ", a->out.c_str());
   });
 
   auto* u = sub->add_subcommand("uci-heart", "cohort manifest + inputs/measurements from the UCI heart database");
@@ -49,10 +123,18 @@ void add_import(CLI::App& app, Common&) {
   u->add_option("file", *file, "76-attribute file, e.g. data/sets/uci_heart/cleveland.data")->required();
   u->add_option("--out", *dir, "output directory (patients.csv, <id>_inputs.csv, <id>_measurements.csv, import_report.csv)")
       ->required();
-  u->callback([file, dir] {
-    const data::UciImportSummary s = data::import_uci_heart(*file, *dir);
-    std::fprintf(stderr, "cvsid import uci-heart: %zu records, %zu imported, %zu skipped (reasons in %s) -> %s\n",
-                 s.records, s.imported, s.skipped, s.report.string().c_str(), s.manifest.string().c_str());
+  auto uo = std::make_shared<data::UciImportOptions>();
+  u->add_option("--database", uo->database,
+                "cleveland, hungarian, switzerland or long-beach-va: sets the id prefix UCI/HUN/SWI/VAL "
+                "(default: from the file name, else cleveland)")
+      ->check(CLI::IsMember({"cleveland", "hungarian", "switzerland", "long-beach-va"}));
+  u->callback([file, dir, uo] {
+    const data::UciImportSummary s = data::import_uci_heart(*file, *dir, *uo);
+    std::string protos;
+    for (const auto& [name, n] : s.by_protocol) protos += (protos.empty() ? "" : ", ") + name + " " + std::to_string(n);
+    std::fprintf(stderr, "cvsid import uci-heart: %s: %zu records, %zu imported (%s), %zu skipped (reasons in %s) -> %s\n",
+                 s.database.c_str(), s.records, s.imported, protos.c_str(), s.skipped, s.report.string().c_str(),
+                 s.manifest.string().c_str());
   });
 }
 

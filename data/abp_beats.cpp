@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <deque>
 #include <numbers>
 #include <numeric>
 #include <stdexcept>
@@ -145,41 +146,118 @@ void BeatOptions::validate() const {
   pos("min_hr_bpm", min_hr_bpm);
   if (!(std::isfinite(max_hr_bpm) && max_hr_bpm > min_hr_bpm)) bad("max_hr_bpm", max_hr_bpm, "must be finite and > min_hr_bpm");
   if (!(std::isfinite(min_pulse_mmHg) && min_pulse_mmHg >= 0.0)) bad("min_pulse_mmHg", min_pulse_mmHg, "must be finite and >= 0");
+  if (!(std::isfinite(max_pulse_mmHg) && max_pulse_mmHg > min_pulse_mmHg)) {
+    bad("max_pulse_mmHg", max_pulse_mmHg, "must be finite and > min_pulse_mmHg");
+  }
+  if (!std::isfinite(min_pressure_mmHg)) bad("min_pressure_mmHg", min_pressure_mmHg, "must be finite");
+  if (!(std::isfinite(max_pressure_mmHg) && max_pressure_mmHg > min_pressure_mmHg)) {
+    bad("max_pressure_mmHg", max_pressure_mmHg, "must be finite and > min_pressure_mmHg");
+  }
+  pos("flat_s", flat_s);
+  if (!(std::isfinite(flat_range_mmHg) && flat_range_mmHg >= 0.0)) bad("flat_range_mmHg", flat_range_mmHg, "must be finite and >= 0");
+  if (clip_samples < 1) bad("clip_samples", clip_samples, "must be >= 1");
+  pos("max_delta_sbp_mmHg", max_delta_sbp_mmHg);
+  pos("max_delta_dbp_mmHg", max_delta_dbp_mmHg);
+  pos("max_delta_duration_s", max_delta_duration_s);
 }
 
-BeatSeries detect_beats(std::span<const double> p, double fs, const BeatOptions& o, std::string source) {
+BeatSeries detect_beats(std::span<const double> p, double fs, const BeatOptions& o, std::string source,
+                        std::span<const std::uint8_t> at_limit) {
   o.validate();
   if (!(std::isfinite(fs) && fs > 0.0)) {
     throw std::invalid_argument("detect_beats: fs_hz=" + format_number(fs) + " must be finite and > 0");
   }
+  if (!at_limit.empty() && at_limit.size() != p.size()) {
+    throw std::invalid_argument("detect_beats: at_limit has " + std::to_string(at_limit.size()) +
+                                " flags for " + std::to_string(p.size()) + " samples");
+  }
   BeatSeries b;
   b.source = std::move(source);
+  auto& rej = b.rejected;
+  const std::size_t flat_n = samples_of(o.flat_s, fs, 2, std::max<std::size_t>(2, p.size() + 1));
+  const auto clip_n = static_cast<std::size_t>(o.clip_samples);
+  std::vector<std::uint32_t> flat_cum, clip_cum;  // prefix counts of flat / clipped window ends
+  std::deque<std::size_t> qmin, qmax;
   std::size_t i = 0;
+  bool seen_finite = false;
   while (i < p.size()) {
+    const std::size_t gap_start = i;
     while (i < p.size() && !std::isfinite(p[i])) ++i;
     std::size_t j = i;
     while (j < p.size() && std::isfinite(p[j])) ++j;
+    if (j > i && seen_finite && i > gap_start) {
+      ++rej.gap;
+      rej.gap_s += static_cast<double>(i - gap_start) / fs;
+    }
     if (j > i) {
+      seen_finite = true;
       const auto run = p.subspan(i, j - i);
+      const std::size_t n = run.size();
       const auto on = detect_onsets(run, fs, o);
       b.n_onsets += on.size();
+      // flat_cum[k+1] - flat_cum[a] = windows of flat_n samples ending in [a, k] with range <= tol.
+      flat_cum.assign(n + 1, 0);
+      clip_cum.assign(n + 1, 0);
+      qmin.clear();
+      qmax.clear();
+      std::size_t clip_len = 0;
+      for (std::size_t k = 0; k < n; ++k) {
+        while (!qmin.empty() && run[qmin.back()] >= run[k]) qmin.pop_back();
+        while (!qmax.empty() && run[qmax.back()] <= run[k]) qmax.pop_back();
+        qmin.push_back(k);
+        qmax.push_back(k);
+        if (qmin.front() + flat_n <= k) qmin.pop_front();
+        if (qmax.front() + flat_n <= k) qmax.pop_front();
+        const bool flat = k + 1 >= flat_n && run[qmax.front()] - run[qmin.front()] <= o.flat_range_mmHg;
+        flat_cum[k + 1] = flat_cum[k] + (flat ? 1 : 0);
+        clip_len = (!at_limit.empty() && at_limit[i + k]) ? clip_len + 1 : 0;
+        clip_cum[k + 1] = clip_cum[k] + (clip_len >= clip_n ? 1 : 0);
+      }
+      // A window of w samples ending at k lies within [a, e] iff k in [a + w - 1, e].
+      auto any_in = [](const std::vector<std::uint32_t>& cum, std::size_t a, std::size_t e, std::size_t w) {
+        if (e + 1 < a + w) return false;
+        return cum[e + 1] - cum[a + w - 1] > 0;
+      };
+      bool have_prev = false;
+      double prev_sbp = 0, prev_dbp = 0, prev_dur = 0;
       for (std::size_t k = 0; k + 1 < on.size(); ++k) {
         const std::size_t a = on[k], e = on[k + 1];
-        const double hr = 60.0 * fs / static_cast<double>(e - a);
+        const double dur = static_cast<double>(e - a) / fs;
+        const double hr = 60.0 / dur;
         const auto first = run.begin() + static_cast<std::ptrdiff_t>(a);
         const auto last = run.begin() + static_cast<std::ptrdiff_t>(e) + 1;  // closed window
         const auto [mn, mx] = std::minmax_element(first, last);
+        const double sbp = *mx, dbp = *mn;
         const double map = std::accumulate(first, last - 1, 0.0) / static_cast<double>(e - a);
-        const bool ok = hr >= o.min_hr_bpm && hr <= o.max_hr_bpm && *mx - *mn >= o.min_pulse_mmHg &&
-                        *mn >= 0.0 && *mx <= 300.0;
-        if (!ok) {
+        std::size_t* reason = nullptr;
+        if (any_in(clip_cum, a, e, clip_n)) {
+          reason = &rej.clipped;
+        } else if (any_in(flat_cum, a, e, flat_n)) {
+          reason = &rej.flat;
+        } else if (dbp < o.min_pressure_mmHg || sbp > o.max_pressure_mmHg) {
+          reason = &rej.pressure;
+        } else if (sbp - dbp < o.min_pulse_mmHg || sbp - dbp > o.max_pulse_mmHg) {
+          reason = &rej.pulse;
+        } else if (hr < o.min_hr_bpm || hr > o.max_hr_bpm) {
+          reason = &rej.hr;
+        } else if (have_prev && (std::abs(sbp - prev_sbp) > o.max_delta_sbp_mmHg ||
+                                 std::abs(dbp - prev_dbp) > o.max_delta_dbp_mmHg ||
+                                 std::abs(dur - prev_dur) > o.max_delta_duration_s)) {
+          reason = &rej.jump;
+        }
+        have_prev = true;
+        prev_sbp = sbp;
+        prev_dbp = dbp;
+        prev_dur = dur;
+        if (reason) {
+          ++*reason;
           ++b.n_rejected;
           continue;
         }
         b.onset_s.push_back(static_cast<double>(i + a) / fs);
         b.time_s.push_back(static_cast<double>(i + e) / fs);
-        b.sbp_mmHg.push_back(*mx);
-        b.dbp_mmHg.push_back(*mn);
+        b.sbp_mmHg.push_back(sbp);
+        b.dbp_mmHg.push_back(dbp);
         b.map_mmHg.push_back(map);
         b.hr_bpm.push_back(hr);
       }

@@ -19,12 +19,24 @@
 //      60 / (onset_i+1 - onset_i). The reading's time is onset_i+1 (the end of the beat), matching
 //      MODEL.md's observables (max/min over the beat preceding t_k).
 // NaN samples (invalid codes, null segments) split the waveform into runs that are analysed
-// separately; no beat spans a gap. Beats with HR outside [min_hr_bpm, max_hr_bpm], pulse pressure
-// below min_pulse_mmHg, or SBP/DBP outside 0-300 mmHg are rejected and counted in n_rejected
-// (never dropped silently).
+// separately; no beat spans a gap (each interrupting gap is counted in rejected.gap).
+// Quality rules, applied to every onset-to-onset interval in this order; the first that fails
+// is the reason it is rejected and counted (BeatRejections, never dropped silently):
+//   clipped   clip_samples or more consecutive samples at an ADC limit (at_limit mask; WFDB
+//             records give it from the signal's ADC resolution and zero);
+//   flat      a stretch of flat_s or longer within which the pressure varies by at most
+//             flat_range_mmHg (a disconnected or stopcock-closed line);
+//   pressure  DBP < min_pressure_mmHg or SBP > max_pressure_mmHg;
+//   pulse     pulse pressure SBP - DBP < min_pulse_mmHg (damped, flush) or > max_pulse_mmHg;
+//   hr        HR outside [min_hr_bpm, max_hr_bpm];
+//   jump      against the previous interval of the same run: |dSBP| > max_delta_sbp_mmHg,
+//             |dDBP| > max_delta_dbp_mmHg or |d duration| > max_delta_duration_s (the
+//             beat-to-beat criteria of Sun, Reisner and Mark, "A signal abnormality index for
+//             arterial blood pressure waveforms", Computers in Cardiology 33 (2006) 13-16).
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <span>
 #include <string>
 #include <vector>
@@ -46,7 +58,23 @@ struct BeatOptions {
   double min_hr_bpm = 20.0;
   double max_hr_bpm = 250.0;
   double min_pulse_mmHg = 5.0;      // SBP - DBP below this is not a pulse (damped/flush)
+  double max_pulse_mmHg = 150.0;    // SBP - DBP above this is an artefact
+  double min_pressure_mmHg = 0.0;   // DBP below is rejected
+  double max_pressure_mmHg = 300.0; // SBP above is rejected
+  double flat_s = 0.5;              // s, shortest flat stretch that rejects a beat
+  double flat_range_mmHg = 0.5;     // mmHg, "flat" = max - min within flat_s at most this
+  int clip_samples = 3;             // consecutive samples at an ADC limit that reject a beat, >= 1
+  double max_delta_sbp_mmHg = 20.0;    // beat-to-beat jump limits (Sun et al. 2006)
+  double max_delta_dbp_mmHg = 20.0;
+  double max_delta_duration_s = 2.0 / 3.0;
   void validate() const;            // std::invalid_argument naming field, value and rule
+};
+
+// Rejected onset-to-onset intervals per reason (see the rules above); gap = NaN stretches that
+// interrupt the waveform (each costs the beat that would span it).
+struct BeatRejections {
+  std::size_t gap = 0, clipped = 0, flat = 0, pressure = 0, pulse = 0, hr = 0, jump = 0;
+  double gap_s = 0.0;  // s of NaN samples between finite runs
 };
 
 // All vectors have one entry per accepted beat.
@@ -59,14 +87,17 @@ struct BeatSeries {
   std::vector<double> map_mmHg;
   std::vector<double> hr_bpm;
   std::size_t n_onsets = 0;      // onsets detected (all runs)
-  std::size_t n_rejected = 0;    // onset-to-onset intervals rejected by the plausibility rules
+  std::size_t n_rejected = 0;    // onset-to-onset intervals rejected by the quality rules (not gaps)
+  BeatRejections rejected;       // per reason
 };
 
-// p_mmHg: ABP samples at fs_hz (sample k at t = k / fs_hz); NaN/inf = missing.
-// Throws std::invalid_argument for bad options or fs_hz; never throws for odd waveforms
-// (a flat or noisy signal gives few or no beats).
+// p_mmHg: ABP samples at fs_hz (sample k at t = k / fs_hz); NaN/inf = missing. at_limit: empty
+// (no clipping rule) or one flag per sample, non-zero where the sample is at an ADC limit.
+// Throws std::invalid_argument for bad options, fs_hz or an at_limit of the wrong length; never
+// throws for odd waveforms (a flat or noisy signal gives few or no beats).
 BeatSeries detect_beats(std::span<const double> p_mmHg, double fs_hz,
-                        const BeatOptions& options = {}, std::string source = "");
+                        const BeatOptions& options = {}, std::string source = "",
+                        std::span<const std::uint8_t> at_limit = {});
 
 // time_s, sbp, dbp of the beats, for write_bp_readings (a measurements file).
 BpReadings to_bp_readings(const BeatSeries& beats);

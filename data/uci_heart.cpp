@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -33,6 +34,72 @@ constexpr Used kUsed[] = {{kId, "id"},           {kAge, "age"},           {kSex,
                           {kTrestbps, "trestbps"}, {kProto, "proto"},       {kThaldur, "thaldur"},
                           {kThalach, "thalach"},   {kThalrest, "thalrest"}, {kTpeakbps, "tpeakbps"},
                           {kTpeakbpd, "tpeakbpd"}, {kTrestbpd, "trestbpd"}};
+
+// Exercise protocols by UCI `proto` code (heart-disease.names). Intensity per stage: treadmill
+// stages by the ACSM walking equation VO2 = 3.5 + 0.1 v + 1.8 v g (ml/kg/min; v in m/min, g
+// grade as a fraction; ACSM's Guidelines for Exercise Testing and Prescription), ergometer
+// stages by their work rate. Stage definitions (data/README.md gives the sources):
+//   3 McHenry   3 min stages: 2.0 mph 3 %, then 3.3 mph at 6, 9, 12, ... % (+3 % a stage)
+//   5 Balke     1 min stages at 3.3 mph: 0 %, 2 %, then +1 % a minute
+//   6 Naughton  2 min stages at 2.0 mph: 0 %, then +3.5 % a stage
+//   7-11 bicycle, increments of 150/125/100/75/50 kpm/min: 3 min stages at 1, 2, 3, ... x the
+//        increment (stage length a project choice: the documentation gives none)
+//   1 Bruce, 2 Kottus, 4 fast Balke, 12 arm ergometer: linear ramp 0 -> 1 over the test (the
+//        Bruce import's mapping; no stage structure for 2, 4, 12 in the documentation).
+struct ProtocolDef {
+  int code;
+  const char* name;
+  double stage_s;  // 0 = linear ramp
+  double (*intensity)(int stage);  // stage 0, 1, ... (nullptr for a ramp)
+};
+constexpr double kMphToMpm = 26.8224;
+double acsm_walk(double mph, double grade_pct) {
+  const double v = mph * kMphToMpm;
+  return 3.5 + 0.1 * v + 1.8 * v * grade_pct / 100.0;
+}
+double mchenry(int k) { return k == 0 ? acsm_walk(2.0, 3.0) : acsm_walk(3.3, 3.0 + 3.0 * k); }
+double balke(int k) { return acsm_walk(3.3, k == 0 ? 0.0 : 1.0 + k); }
+double naughton(int k) { return acsm_walk(2.0, 3.5 * k); }
+double bike(int k) { return 1.0 + k; }  // multiples of the increment: the increment cancels in w
+constexpr ProtocolDef kProtocols[] = {
+    {1, "Bruce", 0, nullptr},          {2, "Kottus", 0, nullptr},       {3, "McHenry", 180, mchenry},
+    {4, "fast Balke", 0, nullptr},     {5, "Balke", 60, balke},         {6, "Naughton", 120, naughton},
+    {7, "bike 150 kpm/min", 180, bike}, {8, "bike 125 kpm/min", 180, bike}, {9, "bike 100 kpm/min", 180, bike},
+    {10, "bike 75 kpm/min", 180, bike}, {11, "bike 50 kpm/min", 180, bike}, {12, "arm ergometer", 0, nullptr}};
+
+const ProtocolDef* protocol_of(double code) {
+  for (const auto& p : kProtocols) {
+    if (code == p.code) return &p;
+  }
+  return nullptr;
+}
+
+struct Database {
+  const char* name;    // --database value
+  const char* match;   // file-name fragment that selects it
+  const char* prefix;  // patient id prefix
+};
+// Cleveland keeps "UCI" (its ids predate the other databases); the others get their own.
+constexpr Database kDatabases[] = {{"cleveland", "cleveland", "UCI"},
+                                   {"hungarian", "hungarian", "HUN"},
+                                   {"switzerland", "switzerland", "SWI"},
+                                   {"long-beach-va", "long-beach", "VAL"}};
+
+const Database& database_of(const std::string& option, const std::filesystem::path& file) {
+  if (!option.empty()) {
+    for (const auto& d : kDatabases) {
+      if (option == d.name) return d;
+    }
+    throw std::invalid_argument("UciImportOptions: database=" + option +
+                                " must be cleveland, hungarian, switzerland or long-beach-va");
+  }
+  std::string f = file.filename().string();
+  for (char& c : f) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  for (const auto& d : kDatabases) {
+    if (f.find(d.match) != std::string::npos) return d;
+  }
+  return kDatabases[0];
+}
 
 bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n'; }
 
@@ -149,7 +216,9 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
   std::filesystem::create_directories(out_dir, ec);
   if (ec) fail_file(out_dir.string(), "cannot create output directory (" + ec.message() + ")");
 
+  const Database& db = database_of(o.database, data_file);
   UciImportSummary sum;
+  sum.database = db.name;
   sum.records = recs.size();
   sum.manifest = out_dir / "patients.csv";
   sum.report = out_dir / "import_report.csv";
@@ -167,7 +236,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
     // The id first, so that even a malformed record is reported under its patient when possible.
     if (!r.values.empty() && r.values[0] >= 1 && r.values[0] <= 9999 && r.values[0] == std::floor(r.values[0])) {
       char buf[16];
-      std::snprintf(buf, sizeof buf, "UCI%04ld", static_cast<long>(r.values[0]));
+      std::snprintf(buf, sizeof buf, "%s%04ld", db.prefix, static_cast<long>(r.values[0]));
       id = buf;
     }
     if (!r.error.empty()) {
@@ -195,8 +264,9 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
       skip("missing " + missing);
       continue;
     }
-    if (r.attr(kProto) != 1) {
-      skip("protocol proto=" + format_number(r.attr(kProto)) + " is not Bruce (proto = 1)");
+    const ProtocolDef* proto = protocol_of(r.attr(kProto));
+    if (!proto) {
+      skip("protocol proto=" + format_number(r.attr(kProto)) + " is not a UCI protocol code (1-12)");
       continue;
     }
     const double age = r.attr(kAge), sex = r.attr(kSex);
@@ -226,10 +296,20 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
       continue;
     }
 
-    // Inputs on the grid: rest, linear ramp, exponential recovery (see the header).
+    // Inputs on the grid: rest, the protocol's exercise, exponential recovery (see the header).
     InputSeries in;
     in.source = id;
     const double t_peak = o.rest_s + ramp;
+    // Workload during exercise: a ramp, or the stage's intensity over that of the last stage
+    // reached (the one holding t_peak), so w = 1 at peak as with the ramp.
+    auto stage_at = [&](double t) {
+      return static_cast<int>(std::floor((t - o.rest_s) / proto->stage_s * (1.0 - 1e-12)));
+    };
+    const double peak_intensity = proto->intensity ? proto->intensity(stage_at(t_peak)) : 1.0;
+    auto exercise_w = [&](double t) {
+      if (!proto->intensity) return (t - o.rest_s) / ramp;
+      return proto->intensity(std::max(0, stage_at(t))) / peak_intensity;
+    };
     const double t_end = t_peak + o.recovery_s;
     const long n = std::lround(t_end / o.dt_s);
     for (long k = 0; k <= n; ++k) {
@@ -239,7 +319,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
         hr = hr0;
         w = 0.0;
       } else if (t <= t_peak) {
-        const double f = (t - o.rest_s) / ramp;
+        const double f = exercise_w(t);
         hr = hr0 + (hr1 - hr0) * f;
         w = f;
       } else {
@@ -263,6 +343,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
     p.measurements_path = id + "_measurements.csv";
     p.site = "ao";
     p.line = r.line;
+    ++sum.by_protocol[proto->name];
     write_inputs(out_dir / p.inputs_path, in);
     write_bp_readings(out_dir / p.measurements_path, m);
     patients.push_back(std::move(p));

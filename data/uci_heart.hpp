@@ -3,7 +3,7 @@
 //
 // File format: whitespace-separated tokens over several lines; each record is 75 numbers
 // followed by the word "name" (attribute 76); -9 = missing. Attributes used (1-based):
-//   1 id, 3 age, 4 sex (1 male, 0 female), 10 trestbps (resting SBP, mmHg), 28 proto (1 = Bruce),
+//   1 id, 3 age, 4 sex (1 male, 0 female), 10 trestbps (resting SBP, mmHg), 28 proto (1-12),
 //   29 thaldur (exercise duration, min), 32 thalach (peak HR, bpm), 33 thalrest (resting HR, bpm),
 //   34 tpeakbps, 35 tpeakbpd (peak-exercise SBP/DBP, mmHg), 37 trestbpd (resting DBP, mmHg),
 //   58 num (angiographic disease 0..4, kept for reference).
@@ -11,11 +11,22 @@
 // a non-numeric token, no closing "name") is skipped with its reason like any other patient.
 //
 // import_uci_heart writes into out_dir (created if needed):
-//   patients.csv           cohort manifest (data/cohort.hpp): patient_id = "UCI" + 4-digit id,
+// The four databases (cleveland.data, hungarian.data, switzerland.data, long-beach-va.data) share
+// this layout; the database is UciImportOptions::database or, if empty, the one whose name the
+// file name contains (cleveland, hungarian, switzerland, long-beach; otherwise cleveland). It
+// sets the id prefix, so ids are unique across databases: Cleveland UCI, Hungarian HUN,
+// Switzerland SWI, Long Beach VA VAL.
+//   patients.csv           cohort manifest (data/cohort.hpp): patient_id = prefix + 4-digit id,
 //                          age, sex M/F, inputs, measurements (names relative to out_dir), site ao
 //   <id>_inputs.csv        time_s,hr_bpm,workload on a dt_s grid:
 //                            [0, rest_s]             HR = thalrest, w = 0
-//                            [rest_s, t_peak]        HR linear thalrest -> thalach, w linear 0 -> 1,
+//                            [rest_s, t_peak]        w = the protocol's workload (proto, see the
+//                                                    table in uci_heart.cpp and data/README.md):
+//                                                    a linear ramp 0 -> 1 (Bruce, Kottus, fast
+//                                                    Balke, arm ergometer) or the stage's
+//                                                    intensity over that of the stage reached at
+//                                                    t_peak (McHenry, Balke, Naughton, bicycles);
+//                                                    HR = thalrest + (thalach - thalrest) w;
 //                                                    t_peak = rest_s + 60 thaldur (rounded to dt_s)
 //                            (t_peak, t_peak + recovery_s]  HR = thalrest + (thalach - thalrest)
 //                                                    exp(-(t - t_peak)/hr_recovery_tau_s),
@@ -24,7 +35,7 @@
 //                          tpeakbps/tpeakbpd at t_peak
 //   import_report.csv      patient_id,status,reason: one row per record, status imported|skipped;
 //                          reasons read "<file>:<line of the record>: <rule>"
-// Skipped (never silently): any used attribute missing; proto != 1; impossible values: age
+// Skipped (never silently): any used attribute missing; proto not 1-12; impossible values: age
 // outside 0-120, sex not 0/1, id not an integer 1-9999 or repeated, HR outside 20-250 bpm,
 // thalach <= thalrest, pressures outside (0, 300] mmHg, SBP <= DBP (rest or peak), thaldur
 // outside (0, 30] min.
@@ -32,6 +43,7 @@
 
 #include <cstddef>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -56,6 +68,7 @@ struct UciImportOptions {
   double workload_recovery_tau_s = 20.0;  // workload decay time constant in recovery (s)
   double rest_reading_s = 60.0;           // time of the resting reading (s), within [0, rest_s]
   double dt_s = 1.0;                      // grid (s); rest_s, recovery_s multiples of it
+  std::string database;                   // cleveland|hungarian|switzerland|long-beach-va; "" = by file name
   void validate() const;                  // std::invalid_argument naming field, value and rule
 };
 
@@ -65,6 +78,8 @@ struct UciSkip {
 };
 
 struct UciImportSummary {
+  std::string database;                  // the database the ids were made for
+  std::map<std::string, std::size_t> by_protocol;  // imported patients per protocol name
   std::size_t records = 0;
   std::size_t imported = 0;
   std::size_t skipped = 0;

@@ -1,6 +1,7 @@
 #include "data/wfdb.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <limits>
@@ -9,6 +10,7 @@
 
 #include "core/error.hpp"
 #include "data/csv.hpp"
+#include "data/wfdb_decode.hpp"
 
 namespace cvsid::data {
 
@@ -257,18 +259,24 @@ class HeaderParser {
       if (has_off && (!parse_int(off, s.byte_offset) || s.byte_offset < 0)) {
         fail(no, sig + "bad byte offset in " + squote(t[1].text));
       }
-      if (s.format != 212 && s.format != 16 && s.format != 0) {
-        fail(no, sig + "format " + std::to_string(s.format) +
-                     " is not supported (supported: 212, 16, and 0 for null signals)");
+      if (s.format != 0 && !wfdb_detail::format_info(s.format)) {
+        fail(no, sig + "format " + std::to_string(s.format) + " is not supported (supported: " +
+                     wfdb_detail::supported_formats() + ", and 0 for null signals)");
       }
-      if (s.skew != 0) fail(no, sig + "skew " + std::to_string(s.skew) + " is not supported");
+      if (s.skew < 0 || s.skew > 1'000'000'000) {
+        fail(no, sig + "skew " + std::to_string(s.skew) + " must be within 0-1000000000 frames");
+      }
+      if (s.byte_offset != 0 && s.format != 0 && wfdb_detail::format_info(s.format)->flac) {
+        fail(no, sig + "byte offset in " + squote(t[1].text) + ": a FLAC signal file has none");
+      }
     }
     if (s.format == 0) {
       s.file_name = "~";  // a null signal has no file, whatever the line says
     } else if (!valid_signal_file_name(s.file_name)) {
       fail(no, sig + "bad signal file name " + squote(s.file_name));
     }
-    s.adc_resolution = (s.format == 16) ? 16 : 12;
+    const int format_bits = s.format == 0 ? 12 : wfdb_detail::format_info(s.format)->adc_bits;
+    s.adc_resolution = format_bits;
 
     bool baseline_given = false;
     if (t.size() > 2) {
@@ -299,7 +307,7 @@ class HeaderParser {
                          s.adc_resolution > 32)) {
       fail(no, sig + "bad ADC resolution " + squote(t[3].text) + " (bits, 0-32)");
     }
-    if (s.adc_resolution == 0) s.adc_resolution = (s.format == 16) ? 16 : 12;
+    if (s.adc_resolution == 0) s.adc_resolution = format_bits;
     if (t.size() > 4 && !parse_int(t[4].text, s.adc_zero)) fail(no, sig + "bad ADC zero " + squote(t[4].text));
     s.initial_value = s.adc_zero;
     if (t.size() > 5 && !parse_int(t[5].text, s.initial_value)) {
@@ -336,6 +344,13 @@ class HeaderParser {
                            " differs from format " + std::to_string(h.signals[i - 1].format) +
                            " of the previous signal in the same file " + s.file_name);
         }
+        if (wfdb_detail::format_info(s.format)->flac &&
+            s.samples_per_frame != h.signals[i - 1].samples_per_frame) {
+          fail(s.line, "signal " + std::to_string(i + 1) + ": " + std::to_string(s.samples_per_frame) +
+                           " samples per frame, the previous signal of FLAC file " + s.file_name + " has " +
+                           std::to_string(h.signals[i - 1].samples_per_frame) +
+                           " (a FLAC file needs the same for all its signals)");
+        }
         continue;
       }
       for (std::size_t j = 0; j + 1 < i; ++j) {
@@ -361,7 +376,32 @@ struct SegmentData {
   WfdbHeader header;
   std::int64_t n_frames = 0;
   std::vector<std::vector<double>> samples;  // per signal, n_frames * spf
+  std::vector<std::string> warnings;
 };
+
+// Physical values of the lowest and highest valid ADC codes of a signal (its resolution around
+// its ADC zero, within the format's range, the invalid code excluded).
+std::pair<double, double> adc_limits(const WfdbSignalSpec& s) {
+  const int bits = std::clamp(s.adc_resolution, 1, 32);
+  const double half = std::ldexp(1.0, bits - 1);
+  double lo = static_cast<double>(s.adc_zero) - half, hi = static_cast<double>(s.adc_zero) + half - 1.0;
+  if (const auto* f = wfdb_detail::format_info(s.format)) {
+    const double fmin = -std::ldexp(1.0, f->adc_bits - 1), fmax = std::ldexp(1.0, f->adc_bits - 1) - 1.0;
+    if (!f->differences) {
+      lo = std::max(lo, fmin);
+      hi = std::min(hi, fmax);
+    }
+    if (f->invalid && lo <= static_cast<double>(*f->invalid)) lo = static_cast<double>(*f->invalid) + 1.0;
+  }
+  const double a = (lo - static_cast<double>(s.baseline)) / s.gain, b = (hi - static_cast<double>(s.baseline)) / s.gain;
+  return {std::min(a, b), std::max(a, b)};
+}
+
+void add_adc_span(WfdbSignal& out, const WfdbSignalSpec& s, std::int64_t first, std::int64_t count) {
+  if (s.format == 0 || count == 0) return;
+  const auto [lo, hi] = adc_limits(s);
+  out.adc.push_back({first, count, lo, hi});
+}
 
 class Reader {
  public:
@@ -395,10 +435,12 @@ class Reader {
     r.fs_hz = h.fs_hz;
     r.n_frames = d.n_frames;
     r.comments = h.comments;
+    r.warnings = std::move(d.warnings);
     for (std::size_t i = 0; i < h.signals.size(); ++i) {
       const auto& s = h.signals[i];
       r.signals.push_back({s.description, s.units, h.fs_hz * s.samples_per_frame,
-                           s.samples_per_frame, std::move(d.samples[i])});
+                           s.samples_per_frame, std::move(d.samples[i]), {}});
+      add_adc_span(r.signals.back(), s, 0, d.n_frames * s.samples_per_frame);
     }
     return r;
   }
@@ -449,16 +491,35 @@ class Reader {
       if (!b) fail_at(h.source, s.line, context + "signal file " + s.file_name + " not found");
       bytes[g] = std::move(*b);
     }
-    auto available = [&](std::size_t g) -> std::int64_t {  // whole samples in the file
+    // Whole frames in each file (FLAC files are decoded here, once: their length is only known
+    // from the stream).
+    std::vector<wfdb_detail::FlacSamples> flac(groups.size());
+    const std::int64_t frame_cap = opt_.max_samples_per_signal;  // no signal may exceed it anyway
+    auto samples_in_file = [&](std::size_t g) -> std::int64_t {
       const auto& s = h.signals[groups[g].first];
+      if (wfdb_detail::format_info(s.format)->flac) return flac[g].frames * groups[g].frame_size;
       const auto size = static_cast<std::int64_t>(bytes[g].size());
       const std::int64_t payload = size > s.byte_offset ? size - s.byte_offset : 0;
-      return s.format == 16 ? payload / 2 : (payload * 2) / 3;
+      return wfdb_detail::samples_in(s.format, payload);
     };
+    auto frames_in = [&](std::size_t g) { return samples_in_file(g) / groups[g].frame_size; };
+    for (std::size_t g = 0; g < groups.size(); ++g) {
+      const auto& s = h.signals[groups[g].first];
+      if (!wfdb_detail::format_info(s.format)->flac) continue;
+      int max_skew = 0;
+      for (std::size_t k = 0; k < groups[g].count; ++k) max_skew = std::max(max_skew, h.signals[groups[g].first + k].skew);
+      const std::int64_t want = frames == 0 ? frame_cap / s.samples_per_frame + 1 : frames + max_skew;
+      flac[g] = wfdb_detail::decode_flac(bytes[g], s.format, static_cast<int>(groups[g].count), s.samples_per_frame,
+                                         want);
+      if (!flac[g].error.empty()) {
+        fail_at(h.source, s.line, context + "signal file " + s.file_name + ": " + flac[g].error);
+      }
+      std::string().swap(bytes[g]);  // the compressed bytes are no longer needed
+    }
     if (frames == 0) {
       // No length anywhere in the headers: the signal files define it (WFDB does the same).
       for (std::size_t g = 0; g < groups.size(); ++g) {
-        const std::int64_t f = available(g) / groups[g].frame_size;
+        const std::int64_t f = frames_in(g);
         if (g > 0 && f != frames) {
           fail_at(h.source, h.signals[groups[g].first].line,
                   context + "header gives no number of samples and signal files differ in length (" +
@@ -477,19 +538,34 @@ class Reader {
       }
     }
 
+    std::vector<std::int32_t> adu;
     for (std::size_t g = 0; g < groups.size(); ++g) {
       const Group& grp = groups[g];
       const auto& first = h.signals[grp.first];
-      const std::int64_t need = frames * grp.frame_size;
-      const std::int64_t have = available(g);
-      if (have < need) {
+      const auto* fmt = wfdb_detail::format_info(first.format);
+      const std::int64_t have = frames_in(g);
+      if (have < frames) {
+        const std::int64_t need = frames * grp.frame_size;
         fail_at(h.source, first.line,
-                context + "signal file " + first.file_name + " has " + std::to_string(have) +
+                context + "signal file " + first.file_name + " has " + std::to_string(samples_in_file(g)) +
                     " samples, header says " + std::to_string(need) + " (" + std::to_string(frames) +
                     " frames x " + std::to_string(grp.frame_size) + " samples)");
       }
-      const std::vector<std::int32_t> adu = decode(bytes[g], first.byte_offset, first.format, need);
-      const std::int32_t invalid = first.format == 16 ? -32768 : -2048;
+      // Skewed signals read past `frames`: decode what the file has, up to the largest skew.
+      int max_skew = 0;
+      for (std::size_t k = 0; k < grp.count; ++k) max_skew = std::max(max_skew, h.signals[grp.first + k].skew);
+      const std::int64_t avail = std::min(have, frames + max_skew);
+      const std::int32_t* src_all;
+      if (fmt->flac) {
+        src_all = flac[g].file_order.data();
+      } else {
+        adu.resize(static_cast<std::size_t>(avail * grp.frame_size));
+        wfdb_detail::decode_samples(std::string_view(bytes[g]).substr(static_cast<std::size_t>(
+                                        std::min<std::int64_t>(first.byte_offset, bytes[g].size()))),
+                                    first.format, avail * grp.frame_size, adu.data());
+        std::string().swap(bytes[g]);
+        src_all = adu.data();
+      }
       std::int64_t pos = 0;  // start of this signal within a frame
       for (std::size_t k = 0; k < grp.count; ++k) {
         const std::size_t si = grp.first + k;
@@ -497,54 +573,42 @@ class Reader {
         const int spf = s.samples_per_frame;
         auto& out = d.samples[si];
         out.resize(static_cast<std::size_t>(frames * spf));
+        const double base = static_cast<double>(s.baseline);
         std::int64_t sum = 0;
+        std::int64_t prev = s.initial_value;  // format 8: running value
         std::size_t o = 0;
-        for (std::int64_t f = 0; f < frames; ++f) {
-          const std::int32_t* src = adu.data() + f * grp.frame_size + pos;
-          for (int m = 0; m < spf; ++m) {
-            const std::int32_t v = src[m];
-            sum += v;
-            out[o++] = (v == invalid) ? kNaN : (static_cast<double>(v) - static_cast<double>(s.baseline)) / s.gain;
+        const std::int64_t f_end = std::min(frames, avail - s.skew);  // frames with data
+        if (fmt->differences) {
+          // The differences run through the whole file: the frames before the skew count too.
+          for (std::int64_t f = 0; f < std::min<std::int64_t>(s.skew, avail); ++f) {
+            for (int m = 0; m < spf; ++m) prev += src_all[f * grp.frame_size + pos + m];
           }
         }
+        for (std::int64_t f = 0; f < f_end; ++f) {
+          const std::int32_t* src = src_all + (f + s.skew) * grp.frame_size + pos;
+          for (int m = 0; m < spf; ++m) {
+            std::int64_t v = src[m];
+            if (fmt->differences) {
+              v += prev;
+              prev = v;
+            }
+            sum += v;
+            const double x = static_cast<double>(v) - base;
+            out[o++] = (fmt->invalid && v == *fmt->invalid) ? kNaN : x / s.gain;
+          }
+        }
+        for (; o < out.size(); ++o) out[o] = kNaN;  // skewed past the end of the file
         if (opt_.verify_checksums && s.checksum && to_int16_sum(sum) != to_int16_sum(*s.checksum)) {
-          fail_at(h.source, s.line,
-                  context + "signal " + std::to_string(si + 1) + " (" + s.description +
-                      "): checksum mismatch: header says " + std::to_string(*s.checksum) +
-                      ", samples sum to " + std::to_string(to_int16_sum(sum)) +
-                      " (corrupt or misaligned signal file " + s.file_name + "?)");
+          d.warnings.push_back(h.source + ":" + std::to_string(s.line) + ": " + context + "signal " +
+                               std::to_string(si + 1) + " (" + s.description + "): checksum mismatch: header says " +
+                               std::to_string(*s.checksum) + ", samples sum to " +
+                               std::to_string(to_int16_sum(sum)) + " (corrupt or misaligned signal file " +
+                               s.file_name + "?)");
         }
         pos += spf;
       }
     }
     return d;
-  }
-
-  static std::vector<std::int32_t> decode(const std::string& bytes, std::int64_t offset, int format,
-                                          std::int64_t n) {
-    std::vector<std::int32_t> v(static_cast<std::size_t>(n));
-    if (n == 0) return v;  // the offset may then point past the end; never form that pointer
-    const auto* b = reinterpret_cast<const unsigned char*>(bytes.data()) + offset;
-    if (format == 16) {
-      for (std::int64_t i = 0; i < n; ++i) {
-        v[i] = static_cast<std::int16_t>(static_cast<std::uint16_t>(b[2 * i] | (b[2 * i + 1] << 8)));
-      }
-      return v;
-    }
-    // 212: each pair of 12-bit samples in 3 bytes; the low nibble of byte 1 holds the high bits
-    // of sample 0, its high nibble those of sample 1.
-    auto sext12 = [](std::int32_t x) { return x >= 2048 ? x - 4096 : x; };
-    for (std::int64_t i = 0; i < n; ++i) {
-      const std::int64_t p = (i / 2) * 3;
-      std::int32_t x;
-      if (i % 2 == 0) {
-        x = b[p] | ((b[p + 1] & 0x0F) << 8);
-      } else {
-        x = b[p + 2] | ((b[p + 1] & 0xF0) << 4);
-      }
-      v[i] = sext12(x);
-    }
-    return v;
   }
 
   WfdbRecord read_multi(const WfdbHeader& m) {
@@ -612,7 +676,7 @@ class Reader {
     for (const auto& s : lay.signals) {
       check_size(m, 1, total, s.samples_per_frame, "");
       r.signals.push_back({s.description, s.units, m.fs_hz * s.samples_per_frame, s.samples_per_frame,
-                           std::vector<double>(static_cast<std::size_t>(total * s.samples_per_frame), kNaN)});
+                           std::vector<double>(static_cast<std::size_t>(total * s.samples_per_frame), kNaN), {}});
     }
 
     std::int64_t frame0 = 0;
@@ -624,6 +688,7 @@ class Reader {
       }
       const auto& sh = sd.header;
       const std::string ctx = "segment " + sh.record_name + " of record " + m.record_name + ": ";
+      for (auto& w : sd.warnings) r.warnings.push_back(std::move(w));
       if (!variable && sh.signals.size() != lay.signals.size()) {
         fail_at(sh.source, 1, ctx + "has " + std::to_string(sh.signals.size()) + " signals, the layout (" +
                                   lay.record_name + ") has " + std::to_string(lay.signals.size()));
@@ -666,6 +731,8 @@ class Reader {
         auto& dst = r.signals[target].samples;
         const std::size_t at = static_cast<std::size_t>(frame0 * s.samples_per_frame);
         std::copy(sd.samples[i].begin(), sd.samples[i].end(), dst.begin() + static_cast<std::ptrdiff_t>(at));
+        std::vector<double>().swap(sd.samples[i]);
+        add_adc_span(r.signals[target], s, frame0 * s.samples_per_frame, sd.n_frames * s.samples_per_frame);
       }
       frame0 += sd.n_frames;
     }
@@ -717,19 +784,56 @@ WfdbRecord read_wfdb(const std::filesystem::path& record_path, const WfdbReadOpt
   return read_wfdb(name, load, options, dir.string());
 }
 
-BeatSeries record_beats(const WfdbRecord& record, std::string_view channel, const BeatOptions& options) {
-  const WfdbSignal* s = record.find(channel);
-  if (!s) {
-    std::string names;
-    for (const auto& x : record.signals) names += (names.empty() ? "" : ", ") + x.name;
-    throw InputError("record " + record.name + ": no signal named " + std::string(channel) +
-                     " (signals: " + names + ")");
+const std::vector<std::string>& default_pressure_channels() {
+  static const std::vector<std::string> k{"ABP", "ART", "AOBP", "BP", "IABP", "AO", "FAP", "UAP", "RAD"};
+  return k;
+}
+
+const WfdbSignal& pressure_channel(const WfdbRecord& record, std::string_view channel) {
+  auto names = [&] {
+    std::string n;
+    for (const auto& x : record.signals) n += (n.empty() ? "" : ", ") + x.name;
+    return n;
+  };
+  if (!channel.empty()) {
+    if (const WfdbSignal* s = record.find(channel)) return *s;
+    throw InputError("record " + record.name + ": no signal named " + std::string(channel) + " (signals: " +
+                     names() + ")");
   }
-  if (s->units != "mmHg") {
-    throw InputError("record " + record.name + ": signal " + s->name + " is in " + s->units +
+  auto upper = [](std::string_view v) {
+    std::string u(v);
+    for (char& c : u) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+    return u;
+  };
+  for (const auto& want : default_pressure_channels()) {
+    for (const auto& s : record.signals) {
+      if (upper(s.name) == want) return s;
+    }
+  }
+  std::string tried;
+  for (const auto& w : default_pressure_channels()) tried += (tried.empty() ? "" : ", ") + w;
+  throw InputError("record " + record.name + ": no arterial pressure signal (tried " + tried +
+                   "; choose one with --channel; signals: " + names() + ")");
+}
+
+BeatSeries record_beats(const WfdbRecord& record, std::string_view channel, const BeatOptions& options) {
+  const WfdbSignal& s = pressure_channel(record, channel);
+  if (s.units != "mmHg") {
+    throw InputError("record " + record.name + ": signal " + s.name + " is in " + s.units +
                      ", beat detection needs mmHg");
   }
-  return detect_beats(s->samples, s->fs_hz, options, "record " + record.name + " " + s->name);
+  // Samples at (or beyond, after rounding) an ADC limit, for the clipping rule.
+  std::vector<std::uint8_t> at_limit(s.samples.size(), 0);
+  for (const auto& span : s.adc) {
+    const double tol = 1e-9 * std::max(1.0, std::max(std::abs(span.low), std::abs(span.high)));
+    const auto end = static_cast<std::size_t>(std::min<std::int64_t>(span.first + span.count,
+                                                                     static_cast<std::int64_t>(s.samples.size())));
+    for (auto k = static_cast<std::size_t>(span.first); k < end; ++k) {
+      const double v = s.samples[k];
+      at_limit[k] = (v <= span.low + tol || v >= span.high - tol) ? 1 : 0;
+    }
+  }
+  return detect_beats(s.samples, s.fs_hz, options, "record " + record.name + " " + s.name, at_limit);
 }
 
 }  // namespace cvsid::data

@@ -6,19 +6,26 @@
 //                 (single-segment records only).
 //   segment lines (multi-segment records) "name nsamp", exactly nseg of them; name "~" is a
 //                 null segment (its samples are NaN); a first segment with nsamp 0 is the layout
-//                 segment of a variable-layout record (signals matched to it by description);
-//                 otherwise the layout is fixed (every segment has the same signals in order).
-//                 Segment headers are read through the same loader and may not be multi-segment.
+//                 segment of a variable-layout record (signals matched to it by description; a
+//                 layout signal absent from a segment is NaN over that segment); otherwise the
+//                 layout is fixed (every segment has the same signals in order). Segment headers
+//                 are read through the same loader and may not be multi-segment.
 //   signal lines  file format[xspf][:skew][+offset] [gain[(baseline)][/units] [adcres [adczero
 //                 [initval [checksum [blocksize [description...]]]]]]]
-//                 formats 212 (12-bit pairs in 3 bytes) and 16 (16-bit little endian) only;
-//                 skew must be 0; spf >= 1 samples per frame (frames are de-interleaved); gain 0
-//                 or absent = uncalibrated, 200 adu/unit as in WFDB; baseline defaults to adczero;
-//                 units default "mV"; checksum (16-bit sum of the signal's samples) is verified
-//                 when present; blocksize is recorded but not used (it only matters for devices).
+//                 formats 8, 16, 24, 32, 61, 80, 160, 212, 310, 311 and FLAC 508, 516, 524
+//                 (data/wfdb_decode.hpp has the bit layouts and invalid codes), 0 = null signal;
+//                 spf >= 1 samples per frame in any signal (frames are de-interleaved; a FLAC
+//                 file needs the same spf for all its signals); skew >= 0 frames (sample f of
+//                 the signal is read from frame f + skew of its file; past the end = NaN);
+//                 byte offset = bytes skipped at the start of the file (not for FLAC); gain 0
+//                 or absent = uncalibrated, 200 adu/unit as in WFDB; baseline defaults to
+//                 adczero; units default "mV"; adcres defaults to the format's bits; the
+//                 checksum (16-bit sum of the signal's samples) is verified when present and a
+//                 mismatch is a warning naming the signal (WfdbRecord::warnings); blocksize is
+//                 recorded but not used (it only matters for devices).
 //   '#' lines are comments (kept in WfdbHeader::comments); blank lines are ignored; CRLF is fine.
-// Physical value = (adu - baseline) / gain in the signal's units. The "invalid sample" codes
-// (-2048 for 212, -32768 for 16) and null segments become NaN.
+// Physical value = (adu - baseline) / gain in the signal's units. The invalid-sample code of
+// each format and null segments / null signals become NaN (gaps).
 //
 // Errors are cvsid::InputError with one line naming the header file and line, the segment and
 // the rule, e.g.
@@ -45,15 +52,15 @@ namespace cvsid::data {
 
 struct WfdbSignalSpec {
   std::string file_name;
-  int format = 0;                 // 212 or 16
+  int format = 0;                 // see the list above; 0 = null signal
   int samples_per_frame = 1;      // >= 1
-  int skew = 0;                   // must be 0
+  int skew = 0;                   // >= 0 frames
   std::int64_t byte_offset = 0;   // bytes skipped at the start of the signal file
   double gain = 200.0;            // adu per physical unit (> 0)
   bool calibrated = false;        // false if the header gave no gain or gain 0
   std::int64_t baseline = 0;      // adu that maps to physical 0
   std::string units = "mV";
-  int adc_resolution = 0;         // bits (defaults 12 for 212, 16 for 16)
+  int adc_resolution = 0;         // bits (defaults to the format's bits)
   std::int64_t adc_zero = 0;
   std::int64_t initial_value = 0;
   std::optional<std::int64_t> checksum;  // 16-bit signed sum of all samples, if given
@@ -88,12 +95,21 @@ struct WfdbHeader {
 WfdbHeader parse_wfdb_header(std::string_view text, std::string source,
                              std::string_view context = "");
 
+// The physical values of a signal's ADC limits over a stretch of its samples (one per segment
+// that carries the signal): adc zero -/+ 2^(adcres-1), excluding the invalid code.
+struct WfdbAdcSpan {
+  std::int64_t first = 0;         // first sample
+  std::int64_t count = 0;         // samples
+  double low = 0.0, high = 0.0;   // physical values of the lowest and highest valid ADC codes
+};
+
 struct WfdbSignal {
   std::string name;               // description, e.g. "ABP"
   std::string units;              // e.g. "mmHg"
   double fs_hz = 0.0;             // record fs * samples_per_frame
   int samples_per_frame = 1;
   std::vector<double> samples;    // physical units, n_frames * samples_per_frame; NaN = invalid/null
+  std::vector<WfdbAdcSpan> adc;   // ascending, non-overlapping; samples outside any span are NaN
 };
 
 struct WfdbRecord {
@@ -103,6 +119,7 @@ struct WfdbRecord {
   std::vector<WfdbSignal> signals;
   std::vector<std::string> segment_names;  // multi-segment only, in order ("~" for null)
   std::vector<std::string> comments;       // from the (master) header
+  std::vector<std::string> warnings;       // checksum mismatches etc., one line each
   // The signal whose description equals `name`, or nullptr.
   const WfdbSignal* find(std::string_view name) const;
 };
@@ -125,9 +142,18 @@ WfdbRecord read_wfdb(std::string_view record_name, const WfdbLoader& load,
 // segment headers are looked up in the same directory.
 WfdbRecord read_wfdb(const std::filesystem::path& record_path, const WfdbReadOptions& options = {});
 
-// Beat detection (data/abp_beats.hpp) on the signal named `channel` of `record`. InputError if
-// there is no such signal or its units are not mmHg.
-BeatSeries record_beats(const WfdbRecord& record, std::string_view channel = "ABP",
+// The arterial-pressure channel names tried, in order, when none is given: ABP, ART, AOBP, BP,
+// IABP, AO, FAP, UAP, RAD (case-insensitive exact match of the signal description).
+const std::vector<std::string>& default_pressure_channels();
+
+// The signal named `channel` (exact), or with channel "" the first default pressure channel
+// present. InputError naming the record's signals if there is none.
+const WfdbSignal& pressure_channel(const WfdbRecord& record, std::string_view channel = "");
+
+// Beat detection (data/abp_beats.hpp) on pressure_channel(record, channel), with the ADC limits
+// of the record for the clipping rule. InputError if there is no such signal or its units are
+// not mmHg.
+BeatSeries record_beats(const WfdbRecord& record, std::string_view channel = "",
                         const BeatOptions& options = {});
 
 }  // namespace cvsid::data

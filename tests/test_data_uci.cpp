@@ -166,7 +166,7 @@ TEST(data_uci, EverySkipReasonIsReported) {
   std::string text;
   text += render(with(10, {}));                                 // lines 1-8: imported
   text += render(with(11, {{33, -9}, {35, -9}}));               // 9: missing
-  text += render(with(12, {{28, 3}}));                          // 17: not Bruce
+  text += render(with(12, {{28, 13}}));                         // 17: not a protocol code
   text += render(with(13, {{32, 50}}));                         // 25: peak HR below rest
   text += render(with(14, {{34, 80}}));                         // 33: peak SBP < DBP
   auto short_rec = with(15, {});
@@ -191,7 +191,7 @@ TEST(data_uci, EverySkipReasonIsReported) {
   const std::string F = f.string();
   const std::vector<std::pair<std::string, std::string>> expected{
       {"UCI0011", F + ":9: missing thalrest (attribute 33), tpeakbpd (attribute 35)"},
-      {"UCI0012", F + ":17: protocol proto=3 is not Bruce (proto = 1)"},
+      {"UCI0012", F + ":17: protocol proto=13 is not a UCI protocol code (1-12)"},
       {"UCI0013", F + ":25: peak HR thalach=50 is not above resting HR thalrest=60"},
       {"UCI0014", F + ":33: peak SBP <= DBP (tpeakbps=80, tpeakbpd=90)"},
       {"UCI0015", F + ":41: record has 74 values before 'name', expected 75"},
@@ -233,7 +233,7 @@ TEST(data_uci, FileLevelErrors) {
             (d / "none.data").string() + ": cannot open file (not found)");
   // Nothing importable: the report is still written, and the error points at it.
   auto v = parse_uci_records(kRecord1, "r1").at(0).values;
-  v[27] = 2;  // proto
+  v[27] = 0;  // proto: not a code
   std::ofstream(d / "none_ok.data", std::ios::binary) << render(v);
   EXPECT_EQ(error_of([&] { import_uci_heart(d / "none_ok.data", d / "o4"); }),
             (d / "none_ok.data").string() + ": no record could be imported (1 skipped; see " +
@@ -251,4 +251,115 @@ TEST(data_uci, OptionsValidate) {
   } catch (const std::invalid_argument& e) {
     EXPECT_STREQ(e.what(), "UciImportOptions: rest_reading_s=200 must be within [0, rest_s=120]");
   }
+}
+
+// ---------------------------------------------------------------- the other three databases, every protocol
+
+namespace {
+
+// Workload of a staged treadmill protocol by the ACSM walking equation (the source the importer
+// states), written out here from the published stage definitions: VO2 = 3.5 + 0.1 v + 1.8 v g,
+// v in m/min (1 mph = 26.8224 m/min), g the grade as a fraction.
+double acsm(double mph, double grade_pct) {
+  const double v = mph * 26.8224;
+  return 3.5 + 0.1 * v + 1.8 * v * grade_pct / 100.0;
+}
+
+double value_at(const InputSeries& in, double t, bool hr) {
+  for (std::size_t k = 0; k < in.time_s.size(); ++k) {
+    if (in.time_s[k] == t) return hr ? in.hr_bpm[k] : in.workload[k];
+  }
+  ADD_FAILURE() << "no input sample at t=" << t;
+  return std::nan("");
+}
+
+}  // namespace
+
+TEST(data_uci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
+  // Real Hungarian, Switzerland and Long Beach VA files are not bundled: these files use their
+  // documented layout (the 76-attribute format of cleveland.data), written here.
+  const auto base = parse_uci_records(kRecord1, "r1").at(0).values;  // thalrest 60, thalach 150
+  auto rec = [&](double id, double proto, double thaldur) {
+    auto v = base;
+    v[0] = id;
+    v[27] = proto;
+    v[28] = thaldur;
+    return render(v);
+  };
+  const fs::path d = out("databases");
+  std::string text;
+  for (int proto = 1; proto <= 12; ++proto) text += rec(proto, proto, 7.0);  // every code, 7 min
+  for (const char* name : {"hungarian.data", "switzerland.data", "long-beach-va.data"}) {
+    std::ofstream(d / name, std::ios::binary) << text;
+  }
+  std::ofstream(d / "cleveland.data", std::ios::binary) << rec(1, 1, 7.0);
+
+  const UciImportSummary h = import_uci_heart(d / "hungarian.data", d / "hun");
+  EXPECT_EQ(h.database, "hungarian");
+  EXPECT_EQ(h.imported, 12u);
+  EXPECT_EQ(h.skipped, 0u);
+  const Cohort hc = read_cohort(h.manifest);
+  ASSERT_EQ(hc.patients.size(), 12u);
+  EXPECT_EQ(hc.patients[0].id, "HUN0001");
+  EXPECT_EQ(read_cohort(import_uci_heart(d / "switzerland.data", d / "swi").manifest).patients[0].id, "SWI0001");
+  const UciImportSummary va = import_uci_heart(d / "long-beach-va.data", d / "va");
+  EXPECT_EQ(va.database, "long-beach-va");
+  EXPECT_EQ(read_cohort(va.manifest).patients[11].id, "VAL0012");
+  EXPECT_EQ(read_cohort(import_uci_heart(d / "cleveland.data", d / "cle").manifest).patients[0].id, "UCI0001");
+  // The option overrides the file name.
+  UciImportOptions o;
+  o.database = "long-beach-va";
+  EXPECT_EQ(read_cohort(import_uci_heart(d / "cleveland.data", d / "cle_va", o).manifest).patients[0].id, "VAL0001");
+  o.database = "mars";
+  EXPECT_THROW(import_uci_heart(d / "cleveland.data", d / "x", o), std::invalid_argument);
+  EXPECT_EQ(h.by_protocol.at("McHenry"), 1u);
+  EXPECT_EQ(h.by_protocol.size(), 12u);
+
+  // Exercise from 120 s (rest) to t_peak = 120 + 7 min = 540 s; HR = 60 + 90 w.
+  auto inputs = [&](int proto) { return load_patient(hc.patients[static_cast<std::size_t>(proto - 1)]).inputs; };
+  // Ramps (Bruce, Kottus, fast Balke, arm ergometer): w = (t - 120) / 420.
+  for (int proto : {1, 2, 4, 12}) {
+    const InputSeries in = inputs(proto);
+    EXPECT_DOUBLE_EQ(value_at(in, 330, false), 210.0 / 420.0) << proto;
+    EXPECT_DOUBLE_EQ(value_at(in, 540, false), 1.0) << proto;
+    EXPECT_DOUBLE_EQ(value_at(in, 330, true), 60 + 90 * 0.5) << proto;
+  }
+  // McHenry: 3 min stages 2.0 mph 3 %, 3.3 mph 6 %, 3.3 mph 9 % (reached at 540 s).
+  {
+    const InputSeries in = inputs(3);
+    const double peak = acsm(3.3, 9);
+    EXPECT_DOUBLE_EQ(value_at(in, 121, false), acsm(2.0, 3) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 300, false), acsm(2.0, 3) / peak);  // a boundary ends its stage
+    EXPECT_DOUBLE_EQ(value_at(in, 301, false), acsm(3.3, 6) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 540, false), 1.0);
+    EXPECT_DOUBLE_EQ(value_at(in, 301, true), 60 + 90 * acsm(3.3, 6) / peak);
+  }
+  // Balke: 1 min stages at 3.3 mph, 0 %, 2 %, then +1 %: minute 7 (480-540 s) is at 7 %.
+  {
+    const InputSeries in = inputs(5);
+    const double peak = acsm(3.3, 7);
+    EXPECT_DOUBLE_EQ(value_at(in, 150, false), acsm(3.3, 0) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 200, false), acsm(3.3, 2) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 250, false), acsm(3.3, 3) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 539, false), 1.0);
+  }
+  // Naughton: 2 min stages at 2.0 mph, 0, 3.5, 7, 10.5 % (the last reached at 480-540 s).
+  {
+    const InputSeries in = inputs(6);
+    const double peak = acsm(2.0, 10.5);
+    EXPECT_DOUBLE_EQ(value_at(in, 200, false), acsm(2.0, 0) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 300, false), acsm(2.0, 3.5) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 400, false), acsm(2.0, 7) / peak);
+    EXPECT_DOUBLE_EQ(value_at(in, 500, false), 1.0);
+  }
+  // Bicycles: 3 min stages at 1, 2, 3 x the increment: w = 1/3, 2/3, 1 whatever the increment.
+  for (int proto = 7; proto <= 11; ++proto) {
+    const InputSeries in = inputs(proto);
+    EXPECT_DOUBLE_EQ(value_at(in, 200, false), 1.0 / 3.0) << proto;
+    EXPECT_DOUBLE_EQ(value_at(in, 400, false), 2.0 / 3.0) << proto;
+    EXPECT_DOUBLE_EQ(value_at(in, 500, false), 1.0) << proto;
+  }
+  // Rest and recovery are as for Bruce.
+  EXPECT_EQ(value_at(inputs(7), 120, false), 0.0);
+  EXPECT_DOUBLE_EQ(value_at(inputs(7), 560, false), std::exp(-20.0 / 20.0));
 }

@@ -25,11 +25,16 @@
 #include <map>
 #include <numbers>
 #include <numeric>
+#include <optional>
+
+#include <FLAC/stream_encoder.h>
 
 #include "core/error.hpp"
 #include "data/abp_beats.hpp"
 #include "data/csv.hpp"
+#include "data/protocols.hpp"
 #include "data/wfdb.hpp"
+#include "data/wfdb_import.hpp"
 
 namespace fs = std::filesystem;
 using namespace cvsid::data;
@@ -254,19 +259,23 @@ TEST(data_wfdb_mimic, MissingAndShortSignalFiles) {
   EXPECT_EQ(error_of([&] { read_wfdb(d / "nosuch"); }), (d / "nosuch.hea").string() + ": WFDB header not found");
 }
 
-TEST(data_wfdb_mimic, CorruptSampleFailsChecksum) {
+TEST(data_wfdb_mimic, CorruptSampleWarnsChecksum) {
   const fs::path d = dir("mimic_corrupt");
   for (const auto& e : fs::directory_iterator(kMimic)) fs::copy_file(e.path(), d / e.path().filename());
   std::string b = read_file_bytes(d / "041s01.dat");
   // Frame 10, ABP = sample 12 of the 16-sample frame: pair 6, first sample -> byte 3*6 of the frame.
   b[10 * 24 + 18] = static_cast<char>(b[10 * 24 + 18] ^ 0x01);
   write(d / "041s01.dat", b);
-  EXPECT_THAT(error_of([&] { read_wfdb(d / "041s"); }),
-              HasSubstr("041s01.hea:5: segment 041s01 of record 041s: signal 4 (ABP): checksum mismatch: "
-                        "header says -18875, samples sum to "));
+  // A mismatch is a warning naming the signal: the record still reads.
+  const WfdbRecord r = read_wfdb(d / "041s");
+  ASSERT_EQ(r.warnings.size(), 1u);
+  EXPECT_THAT(r.warnings[0], HasSubstr("041s01.hea:5: segment 041s01 of record 041s: signal 4 (ABP): checksum "
+                                       "mismatch: header says -18875, samples sum to "));
+  EXPECT_EQ(r.n_frames, 2000);
   WfdbReadOptions o;
   o.verify_checksums = false;
-  EXPECT_EQ(read_wfdb(d / "041s", o).n_frames, 2000);
+  EXPECT_TRUE(read_wfdb(d / "041s", o).warnings.empty());
+  EXPECT_TRUE(read_wfdb(kMimic / "041s").warnings.empty());
 }
 
 // ---------------------------------------------------------------- synthetic records
@@ -409,9 +418,14 @@ TEST(data_wfdb_header, SignalLines) {
   EXPECT_EQ(header_error("r 2 125 10\nr.dat 212\n"), "r.hea:1: header has 1 signal lines, record line says 2");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 212\nr.dat 212\n"), "r.hea:3: unexpected line after the 1 signal lines");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 13\n"),
-            "r.hea:2: signal 1: format 13 is not supported (supported: 212, 16, and 0 for null signals)");
+            "r.hea:2: signal 1: format 13 is not supported (supported: 8, 16, 24, 32, 61, 80, 160, 212, 310, 311, "
+            "508, 516, 524, and 0 for null signals)");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 212x0\n"), "r.hea:2: signal 1: bad samples per frame in '212x0' (expected 1-65536)");
-  EXPECT_EQ(header_error("r 1 125 10\nr.dat 212:2\n"), "r.hea:2: signal 1: skew 2 is not supported");
+  EXPECT_EQ(header_error("r 1 125 10\nr.dat 212:-2\n"), "r.hea:2: signal 1: skew -2 must be within 0-1000000000 frames");
+  EXPECT_EQ(header_error("r 1 125 10\nr.dat 516+4\n"), "r.hea:2: signal 1: byte offset in '516+4': a FLAC signal file has none");
+  EXPECT_EQ(header_error("r 2 125 10\nr.flac 516x2\nr.flac 516\n"),
+            "r.hea:3: signal 2: 1 samples per frame, the previous signal of FLAC file r.flac has 2 (a FLAC file "
+            "needs the same for all its signals)");
   EXPECT_EQ(header_error("r 2 125 10\nr.dat 16 200/mV\nr.dat 16 abc/mV\n"), "r.hea:3: signal 2: bad ADC gain 'abc/mV'");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 16 20(x)/mmHg\n"), "r.hea:2: signal 1: bad baseline in ADC gain '20(x)/mmHg'");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 16 20/\n"), "r.hea:2: signal 1: empty units in '20/'");
@@ -537,4 +551,531 @@ TEST(data_beats, GapsSplitRunsAndFlatSignalsGiveNoBeats) {
   BeatOptions o;
   o.threshold_fraction = 0;
   EXPECT_THROW(detect_beats(flat, 125, o), std::invalid_argument);
+}
+
+// ---------------------------------------------------------------- every storage format, bit-exact
+
+namespace {
+
+// Independent encoders of signal(5)'s formats, written from the specification for this test
+// (file-order samples -> bytes). Format 8 takes the first differences (computed by the caller).
+void put16le(std::string& b, std::uint32_t u) {
+  b += static_cast<char>(u & 0xFF);
+  b += static_cast<char>((u >> 8) & 0xFF);
+}
+std::string encode_format(int format, const std::vector<int>& v) {
+  std::string b;
+  switch (format) {
+    case 8:
+      for (int x : v) b += static_cast<char>(static_cast<std::int8_t>(x));
+      break;
+    case 80:
+      for (int x : v) b += static_cast<char>(static_cast<std::uint8_t>(x + 128));
+      break;
+    case 16: return encode16(v);
+    case 61:
+      for (int x : v) {
+        const auto u = static_cast<std::uint16_t>(static_cast<std::int16_t>(x));
+        b += static_cast<char>(u >> 8);
+        b += static_cast<char>(u & 0xFF);
+      }
+      break;
+    case 160:
+      for (int x : v) put16le(b, static_cast<std::uint32_t>(x + 32768));
+      break;
+    case 24:
+      for (int x : v) {
+        const auto u = static_cast<std::uint32_t>(x);
+        b += static_cast<char>(u & 0xFF);
+        b += static_cast<char>((u >> 8) & 0xFF);
+        b += static_cast<char>((u >> 16) & 0xFF);
+      }
+      break;
+    case 32:
+      for (int x : v) {
+        const auto u = static_cast<std::uint32_t>(x);
+        for (int k = 0; k < 4; ++k) b += static_cast<char>((u >> (8 * k)) & 0xFF);
+      }
+      break;
+    case 212: return encode212(v);
+    case 310:  // words w0 = s0 << 1 | (s2 & 0x1F) << 11, w1 = s1 << 1 | (s2 >> 5) << 11
+      for (std::size_t i = 0; i < v.size(); i += 3) {
+        const std::uint32_t a = static_cast<std::uint32_t>(v[i]) & 0x3FF;
+        const std::uint32_t c = i + 1 < v.size() ? static_cast<std::uint32_t>(v[i + 1]) & 0x3FF : 0;
+        const std::uint32_t e = i + 2 < v.size() ? static_cast<std::uint32_t>(v[i + 2]) & 0x3FF : 0;
+        put16le(b, (a << 1) | ((e & 0x1F) << 11));
+        if (i + 1 < v.size()) put16le(b, (c << 1) | ((e >> 5) << 11));
+      }
+      break;
+    case 311:  // one 32-bit little-endian word: bits 0-9, 10-19, 20-29
+      for (std::size_t i = 0; i < v.size(); i += 3) {
+        std::uint32_t w = static_cast<std::uint32_t>(v[i]) & 0x3FF;
+        if (i + 1 < v.size()) w |= (static_cast<std::uint32_t>(v[i + 1]) & 0x3FF) << 10;
+        if (i + 2 < v.size()) w |= (static_cast<std::uint32_t>(v[i + 2]) & 0x3FF) << 20;
+        const std::size_t nbytes = i + 2 < v.size() ? 4 : (i + 1 < v.size() ? 3 : 2);
+        for (std::size_t k = 0; k < nbytes; ++k) b += static_cast<char>((w >> (8 * k)) & 0xFF);
+      }
+      break;
+    default: ADD_FAILURE() << "no encoder for format " << format;
+  }
+  return b;
+}
+
+// FLAC through libFLAC's encoder (the reader uses only its decoder): channels = signals.
+FLAC__StreamEncoderWriteStatus flac_write(const FLAC__StreamEncoder*, const FLAC__byte buffer[], size_t bytes,
+                                          uint32_t, uint32_t, void* client) {
+  static_cast<std::string*>(client)->append(reinterpret_cast<const char*>(buffer), bytes);
+  return FLAC__STREAM_ENCODER_WRITE_STATUS_OK;
+}
+std::string encode_flac(int bits, const std::vector<std::vector<int>>& channels) {
+  std::string out;
+  FLAC__StreamEncoder* e = FLAC__stream_encoder_new();
+  EXPECT_NE(e, nullptr);
+  FLAC__stream_encoder_set_channels(e, static_cast<uint32_t>(channels.size()));
+  FLAC__stream_encoder_set_bits_per_sample(e, static_cast<uint32_t>(bits));
+  FLAC__stream_encoder_set_sample_rate(e, 1000);
+  FLAC__stream_encoder_set_compression_level(e, 5);
+  FLAC__stream_encoder_set_blocksize(e, 64);  // several FLAC frames even for short signals
+  EXPECT_EQ(FLAC__stream_encoder_init_stream(e, flac_write, nullptr, nullptr, nullptr, &out),
+            FLAC__STREAM_ENCODER_INIT_STATUS_OK);
+  const std::size_t n = channels[0].size();
+  std::vector<FLAC__int32> inter;
+  for (std::size_t i = 0; i < n; ++i) {
+    for (const auto& c : channels) inter.push_back(c[i]);
+  }
+  EXPECT_TRUE(FLAC__stream_encoder_process_interleaved(e, inter.data(), static_cast<uint32_t>(n)));
+  EXPECT_TRUE(FLAC__stream_encoder_finish(e));
+  FLAC__stream_encoder_delete(e);
+  return out;
+}
+
+struct FormatCase {
+  int format;
+  int bits;                       // sample range is [-2^(bits-1), 2^(bits-1) - 1]
+  std::optional<int> invalid;
+};
+const std::vector<FormatCase> kFormatCases{
+    {8, 8, std::nullopt}, {16, 16, -32768},    {24, 24, -(1 << 23)}, {32, 32, INT32_MIN}, {61, 16, -32768},
+    {80, 8, -128},        {160, 16, -32768},   {212, 12, -2048},     {310, 10, -512},     {311, 10, -512},
+    {508, 8, -128},       {516, 16, -32768},   {524, 24, -(1 << 23)}};
+
+// Deterministic pseudo-random samples (64-bit LCG, Knuth's MMIX constants).
+struct Lcg {
+  std::uint64_t s;
+  std::int64_t next(std::int64_t lo, std::int64_t hi) {  // uniform-ish in [lo, hi]
+    s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+    return lo + static_cast<std::int64_t>((s >> 11) % static_cast<std::uint64_t>(hi - lo + 1));
+  }
+};
+
+int checksum64(const std::vector<std::int64_t>& v) {
+  std::int64_t s = 0;
+  for (auto x : v) s += x;
+  const std::int64_t m = ((s % 65536) + 65536) % 65536;
+  return static_cast<int>(m > 32767 ? m - 65536 : m);
+}
+
+// One record of three signals in one file: A (spf 1, gain 20, baseline -1600, mmHg), B (spf 2,
+// uncalibrated gain 0 -> 200, baseline = ADC zero 3), C (spf 1, skew 2, gain 100, no baseline ->
+// ADC zero 7). FLAC files need equal spf: there all three have spf 2. The file holds
+// `file_frames` frames; the header says `frames`. Returns, per signal, the expected ADC values
+// of the record (nullopt = NaN expected).
+struct Built {
+  std::vector<std::vector<std::optional<std::int64_t>>> expect;
+  std::vector<std::int64_t> header_checksum;
+};
+Built build_record(const fs::path& d, const FormatCase& fc, int frames, int file_frames, int checksum_bias = 0) {
+  const bool flac = fc.format > 500;
+  const std::vector<int> spf{flac ? 2 : 1, 2, flac ? 2 : 1};
+  const std::vector<int> skew{0, 0, 2};
+  const std::int64_t lo = fc.bits == 32 ? INT32_MIN : -(std::int64_t{1} << (fc.bits - 1));
+  const std::int64_t hi = fc.bits == 32 ? INT32_MAX : (std::int64_t{1} << (fc.bits - 1)) - 1;
+  const std::int64_t init = 10;  // format 8: initial value of every signal
+  Lcg rng{static_cast<std::uint64_t>(fc.format) * 7919u + static_cast<std::uint64_t>(frames)};
+  // File-level sequences per signal (file_frames * spf samples each).
+  std::vector<std::vector<std::int64_t>> file(3);
+  for (int k = 0; k < 3; ++k) {
+    std::int64_t prev = init;
+    for (int i = 0; i < file_frames * spf[k]; ++i) {
+      std::int64_t v;
+      if (fc.format == 8) {  // a random walk whose steps fit in a byte
+        v = std::clamp<std::int64_t>(prev + rng.next(-127, 127), lo + 1, hi);
+        prev = v;
+      } else {
+        v = rng.next(lo + 1, hi);  // everything but the invalid code...
+      }
+      file[k].push_back(v);
+    }
+  }
+  if (fc.invalid) file[0][3] = *fc.invalid;  // ...which appears once, in A
+  if (fc.format != 8) {                      // the extremes in B (format 8: steps of a byte only)
+    file[1][1] = hi;
+    file[1][2] = lo + 1;
+  }
+  // Format 8 stores per-signal first differences.
+  std::vector<std::vector<std::int64_t>> stored = file;
+  if (fc.format == 8) {
+    for (int k = 0; k < 3; ++k) {
+      std::int64_t prev = init;
+      for (auto& x : stored[k]) {
+        const std::int64_t dlt = x - prev;
+        prev = x;
+        x = dlt;
+      }
+    }
+  }
+  std::string bytes;
+  if (flac) {
+    std::vector<std::vector<int>> ch(3);
+    for (int k = 0; k < 3; ++k) ch[k].assign(stored[k].begin(), stored[k].end());
+    bytes = encode_flac(fc.bits, ch);
+  } else {
+    std::vector<int> order;
+    for (int f = 0; f < file_frames; ++f) {
+      for (int k = 0; k < 3; ++k) {
+        for (int m = 0; m < spf[k]; ++m) order.push_back(static_cast<int>(stored[k][f * spf[k] + m]));
+      }
+    }
+    bytes = std::string(5, '\x55') + encode_format(fc.format, order);  // 5-byte byte offset
+  }
+  const std::string file_name = "f" + std::to_string(fc.format) + (flac ? ".flac" : ".dat");
+  write(d / file_name, bytes);
+
+  Built out;
+  out.expect.resize(3);
+  for (int k = 0; k < 3; ++k) {
+    std::vector<std::int64_t> sig;
+    for (int i = 0; i < frames * spf[k]; ++i) {
+      const int src = i + skew[k] * spf[k];
+      if (src < file_frames * spf[k]) {
+        const std::int64_t v = file[k][static_cast<std::size_t>(src)];
+        sig.push_back(v);
+        out.expect[k].push_back(fc.invalid && v == *fc.invalid ? std::nullopt : std::optional(v));
+      } else {
+        out.expect[k].push_back(std::nullopt);  // skewed past the end of the file
+      }
+    }
+    out.header_checksum.push_back(checksum64(sig) + (k == 1 ? checksum_bias : 0));
+  }
+  const std::string off = flac ? "" : "+5";
+  const std::string f = std::to_string(fc.format);
+  const std::string rec = "f" + f;
+  std::string hea = rec + " 3 250 " + std::to_string(frames) + "\n";
+  hea += file_name + " " + f + (spf[0] > 1 ? "x2" : "") + off + " 20(-1600)/mmHg " + std::to_string(fc.bits) +
+         " 0 " + std::to_string(init) + " " + std::to_string(out.header_checksum[0]) + " 0 A\n";
+  hea += file_name + " " + f + "x2 0 0 3 " + std::to_string(init) + " " + std::to_string(out.header_checksum[1]) +
+         " 0 B\n";
+  hea += file_name + " " + f + (spf[2] > 1 ? "x2" : "") + ":2 100/mV 0 7 " + std::to_string(init) + " " +
+         std::to_string(out.header_checksum[2]) + " 0 C\n";
+  write(d / (rec + ".hea"), hea);
+  return out;
+}
+
+void expect_signals(const WfdbRecord& r, const Built& b, int format) {
+  const std::vector<double> gain{20, 200, 100}, base{-1600, 3, 7};
+  ASSERT_EQ(r.signals.size(), 3u);
+  for (int k = 0; k < 3; ++k) {
+    const auto& v = r.signals[k].samples;
+    ASSERT_EQ(v.size(), b.expect[k].size()) << "format " << format << " signal " << k;
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (!b.expect[k][i]) {
+        EXPECT_TRUE(std::isnan(v[i])) << "format " << format << " signal " << k << " sample " << i;
+      } else {
+        // Bit-exact: the same single division the definition gives.
+        EXPECT_EQ(v[i], (static_cast<double>(*b.expect[k][i]) - base[k]) / gain[k])
+            << "format " << format << " signal " << k << " sample " << i;
+      }
+    }
+  }
+}
+
+}  // namespace
+
+TEST(data_wfdb_formats, EveryFormatRoundTripsWithSpfSkewAndOffset) {
+  for (const auto& fc : kFormatCases) {
+    const fs::path d = dir("fmt" + std::to_string(fc.format));
+    // 41 frames read, 43 in the file: the skewed signal C is complete; odd sample counts leave
+    // partial groups at the end of 212/310/311 files.
+    const Built b = build_record(d, fc, 41, 43);
+    const WfdbRecord r = read_wfdb(d / ("f" + std::to_string(fc.format)));
+    EXPECT_TRUE(r.warnings.empty()) << fc.format << ": " << (r.warnings.empty() ? "" : r.warnings[0]);
+    EXPECT_EQ(r.n_frames, 41);
+    expect_signals(r, b, fc.format);
+    EXPECT_EQ(r.signals[1].fs_hz, 500);
+    EXPECT_EQ(r.signals[2].units, "mV");
+    // ADC limits: B's extremes are the lowest/highest valid codes of the format.
+    ASSERT_EQ(r.signals[1].adc.size(), 1u);
+    // B: ADC zero 3, the format's resolution: codes 3 -/+ 2^(bits-1) within the format's valid
+    // codes (the invalid one excluded), over the gain 200 around the baseline 3.
+    const double half = std::ldexp(1.0, fc.bits - 1);
+    const double fmt_lo = fc.format == 8 ? 3 - half : -half + 1, fmt_hi = fc.format == 8 ? 3 + half - 1 : half - 1;
+    EXPECT_EQ(r.signals[1].adc[0].low, (std::max(3 - half, fmt_lo) - 3) / 200) << fc.format;
+    EXPECT_EQ(r.signals[1].adc[0].high, (std::min(3 + half - 1, fmt_hi) - 3) / 200) << fc.format;
+  }
+}
+
+TEST(data_wfdb_formats, SkewPastTheEndIsAGapAndChecksumMismatchWarns) {
+  for (const auto& fc : kFormatCases) {
+    const fs::path d = dir("fmtend" + std::to_string(fc.format));
+    // The file has exactly the header's 30 frames: C's last 2 samples lie past its end.
+    const Built b = build_record(d, fc, 30, 30, /*checksum_bias=*/1);
+    const WfdbRecord r = read_wfdb(d / ("f" + std::to_string(fc.format)));
+    expect_signals(r, b, fc.format);
+    const std::size_t nc = r.signals[2].samples.size();
+    EXPECT_TRUE(std::isnan(r.signals[2].samples[nc - 1]) && std::isnan(r.signals[2].samples[nc - 2])) << fc.format;
+    ASSERT_EQ(r.warnings.size(), 1u) << fc.format;
+    EXPECT_EQ(r.warnings[0], (d / ("f" + std::to_string(fc.format) + ".hea")).string() +
+                                 ":3: signal 2 (B): checksum mismatch: header says " +
+                                 std::to_string(b.header_checksum[1]) + ", samples sum to " +
+                                 std::to_string(b.header_checksum[1] - 1 == -32769 ? 32767 : b.header_checksum[1] - 1) +
+                                 " (corrupt or misaligned signal file f" + std::to_string(fc.format) +
+                                 (fc.format > 500 ? ".flac" : ".dat") + "?)");
+  }
+}
+
+TEST(data_wfdb_formats, ShortAndCorruptFiles) {
+  const fs::path d = dir("fmtbad");
+  build_record(d, {24, 24, -(1 << 23)}, 41, 43);
+  const std::string full = read_file_bytes(d / "f24.dat");
+  write(d / "f24.dat", full.substr(0, 5 + 3 * (4 * 40 + 3)));  // 40 whole frames + 3 samples
+  EXPECT_EQ(error_of([&] { read_wfdb(d / "f24"); }),
+            (d / "f24.hea").string() + ":2: signal file f24.dat has 163 samples, header says 164 (41 frames x 4 samples)");
+  build_record(d, {516, 16, -32768}, 41, 43);
+  std::string fl = read_file_bytes(d / "f516.flac");
+  write(d / "f516.flac", "RIFF" + fl.substr(4));
+  EXPECT_EQ(error_of([&] { read_wfdb(d / "f516"); }),
+            (d / "f516.hea").string() + ":2: signal file f516.flac: not a FLAC stream (no 'fLaC' signature)");
+  fl[fl.size() / 2] = static_cast<char>(fl[fl.size() / 2] ^ 0x5A);  // a corrupt frame
+  write(d / "f516.flac", fl);
+  EXPECT_THAT(error_of([&] { read_wfdb(d / "f516"); }), HasSubstr("f516.hea:2: signal file f516.flac: FLAC decoding error: "));
+  // A FLAC file with the wrong number of channels for the header.
+  write(d / "f516.flac", encode_flac(16, {{1, 2, 3, 4}}));
+  EXPECT_EQ(error_of([&] { read_wfdb(d / "f516"); }),
+            (d / "f516.hea").string() + ":2: signal file f516.flac: FLAC stream has 1 channels, the header has 3 signals in this file");
+  // More bits than the format allows.
+  build_record(d, {508, 8, -128}, 10, 12);
+  write(d / "f508.flac", encode_flac(16, {std::vector<int>(24, 1), std::vector<int>(24, 2), std::vector<int>(24, 3)}));
+  EXPECT_EQ(error_of([&] { read_wfdb(d / "f508"); }),
+            (d / "f508.hea").string() + ":2: signal file f508.flac: FLAC stream has 16-bit samples, format allows at most 8");
+}
+
+TEST(data_wfdb_formats, VariableLayoutAcrossFormatsWithAbsentSignalsAndNullSegments) {
+  const fs::path d = dir("mixed");
+  // Layout: ABP, PAP, ECG. Segment 1 (format 80): ABP and ECG; null segment; segment 2 (FLAC
+  // 516): PAP only; segment 3 (311): all three, another ABP gain.
+  write(d / "x_layout.hea", "x_layout 3 125 0\n~ 0 1/mmHg 16 0 0 0 0 ABP\n~ 0 1/mmHg 16 0 0 0 0 PAP\n"
+                            "~ 0x2 100/mV 16 0 0 0 0 ECG\n");
+  const std::vector<int> abp1{10, 20, 30}, ecg1{-5, 5, 0, 1, 2, 3};  // ECG spf 2
+  std::vector<int> o1;
+  for (int f = 0; f < 3; ++f) o1.insert(o1.end(), {abp1[f], ecg1[2 * f], ecg1[2 * f + 1]});
+  write(d / "x_1.dat", encode_format(80, o1));
+  write(d / "x_1.hea", "x_1 2 125 3\nx_1.dat 80 2/mmHg 8 0 0 " + std::to_string(checksum(abp1)) +
+                           " 0 ABP\nx_1.dat 80x2 100/mV 8 0 0 " + std::to_string(checksum(ecg1)) + " 0 ECG\n");
+  const std::vector<int> pap2{100, -32768, 300, 400};
+  write(d / "x_2.flac", encode_flac(16, {pap2}));
+  write(d / "x_2.hea", "x_2 1 125 4\nx_2.flac 516 10/mmHg 16 0 0 " + std::to_string(checksum(pap2)) + " 0 PAP\n");
+  const std::vector<int> abp3{500, 511}, pap3{-1, 1}, ecg3{7, 8, 9, -511};
+  std::vector<int> o3;
+  for (int f = 0; f < 2; ++f) o3.insert(o3.end(), {abp3[f], pap3[f], ecg3[2 * f], ecg3[2 * f + 1]});
+  write(d / "x_3.dat", encode_format(311, o3));
+  write(d / "x_3.hea", "x_3 3 125 2\nx_3.dat 311 5/mmHg\nx_3.dat 311 1/mmHg\nx_3.dat 311x2 100/mV\n"
+                       "# no descriptions: not matchable\n");
+  write(d / "x.hea", "x/5 3 125 11\nx_layout 0\nx_1 3\n~ 2\nx_2 4\nx_3 2\n");
+  EXPECT_EQ(error_of([&] { read_wfdb(d / "x"); }),
+            (d / "x_3.hea").string() + ":2: segment x_3 of record x: signal '' is not in the layout x_layout");
+  write(d / "x_3.hea", "x_3 3 125 2\nx_3.dat 311 5/mmHg 10 0 0 0 0 ABP\nx_3.dat 311 1/mmHg 10 0 0 0 0 PAP\n"
+                       "x_3.dat 311x2 100/mV 10 0 0 0 0 ECG\n");
+  const WfdbRecord r = read_wfdb(d / "x");
+  const double n = std::nan("");
+  auto same = [](const std::vector<double>& a, const std::vector<double>& b) {
+    if (a.size() != b.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      if (!(a[i] == b[i] || (std::isnan(a[i]) && std::isnan(b[i])))) return false;
+    }
+    return true;
+  };
+  EXPECT_EQ(r.n_frames, 11);
+  EXPECT_TRUE(same(r.find("ABP")->samples, {5, 10, 15, n, n, n, n, n, n, 100, 102.2}));
+  EXPECT_TRUE(same(r.find("PAP")->samples, {n, n, n, n, n, 10, n, 30, 40, -1, 1}));
+  const std::vector<double> ecg{-0.05, 0.05, 0, 0.01, 0.02, 0.03, n, n, n, n, n, n, n, n, n, n, n, n, 0.07, 0.08, 0.09, -5.11};
+  EXPECT_TRUE(same(r.find("ECG")->samples, ecg));
+  // x_3's header checksums are all 0: ABP sums to 1011 and ECG to -487 (warnings), PAP to 0.
+  ASSERT_EQ(r.warnings.size(), 2u);
+  EXPECT_THAT(r.warnings[0], HasSubstr("x_3.hea:2: segment x_3 of record x: signal 1 (ABP): checksum mismatch: "
+                                       "header says 0, samples sum to 1011"));
+  EXPECT_THAT(r.warnings[1], HasSubstr("signal 3 (ECG): checksum mismatch: header says 0, samples sum to -487"));
+  // ADC spans: one per segment carrying the signal.
+  ASSERT_EQ(r.find("ABP")->adc.size(), 2u);
+  EXPECT_EQ(r.find("ABP")->adc[1].first, 9);
+  EXPECT_EQ(r.find("ABP")->adc[1].high, 511 / 5.0);
+}
+
+TEST(data_wfdb_formats, DefaultPressureChannel) {
+  const fs::path d = dir("chan");
+  write(d / "c.dat", encode16({1, 2, 3, 4}));
+  write(d / "c.hea", "c 2 125 2\nc.dat 16 1/mV 16 0 0 0 0 II\nc.dat 16 1/mmHg 16 0 0 0 0 Art\n");
+  const WfdbRecord r = read_wfdb(d / "c");
+  EXPECT_EQ(pressure_channel(r).name, "Art");  // ART, any case
+  EXPECT_EQ(pressure_channel(r, "II").name, "II");
+  write(d / "c.hea", "c 2 125 2\nc.dat 16 1/mV 16 0 0 0 0 II\nc.dat 16 1/mmHg 16 0 0 0 0 CVP\n");
+  EXPECT_EQ(error_of([&] { pressure_channel(read_wfdb(d / "c")); }),
+            "record c: no arterial pressure signal (tried ABP, ART, AOBP, BP, IABP, AO, FAP, UAP, RAD; choose one "
+            "with --channel; signals: II, CVP)");
+}
+
+// ---------------------------------------------------------------- beat quality rules
+
+TEST(data_beats, QualityRulesRejectAndCountByReason) {
+  const double fs = 125;
+  const auto clean = pulse_train(fs, 72, 120, 80, 60);
+  const BeatSeries ref = detect_beats(clean, fs);
+  ASSERT_EQ(ref.n_rejected, 0u);
+  const std::size_t n = ref.time_s.size();
+
+  // Threshold rules on the clean train (every beat 120/80 at 72 bpm) by moving the limits.
+  auto all_rejected = [&](auto set, std::size_t BeatRejections::*field) {
+    BeatOptions o;
+    set(o);
+    const BeatSeries b = detect_beats(clean, fs, o);
+    EXPECT_EQ(b.time_s.size(), 0u);
+    EXPECT_EQ(b.rejected.*field, n);
+    EXPECT_EQ(b.n_rejected, n);
+  };
+  all_rejected([](BeatOptions& o) { o.max_pressure_mmHg = 119; }, &BeatRejections::pressure);
+  all_rejected([](BeatOptions& o) { o.min_pressure_mmHg = 81; }, &BeatRejections::pressure);
+  all_rejected([](BeatOptions& o) { o.max_pulse_mmHg = 39; }, &BeatRejections::pulse);
+  all_rejected([](BeatOptions& o) { o.min_pulse_mmHg = 41; }, &BeatRejections::pulse);
+  all_rejected([](BeatOptions& o) { o.max_hr_bpm = 70; }, &BeatRejections::hr);
+  all_rejected([](BeatOptions& o) { o.flat_range_mmHg = 50; }, &BeatRejections::flat);
+
+  // Clipping: 3 flagged samples in a row inside one beat reject it; 2 do not.
+  const auto mid = static_cast<std::size_t>(ref.onset_s[10] * fs) + 10;
+  std::vector<std::uint8_t> lim(clean.size(), 0);
+  lim[mid] = lim[mid + 1] = 1;
+  EXPECT_EQ(detect_beats(clean, fs, {}, "", lim).rejected.clipped, 0u);
+  lim[mid + 2] = 1;
+  const BeatSeries c = detect_beats(clean, fs, {}, "", lim);
+  EXPECT_EQ(c.rejected.clipped, 1u);
+  EXPECT_EQ(c.time_s.size(), n - 1);
+  EXPECT_THROW(detect_beats(clean, fs, {}, "", std::vector<std::uint8_t>(3, 0)), std::invalid_argument);
+
+  // A flat line: 1.5 s held at the pressure of its first sample, starting in beat 20. The interval
+  // that holds it is flat; the next one differs from it in duration by more than 2/3 s (jump).
+  auto flat = clean;
+  const auto f0 = static_cast<std::size_t>(ref.onset_s[20] * fs) + 30;
+  for (std::size_t k = f0; k < f0 + static_cast<std::size_t>(1.5 * fs); ++k) flat[k] = flat[f0];
+  const BeatSeries fb = detect_beats(flat, fs);
+  EXPECT_EQ(fb.rejected.flat, 1u);
+  EXPECT_EQ(fb.rejected.jump, 1u);
+  EXPECT_EQ(fb.n_rejected, 2u);
+
+  // A jump: one beat's pulse 1.75 x higher (SBP 150, +30 mmHg > 20): it and the one after
+  // (back down by 30) are rejected by the beat-to-beat rule, nothing else.
+  auto jump = clean;
+  const auto j0 = static_cast<std::size_t>(ref.onset_s[30] * fs), j1 = static_cast<std::size_t>(ref.onset_s[31] * fs);
+  for (std::size_t k = j0; k < j1; ++k) jump[k] = 80 + 1.75 * (jump[k] - 80);
+  const BeatSeries jb = detect_beats(jump, fs);
+  EXPECT_EQ(jb.rejected.jump, 2u);
+  EXPECT_EQ(jb.n_rejected, 2u);
+
+  // Gaps: two NaN stretches inside the waveform, one at its start (not between runs).
+  auto gappy = clean;
+  for (std::size_t k = 0; k < 50; ++k) gappy[k] = std::nan("");
+  for (std::size_t k = 1000; k < 1250; ++k) gappy[k] = std::nan("");
+  for (std::size_t k = 4000; k < 4125; ++k) gappy[k] = std::nan("");
+  const BeatSeries gb = detect_beats(gappy, fs);
+  EXPECT_EQ(gb.rejected.gap, 2u);
+  EXPECT_DOUBLE_EQ(gb.rejected.gap_s, 3.0);
+
+  BeatOptions bad;
+  bad.clip_samples = 0;
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  bad = {};
+  bad.max_pulse_mmHg = 4;
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+}
+
+TEST(data_beats, MimicRecordPassesTheQualityRules) {
+  const BeatSeries b = record_beats(read_wfdb(kMimic / "041s"));  // ABP by default
+  EXPECT_EQ(b.time_s.size(), 24u);
+  EXPECT_EQ(b.n_rejected, 0u);
+  EXPECT_EQ(b.rejected.gap, 0u);
+}
+
+// ---------------------------------------------------------------- record -> cohort
+
+TEST(data_wfdb_import, BeatInputsSmoothAndFillGaps) {
+  BeatSeries b;
+  b.source = "t";
+  // Beats at 1..4 s with HR 60, 62, 64, 66, then none until 10 s (HR 80).
+  b.time_s = {1, 2, 3, 4, 10};
+  b.hr_bpm = {60, 62, 64, 66, 80};
+  const InputSeries in = beat_inputs(b, 10.2, 1.0, 2.0);  // window +-1 s
+  ASSERT_EQ(in.time_s.size(), 12u);                       // 0..11: rounded up to the grid
+  EXPECT_EQ(in.time_s.back(), 11);
+  EXPECT_EQ(in.hr_bpm[0], 60);              // beats within [-1, 1]: 60
+  EXPECT_EQ(in.hr_bpm[1], (60 + 62) / 2.0);  // [0, 2]
+  EXPECT_EQ(in.hr_bpm[2], (60 + 62 + 64) / 3.0);
+  EXPECT_EQ(in.hr_bpm[5], 66);               // [4, 6]
+  // 6..8 have no beat within 1 s: linear between t=5 (66) and t=9 (80).
+  EXPECT_DOUBLE_EQ(in.hr_bpm[7], 66 + (80 - 66) * 2.0 / 4.0);
+  EXPECT_EQ(in.hr_bpm[11], 80);              // held after the last
+  for (double w : in.workload) EXPECT_EQ(w, 0);
+  BeatSeries none;
+  none.source = "n";
+  EXPECT_EQ(error_of([&] { beat_inputs(none, 5, 1, 2); }), "n: no accepted beat, no heart rate for the inputs");
+}
+
+TEST(data_wfdb_import, MimicRecordToCohortAppendsRows) {
+  const fs::path d = dir("cohort");
+  WfdbImportOptions o;
+  o.age = 70;
+  o.sex = 'M';
+  const WfdbImportResult r = import_wfdb_to_cohort(kMimic / "041s", d, o);
+  EXPECT_EQ(r.patient_id, "041s");
+  EXPECT_EQ(r.channel, "ABP");
+  EXPECT_EQ(r.manifest_rows, 1u);
+  EXPECT_EQ(r.beats.time_s.size(), 24u);
+  o.patient_id = "041s_rest";
+  const InputSeries rest = rest_protocol();
+  EXPECT_EQ(import_wfdb_to_cohort(kMimic / "041s", d, o, &rest).manifest_rows, 2u);
+  // A patient_id already present: refused, and nothing is written.
+  const auto before = fs::last_write_time(d / "patients.csv");
+  EXPECT_EQ(error_of([&] { import_wfdb_to_cohort(kMimic / "041s", d, o); }),
+            (d / "patients.csv").string() + ":3: patient_id 041s_rest is already in the manifest (choose another with "
+                                            "--patient-id)");
+  EXPECT_EQ(fs::last_write_time(d / "patients.csv"), before);
+  EXPECT_FALSE(fs::exists(d / "patients.csv.part"));
+
+  const Cohort c = read_cohort(d / "patients.csv");
+  ASSERT_EQ(c.patients.size(), 2u);
+  EXPECT_EQ(c.patients[0].id, "041s");
+  EXPECT_EQ(c.patients[0].age, 70);
+  EXPECT_EQ(c.patients[0].inputs_path, d / "041s_inputs.csv");
+  const auto loads = load_patients(c);
+  for (const auto& l : loads) ASSERT_TRUE(l.ok()) << l.error;
+  const PatientData& p = *loads[0].data;
+  // Measurements = the accepted beats; inputs from 0 to the last beat (16 s record).
+  EXPECT_EQ(p.measurements.time_s, r.beats.time_s);
+  EXPECT_EQ(p.measurements.sbp_mmHg, r.beats.sbp_mmHg);
+  EXPECT_EQ(p.inputs.time_s.front(), 0);
+  EXPECT_EQ(p.inputs.time_s.back(), std::ceil(r.beats.time_s.back()));
+  // HR: the beats' 95.50 bpm mean, smoothed over 10 s: every grid value within the beats' range.
+  const auto [lo, hi] = std::minmax_element(r.beats.hr_bpm.begin(), r.beats.hr_bpm.end());
+  for (double h : p.inputs.hr_bpm) {
+    EXPECT_GE(h, *lo);
+    EXPECT_LE(h, *hi);
+  }
+  for (double w : p.inputs.workload) EXPECT_EQ(w, 0);
+  // The second row's workload comes from the rest protocol (w 0 for its 5 min).
+  for (double w : loads[1].data->inputs.workload) EXPECT_EQ(w, 0);
+
+  WfdbImportOptions bad = o;
+  bad.sex = 'X';
+  EXPECT_THROW(import_wfdb_to_cohort(kMimic / "041s", d, bad), std::invalid_argument);
+  bad = o;
+  bad.patient_id = "new";
+  bad.channel = "PLETH";
+  EXPECT_EQ(error_of([&] { import_wfdb_to_cohort(kMimic / "041s", d, bad); }),
+            "record 041s: signal PLETH is in mV, beat detection needs mmHg");
 }
