@@ -161,6 +161,11 @@ std::vector<UciRecord> parse_uci_records(std::string_view text, std::string_view
     fail_at(source, 1 + static_cast<std::size_t>(std::count(text.begin(), text.begin() + *off, '\n')),
             "file looks binary (byte at offset " + std::to_string(*off) + ")");
   }
+  // The 14-attribute processed files (processed.*.data) are comma-separated: refuse them by name.
+  if (const auto nl = text.find('\n'); text.substr(0, nl).find(',') != std::string_view::npos) {
+    fail_at(source, 1, "comma-separated: this is the 14-attribute processed format, which has no exercise "
+                       "blood pressure or protocol; import the 76-attribute file (e.g. hungarian.data)");
+  }
   std::vector<UciRecord> recs;
   UciRecord cur;
   bool open = false;

@@ -1,5 +1,7 @@
-// libFuzzer harness for the WFDB reader (header parser, 212/16 decoding, frames, multi-segment
-// records) and the ABP beat detector, all from memory.
+// libFuzzer harness for the WFDB reader (header parser, every storage format including FLAC
+// through libFLAC, skew, frames, fixed and variable-layout multi-segment records, checksum
+// warnings), the ABP beat detector with its quality rules (ADC-limit mask from the record) and
+// the smoothed-HR inputs of the cohort import, all from memory.
 //
 // Input layout: parts separated by "\n--\n":
 //   part 0      the header of record "r" (r.hea)
@@ -17,6 +19,7 @@
 #include "core/error.hpp"
 #include "data/abp_beats.hpp"
 #include "data/wfdb.hpp"
+#include "data/wfdb_import.hpp"
 
 using namespace cvsid::data;
 
@@ -51,8 +54,22 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   try {
     const WfdbRecord r = read_wfdb("r", load, opt);
     for (const auto& s : r.signals) {
-      const BeatSeries b = detect_beats(s.samples, s.fs_hz);
+      if (s.samples.size() != static_cast<std::size_t>(r.n_frames) * static_cast<std::size_t>(s.samples_per_frame)) {
+        __builtin_trap();
+      }
+      BeatSeries b;
+      if (s.units == "mmHg") {
+        b = record_beats(r, s.name);  // the ADC-limit mask path
+      } else {
+        b = detect_beats(s.samples, s.fs_hz);
+      }
       if (b.time_s.size() != b.sbp_mmHg.size() || b.time_s.size() != b.hr_bpm.size()) __builtin_trap();
+      if (!b.time_s.empty()) {
+        const InputSeries in = beat_inputs(b, b.time_s.back(), 1.0, 10.0);
+        for (double h : in.hr_bpm) {
+          if (!(h >= 20.0 && h <= 250.0)) __builtin_trap();  // accepted beats are within 20-250 bpm
+        }
+      }
     }
   } catch (const cvsid::InputError&) {
   }

@@ -14,20 +14,22 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=$root/build-fuzz
 cxx=${CXX_FUZZ:-clang++}
 flags=(-std=c++20 -g -O1 -Wall -Wextra -fno-omit-frame-pointer -fno-sanitize-recover=all -I"$root")
+read -r -a flac_cflags <<<"$(pkg-config --cflags flac)"  # libFLAC (WFDB formats 508/516/524)
+read -r -a flac_libs <<<"$(pkg-config --libs flac)"
 mkdir -p "$build/obj"
 
 objs=()
 for src in "$root"/data/*.cpp; do
   obj=$build/obj/$(basename "${src%.cpp}").o
   if [ ! -f "$obj" ] || [ "$src" -nt "$obj" ] || [ -n "$(find "$root/data" "$root/core/error.hpp" -name '*.hpp' -newer "$obj" 2>/dev/null)" ]; then
-    "$cxx" "${flags[@]}" -fsanitize=fuzzer-no-link,address,undefined -c "$src" -o "$obj"
+    "$cxx" "${flags[@]}" "${flac_cflags[@]}" -fsanitize=fuzzer-no-link,address,undefined -c "$src" -o "$obj"
   fi
   objs+=("$obj")
 done
 
 for h in "${harnesses[@]}"; do
   echo "== fuzz_$h: build"
-  "$cxx" "${flags[@]}" -fsanitize=fuzzer,address,undefined "$root/fuzz/fuzz_$h.cpp" "${objs[@]}" -o "$build/fuzz_$h"
+  "$cxx" "${flags[@]}" -fsanitize=fuzzer,address,undefined "$root/fuzz/fuzz_$h.cpp" "${objs[@]}" "${flac_libs[@]}" -o "$build/fuzz_$h"
   work=$root/fuzz/corpus-run/$h
   mkdir -p "$work"
   dict=()

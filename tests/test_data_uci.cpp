@@ -239,6 +239,12 @@ TEST(data_uci, FileLevelErrors) {
             (d / "none_ok.data").string() + ": no record could be imported (1 skipped; see " +
                 (d / "o4" / "import_report.csv").string() + ")");
   EXPECT_TRUE(fs::exists(d / "o4" / "import_report.csv"));
+  // The 14-attribute processed layout: 14 comma-separated values, ? = missing.
+  std::ofstream(d / "processed.hungarian.data", std::ios::binary) << "28,1,2,130,132,0,2,185,0,0,?,?,?,0\n";
+  EXPECT_EQ(error_of([&] { import_uci_heart(d / "processed.hungarian.data", d / "o5"); }),
+            (d / "processed.hungarian.data").string() +
+                ":1: comma-separated: this is the 14-attribute processed format, which has no exercise blood "
+                "pressure or protocol; import the 76-attribute file (e.g. hungarian.data)");
   EXPECT_FALSE(fs::exists(d / "o4" / "patients.csv"));
 }
 

@@ -649,6 +649,9 @@ std::string encode_flac(int bits, const std::vector<std::vector<int>>& channels)
   return out;
 }
 
+// "f<format>", built with append: GCC 12 gives a false -Wrestrict warning for "f" + std::string.
+std::string fname(int format) { return std::string("f").append(std::to_string(format)); }
+
 struct FormatCase {
   int format;
   int bits;                       // sample range is [-2^(bits-1), 2^(bits-1) - 1]
@@ -738,7 +741,7 @@ Built build_record(const fs::path& d, const FormatCase& fc, int frames, int file
     }
     bytes = std::string(5, '\x55') + encode_format(fc.format, order);  // 5-byte byte offset
   }
-  const std::string file_name = "f" + std::to_string(fc.format) + (flac ? ".flac" : ".dat");
+  const std::string file_name = fname(fc.format) + (flac ? ".flac" : ".dat");
   write(d / file_name, bytes);
 
   Built out;
@@ -759,7 +762,7 @@ Built build_record(const fs::path& d, const FormatCase& fc, int frames, int file
   }
   const std::string off = flac ? "" : "+5";
   const std::string f = std::to_string(fc.format);
-  const std::string rec = "f" + f;
+  const std::string rec = fname(fc.format);
   std::string hea = rec + " 3 250 " + std::to_string(frames) + "\n";
   hea += file_name + " " + f + (spf[0] > 1 ? "x2" : "") + off + " 20(-1600)/mmHg " + std::to_string(fc.bits) +
          " 0 " + std::to_string(init) + " " + std::to_string(out.header_checksum[0]) + " 0 A\n";
@@ -797,7 +800,7 @@ TEST(data_wfdb_formats, EveryFormatRoundTripsWithSpfSkewAndOffset) {
     // 41 frames read, 43 in the file: the skewed signal C is complete; odd sample counts leave
     // partial groups at the end of 212/310/311 files.
     const Built b = build_record(d, fc, 41, 43);
-    const WfdbRecord r = read_wfdb(d / ("f" + std::to_string(fc.format)));
+    const WfdbRecord r = read_wfdb(d / (fname(fc.format)));
     EXPECT_TRUE(r.warnings.empty()) << fc.format << ": " << (r.warnings.empty() ? "" : r.warnings[0]);
     EXPECT_EQ(r.n_frames, 41);
     expect_signals(r, b, fc.format);
@@ -819,16 +822,16 @@ TEST(data_wfdb_formats, SkewPastTheEndIsAGapAndChecksumMismatchWarns) {
     const fs::path d = dir("fmtend" + std::to_string(fc.format));
     // The file has exactly the header's 30 frames: C's last 2 samples lie past its end.
     const Built b = build_record(d, fc, 30, 30, /*checksum_bias=*/1);
-    const WfdbRecord r = read_wfdb(d / ("f" + std::to_string(fc.format)));
+    const WfdbRecord r = read_wfdb(d / (fname(fc.format)));
     expect_signals(r, b, fc.format);
     const std::size_t nc = r.signals[2].samples.size();
     EXPECT_TRUE(std::isnan(r.signals[2].samples[nc - 1]) && std::isnan(r.signals[2].samples[nc - 2])) << fc.format;
     ASSERT_EQ(r.warnings.size(), 1u) << fc.format;
-    EXPECT_EQ(r.warnings[0], (d / ("f" + std::to_string(fc.format) + ".hea")).string() +
+    EXPECT_EQ(r.warnings[0], (d / (fname(fc.format) + ".hea")).string() +
                                  ":3: signal 2 (B): checksum mismatch: header says " +
                                  std::to_string(b.header_checksum[1]) + ", samples sum to " +
-                                 std::to_string(b.header_checksum[1] - 1 == -32769 ? 32767 : b.header_checksum[1] - 1) +
-                                 " (corrupt or misaligned signal file f" + std::to_string(fc.format) +
+                                 std::to_string(b.header_checksum[1] - 1) +
+                                 " (corrupt or misaligned signal file " + fname(fc.format) +
                                  (fc.format > 500 ? ".flac" : ".dat") + "?)");
   }
 }
@@ -842,7 +845,9 @@ TEST(data_wfdb_formats, ShortAndCorruptFiles) {
             (d / "f24.hea").string() + ":2: signal file f24.dat has 163 samples, header says 164 (41 frames x 4 samples)");
   build_record(d, {516, 16, -32768}, 41, 43);
   std::string fl = read_file_bytes(d / "f516.flac");
-  write(d / "f516.flac", "RIFF" + fl.substr(4));
+  std::string riff = fl;
+  riff.replace(0, 4, "RIFF");
+  write(d / "f516.flac", riff);
   EXPECT_EQ(error_of([&] { read_wfdb(d / "f516"); }),
             (d / "f516.hea").string() + ":2: signal file f516.flac: not a FLAC stream (no 'fLaC' signature)");
   fl[fl.size() / 2] = static_cast<char>(fl[fl.size() / 2] ^ 0x5A);  // a corrupt frame
