@@ -27,6 +27,8 @@
 #include <numeric>
 #include <optional>
 
+#include <sys/wait.h>
+
 #include <FLAC/stream_encoder.h>
 
 #include "core/error.hpp"
@@ -1083,4 +1085,56 @@ TEST(data_wfdb_import, MimicRecordToCohortAppendsRows) {
   bad.channel = "PLETH";
   EXPECT_EQ(error_of([&] { import_wfdb_to_cohort(kMimic / "041s", d, bad); }),
             "record 041s: signal PLETH is in mV, beat detection needs mmHg");
+}
+
+// ---------------------------------------------------------------- through the executable
+
+namespace {
+
+struct ExeRun {
+  int status;
+  std::string err;
+};
+ExeRun cvsid_run(const fs::path& d, const std::string& args) {
+  static int calls = 0;
+  const fs::path err = d / ("stderr_" + std::to_string(++calls) + ".txt");
+  const std::string cmd = std::string("'") + CVSID_EXE + "' " + args + " >/dev/null 2>'" + err.string() + "'";
+  const int w = std::system(cmd.c_str());
+  return {WIFEXITED(w) ? WEXITSTATUS(w) : -1, read_file_bytes(err)};
+}
+
+}  // namespace
+
+TEST(data_wfdb_import, CommandLineImportsAppendsAndReportsReasons) {
+  const fs::path d = dir("cli");
+  const std::string rec = "'" + (kMimic / "041s").string() + "' ";
+  const std::string cohort = "--cohort-dir '" + (d / "c").string() + "' ";
+  ExeRun r = cvsid_run(d, "import wfdb " + rec + cohort + "--age 70 --sex M");
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("channel ABP: 24 beats of 25 onsets; rejected 0: clipped 0, flat 0, pressure 0, pulse 0, "
+                               "hr 0, jump 0; gaps 0 (0.0 s)"));
+  // Tighter rules from the command line: HR above 96 bpm rejected (the record's beats are ~95.5).
+  r = cvsid_run(d, "import wfdb " + rec + cohort + "--age 70 --sex F --patient-id b --max-hr 96 --protocol rest");
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("(2 rows)"));
+  const BeatSeries all = record_beats(read_wfdb(kMimic / "041s"));
+  const auto over = static_cast<std::size_t>(
+      std::count_if(all.hr_bpm.begin(), all.hr_bpm.end(), [](double h) { return h > 96; }));
+  ASSERT_GT(over, 0u);
+  EXPECT_THAT(r.err, HasSubstr("rejected " + std::to_string(over) + ": clipped 0, flat 0, pressure 0, pulse 0, hr " +
+                               std::to_string(over)));
+  EXPECT_EQ(read_cohort(d / "c" / "patients.csv").patients.size(), 2u);
+  // Bad input: one line, exit 2.
+  for (const std::string& args : {"import wfdb " + rec + cohort + "--age 70 --sex M",  // duplicate id
+                                  "import wfdb " + rec + cohort + "--age 70 --sex X --patient-id x",
+                                  "import wfdb " + rec + cohort + "--sex M --patient-id x",
+                                  "import wfdb " + rec + "--out '" + (d / "o.csv").string() + "' --clip-samples 0",
+                                  "import wfdb " + rec + "--channel PAPX --out '" + (d / "o.csv").string() + "'",
+                                  "import wfdb " + rec}) {
+    r = cvsid_run(d, args);
+    EXPECT_EQ(r.status, 2) << args << "\n" << r.err;
+    EXPECT_EQ(r.err.rfind("cvsid: error: ", 0), 0u) << r.err;
+    EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "not one line: " << r.err;
+  }
+  EXPECT_EQ(read_cohort(d / "c" / "patients.csv").patients.size(), 2u);
 }
