@@ -76,13 +76,12 @@ std::vector<std::size_t> detect_onsets(std::span<const double> run, double fs, c
   const std::size_t w = samples_of(o.ssf_window_s, fs, 1, n);
   // SSF as a running sum of the last w positive slopes; the rounding of the running sum is
   // ~1e-15 mmHg a step, negligible against thresholds of several mmHg even over long records.
-  std::vector<double> du(n, 0.0);
-  for (std::size_t k = 1; k < n; ++k) du[k] = std::max(0.0, y[k] - y[k - 1]);
+  auto du = [&y](std::size_t k) { return std::max(0.0, y[k] - y[k - 1]); };  // positive slope, k >= 1
   std::vector<double> ssf(n, 0.0);
   double acc = 0.0;
   for (std::size_t k = 1; k < n; ++k) {
-    acc += du[k];
-    if (k > w) acc -= du[k - w];
+    acc += du(k);
+    if (k > w) acc -= du(k - w);
     ssf[k] = std::max(0.0, acc);
   }
 

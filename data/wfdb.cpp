@@ -493,6 +493,9 @@ class Reader {
     }
     // Whole frames in each file (FLAC files are decoded here, once: their length is only known
     // from the stream).
+    if (frames != 0) {
+      for (const auto& s : h.signals) check_size(h, s.line, frames, s.samples_per_frame, context);
+    }
     std::vector<wfdb_detail::FlacSamples> flac(groups.size());
     const std::int64_t frame_cap = opt_.max_samples_per_signal;  // no signal may exceed it anyway
     auto samples_in_file = [&](std::size_t g) -> std::int64_t {
@@ -508,7 +511,9 @@ class Reader {
       if (!wfdb_detail::format_info(s.format)->flac) continue;
       int max_skew = 0;
       for (std::size_t k = 0; k < groups[g].count; ++k) max_skew = std::max(max_skew, h.signals[groups[g].first + k].skew);
-      const std::int64_t want = frames == 0 ? frame_cap / s.samples_per_frame + 1 : frames + max_skew;
+      // Never more than the memory guard allows (+1 frame, so that exceeding it is reported).
+      const std::int64_t cap = frame_cap / s.samples_per_frame + 1;
+      const std::int64_t want = frames == 0 ? cap : std::min(cap, frames + max_skew);
       flac[g] = wfdb_detail::decode_flac(bytes[g], s.format, static_cast<int>(groups[g].count), s.samples_per_frame,
                                          want);
       if (!flac[g].error.empty()) {
