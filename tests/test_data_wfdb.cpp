@@ -859,6 +859,12 @@ TEST(data_wfdb_formats, ShortAndCorruptFiles) {
   write(d / "f516.flac", encode_flac(16, {{1, 2, 3, 4}}));
   EXPECT_EQ(error_of([&] { read_wfdb(d / "f516"); }),
             (d / "f516.hea").string() + ":2: signal file f516.flac: FLAC stream has 1 channels, the header has 3 signals in this file");
+  // The memory guard applies before a FLAC stream is decoded.
+  build_record(d, {516, 16, -32768}, 41, 43);
+  WfdbReadOptions small;
+  small.max_samples_per_signal = 50;
+  EXPECT_EQ(error_of([&] { read_wfdb(d / "f516", small); }),
+            (d / "f516.hea").string() + ":2: 41 frames x 2 samples exceed max_samples_per_signal=50");
   // More bits than the format allows.
   build_record(d, {508, 8, -128}, 10, 12);
   write(d / "f508.flac", encode_flac(16, {std::vector<int>(24, 1), std::vector<int>(24, 2), std::vector<int>(24, 3)}));
