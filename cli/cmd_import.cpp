@@ -5,7 +5,10 @@
 // `cvsid import uci-heart FILE --out DIR [--database NAME]`: a cohort manifest + per-patient
 // inputs and measurements from a UCI heart 76-attribute file (data/uci_heart.hpp); skipped
 // patients and the reason for each are listed in DIR/import_report.csv.
+#include <cmath>
 #include <cstdio>
+#include <stdexcept>
+#include <utility>
 #include <fstream>
 #include <memory>
 
@@ -17,6 +20,33 @@
 #include "data/wfdb_import.hpp"
 
 namespace cvsid::cli {
+
+namespace {
+
+// BeatOptions / WfdbImportOptions field -> the `import wfdb` option that sets it, so that a rule
+// violation names what the user typed.
+constexpr std::pair<const char*, const char*> kWfdbOptionOf[] = {
+    {"min_hr_bpm", "--min-hr"},           {"max_hr_bpm", "--max-hr"},         {"min_pulse_mmHg", "--min-pulse"},
+    {"max_pulse_mmHg", "--max-pulse"},    {"min_pressure_mmHg", "--min-dbp"}, {"max_pressure_mmHg", "--max-sbp"},
+    {"flat_s", "--flat"},                 {"flat_range_mmHg", "--flat-range"}, {"clip_samples", "--clip-samples"},
+    {"max_delta_sbp_mmHg", "--max-dsbp"}, {"max_delta_dbp_mmHg", "--max-ddbp"},
+    {"max_delta_duration_s", "--max-dduration"}, {"hr_smooth_s", "--hr-smooth"}, {"age", "--age"},
+    {"sex", "--sex"},                     {"site", "--site"}};
+
+// "BeatOptions: max_hr_bpm=10 must be ..." -> "import wfdb: --max-hr=10 must be ...".
+[[noreturn]] void rethrow_option_error(const std::invalid_argument& e) {
+  std::string m = e.what();
+  if (const auto colon = m.find(": "); colon != std::string::npos) {
+    const std::string rest = m.substr(colon + 2);
+    for (const auto& [field, option] : kWfdbOptionOf) {
+      const std::string f = std::string(field) + "=";
+      if (rest.rfind(f, 0) == 0) throw InputError("import wfdb: " + std::string(option) + "=" + rest.substr(f.size()));
+    }
+  }
+  throw InputError("import wfdb: " + m);
+}
+
+}  // namespace
 
 void add_import(CLI::App& app, Common&) {
   auto* sub = app.add_subcommand("import", "convert recorded data into cvsid's CSV formats");
@@ -63,12 +93,14 @@ void add_import(CLI::App& app, Common&) {
     try {
       o.beats.validate();
     } catch (const std::invalid_argument& e) {
-      throw InputError(std::string("import wfdb: ") + e.what());
+      rethrow_option_error(e);
     }
     data::BeatSeries b;
     std::string channel;
     std::vector<std::string> warnings;
     if (!a->cohort_dir.empty()) {
+      if (std::isnan(o.age)) throw InputError("import wfdb: --age is required with --cohort-dir (the manifest needs it)");
+      if (a->sex.empty()) throw InputError("import wfdb: --sex is required with --cohort-dir (the manifest needs it)");
       if (a->sex != "M" && a->sex != "F") throw InputError("import wfdb: --sex='" + a->sex + "' must be M or F");
       o.sex = a->sex.front();
       if (!a->protocol.empty() && !o.workload_channel.empty()) {
@@ -81,7 +113,7 @@ void add_import(CLI::App& app, Common&) {
         r = data::import_wfdb_to_cohort(std::filesystem::path(a->rec), a->cohort_dir, o,
                                         a->protocol.empty() ? nullptr : &proto);
       } catch (const std::invalid_argument& e) {
-        throw InputError(std::string("import wfdb: ") + e.what());
+        rethrow_option_error(e);
       }
       b = std::move(r.beats);
       channel = r.channel;
