@@ -45,7 +45,8 @@ constexpr Used kUsed[] = {{kId, "id"},           {kAge, "age"},           {kSex,
 //   7-11 bicycle, increments of 150/125/100/75/50 kpm/min: 3 min stages at 1, 2, 3, ... x the
 //        increment (stage length a project choice: the documentation gives none)
 //   1 Bruce, 2 Kottus, 4 fast Balke, 12 arm ergometer: linear ramp 0 -> 1 over the test (the
-//        Bruce import's mapping; no stage structure for 2, 4, 12 in the documentation).
+//        Bruce mapping; for 2 and 4 no stage table could be verified, the arm ergometer's
+//        increments are not documented).
 struct ProtocolDef {
   int code;
   const char* name;
@@ -79,7 +80,7 @@ struct Database {
   const char* match;   // file-name fragment that selects it
   const char* prefix;  // patient id prefix
 };
-// Cleveland keeps "UCI" (its ids predate the other databases); the others get their own.
+// Cleveland keeps "UCI": the bundled results and docs name its patients UCI0001...
 constexpr Database kDatabases[] = {{"cleveland", "cleveland", "UCI"},
                                    {"hungarian", "hungarian", "HUN"},
                                    {"switzerland", "switzerland", "SWI"},
@@ -161,7 +162,8 @@ std::vector<UciRecord> parse_uci_records(std::string_view text, std::string_view
     fail_at(source, 1 + static_cast<std::size_t>(std::count(text.begin(), text.begin() + *off, '\n')),
             "file looks binary (byte at offset " + std::to_string(*off) + ")");
   }
-  // The 14-attribute processed files (processed.*.data) are comma-separated: refuse them by name.
+  // The 14-attribute processed files (processed.*.data) are comma-separated: refuse them with
+  // the reason rather than as 0 importable records.
   if (const auto nl = text.find('\n'); text.substr(0, nl).find(',') != std::string_view::npos) {
     fail_at(source, 1, "comma-separated: this is the 14-attribute processed format, which has no exercise "
                        "blood pressure or protocol; import the 76-attribute file (e.g. hungarian.data)");
