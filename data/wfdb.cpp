@@ -266,9 +266,6 @@ class HeaderParser {
       if (s.skew < 0 || s.skew > 1'000'000'000) {
         fail(no, sig + "skew " + std::to_string(s.skew) + " must be within 0-1000000000 frames");
       }
-      if (s.byte_offset != 0 && s.format != 0 && wfdb_detail::format_info(s.format)->flac) {
-        fail(no, sig + "byte offset in " + squote(t[1].text) + ": a FLAC signal file has none");
-      }
     }
     if (s.format == 0) {
       s.file_name = "~";  // a null signal has no file, whatever the line says
@@ -515,7 +512,7 @@ class Reader {
       const std::int64_t cap = frame_cap / s.samples_per_frame + 1;
       const std::int64_t want = frames == 0 ? cap : std::min(cap, frames + max_skew);
       flac[g] = wfdb_detail::decode_flac(bytes[g], s.format, static_cast<int>(groups[g].count), s.samples_per_frame,
-                                         want);
+                                         want, s.byte_offset);
       if (!flac[g].error.empty()) {
         fail_at(h.source, s.line, context + "signal file " + s.file_name + ": " + flac[g].error);
       }

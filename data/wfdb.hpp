@@ -17,7 +17,8 @@
 //                 spf >= 1 samples per frame in any signal (frames are de-interleaved; a FLAC
 //                 file needs the same spf for all its signals); skew >= 0 frames (sample f of
 //                 the signal is read from frame f + skew of its file; past the end = NaN);
-//                 byte offset = bytes skipped at the start of the file (not for FLAC); gain 0
+//                 offset = bytes skipped at the start of the file (FLAC: samples per
+//                 channel, as wfdb-python reads it); gain 0
 //                 or absent = uncalibrated, 200 adu/unit as in WFDB; baseline defaults to
 //                 adczero; units default "mV"; adcres defaults to the format's bits; the
 //                 checksum (16-bit sum of the signal's samples) is verified when present and a

@@ -45,6 +45,7 @@ struct FlacState {
   int channels = 0, spf = 1, max_bits = 0;
   std::int64_t max_samples = 0;  // per channel
   std::int64_t samples = 0;      // per channel, decoded so far
+  std::int64_t skip = 0;         // per channel, still to drop at the start
   FlacSamples* out = nullptr;
   std::string error;
 };
@@ -75,14 +76,18 @@ FLAC__StreamDecoderWriteStatus write_cb(const FLAC__StreamDecoder*, const FLAC__
               std::to_string(s.max_bits);
     return FLAC__STREAM_DECODER_WRITE_STATUS_ABORT;
   }
-  const auto n = static_cast<std::int64_t>(frame->header.blocksize);
+  const auto block = static_cast<std::int64_t>(frame->header.blocksize);
+  // The header's "+offset" of a FLAC file counts samples per channel to skip (not bytes).
+  const std::int64_t skip = std::min(block, s.skip);
+  s.skip -= skip;
+  const std::int64_t n = block - skip;
   const std::int64_t take = std::min(n, s.max_samples - s.samples);
   const std::int64_t stride = static_cast<std::int64_t>(s.channels) * s.spf;
   auto& v = s.out->file_order;
   const std::int64_t total = s.samples + take;
   v.resize(static_cast<std::size_t>(((total + s.spf - 1) / s.spf) * stride));
   for (int c = 0; c < s.channels; ++c) {
-    const FLAC__int32* src = buffer[c];
+    const FLAC__int32* src = buffer[c] + skip;
     for (std::int64_t i = 0; i < take; ++i) {
       const std::int64_t k = s.samples + i;
       v[static_cast<std::size_t>((k / s.spf) * stride + c * s.spf + k % s.spf)] = src[i];
@@ -204,7 +209,8 @@ void decode_samples(std::string_view bytes, int format, std::int64_t n, std::int
   }
 }
 
-FlacSamples decode_flac(std::string_view bytes, int format, int channels, int spf, std::int64_t max_frames) {
+FlacSamples decode_flac(std::string_view bytes, int format, int channels, int spf, std::int64_t max_frames,
+                        std::int64_t skip_samples) {
   FlacSamples out;
   if (bytes.size() < 4 || bytes.substr(0, 4) != "fLaC") {
     out.error = "not a FLAC stream (no 'fLaC' signature)";
@@ -221,6 +227,7 @@ FlacSamples decode_flac(std::string_view bytes, int format, int channels, int sp
   s.spf = spf;
   s.max_bits = format_info(format)->adc_bits;
   s.max_samples = max_frames * spf;
+  s.skip = skip_samples;
   s.out = &out;
   if (FLAC__stream_decoder_init_stream(dec.get(), read_cb, nullptr, nullptr, nullptr, nullptr, write_cb,
                                        metadata_cb, error_cb, &s) != FLAC__STREAM_DECODER_INIT_STATUS_OK) {

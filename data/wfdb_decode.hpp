@@ -19,7 +19,7 @@
 //   311     three 10-bit samples in a little-endian 32-bit word:
 //           bits 0-9, 10-19, 20-29                                -512          10
 //   508/516/524  FLAC stream, one FLAC channel per signal of the file, at most 8/16/24 bits
-//                (libFLAC)                                         -128/-32768/-2^23
+//                (libFLAC); "+offset" = samples per channel to skip -128/-32768/-2^23
 // A trailing partial group (212: one sample in 2 bytes; 310: one sample in 2 bytes; 311: one
 // sample in 2, two in 3 bytes) holds the samples it has room for.
 #pragma once
@@ -59,7 +59,10 @@ struct FlacSamples {
 };
 
 // Decodes a FLAC signal file of `channels` signals with `spf` samples per frame each (WFDB
-// requires the same spf for every signal of a FLAC file), at most max_frames frames.
-FlacSamples decode_flac(std::string_view bytes, int format, int channels, int spf, std::int64_t max_frames);
+// requires the same spf for every signal of a FLAC file), at most max_frames frames, after
+// dropping the first skip_samples samples of every channel (the header's "+offset", which for
+// FLAC counts samples, not bytes).
+FlacSamples decode_flac(std::string_view bytes, int format, int channels, int spf, std::int64_t max_frames,
+                        std::int64_t skip_samples = 0);
 
 }  // namespace cvsid::data::wfdb_detail

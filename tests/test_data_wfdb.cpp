@@ -424,7 +424,6 @@ TEST(data_wfdb_header, SignalLines) {
             "508, 516, 524, and 0 for null signals)");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 212x0\n"), "r.hea:2: signal 1: bad samples per frame in '212x0' (expected 1-65536)");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 212:-2\n"), "r.hea:2: signal 1: skew -2 must be within 0-1000000000 frames");
-  EXPECT_EQ(header_error("r 1 125 10\nr.dat 516+4\n"), "r.hea:2: signal 1: byte offset in '516+4': a FLAC signal file has none");
   EXPECT_EQ(header_error("r 2 125 10\nr.flac 516x2\nr.flac 516\n"),
             "r.hea:3: signal 2: 1 samples per frame, the previous signal of FLAC file r.flac has 2 (a FLAC file "
             "needs the same for all its signals)");
@@ -680,7 +679,8 @@ int checksum64(const std::vector<std::int64_t>& v) {
   return static_cast<int>(m > 32767 ? m - 65536 : m);
 }
 
-// One record of three signals in one file: A (spf 1, gain 20, baseline -1600, mmHg), B (spf 2,
+// One record of three signals in one file, after an offset (5 bytes; FLAC: 3 samples per
+// channel): A (spf 1, gain 20, baseline -1600, mmHg), B (spf 2,
 // uncalibrated gain 0 -> 200, baseline = ADC zero 3), C (spf 1, skew 2, gain 100, no baseline ->
 // ADC zero 7). FLAC files need equal spf: there all three have spf 2. The file holds
 // `file_frames` frames; the header says `frames`. Returns, per signal, the expected ADC values
@@ -731,8 +731,9 @@ Built build_record(const fs::path& d, const FormatCase& fc, int frames, int file
   }
   std::string bytes;
   if (flac) {
-    std::vector<std::vector<int>> ch(3);
-    for (int k = 0; k < 3; ++k) ch[k].assign(stored[k].begin(), stored[k].end());
+    // "+3": a FLAC offset counts samples per channel; 3 leading samples to be skipped.
+    std::vector<std::vector<int>> ch(3, std::vector<int>{7, -7, 77});
+    for (int k = 0; k < 3; ++k) ch[k].insert(ch[k].end(), stored[k].begin(), stored[k].end());
     bytes = encode_flac(fc.bits, ch);
   } else {
     std::vector<int> order;
@@ -762,7 +763,7 @@ Built build_record(const fs::path& d, const FormatCase& fc, int frames, int file
     }
     out.header_checksum.push_back(checksum64(sig) + (k == 1 ? checksum_bias : 0));
   }
-  const std::string off = flac ? "" : "+5";
+  const std::string off = flac ? "+3" : "+5";
   const std::string f = std::to_string(fc.format);
   const std::string rec = fname(fc.format);
   std::string hea = rec + " 3 250 " + std::to_string(frames) + "\n";
