@@ -16,6 +16,8 @@
 #include <functional>
 #include <sstream>
 
+#include <sys/wait.h>
+
 #include "core/error.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"
@@ -368,4 +370,21 @@ TEST(data_uci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
   // Rest and recovery are as for Bruce.
   EXPECT_EQ(value_at(inputs(7), 120, false), 0.0);
   EXPECT_DOUBLE_EQ(value_at(inputs(7), 560, false), std::exp(-20.0 / 20.0));
+}
+
+TEST(data_uci, CommandLineDatabaseOption) {
+  const fs::path d = out("cli");
+  std::ofstream(d / "some.data", std::ios::binary) << kRecord1;
+  auto run = [&](const std::string& args) {
+    const std::string cmd = std::string("'") + CVSID_EXE + "' import uci-heart '" + (d / "some.data").string() +
+                            "' " + args + " >/dev/null 2>'" + (d / "err.txt").string() + "'";
+    const int w = std::system(cmd.c_str());
+    return WIFEXITED(w) ? WEXITSTATUS(w) : -1;
+  };
+  EXPECT_EQ(run("--out '" + (d / "h").string() + "' --database hungarian"), 0) << read_file_bytes(d / "err.txt");
+  EXPECT_THAT(read_file_bytes(d / "err.txt"), HasSubstr("hungarian: 1 records, 1 imported (Bruce 1), 0 skipped"));
+  EXPECT_EQ(read_cohort(d / "h" / "patients.csv").patients[0].id, "HUN0001");
+  EXPECT_EQ(run("--out '" + (d / "x").string() + "' --database mars"), 2);
+  EXPECT_EQ(run("--out '" + (d / "c").string() + "'"), 0);  // no database in the file name: Cleveland
+  EXPECT_EQ(read_cohort(d / "c" / "patients.csv").patients[0].id, "UCI0001");
 }
