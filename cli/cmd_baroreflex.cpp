@@ -11,6 +11,8 @@
 #include "core/error.hpp"
 #include "core/models/baroreflex.hpp"
 #include "data/bp_csv.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 #include "results/simulation_io.hpp"
 
 namespace cvsid::cli {
@@ -21,6 +23,7 @@ struct BaroreflexArgs {
   std::string bp, out, integrator = "cvodes";
   std::vector<std::string> sets;
   double sample_every = 1.0, rtol = 1e-8, atol = 1e-10;
+  bool force = false;
 };
 
 std::string resolved(const BaroreflexArgs& a, const std::vector<double>& p) {
@@ -50,13 +53,14 @@ void run(const BaroreflexArgs& a, const Common& common) {
   if (bp.time_s.size() < 2)
     throw InputError(a.bp + ": model B needs at least two readings spanning a positive time (got 1)");
   const PiecewiseLinear map = models::map_signal(bp.time_s, bp.sbp_mmHg, bp.dbp_mmHg);
-  // Create the output first: an unwritable --out fails before any work is done.
-  auto file = results::File::create(a.out, {CVSID_VERSION, common.command_line, resolved(a, p), {}});
+  // Lock and check the output first: a refused --out fails before any work is done.
+  results::Output output({a.out, std::string(results::schema::kSimulation), {a.bp}, a.force});
+  auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p), {}});
   const SimulationResult r = a.integrator == "batch" ? models::simulate_baroreflex(p, map, bopt, a.sample_every)
                                                       : models::simulate_baroreflex(p, map, opt, a.sample_every);
   results::write_simulation(file, r, std::string(Baroreflex::name));
   file.write_attr_string("/simulation", "inputs", a.bp);
-  file.close();
+  output.commit(file);
   if (!r.outcome.ok()) throw InputError("simulation failed: " + r.outcome.message + " (partial result in " + a.out + ")");
   // Range of one observable column over the grid.
   auto range = [&](const char* name) {
@@ -89,7 +93,8 @@ void add_baroreflex(CLI::App& app, Common& common) {
   sub->add_option("--atol", a->atol, "absolute tolerance of the dimensionless states (default 1e-10)");
   sub->add_option("--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)")
       ->check(CLI::IsMember({"cvodes", "batch"}));
-  sub->add_option("--out", a->out, "output HDF5 file")->required();
+  sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
+  sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
   sub->callback([a, &common] { run(*a, common); });
 }
 

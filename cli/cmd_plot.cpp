@@ -1,10 +1,13 @@
 // `cvsid plot F.h5 --out DIR`: draws PNG figures of whatever F.h5 holds with scripts/plot.py
 // (Debian's /usr/bin/python3 with matplotlib + h5py; CVSID_PYTHON / CVSID_PLOT_SCRIPT override).
+#include <sys/wait.h>
+
 #include <cstdlib>
 #include <filesystem>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "results/h5file.hpp"
 
 namespace cvsid::cli {
 
@@ -22,13 +25,20 @@ void add_plot(CLI::App& app, Common&) {
   sub->add_option("--out", *out, "directory for the PNG files (created if missing)")->required();
   sub->callback([file, out] {
     if (!std::filesystem::exists(*file)) throw InputError(*file + ": no such results file");
+    // Refuses a file that is not HDF5, not cvsid's schema or of a schema_version this build does
+    // not know, before the script guesses at its layout.
+    results::File::open(*file, results::Mode::ReadOnly).close();
     const char* py = std::getenv("CVSID_PYTHON");
     const char* script = std::getenv("CVSID_PLOT_SCRIPT");
     std::string cmd = quote(py ? py : "/usr/bin/python3") + " " +
                       quote(script ? script : CVSID_SOURCE_DIR "/scripts/plot.py") + " " + quote(*file) +
                       " --out " + quote(*out);
-    int rc = std::system(cmd.c_str());
-    if (rc != 0) throw InputError(*file + ": plotting failed (scripts/plot.py exit status " + std::to_string(rc) + ")");
+    const int rc = std::system(cmd.c_str());
+    if (rc == -1) throw LibraryError("cannot start " + std::string(py ? py : "/usr/bin/python3") + " for scripts/plot.py");
+    if (WIFSIGNALED(rc))
+      throw InputError(*file + ": plotting failed (scripts/plot.py killed by signal " + std::to_string(WTERMSIG(rc)) + ")");
+    if (WEXITSTATUS(rc) != 0)
+      throw InputError(*file + ": plotting failed (scripts/plot.py exited with code " + std::to_string(WEXITSTATUS(rc)) + ")");
   });
 }
 

@@ -7,12 +7,15 @@
 #include "cli/cmd_simulate_batch.hpp"
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
 #include "data/cohort.hpp"
 #include "data/protocols.hpp"
 #include "core/batch/solo.hpp"
 #include "core/simulate.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 #include "results/simulation_io.hpp"
 
 namespace cvsid::cli {
@@ -30,11 +33,39 @@ struct SimulateArgs {
   double sample_every = 1e-3, rtol = 1e-6, atol = 1e-6;
   std::vector<std::string> sets;
   std::string batch;  // --batch FILE.csv: many instances (cli/cmd_simulate_batch.cpp)
+  bool force = false;  // --force: replace a file that is not a /simulation results file
+  double max_output_gb = limits::kDefaultMaxOutputGB;  // --max-output GB
   CLI::Option* o_integrator = nullptr;
   CLI::Option* o_beats = nullptr;
   CLI::Option* o_duration = nullptr;
   CLI::Option* o_steady = nullptr;
+  // Options that only some models use: given to another model they are an error, not ignored.
+  CLI::Option* o_inputs = nullptr;
+  CLI::Option* o_protocol = nullptr;
+  CLI::Option* o_reading = nullptr;
+  CLI::Option* o_valves = nullptr;
+  CLI::Option* o_record = nullptr;
+  CLI::Option* o_max_beats = nullptr;
 };
+
+// Throws InputError for the first of `opts` that was given: it has no meaning for `model`.
+void reject_unused(std::initializer_list<CLI::Option*> opts, const std::string& model) {
+  for (CLI::Option* o : opts)
+    if (o->count() > 0) throw InputError(o->get_name() + ": does not apply to --model " + model);
+}
+
+// --duration must be a positive, finite time.
+void check_duration(const SimulateArgs& a) {
+  if (a.o_duration->count() > 0 && !(a.duration > 0 && std::isfinite(a.duration)))
+    throw InputError("--duration=" + std::to_string(a.duration) + ": must be > 0 s and finite");
+}
+
+// The result's estimated size against --max-output, before any work.
+void check_output_size(const SimulateArgs& a, double bytes, const std::string& detail) {
+  if (!(a.max_output_gb > 0)) throw InputError("--max-output=" + std::to_string(a.max_output_gb) + ": must be > 0 GB");
+  limits::check_bytes(bytes, a.max_output_gb * 1e9, "--out " + a.out, detail, "--max-output",
+                      "lower --duration/--beats/--record-beats or raise --sample-every");
+}
 
 constexpr double kDefaultSteadyTol = 1e-3;
 
@@ -72,7 +103,7 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
     spec.steady_tol = steady_tol(a);
     spec.t_end = a.max_beats * T;
   } else if (a.o_duration->count() > 0) {
-    if (!(a.duration > 0)) throw InputError("--duration=" + std::to_string(a.duration) + ": must be > 0 s");
+    check_duration(a);
     spec.t_end = a.duration;
   } else {
     const int beats = a.o_beats->count() > 0 ? a.beats : 40;
@@ -87,13 +118,17 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   opt.atol = a.atol;
   opt.validate();
   spec.validate();  // bad input is rejected before the output file exists
-  // Create the output first: an unwritable --out fails before any work is done.
-  auto file = results::File::create(a.out, {CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
+  check_output_size(a, spec.estimated_bytes(M::NX, M::observable_names().size(), T),
+                    std::to_string(std::lround(spec.t_end / T)) + " beats, window of " +
+                        std::to_string(std::min(spec.record_span, spec.t_end)) + " s every " + std::to_string(spec.sample_dt) + " s");
+  // Lock and check the output first: a refused --out fails before any work is done.
+  results::Output output({a.out, std::string(results::schema::kSimulation), {}, a.force});
+  auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   SimulationResult r = a.integrator == "batch"  // --integrator batch: RODAS4 (core/batch/solo.hpp)
                            ? simulate<M, batch::Solo<M>>(model, p, nullptr, batch::BatchOptions{a.rtol, a.atol}, spec)
                            : simulate(model, p, nullptr, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
-  file.close();
+  output.commit(file);
   if (!r.outcome.ok()) throw InputError("simulation failed: " + r.outcome.message + " (partial result in " + a.out + ")");
   std::fprintf(stderr, "cvsid simulate: %s, %d beats, %ld steps%s -> %s\n", std::string(M::name).c_str(), r.beats,
                r.outcome.steps,
@@ -114,7 +149,13 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   if (a.inputs.empty() == a.protocol.empty())
     throw InputError("--model closed-loop needs exactly one of --inputs FILE.csv (time_s,hr_bpm,workload) "
                      "or --protocol rest|walk|run|bruce");
+  reject_unused({a.o_valves, a.o_record}, "closed-loop");
   const data::InputSeries in = a.inputs.empty() ? data::protocol_by_name(a.protocol) : data::read_inputs(a.inputs);
+  const std::string src = a.inputs.empty() ? "--protocol " + a.protocol : a.inputs;
+  // The inputs must cover the simulated span: holding the first or last value is not a protocol.
+  if (in.time_s.front() > 0)
+    throw InputError(src + ": inputs start at " + std::to_string(in.time_s.front()) +
+                     " s; they must start at 0 s (the simulation starts there)");
   auto p = default_params(M::params());
   apply_assignments(M::params(), a.sets, p, std::string(M::name));
   InputSignals sig;
@@ -122,25 +163,36 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   SimulationSpec spec;
   spec.t_end = in.time_s.back();
   if (a.o_duration->count() > 0) {
-    if (!(a.duration > 0)) throw InputError("--duration=" + std::to_string(a.duration) + ": must be > 0 s");
+    check_duration(a);
+    if (a.duration > in.time_s.back() * (1 + 1e-12))
+      throw InputError("--duration=" + std::to_string(a.duration) + ": beyond the end of the inputs (" + src + " ends at " +
+                       std::to_string(in.time_s.back()) + " s)");
     spec.t_end = a.duration;
   }
   spec.record_span = 0;  // the whole protocol
   spec.sample_dt = sample_set ? a.sample_every : 0.01;
   if (!(a.reading_every > 0)) throw InputError("--reading-every=" + std::to_string(a.reading_every) + ": must be > 0 s");
+  if (!(spec.sample_dt > 0)) throw InputError("--sample-every=" + std::to_string(spec.sample_dt) + ": must be > 0 s");
+  {  // the estimate before the reading times are even listed
+    const double n_readings = spec.t_end / a.reading_every;
+    check_output_size(a, spec.estimated_bytes(M::NX, M::observable_names().size(), a.reading_every),
+                      std::to_string(std::llround(spec.t_end / spec.sample_dt)) + " samples, " +
+                          std::to_string(std::llround(n_readings)) + " readings");
+  }
   for (double t = a.reading_every; t <= spec.t_end + 1e-9; t += a.reading_every) spec.reading_times.push_back(t);
   CvodesOptions opt;
   opt.rtol = a.rtol;
   opt.atol = a.atol;
   opt.validate();
   spec.validate();
-  auto file = results::File::create(a.out, {CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
+  results::Output output({a.out, std::string(results::schema::kSimulation), {a.inputs}, a.force});
+  auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   const M model;
   SimulationResult r = a.integrator == "batch"  // --integrator batch: RODAS4 (core/batch/solo.hpp)
                            ? simulate<M, batch::Solo<M>>(model, p, &sig, batch::BatchOptions{a.rtol, a.atol}, spec)
                            : simulate(model, p, &sig, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
-  file.close();
+  output.commit(file);
   if (!r.outcome.ok()) throw InputError("simulation failed: " + r.outcome.message + " (partial result in " + a.out + ")");
   std::fprintf(stderr, "cvsid simulate: closed-loop over %s, %.0f s, %ld steps -> %s\n", in.source.c_str(), spec.t_end,
                r.outcome.steps, a.out.c_str());
@@ -152,11 +204,11 @@ void add_simulate(CLI::App& app, Common& common) {
   auto a = std::make_shared<SimulateArgs>();
   auto* sub = app.add_subcommand("simulate", "simulate one instance of a model and write /simulation");
   sub->add_option("--model", a->model, "open-loop (model A) | closed-loop (model D) | controller (model C)")->required();
-  sub->add_option("--inputs", a->inputs, "closed-loop: input protocol CSV time_s,hr_bpm,workload; controller: reference CSV "
+  a->o_inputs = sub->add_option("--inputs", a->inputs, "closed-loop: input protocol CSV time_s,hr_bpm,workload; controller: reference CSV "
                   "time_s,p_ref_mmHg or BP readings time_s,sbp_mmHg,dbp_mmHg (P_ref = MAP)");
-  sub->add_option("--protocol", a->protocol, "closed-loop: built-in protocol rest|walk|run|bruce (MODEL.md)");
-  sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)");
-  sub->add_option("--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)")
+  a->o_protocol = sub->add_option("--protocol", a->protocol, "closed-loop: built-in protocol rest|walk|run|bruce (MODEL.md)");
+  a->o_reading = sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)");
+  a->o_valves = sub->add_option("--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)")
       ->check(CLI::IsMember({"timed", "pressure"}));
   a->o_beats = sub->add_option("--beats", a->beats, "number of beats to simulate (default 40)");
   a->o_duration = sub->add_option("--duration", a->duration, "simulated time in s");
@@ -166,14 +218,17 @@ void add_simulate(CLI::App& app, Common& common) {
                     ->expected(0, 1);
   a->o_beats->excludes(a->o_duration)->excludes(a->o_steady);
   a->o_duration->excludes(a->o_steady);
-  sub->add_option("--max-beats", a->max_beats, "with --until-steady: give up after this many beats (default 2000)");
-  sub->add_option("--record-beats", a->record_beats, "beats recorded at --sample-every at the end (default 3; 0 = all)");
+  a->o_max_beats = sub->add_option("--max-beats", a->max_beats, "with --until-steady: give up after this many beats (default 2000)");
+  a->o_record = sub->add_option("--record-beats", a->record_beats, "beats recorded at --sample-every at the end (default 3; 0 = all)");
   auto* o_sample = sub->add_option("--sample-every", a->sample_every,
                                    "sampling interval of the recorded states in s (default 0.001; closed-loop 0.01)");
   sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-6)");
   sub->add_option("--atol", a->atol, "absolute tolerance in ml and ml/s (default 1e-6)");
+  sub->add_option("--max-output", a->max_output_gb,
+                  "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)");
   sub->add_option("--set", a->sets, "NAME=VALUE: set a MODEL.md parameter (repeatable); units as in MODEL.md");
-  sub->add_option("--out", a->out, "output HDF5 file")->required();
+  sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
+  sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
   sub->add_option("--batch", a->batch, "CSV with one row per instance: optional first column instance_id, then MODEL.md "
                   "parameter names (absent ones keep their default/--set value); writes /batch with beat-wise "
                   "SBP/DBP/MAP at ao and sa every --sample-every s (default: every beat)");
@@ -184,14 +239,13 @@ void add_simulate(CLI::App& app, Common& common) {
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
       if (a->o_steady->count() > 0 && a->model != "open-loop")
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");
-      if (a->o_duration->count() > 0 && !(a->duration > 0))
-        throw InputError("--duration=" + std::to_string(a->duration) + ": must be > 0 s");
+      check_duration(*a);
       if (a->o_beats->count() > 0 && a->beats < 1) throw InputError("--beats=" + std::to_string(a->beats) + ": must be >= 1");
       if (o_sample->count() > 0 && !(a->sample_every > 0))
         throw InputError("--sample-every=" + std::to_string(a->sample_every) + ": must be > 0 s");
       simulate_batch({a->model, a->valves, a->batch, a->o_integrator->count() > 0 ? a->integrator : "batch", a->inputs,
                       a->protocol, a->o_beats->count() > 0 ? a->beats : 0, a->o_duration->count() > 0 ? a->duration : 0.0,
-                      o_sample->count() > 0 ? a->sample_every : 0.0, a->rtol, a->atol, a->sets, a->out,
+                      o_sample->count() > 0 ? a->sample_every : 0.0, a->rtol, a->atol, a->sets, a->out, a->force, a->max_output_gb,
                       steady_tol(*a), a->max_beats},
                      common);
       return;
@@ -199,6 +253,9 @@ void add_simulate(CLI::App& app, Common& common) {
     if (a->model == "closed-loop") {
       run_closed_loop(*a, common, o_sample->count() > 0);
     } else if (a->model == "open-loop") {
+      reject_unused({a->o_inputs, a->o_protocol, a->o_reading}, "open-loop");
+      if (a->o_max_beats->count() > 0 && a->o_steady->count() == 0)
+        throw InputError("--max-beats: applies with --until-steady only");
       models::OpenLoop m;
       m.valves = a->valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
       if (a->record_beats == 0) a->record_beats = 1 << 20;
@@ -206,8 +263,10 @@ void add_simulate(CLI::App& app, Common& common) {
     } else if (a->model == "controller") {  // model C: cli/cmd_simulate_controller.cpp
       for (auto* o : {a->o_beats, a->o_steady})
         if (o->count() > 0) throw InputError(o->get_name() + ": not used by --model controller (use --duration S)");
+      reject_unused({a->o_protocol, a->o_reading, a->o_valves, a->o_record, a->o_max_beats}, "controller");
+      check_duration(*a);
       simulate_controller(a->inputs, a->sets, a->o_duration->count() ? a->duration : 0.0, o_sample->count() ? a->sample_every : 0.0,
-                          a->rtol, a->atol, a->integrator, a->out, common);
+                          a->rtol, a->atol, a->integrator, a->out, a->force, common);
     } else {
       throw InputError("--model " + a->model + ": unknown model (known: open-loop, closed-loop, controller)");
     }

@@ -14,6 +14,7 @@
 
 #include "core/batch/run_batch.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/params.hpp"
@@ -22,6 +23,8 @@
 #include "data/csv.hpp"
 #include "data/protocols.hpp"
 #include "results/batch_io.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 
 namespace cvsid::cli {
 
@@ -107,6 +110,7 @@ Instances read_instances(const std::string& path, std::span<const ParamInfo> tab
                   t.source() + ":" + std::to_string(t.line(r)) + ":" + std::to_string(c + 1));
       p[col_param[c]] = v;
     }
+    check_relations(table, p, t.source() + ":" + std::to_string(t.line(r)));
     in.ids.push_back(std::move(id));
     in.params.push_back(std::move(p));
   }
@@ -146,6 +150,13 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
     throw InputError("--sample-every=" + std::to_string(reading_every) + ": must be within (0, " +
                      std::to_string(t_end) + "] s (one beat-wise reading every S seconds)");
   const Instances in = read_instances(a.csv, M::params(), base, std::string(M::name));
+  {  // /batch holds 6 series (SBP/DBP/MAP at ao, sa) x readings per instance: estimated before any work
+    const double R_est = steady ? 1.0 : std::floor(t_end / reading_every);
+    limits::check_bytes(8.0 * 6.0 * R_est * static_cast<double>(in.ids.size()), a.max_output_gb * 1e9, "--out " + a.out,
+                        std::to_string(in.ids.size()) + " instances x " + std::to_string(static_cast<long long>(R_est)) +
+                            " readings x 6 series",
+                        "--max-output", "raise --sample-every or lower --duration/--beats");
+  }
   const size_t N = in.ids.size();
   std::vector<double> times;
   if (!steady)
@@ -165,9 +176,10 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   copt.rtol = a.rtol;
   copt.atol = a.atol;
   if (a.integrator == "batch") bopt.validate(); else copt.validate();
-  // Create the output first: an unwritable --out fails before any work is done.
-  auto file = results::File::create(
-      a.out, {CVSID_VERSION, common.command_line, resolved(a, t_end, reading_every, N, M::params(), base), {}});
+  // Lock and check the output first: a refused --out fails before any work is done.
+  results::Output output({a.out, std::string(results::schema::kBatch), {a.csv, a.inputs}, a.force});
+  auto file = output.create(
+      {CVSID_VERSION, common.command_line, resolved(a, t_end, reading_every, N, M::params(), base), {}});
 
   const std::vector<std::string> sites{"ao", "sa"};
   std::vector<std::unique_ptr<BeatReadings<M>>> readings(N);
@@ -248,7 +260,7 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
       tab.steady_time.push_back(ok ? steadies[i]->beats() * period[i] : std::numeric_limits<double>::quiet_NaN());
     }
   results::write_batch(file, tab);
-  file.close();
+  output.commit(file);
   double simulated = 0;
   for (const SimOutcome& o : out) simulated += o.t_reached;
   std::fprintf(stderr, "cvsid simulate --batch: %zu instances, %zu failed%s, %.3f s wall (%.0f simulated s/s) -> %s\n", N,
@@ -256,6 +268,8 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
                simulated / std::max(wall, 1e-9), a.out.c_str());
   for (size_t i = 0; i < N && failed + unsteady > 0; ++i)
     if (!tab.message[i].empty()) std::fprintf(stderr, "  %s: %s\n", in.ids[i].c_str(), tab.message[i].c_str());
+  if (N > 0 && failed == N)  // nothing usable came out: the run must not look like a success
+    throw InputError("all " + std::to_string(N) + " instances failed (first: " + tab.message[0] + "); statuses in " + a.out);
 }
 
 }  // namespace

@@ -20,6 +20,8 @@ struct SimulateBatchArgs {
   double rtol = 1e-6, atol = 1e-6;
   std::vector<std::string> sets;         // --set NAME=VALUE: the base every row starts from
   std::string out;
+  bool force = false;                    // --force (results/output_file.hpp)
+  double max_output_gb = 4;              // --max-output (core/limits.hpp)
   double steady_tol = 0;                 // --until-steady TOL (open-loop): each instance runs to its own
   int max_beats = 2000;                  //   periodic steady state, at most max_beats of its own period
 };

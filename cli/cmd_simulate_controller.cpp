@@ -7,6 +7,8 @@
 #include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/models/controller.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 #include "results/simulation_io.hpp"
 #include "studies/tuning.hpp"
 
@@ -14,7 +16,7 @@ namespace cvsid::cli {
 
 void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s,
                          double sample_every_s, double rtol, double atol, const std::string& integrator,
-                         const std::string& out, const Common& common) {
+                         const std::string& out, bool force, const Common& common) {
   using models::Controller;
   if (inputs.empty())
     throw InputError("--model controller needs --inputs REF.csv (time_s,p_ref_mmHg, or time_s,sbp_mmHg,dbp_mmHg: P_ref = MAP)");
@@ -38,8 +40,9 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
       << "\nintegrator = \"" << integrator << "\"\nrtol = " << rtol << "\natol = " << atol << "\nsample_every = " << dt << "\n[params]\n";
   for (size_t i = 0; i < p.size(); ++i)
     cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
-  // Create the output first: an unwritable --out fails before any work is done.
-  auto file = results::File::create(out, {CVSID_VERSION, common.command_line, cfg.str(), {}});
+  // Lock and check the output first: a refused --out fails before any work is done.
+  results::Output output({out, std::string(results::schema::kSimulation), {inputs}, force});
+  auto file = output.create({CVSID_VERSION, common.command_line, cfg.str(), {}});
   const PiecewiseLinear sig = studies::as_signal(ref);
   const SimulationResult r =
       integrator == "batch"  // RODAS4 on one SIMD lane (core/batch/solo.hpp)
@@ -48,7 +51,7 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   results::write_simulation(file, r, std::string(Controller::name));
   file.write_attr_double("/simulation", "alpha", p[Controller::alpha]);
   file.write_attr_string("/simulation", "inputs", inputs);
-  file.close();
+  output.commit(file);
   if (!r.outcome.ok()) throw InputError("simulation failed: " + r.outcome.message + " (partial result in " + out + ")");
   double emax = 0;
   for (size_t k = 0; k < r.time.size(); ++k)  // observables: p_sa, u, p_ref, ...

@@ -3,8 +3,10 @@
 //
 // Rows are computed in batches of --batch samples across --threads threads; after each batch the
 // rows are committed (outputs flushed, then status flushed) and a progress line goes to stderr.
-// --resume reopens the file, checks that it holds this study (same resolved configuration, names
-// and samples), and computes only the rows whose status is still "not run".
+// Rows go to OUT.part, which is renamed onto OUT when the study is complete (results/output_file.hpp:
+// lock, --force rule, --out may not be the config). --resume reopens OUT.part (or a finished OUT),
+// checks that it holds this study (same resolved configuration, names and samples), and computes
+// only the rows whose status is still "not run".
 //
 // MPI (built with CVSID_WITH_MPI): when launched by mpirun/srun (OMPI_COMM_WORLD_SIZE, PMIX_RANK or
 // PMI_RANK in the environment) the process initialises MPI; otherwise it never touches MPI, so
@@ -26,9 +28,13 @@
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
+#include <optional>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 #include "results/study_io.hpp"
 #include "studies/study.hpp"
 
@@ -95,8 +101,9 @@ class MpiSession {
 
 struct StudyArgs {
   std::string config, out;
-  bool resume = false;
+  bool resume = false, force = false;
   long batch = 0;
+  double max_output_gb = limits::kDefaultMaxOutputGB;
 };
 
 std::string duration(double s) {
@@ -148,6 +155,14 @@ results::File open_or_create(const std::string& path, bool resume, const studies
 
 void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) {
   const studies::StudyConfig cfg = studies::read_study_config(a.config);
+  {  // the study's tables before they exist: design unit + values + stored samples (3 x P), outputs (Q), status
+    const double M = studies::design_rows(cfg.design, cfg.factors);
+    const double P = static_cast<double>(cfg.factors.size()), Q = static_cast<double>(studies::output_names(cfg).size());
+    limits::check_bytes(8.0 * M * (3 * P + Q + 1), a.max_output_gb * 1e9, a.config + ": design",
+                        std::to_string(static_cast<long long>(M)) + " samples x (3 x " + std::to_string(cfg.factors.size()) +
+                            " factors + " + std::to_string(static_cast<long long>(Q)) + " outputs + status) doubles",
+                        "--max-output", "lower the design's N, r or levels");
+  }
   studies::Design design;
   try {
     design = studies::make_design(cfg.design, cfg.factors);
@@ -159,14 +174,31 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
   const std::size_t M = design.M, Q = layout.output_names.size();
   const int rank = mpi.rank(), size = mpi.size();
   const bool lead = rank == 0;
-  const std::string path = size > 1 ? a.out + ".rank" + std::to_string(rank) : a.out;
+  // One process writes OUT.part (renamed onto OUT when the study is complete); under MPI each
+  // rank writes OUT.rank<k> and rank 0 merges them into OUT. The lead takes the lock and checks
+  // --out before any rank touches a file (a refusal aborts every rank at the barrier).
+  std::optional<results::Output> output;
+  if (lead)
+    output.emplace(results::OutputSpec{a.out, std::string(results::schema::kStudy), {a.config}, a.force,
+                                       size > 1 ? results::OutputSpec::Kind::Whole : results::OutputSpec::Kind::Incremental});
+  mpi.barrier();
+  const std::string path = size > 1 ? a.out + ".rank" + std::to_string(rank) : output->temp();
+  const bool copied = size == 1 && a.resume && !output->has_part() && std::filesystem::exists(output->target());
+  if (copied) std::filesystem::copy_file(output->target(), path);  // a finished study: only the indices are recomputed
 
   // An unwritable --out fails here, before any simulation.
   results::StudyProgress prog;
   const bool fresh = !a.resume || !std::filesystem::exists(path);
   if (a.resume && fresh && lead && (size == 1 || !std::filesystem::exists(a.out)))
     std::fprintf(stderr, "cvsid study: --resume: no %s yet, starting the study\n", path.c_str());
-  results::File f = open_or_create(path, a.resume, cfg, layout, info, size, prog);
+  results::File f = [&] {
+    try {
+      return open_or_create(path, a.resume, cfg, layout, info, size, prog);
+    } catch (...) {
+      if (copied) std::filesystem::remove(path);  // the copy of a refused --out is not a run to resume
+      throw;
+    }
+  }();
   if (size > 1 && fresh && a.resume && std::filesystem::exists(a.out)) {
     // A rank file is gone (deleted after an earlier merge): take this rank's rows from --out.
     const results::File g = results::File::open(a.out, results::Mode::ReadOnly);
@@ -239,7 +271,7 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
           all.status[i] = p.status[i];
         }
       }
-      f = results::File::create(a.out, info);
+      f = output->create(info);
       results::create_study(f, layout);
       std::vector<std::size_t> rows(M);
       for (std::size_t i = 0; i < M; ++i) rows[i] = i;
@@ -250,7 +282,7 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
   if (lead) {
     const studies::Analysis an = studies::analyze(cfg, design, prog.outputs);
     results::write_study_analysis(f, an, layout.param_names.size(), Q);
-    f.close();
+    output->commit(f);
     std::size_t failed = 0;
     for (auto s : prog.status) failed += s != 0;
     std::fprintf(stderr, "cvsid study: %zu samples (%zu failed) -> %s\n", M, failed, a.out.c_str());
@@ -258,6 +290,8 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
   mpi.barrier();
   if (size > 1 && lead)
     for (int k = 0; k < size; ++k) std::filesystem::remove(a.out + ".rank" + std::to_string(k));
+  if (lead && M > 0 && std::none_of(prog.status.begin(), prog.status.end(), [](std::int64_t s) { return s == 0; }))
+    throw InputError("all " + std::to_string(M) + " samples failed (statuses in " + a.out + "; see docs/limits.md)");
 }
 
 }  // namespace
@@ -268,8 +302,12 @@ void add_study(CLI::App& app, Common& common) {
                                  "parameter study: grid / LHS / Sobol (Saltelli) / Morris design over model parameters, "
                                  "age and sex; outputs, Sobol and Morris indices (writes /study)");
   sub->add_option("--config", a->config, "study configuration (TOML; see studies/README.md and studies/examples/)")->required();
-  sub->add_option("--out", a->out, "output HDF5 file (under mpirun: rank files OUT.rank<k>, merged into OUT)")->required();
-  sub->add_flag("--resume", a->resume, "continue an interrupted study in --out: compute only the missing rows");
+  sub->add_option("--out", a->out, "output HDF5 file, written as OUT.part and renamed onto OUT when complete (under mpirun: rank files OUT.rank<k>, merged into OUT)")->required();
+  sub->add_flag("--resume", a->resume, "continue an interrupted study (OUT.part, or OUT itself): compute only the missing rows");
+  sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
+  sub->add_option("--max-output", a->max_output_gb,
+                  "refuse a study whose tables would exceed this many GB (estimated before it starts; default 4)")
+      ->check(CLI::PositiveNumber);
   sub->add_option("--batch", a->batch, "samples per committed batch (default: a tenth of the study, within 1-16 x SIMD lanes x threads; changes no result)")
       ->check(CLI::Range(1L, 100000000L));
   sub->callback([a, &common] {

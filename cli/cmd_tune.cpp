@@ -4,6 +4,8 @@
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 #include "results/tune_io.hpp"
 #include "studies/tuning.hpp"
 
@@ -16,15 +18,18 @@ void add_tune(CLI::App& app, Common& common) {
   auto config = std::make_shared<std::string>();
   auto out = std::make_shared<std::string>();
   sub->add_option("--config", *config, "study configuration (TOML; see studies/examples/tune.toml)")->required();
-  sub->add_option("--out", *out, "output HDF5 file")->required();
-  sub->callback([config, out, &common] {
+  auto force = std::make_shared<bool>(false);
+  sub->add_option("--out", *out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
+  sub->add_flag("--force", *force, "replace --out even if it is not a results file of this command");
+  sub->callback([config, out, force, &common] {
     const studies::TuneConfig cfg = studies::read_tune_config(*config);
-    // Create the output first: an unwritable --out fails before any work is done.
-    auto file = results::File::create(*out, {CVSID_VERSION, common.command_line, cfg.resolved, {}});
+    // Lock and check the output first: a refused --out fails before any work is done.
+    results::Output output({*out, std::string(results::schema::kTune), {*config}, *force});
+    auto file = output.create({CVSID_VERSION, common.command_line, cfg.resolved, {}});
     const auto res = studies::run_tune(cfg, common.threads,
                                        [](const std::string& m) { std::fprintf(stderr, "cvsid tune: %s\n", m.c_str()); });
     results::write_tune(file, res);
-    file.close();
+    output.commit(file);
     if (res.optimum) {
       const auto& o = *res.optimum;
       std::string active, violated;

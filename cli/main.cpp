@@ -1,5 +1,6 @@
 // The `cvsid` executable: parses arguments, wires subcommands (cli/cmd_*.cpp) and maps errors
 // to exit codes: 0 success, 2 bad input (one line "cvsid: error: ..."), 3 library/internal.
+#include <csignal>
 #include <cstdio>
 #include <exception>
 #include <string>
@@ -9,6 +10,9 @@
 
 int main(int argc, char** argv) {
   using namespace cvsid;
+  // A file size limit (ulimit -f) must be a write error (EFBIG, exit 3 naming the file), not a
+  // signal that kills the run halfway through a write.
+  std::signal(SIGXFSZ, SIG_IGN);
   cli::Common common;
   for (int i = 0; i < argc; ++i) common.command_line += (i ? " " : "") + std::string(argv[i]);
   CLI::App app{"cvsid " CVSID_VERSION

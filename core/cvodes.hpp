@@ -249,6 +249,11 @@ SimOutcome Cvodes<M>::run(double t0, std::span<const double> x0, double t_end, s
         out.message = "state " + std::to_string(i) + " became non-finite at t=" + std::to_string(tret) + " s";
         return out;
       }
+    if (std::string why = implausible_state<M>(N_VGetArrayPointer(y.get()), p_.data()); !why.empty()) {
+      out.status = SimStatus::Implausible;
+      out.message = why + " at t=" + std::to_string(tret) + " s";
+      return out;
+    }
     bool go_on = true;
     for (Observer* o : observers) go_on = o->on_step(t, tret, ud.t_seg, view) && go_on;
     t = tret;

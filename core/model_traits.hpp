@@ -1,6 +1,11 @@
 // Compile-time facts about a model type that integrators need and a model may omit.
 // The model concept itself is described in core/models/open_loop.hpp.
 #pragma once
+#include <cstdio>
+#include <string>
+
+#include "core/limits.hpp"
+#include "core/units.hpp"
 
 namespace cvsid {
 
@@ -11,6 +16,28 @@ namespace cvsid {
 template <class M>
 constexpr int n_roots() {
   if constexpr (requires { M::NG; }) return M::NG; else return 0;
+}
+
+// The plausibility rule of core/limits.hpp, the same for every integrator: for a model whose
+// first eight states are model A's compartment volumes (V_ao..V_la, SI) with elastances
+// K_Sao..K_Pla, a message naming the first compartment whose pressure K V leaves the plausible
+// band; "" when all are inside it (or the model has no such compartments). Integrators call it
+// after each accepted step and end the instance with SimStatus::Implausible.
+template <class M>
+std::string implausible_state(const double* x, const double* p) {
+  if constexpr (requires { M::K_Sao; M::K_Sar; M::K_Svn; M::K_Sra; M::K_PAR; M::K_Par; M::K_Pvn; M::K_Pla; }) {
+    const int K[8] = {M::K_Sao, M::K_Sar, M::K_Svn, M::K_Sra, M::K_PAR, M::K_Par, M::K_Pvn, M::K_Pla};
+    for (int i = 0; i < 8; ++i) {
+      const double P = p[K[i]] * x[i] / units::mmHg;
+      if (!(P >= limits::kPressureMinMmHg && P <= limits::kPressureMaxMmHg)) {
+        char b[160];
+        std::snprintf(b, sizeof b, "implausible state: pressure of %s = %.4g mmHg is outside %g..%g mmHg",
+                      M::state_names()[i], P, limits::kPressureMinMmHg, limits::kPressureMaxMmHg);
+        return b;
+      }
+    }
+  }
+  return {};
 }
 
 }  // namespace cvsid

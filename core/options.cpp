@@ -1,3 +1,4 @@
+#include <cmath>
 #include <string>
 
 #include "core/cvodes.hpp"
@@ -11,8 +12,10 @@ static std::string num(double v) {
 }
 
 void CvodesOptions::validate() const {
-  if (!(rtol > 0 && rtol < 1)) throw InputError("rtol=" + num(rtol) + ": must be within (0, 1)");
-  if (!(atol > 0)) throw InputError("atol=" + num(atol) + ": must be > 0");
+  // Above 0.1 the error control no longer resolves a heart beat (docs/limits.md); an infinite
+  // atol switches it off without a word, so both are refused.
+  if (!(rtol > 0 && rtol <= 0.1)) throw InputError("rtol=" + num(rtol) + ": must be within (0, 0.1]");
+  if (!(atol > 0 && std::isfinite(atol))) throw InputError("atol=" + num(atol) + ": must be finite and > 0");
   if (max_steps < 1) throw InputError("max_steps=" + std::to_string(max_steps) + ": must be >= 1");
   if (!(h_max >= 0)) throw InputError("h_max=" + num(h_max) + ": must be >= 0 (0 = no limit)");
   if (max_order < 1 || max_order > 5) throw InputError("max_order=" + std::to_string(max_order) + ": must be within 1..5");
@@ -23,7 +26,7 @@ void CvodesOptions::validate() const {
 #include "core/simulate.hpp"
 namespace cvsid {
 void SimulationSpec::validate() const {
-  if (!(t_end > 0)) throw InputError("duration=" + num(t_end) + ": must be > 0 s");
+  if (!(t_end > 0 && std::isfinite(t_end))) throw InputError("duration=" + num(t_end) + ": must be finite and > 0 s");
   if (!(steady_tol >= 0)) throw InputError("until-steady=" + num(steady_tol) + ": must be > 0");
   if (!(sample_dt > 0)) throw InputError("sample-every=" + num(sample_dt) + ": must be > 0 s");
   for (double t : reading_times)

@@ -39,6 +39,23 @@ void check_param(const ParamInfo& info, double value, const std::string& context
   }
 }
 
+void check_relations(std::span<const ParamInfo> table, std::span<const double> values, const std::string& context) {
+  struct Less {
+    const char *a, *b, *why;
+  };
+  static constexpr Less kRules[] = {
+      {"Tsys", "T", "systole is part of the beat"},
+      {"Pd_lv", "Ps_lv", "diastolic source pressure below systolic"},
+      {"Pd_rv", "Ps_rv", "diastolic source pressure below systolic"},
+  };
+  for (const Less& r : kRules) {
+    const int a = find_param(table, r.a), b = find_param(table, r.b);
+    if (a < 0 || b < 0 || values[a] < values[b]) continue;
+    throw InputError(context + ": " + r.a + "=" + fmt(values[a]) + " must be < " + r.b + "=" + fmt(values[b]) + " (" +
+                     r.why + ")");
+  }
+}
+
 std::vector<double> default_params(std::span<const ParamInfo> table) {
   std::vector<double> v;
   v.reserve(table.size());
@@ -74,6 +91,7 @@ void apply_assignments(std::span<const ParamInfo> table, const std::vector<std::
     check_param(table[i], v, context);
     values[i] = v;
   }
+  check_relations(table, values, context);
 }
 
 }  // namespace cvsid

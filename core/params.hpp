@@ -32,6 +32,12 @@ std::vector<double> default_params(std::span<const ParamInfo> table);
 // Applies "NAME=VALUE" assignments to `values` (context names where they came from, e.g.
 // "--set"). Unknown names, malformed numbers and rule violations throw InputError naming the
 // parameter and listing the model's parameter names for unknown ones.
+// Rules between parameters (docs/limits.md), for whichever of them `table` holds: Tsys < T
+// (systole is part of the beat), Pd_lv < Ps_lv and Pd_rv < Ps_rv (a source's diastolic pressure
+// is below its systolic one). Throws InputError "<context>: <a>=<x> must be < <b>=<y> (<why>)".
+void check_relations(std::span<const ParamInfo> table, std::span<const double> values, const std::string& context);
+
+// Parses NAME=VALUE assignments into `values` (each checked by its rule, then the relations).
 void apply_assignments(std::span<const ParamInfo> table, const std::vector<std::string>& assigns,
                        std::vector<double>& values, const std::string& model_name,
                        const std::string& context = "--set");

@@ -2,6 +2,7 @@
 // periodic-steady-state search, a recorded window sampled on a uniform grid, and beat-wise
 // readings. Generic over the model; integrator: core/cvodes.hpp.
 #pragma once
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -19,6 +20,16 @@ struct SimulationSpec {
   std::vector<std::string> reading_sites{"ao", "sa"};
   std::vector<double> reading_times;  // empty: every beat end (models with a fixed period)
   void validate() const;
+  // Bytes of the result before it is computed, for --max-output: the sampled window (time,
+  // nx states, nobs observables per sample) and the beat-wise readings (6 series per site;
+  // every `period` seconds when reading_times is empty).
+  double estimated_bytes(std::size_t nx, std::size_t nobs, double period) const {
+    const double window = record_span > 0 ? std::min(record_span, t_end) : t_end;
+    const double samples = window / sample_dt + 2;
+    const double readings = reading_times.empty() ? t_end / period + 1 : static_cast<double>(reading_times.size());
+    return 8.0 * (samples * static_cast<double>(1 + nx + nobs) +
+                  readings * 6.0 * static_cast<double>(reading_sites.size()));
+  }
 };
 
 struct SimulationResult {

@@ -13,6 +13,8 @@ enum class SimStatus : int {
   StepCollapse = 2,  // step size fell below the minimum / repeated error or convergence failures
   TooManySteps = 3,  // the step budget was exhausted
   SolverError = 4,   // any other integrator failure (message says which call and code)
+  // 5 is the study's "invalid sample" (studies/study.hpp)
+  Implausible = 6,   // a compartment pressure left the plausible band (core/model_traits.hpp)
 };
 
 struct SimOutcome {

@@ -12,6 +12,7 @@
 #include <system_error>
 
 #include "core/error.hpp"
+#include "core/limits.hpp"
 
 namespace cvsid::data {
 
@@ -139,6 +140,13 @@ std::string read_file_bytes(const std::filesystem::path& path) {
   const auto st = std::filesystem::status(path, ec);
   if (ec || !std::filesystem::exists(st)) fail_file(path.string(), "cannot open file (not found)");
   if (std::filesystem::is_directory(st)) fail_file(path.string(), "is a directory, not a file");
+  // Refused before reading: a FIFO would block forever, a device (/dev/zero) never ends.
+  if (!std::filesystem::is_regular_file(st))
+    fail_file(path.string(), "is not a regular file (FIFO, device or socket); inputs must be regular files");
+  const std::uintmax_t size = std::filesystem::file_size(path, ec);
+  if (!ec && size > limits::kMaxInputBytes)
+    fail_file(path.string(), std::to_string(size) + " bytes is above the input size limit of " +
+                                 std::to_string(limits::kMaxInputBytes) + " bytes (docs/limits.md)");
   std::ifstream in(path, std::ios::binary);
   if (!in) fail_file(path.string(), std::string("cannot open file (") + std::strerror(errno) + ")");
   std::ostringstream ss;

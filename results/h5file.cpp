@@ -22,6 +22,16 @@ static_assert(std::is_same_v<hid_t, std::int64_t>, "File stores hid_t as int64_t
 namespace cvsid::results {
 namespace {
 
+// HDF5 closes every open file again at exit (H5_term_library). A file whose close failed (a
+// write error: disk full, file size limit) stays in HDF5's table half closed, and closing it
+// there crashes (SIGSEGV in H5F__close_cb, HDF5 1.10) after the clean error was printed. Every
+// File is closed by RAII before exit, so the exit handler has nothing left to do: it is never
+// registered. (Must run before the first HDF5 call; static initialisation does.)
+const bool kNoExitHandler = [] {
+  H5dont_atexit();
+  return true;
+}();
+
 // HDF5 prints its error stack to stderr by default. We report errors as exceptions instead, so
 // printing is off while a File method runs (restored after; nesting is harmless).
 class QuietErrors {

@@ -42,6 +42,7 @@ except ImportError:  # pragma: no cover - environment problem
     sys.exit(2)
 
 SCHEMA = "cvsid-results"
+SCHEMA_VERSIONS = (1,)  # the schema_version values this script knows (results/schema.hpp kVersion)
 PER_PAGE = 12  # panels per figure for per-patient grids
 MAX_POINTS = 20000  # above this a long series is drawn as a min/max envelope
 ENVELOPE_BINS = 1500
@@ -1131,6 +1132,10 @@ def main(argv=None):
         if schema != SCHEMA:
             got = "missing" if schema is None else repr(schema)
             fail(f"{a.file}: not a cvsid results file (root attribute schema is {got}, expected {SCHEMA!r})")
+        version = attr(f, "schema_version")
+        if version not in SCHEMA_VERSIONS:
+            fail(f"{a.file}: schema_version {version} is not supported (this script reads "
+                 f"{', '.join(map(str, SCHEMA_VERSIONS))})")
         try:
             os.makedirs(a.out, exist_ok=True)
         except OSError as e:

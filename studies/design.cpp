@@ -1,5 +1,7 @@
 #include "studies/design.hpp"
 
+#include "core/limits.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -18,9 +20,17 @@ std::uint64_t mix(std::uint64_t z) {  // SplitMix64's finaliser
 }
 constexpr std::size_t kMaxRows = 100000000;  // 1e8 rows: far beyond any study this engine runs
 
-void check_rows(double m, const char* what) {
+// Before any allocation: the row cap, and the design's unit and scaled copies (m x P doubles
+// each) against the memory budget (core/limits.hpp).
+void check_rows(double m, const char* what, std::size_t P) {
   if (m > static_cast<double>(kMaxRows))
     throw std::invalid_argument(std::string(what) + " would have more than 1e8 samples");
+  const double need = 2.0 * m * static_cast<double>(std::max<std::size_t>(P, 1)) * sizeof(double);
+  if (need > limits::memory_budget_bytes())
+    throw std::invalid_argument(std::string(what) + " needs about " + limits::gb_text(need) + " (" +
+                                std::to_string(static_cast<long long>(m)) + " samples x " + std::to_string(P) +
+                                " factors, twice), above half the physical memory (" +
+                                limits::gb_text(limits::memory_budget_bytes()) + ")");
 }
 }  // namespace
 
@@ -104,7 +114,7 @@ std::vector<double> lhs_unit(std::size_t M, std::size_t P, std::uint64_t seed) {
 }
 
 std::vector<double> saltelli_unit(std::size_t N, std::size_t P) {
-  check_rows(static_cast<double>(N) * static_cast<double>(P + 2), "the Saltelli design");
+  check_rows(static_cast<double>(N) * static_cast<double>(P + 2), "the Saltelli design", P);
   const std::vector<double> ab = sobol_points(N, 2 * P);
   const std::size_t rows = P + 2;
   std::vector<double> u(N * rows * P);
@@ -125,7 +135,7 @@ std::vector<double> saltelli_unit(std::size_t N, std::size_t P) {
 std::vector<double> morris_unit(std::size_t r, std::size_t P, int levels, std::uint64_t seed) {
   if (levels < 2 || levels % 2 != 0)
     throw std::invalid_argument("Morris design: levels=" + std::to_string(levels) + " must be even and >= 2");
-  check_rows(static_cast<double>(r) * static_cast<double>(P + 1), "the Morris design");
+  check_rows(static_cast<double>(r) * static_cast<double>(P + 1), "the Morris design", P);
   const double step = 1.0 / (levels - 1);
   const double delta = levels / (2.0 * (levels - 1));
   std::vector<double> u(r * (P + 1) * P);
@@ -161,7 +171,7 @@ std::vector<double> grid_unit(std::span<const int> levels, std::span<const char>
     if (l < 1) throw std::invalid_argument("grid design: every factor needs >= 1 level");
     m *= l;
   }
-  check_rows(m, "the grid design");
+  check_rows(m, "the grid design", P);
   const auto M = static_cast<std::size_t>(m);
   std::vector<double> u(M * P);
   std::vector<int> k(P, 0);
@@ -176,6 +186,22 @@ std::vector<double> grid_unit(std::span<const int> levels, std::span<const char>
     }
   }
   return u;
+}
+
+double design_rows(const DesignSpec& spec, std::span<const Factor> factors) {
+  const double P = static_cast<double>(factors.size());
+  switch (spec.kind) {
+    case DesignKind::Grid: {
+      double m = 1;
+      for (const Factor& f : factors)
+        m *= f.dist == Dist::Categorical ? static_cast<double>(f.values.size()) : (f.levels > 0 ? f.levels : spec.levels);
+      return m;
+    }
+    case DesignKind::Lhs: return static_cast<double>(spec.n);
+    case DesignKind::Saltelli: return static_cast<double>(spec.n) * (P + 2);
+    case DesignKind::Morris: return static_cast<double>(spec.r) * (P + 1);
+  }
+  return 0;
 }
 
 Design make_design(const DesignSpec& spec, std::span<const Factor> factors) {
@@ -197,7 +223,7 @@ Design make_design(const DesignSpec& spec, std::span<const Factor> factors) {
     }
     case DesignKind::Lhs:
       if (spec.n < 1) throw std::invalid_argument("LHS design: N must be >= 1");
-      check_rows(static_cast<double>(spec.n), "the LHS design");
+      check_rows(static_cast<double>(spec.n), "the LHS design", d.P);
       d.unit = lhs_unit(static_cast<std::size_t>(spec.n), d.P, spec.seed);
       break;
     case DesignKind::Saltelli:

@@ -90,6 +90,9 @@ struct Design {
 // The design of `spec` over `factors` (columns in the order given). std::invalid_argument
 // names the rule when the spec does not fit (e.g. odd Morris levels, more than 1e8 rows).
 Design make_design(const DesignSpec& spec, std::span<const Factor> factors);
+// The number of samples M make_design would produce, without building anything (as a double:
+// a grid's product of levels may exceed any integer type), for limits checked before work.
+double design_rows(const DesignSpec& spec, std::span<const Factor> factors);
 
 // Building blocks (unit hypercube, row-major).
 std::vector<double> sobol_points(std::size_t n, std::size_t dim);  // points 1..n (origin excluded)

@@ -246,6 +246,11 @@ SampleParams sample_params(const StudyConfig& c, const Design& d, std::size_t ro
       s.invalid = e.what();
     }
   }
+  if (s.invalid.empty()) try {
+      check_relations(table, s.p, "sample " + std::to_string(row));
+    } catch (const InputError& e) {
+      s.invalid = e.what();
+    }
   return s;
 }
 

@@ -154,7 +154,7 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
     auto pos = [](double v) { return v > 0; };
     rd.number(*s, "duration_s", "simulation.duration_s", c.duration_s, pos, "must be > 0 s");
     rd.number(*s, "sample_every_s", "simulation.sample_every_s", c.sample_every_s, pos, "must be > 0 s");
-    rd.number(*s, "rtol", "simulation.rtol", c.rtol, [](double v) { return v > 0 && v < 1; }, "must be within (0, 1)");
+    rd.number(*s, "rtol", "simulation.rtol", c.rtol, [](double v) { return v > 0 && v <= 0.1; }, "must be within (0, 0.1]");
     rd.number(*s, "atol_ml", "simulation.atol_ml", c.atol_ml, pos, "must be > 0 ml");
     rd.number(*s, "step_duration_s", "simulation.step_duration_s", c.step_duration_s, pos, "must be > 0 s");
     c.step_samples = rd.integer(*s, "step_samples", "simulation.step_samples", c.step_samples, 10, 10000000);

@@ -38,6 +38,7 @@ if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid study vs one process
 endif()
 # --- cli
 cvsid_test(test_cli cvsid_core cvsid_results)
+cvsid_test(test_reliability cvsid_results)  # docs/limits.md, results/README.md: every probe through the executable
 # scripts/test_plot.py (Debian's python3 with h5py + matplotlib); temp files and matplotlib's cache in the build tree.
 file(MAKE_DIRECTORY ${PROJECT_BINARY_DIR}/test_out/plot_script)
 add_test(NAME plot_script COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/test_plot.py)

@@ -298,7 +298,7 @@ TEST(BatchAnalytic, ObservedOrderIsFour) {
   std::vector<double> err;
   for (double h : {0.1, 0.05, 0.025, 0.0125, 0.00625}) {
     BatchOptions o;
-    o.rtol = 0.5;
+    o.rtol = 0.1;  // with atol = 1e30 the error control accepts every fixed step
     o.atol = 1e30;
     o.h_init = o.h_max = h;
     o.h_min = 1e-6;

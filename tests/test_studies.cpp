@@ -327,7 +327,7 @@ TEST(StudyConfig, ErrorsNameTheKeyAndTheRule) {
             "type = \"lhs\"\nN = 4", "type = \"grid\""), "design.type: \"grid\" needs bounded factors (uniform, log-uniform): K2 is normal"},
       {with(kBase, "duration_s = 20", "duration_s = -20"), "protocol: RestOptions: duration_s=-20 must be finite and > 0"},
       {with(kBase, "builtin = \"rest\"", "builtin = \"jog\""), "protocol.builtin: \"jog\" must be one of rest, walk, run, bruce"},
-      {kBase + "[solver]\nrtol = 2\n", "solver: rtol=2: must be within [1e-14, 1)"},
+      {kBase + "[solver]\nrtol = 2\n", "solver: rtol=2: must be within [1e-14, 0.1]"},
       {kBase + "[covariates]\nsex = [\"M\", \"X\"]\n", "covariates.sex: \"X\" must be \"M\" or \"F\""},
       {kBase + "[covariates]\nage = 40\n[covariate_model]\nK2 = \"ref * agee\"\n", "covariate_model.K2: \"ref * agee\" at character 7: unknown name 'agee'"},
       {kBase + "[[outputs]]\nkind = \"peak_sbp\"\n", "outputs: two outputs are named \"peak_sbp_ao\""},
@@ -423,6 +423,7 @@ TEST(StudyResume, KilledRunResumesToTheUninterruptedResult) {
 
   // Child with 2-sample batches; SIGKILL as soon as it reports committed rows.
   fs::remove(part);
+  fs::remove(part + ".part");
   const fs::path err = out_dir() / "resume_child.txt";
   posix_spawn_file_actions_t fa;
   posix_spawn_file_actions_init(&fa);
@@ -456,7 +457,9 @@ TEST(StudyResume, KilledRunResumesToTheUninterruptedResult) {
   // The killed file opens; some rows are committed, others not (status -1), no indices yet.
   {
     using cvsid::results::File;
-    const File f = File::open(part, cvsid::results::Mode::ReadOnly);
+    // The in-progress rows are in <out>.part; <out> itself does not exist until the study completes.
+    EXPECT_FALSE(fs::exists(part));
+    const File f = File::open(part + ".part", cvsid::results::Mode::ReadOnly);
     const auto s = f.read_ints("/study/status").data;
     ASSERT_EQ(s.size(), 48u);
     const auto done = std::count_if(s.begin(), s.end(), [](auto v) { return v >= 0; });
@@ -470,6 +473,7 @@ TEST(StudyResume, KilledRunResumesToTheUninterruptedResult) {
   ASSERT_TRUE(std::regex_search(r1.err, m, std::regex(R"(resuming: (\d+) done)"))) << r1.err;
   EXPECT_GE(std::stoi(m[1]), 2);
   EXPECT_LT(std::stoi(m[1]), 48);
+  EXPECT_FALSE(fs::exists(part + ".part"));  // renamed onto <out> on completion
   expect_same_study(ref, part);
   const auto f = cvsid::results::File::open(ref, cvsid::results::Mode::ReadOnly);
   EXPECT_EQ(f.shape("/study/sobol/S1"), (std::vector<std::size_t>{4, 5}));  // K2, G_R, age, sex x 5 outputs

@@ -194,7 +194,7 @@ TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
   };
   const std::string grid = "[grid]\nalpha = [5]\n";
   expect_error("[simulation]\nrtoll = 1e-8\n" + grid, {"test.toml:4:", "simulation.rtoll", "unknown key", "rtol"});
-  expect_error("[simulation]\nrtol = 2\n" + grid, {"simulation.rtol", "within (0, 1)"});
+  expect_error("[simulation]\nrtol = 2\n" + grid, {"simulation.rtol", "within (0, 0.1]"});
   expect_error("[simulation]\nintegrator = \"rk4\"\n" + grid, {"test.toml:4:", "simulation.integrator", "\"rk4\" must be one of cvodes, batch"});
   expect_error("[grid]\nalpha = [5, -1]\n", {"test.toml:4:", "grid.alpha", "alpha=-1", "must be > 0"});
   expect_error("[grid]\nK_x = [5]\n", {"grid.K_x", "not a model C parameter", "alpha,R_c"});

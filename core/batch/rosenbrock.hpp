@@ -636,6 +636,15 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
     ln.g = g1;
   }
 
+  {  // the plausibility rule, as CVODES applies it (core/model_traits.hpp)
+    double xl[NX], pl[NP];
+    for (int i = 0; i < NX; ++i) xl[i] = x_[i][l];
+    for (int k = 0; k < NP; ++k) pl[k] = p_soa_[k][l];
+    if (std::string why = implausible_state<M>(xl, pl); !why.empty()) {
+      finish(l, SimStatus::Implausible, why + " at t=" + num(ln.t) + " s", out);
+      return;
+    }
+  }
   bool go_on = true;
   try {
     LaneView view(*this, l, t_old, h);

@@ -1,0 +1,416 @@
+// No result is lost or silently wrong: every probe of docs/limits.md and results/README.md
+// ("Replacing an output safely") through the executable (CVSID_EXE) and results::Output.
+// Bad input ends in exit 2 with one line "cvsid: error: ..."; a write failure in exit 3 with one
+// line naming the file; in both cases the previous --out is byte-identical afterwards and no
+// temporary file is left. Outputs go to <build>/test_out/reliability/.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/error.hpp"
+#include "results/h5file.hpp"
+#include "results/output_file.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using cvsid::results::File;
+using cvsid::results::Mode;
+using cvsid::results::Output;
+
+fs::path dir() {
+  const fs::path d = fs::path(CVSID_BINARY_DIR) / "test_out/reliability";
+  fs::create_directories(d);
+  return d;
+}
+std::string path(const std::string& name) { return (dir() / name).string(); }
+
+std::string slurp(const std::string& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+void put(const std::string& p, const std::string& text) { std::ofstream(p, std::ios::binary) << text; }
+
+struct CliRun {
+  int status;       // exit status, -1 if killed by a signal
+  int signal;       // the signal if killed
+  std::string err;  // stderr
+};
+// `<shell_prefix> exec cvsid <args>` in /bin/sh, stderr captured (per process and call: ctest runs
+// tests in parallel processes).
+CliRun cvsid(const std::string& args, const std::string& shell_prefix = "") {
+  static int calls = 0;
+  const std::string err = path("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++calls) + ".txt");
+  const std::string cmd = shell_prefix + " exec '" + CVSID_EXE + "' " + args + " >/dev/null 2>'" + err + "'";
+  const int w = std::system(cmd.c_str());
+  return {WIFEXITED(w) ? WEXITSTATUS(w) : -1, WIFSIGNALED(w) ? WTERMSIG(w) : 0, slurp(err)};
+}
+
+void expect_one_line(const CliRun& r, int status, const std::string& prefix, std::initializer_list<std::string> parts,
+                     const std::string& what) {
+  EXPECT_EQ(r.status, status) << what << "\n" << r.err;
+  EXPECT_EQ(r.err.rfind(prefix, 0), 0u) << what << ": " << r.err;
+  EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << what << ": not one line: " << r.err;
+  for (const auto& p : parts) EXPECT_NE(r.err.find(p), std::string::npos) << what << ": '" << r.err << "' lacks '" << p << "'";
+}
+void expect_input_error(const std::string& args, std::initializer_list<std::string> parts) {
+  expect_one_line(cvsid(args), 2, "cvsid: error: ", parts, args);
+}
+// For runs that did work (and printed their progress lines) before failing: exit 2, the last
+// stderr line is the one error line.
+void expect_final_error(const std::string& args, std::initializer_list<std::string> parts) {
+  CliRun r = cvsid(args);
+  ASSERT_FALSE(r.err.empty()) << args;
+  const std::size_t start = r.err.rfind('\n', r.err.size() - 2);
+  r.err = start == std::string::npos ? r.err : r.err.substr(start + 1);
+  expect_one_line(r, 2, "cvsid: error: ", parts, args);
+}
+
+// A results file of `simulate` (a few kB): the "previous results" the probes must not lose.
+std::string previous_simulation(const std::string& name) {
+  const std::string p = path(name);
+  fs::remove(p);
+  const CliRun r = cvsid("simulate --model open-loop --beats 2 --record-beats 1 --sample-every 0.01 --out '" + p + "'");
+  EXPECT_EQ(r.status, 0) << r.err;
+  return p;
+}
+
+// Nothing beside `target` but the target itself: no <out>.tmp, no <out>.lock.
+void expect_no_leftovers(const std::string& target) {
+  EXPECT_FALSE(fs::exists(target + ".tmp")) << target;
+  EXPECT_FALSE(fs::exists(target + ".lock")) << target;
+}
+
+const std::string kInputsCsv = "time_s,hr_bpm,workload\n0,70,0\n30,70,0\n";
+
+// ---- 1. atomic outputs ------------------------------------------------------------------------
+
+TEST(SafeOutput, SecondWriterIsRefusedAndTheFileBeingWrittenIsUntouched) {
+  const std::string out = previous_simulation("locked.h5");
+  const std::string before = slurp(out);
+  {
+    Output held({out, "/simulation", {}, false});  // a first run holding --out
+    expect_input_error("simulate --model open-loop --beats 3 --out '" + out + "'",
+                       {out, "another cvsid run is writing this file", ".lock"});
+    EXPECT_EQ(slurp(out), before) << "the refused run touched the file";
+  }
+  // Released: the next run replaces it, and the lock file is gone.
+  EXPECT_EQ(cvsid("simulate --model open-loop --beats 3 --record-beats 1 --out '" + out + "'").status, 0);
+  EXPECT_NE(slurp(out), before);
+  EXPECT_NO_THROW(File::open(out, Mode::ReadOnly).close());
+  expect_no_leftovers(out);
+}
+
+TEST(SafeOutput, TwoConcurrentRunsLeaveOneReadableFile) {
+  // The reproduction: a long closed-loop run, then a short open-loop run on the same --out.
+  const std::string out = path("concurrent.h5");
+  fs::remove(out);
+  const std::string err = path("concurrent_first.txt");
+  const std::string first = std::string("'") + CVSID_EXE + "' simulate --model closed-loop --protocol rest --duration 40 --out '" +
+                            out + "' 2>'" + err + "' & echo $! > '" + path("concurrent.pid") + "'";
+  ASSERT_EQ(std::system(first.c_str()), 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  while (!fs::exists(out + ".lock") && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(30))
+    usleep(10000);
+  ASSERT_TRUE(fs::exists(out + ".lock")) << slurp(err);
+  expect_input_error("simulate --model open-loop --beats 3 --out '" + out + "'", {"another cvsid run is writing this file"});
+  const pid_t pid = std::stoi(slurp(path("concurrent.pid")));
+  while (kill(pid, 0) == 0 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(300)) usleep(20000);
+  const File f = File::open(out, Mode::ReadOnly);  // the first run's complete file
+  EXPECT_EQ(f.read_attr_string("/simulation", "model"), "closed-loop");
+  expect_no_leftovers(out);
+}
+
+TEST(SafeOutput, OutputThatIsAnInputIsRefusedEvenWithForce) {
+  const std::string csv = path("inputs_self.csv");
+  put(csv, kInputsCsv);
+  expect_input_error("simulate --model closed-loop --inputs '" + csv + "' --out '" + csv + "' --force",
+                     {csv, "is also an input of this run"});
+  EXPECT_EQ(slurp(csv), kInputsCsv);
+  // The same file under another name (a hard link) is the same input.
+  const std::string link = path("inputs_link.h5");
+  fs::remove(link);
+  fs::create_hard_link(csv, link);
+  expect_input_error("simulate --model closed-loop --inputs '" + csv + "' --out '" + link + "' --force",
+                     {"is also an input of this run"});
+  EXPECT_EQ(slurp(csv), kInputsCsv);
+  // A study's own config.
+  const std::string toml = path("self.toml");
+  const std::string cfg = "model = \"open-loop\"\n[protocol]\nduration_s = 3\n[parameters]\nK_Sao = [4e8, 5e8]\n[design]\ntype = \"lhs\"\nN = 2\n"
+                          "[[outputs]]\nkind = \"peak_sbp\"\n";
+  put(toml, cfg);
+  expect_input_error("study --config '" + toml + "' --out '" + toml + "' --force", {"is also an input of this run"});
+  EXPECT_EQ(slurp(toml), cfg);
+  expect_no_leftovers(csv);
+}
+
+TEST(SafeOutput, ReplacingAFileThatIsNotOursNeedsForce) {
+  const std::string out = path("foreign.txt");
+  put(out, "measurements I want to keep\n");
+  expect_input_error("simulate --model open-loop --beats 2 --out '" + out + "'",
+                     {out, "exists and is not a cvsid results file", "--force"});
+  EXPECT_EQ(slurp(out), "measurements I want to keep\n");
+  // A results file of another command (/simulation where /batch is written).
+  const std::string sim = previous_simulation("other_command.h5");
+  const std::string before = slurp(sim);
+  const std::string batch = path("batch_rows.csv");
+  put(batch, "instance_id,K_Sao\na,4.44e8\n");
+  expect_input_error("simulate --model open-loop --beats 2 --batch '" + batch + "' --out '" + sim + "'",
+                     {"without /batch", "--force"});
+  EXPECT_EQ(slurp(sim), before);
+  // With --force both are replaced by complete results files.
+  EXPECT_EQ(cvsid("simulate --model open-loop --beats 2 --record-beats 1 --out '" + out + "' --force").status, 0);
+  EXPECT_TRUE(File::open(out, Mode::ReadOnly).exists("/simulation"));
+  EXPECT_EQ(cvsid("simulate --model open-loop --beats 2 --batch '" + batch + "' --out '" + sim + "' --force").status, 0);
+  EXPECT_TRUE(File::open(sim, Mode::ReadOnly).exists("/batch"));
+  // A results file of the same command is replaced without --force.
+  EXPECT_EQ(cvsid("simulate --model open-loop --beats 3 --batch '" + batch + "' --out '" + sim + "'").status, 0);
+  expect_no_leftovers(sim);
+}
+
+TEST(SafeOutput, SymlinkIsFollowedAndKept) {
+  const std::string real = previous_simulation("real.h5");
+  const std::string link = path("link.h5");
+  fs::remove(link);
+  fs::create_symlink(real, link);
+  ASSERT_EQ(cvsid("simulate --model open-loop --beats 4 --record-beats 1 --out '" + link + "'").status, 0);
+  EXPECT_TRUE(fs::is_symlink(link));
+  EXPECT_NE(File::open(real, Mode::ReadOnly).read_root_info().command_line.find("--beats 4"), std::string::npos);
+  expect_no_leftovers(real);
+  // A directory or a FIFO as --out is refused before anything is written.
+  fs::create_directories(path("a_directory"));
+  expect_input_error("simulate --model open-loop --beats 2 --out '" + path("a_directory") + "'", {"is a directory"});
+  const std::string fifo = path("out_fifo");
+  fs::remove(fifo);
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  expect_input_error("simulate --model open-loop --beats 2 --out '" + fifo + "' --force", {"is a FIFO"});
+}
+
+TEST(SafeOutput, ApiCommitRenamesAndAbandonRemovesTheTemporary) {
+  const std::string out = path("api.h5");
+  fs::remove(out);
+  {
+    Output o({out, "/simulation", {}, false});
+    File f = o.create({"test", "api", "", {}});
+    f.write_doubles("/simulation/x", {1, 2, 3});
+    EXPECT_TRUE(fs::exists(out + ".tmp"));
+    EXPECT_FALSE(fs::exists(out));  // nothing at the target before commit
+    o.commit(f);
+  }
+  EXPECT_EQ(File::open(out, Mode::ReadOnly).read_doubles("/simulation/x").data, (std::vector<double>{1, 2, 3}));
+  const std::string before = slurp(out);
+  {
+    Output o({out, "/simulation", {}, false});
+    File f = o.create({"test", "api", "", {}});
+    f.write_doubles("/simulation/x", {4});
+  }  // abandoned (an exception would do the same)
+  EXPECT_EQ(slurp(out), before);
+  expect_no_leftovers(out);
+  // Incremental: <out>.part is kept for --resume and becomes <out> on commit.
+  {
+    Output o({out, "/simulation", {}, false, cvsid::results::OutputSpec::Kind::Incremental});
+    File f = o.create({"test", "api", "", {}});
+    f.write_doubles("/simulation/x", {5});
+  }
+  EXPECT_TRUE(fs::exists(out + ".part"));
+  EXPECT_EQ(slurp(out), before);
+  {
+    Output o({out, "/simulation", {}, false, cvsid::results::OutputSpec::Kind::Incremental});
+    ASSERT_TRUE(o.has_part());
+    File f = o.resume();
+    EXPECT_EQ(f.read_doubles("/simulation/x").data, (std::vector<double>{5}));
+    o.commit(f);
+  }
+  EXPECT_FALSE(fs::exists(out + ".part"));
+  EXPECT_EQ(File::open(out, Mode::ReadOnly).read_doubles("/simulation/x").data, (std::vector<double>{5}));
+}
+
+TEST(SafeOutput, StudyWritesPartAndRenamesOnCompletion) {
+  const std::string toml = path("part.toml");
+  put(toml, "model = \"open-loop\"\n[protocol]\nduration_s = 3\n[parameters]\nK_Sao = [4e8, 5e8]\n[design]\ntype = \"lhs\"\nN = 3\n"
+            "[[outputs]]\nkind = \"peak_sbp\"\n");
+  const std::string out = path("part_study.h5");
+  fs::remove(out);
+  fs::remove(out + ".part");
+  const CliRun r = cvsid("study --config '" + toml + "' --out '" + out + "'");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_FALSE(fs::exists(out + ".part"));
+  EXPECT_EQ(File::open(out, Mode::ReadOnly).read_ints("/study/status").data, (std::vector<std::int64_t>{0, 0, 0}));
+  // --resume of a finished study keeps its rows and leaves no .part behind.
+  const CliRun r2 = cvsid("study --config '" + toml + "' --out '" + out + "' --resume");
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  EXPECT_NE(r2.err.find("resuming: 3 done"), std::string::npos) << r2.err;
+  EXPECT_FALSE(fs::exists(out + ".part"));
+  expect_no_leftovers(out);
+}
+
+// ---- 2. write failures ------------------------------------------------------------------------
+
+TEST(WriteFailure, FileSizeLimitIsACleanExit3AndThePreviousFileSurvives) {
+  const std::string out = previous_simulation("full_disk.h5");
+  const std::string before = slurp(out);
+  // `ulimit -f 200` (blocks of 1 KiB, dash): the whole-run window of 40 beats at 1 ms is ~4 MB.
+  // cvsid ignores SIGXFSZ, so the write fails with EFBIG instead of killing the process.
+  const CliRun r = cvsid("simulate --model open-loop --beats 40 --record-beats 0 --out '" + out + "'", "ulimit -f 200;");
+  EXPECT_EQ(r.signal, 0) << "killed by signal " << r.signal;
+  expect_one_line(r, 3, "cvsid: library error: ", {out}, "ulimit -f 200");
+  EXPECT_EQ(slurp(out), before) << "the previous results were damaged";
+  expect_no_leftovers(out);
+  // A new --out under the same limit: nothing is left behind at all.
+  const std::string fresh = path("full_disk_new.h5");
+  fs::remove(fresh);
+  const CliRun r2 = cvsid("simulate --model open-loop --beats 40 --record-beats 0 --out '" + fresh + "'", "ulimit -f 200;");
+  expect_one_line(r2, 3, "cvsid: library error: ", {fresh}, "ulimit -f 200, new file");
+  EXPECT_FALSE(fs::exists(fresh));
+  expect_no_leftovers(fresh);
+}
+
+// ---- 3. limits before work --------------------------------------------------------------------
+
+TEST(Limits, EndlessOrHugeRunsAreRefusedWithTheEstimate) {
+  const std::string out = previous_simulation("limits.h5");
+  const std::string before = slurp(out);
+  const std::string sim = "simulate --model open-loop --out '" + out + "' ";
+  expect_input_error(sim + "--duration inf", {"--duration=inf", "finite"});
+  expect_input_error(sim + "--beats 2000000000", {"needs about", "GB", "2000000000 beats", "--max-output = 4 GB"});
+  expect_input_error(sim + "--beats 40 --record-beats 0 --sample-every 1e-12", {"needs about", "--max-output"});
+  expect_input_error(sim + "--beats 40 --max-output 0.001 --record-beats 0", {"needs about", "--max-output = 0.001 GB"});
+  expect_input_error("simulate --model closed-loop --protocol rest --reading-every 1e-15 --out '" + out + "'",
+                     {"needs about", "readings"});
+  EXPECT_EQ(slurp(out), before);
+  // A study design beyond --max-output: refused before the design is allocated.
+  const std::string toml = path("huge_lhs.toml");
+  put(toml, "model = \"open-loop\"\n[protocol]\nduration_s = 3\n[parameters]\nK_Sao = [4e8, 5e8]\nR_Sar = [1e8, 2e8]\n[design]\ntype = \"lhs\"\n"
+            "N = 100000000\n[[outputs]]\nkind = \"peak_sbp\"\n");
+  const auto t0 = std::chrono::steady_clock::now();
+  expect_input_error("study --config '" + toml + "' --out '" + path("huge.h5") + "'", {"needs about", "100000000 samples"});
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(20)) << "the estimate came after the work";
+}
+
+TEST(Limits, InputsThatAreNotRegularFilesAreRefusedBeforeReading) {
+  const std::string out = path("inputs_limits.h5");
+  const auto t0 = std::chrono::steady_clock::now();
+  expect_input_error("simulate --model closed-loop --inputs /dev/zero --out '" + out + "'",
+                     {"/dev/zero", "not a regular file"});
+  const std::string fifo = path("in_fifo.csv");
+  fs::remove(fifo);
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  expect_input_error("simulate --model closed-loop --inputs '" + fifo + "' --out '" + out + "'", {"not a regular file"});
+  expect_input_error("study --config '" + fifo + "' --out '" + out + "'", {"not a regular file"});
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(20)) << "a FIFO was read";
+  // Above the size limit (1 GiB): a sparse file costs no disk.
+  const std::string big = path("sparse_big.csv");
+  {
+    std::ofstream f(big, std::ios::binary);
+    f.seekp((std::streamoff{1} << 30) + 10);
+    f.put('\n');
+  }
+  expect_input_error("simulate --model closed-loop --inputs '" + big + "' --out '" + out + "'",
+                     {big, "above the input size limit of 1073741824 bytes"});
+  fs::remove(big);
+}
+
+// ---- 4. plausibility --------------------------------------------------------------------------
+
+TEST(Plausibility, TolerancesAndParameterRelations) {
+  const std::string sim = "simulate --model open-loop --beats 2 --out '" + path("plaus.h5") + "' ";
+  expect_input_error(sim + "--atol inf", {"atol=inf", "finite"});
+  expect_input_error(sim + "--rtol 0.5", {"rtol=0.5", "(0, 0.1]"});
+  expect_input_error(sim + "--rtol 0.5 --integrator batch", {"rtol=0.5", "0.1]"});
+  expect_input_error(sim + "--set Tsys=5", {"Tsys=5 must be < T=0.75", "systole is part of the beat"});
+  expect_input_error(sim + "--set Pd_lv=130", {"Pd_lv=130 must be < Ps_lv=120"});
+  const std::string rows = path("tsys_rows.csv");
+  put(rows, "instance_id,Tsys\nok,0.3\nbad,0.9\n");
+  expect_input_error("simulate --model open-loop --beats 2 --batch '" + rows + "' --out '" + path("plaus_b.h5") + "'",
+                     {rows + ":3", "Tsys=0.9 must be < T=0.75"});
+}
+
+TEST(Plausibility, OptionsThatDoNotApplyAndInputsThatDoNotCover) {
+  const std::string out = path("apply.h5");
+  const std::string csv = path("apply_inputs.csv");
+  put(csv, kInputsCsv);
+  expect_input_error("simulate --model open-loop --inputs '" + csv + "' --out '" + out + "'",
+                     {"--inputs", "does not apply to --model open-loop"});
+  expect_input_error("simulate --model open-loop --protocol rest --out '" + out + "'", {"--protocol", "open-loop"});
+  expect_input_error("simulate --model closed-loop --protocol rest --valves pressure --out '" + out + "'",
+                     {"--valves", "does not apply to --model closed-loop"});
+  expect_input_error("simulate --model closed-loop --protocol rest --record-beats 2 --out '" + out + "'",
+                     {"--record-beats", "closed-loop"});
+  expect_input_error("simulate --model open-loop --max-beats 5 --out '" + out + "'", {"--max-beats", "--until-steady"});
+  const std::string late = path("late_inputs.csv");
+  put(late, "time_s,hr_bpm,workload\n100,70,0\n130,70,0\n");
+  expect_input_error("simulate --model closed-loop --inputs '" + late + "' --out '" + out + "'",
+                     {late, "inputs start at 100", "must start at 0 s"});
+  expect_input_error("simulate --model closed-loop --inputs '" + csv + "' --duration 40 --out '" + out + "'",
+                     {"--duration=40", "beyond the end of the inputs", "30"});
+}
+
+// K_Sao = 1e300 drives the aortic pressure far outside the band: both integrators end the
+// instance with status 6 (implausible state), the other instance is fine; with every instance
+// failing the run exits 2 and still writes the statuses.
+TEST(Plausibility, ImplausiblePressureFailsTheInstanceInBothIntegrators) {
+  const std::string rows = path("k_sao_rows.csv");
+  put(rows, "instance_id,K_Sao\nnormal,4.44e8\nhuge,1e300\n");
+  for (const std::string integ : {"batch", "cvodes"}) {
+    const std::string out = path("implausible_" + integ + ".h5");
+    const CliRun r = cvsid("simulate --model open-loop --beats 3 --integrator " + integ + " --batch '" + rows + "' --out '" +
+                        out + "'");
+    ASSERT_EQ(r.status, 0) << integ << ": " << r.err;
+    const File f = File::open(out, Mode::ReadOnly);
+    EXPECT_EQ(f.read_ints("/batch/status").data, (std::vector<std::int64_t>{0, 6})) << integ;
+    const auto msg = f.read_strings("/batch/message");
+    EXPECT_NE(msg[1].find("implausible state: pressure of V_ao"), std::string::npos) << integ << ": " << msg[1];
+    const auto sbp = f.read_doubles("/batch/observables/sbp_ao");  // (N, R): one reading per beat
+    ASSERT_EQ(sbp.dims, (std::vector<std::size_t>{2, 3})) << integ;
+    EXPECT_GT(sbp.data[2], 100.0) << integ;  // the normal instance's third beat: model A's defaults give ~120 mmHg
+    EXPECT_LT(sbp.data[2], 140.0) << integ;
+  }
+  const std::string all_bad = path("all_bad_rows.csv");
+  put(all_bad, "instance_id,K_Sao\nx,1e300\ny,1e299\n");
+  const std::string out = path("all_bad.h5");
+  expect_final_error("simulate --model open-loop --beats 3 --batch '" + all_bad + "' --out '" + out + "'",
+                     {"all 2 instances failed", "implausible state"});
+  EXPECT_EQ(File::open(out, Mode::ReadOnly).read_ints("/batch/status").data, (std::vector<std::int64_t>{6, 6}));
+  // One instance: CVODES (the default) reports it as a failed simulation.
+  expect_final_error("simulate --model open-loop --beats 3 --set K_Sao=1e300 --out '" + path("one_bad.h5") + "'",
+                     {"simulation failed", "implausible state"});
+}
+
+TEST(Plausibility, StudyWhoseEverySampleFailsExitsNonZero) {
+  const std::string toml = path("all_invalid.toml");
+  put(toml, "model = \"open-loop\"\n[protocol]\nduration_s = 3\n[parameters]\nTsys = [0.8, 0.9]\n[design]\ntype = \"lhs\"\nN = 4\n"
+            "[[outputs]]\nkind = \"peak_sbp\"\n");
+  const std::string out = path("all_invalid.h5");
+  fs::remove(out);
+  expect_final_error("study --config '" + toml + "' --out '" + out + "'", {"all 4 samples failed"});
+  EXPECT_EQ(File::open(out, Mode::ReadOnly).read_ints("/study/status").data, (std::vector<std::int64_t>{5, 5, 5, 5}));
+}
+
+TEST(Plot, UnknownSchemaVersionAndScriptExitCode) {
+  const std::string f = previous_simulation("plot_v99.h5");
+  {
+    File w = File::open(f, Mode::ReadWrite);
+    w.write_attr_int("/", "schema_version", 99);
+    w.close();
+  }
+  expect_input_error("plot '" + f + "' --out '" + path("plot_v99") + "'", {"schema_version 99 is not supported"});
+  const std::string good = previous_simulation("plot_ok.h5");
+  const std::string script = path("exit7.py");
+  put(script, "import sys\nsys.exit(7)\n");
+  const CliRun r = cvsid("plot '" + good + "' --out '" + path("plot_ok") + "'", "export CVSID_PLOT_SCRIPT='" + script + "';");
+  expect_one_line(r, 2, "cvsid: error: ", {"plot.py exited with code 7"}, "plot exit code");
+}
+
+}  // namespace
