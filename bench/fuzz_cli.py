@@ -36,7 +36,25 @@ def small_positive():
     return random.choice(["1", "2", "3", "0.5", "0.1", "0.01"])
 
 
+def valid_simulate_args(tmp, files):
+    """A run that should succeed: short, with plausible values; the options still vary."""
+    model = random.choice(["open-loop", "closed-loop"])
+    a = ["simulate", "--model", model]
+    if model == "open-loop":
+        a += random.choice([["--beats", random.choice(["2", "3", "5"])], ["--duration", "2"], ["--until-steady", "--max-beats", "5"]])
+        a += random.choice([[], ["--valves", "pressure"], ["--record-beats", "1"], ["--batch", files[3]]])
+    else:
+        a += random.choice([["--protocol", "rest"], ["--inputs", files[0]]]) + ["--duration", random.choice(["2", "5"])]
+    if random.random() < 0.3:
+        a += ["--integrator", random.choice(["cvodes", "batch"])]
+    if random.random() < 0.3:
+        a += ["--set", random.choice(["K_Sao=4e8", "R_Sar=1.2e8", "K_Sao=1e300"])]
+    return a
+
+
 def simulate_args(tmp, files):
+    if random.random() < 0.4:
+        return valid_simulate_args(tmp, files)
     a = ["simulate", "--model", random.choice(["open-loop", "closed-loop", "controller", "baroreflex", "x"])]
     opts = {
         "--beats": lambda: random.choice([small_positive(), num()]),
@@ -113,8 +131,9 @@ def other_args(tmp, files):
     if kind == "plot":
         return ["plot", random.choice(files)]
     if kind == "fit":
-        return ["fit", "--patient", random.choice(files), "--max-evals", random.choice(["1", num()])]
-    return ["import", "wfdb", random.choice(files)]
+        return ["fit", "--cohort", random.choice(files), "--model", random.choice(["closed-loop", "controller", "x"]),
+                "--free", random.choice(["K2", "K2,T1", "K_XX", ""])]
+    return ["import", "wfdb", random.choice(files)[:-4]]
 
 
 def main():

@@ -401,6 +401,8 @@ File File::open(const std::string& path, Mode mode) {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec))
     throw InputError(path + ": cannot open results file (no such file)");
+  if (!std::filesystem::is_regular_file(path, ec))  // a FIFO would block HDF5's open forever
+    throw InputError(path + ": cannot open results file (not a regular file)");
   const htri_t is_h5 = H5Fis_hdf5(path.c_str());
   if (is_h5 == 0) throw InputError(path + ": cannot open results file (not an HDF5 file)");
   const bool rw = mode == Mode::ReadWrite;

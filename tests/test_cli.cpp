@@ -96,7 +96,7 @@ TEST(cli, ZeroBeatsAndNonPositiveDurations) {
 
 TEST(cli, BadTolerancesAndRecording) {
   expect_input_error(kSim + "--rtol 0", {"rtol=0", "must be within (0, 0.1]"});
-  expect_input_error(kSim + "--atol -1e-6", {"atol=-1e-06", "must be > 0"});
+  expect_input_error(kSim + "--atol -1e-6", {"atol=-1e-06", "must be finite and > 0"});
   expect_input_error(kSim + "--record-beats -1", {"--record-beats=-1", "must be >= 0"});
   // Rejected before the output file is created (no empty result file left behind).
   const std::string path = h5("never.h5");

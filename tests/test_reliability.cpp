@@ -309,6 +309,7 @@ TEST(Limits, InputsThatAreNotRegularFilesAreRefusedBeforeReading) {
   ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
   expect_input_error("simulate --model closed-loop --inputs '" + fifo + "' --out '" + out + "'", {"not a regular file"});
   expect_input_error("study --config '" + fifo + "' --out '" + out + "'", {"not a regular file"});
+  expect_input_error("plot '" + fifo + "' --out '" + path("fifo_png") + "'", {"not a regular file"});
   EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(20)) << "a FIFO was read";
   // Above the size limit (1 GiB): a sparse file costs no disk.
   const std::string big = path("sparse_big.csv");
