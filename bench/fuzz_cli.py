@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """Fuzz the cvsid command line and its TOML configs for a while and report what was tried.
 
-Every run must end in exit 0, 2 or 3; a 2 or 3 with exactly one stderr line
-("cvsid: error: ..." / "cvsid: library error: ..."); never a signal, never a hang (a run longer
+Every run must end in exit 0, 2 or 3; a 2 or 3 with exactly one error line, the last on stderr
+("cvsid: error: ..." / "cvsid: library error: ..."; progress lines may precede it); never a signal, never a hang (a run longer
 than --timeout counts as a hang); a run that exits 0 leaves an --out that h5py opens; no run
 leaves "<out>.tmp" or "<out>.lock" behind.
 
@@ -136,6 +136,14 @@ def other_args(tmp, files):
     return ["import", "wfdb", random.choice(files)[:-4]]
 
 
+def one_error_line(err, code):
+    """Progress lines may come first; the error is the last line and the only one of its kind."""
+    lines = err.rstrip("\n").split("\n")
+    prefix = "cvsid: error: " if code == 2 else ("cvsid: library error: ", "cvsid: internal error: ")
+    errors = [ln for ln in lines if ln.startswith(("cvsid: error: ", "cvsid: library error: ", "cvsid: internal error: "))]
+    return err.endswith("\n") and lines[-1].startswith(prefix) and len(errors) == 1
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     here = os.path.dirname(os.path.abspath(__file__))
@@ -193,6 +201,9 @@ def main():
         if random.random() < 0.1:
             args = ["--threads", random.choice(["1", "2", "0", num()])] + args
         tried[args[0] if not args[0].startswith("-") else args[2]] += 1
+        target = args[args.index("--out") + 1] if "--out" in args else None
+        # A run killed earlier (SIGKILL) may leave a stale lock file; only new leftovers count.
+        before = {x for x in ((target + ".tmp", target + ".lock") if target else ()) if os.path.exists(x)}
         try:
             p = subprocess.run([a.cvsid] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                timeout=a.timeout, cwd=tmp)
@@ -208,8 +219,8 @@ def main():
             why = f"killed by signal {-code}"
         elif code not in (0, 2, 3):
             why = f"exit {code}"
-        elif code in (2, 3) and (err.count("\n") != 1 or not err.startswith("cvsid: ")):
-            why = "not one 'cvsid: ...' line"
+        elif code in (2, 3) and not one_error_line(err, code):
+            why = "does not end in exactly one 'cvsid: error:' / 'cvsid: library error:' line"
         elif code == 0 and args[0] != "plot" and "--out" in args:
             target = args[args.index("--out") + 1]
             if os.path.isfile(target):
@@ -217,10 +228,9 @@ def main():
                     h5py.File(target, "r").close()
                 except OSError as e:
                     why = f"unreadable --out ({e})"
-        if why is None and "--out" in args:
-            target = args[args.index("--out") + 1]
+        if why is None and target:
             for leftover in (target + ".tmp", target + ".lock"):
-                if os.path.exists(leftover):
+                if os.path.exists(leftover) and leftover not in before:
                     why = f"left {leftover} behind"
         if why:
             failures.append((why, args, err.strip()[:300]))

@@ -9,6 +9,7 @@
 #include "cli/commands.hpp"
 #include "core/batch/rosenbrock.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "core/models/baroreflex.hpp"
 #include "data/bp_csv.hpp"
 #include "results/output_file.hpp"
@@ -24,6 +25,7 @@ struct BaroreflexArgs {
   std::vector<std::string> sets;
   double sample_every = 1.0, rtol = 1e-8, atol = 1e-10;
   bool force = false;
+  double max_output_gb = limits::kDefaultMaxOutputGB;
 };
 
 std::string resolved(const BaroreflexArgs& a, const std::vector<double>& p) {
@@ -52,6 +54,10 @@ void run(const BaroreflexArgs& a, const Common& common) {
   const data::BpReadings bp = data::read_bp_readings(a.bp);  // validates; InputError names file:line
   if (bp.time_s.size() < 2)
     throw InputError(a.bp + ": model B needs at least two readings spanning a positive time (got 1)");
+  const double samples = (bp.time_s.back() - bp.time_s.front()) / a.sample_every + 2;
+  limits::check_bytes(8.0 * samples * (1 + Baroreflex::NX + Baroreflex::observable_names().size()), a.max_output_gb * 1e9,
+                      "--out " + a.out, std::to_string(static_cast<long long>(std::min(samples, 9e18))) + " samples",
+                      "--max-output", "raise --sample-every");
   const PiecewiseLinear map = models::map_signal(bp.time_s, bp.sbp_mmHg, bp.dbp_mmHg);
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.bp}, a.force});
@@ -95,6 +101,9 @@ void add_baroreflex(CLI::App& app, Common& common) {
       ->check(CLI::IsMember({"cvodes", "batch"}));
   sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
   sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
+  sub->add_option("--max-output", a->max_output_gb,
+                  "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)")
+      ->check(CLI::PositiveNumber);
   sub->callback([a, &common] { run(*a, common); });
 }
 

@@ -266,7 +266,7 @@ void add_simulate(CLI::App& app, Common& common) {
       reject_unused({a->o_protocol, a->o_reading, a->o_valves, a->o_record, a->o_max_beats}, "controller");
       check_duration(*a);
       simulate_controller(a->inputs, a->sets, a->o_duration->count() ? a->duration : 0.0, o_sample->count() ? a->sample_every : 0.0,
-                          a->rtol, a->atol, a->integrator, a->out, a->force, common);
+                          a->rtol, a->atol, a->integrator, a->out, a->force, a->max_output_gb, common);
     } else {
       throw InputError("--model " + a->model + ": unknown model (known: open-loop, closed-loop, controller)");
     }

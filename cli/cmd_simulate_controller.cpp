@@ -1,11 +1,13 @@
 // `cvsid simulate --model controller`: model C (MODEL.md "Model C") driven by a reference
 // pressure file, written as /simulation (docs/schema.md). Called from cli/cmd_simulate.cpp.
+#include <algorithm>
 #include <cstdio>
 #include <sstream>
 
 #include "cli/commands.hpp"
 #include "core/batch/solo.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "core/models/controller.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
@@ -16,7 +18,7 @@ namespace cvsid::cli {
 
 void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s,
                          double sample_every_s, double rtol, double atol, const std::string& integrator,
-                         const std::string& out, bool force, const Common& common) {
+                         const std::string& out, bool force, double max_output_gb, const Common& common) {
   using models::Controller;
   if (inputs.empty())
     throw InputError("--model controller needs --inputs REF.csv (time_s,p_ref_mmHg, or time_s,sbp_mmHg,dbp_mmHg: P_ref = MAP)");
@@ -28,6 +30,10 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   const double t_end = duration_s > 0 ? t0 + duration_s : ref.time_s.back();
   if (!(t_end > t0)) throw InputError(inputs + ": a single reference sample: give --duration S");
   const double dt = sample_every_s > 0 ? sample_every_s : 1.0;  // the model's default sampling: 1 s
+  const double samples = (t_end - t0) / dt + 2;
+  limits::check_bytes(8.0 * samples * (1 + Controller::NX + Controller::observable_names().size()), max_output_gb * 1e9,
+                      "--out " + out, std::to_string(static_cast<long long>(std::min(samples, 9e18))) + " samples",
+                      "--max-output", "raise --sample-every or lower --duration");
   CvodesOptions opt;
   opt.rtol = rtol;
   opt.atol = atol;

@@ -289,6 +289,13 @@ TEST(Limits, EndlessOrHugeRunsAreRefusedWithTheEstimate) {
   expect_input_error(sim + "--beats 40 --max-output 0.001 --record-beats 0", {"needs about", "--max-output = 0.001 GB"});
   expect_input_error("simulate --model closed-loop --protocol rest --reading-every 1e-15 --out '" + out + "'",
                      {"needs about", "readings"});
+  const std::string bp = path("bp_readings.csv");
+  put(bp, "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n10,125,82\n");
+  expect_input_error("baroreflex --bp '" + bp + "' --sample-every 1e-320 --out '" + out + "'", {"needs about", "samples"});
+  const std::string ref = path("p_ref.csv");
+  put(ref, "time_s,p_ref_mmHg\n0,95\n10,95\n");
+  expect_input_error("simulate --model controller --inputs '" + ref + "' --sample-every 1e-300 --out '" + out + "'",
+                     {"needs about", "samples"});
   EXPECT_EQ(slurp(out), before);
   // A study design beyond --max-output: refused before the design is allocated.
   const std::string toml = path("huge_lhs.toml");
