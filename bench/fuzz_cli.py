@@ -79,6 +79,8 @@ def simulate_args(tmp, files):
         a += [k] if opts[k] is None else [k, opts[k]()]
     if "--beats" not in a and "--duration" not in a and random.random() < 0.8:
         a += ["--duration", "3"]  # keep most runs short
+    if "--until-steady" in a and "--max-beats" not in a:
+        a += ["--max-beats", "5"]  # the default 2000 beats is a legitimately long run, not a hang
     return a
 
 
