@@ -9,8 +9,11 @@
 #include "cli/commands.hpp"
 #include "core/batch/rosenbrock.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "core/models/baroreflex.hpp"
 #include "data/bp_csv.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 #include "results/simulation_io.hpp"
 
 namespace cvsid::cli {
@@ -21,6 +24,8 @@ struct BaroreflexArgs {
   std::string bp, out, integrator = "cvodes";
   std::vector<std::string> sets;
   double sample_every = 1.0, rtol = 1e-8, atol = 1e-10;
+  bool force = false;
+  double max_output_gb = limits::kDefaultMaxOutputGB;
 };
 
 std::string resolved(const BaroreflexArgs& a, const std::vector<double>& p) {
@@ -49,14 +54,19 @@ void run(const BaroreflexArgs& a, const Common& common) {
   const data::BpReadings bp = data::read_bp_readings(a.bp);  // validates; InputError names file:line
   if (bp.time_s.size() < 2)
     throw InputError(a.bp + ": model B needs at least two readings spanning a positive time (got 1)");
+  const double samples = (bp.time_s.back() - bp.time_s.front()) / a.sample_every + 2;
+  limits::check_bytes(8.0 * samples * (1 + Baroreflex::NX + Baroreflex::observable_names().size()), a.max_output_gb * 1e9,
+                      "--out " + a.out, std::to_string(static_cast<long long>(std::min(samples, 9e18))) + " samples",
+                      "--max-output", "raise --sample-every");
   const PiecewiseLinear map = models::map_signal(bp.time_s, bp.sbp_mmHg, bp.dbp_mmHg);
-  // Create the output first: an unwritable --out fails before any work is done.
-  auto file = results::File::create(a.out, {CVSID_VERSION, common.command_line, resolved(a, p), {}});
+  // Lock and check the output first: a refused --out fails before any work is done.
+  results::Output output({a.out, std::string(results::schema::kSimulation), {a.bp}, a.force});
+  auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p), {}});
   const SimulationResult r = a.integrator == "batch" ? models::simulate_baroreflex(p, map, bopt, a.sample_every)
                                                       : models::simulate_baroreflex(p, map, opt, a.sample_every);
   results::write_simulation(file, r, std::string(Baroreflex::name));
   file.write_attr_string("/simulation", "inputs", a.bp);
-  file.close();
+  output.commit(file);
   if (!r.outcome.ok()) throw InputError("simulation failed: " + r.outcome.message + " (partial result in " + a.out + ")");
   // Range of one observable column over the grid.
   auto range = [&](const char* name) {
@@ -89,7 +99,11 @@ void add_baroreflex(CLI::App& app, Common& common) {
   sub->add_option("--atol", a->atol, "absolute tolerance of the dimensionless states (default 1e-10)");
   sub->add_option("--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)")
       ->check(CLI::IsMember({"cvodes", "batch"}));
-  sub->add_option("--out", a->out, "output HDF5 file")->required();
+  sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
+  sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
+  sub->add_option("--max-output", a->max_output_gb,
+                  "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)")
+      ->check(CLI::PositiveNumber);
   sub->callback([a, &common] { run(*a, common); });
 }
 

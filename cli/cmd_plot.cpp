@@ -2,11 +2,14 @@
 // (Debian's /usr/bin/python3 with matplotlib + h5py; CVSID_PYTHON / CVSID_PLOT_SCRIPT override).
 // The script is looked up beside an installed executable first (CVSID_PLOT_FROM_BIN, e.g.
 // ../share/cvsid/plot.py), then in the source tree the executable was built from.
+#include <sys/wait.h>
+
 #include <cstdlib>
 #include <filesystem>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "results/h5file.hpp"
 
 namespace cvsid::cli {
 
@@ -36,12 +39,19 @@ void add_plot(CLI::App& app, Common&) {
   sub->add_option("--out", *out, "directory for the PNG files (created if missing)")->required();
   sub->callback([file, out] {
     if (!std::filesystem::exists(*file)) throw InputError(*file + ": no such results file");
+    // Refuses a file that is not HDF5, not cvsid's schema or of a schema_version this build does
+    // not know, before the script guesses at its layout.
+    results::File::open(*file, results::Mode::ReadOnly).close();
     const char* py = std::getenv("CVSID_PYTHON");
     std::string cmd = quote(py ? py : "/usr/bin/python3") + " " +
                       quote(plot_script()) + " " + quote(*file) +
                       " --out " + quote(*out);
-    int rc = std::system(cmd.c_str());
-    if (rc != 0) throw InputError(*file + ": plotting failed (scripts/plot.py exit status " + std::to_string(rc) + ")");
+    const int rc = std::system(cmd.c_str());
+    if (rc == -1) throw LibraryError("cannot start " + std::string(py ? py : "/usr/bin/python3") + " for scripts/plot.py");
+    if (WIFSIGNALED(rc))
+      throw InputError(*file + ": plotting failed (scripts/plot.py killed by signal " + std::to_string(WTERMSIG(rc)) + ")");
+    if (WEXITSTATUS(rc) != 0)
+      throw InputError(*file + ": plotting failed (scripts/plot.py exited with code " + std::to_string(WEXITSTATUS(rc)) + ")");
   });
 }
 
