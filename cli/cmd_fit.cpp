@@ -1,33 +1,54 @@
 // `cvsid fit`: per-patient identification of a cohort (fitting/fit.hpp), written as /fit
-// (docs/schema.md, results/fit_io.hpp). Wiring only: parsing, the manifest, progress, output.
-#include <chrono>
+// (docs/schema.md, results/fit_io.hpp). Wiring only: settings (flags, --config: cli/fit_config.hpp),
+// the manifest, the output file, the cohort runner (fitting/cohort_runner.hpp), MPI ranks.
+//
+// Output: the run writes OUT.part and commits each patient as soon as it is fitted; at the end
+// it writes /fit/message and renames OUT.part onto OUT. --resume reopens OUT.part after checking
+// that the settings (the resolved configuration), the manifest and every data file are those
+// that wrote it, and fits only the patients not committed yet. SIGINT/SIGTERM: the committed
+// patients stay in OUT.part; the process ends at once with 130/143 and says how to resume.
+//
+// MPI (built with CVSID_WITH_MPI, launched by mpirun/srun): rank 0 hands out patients on demand
+// and writes the one output file (fitting/cohort_mpi.hpp); results and file are those of a
+// single process, for any rank or thread count.
+#include <atomic>
+#include <charconv>
 #include <cmath>
+#include <signal.h>
+
+#include <csignal>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <memory>
 #include <sstream>
 
 #include "cli/commands.hpp"
+#include "cli/fit_config.hpp"
+#include "cli/mpi_session.hpp"
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "data/cohort.hpp"
+#include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
 #include "results/fit_io.hpp"
+#include "studies/toml_reader.hpp"
+#ifdef CVSID_HAVE_MPI
+#include "fitting/cohort_mpi.hpp"
+#endif
 
 namespace cvsid::cli {
 
 namespace {
 
-struct FitArgs {
-  std::string cohort, model, free, site, out;
-  std::vector<std::string> sets, bounds;
-  int multistart = 1, max_iterations = 50, threads = 0;
-  bool profile = false, global = false;
-  std::string sens_errcon = "on", trial_runs = "plain";
-  double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
-  double function_tolerance = fitting::FitOptions{}.function_tolerance;    // Ceres stopping rules
-  double parameter_tolerance = fitting::FitOptions{}.parameter_tolerance;
-};
+std::atomic<bool> g_stop{false};
+volatile std::sig_atomic_t g_signal = 0;
+extern "C" void on_signal(int sig) {
+  g_signal = sig;
+  g_stop.store(true);
+}
 
 std::vector<std::string> split(const std::string& s, char sep) {
   std::vector<std::string> out;
@@ -45,8 +66,32 @@ double number(const std::string& s, const std::string& what) {
   return v;
 }
 
-void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& common) {
+// FNV-1a 64 of a file's bytes as 16 hex digits, "missing" if it cannot be read: detects a data
+// file changed between a run and its --resume (not a defence against deliberate collisions).
+std::string content_hash(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  if (!in) return "missing";
+  std::uint64_t h = 1469598103934665603ull;
+  char buf[1 << 16];
+  while (in) {
+    in.read(buf, sizeof buf);
+    for (std::streamsize k = 0; k < in.gcount(); ++k) h = (h ^ static_cast<unsigned char>(buf[k])) * 1099511628211ull;
+  }
+  char s[17];
+  std::snprintf(s, sizeof s, "%016llx", static_cast<unsigned long long>(h));
+  return s;
+}
+std::string text_hash(const std::string& text) {
+  std::uint64_t h = 1469598103934665603ull;
+  for (char c : text) h = (h ^ static_cast<unsigned char>(c)) * 1099511628211ull;
+  char s[17];
+  std::snprintf(s, sizeof s, "%016llx", static_cast<unsigned long long>(h));
+  return s;
+}
+
+void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& common, const MpiSession& mpi) {
   const bool controller = a.model == "controller";
+  const bool lead = mpi.rank() == 0;
   // Free parameters: every unknown name is reported at once, with the model's names.
   fitting::FitOptions fo;
   std::vector<std::string> names = split(a.free, ','), unknown;
@@ -99,24 +144,89 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   co.atol = a.atol;
   co.validate();
   const data::Cohort cohort = data::read_cohort(a.cohort);
-
-  std::ostringstream cfg;
-  cfg.precision(17);
-  cfg << "model = \"" << a.model << "\"\ncohort = \"" << a.cohort << "\"\nfree = \"" << a.free << "\"\nsite = \""
-      << (a.site.empty() ? "manifest" : a.site) << "\"\nmultistart = " << a.multistart << "\nglobal = " << a.global
-      << "\nprofile = " << a.profile << "\nsigma = " << a.sigma << "\nrtol = " << a.rtol << "\natol = " << a.atol
-      << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs << "\"\nmax_iterations = " << a.max_iterations
-      << "\nfunction_tolerance = " << fo.function_tolerance << "\nparameter_tolerance = " << fo.parameter_tolerance
-      << "\nuntil = " << a.until << "\n[bounds]\n";
-  for (size_t k = 0; k < fo.free.size(); ++k)
-    cfg << table[fo.free[k]].name << " = [" << fo.lower[k] << ", " << fo.upper[k] << "]\n";
-  cfg << "[params]\n";
-  for (size_t i = 0; i < table.size(); ++i) cfg << table[i].name << " = " << p0[i] << "  # " << table[i].unit << "\n";
-  auto file = results::File::create(a.out, {CVSID_VERSION, common.command_line, cfg.str(), {}});
-
   const auto& pts = cohort.patients;
+  const size_t N = pts.size();
+
+  // The resolved configuration: a fit.toml that reruns this fit (cli/fit_config.hpp).
+  std::ostringstream cfg;
+  cfg << "model = " << studies::toml_quoted(a.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
+      << "\nfree = " << studies::toml_quoted(a.free) << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site)
+      << "\"\nmultistart = " << a.multistart << "\nglobal = " << (a.global ? "true" : "false")
+      << "\nprofile = " << (a.profile ? "true" : "false") << "\nsigma = " << shortest(a.sigma) << "\nrtol = " << shortest(a.rtol)
+      << "\natol = " << shortest(a.atol) << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs
+      << "\"\nmax_iterations = " << a.max_iterations << "\nfunction_tolerance = " << shortest(fo.function_tolerance)
+      << "\nparameter_tolerance = " << shortest(fo.parameter_tolerance)
+      << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf") << "\n[bounds]\n";
+  for (size_t k = 0; k < fo.free.size(); ++k)
+    cfg << table[fo.free[k]].name << " = [" << shortest(fo.lower[k]) << ", " << shortest(fo.upper[k]) << "]\n";
+  cfg << "[params]\n";
+  for (size_t i = 0; i < table.size(); ++i) cfg << table[i].name << " = " << shortest(p0[i]) << "  # " << table[i].unit << "\n";
+  const std::string config = cfg.str();
+
+  results::FitLayout layout;
+  layout.model = a.model;
+  layout.site = controller ? "sa" : (a.site.empty() ? "manifest" : a.site);
+  for (int i : fo.free) layout.param_names.push_back(table[i].name);
+  std::string all_hashes = config + "manifest " + content_hash(a.cohort) + "\n";
+  for (const auto& p : pts) {
+    layout.patient_id.push_back(p.id);
+    layout.age.push_back(p.age);
+    layout.sex.push_back(std::string(1, p.sex));
+    layout.data_hash.push_back("inputs " + content_hash(p.inputs_path) + ", measurements " + content_hash(p.measurements_path));
+    all_hashes += layout.data_hash.back() + "\n";
+  }
+  layout.settings_hash = text_hash(all_hashes);
+  layout.profile_points = a.profile ? static_cast<size_t>(2 * fo.profile_points + 1) : 0;
+  layout.starts = static_cast<size_t>(a.multistart + (a.global ? 1 : 0));
+
+  // The output (rank 0 only): a fresh OUT.part, or the one --resume continues.
+  const std::string part = results::part_path(a.out);
+  std::vector<std::int64_t> status(N, -1);
+  std::optional<results::File> file;
+  bool complete = false;  // --resume found OUT complete
+  if (lead) {
+    // Readers (h5py, `cvsid plot`) may open OUT.part while this run writes it: HDF5 1.10 would
+    // otherwise hold an exclusive lock on it until the end. Crash safety does not rest on the
+    // lock (results/fit_io.hpp: commit markers); a user's explicit setting is kept.
+    setenv("HDF5_USE_FILE_LOCKING", "FALSE", 0);
+    auto refuse_if_other = [&](const results::File& f) {
+      const std::string diff = config_differences(f.read_root_info().config, config);
+      if (!diff.empty())
+        throw InputError(f.path() + ": --resume: settings differ from the file's: " + diff +
+                         " (rerun without --resume to start over)");
+      const std::vector<std::string> old = results::read_fit_data_hash(f);
+      for (size_t i = 0; i < N && i < old.size(); ++i)
+        if (old[i] != layout.data_hash[i])
+          throw InputError(f.path() + ": --resume: the data files of patient " + pts[i].id + " changed (file: " + old[i] +
+                           ", now: " + layout.data_hash[i] + ")");
+      if (f.read_attr_string("/fit", "settings_hash") != layout.settings_hash)
+        throw InputError(f.path() + ": --resume: the manifest " + a.cohort + " changed since the file was written");
+    };
+    if (a.resume && std::filesystem::exists(part)) {
+      file = results::File::open(part, results::Mode::ReadWrite);
+      refuse_if_other(*file);
+      status = results::read_fit_status(*file, layout);
+    } else {
+      if (a.resume && std::filesystem::exists(a.out)) {
+        const results::File done = results::File::open(a.out, results::Mode::ReadOnly);
+        refuse_if_other(done);
+        std::fprintf(stderr, "cvsid fit: --resume: %s is complete, nothing to do\n", a.out.c_str());
+        complete = true;  // no work: the runner below tells the other MPI ranks so
+        status.assign(N, 0);
+      } else {
+        if (a.resume) std::fprintf(stderr, "cvsid fit: --resume: no %s yet, starting the fit\n", part.c_str());
+        file = results::File::create(part, {CVSID_VERSION, common.command_line, config, {}});
+        results::create_fit(*file, layout);
+      }
+    }
+  }
+  std::vector<size_t> pending;
+  for (size_t i = 0; i < N; ++i)
+    if (status[i] < 0) pending.push_back(i);
+  const size_t already = N - pending.size();
+
   fitting::CohortJob job;
-  job.n = pts.size();
+  job.n = N;
   job.p0 = [&](size_t) { return p0; };
   job.sigma = [&](size_t i) { return pts[i].sigma_mmHg; };
   job.make = [&](size_t i) -> std::unique_ptr<fitting::Problem> {
@@ -124,35 +234,57 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
     const data::PatientData d = data::load_patient(pts[i], cohort.source);
     return fitting::make_closed_loop_problem(d, a.site.empty() ? pts[i].site : a.site, co, a.until);
   };
-  const auto t0 = std::chrono::steady_clock::now();
   const int threads = a.threads > 0 ? a.threads : common.threads;
-  auto progress = [&](size_t done, size_t total) {
-    const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::fprintf(stderr, "cvsid fit: %zu/%zu patients done, %.0f s elapsed, ETA %.0f s\n", done, total, el,
-                 el / done * (total - done));
-  };
-  std::fprintf(stderr, "cvsid fit: %zu patients, model %s, free %s, %d thread(s)\n", pts.size(), a.model.c_str(),
-               a.free.c_str(), threads);
-  auto results = fitting::fit_cohort(job, fo, threads, progress);
-
-  results::FitTable t;
-  t.model = a.model;
-  t.site = controller ? "sa" : (a.site.empty() ? "manifest" : a.site);
-  for (int i : fo.free) t.param_names.push_back(table[i].name);
+  if (lead && !complete)
+    std::fprintf(stderr, "cvsid fit: %zu patients, model %s, free %s, %d thread(s)%s%s\n", N, a.model.c_str(),
+                 a.free.c_str(), threads, mpi.size() > 1 ? (" x " + std::to_string(mpi.size()) + " MPI ranks").c_str() : "",
+                 a.resume ? (", resuming: " + std::to_string(already) + " done").c_str() : "");
+  fitting::Progress progress("cvsid fit", N, already);
   size_t ok = 0, failed = 0;
-  for (size_t i = 0; i < pts.size(); ++i) {
-    t.patient_id.push_back(pts[i].id);
-    t.age.push_back(pts[i].age);
-    t.sex.push_back(std::string(1, pts[i].sex));
-    ok += results[i].summary.status == 0;
-    failed += results[i].summary.status == 2;
+  auto commit = [&](size_t i, fitting::FitResult&& r) {
+    results::commit_fit_patient(*file, layout, i, r);
+    status[i] = r.summary.status;
+    progress.done_one();
+  };
+  std::unique_ptr<fitting::WorkSource> src;
+#ifdef CVSID_HAVE_MPI
+  if (mpi.size() > 1) src = lead ? fitting::make_mpi_lead(pending, commit, mpi.size()) : fitting::make_mpi_worker();
+#endif
+  if (!src) src = std::make_unique<fitting::LocalSource>(pending, commit);
+
+  struct sigaction sa = {}, old_int = {}, old_term = {};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, &old_int);
+  sigaction(SIGTERM, &sa, &old_term);
+  const fitting::CohortOutcome outcome =
+      fitting::run_cohort(*src, threads, [&](size_t i) { return fitting::fit_one(job, fo, i); }, &g_stop);
+  if (outcome.interrupted) {
+    // Workers still run on `job` (fitting/cohort_runner.hpp): close the file and end the process here.
+    const int code = 128 + static_cast<int>(g_signal);
+    if (lead) {
+      file->close();
+      size_t committed = 0;
+      for (auto s : status) committed += s >= 0;
+      std::string again = common.command_line;
+      if (again.find(" --resume") == std::string::npos) again += " --resume";
+      std::fprintf(stderr,
+                   "cvsid fit: interrupted by signal %d: %zu of %zu patients committed in %s; continue with:\n  %s\n",
+                   static_cast<int>(g_signal), committed, N, part.c_str(), again.c_str());
+    }
+    std::fflush(stderr);
+    if (mpi.active()) mpi.abort(code);
+    std::_Exit(code);
   }
-  t.results = std::move(results);
-  t.profiles = a.profile;
-  results::write_fit(file, t);
-  file.close();
-  std::fprintf(stderr, "cvsid fit: %zu converged, %zu not converged, %zu failed -> %s\n", ok, pts.size() - ok - failed,
-               failed, a.out.c_str());
+  sigaction(SIGINT, &old_int, nullptr);
+  sigaction(SIGTERM, &old_term, nullptr);
+  if (!lead || complete) return;
+  results::finish_fit(*file, layout);
+  file->close();
+  results::publish_part(a.out);
+  for (auto s : status) ok += s == 0, failed += s == 2;
+  std::fprintf(stderr, "cvsid fit: %zu converged, %zu not converged, %zu failed -> %s\n", ok, N - ok - failed, failed,
+               a.out.c_str());
 }
 
 }  // namespace
@@ -160,16 +292,20 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
 void add_fit(CLI::App& app, Common& common) {
   auto a = std::make_shared<FitArgs>();
   auto* sub = app.add_subcommand("fit", "fit a model to every patient of a cohort and write /fit");
-  sub->add_option("--cohort", a->cohort, "cohort manifest patients.csv (DESIGN.md)")->required();
+  sub->add_option("--config", a->config,
+                  "fit.toml holding any of these settings (keys: the flag names with '_'; [params], [bounds]; "
+                  "fitting/README.md); flags given as well override it");
+  sub->add_option("--cohort", a->cohort, "cohort manifest patients.csv (data/README.md)");
   sub->add_option("--model", a->model, "closed-loop (model D) or controller (model C)")
-      ->required()
       ->check(CLI::IsMember({"closed-loop", "controller"}));
-  sub->add_option("--free", a->free, "comma-separated MODEL.md names of the fitted parameters, e.g. K2,T1,T2")->required();
-  sub->add_option("--site", a->site, "measurement site ao or sa (default: the manifest's site column)");
-  sub->add_option("--multistart", a->multistart, "N Latin-hypercube starts in the log bounds, each polished (default 1)");
+  sub->add_option("--free", a->free, "comma-separated model parameter names of the fitted parameters, e.g. K2,T1,T2");
+  sub->add_option("--site", a->site, "measurement site ao or sa (default: the manifest's site column)")
+      ->check(CLI::IsMember({"ao", "sa"}));
+  sub->add_option("--multistart", a->multistart, "N Latin-hypercube starts in the log bounds, each polished (default 1)")
+      ->check(CLI::Range(1, 100000));
   sub->add_flag("--global", a->global, "NLopt DIRECT-L global search before the Ceres polish");
   sub->add_flag("--profile", a->profile, "profile likelihood of each free parameter (identifiability)");
-  sub->add_option("--set", a->sets, "NAME=VALUE: fix a MODEL.md parameter (repeatable); also the start of free ones");
+  sub->add_option("--set", a->sets, "NAME=VALUE: fix a model parameter (repeatable); also the start of free ones");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance (default 1e-6)");
@@ -192,10 +328,29 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--until", a->until, "fit only readings up to T_S seconds");
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
       ->check(CLI::Range(1, 1024));
-  sub->add_option("--out", a->out, "output HDF5 file")->required();
-  sub->callback([a, &common] {
-    if (a->model == "controller") run(*a, models::Controller::params(), common);
-    else run(*a, models::ClosedLoop::params(), common);
+  sub->add_option("--out", a->out, "output HDF5 file (written as OUT.part until the fit completes)");
+  sub->add_flag("--resume", a->resume,
+                "continue an interrupted fit from OUT.part: fit only the patients not committed yet (refused if "
+                "settings, manifest or data files differ)");
+  sub->callback([a, sub, &common] {
+    std::vector<std::string> given;
+    for (const CLI::Option* o : sub->get_options())
+      if (o->count() > 0) given.push_back(o->get_name());
+    const FitArgs m = a->config.empty() ? *a : merge_fit_args(read_fit_config(a->config), *a, given);
+    for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
+                               std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
+      if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");
+    if (m.model != "closed-loop" && m.model != "controller")
+      throw InputError("--model " + m.model + ": must be closed-loop or controller");
+    MpiSession mpi;
+    try {
+      if (m.model == "controller") run(m, models::Controller::params(), common, mpi);
+      else run(m, models::ClosedLoop::params(), common, mpi);
+    } catch (const std::exception& e) {
+      if (mpi.size() <= 1) throw;  // main prints it and sets the exit code
+      std::fprintf(stderr, "cvsid: error: rank %d: %s\n", mpi.rank(), e.what());
+      mpi.abort(dynamic_cast<const InputError*>(&e) ? 2 : 3);
+    }
   });
 }
 

@@ -330,6 +330,11 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   for (const auto& st : starts) {
     Solve s = solve(c, st, n, lo, hi, opt);
     S.iterations += std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
+    StartRecord& rec = res.starts.emplace_back();
+    for (size_t i = 0; i < P; ++i) rec.start.push_back(std::exp(std::clamp(st[i], lo[i], hi[i]))), rec.end.push_back(std::exp(s.theta[i]));
+    rec.cost = s.summary.final_cost;
+    rec.iterations = std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
+    rec.status = s.summary.IsSolutionUsable() ? status_of(s.summary.termination_type) : 2;
     if (!s.summary.IsSolutionUsable()) continue;
     if (!have || s.summary.final_cost < best.summary.final_cost) best = std::move(s), have = true;
   }
@@ -426,45 +431,6 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     if (better) S.message += "; a profile found a lower cost than the optimum (local minimum)";
   }
   return finish();
-}
-
-std::vector<FitResult> fit_cohort(const CohortJob& job, const FitOptions& opt, int threads,
-                                  const std::function<void(size_t, size_t)>& progress) {
-  std::vector<FitResult> out(job.n);
-  std::atomic<size_t> done{0};
-  std::mutex mu;
-  // Dynamic schedule: patients differ in cost; each iteration catches everything, so no
-  // exception leaves the parallel region.
-#pragma omp parallel for schedule(dynamic, 1) num_threads(std::max(1, threads))
-  for (long i = 0; i < static_cast<long>(job.n); ++i) {
-    const auto t0 = std::chrono::steady_clock::now();
-    try {
-      auto problem = job.make(i);
-      out[i] = fit_patient(*problem, job.p0(i), job.sigma(i), opt, static_cast<unsigned long>(i));
-    } catch (const std::exception& e) {
-      out[i] = FitResult{};
-      out[i].summary.status = 2;
-      out[i].summary.termination = "FAILURE";
-      out[i].summary.message = e.what();
-      out[i].summary.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      const size_t P = opt.free.size();
-      out[i].estimate.assign(P, kNaN);
-      out[i].std_error = out[i].ci95_low = out[i].ci95_high = out[i].estimate;
-      out[i].covariance.assign(P * P, kNaN);
-      out[i].correlation = out[i].covariance;
-      out[i].identifiable.assign(P, 0);
-      if (opt.profile) {
-        out[i].profile_value.assign(P, std::vector<double>(2 * opt.profile_points + 1, kNaN));
-        out[i].profile_chi2 = out[i].profile_value;
-      }
-    }
-    const size_t d = ++done;
-    if (progress) {
-      std::lock_guard<std::mutex> lk(mu);
-      try { progress(d, job.n); } catch (...) {}
-    }
-  }
-  return out;
 }
 
 }  // namespace cvsid::fitting

@@ -1,5 +1,5 @@
 // Per-patient weighted least squares (Ceres Levenberg-Marquardt) with uncertainty and
-// identifiability, and the cohort driver (OpenMP across patients).
+// identifiability (the cohort driver: fitting/cohort_runner.hpp).
 //
 // Method (fitting/README.md):
 //   residuals   r = (model - data) / sigma for every measured SBP and DBP (fitting/problem.hpp);
@@ -25,7 +25,7 @@
 //               covariance exists. With profile: the profile likelihood
 //               dchi2(p_i) = (SSR(p_i) - SSR_min) / s^2, the others re-optimised, crosses 3.84
 //               on both sides within the bounds.
-// Thread-safety: fit_patient is reentrant (no shared state); fit_cohort runs it in parallel.
+// Thread-safety: fit_patient is reentrant (no shared state); run_cohort runs it in parallel.
 #pragma once
 #include <functional>
 #include <string>
@@ -75,8 +75,18 @@ struct FitSummary {
   int n_residuals = 0;
 };
 
+// One start of the multistart (or the global-search start): where it began and ended, natural
+// units (P); cost and status as FitSummary (2 = the solve gave no usable solution).
+struct StartRecord {
+  std::vector<double> start, end;
+  double cost = 0;
+  int iterations = 0;
+  int status = 2;
+};
+
 struct FitResult {
   FitSummary summary;
+  std::vector<StartRecord> starts;  // every start in order (Latin-hypercube ones, then global)
   std::vector<double> estimate, std_error, ci95_low, ci95_high;  // (P) natural units; NaN if unknown
   std::vector<double> covariance, correlation;                   // (P, P) row-major
   std::vector<int> identifiable;                                 // (P) 1 / 0
@@ -100,17 +110,5 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
 bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
                std::vector<double>& r, std::vector<double>* jac, std::string* msg, Prediction* pred = nullptr,
                bool sens_error_control = true);
-
-// Cohort: make(i) builds patient i's problem (may throw: that patient gets status 2 and the
-// message), p0(i) its start, sigma(i) its noise sd (NaN unknown). Runs on `threads` OpenMP
-// threads; progress(done, total) is called from one thread at a time. Results in input order.
-struct CohortJob {
-  std::function<std::unique_ptr<Problem>(size_t)> make;
-  std::function<std::vector<double>(size_t)> p0;
-  std::function<double(size_t)> sigma;
-  size_t n = 0;
-};
-std::vector<FitResult> fit_cohort(const CohortJob& job, const FitOptions& opt, int threads,
-                                  const std::function<void(size_t done, size_t total)>& progress = {});
 
 }  // namespace cvsid::fitting

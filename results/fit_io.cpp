@@ -1,96 +1,188 @@
 #include "results/fit_io.hpp"
 
-#include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <limits>
 #include <stdexcept>
+#include <system_error>
+
+#include "core/error.hpp"
 
 namespace cvsid::results {
 
 namespace {
-// Copies v into row i of a (N, width) table; a missing row (failed patient) stays NaN.
-void put(std::vector<double>& table, size_t i, size_t width, const std::vector<double>& v) {
-  for (size_t j = 0; j < width && j < v.size(); ++j) table[i * width + j] = v[j];
+const std::string kG = "/fit";
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kChi2_95 = 3.841458820694124;  // 95% quantile of chi2 with 1 degree of freedom
+
+// Row datasets of /fit that hold one value per free parameter, per patient.
+const char* const kPerParam[] = {"estimate", "std_error", "ci95_low", "ci95_high"};
+
+// `v` padded with NaN (or cut) to n values: a failed patient's vectors may be shorter.
+std::vector<double> sized(const std::vector<double>& v, std::size_t n) {
+  std::vector<double> out(n, kNaN);
+  for (std::size_t j = 0; j < n && j < v.size(); ++j) out[j] = v[j];
+  return out;
+}
+
+void nan_rows(File& f, const std::string& d, std::size_t rows, std::size_t width) {
+  const std::vector<double> v(rows * width, kNaN);
+  if (rows > 0) f.write_rows(d, 0, v.data(), rows);
+}
+void int_rows(File& f, const std::string& d, std::size_t rows, std::size_t width, std::int64_t value) {
+  const std::vector<std::int64_t> v(rows * width, value);
+  if (rows > 0) f.write_rows(d, 0, v.data(), rows);
 }
 }  // namespace
 
-void write_fit(File& f, const FitTable& t) {
-  const size_t N = t.patient_id.size(), P = t.param_names.size();
-  if (t.age.size() != N || t.sex.size() != N || t.results.size() != N)
-    throw std::invalid_argument("write_fit: patient_id, age, sex and results must have the same length");
-  const double nan = std::numeric_limits<double>::quiet_NaN();
-  const std::string g = "/fit";
-  f.create_group(g);
-  f.write_attr_string(g, "model", t.model);
-  f.write_attr_string(g, "site", t.site);
-  f.write_strings(g + "/param_names", t.param_names);
-  f.write_strings(g + "/patient_id", t.patient_id);
-  f.write_doubles(g + "/age", t.age);
-  f.write_strings(g + "/sex", t.sex);
-  std::vector<double> est(N * P, nan), se = est, lo = est, hi = est, cov(N * P * P, nan), corr = cov;
-  std::vector<std::int64_t> ident(N * P, 0), iters(N), sims(N), status(N);
-  std::vector<double> cost(N), rmse(N), wall(N);
-  std::vector<std::string> msg(N);
-  for (size_t i = 0; i < N; ++i) {
-    const fitting::FitResult& r = t.results[i];
-    put(est, i, P, r.estimate);
-    put(se, i, P, r.std_error);
-    put(lo, i, P, r.ci95_low);
-    put(hi, i, P, r.ci95_high);
-    put(cov, i, P * P, r.covariance);
-    put(corr, i, P * P, r.correlation);
-    for (size_t j = 0; j < P && j < r.identifiable.size(); ++j) ident[i * P + j] = r.identifiable[j];
-    const bool failed = r.summary.status == 2 && !r.summary.usable;
-    cost[i] = failed ? nan : r.summary.cost;
-    rmse[i] = failed ? nan : r.summary.rmse_mmHg;
-    wall[i] = r.summary.wall_s;
-    iters[i] = r.summary.iterations;
-    sims[i] = r.summary.simulations;
-    status[i] = r.summary.status;
-    msg[i] = r.summary.message;
+void create_fit(File& f, const FitLayout& l) {
+  const std::size_t N = l.N(), P = l.param_names.size(), K = l.profile_points, S = l.starts;
+  if (P == 0 || l.age.size() != N || l.sex.size() != N || l.data_hash.size() != N || S == 0)
+    throw std::invalid_argument("create_fit: patient_id, age, sex, data_hash must have N entries; P, S > 0");
+  f.create_group(kG);
+  f.write_attr_string(kG, "model", l.model);
+  f.write_attr_string(kG, "site", l.site);
+  f.write_attr_string(kG, "settings_hash", l.settings_hash);
+  f.write_strings(kG + "/param_names", l.param_names);
+  f.write_strings(kG + "/patient_id", l.patient_id);
+  f.write_doubles(kG + "/age", l.age);
+  f.write_strings(kG + "/sex", l.sex);
+  f.write_strings(kG + "/data_hash", l.data_hash);
+  for (const char* d : kPerParam) {
+    f.create_rows(kG + "/" + d, P, DType::Float64);
+    nan_rows(f, kG + "/" + d, N, P);
   }
-  f.write_doubles(g + "/estimate", est, {N, P});
-  f.write_doubles(g + "/std_error", se, {N, P});
-  f.write_doubles(g + "/ci95_low", lo, {N, P});
-  f.write_doubles(g + "/ci95_high", hi, {N, P});
-  f.write_doubles(g + "/covariance", cov, {N, P, P});
-  f.write_doubles(g + "/correlation", corr, {N, P, P});
-  f.write_ints(g + "/identifiable", ident, {N, P});
-  f.write_doubles(g + "/cost", cost);
-  f.write_doubles(g + "/rmse_mmHg", rmse);
-  f.write_ints(g + "/iterations", iters);
-  f.write_ints(g + "/n_simulations", sims);
-  f.write_doubles(g + "/wall_s", wall);
-  f.write_ints(g + "/status", status);
-  f.write_strings(g + "/message", msg);
-  for (size_t i = 0; i < N; ++i) {
-    const fitting::FitResult& r = t.results[i];
-    const std::string tg = g + "/traces/" + t.patient_id[i];
-    const size_t T = r.data.time_s.size();
-    auto sized = [&](const std::vector<double>& v) { return v.size() == T ? v : std::vector<double>(T, nan); };
-    f.create_group(tg);
-    f.write_doubles(tg + "/time_s", r.data.time_s);
-    f.write_doubles(tg + "/sbp_model", sized(r.sbp_model));
-    f.write_doubles(tg + "/dbp_model", sized(r.dbp_model));
-    f.write_doubles(tg + "/sbp_data", sized(r.data.sbp));
-    f.write_doubles(tg + "/dbp_data", sized(r.data.dbp));
+  for (const char* d : {"covariance", "correlation"}) {
+    f.create_rows(kG + "/" + d, std::vector<std::size_t>{P, P}, DType::Float64);
+    nan_rows(f, kG + "/" + d, N, P * P);
   }
-  if (!t.profiles) return;
-  size_t K = 0;
-  for (const auto& r : t.results)
-    if (!r.profile_value.empty()) K = std::max(K, r.profile_value.front().size());
-  for (size_t j = 0; j < P; ++j) {
-    std::vector<double> val(N * K, nan), chi(N * K, nan);
-    for (size_t i = 0; i < N; ++i)
-      if (j < t.results[i].profile_value.size()) {
-        put(val, i, K, t.results[i].profile_value[j]);
-        put(chi, i, K, t.results[i].profile_chi2[j]);
-      }
-    const std::string pg = g + "/profiles/" + t.param_names[j];
-    f.write_doubles(pg + "/value", val, {N, K});
-    f.write_doubles(pg + "/chi2", chi, {N, K});
-    f.write_doubles(pg + "/threshold", {3.841458820694124});
+  f.create_rows(kG + "/identifiable", P, DType::Int64);
+  int_rows(f, kG + "/identifiable", N, P, 0);
+  for (const char* d : {"cost", "rmse_mmHg", "wall_s"}) {
+    f.create_rows(kG + "/" + d, 0, DType::Float64);
+    nan_rows(f, kG + "/" + d, N, 1);
   }
+  for (const char* d : {"iterations", "n_simulations"}) {
+    f.create_rows(kG + "/" + d, 0, DType::Int64);
+    int_rows(f, kG + "/" + d, N, 1, 0);
+  }
+  if (K > 0)
+    for (const auto& name : l.param_names) {
+      const std::string pg = kG + "/profiles/" + name;
+      f.create_rows(pg + "/value", K, DType::Float64);
+      f.create_rows(pg + "/chi2", K, DType::Float64);
+      nan_rows(f, pg + "/value", N, K);
+      nan_rows(f, pg + "/chi2", N, K);
+      f.write_doubles(pg + "/threshold", {kChi2_95});
+    }
+  const std::string sg = kG + "/starts";
+  f.create_rows(sg + "/patient_index", 0, DType::Int64);
+  std::vector<std::int64_t> owner(N * S);
+  for (std::size_t k = 0; k < N * S; ++k) owner[k] = static_cast<std::int64_t>(k / S);
+  if (N > 0) f.write_rows(sg + "/patient_index", 0, owner.data(), N * S);
+  for (const char* d : {"start", "end"}) {
+    f.create_rows(sg + "/" + d, P, DType::Float64);
+    nan_rows(f, sg + "/" + d, N * S, P);
+  }
+  f.create_rows(sg + "/cost", 0, DType::Float64);
+  nan_rows(f, sg + "/cost", N * S, 1);
+  f.create_rows(sg + "/iterations", 0, DType::Int64);
+  int_rows(f, sg + "/iterations", N * S, 1, 0);
+  f.create_rows(sg + "/status", 0, DType::Int64);
+  int_rows(f, sg + "/status", N * S, 1, -1);
+  f.create_rows(kG + "/status", 0, DType::Int64);
+  int_rows(f, kG + "/status", N, 1, -1);
+  f.flush();
+}
+
+std::vector<std::int64_t> read_fit_status(const File& f, const FitLayout& l) {
+  auto differs = [&](const std::string& what) {
+    throw InputError(f.path() + ": /fit/" + what + " differs from this fit's (was the file written by another configuration?)");
+  };
+  if (!f.exists(kG + "/status")) throw InputError(f.path() + ": no /fit/status to resume from");
+  if (f.read_strings(kG + "/param_names") != l.param_names) differs("param_names");
+  if (f.read_strings(kG + "/patient_id") != l.patient_id) differs("patient_id");
+  if (f.shape(kG + "/starts/status") != std::vector<std::size_t>{l.N() * l.starts}) differs("starts (start count)");
+  const bool has_profiles = f.exists(kG + "/profiles");
+  if (has_profiles != (l.profile_points > 0) ||
+      (has_profiles &&
+       f.shape(kG + "/profiles/" + l.param_names[0] + "/value") != std::vector<std::size_t>{l.N(), l.profile_points}))
+    differs("profiles");
+  std::vector<std::int64_t> s = f.read_ints(kG + "/status").data;
+  if (s.size() != l.N()) differs("status shape");
+  return s;
+}
+
+std::vector<std::string> read_fit_data_hash(const File& f) {
+  return f.exists(kG + "/data_hash") ? f.read_strings(kG + "/data_hash") : std::vector<std::string>{};
+}
+
+void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fitting::FitResult& r) {
+  const std::size_t P = l.param_names.size(), K = l.profile_points, S = l.starts;
+  if (i >= l.N()) throw std::invalid_argument("commit_fit_patient: patient index out of range");
+  const std::vector<double>* per_param[] = {&r.estimate, &r.std_error, &r.ci95_low, &r.ci95_high};
+  for (std::size_t k = 0; k < 4; ++k) f.write_rows(kG + "/" + kPerParam[k], i, sized(*per_param[k], P).data(), 1);
+  f.write_rows(kG + "/covariance", i, sized(r.covariance, P * P).data(), 1);
+  f.write_rows(kG + "/correlation", i, sized(r.correlation, P * P).data(), 1);
+  std::vector<std::int64_t> ident(P, 0);
+  for (std::size_t j = 0; j < P && j < r.identifiable.size(); ++j) ident[j] = r.identifiable[j];
+  f.write_rows(kG + "/identifiable", i, ident.data(), 1);
+  // A patient without a usable solution has no cost: NaN rather than a meaningless number.
+  const bool failed = r.summary.status == 2 && !r.summary.usable;
+  const double cost = failed ? kNaN : r.summary.cost, rmse = failed ? kNaN : r.summary.rmse_mmHg;
+  f.write_rows(kG + "/cost", i, &cost, 1);
+  f.write_rows(kG + "/rmse_mmHg", i, &rmse, 1);
+  f.write_rows(kG + "/wall_s", i, &r.summary.wall_s, 1);
+  const std::int64_t iters = r.summary.iterations, sims = r.summary.simulations;
+  f.write_rows(kG + "/iterations", i, &iters, 1);
+  f.write_rows(kG + "/n_simulations", i, &sims, 1);
+  if (K > 0)
+    for (std::size_t j = 0; j < P; ++j) {
+      const std::string pg = kG + "/profiles/" + l.param_names[j];
+      const std::vector<double> none;
+      f.write_rows(pg + "/value", i, sized(j < r.profile_value.size() ? r.profile_value[j] : none, K).data(), 1);
+      f.write_rows(pg + "/chi2", i, sized(j < r.profile_chi2.size() ? r.profile_chi2[j] : none, K).data(), 1);
+    }
+  for (std::size_t k = 0; k < S && k < r.starts.size(); ++k) {
+    const fitting::StartRecord& st = r.starts[k];
+    const std::size_t row = i * S + k;
+    const std::int64_t it = st.iterations, status = st.status;
+    f.write_rows(kG + "/starts/start", row, sized(st.start, P).data(), 1);
+    f.write_rows(kG + "/starts/end", row, sized(st.end, P).data(), 1);
+    f.write_rows(kG + "/starts/cost", row, &st.cost, 1);
+    f.write_rows(kG + "/starts/iterations", row, &it, 1);
+    f.write_rows(kG + "/starts/status", row, &status, 1);
+  }
+  const std::string tg = kG + "/traces/" + l.patient_id[i];
+  const std::size_t T = r.data.time_s.size();
+  f.create_group(tg);
+  f.write_doubles(tg + "/time_s", r.data.time_s);
+  f.write_doubles(tg + "/sbp_model", sized(r.sbp_model, T));
+  f.write_doubles(tg + "/dbp_model", sized(r.dbp_model, T));
+  f.write_doubles(tg + "/sbp_data", sized(r.data.sbp, T));
+  f.write_doubles(tg + "/dbp_data", sized(r.data.dbp, T));
+  f.write_attr_string(tg, "message", r.summary.message);
+  f.flush();
+  const std::int64_t status = r.summary.status;
+  f.write_rows(kG + "/status", i, &status, 1);
+  f.flush();
+}
+
+void finish_fit(File& f, const FitLayout& l) {
+  const std::vector<std::int64_t> s = f.read_ints(kG + "/status").data;
+  std::vector<std::string> msg(l.N());
+  for (std::size_t i = 0; i < l.N(); ++i)
+    if (s[i] >= 0) msg[i] = f.read_attr_string(kG + "/traces/" + l.patient_id[i], "message");
+  f.write_strings(kG + "/message", msg);
+  f.flush();
+}
+
+std::string part_path(const std::string& out) { return out + ".part"; }
+
+void publish_part(const std::string& out) {
+  std::error_code ec;
+  std::filesystem::rename(part_path(out), out, ec);
+  if (ec) throw InputError(part_path(out) + ": cannot rename onto " + out + " (" + ec.message() + ")");
 }
 
 }  // namespace cvsid::results

@@ -508,14 +508,19 @@ std::vector<std::size_t> File::shape(const std::string& dset) const {
 
 void File::create_rows(const std::string& dset, std::size_t ncols, DType dtype,
                        std::size_t chunk_rows) {
+  create_rows(dset, ncols > 0 ? std::vector<std::size_t>{ncols} : std::vector<std::size_t>{}, dtype, chunk_rows);
+}
+
+void File::create_rows(const std::string& dset, const std::vector<std::size_t>& row_shape, DType dtype,
+                       std::size_t chunk_rows) {
   CVSID_FILE_GUARD(true);
   const Op op{path_, norm(dset), ""};
   if (chunk_rows == 0) throw std::invalid_argument(path_ + ": '" + op.obj + "': chunk_rows 0");
   std::vector<hsize_t> dims{0}, maxdims{H5S_UNLIMITED}, chunk{chunk_rows};
-  if (ncols > 0) {
-    dims.push_back(ncols);
-    maxdims.push_back(ncols);
-    chunk.push_back(ncols);
+  for (std::size_t n : row_shape) {
+    dims.push_back(n);
+    maxdims.push_back(n);
+    chunk.push_back(std::max<std::size_t>(n, 1));
   }
   if (link_exists(id_, op)) op.check(H5Ldelete(id_, op.obj.c_str(), H5P_DEFAULT), "H5Ldelete");
   Handle space = op.own(H5Screate_simple(static_cast<int>(dims.size()), dims.data(),
@@ -540,8 +545,7 @@ namespace {
 void write_rows_impl(hid_t file, const Op& op, std::size_t row_offset, hid_t mem_type,
                      const void* rows, std::size_t nrows) {
   OpenDataset d = open_dataset(file, op);
-  if (d.dims.empty() || d.dims.size() > 2)
-    throw std::invalid_argument(op.file + ": '" + op.obj + "' is not a 1-D or 2-D row dataset");
+  if (d.dims.empty()) throw std::invalid_argument(op.file + ": '" + op.obj + "' is not a row dataset");
   if (nrows == 0) return;
   if (rows == nullptr) throw std::invalid_argument(op.file + ": '" + op.obj + "': null rows");
   if (row_offset + nrows > d.dims[0]) {

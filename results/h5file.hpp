@@ -88,6 +88,10 @@ class File {
   // unlimited first dimension, chunked by chunk_rows rows (> 0), uncompressed (crash safety).
   void create_rows(const std::string& dset, std::size_t ncols, DType dtype,
                    std::size_t chunk_rows = 256);
+  // The same with rows of any shape: (0, row_shape...), e.g. {P, P} for a (N, P, P) table; an
+  // empty row_shape is the 1-D case. write_rows takes rows of product(row_shape) values.
+  void create_rows(const std::string& dset, const std::vector<std::size_t>& row_shape, DType dtype,
+                   std::size_t chunk_rows = 256);
   // Writes nrows rows (rows[r*ncols + c], ncols from the dataset, 1 if 1-D) starting at
   // row_offset, extending the first dimension when the rows reach past it. Rows never written
   // read back as 0. Values are converted by HDF5 if the dataset's dtype differs.

@@ -43,3 +43,8 @@ file(MAKE_DIRECTORY ${PROJECT_BINARY_DIR}/test_out/plot_script)
 add_test(NAME plot_script COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/test_plot.py)
 set_tests_properties(plot_script PROPERTIES TIMEOUT 300 ENVIRONMENT
   "TMPDIR=${PROJECT_BINARY_DIR}/test_out/plot_script;MPLCONFIGDIR=${PROJECT_BINARY_DIR}/test_out/plot_script")
+# --- cohort fits at scale (runner, per-patient commits, resume, config, MPI)
+cvsid_test(test_fit_scale cvsid_fitting cvsid_results)
+if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit vs one process
+  target_compile_definitions(test_fit_scale PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+endif()

@@ -1,0 +1,146 @@
+#include "cli/fit_config.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <cstdio>
+#include <map>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "studies/toml_reader.hpp"
+
+namespace cvsid::cli {
+
+namespace {
+// "NAME" of "NAME=..." (the whole text if it has no '=').
+std::string name_of(const std::string& assignment) { return assignment.substr(0, assignment.find('=')); }
+
+// a's assignments, replaced by b's for the names b assigns.
+std::vector<std::string> override_by_name(const std::vector<std::string>& a, const std::vector<std::string>& b) {
+  std::vector<std::string> out;
+  for (const auto& x : a)
+    if (std::none_of(b.begin(), b.end(), [&](const std::string& y) { return name_of(y) == name_of(x); })) out.push_back(x);
+  out.insert(out.end(), b.begin(), b.end());
+  return out;
+}
+}  // namespace
+
+std::string shortest(double v) {
+  char b[40];
+  const auto r = std::to_chars(b, b + sizeof b, v);
+  return std::string(b, r.ptr);
+}
+
+FitArgs read_fit_config(const std::string& path) {
+  const studies::TomlReader rd{path};
+  toml::table t;
+  try {
+    t = toml::parse_file(path);
+  } catch (const toml::parse_error& e) {
+    std::string where = path;
+    if (e.source().begin.line > 0) where += ":" + std::to_string(e.source().begin.line);
+    throw InputError(where + ": " + std::string(e.description()));
+  }
+  rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "rtol", "atol",
+                  "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
+                  "threads", "out", "resume", "params", "bounds"});
+  FitArgs a;
+  a.config = path;
+  a.cohort = rd.string(t, "cohort", "cohort", "");
+  a.model = rd.string(t, "model", "model", "", {"closed-loop", "controller"});
+  if (const toml::node* n = t.get("free")) {
+    if (const toml::array* arr = n->as_array()) {
+      for (const toml::node& e : *arr) {
+        if (!a.free.empty()) a.free += ',';
+        a.free += rd.string(e, "free");
+      }
+    } else {
+      a.free = rd.string(*n, "free");
+    }
+  }
+  a.site = rd.string(t, "site", "site", "", {"ao", "sa", "manifest"});
+  if (a.site == "manifest") a.site.clear();
+  a.multistart = static_cast<int>(rd.integer(t, "multistart", "multistart", a.multistart, 1, 100000));
+  a.max_iterations = static_cast<int>(rd.integer(t, "max_iterations", "max_iterations", a.max_iterations, 1, 1000000));
+  a.threads = static_cast<int>(rd.integer(t, "threads", "threads", a.threads, 1, 1024));
+  for (auto [key, flag] : {std::pair{"global", &a.global}, std::pair{"profile", &a.profile}, std::pair{"resume", &a.resume}})
+    if (const toml::node* n = t.get(key)) {
+      if (!n->is_boolean()) rd.fail(n, key, "must be true or false");
+      *flag = *n->value<bool>();
+    }
+  a.sens_errcon = rd.string(t, "sens_errcon", "sens_errcon", a.sens_errcon, {"on", "off", "optimum"});
+  a.trial_runs = rd.string(t, "trial_runs", "trial_runs", a.trial_runs, {"plain", "sens"});
+  auto any = [](double) { return true; };
+  rd.number(t, "sigma", "sigma", a.sigma, [](double v) { return v >= 0; }, "must be >= 0 mmHg");
+  rd.number(t, "rtol", "rtol", a.rtol, any, "");
+  rd.number(t, "atol", "atol", a.atol, any, "");
+  rd.number(t, "function_tolerance", "function_tolerance", a.function_tolerance, any, "");
+  rd.number(t, "parameter_tolerance", "parameter_tolerance", a.parameter_tolerance, any, "");
+  if (const toml::node* n = t.get("until")) {  // inf (the whole record) is allowed here
+    if (!n->is_number()) rd.fail(n, "until", "must be a number");
+    a.until = *n->value<double>();
+  }
+  a.out = rd.string(t, "out", "out", "");
+  if (const toml::table* p = rd.table(t, "params", "params"))
+    for (auto&& [k, v] : *p) a.sets.push_back(std::string(k.str()) + "=" + shortest(rd.number(v, "params." + std::string(k.str()))));
+  if (const toml::table* b = rd.table(t, "bounds", "bounds"))
+    for (auto&& [k, v] : *b) {
+      const std::string key = "bounds." + std::string(k.str());
+      const std::vector<double> lh = rd.numbers(v, key);
+      if (lh.size() != 2 || !v.is_array()) rd.fail(&v, key, "must be [LOW, HIGH]");
+      a.bounds.push_back(std::string(k.str()) + "=" + shortest(lh[0]) + ":" + shortest(lh[1]));
+    }
+  return a;
+}
+
+FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vector<std::string>& given) {
+  FitArgs m = file;
+  auto has = [&](const char* flag) { return std::find(given.begin(), given.end(), flag) != given.end(); };
+#define CVSID_FLAG(flag, field) \
+  if (has(flag)) m.field = cli.field;
+  CVSID_FLAG("--cohort", cohort) CVSID_FLAG("--model", model) CVSID_FLAG("--free", free) CVSID_FLAG("--site", site)
+  CVSID_FLAG("--out", out) CVSID_FLAG("--multistart", multistart) CVSID_FLAG("--max-iterations", max_iterations)
+  CVSID_FLAG("--threads", threads) CVSID_FLAG("--profile", profile) CVSID_FLAG("--global", global)
+  CVSID_FLAG("--resume", resume) CVSID_FLAG("--sens-errcon", sens_errcon) CVSID_FLAG("--trial-runs", trial_runs)
+  CVSID_FLAG("--sigma", sigma) CVSID_FLAG("--rtol", rtol) CVSID_FLAG("--atol", atol) CVSID_FLAG("--until", until)
+  CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
+#undef CVSID_FLAG
+  m.sets = override_by_name(file.sets, cli.sets);
+  m.bounds = override_by_name(file.bounds, cli.bounds);
+  m.config = cli.config;
+  return m;
+}
+
+std::string config_differences(const std::string& file, const std::string& now) {
+  // "section.key" -> value of every "key = value" line (comments after '#' outside strings are
+  // part of the value text, which is fine: both sides are written by the same code).
+  auto entries = [](const std::string& text) {
+    std::map<std::string, std::string> m;
+    std::istringstream in(text);
+    std::string section;
+    for (std::string line; std::getline(in, line);) {
+      if (line.size() > 1 && line.front() == '[') {
+        section = line.substr(1, line.find(']') - 1) + ".";
+        continue;
+      }
+      const auto eq = line.find(" = ");
+      if (eq != std::string::npos) m[section + line.substr(0, eq)] = line.substr(eq + 3);
+    }
+    return m;
+  };
+  const auto a = entries(file), b = entries(now);
+  std::string out;
+  auto add = [&](const std::string& k, const std::string& x, const std::string& y) {
+    out += (out.empty() ? "" : "; ") + k + " (file: " + x + ", now: " + y + ")";
+  };
+  for (const auto& [k, v] : a) {
+    const auto it = b.find(k);
+    if (it == b.end()) add(k, v, "not set");
+    else if (it->second != v) add(k, v, it->second);
+  }
+  for (const auto& [k, v] : b)
+    if (!a.count(k)) add(k, "not set", v);
+  return out;
+}
+
+}  // namespace cvsid::cli

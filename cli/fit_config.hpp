@@ -1,0 +1,41 @@
+// The settings of `cvsid fit`: its flags, the same settings read from `--config fit.toml`, and
+// the resolved configuration recorded in the output file (the root attribute `config`), which is
+// itself a valid fit.toml, so `cvsid fit --config` on it reruns the fit exactly.
+//
+// fit.toml keys are the flag names without "--" and with '_' for '-' (cohort, model, free, site,
+// multistart, global, profile, sigma, rtol, atol, sens_errcon, trial_runs, max_iterations,
+// function_tolerance, parameter_tolerance, until, threads, out, resume), plus the tables
+// [params] NAME = VALUE (= --set NAME=VALUE) and [bounds] NAME = [LOW, HIGH] (= --bounds
+// NAME=LOW:HIGH). `free` is "K2,T1" or ["K2", "T1"]. A flag given on the command line overrides
+// the file's value (--set and --bounds per parameter name).
+#pragma once
+#include <cmath>
+#include <string>
+#include <vector>
+
+namespace cvsid::cli {
+
+struct FitArgs {
+  std::string config, cohort, model, free, site, out;
+  std::vector<std::string> sets, bounds;  // "NAME=VALUE", "NAME=LOW:HIGH"
+  int multistart = 1, max_iterations = 50, threads = 0;
+  bool profile = false, global = false, resume = false;
+  std::string sens_errcon = "on", trial_runs = "plain";
+  double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
+  double function_tolerance = 1e-10, parameter_tolerance = 1e-8;
+};
+
+// The settings of `path` (fit.toml). InputError "<file>[:<line>]: <key>: <rule>" on a bad key.
+FitArgs read_fit_config(const std::string& path);
+
+// `file` overridden by the flags of `cli` whose names are in `given` ("--free", "--set", ...).
+FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vector<std::string>& given);
+
+// The shortest text that reads back as exactly v (how the resolved configuration writes numbers).
+std::string shortest(double v);
+
+// The keys whose values differ between two resolved configurations, e.g.
+// "free (file: \"K2\", now: \"K2,T1\")"; empty if they are the same.
+std::string config_differences(const std::string& file, const std::string& now);
+
+}  // namespace cvsid::cli

@@ -1,0 +1,88 @@
+#include "fitting/cohort_mpi.hpp"
+
+#include <mpi.h>
+
+#include <cstdint>
+#include <string>
+
+#include "core/error.hpp"
+
+namespace cvsid::fitting {
+
+namespace {
+// Message tags: worker -> lead requests, results and "done"; lead -> worker patient indices.
+enum Tag : int { kRequest = 101, kIndex = 102, kResult = 103, kDone = 104 };
+
+void check(int rc, const char* call) {
+  if (rc != MPI_SUCCESS) throw LibraryError(std::string(call) + " failed with code " + std::to_string(rc));
+}
+
+class Lead final : public WorkSource {
+ public:
+  Lead(std::vector<std::size_t> pending, std::function<void(std::size_t, FitResult&&)> commit, int ranks)
+      : pending_(std::move(pending)), commit_(std::move(commit)), waiting_(ranks - 1) {}
+  std::optional<std::size_t> next() override {
+    if (k_ >= pending_.size()) return std::nullopt;
+    return pending_[k_++];
+  }
+  void deliver(std::size_t i, FitResult&& r) override { commit_(i, std::move(r)); }
+  bool serve() override {
+    for (;;) {
+      int flag = 0;
+      MPI_Status st;
+      check(MPI_Iprobe(MPI_ANY_SOURCE, MPI_ANY_TAG, MPI_COMM_WORLD, &flag, &st), "MPI_Iprobe");
+      if (!flag) break;
+      if (st.MPI_TAG == kResult) {
+        int count = 0;
+        check(MPI_Get_count(&st, MPI_BYTE, &count), "MPI_Get_count");
+        std::vector<char> buf(static_cast<std::size_t>(count));
+        check(MPI_Recv(buf.data(), count, MPI_BYTE, st.MPI_SOURCE, kResult, MPI_COMM_WORLD, MPI_STATUS_IGNORE), "MPI_Recv");
+        std::size_t i = 0;
+        FitResult r = deserialize(buf.data(), buf.size(), i);
+        commit_(i, std::move(r));
+        continue;
+      }
+      check(MPI_Recv(nullptr, 0, MPI_BYTE, st.MPI_SOURCE, st.MPI_TAG, MPI_COMM_WORLD, MPI_STATUS_IGNORE), "MPI_Recv");
+      if (st.MPI_TAG == kDone) {
+        --waiting_;
+      } else if (st.MPI_TAG == kRequest) {
+        const std::optional<std::size_t> i = next();
+        const std::int64_t v = i ? static_cast<std::int64_t>(*i) : -1;
+        check(MPI_Send(&v, 1, MPI_INT64_T, st.MPI_SOURCE, kIndex, MPI_COMM_WORLD), "MPI_Send");
+      }
+    }
+    return waiting_ > 0;
+  }
+
+ private:
+  std::vector<std::size_t> pending_;
+  std::size_t k_ = 0;
+  std::function<void(std::size_t, FitResult&&)> commit_;
+  int waiting_;  // other ranks not done yet
+};
+
+class Worker final : public WorkSource {
+ public:
+  std::optional<std::size_t> next() override {
+    check(MPI_Send(nullptr, 0, MPI_BYTE, 0, kRequest, MPI_COMM_WORLD), "MPI_Send");
+    std::int64_t v = -1;
+    check(MPI_Recv(&v, 1, MPI_INT64_T, 0, kIndex, MPI_COMM_WORLD, MPI_STATUS_IGNORE), "MPI_Recv");
+    if (v < 0) return std::nullopt;
+    return static_cast<std::size_t>(v);
+  }
+  void deliver(std::size_t i, FitResult&& r) override {
+    const std::vector<char> b = serialize(i, r);
+    check(MPI_Send(b.data(), static_cast<int>(b.size()), MPI_BYTE, 0, kResult, MPI_COMM_WORLD), "MPI_Send");
+  }
+  void finish() override { check(MPI_Send(nullptr, 0, MPI_BYTE, 0, kDone, MPI_COMM_WORLD), "MPI_Send"); }
+};
+}  // namespace
+
+std::unique_ptr<WorkSource> make_mpi_lead(std::vector<std::size_t> pending,
+                                          std::function<void(std::size_t, FitResult&&)> commit, int ranks) {
+  return std::make_unique<Lead>(std::move(pending), std::move(commit), ranks);
+}
+
+std::unique_ptr<WorkSource> make_mpi_worker() { return std::make_unique<Worker>(); }
+
+}  // namespace cvsid::fitting

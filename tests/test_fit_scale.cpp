@@ -1,0 +1,441 @@
+// Cohort fits at scale: the cohort runner (fitting/cohort_runner.hpp), per-patient commits of
+// /fit (results/fit_io.hpp) and `cvsid fit` --resume / --config / signals / MPI (cli/cmd_fit.cpp).
+//
+// The fits are model C (controller) fits of alpha on readings the engine generated with
+// alpha = 12 (so a converged fit returns about 12: the truth of the generator), small enough to
+// run in seconds. "Identical" means every /fit dataset bit for bit except wall_s (wall time).
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "core/models/controller.hpp"
+#include "data/cohort.hpp"
+#include "fitting/cohort_runner.hpp"
+#include "fitting/fit.hpp"
+#include "results/fit_io.hpp"
+#include "results/h5file.hpp"
+
+extern char** environ;
+
+using namespace cvsid;
+namespace fs = std::filesystem;
+using C = models::Controller;
+
+namespace {
+
+fs::path out_dir() {
+  const fs::path d = fs::path(CVSID_BINARY_DIR) / "test_out/fit_scale";
+  fs::create_directories(d);
+  return d;
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+CvodesOptions tight() {
+  CvodesOptions o;
+  o.rtol = o.atol = 1e-8;
+  return o;
+}
+
+const PiecewiseLinear kRef{{0, 100, 10000}, {100, 100, 130}};
+
+std::vector<double> reading_times() {
+  std::vector<double> t;
+  for (double s = 10; s <= 10000; s += 10) t.push_back(s);
+  return t;
+}
+
+// Model C readings p_sa(t) for alpha = 12 (the engine is the generator; the fit must find 12).
+fitting::Readings truth_readings() {
+  const auto times = reading_times();
+  auto p = default_params(C::params());
+  p[C::alpha] = 12;
+  auto gen = fitting::make_controller_problem(kRef, {times, times, times}, tight());
+  fitting::Prediction pr;
+  EXPECT_TRUE(gen->simulate(p, {}, pr).ok());
+  return {times, pr.sbp, pr.sbp};
+}
+
+// A cohort directory: ref.csv, meas.csv and patients.csv with the given rows
+// ("<id>,<measurements file>").
+fs::path write_cohort(const std::string& name, const std::vector<std::pair<std::string, std::string>>& rows) {
+  const fs::path dir = out_dir() / name;
+  fs::create_directories(dir);
+  const fitting::Readings r = truth_readings();
+  std::ofstream ref(dir / "ref.csv");
+  ref << "time_s,p_ref_mmHg\n";
+  for (size_t k = 0; k < kRef.t.size(); ++k) ref << kRef.t[k] << "," << kRef.y[k] << "\n";
+  std::ofstream m(dir / "meas.csv");
+  m.precision(17);
+  m << "time_s,sbp_mmHg,dbp_mmHg\n";
+  for (size_t k = 0; k < r.time_s.size(); ++k) m << r.time_s[k] << "," << r.sbp[k] << "," << r.sbp[k] << "\n";
+  std::ofstream p(dir / "patients.csv");
+  p << "patient_id,age,sex,inputs,measurements,site\n";
+  int age = 40;
+  for (const auto& [id, meas] : rows) p << id << "," << age++ << ",F,ref.csv," << meas << ",sa\n";
+  return dir / "patients.csv";
+}
+
+struct CliRun {
+  int status;  // exit status, -1 if killed by a signal
+  std::string err;
+};
+CliRun run_cvsid(const std::string& args, const std::string& prefix = "") {
+  static int calls = 0;
+  const fs::path err = out_dir() / ("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++calls) + ".txt");
+  const std::string cmd = prefix + " '" + CVSID_EXE + "' " + args + " >/dev/null 2>'" + err.string() + "'";
+  const int w = std::system(cmd.c_str());
+  return {WIFEXITED(w) ? WEXITSTATUS(w) : -1, slurp(err)};
+}
+
+// Every dataset below /fit (recursively) of a and b equal bit for bit, except wall_s; the
+// traces' messages equal too.
+void expect_same_fit(const std::string& a, const std::string& b) {
+  using results::File;
+  const File fa = File::open(a, results::Mode::ReadOnly), fb = File::open(b, results::Mode::ReadOnly);
+  const std::set<std::string> groups{"traces", "profiles", "starts"}, strings{"param_names", "patient_id", "sex", "message", "data_hash"},
+      ints{"identifiable", "iterations", "n_simulations", "status", "patient_index"};
+  std::vector<std::string> pending{"/fit"};
+  size_t compared = 0;
+  while (!pending.empty()) {
+    const std::string g = pending.back();
+    pending.pop_back();
+    const auto names = fa.list(g);
+    ASSERT_EQ(names, fb.list(g)) << g;
+    for (const auto& n : names) {
+      const std::string p = g + "/" + n;
+      if (groups.count(n) || g == "/fit/traces" || g == "/fit/profiles") {
+        pending.push_back(p);
+        if (g == "/fit/traces") {
+          EXPECT_EQ(fa.read_attr_string(p, "message"), fb.read_attr_string(p, "message")) << p;
+        }
+        continue;
+      }
+      if (n == "wall_s") continue;
+      ++compared;
+      if (strings.count(n)) {
+        EXPECT_EQ(fa.read_strings(p), fb.read_strings(p)) << p;
+      } else if (ints.count(n)) {
+        const auto x = fa.read_ints(p), y = fb.read_ints(p);
+        EXPECT_EQ(x.dims, y.dims) << p;
+        EXPECT_EQ(x.data, y.data) << p;
+      } else {
+        const auto x = fa.read_doubles(p), y = fb.read_doubles(p);
+        ASSERT_EQ(x.dims, y.dims) << p;
+        EXPECT_EQ(std::memcmp(x.data.data(), y.data.data(), x.data.size() * sizeof(double)), 0) << p << " differs bitwise";
+      }
+    }
+  }
+  EXPECT_GT(compared, 20u);
+  EXPECT_EQ(fa.read_root_info().config, fb.read_root_info().config);
+}
+
+// The committed rows of a file another process is writing (0 while it cannot be read yet).
+size_t committed(const std::string& path) {
+  try {
+    const auto f = results::File::open(path, results::Mode::ReadOnly);
+    const auto s = f.read_ints("/fit/status").data;
+    return static_cast<size_t>(std::count_if(s.begin(), s.end(), [](auto v) { return v >= 0; }));
+  } catch (const std::exception&) {
+    return 0;
+  }
+}
+
+// Starts `cvsid args...` and sends `sig` once `path` has at least `rows` committed patients.
+// Returns the wait status; fails the test if the child ended on its own first.
+int interrupt_after(const std::vector<std::string>& args, const std::string& path, size_t rows, int sig, const fs::path& err) {
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+  posix_spawn_file_actions_addopen(&fa, 2, err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  std::vector<std::string> all{CVSID_EXE};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = 0;
+  EXPECT_EQ(posix_spawn(&pid, CVSID_EXE, &fa, nullptr, argv.data(), environ), 0);
+  posix_spawn_file_actions_destroy(&fa);
+  int status = 0;
+  for (auto t0 = std::chrono::steady_clock::now(); std::chrono::steady_clock::now() - t0 < std::chrono::seconds(120);) {
+    if (committed(path) >= rows) break;
+    if (waitpid(pid, &status, WNOHANG) == pid) {
+      ADD_FAILURE() << "the child ended before it could be interrupted: " << slurp(err);
+      return status;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_EQ(kill(pid, sig), 0);
+  EXPECT_EQ(waitpid(pid, &status, 0), pid);
+  return status;
+}
+
+}  // namespace
+
+// ---- the runner -----------------------------------------------------------------------------
+
+// Every handed-out index is fitted once and delivered on the calling thread, whatever order the
+// workers finish in (costs differ 10x).
+TEST(CohortRunner, EveryPatientOnceDeliveredOnTheCallingThread) {
+  std::vector<size_t> pending{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
+  std::vector<int> seen(12, 0);
+  const auto caller = std::this_thread::get_id();
+  bool all_on_caller = true;
+  fitting::LocalSource src(pending, [&](size_t i, fitting::FitResult&& r) {
+    ++seen[i];
+    all_on_caller = all_on_caller && std::this_thread::get_id() == caller;
+    EXPECT_EQ(r.summary.iterations, static_cast<int>(10 * i));
+  });
+  const auto out = fitting::run_cohort(src, 3, [](size_t i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(i % 3 == 0 ? 20 : 2));
+    fitting::FitResult r;
+    r.summary.iterations = static_cast<int>(10 * i);
+    return r;
+  });
+  EXPECT_EQ(out.fitted, 12u);
+  EXPECT_FALSE(out.interrupted);
+  EXPECT_EQ(seen, std::vector<int>(12, 1));
+  EXPECT_TRUE(all_on_caller);
+}
+
+// A result survives serialize/deserialize bit for bit (what an MPI rank sends to the lead).
+TEST(CohortRunner, SerializeRoundTripIsExact) {
+  fitting::FitResult r;
+  r.summary.status = 1;
+  r.summary.termination = "NO_CONVERGENCE";
+  r.summary.message = "a message, with \"quotes\"";
+  r.summary.usable = true;
+  r.summary.iterations = 7;
+  r.summary.simulations = 1234567890123;
+  r.summary.wall_s = 0.1;
+  r.summary.cost = 1.0 / 3.0;
+  r.summary.rmse_mmHg = std::nextafter(2.0, 3.0);
+  r.estimate = {1.5, std::numeric_limits<double>::quiet_NaN()};
+  r.covariance = {1, 2, 3, 4};
+  r.identifiable = {1, 0};
+  r.profile_value = {{1, 2, 3}, {4, 5, 6}};
+  r.profile_chi2 = {{0, 1, 2}, {3, 4, 5}};
+  r.starts.push_back({{1, 2}, {3, 4}, 0.25, 9, 0});
+  r.data = {{1, 2}, {100, 101}, {80, 81}};
+  r.sbp_model = {99, 100};
+  const std::vector<char> b = fitting::serialize(42, r);
+  size_t i = 0;
+  const fitting::FitResult back = fitting::deserialize(b.data(), b.size(), i);
+  EXPECT_EQ(i, 42u);
+  EXPECT_EQ(fitting::serialize(42, back), b);  // every field, NaN payloads included
+  EXPECT_EQ(back.summary.message, r.summary.message);
+  EXPECT_EQ(back.starts.size(), 1u);
+  EXPECT_THROW(fitting::deserialize(b.data(), b.size() - 1, i), std::runtime_error);
+}
+
+// A patient whose data file is missing, one whose integration fails (an integrator allowed one
+// step) and one whose problem throws all get status-2 rows with their reason; the others are
+// fitted (alpha = 12, the generator's value) and committed.
+TEST(CohortRunner, FailingPatientsGetStatusRowsAndTheOthersFinish) {
+  const fs::path manifest = write_cohort("failures", {{"G1", "meas.csv"}, {"M", "missing.csv"}, {"I", "meas.csv"},
+                                                      {"T", "meas.csv"}, {"G2", "meas.csv"}});
+  const data::Cohort cohort = data::read_cohort(manifest);
+  fitting::FitOptions fo;
+  fo.free = {C::alpha};
+  fo.multistart = 2;
+  CvodesOptions one_step = tight();
+  one_step.max_steps = 1;
+  fitting::CohortJob job;
+  job.n = cohort.patients.size();
+  job.p0 = [](size_t) { return default_params(C::params()); };
+  job.sigma = [](size_t) { return std::numeric_limits<double>::quiet_NaN(); };
+  job.make = [&](size_t i) -> std::unique_ptr<fitting::Problem> {
+    const std::string& id = cohort.patients[i].id;
+    if (id == "T") throw std::runtime_error("patient T: thrown on purpose");
+    return fitting::make_controller_problem(cohort.patients[i], id == "I" ? one_step : tight(), INFINITY);
+  };
+  results::FitLayout l;
+  l.model = "controller";
+  l.site = "sa";
+  l.param_names = {"alpha"};
+  for (const auto& p : cohort.patients) {
+    l.patient_id.push_back(p.id);
+    l.age.push_back(p.age);
+    l.sex.push_back("F");
+    l.data_hash.push_back("-");
+  }
+  l.starts = 2;
+  const std::string path = (out_dir() / "failures.h5").string();
+  {
+    auto f = results::File::create(path, {"test", "test", "", {}});
+    results::create_fit(f, l);
+    fitting::LocalSource src({0, 1, 2, 3, 4}, [&](size_t i, fitting::FitResult&& r) { results::commit_fit_patient(f, l, i, r); });
+    EXPECT_EQ(fitting::run_cohort(src, 2, [&](size_t i) { return fitting::fit_one(job, fo, i); }).fitted, 5u);
+    results::finish_fit(f, l);
+  }
+  const auto f = results::File::open(path, results::Mode::ReadOnly);
+  const auto status = f.read_ints("/fit/status").data;
+  EXPECT_EQ(status, (std::vector<std::int64_t>{0, 2, 2, 2, 0}));
+  const auto msg = f.read_strings("/fit/message");
+  EXPECT_NE(msg[1].find("missing.csv"), std::string::npos) << msg[1];
+  EXPECT_NE(msg[2].find("simulation at the start failed"), std::string::npos) << msg[2];
+  EXPECT_EQ(msg[3], "patient T: thrown on purpose");
+  const auto est = f.read_doubles("/fit/estimate").data;
+  EXPECT_NEAR(est[0], 12.0, 12.0 * 1e-4);
+  EXPECT_NEAR(est[4], 12.0, 12.0 * 1e-4);
+  EXPECT_TRUE(std::isnan(est[1]) && std::isnan(est[2]) && std::isnan(est[3]));
+  // Starts: two per patient, both run for the fitted ones, none for those failing before.
+  EXPECT_EQ(f.read_ints("/fit/starts/patient_index").data, (std::vector<std::int64_t>{0, 0, 1, 1, 2, 2, 3, 3, 4, 4}));
+  const auto sst = f.read_ints("/fit/starts/status").data;
+  EXPECT_EQ(sst[0], 0);
+  EXPECT_EQ(sst[1], 0);
+  for (int k = 2; k < 8; ++k) EXPECT_EQ(sst[k], -1) << k;
+  const auto cost = f.read_doubles("/fit/starts/cost").data, end = f.read_doubles("/fit/starts/end").data;
+  EXPECT_NEAR(end[0], 12.0, 12.0 * 1e-4);
+  EXPECT_NEAR(end[1], 12.0, 12.0 * 1e-4);
+  EXPECT_DOUBLE_EQ(std::min(cost[0], cost[1]), f.read_doubles("/fit/cost").data[0]);
+}
+
+// ---- `cvsid fit` end to end ------------------------------------------------------------------
+
+const std::vector<std::pair<std::string, std::string>> kFour{{"A", "meas.csv"}, {"B", "meas.csv"}, {"C", "meas.csv"}, {"D", "meas.csv"}};
+
+std::vector<std::string> fit_args(const fs::path& manifest, const std::string& out) {
+  return {"fit", "--cohort", manifest.string(), "--model", "controller", "--free", "alpha", "--multistart", "3",
+          "--rtol", "1e-8", "--atol", "1e-8", "--out", out};
+}
+std::string joined(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& a : v) s += "'" + a + "' ";
+  return s;
+}
+
+// SIGTERM after the first commit (exit 143, a line saying how to resume), SIGKILL after the
+// second, --resume twice: the final file equals an uninterrupted run's; then a resume with
+// another free set is refused naming it, and a complete file is not refitted.
+TEST(FitResume, KilledRunResumesToTheUninterruptedResult) {
+  const fs::path manifest = write_cohort("resume", kFour);
+  const std::string ref = (out_dir() / "resume_ref.h5").string(), out = (out_dir() / "resume.h5").string();
+  const std::string part = out + ".part";
+  fs::remove(out), fs::remove(part);
+  const CliRun r0 = run_cvsid(joined(fit_args(manifest, ref)));
+  ASSERT_EQ(r0.status, 0) << r0.err;
+  EXPECT_FALSE(fs::exists(ref + ".part"));
+
+  auto args = fit_args(manifest, out);
+  const fs::path err1 = out_dir() / "resume_term.txt";
+  const int w1 = interrupt_after(args, part, 1, SIGTERM, err1);
+  ASSERT_TRUE(WIFEXITED(w1)) << slurp(err1);
+  EXPECT_EQ(WEXITSTATUS(w1), 143);
+  EXPECT_NE(slurp(err1).find("continue with:"), std::string::npos) << slurp(err1);
+  EXPECT_NE(slurp(err1).find("--resume"), std::string::npos) << slurp(err1);
+  EXPECT_FALSE(fs::exists(out));
+  const size_t after_term = committed(part);
+  EXPECT_GE(after_term, 1u);
+
+  args.push_back("--resume");
+  const fs::path err2 = out_dir() / "resume_kill.txt";
+  const int w2 = interrupt_after(args, part, std::max<size_t>(2, after_term + 1), SIGKILL, err2);
+  ASSERT_TRUE(WIFSIGNALED(w2)) << slurp(err2);
+  const size_t after_kill = committed(part);
+  EXPECT_GE(after_kill, 2u);
+  EXPECT_LT(after_kill, 4u);
+  {  // the killed file opens and its committed rows are complete (trace and estimate written)
+    const auto f = results::File::open(part, results::Mode::ReadOnly);
+    const auto s = f.read_ints("/fit/status").data;
+    const auto est = f.read_doubles("/fit/estimate").data;
+    for (size_t i = 0; i < 4; ++i)
+      if (s[i] >= 0) {
+        EXPECT_NEAR(est[i], 12.0, 12.0 * 1e-4) << i;
+        EXPECT_TRUE(f.exists("/fit/traces/" + std::string(1, static_cast<char>('A' + i)) + "/sbp_model"));
+      }
+  }
+
+  // Another free set: refused, naming the setting, the part file untouched.
+  const CliRun bad = run_cvsid("--threads 2 fit --cohort '" + manifest.string() +
+                               "' --model controller --free alpha,R_c --multistart 3 --rtol 1e-8 --atol 1e-8 --out '" +
+                               out + "' --resume");
+  EXPECT_EQ(bad.status, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--resume: settings differ"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("free (file: \"alpha\", now: \"alpha,R_c\")"), std::string::npos) << bad.err;
+  EXPECT_EQ(committed(part), after_kill);
+
+  const CliRun r3 = run_cvsid("--threads 2 " + joined(args));
+  ASSERT_EQ(r3.status, 0) << r3.err;
+  EXPECT_NE(r3.err.find("resuming: " + std::to_string(after_kill) + " done"), std::string::npos) << r3.err;
+  EXPECT_FALSE(fs::exists(part));
+  expect_same_fit(ref, out);
+
+  const CliRun r4 = run_cvsid(joined(args));
+  EXPECT_EQ(r4.status, 0) << r4.err;
+  EXPECT_NE(r4.err.find("is complete, nothing to do"), std::string::npos) << r4.err;
+}
+
+// A changed data file refuses a resume naming the patient.
+TEST(FitResume, ChangedDataFileIsRefused) {
+  const fs::path manifest = write_cohort("changed", {{"A", "meas.csv"}, {"B", "meas_b.csv"}});
+  fs::copy_file(manifest.parent_path() / "meas.csv", manifest.parent_path() / "meas_b.csv", fs::copy_options::overwrite_existing);
+  const std::string out = (out_dir() / "changed.h5").string();
+  auto args = fit_args(manifest, out);
+  args[8] = "1";  // one start
+  ASSERT_EQ(run_cvsid(joined(args)).status, 0);
+  fs::rename(out, out + ".part");  // as if killed before the rename
+  std::ofstream(manifest.parent_path() / "meas_b.csv", std::ios::app) << "3000,120,120\n";
+  args.push_back("--resume");
+  const CliRun r = run_cvsid(joined(args));
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_NE(r.err.find("the data files of patient B changed"), std::string::npos) << r.err;
+}
+
+// --config fit.toml gives the file of the same flags; the resolved configuration recorded in
+// the file reruns it exactly; a flag overrides the file's value.
+TEST(FitConfig, TomlEqualsFlagsAndTheRecordedConfigReruns) {
+  const fs::path manifest = write_cohort("config", {{"A", "meas.csv"}, {"B", "meas.csv"}});
+  const std::string flags = (out_dir() / "config_flags.h5").string(), toml = (out_dir() / "config_toml.h5").string(),
+                    again = (out_dir() / "config_again.h5").string();
+  const CliRun r0 = run_cvsid(joined(fit_args(manifest, flags)) + " --bounds alpha=1:100");
+  ASSERT_EQ(r0.status, 0) << r0.err;
+  const fs::path cfg = out_dir() / "fit.toml";
+  std::ofstream(cfg) << "cohort = \"" << manifest.string() << "\"\nmodel = \"controller\"\nfree = [\"alpha\"]\n"
+                     << "multistart = 3\nrtol = 1e-8\natol = 1e-8\nmax_iterations = 7\n[bounds]\nalpha = [1, 100]\n";
+  const CliRun r1 = run_cvsid("fit --config '" + cfg.string() + "' --max-iterations 50 --out '" + toml + "'");
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  expect_same_fit(flags, toml);
+  const fs::path recorded = out_dir() / "recorded.toml";
+  std::ofstream(recorded) << results::File::open(toml, results::Mode::ReadOnly).read_root_info().config;
+  const CliRun r2 = run_cvsid("fit --config '" + recorded.string() + "' --out '" + again + "'");
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  expect_same_fit(flags, again);
+  std::ofstream(cfg) << "multistrat = 2\n";
+  const CliRun bad = run_cvsid("fit --config '" + cfg.string() + "' --out '" + again + "'");
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_NE(bad.err.find("multistrat: unknown key"), std::string::npos) << bad.err;
+}
+
+#ifdef CVSID_MPIEXEC
+// `mpirun -np 2` (rank 0 hands out patients and writes) gives the single process's file.
+TEST(FitMpi, TwoRanksGiveTheSingleProcessFile) {
+  const fs::path manifest = write_cohort("mpi", kFour);
+  const std::string one = (out_dir() / "mpi_one.h5").string(), two = (out_dir() / "mpi_two.h5").string();
+  const CliRun r1 = run_cvsid(joined(fit_args(manifest, one)));
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const CliRun r2 = run_cvsid(joined(fit_args(manifest, two)), std::string("'") + CVSID_MPIEXEC +
+                                                                   "' --allow-run-as-root --oversubscribe -np 2");
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  EXPECT_NE(r2.err.find("x 2 MPI ranks"), std::string::npos) << r2.err;
+  expect_same_fit(one, two);
+}
+#endif
