@@ -18,7 +18,9 @@ Sections (each figure is skipped silently when its datasets are absent):
                 any model             fig_sim_beatwise_bp (sbp_/dbp_/map_<site> readings),
                                       fig_sim_observables (unknown model)
   /batch        batch_bp_traces, batch_hist_final
-  /fit          fit_traces_<page>, fit_estimates, fit_<param>_vs_age, fit_profile_<param>_<page>
+  /fit          fit_traces_<page>, fit_estimates, fit_<param>_vs_age, fit_profile_<param>_<page>,
+                fit_starts_<page> (waterfall of /fit/starts), fit_correlation_<page> (P >= 2);
+                a run's OUT.part is drawn too: patients not committed yet (status -1) are left out
   /study        study_sobol_<output>, study_morris_<output>, study_<output>_vs_age,
                 study_scatter_<output>
   /tune         tune_metrics, tune_optimum_tracking
@@ -832,6 +834,95 @@ class Plotter:
             fig.tight_layout(rect=(0, 0, 1, 0.94))
             self.save(fig, f"fit_profile_{safe(pname)}_{page + 1}.png")
 
+    def fit_pages(self, rows):
+        """Per-patient grid pages: yields (page, npages, fig, [(ax, row)])."""
+        npages = math.ceil(len(rows) / PER_PAGE)
+        for page in range(npages):
+            chunk = rows[page * PER_PAGE:(page + 1) * PER_PAGE]
+            nc = min(4, len(chunk))
+            nr = math.ceil(len(chunk) / nc)
+            fig, axs = plt.subplots(nr, nc, figsize=(4 * nc, 3.1 * nr + 0.6), squeeze=False)
+            for ax in axs.flat[len(chunk):]:
+                ax.set_visible(False)
+            yield page, npages, fig, list(zip(axs.flat, chunk))
+
+    def fig_fit_starts(self):
+        """Waterfall: each patient's start costs sorted ascending; a plateau of equal lowest costs
+        means the optimum was found from several starts."""
+        if node(self.f, "/fit/starts") is None:
+            raise Skip("/fit/starts")
+        owner = arr(self.f, "/fit/starts/patient_index").reshape(-1).astype(int)
+        cost = arr(self.f, "/fit/starts/cost").reshape(-1)
+        status = arr(self.f, "/fit/starts/status").reshape(-1).astype(int)
+        if not (owner.size == cost.size == status.size):
+            raise ValueError("/fit/starts: patient_index, cost and status differ in length")
+        run = status >= 0
+        rows = sorted(set(owner[run].tolist()))
+        if not rows:
+            raise Skip("no start run")
+        ids = self.fit_ids(max(rows) + 1)
+        colour = {0: ("tab:blue", "converged"), 1: ("tab:orange", "not converged"), 2: ("tab:red", "failed")}
+        for page, npages, fig, cells in self.fit_pages(rows):
+            for ax, i in cells:
+                m = run & (owner == i)
+                c, st = cost[m], status[m]
+                order = np.argsort(np.where(np.isfinite(c), c, np.inf), kind="stable")
+                c, st = c[order], st[order]
+                x = np.arange(1, c.size + 1)
+                ax.plot(x, c, "-", color="gray", lw=0.8)
+                for code, (col, lab) in colour.items():
+                    k = st == code
+                    if k.any():
+                        ax.plot(x[k], c[k], "o", color=col, ms=4, label=lab)
+                fin = c[np.isfinite(c)]
+                if fin.size and (fin > 0).all() and fin.max() > 10 * fin.min():
+                    ax.set_yscale("log")
+                ax.set_title(ids[i] if i < len(ids) else f"#{i}", fontsize=9)
+                ax.set_xlabel("start, sorted by cost")
+                ax.set_ylabel("cost (-)")
+                ax.grid(alpha=0.3)
+            handles = {}
+            for ax, _ in cells:
+                for h, lab in zip(*ax.get_legend_handles_labels()):
+                    handles.setdefault(lab, h)
+            if handles:
+                fig.legend(list(handles.values()), list(handles), loc="upper right", ncol=3, fontsize=8)
+            self.suptitle(fig, f"Fit: multistart waterfall per patient (page {page + 1}/{npages})")
+            fig.tight_layout(rect=(0, 0, 1, 0.94))
+            self.save(fig, f"fit_starts_{page + 1}.png")
+
+    def fig_fit_correlation(self):
+        names = strs(self.f, "/fit/param_names")
+        P = len(names)
+        if P < 2:
+            raise Skip("one parameter: no correlation")
+        corr = arr(self.f, "/fit/correlation")
+        corr = corr.reshape(-1, P, P)
+        st = arr(self.f, "/fit/status", required=False)
+        n = corr.shape[0]
+        st = np.zeros(n) if st is None or st.size != n else st.reshape(-1)
+        rows = [i for i in range(n) if st[i] >= 0 and np.isfinite(corr[i]).any()]
+        if not rows:
+            raise Skip("no correlation")
+        ids = self.fit_ids(n)
+        for page, npages, fig, cells in self.fit_pages(rows):
+            im = None
+            for ax, i in cells:
+                im = ax.imshow(np.ma.masked_invalid(corr[i]), vmin=-1, vmax=1, cmap="RdBu_r")
+                ax.set_xticks(range(P))
+                ax.set_yticks(range(P))
+                ax.set_xticklabels(names, rotation=60, fontsize=7)
+                ax.set_yticklabels(names, fontsize=7)
+                if P <= 6:
+                    for a in range(P):
+                        for b in range(P):
+                            if np.isfinite(corr[i, a, b]):
+                                ax.text(b, a, f"{corr[i, a, b]:.2f}", ha="center", va="center", fontsize=7)
+                ax.set_title(ids[i] if i < len(ids) else f"#{i}", fontsize=9)
+            fig.colorbar(im, ax=[ax for ax, _ in cells], shrink=0.8, label="correlation (-)")
+            self.suptitle(fig, f"Fit: parameter correlation per patient (page {page + 1}/{npages})")
+            self.save(fig, f"fit_correlation_{page + 1}.png")
+
     def fit(self):
         if node(self.f, "/fit") is None:
             return
@@ -839,6 +930,8 @@ class Plotter:
         self.run("fit_estimates", self.fig_fit_estimates)
         self.run("fit_vs_age", self.fig_fit_vs_age)
         self.run("fit_profiles", self.fig_fit_profiles)
+        self.run("fit_starts", self.fig_fit_starts)
+        self.run("fit_correlation", self.fig_fit_correlation)
 
     # ------------------------------------------------------------------ /study
     def study_io(self):

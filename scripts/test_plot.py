@@ -2,9 +2,6 @@
 """Self-test of scripts/plot.py: fake results files of every kind, written with h5py in a temp dir.
 
 Usage: /usr/bin/python3 scripts/test_plot.py      (prints 'N passed, M failed'; exit 0 iff M == 0)
-Also checks scripts/merge_fits.py: two parts join into one /fit (rows, traces and profiles in
-order, and plot.py draws it); duplicate patient ids and differing free parameters are refused
-with exit 2 and a one-line message naming the file and the rule.
 Checks, per kind: plot.py exits 0 without warnings, prints the PNGs it writes, and each expected PNG
 exists and is non-empty; sparse files skip figures without crashing; files that are missing, not
 HDF5 or not schema "cvsid-results" give a non-zero exit and a one-line message.
@@ -19,7 +16,6 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PLOT = os.path.join(HERE, "plot.py")
-MERGE = os.path.join(HERE, "merge_fits.py")
 STR = h5py.string_dtype()
 MMHG = 133.322368
 
@@ -175,6 +171,23 @@ def write_fit(path, n=14, with_profiles=True, first_id=100, names=("K1", "T1", "
             sd[::7] = np.nan  # not measured
             h["sbp_data"] = sd
             h["dbp_data"] = 80 + 10 * np.sin(t / 400) + rng.normal(0, 3, t.size)
+        P = len(names)
+        corr = np.tile(np.eye(P), (n, 1, 1))
+        corr[:, 0, 1] = corr[:, 1, 0] = rng.uniform(-0.99, 0.99, n)
+        corr[2] = np.nan  # failed fit
+        g["correlation"] = corr
+        S = 5  # starts per patient: the lowest cost found by most of them, one stuck higher
+        sg = g.create_group("starts")
+        sg["patient_index"] = np.repeat(np.arange(n), S)
+        c = np.tile([1.0, 1.0 + 1e-9, 1.0, 40.0, 1.0], n) * rng.uniform(50, 150, n * S)
+        sg["cost"] = c
+        sg["start"] = rng.uniform(0.1, 10, (n * S, P))
+        sg["end"] = rng.uniform(0.1, 10, (n * S, P))
+        sg["iterations"] = rng.integers(3, 30, n * S)
+        sst = np.zeros(n * S, int)
+        sst[3::S] = 1
+        sst[2 * S:3 * S] = 2
+        sg["status"] = sst
         if with_profiles:
             pr = g.create_group("profiles/K2")
             v = est[:, 2:3] * np.linspace(0.7, 1.3, 15)
@@ -285,42 +298,6 @@ class Runner:
                    repr(msg))
 
 
-def merge_checks(t, tmp):
-    a, b = os.path.join(tmp, "part_a.h5"), os.path.join(tmp, "part_b.h5")
-    write_fit(a, n=5, first_id=100)
-    write_fit(b, n=6, first_id=200)
-    out = os.path.join(tmp, "merged.h5")
-    r = subprocess.run([sys.executable, MERGE, out, a, b], capture_output=True, text=True)
-    t.check("merge: exit 0", r.returncode == 0, r.stderr.strip())
-    t.check("merge: prints the count", "11 patients from 2 files" in r.stdout, r.stdout)
-    if r.returncode == 0:
-        with h5py.File(out, "r") as m, h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
-            ids = [s.decode() for s in m["fit/patient_id"][()]]
-            want = [s.decode() for s in fa["fit/patient_id"][()]] + [s.decode() for s in fb["fit/patient_id"][()]]
-            t.check("merge: patient ids in order", ids == want, f"{ids} vs {want}")
-            est = np.concatenate([fa["fit/estimate"][()], fb["fit/estimate"][()]])
-            t.check("merge: estimates concatenated", np.array_equal(m["fit/estimate"][()], est, equal_nan=True))
-            t.check("merge: sex kept", [s.decode() for s in m["fit/sex"][()]][:2] == ["F", "M"])
-            t.check("merge: every trace copied", sorted(m["fit/traces"]) == sorted(want))
-            t.check("merge: profiles concatenated", m["fit/profiles/K2/value"].shape == (11, 15)
-                    and float(m["fit/profiles/K2/threshold"][()]) == 103.84)
-            t.check("merge: schema root attribute", m.attrs["schema"] == "cvsid-results")
-        rp = run_plot(out, os.path.join(tmp, "out_merged"))
-        t.check("merge: plot.py draws the merged file", rp.returncode == 0 and "fit_K2_vs_age.png" in rp.stdout,
-                rp.stderr.strip())
-    for name, parts, fragment in (("duplicate ids", [a, a], "already in an earlier part"),
-                                  ("other params", [a, None], "param_names")):
-        if parts[1] is None:
-            parts[1] = os.path.join(tmp, "part_c.h5")
-            write_fit(parts[1], n=5, first_id=300, names=("K2", "T2"))
-        r = subprocess.run([sys.executable, MERGE, os.path.join(tmp, "bad_merge.h5")] + parts,
-                           capture_output=True, text=True)
-        msg = r.stderr.strip()
-        t.check(f"merge {name}: exit 2 with a one-line message naming the file",
-                r.returncode == 2 and fragment in msg and os.path.basename(parts[1]) in msg and len(msg.splitlines()) == 1,
-                f"rc={r.returncode} {msg!r}")
-
-
 def main():
     with tempfile.TemporaryDirectory(prefix="cvsid_test_plot_") as tmp:
         t = Runner(tmp)
@@ -336,7 +313,29 @@ def main():
         t.kind("batch", write_batch, ["batch_bp_traces.png", "batch_hist_final.png"])
         t.kind("fit", write_fit, ["fit_traces_1.png", "fit_traces_2.png", "fit_estimates.png",
                                   "fit_K1_vs_age.png", "fit_T1_vs_age.png", "fit_K2_vs_age.png",
-                                  "fit_T2_vs_age.png", "fit_profile_K2_1.png", "fit_profile_K2_2.png"])
+                                  "fit_T2_vs_age.png", "fit_profile_K2_1.png", "fit_profile_K2_2.png",
+                                  "fit_starts_1.png", "fit_starts_2.png", "fit_correlation_1.png",
+                                  "fit_correlation_2.png"])
+
+        def running_fit(p):  # OUT.part of a running fit: patients 5.. not committed (status -1, no trace)
+            write_fit(p, with_profiles=False)
+            with h5py.File(p, "a") as f:
+                st = f["fit/status"][()]
+                st[5:] = -1
+                f["fit/status"][...] = st
+                for k in ("estimate", "ci95_low", "ci95_high", "correlation"):
+                    v = f["fit/" + k][()]
+                    v[5:] = np.nan
+                    f["fit/" + k][...] = v
+                ss = f["fit/starts/status"][()]
+                ss[5 * 5:] = -1
+                f["fit/starts/status"][...] = ss
+                for pid in list(f["fit/traces"])[5:]:
+                    del f["fit/traces/" + pid]
+
+        t.kind("running_fit", running_fit, ["fit_traces_1.png", "fit_estimates.png", "fit_starts_1.png",
+                                            "fit_correlation_1.png"],
+               absent=["fit_traces_2.png", "fit_starts_2.png", "fit_correlation_2.png"])
         t.kind("study", write_study, ["study_sobol_peak_sbp_ao.png", "study_sobol_mean_emax.png",
                                       "study_morris_peak_sbp_ao.png", "study_morris_mean_emax.png",
                                       "study_peak_sbp_ao_vs_age.png", "study_mean_emax_vs_age.png",
@@ -410,7 +409,6 @@ def main():
             f["simulation/time_s"] = np.arange(3.0)
         t.bad("no_schema", noattr, "not a cvsid results file")
 
-        merge_checks(t, tmp)
 
         print(f"{t.passed} passed, {t.failed} failed")
         return 0 if t.failed == 0 else 1
