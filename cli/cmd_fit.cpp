@@ -194,6 +194,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
       if (!diff.empty())
         throw InputError(f.path() + ": --resume: settings differ from the file's: " + diff +
                          " (rerun without --resume to start over)");
+      if (f.read_strings("/fit/patient_id") != layout.patient_id)
+        throw InputError(f.path() + ": --resume: the manifest " + a.cohort + " lists other patients than the file");
       const std::vector<std::string> old = results::read_fit_data_hash(f);
       for (size_t i = 0; i < N && i < old.size(); ++i)
         if (old[i] != layout.data_hash[i])
@@ -295,17 +297,17 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--config", a->config,
                   "fit.toml holding any of these settings (keys: the flag names with '_'; [params], [bounds]; "
                   "fitting/README.md); flags given as well override it");
-  sub->add_option("--cohort", a->cohort, "cohort manifest patients.csv (data/README.md)");
+  sub->add_option("--cohort", a->cohort, "cohort manifest patients.csv (DESIGN.md)");
   sub->add_option("--model", a->model, "closed-loop (model D) or controller (model C)")
       ->check(CLI::IsMember({"closed-loop", "controller"}));
-  sub->add_option("--free", a->free, "comma-separated model parameter names of the fitted parameters, e.g. K2,T1,T2");
+  sub->add_option("--free", a->free, "comma-separated MODEL.md names of the fitted parameters, e.g. K2,T1,T2");
   sub->add_option("--site", a->site, "measurement site ao or sa (default: the manifest's site column)")
       ->check(CLI::IsMember({"ao", "sa"}));
   sub->add_option("--multistart", a->multistart, "N Latin-hypercube starts in the log bounds, each polished (default 1)")
       ->check(CLI::Range(1, 100000));
   sub->add_flag("--global", a->global, "NLopt DIRECT-L global search before the Ceres polish");
   sub->add_flag("--profile", a->profile, "profile likelihood of each free parameter (identifiability)");
-  sub->add_option("--set", a->sets, "NAME=VALUE: fix a model parameter (repeatable); also the start of free ones");
+  sub->add_option("--set", a->sets, "NAME=VALUE: fix a MODEL.md parameter (repeatable); also the start of free ones");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance (default 1e-6)");

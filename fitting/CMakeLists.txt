@@ -1,9 +1,10 @@
 # cvsid_fitting — per-patient weighted least squares (Ceres LM on CVODES sensitivities),
-# uncertainty, identifiability, and the OpenMP cohort driver; see fitting/README.md.
+# uncertainty, identifiability, and the cohort runner (threads; MPI in cvsid_fitting_mpi); see fitting/README.md.
+find_package(Threads REQUIRED)  # cohort_runner.cpp: std::thread workers
 add_library(cvsid_fitting STATIC problem.cpp fit.cpp)
 target_include_directories(cvsid_fitting PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(cvsid_fitting PUBLIC cvsid_core cvsid_data)
-target_link_libraries(cvsid_fitting PRIVATE Ceres::ceres ${NLOPT_LIBRARIES} OpenMP::OpenMP_CXX Eigen3::Eigen)
+target_link_libraries(cvsid_fitting PRIVATE Ceres::ceres ${NLOPT_LIBRARIES} Eigen3::Eigen Threads::Threads)
 target_sources(cvsid_fitting PRIVATE cohort_runner.cpp)  # threads + on-demand hand-out, commits per patient
 if(CVSID_WITH_MPI)  # the MPI work sources of `mpirun cvsid fit` (rank 0 hands out patients, commits results)
   add_library(cvsid_fitting_mpi STATIC cohort_mpi.cpp)

@@ -1,17 +1,13 @@
 #include "fitting/fit.hpp"
 
-#include <omp.h>
-
 #include <Eigen/Dense>
 #include <algorithm>
-#include <atomic>
 #include <ceres/ceres.h>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <utility>
-#include <mutex>
 #include <nlopt.hpp>
 #include <random>
 
