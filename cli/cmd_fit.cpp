@@ -217,6 +217,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
         status.assign(N, 0);
       } else {
         if (a.resume) std::fprintf(stderr, "cvsid fit: --resume: no %s yet, starting the fit\n", part.c_str());
+        else if (std::filesystem::exists(part))
+          std::fprintf(stderr, "cvsid fit: replacing %s of an earlier run (--resume would continue it)\n", part.c_str());
         file = results::File::create(part, {CVSID_VERSION, common.command_line, config, {}});
         results::create_fit(*file, layout);
       }
@@ -259,8 +261,14 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, &old_int);
   sigaction(SIGTERM, &sa, &old_term);
-  const fitting::CohortOutcome outcome =
-      fitting::run_cohort(*src, threads, [&](size_t i) { return fitting::fit_one(job, fo, i); }, &g_stop);
+  fitting::CohortOutcome outcome;
+  try {
+    outcome = fitting::run_cohort(*src, threads, [&](size_t i) { return fitting::fit_one(job, fo, i); }, &g_stop);
+  } catch (const std::exception&) {
+    // E.g. the disk is full: say where the committed patients are before main reports the error.
+    if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
+    throw;
+  }
   if (outcome.interrupted) {
     // Workers still run on `job` (fitting/cohort_runner.hpp): close the file and end the process here.
     const int code = 128 + static_cast<int>(g_signal);

@@ -721,6 +721,8 @@ class Plotter:
         hi = None if hi is None else np.atleast_2d(hi).reshape(est.shape)
         st = arr(self.f, "/fit/status", required=False)
         st = np.zeros(est.shape[0]) if st is None or st.size != est.shape[0] else st.reshape(-1)
+        if not np.isfinite(est).any():  # e.g. OUT.part of a run that has committed no patient yet
+            raise Skip("no estimate")
         return names, est, lo, hi, st
 
     @staticmethod
