@@ -295,6 +295,9 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   for (auto s : status) ok += s == 0, failed += s == 2;
   std::fprintf(stderr, "cvsid fit: %zu converged, %zu not converged, %zu failed -> %s\n", ok, N - ok - failed, failed,
                a.out.c_str());
+  if (mpi.size() > 1)
+    std::fprintf(stderr, "cvsid fit: this run fitted %zu patients on rank 0, %zu on the other ranks\n", outcome.fitted,
+                 pending.size() - outcome.fitted);
 }
 
 }  // namespace

@@ -1,6 +1,6 @@
-// The TOML config reader shared by `cvsid study` (study_config.cpp) and `cvsid tune`
-// (tuning.cpp): typed look-ups on toml++ nodes whose every failure is an InputError
-// "<file>[:<line>]: <dotted key>: <rule>". Internal to cvsid_studies (not installed).
+// The TOML config reader shared by `cvsid study` (study_config.cpp), `cvsid tune` (tuning.cpp)
+// and `cvsid fit --config` (cli/fit_config.cpp): typed look-ups on toml++ nodes whose every
+// failure is an InputError "<file>[:<line>]: <dotted key>: <rule>". Header-only, not installed.
 #pragma once
 #include <algorithm>
 #include <cmath>

@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <regex>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -426,16 +427,21 @@ TEST(FitConfig, TomlEqualsFlagsAndTheRecordedConfigReruns) {
 }
 
 #ifdef CVSID_MPIEXEC
-// `mpirun -np 2` (rank 0 hands out patients and writes) gives the single process's file.
+// `mpirun -np 2` with 2 threads per rank (rank 0 hands out patients and writes) gives the file of
+// a single process with one thread.
 TEST(FitMpi, TwoRanksGiveTheSingleProcessFile) {
   const fs::path manifest = write_cohort("mpi", kFour);
   const std::string one = (out_dir() / "mpi_one.h5").string(), two = (out_dir() / "mpi_two.h5").string();
   const CliRun r1 = run_cvsid(joined(fit_args(manifest, one)));
   ASSERT_EQ(r1.status, 0) << r1.err;
-  const CliRun r2 = run_cvsid(joined(fit_args(manifest, two)), std::string("'") + CVSID_MPIEXEC +
-                                                                   "' --allow-run-as-root --oversubscribe -np 2");
+  const CliRun r2 = run_cvsid("--threads 2 " + joined(fit_args(manifest, two)),
+                              std::string("'") + CVSID_MPIEXEC + "' --allow-run-as-root --oversubscribe -np 2");
   ASSERT_EQ(r2.status, 0) << r2.err;
-  EXPECT_NE(r2.err.find("x 2 MPI ranks"), std::string::npos) << r2.err;
+  EXPECT_NE(r2.err.find("2 thread(s) x 2 MPI ranks"), std::string::npos) << r2.err;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(r2.err, m, std::regex(R"(fitted (\d) patients on rank 0, (\d) on the other ranks)"))) << r2.err;
+  EXPECT_EQ(std::stoi(m[1]) + std::stoi(m[2]), 4);
+  EXPECT_GT(std::stoi(m[2]), 0) << "rank 1 fitted no patient: the test did not exercise the hand-out";
   expect_same_fit(one, two);
 }
 #endif
