@@ -327,7 +327,10 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     Solve s = solve(c, st, n, lo, hi, opt);
     S.iterations += std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
     StartRecord& rec = res.starts.emplace_back();
-    for (size_t i = 0; i < P; ++i) rec.start.push_back(std::exp(std::clamp(st[i], lo[i], hi[i]))), rec.end.push_back(std::exp(s.theta[i]));
+    for (size_t i = 0; i < P; ++i) {
+      rec.start.push_back(std::exp(std::clamp(st[i], lo[i], hi[i])));
+      rec.end.push_back(std::exp(s.theta[i]));
+    }
     rec.cost = s.summary.final_cost;
     rec.iterations = std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
     rec.status = s.summary.IsSolutionUsable() ? status_of(s.summary.termination_type) : 2;
