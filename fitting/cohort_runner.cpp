@@ -118,7 +118,7 @@ CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(s
   CohortOutcome out;
   try {
     std::size_t in_flight = 0;
-    bool exhausted = false, finished = false;
+    bool exhausted = false, finished = false, others = false;
     std::deque<std::pair<std::size_t, FitResult>> ready;
     for (;;) {
       if (stop && stop->load()) {
@@ -141,7 +141,9 @@ CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(s
       }
       {
         std::unique_lock lk(s->mu);
-        if (in_flight > 0) s->done_cv.wait_for(lk, std::chrono::milliseconds(5), [&] { return !s->done.empty(); });
+        // A lead answers the other processes between waits: short waits keep their requests quick.
+        if (in_flight > 0)
+          s->done_cv.wait_for(lk, std::chrono::milliseconds(others ? 1 : 20), [&] { return !s->done.empty(); });
         if (s->error) std::rethrow_exception(s->error);
         ready.swap(s->done);
       }
@@ -155,7 +157,7 @@ CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(s
         src.finish();
         finished = true;
       }
-      const bool others = src.serve();
+      others = src.serve();
       if (finished && !others) break;
       if (in_flight == 0 && others) std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
