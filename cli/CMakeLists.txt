@@ -6,7 +6,8 @@ target_compile_definitions(cvsid PRIVATE CVSID_VERSION="${CVSID_VERSION_STRING}"
 # target_sources(cvsid PRIVATE cmd_<name>.cpp)
 # target_link_libraries(cvsid PRIVATE cvsid_<lib>)
 target_sources(cvsid PRIVATE cmd_baroreflex.cpp)
-target_sources(cvsid PRIVATE cmd_fit.cpp)
+target_sources(cvsid PRIVATE cmd_fit.cpp fit_config.cpp)  # fit_config: flags + fit.toml (studies/toml_reader.hpp)
+target_link_libraries(cvsid PRIVATE tomlplusplus::tomlplusplus)
 target_link_libraries(cvsid PRIVATE cvsid_fitting)
 target_link_libraries(cvsid PRIVATE cvsid_data)
 target_sources(cvsid PRIVATE cmd_simulate_controller.cpp cmd_tune.cpp)
@@ -18,6 +19,7 @@ target_sources(cvsid PRIVATE cmd_study.cpp)
 if(CVSID_WITH_MPI)  # cmd_study.cpp: `mpirun -np N cvsid study` (per-rank files merged by rank 0)
   target_link_libraries(cvsid PRIVATE MPI::MPI_CXX)
   target_compile_definitions(cvsid PRIVATE CVSID_HAVE_MPI)
+  target_link_libraries(cvsid PRIVATE cvsid_fitting_mpi)  # cmd_fit.cpp: rank 0 hands out patients
 endif()
 # Installed layout: `cvsid plot` finds scripts/plot.py at this path relative to the executable.
 file(RELATIVE_PATH CVSID_PLOT_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_DATADIR}/cvsid/plot.py")

@@ -1,6 +1,6 @@
 // Cohort manifests (patients.csv) and the per-patient series they point at.
 //
-// Manifest (DESIGN.md): CSV (data/csv.hpp dialect) with the required columns
+// Manifest (data/README.md): CSV (data/csv.hpp dialect) with the required columns
 //   patient_id,age,sex,inputs,measurements,site
 // and the optional columns sigma_mmHg, p_ref_column. Any other column is rejected by name.
 // Rules ("<manifest>:<line>: <rule>", cvsid::InputError):

@@ -55,3 +55,8 @@ add_test(NAME docs_commands COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests
 add_test(NAME install_consumer COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DSRC=${PROJECT_SOURCE_DIR}
   -DWORK=${PROJECT_BINARY_DIR}/test_out/install_consumer -P ${PROJECT_SOURCE_DIR}/tests/consumer_test.cmake)
 set_tests_properties(docs_commands install_consumer PROPERTIES TIMEOUT 600)
+# --- cohort fits at scale (runner, per-patient commits, resume, config, MPI)
+cvsid_test(test_fit_scale cvsid_fitting cvsid_results)
+if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit vs one process
+  target_compile_definitions(test_fit_scale PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+endif()

@@ -8,7 +8,7 @@
 //   - RODAS4's order 4 (Hairer & Wanner 1996, sec. IV.7): error ratio 2^4 when the step halves;
 //   - model A (docs/model.md): beat-40 SBP/DBP from CVODES at rtol 1e-10 as the reference (tolerance
 //     0.05 mmHg from the issue); docs/model.md's beat-40 reference values (ao 119.6/80.5 timed);
-//   - bit-identity: memcmp of results across batch layouts and thread counts (DESIGN.md).
+//   - bit-identity: memcmp of results across batch layouts and thread counts (core/batch/README.md).
 #include <gtest/gtest.h>
 
 #include <algorithm>

@@ -6,7 +6,7 @@
 // jobs' observers are called only from the thread running that job. Results are bitwise the same
 // for any thread count (lane arithmetic is lane-wise; CVODES instances are independent).
 //
-// Why here and header-only: cvsid_core stays free of threads (DESIGN.md "core/: no threads") —
+// Why here and header-only: cvsid_core stays free of threads (the layering rule "core/: no threads") —
 // no source of the library uses OpenMP and it links no thread runtime. The OpenMP pragmas take
 // effect only in the consumer's translation unit (cli, fitting, studies, tests, bench), which
 // links OpenMP::OpenMP_CXX; compiled without OpenMP the drivers run on the calling thread.

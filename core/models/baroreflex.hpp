@@ -78,7 +78,7 @@ struct Baroreflex {
     dx[S] = baro::sympathetic_dS(p[T2], a.N, x[S]);
   }
 
-  // Observables (DESIGN.md names): map (mmHg), b_prime, b_b, s (dimensionless), emax (mmHg/ml),
+  // Observables (docs/model.md names): map (mmHg), b_prime, b_b, s (dimensionless), emax (mmHg/ml),
   // esp = Emax ESV (mmHg).
   static std::span<const char* const> observable_names();
   template <class T_, class V>

@@ -174,7 +174,7 @@ struct OpenLoop {
     circulation_dx(x, p, a, p[R_Sar], dx);
   }
 
-  // Observables (DESIGN.md names): p_<site> mmHg, q_<segment|valve> ml/s, v_<compartment> ml.
+  // Observables (docs/model.md names): p_<site> mmHg, q_<segment|valve> ml/s, v_<compartment> ml.
   static std::span<const char* const> observable_names();
   template <class T_, class V>
   void observables(const V& t, const V& t_seg, const T_* x, const T_* p, const V* /*u*/, T_* out) const {
