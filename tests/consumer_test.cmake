@@ -24,9 +24,11 @@ message(STATUS "${out}")
 run("${prefix}/bin/cvsid" --version)
 message(STATUS "installed cvsid --version: ${out}")
 # The installed `cvsid plot` runs the installed script, not the source tree's: with /bin/echo as
-# the interpreter it prints the script path it would run (any existing file passes as input).
+# the interpreter it prints the script path it would run (on a results file the installed
+# executable writes, since plot checks its input before starting the script).
+run("${prefix}/bin/cvsid" simulate --model open-loop --beats 2 --out "${WORK}/one.h5")
 set(ENV{CVSID_PYTHON} /bin/echo)
-run("${prefix}/bin/cvsid" plot "${prefix}/share/doc/cvsid/README.md" --out "${WORK}/plots")
+run("${prefix}/bin/cvsid" plot "${WORK}/one.h5" --out "${WORK}/plots")
 string(FIND "${out}" "${prefix}/share/cvsid/plot.py" at)
 if(at EQUAL -1)
   message(FATAL_ERROR "installed cvsid plot does not use ${prefix}/share/cvsid/plot.py: ${out}")

@@ -307,7 +307,8 @@ TEST(CohortRunner, FailingPatientsGetStatusRowsAndTheOthersFinish) {
   const auto cost = f.read_doubles("/fit/starts/cost").data, end = f.read_doubles("/fit/starts/end").data;
   EXPECT_NEAR(end[0], 12.0, 12.0 * 1e-4);
   EXPECT_NEAR(end[1], 12.0, 12.0 * 1e-4);
-  EXPECT_DOUBLE_EQ(std::min(cost[0], cost[1]), f.read_doubles("/fit/cost").data[0]);
+  // The same cost, summed by Ceres and by the fit's own final evaluation (summation order).
+  EXPECT_NEAR(std::min(cost[0], cost[1]), f.read_doubles("/fit/cost").data[0], 1e-12 * f.read_doubles("/fit/cost").data[0]);
 }
 
 // ---- `cvsid fit` end to end ------------------------------------------------------------------
