@@ -34,6 +34,7 @@
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
 #include "results/fit_io.hpp"
+#include "results/output_file.hpp"
 #include "studies/toml_reader.hpp"
 #ifdef CVSID_HAVE_MPI
 #include "fitting/cohort_mpi.hpp"
@@ -147,9 +148,13 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
     throw InputError("--sens-errcon/--trial-runs: apply to --integrator cvodes only (the lanes kernel's derivatives "
                      "come with every run)");
   const fitting::FitIntegrator integrator = integ == "lanes" ? fitting::FitIntegrator::lanes : fitting::FitIntegrator::cvodes;
+  // Default tolerances per integrator: the lanes kernel meets the accuracy CVODES needs 1e-6 for
+  // at 1e-5 (readings within 2e-3 mmHg of rtol 1e-10, Jacobian within 4e-4: docs/benchmarks.md).
+  const double def_tol = integrator == fitting::FitIntegrator::lanes ? 1e-5 : 1e-6;
+  const double rtol = std::isnan(a.rtol) ? def_tol : a.rtol, atol = std::isnan(a.atol) ? def_tol : a.atol;
   CvodesOptions co;
-  co.rtol = a.rtol;
-  co.atol = a.atol;
+  co.rtol = rtol;
+  co.atol = atol;
   co.validate();
   const data::Cohort cohort = data::read_cohort(a.cohort);
   const auto& pts = cohort.patients;
@@ -160,8 +165,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   cfg << "model = " << studies::toml_quoted(a.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
       << "\nfree = " << studies::toml_quoted(a.free) << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site)
       << "\"\nmultistart = " << a.multistart << "\nglobal = " << (a.global ? "true" : "false")
-      << "\nprofile = " << (a.profile ? "true" : "false") << "\nsigma = " << shortest(a.sigma) << "\nintegrator = \"" << integ << "\"\nrtol = " << shortest(a.rtol)
-      << "\natol = " << shortest(a.atol) << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs
+      << "\nprofile = " << (a.profile ? "true" : "false") << "\nsigma = " << shortest(a.sigma) << "\nintegrator = \"" << integ << "\"\nrtol = " << shortest(rtol)
+      << "\natol = " << shortest(atol) << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs
       << "\"\nmax_iterations = " << a.max_iterations << "\nfunction_tolerance = " << shortest(fo.function_tolerance)
       << "\nparameter_tolerance = " << shortest(fo.parameter_tolerance)
       << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf") << "\n[bounds]\n";
@@ -187,12 +192,25 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   layout.profile_points = a.profile ? static_cast<size_t>(2 * fo.profile_points + 1) : 0;
   layout.starts = static_cast<size_t>(a.multistart + (a.global ? 1 : 0));
 
-  // The output (rank 0 only): a fresh OUT.part, or the one --resume continues.
-  const std::string part = results::part_path(a.out);
+  // The output (rank 0 only): a fresh OUT.part, or the one --resume continues. results::Output
+  // locks OUT, refuses an OUT that is one of the inputs or (without --force) not a fit results
+  // file, and renames OUT.part onto OUT when the fit completes.
+  std::optional<results::Output> output;
+  std::string part = results::part_path(a.out);
   std::vector<std::int64_t> status(N, -1);
   std::optional<results::File> file;
   bool complete = false;  // --resume found OUT complete
   if (lead) {
+    results::OutputSpec spec;
+    spec.path = a.out;
+    spec.group = "/fit";
+    spec.force = a.force;
+    spec.kind = results::OutputSpec::Kind::Incremental;
+    spec.inputs = {a.cohort};
+    if (!a.config.empty()) spec.inputs.push_back(a.config);
+    for (const auto& p : pts) spec.inputs.push_back(p.inputs_path), spec.inputs.push_back(p.measurements_path);
+    output.emplace(spec);
+    part = output->temp();
     // Readers (h5py, `cvsid plot`) may open OUT.part while this run writes it: HDF5 1.10 would
     // otherwise hold an exclusive lock on it until the end. Crash safety does not rest on the
     // lock (results/fit_io.hpp: commit markers); a user's explicit setting is kept.
@@ -212,13 +230,13 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
       if (f.read_attr_string("/fit", "settings_hash") != layout.settings_hash)
         throw InputError(f.path() + ": --resume: the manifest " + a.cohort + " changed since the file was written");
     };
-    if (a.resume && std::filesystem::exists(part)) {
-      file = results::File::open(part, results::Mode::ReadWrite);
+    if (a.resume && output->has_part()) {
+      file = output->resume();
       refuse_if_other(*file);
       status = results::read_fit_status(*file, layout);
     } else {
-      if (a.resume && std::filesystem::exists(a.out)) {
-        const results::File done = results::File::open(a.out, results::Mode::ReadOnly);
+      if (a.resume && std::filesystem::exists(output->target())) {
+        const results::File done = results::File::open(output->target(), results::Mode::ReadOnly);
         refuse_if_other(done);
         std::fprintf(stderr, "cvsid fit: --resume: %s is complete, nothing to do\n", a.out.c_str());
         complete = true;  // no work: the runner below tells the other MPI ranks so
@@ -227,7 +245,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
         if (a.resume) std::fprintf(stderr, "cvsid fit: --resume: no %s yet, starting the fit\n", part.c_str());
         else if (std::filesystem::exists(part))
           std::fprintf(stderr, "cvsid fit: replacing %s of an earlier run (--resume would continue it)\n", part.c_str());
-        file = results::File::create(part, {CVSID_VERSION, common.command_line, config, {}});
+        file = output->create({CVSID_VERSION, common.command_line, config, {}});
         results::create_fit(*file, layout);
       }
     }
@@ -298,8 +316,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   sigaction(SIGTERM, &old_term, nullptr);
   if (!lead || complete) return;
   results::finish_fit(*file, layout);
-  file->close();
-  results::publish_part(a.out);
+  output->commit(*file);
   for (auto s : status) ok += s == 0, failed += s == 2;
   std::fprintf(stderr, "cvsid fit: %zu converged, %zu not converged, %zu failed -> %s\n", ok, N - ok - failed, failed,
                a.out.c_str());
@@ -333,8 +350,8 @@ void add_fit(CLI::App& app, Common& common) {
                   "lanes (default for closed-loop): the fit kernel, readings and their derivatives from one SIMD "
                   "pass (fitting/README.md); cvodes: CVODES forward sensitivities, the reference path")
       ->check(CLI::IsMember({"lanes", "cvodes"}));
-  sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default 1e-6)");
-  sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default 1e-6)");
+  sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default: lanes 1e-5, cvodes 1e-6)");
+  sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default: as --rtol)");
   sub->add_option("--sens-errcon", a->sens_errcon,
                   "--integrator cvodes: whether the sensitivities take part in the integrator's error test "
                   "(CVodeSetSensErrCon): on (default): in every run; off: in none; optimum: only in the run at the "
@@ -354,6 +371,7 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
       ->check(CLI::Range(1, 1024));
   sub->add_option("--out", a->out, "output HDF5 file (written as OUT.part until the fit completes)");
+  sub->add_flag("--force", a->force, "replace --out even if it is not a fit results file");
   sub->add_flag("--resume", a->resume,
                 "continue an interrupted fit from OUT.part: fit only the patients not committed yet (refused if "
                 "settings, manifest or data files differ)");

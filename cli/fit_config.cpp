@@ -109,6 +109,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);
   m.config = cli.config;
+  m.force = cli.force;
   return m;
 }
 

@@ -19,10 +19,11 @@ struct FitArgs {
   std::string config, cohort, model, free, site, out;
   std::vector<std::string> sets, bounds;  // "NAME=VALUE", "NAME=LOW:HIGH"
   int multistart = 1, max_iterations = 50, threads = 0;
-  bool profile = false, global = false, resume = false;
+  bool profile = false, global = false, resume = false, force = false;  // force: command line only
   std::string integrator;  // lanes | cvodes; empty: lanes for closed-loop, cvodes for controller
   std::string sens_errcon = "on", trial_runs = "plain";
-  double sigma = 0, rtol = 1e-6, atol = 1e-6, until = INFINITY;
+  // rtol/atol NaN: the integrator's default (lanes 1e-5, cvodes 1e-6; cli/cmd_fit.cpp)
+  double sigma = 0, rtol = NAN, atol = NAN, until = INFINITY;
   // 0: the statistical rule (fitting/fit.hpp FitOptions)
   double function_tolerance = 0, parameter_tolerance = 1e-4;
 };

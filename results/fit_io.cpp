@@ -179,10 +179,4 @@ void finish_fit(File& f, const FitLayout& l) {
 
 std::string part_path(const std::string& out) { return out + ".part"; }
 
-void publish_part(const std::string& out) {
-  std::error_code ec;
-  std::filesystem::rename(part_path(out), out, ec);
-  if (ec) throw InputError(part_path(out) + ": cannot rename onto " + out + " (" + ec.message() + ")");
-}
-
 }  // namespace cvsid::results

@@ -56,10 +56,8 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fittin
 // Writes /fit/message from the committed patients' messages ("" for any not committed) and flushes.
 void finish_fit(File& f, const FitLayout& l);
 
-// The in-progress name of an output: "<out>.part" beside it.
+// The in-progress name of an output: "<out>.part" beside it (results::Output writes and
+// publishes it; this names it for messages before the Output exists, e.g. on MPI ranks > 0).
 std::string part_path(const std::string& out);
-// Moves the finished `<out>.part` onto `out` (rename in the same directory: readers see the old
-// file or the complete new one, never a mix). InputError naming both paths if it fails.
-void publish_part(const std::string& out);
 
 }  // namespace cvsid::results

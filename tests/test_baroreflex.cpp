@@ -71,7 +71,7 @@ struct SeriesCase {
 void PrintTo(const SeriesCase& c, std::ostream* os) { *os << c.name; }
 class ThesisSeries : public ::testing::TestWithParam<SeriesCase> {};
 
-TEST_P(ThesisSeries, EmaxRangeMatchesModelMdAndThesis) {
+TEST_P(ThesisSeries, EmaxRangeMatchesModelReferenceAndThesis) {
   const SeriesCase c = GetParam();
   const SimulationResult r = run_series(c.name);
   ASSERT_TRUE(r.outcome.ok()) << r.outcome.message;

@@ -431,7 +431,7 @@ TEST_P(BatchVsCvodes, BeatFortySbpDbpWithin005mmHg) {
 INSTANTIATE_TEST_SUITE_P(BothValveModes, BatchVsCvodes, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
                          [](const auto& info) { return info.param == ValveMode::Timed ? "timed" : "pressure"; });
 
-TEST(BatchModelA, DefaultParametersReproduceModelMdBeat40) {
+TEST(BatchModelA, DefaultParametersReproduceModelReferenceBeat40) {
   // docs/model.md reference (independent solver, beat 40, timed valves): ao 119.6/80.5, sa 103.0/81.1,
   // printed to 0.1 mmHg; its beat-200 value 119.55 (and CVODES at rtol 1e-10: 119.545) show the
   // 119.6 is 119.545 rounded twice, so the tolerance is one unit of the printed digit.

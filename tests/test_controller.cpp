@@ -42,7 +42,7 @@ double obs(const cvsid::SimulationResult& r, size_t row, const char* name) {
   return NAN;
 }
 
-TEST(Controller, ParameterTableIsMODELmd) {
+TEST(Controller, ParameterTableIsTheModelReference) {
   // Table 4.2 (controller) and docs/model.md's plant mapping onto model A's table.
   const auto p = defaults();
   const auto names = cvsid::param_names(C::params());
@@ -63,7 +63,7 @@ TEST(Controller, ParameterTableIsMODELmd) {
   EXPECT_EQ(p[C::K_r], a[A::K_Sar]);
 }
 
-TEST(Controller, InitialStateIsTheSteadyStateOfMODELmd) {
+TEST(Controller, InitialStateIsTheSteadyStateOfTheModelReference) {
   // docs/model.md: q = G(0) P_ref / K_r, q_c = (K_p + K_r) q / (alpha K_c), f = g = 0 is an
   // equilibrium; there P_sa = G(0) P_ref and u = (1 + K_p/K_r) P_sa.
   const auto p = defaults();

@@ -153,6 +153,17 @@ TEST(SafeOutput, OutputThatIsAnInputIsRefusedEvenWithForce) {
   put(toml, cfg);
   expect_input_error("study --config '" + toml + "' --out '" + toml + "' --force", {"is also an input of this run"});
   EXPECT_EQ(slurp(toml), cfg);
+  // A cohort fit's measurements (the probe that once destroyed them), and its manifest.
+  const std::string synth = std::string(CVSID_SOURCE_DIR) + "/data/sets/synthetic/";
+  const std::string manifest = path("fit_self.csv"), meas = path("fit_self_beat.csv");
+  fs::copy_file(synth + "P00100_beat.csv", meas, fs::copy_options::overwrite_existing);
+  put(manifest, "patient_id,age,sex,inputs,measurements,site\nP1,48,M," + synth + "P00100_inputs.csv," + meas + ",ao\n");
+  const std::string meas_before = slurp(meas);
+  expect_input_error("fit --cohort '" + manifest + "' --model closed-loop --free K2 --until 20 --out '" + meas + "' --force",
+                     {"is also an input of this run"});
+  expect_input_error("fit --cohort '" + manifest + "' --model closed-loop --free K2 --until 20 --out '" + manifest + "'",
+                     {"is also an input of this run"});
+  EXPECT_EQ(slurp(meas), meas_before);
   expect_no_leftovers(csv);
 }
 

@@ -231,7 +231,7 @@ TEST(StudySensitivity, LinearModelMorrisMuStarIsTheAbsoluteCoefficient) {
 
 // ---- covariates ------------------------------------------------------------------------------
 
-TEST(StudyCovariates, DefaultModelIsModelMdsK2OfAgeAndSex) {
+TEST(StudyCovariates, DefaultModelIsModelReferencesK2OfAgeAndSex) {
   using cvsid::models::ClosedLoop;
   const CovariateModel cm = CovariateModel::model_default(ClosedLoop::params());
   struct Case {
@@ -344,7 +344,7 @@ TEST(StudyConfig, ErrorsNameTheKeyAndTheRule) {
 
 // ---- model D through the study pipeline --------------------------------------------------------
 
-TEST(StudyOutputs, ModelDRestingReadingsMatchModelMd) {
+TEST(StudyOutputs, ModelDRestingReadingsMatchModelReference) {
   const StudyConfig c = parse_study_config(R"(
 [protocol]
 builtin = "rest"

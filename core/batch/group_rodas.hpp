@@ -66,7 +66,7 @@ concept HeldModeModel = requires(const M& m, double t, const double* x, const do
   { M::NH } -> std::convertible_to<int>;
   { M::NE } -> std::convertible_to<int>;
   m.held_init(t, x, p, u, h);
-  m.events(t, x, p, u, h, g);
+  m.template events<double>(t, x, p, u, h, g);
   M::switch_held(0, h);
 };
 
@@ -126,7 +126,7 @@ class GroupRodas {
   void lane_events(int l, double t, const double* x, double* g) const {
     double u[NU] = {};
     if constexpr (M::NU > 0) inputs_->eval(t, u);
-    model_.events(t, x, params_[l].data(), u, held_[l].data(), g);
+    model_.template events<double>(t, x, params_[l].data(), u, held_[l].data(), g);
   }
   void find_pattern();
   void attempt();
@@ -438,62 +438,14 @@ void GroupRodas<M, Pack>::attempt() {
   singular_ = mask(false);
   for (int k = 0; k < NX; ++k) singular_ = singular_ | !xsimd::isfinite(w_inv_[k]);
 
-  const Pack& h = hp_;
-  const Pack hc21 = Pack(R::c21) / h, hc31 = Pack(R::c31) / h, hc32 = Pack(R::c32) / h;
-  const Pack hc41 = Pack(R::c41) / h, hc42 = Pack(R::c42) / h, hc43 = Pack(R::c43) / h;
-  const Pack hc51 = Pack(R::c51) / h, hc52 = Pack(R::c52) / h, hc53 = Pack(R::c53) / h, hc54 = Pack(R::c54) / h;
-  const Pack hc61 = Pack(R::c61) / h, hc62 = Pack(R::c62) / h, hc63 = Pack(R::c63) / h, hc64 = Pack(R::c64) / h,
-             hc65 = Pack(R::c65) / h;
-  const Pack hd1 = h * Pack(R::d1), hd2 = h * Pack(R::d2), hd3 = h * Pack(R::d3), hd4 = h * Pack(R::d4);
-  auto& k1 = k_[0];
-  auto& k2 = k_[1];
-  auto& k3 = k_[2];
-  auto& k4 = k_[3];
-  auto& k5 = k_[4];
-  auto& k6 = k_[5];
-  for (int i = 0; i < NX; ++i) k1[i] = f0_[i] + hd1 * ft_[i];
-  solve_w(k1.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a21) * k1[i];
-  f(tp_ + Pack(R::c2) * h, ys_.data(), u_[1].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k2[i] = fs_[i] + hd2 * ft_[i] + hc21 * k1[i];
-  solve_w(k2.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a31) * k1[i] + Pack(R::a32) * k2[i];
-  f(tp_ + Pack(R::c3) * h, ys_.data(), u_[2].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k3[i] = fs_[i] + hd3 * ft_[i] + hc31 * k1[i] + hc32 * k2[i];
-  solve_w(k3.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a41) * k1[i] + Pack(R::a42) * k2[i] + Pack(R::a43) * k3[i];
-  f(tp_ + Pack(R::c4) * h, ys_.data(), u_[3].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k4[i] = fs_[i] + hd4 * ft_[i] + hc41 * k1[i] + hc42 * k2[i] + hc43 * k3[i];
-  solve_w(k4.data());
-  for (int i = 0; i < NX; ++i)
-    ys_[i] = x_p_[i] + Pack(R::a51) * k1[i] + Pack(R::a52) * k2[i] + Pack(R::a53) * k3[i] + Pack(R::a54) * k4[i];
-  const Pack t1 = tp_ + h;
-  f(t1, ys_.data(), u_[4].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k5[i] = fs_[i] + hc51 * k1[i] + hc52 * k2[i] + hc53 * k3[i] + hc54 * k4[i];
-  solve_w(k5.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = ys_[i] + k5[i];
-  f(t1, ys_.data(), u_[4].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k6[i] = fs_[i] + hc61 * k1[i] + hc62 * k2[i] + hc63 * k3[i] + hc64 * k4[i] + hc65 * k5[i];
-  solve_w(k6.data());
-
-  Pack sum(0.0);
-  finite_ = mask(true);
-  const Pack rtol(opt_.rtol);
-  for (int i = 0; i < NX; ++i) {
-    ynew_[i] = ys_[i] + k6[i];
-    finite_ = finite_ & xsimd::isfinite(ynew_[i]);
-    const Pack sk = Pack(atol_[i]) + rtol * xsimd::max(xsimd::abs(x_p_[i]), xsimd::abs(ynew_[i]));
-    const Pack e = k6[i] / sk;
-    sum = sum + e * e;
-  }
-  err_ = xsimd::sqrt(sum / Pack(double(NX)));
+  rodas4_stages<Pack, NX>(
+      tp_, hp_, x_p_, f0_, ft_, [&](int slot, const Pack& t, const Pack* y, Pack* dy) { f(t, y, u_[slot].data(), dy); },
+      [&](Pack* v) { solve_w(v); }, atol_, opt_.rtol, k_, ys_, fs_, ynew_, err_, finite_);
   for (int i = 0; i < NX; ++i) {
     x_p_[i].store_aligned(y0_[i]);
     ynew_[i].store_aligned(y1_[i]);
-    (Pack(R::d21) * k1[i] + Pack(R::d22) * k2[i] + Pack(R::d23) * k3[i] + Pack(R::d24) * k4[i] + Pack(R::d25) * k5[i])
-        .store_aligned(c3_[i]);
-    (Pack(R::d31) * k1[i] + Pack(R::d32) * k2[i] + Pack(R::d33) * k3[i] + Pack(R::d34) * k4[i] + Pack(R::d35) * k5[i])
-        .store_aligned(c4_[i]);
+    ys_[i].store_aligned(c3_[i]);  // dense-output coefficients (rodas4_stages)
+    fs_[i].store_aligned(c4_[i]);
   }
 }
 
@@ -562,6 +514,11 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     bool any_lands = false;
     for (int l = 0; l < L; ++l) {
       lands[l] = false;
+      // A lane already on the breakpoint (to rounding: an event step that ended there) waits.
+      if (!waiting[l] && event_c < 0 && stop - t_[l] <= 4 * uround * std::max(1.0, std::abs(stop))) {
+        t_[l] = stop;
+        waiting[l] = true;
+      }
       if (waiting[l]) {
         h_lane_[l] = hp;  // computed, discarded
       } else if (event_c >= 0) {
@@ -606,13 +563,17 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
                     "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s");
       continue;
     }
-    // Event functions at each lane's step end.
+    // Event functions at each lane's step end, all lanes in one pack evaluation (the inputs at
+    // t + h are the attempt's slot 4).
     std::array<std::array<double, NE>, L> g1;
-    for (int l = 0; l < L; ++l) {
-      if (waiting[l]) continue;
-      std::array<double, NX> x;
-      for (int i = 0; i < NX; ++i) x[i] = y1_[i][l];
-      lane_events(l, t_[l] + h_lane_[l], x.data(), g1[l].data());
+    {
+      std::array<Pack, NE> gp;
+      model_.template events<Pack>(tp_ + hp_, ynew_.data(), p_.data(), u_[4].data(), hm_.data(), gp.data());
+      alignas(64) double gl[L];
+      for (int c = 0; c < NE; ++c) {
+        gp[c].store_aligned(gl);
+        for (int l = 0; l < L; ++l) g1[l][c] = gl[l];
+      }
     }
     if (event_c < 0) {
       // Earliest event over the lanes that hold an instance (fraction of the step).
@@ -633,8 +594,10 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
           double s = std::numeric_limits<double>::quiet_NaN();
           if (!waiting[l] && g_[l][c_best] > 0)
             s = g1[l][c_best] < 0 ? locate(l, c_best, g_[l][c_best], 1.0) : locate(l, c_best, g_[l][c_best], 1.25);
+          // A zero found past the lane's breakpoint is not this step's: the lane stops there first.
+          if (std::isfinite(s) && t_[l] + s * h_lane_[l] > stop) s = std::numeric_limits<double>::quiet_NaN();
           located[l] = std::isfinite(s);
-          if (!std::isfinite(s)) s = s_best;
+          if (!std::isfinite(s)) s = std::min(s_best, 1.0);
           if (!waiting[l]) event_t[l] = t_[l] + s * h_lane_[l];
         }
         event_c = c_best;
@@ -682,13 +645,13 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
         if (l == 0) ++out.restarts;
       }
       g_[l] = g1[l];
-      if constexpr (requires { model_.implausible(0.0, x_[0], x_[0], x_[0], x_[0]); })
+      if constexpr (requires { model_.implausible(x_[0], x_[0], x_[0]); })
         if (l < n_lanes_) {
           std::array<double, NX> x;
           for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
           double u[NU] = {};
           if constexpr (M::NU > 0) inputs_->eval(t_[l], u);
-          if (const char* what = model_.implausible(t_[l], x.data(), params_[l].data(), u, held_[l].data()))
+          if (const char* what = model_.implausible(x.data(), params_[l].data(), u))
             return fail(SimStatus::NonFinite, std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) +
                                                   ", " + num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) +
                                                   " s (lane " + std::to_string(l) + ")");

@@ -151,6 +151,77 @@ void validate_jobs(std::span<const BatchJob> jobs) {
   }
 }
 
+// The six RODAS4 stages of one step in every lane (rodas.f): from the state x, f0 = f(t, x),
+// ft = df/dt and the step h; f(slot, t, y, dy) evaluates the right-hand side at t + c2 h, c3 h,
+// c4 h (slots 1, 2, 3) and t + h (slot 4); solve(v) solves (I / (gamma h) - J) v = b in place.
+// Leaves the new state in ynew, the RMS error estimate (scaled by atol_i + rtol max(|x_i|,
+// |ynew_i|)) in err, the lanes whose new state is finite in finite, and the dense-output
+// coefficients (rodas.f CONTRO) c3 in ys and c4 in fs. Shared by RosenbrockBatch and the fit
+// kernel (group_rodas.hpp).
+template <class Pack, int NX, class F, class Solve>
+void rodas4_stages(const Pack& t, const Pack& h, const std::array<Pack, NX>& x, const std::array<Pack, NX>& f0,
+                   const std::array<Pack, NX>& ft, F&& f, Solve&& solve, const std::array<double, NX>& atol,
+                   double rtol_, std::array<std::array<Pack, NX>, 6>& k, std::array<Pack, NX>& ys,
+                   std::array<Pack, NX>& fs, std::array<Pack, NX>& ynew, Pack& err,
+                   typename Pack::batch_bool_type& finite) {
+  using R = Rodas4;
+  const Pack hc21 = Pack(R::c21) / h, hc31 = Pack(R::c31) / h, hc32 = Pack(R::c32) / h;
+  const Pack hc41 = Pack(R::c41) / h, hc42 = Pack(R::c42) / h, hc43 = Pack(R::c43) / h;
+  const Pack hc51 = Pack(R::c51) / h, hc52 = Pack(R::c52) / h, hc53 = Pack(R::c53) / h,
+             hc54 = Pack(R::c54) / h;
+  const Pack hc61 = Pack(R::c61) / h, hc62 = Pack(R::c62) / h, hc63 = Pack(R::c63) / h,
+             hc64 = Pack(R::c64) / h, hc65 = Pack(R::c65) / h;
+  const Pack hd1 = h * Pack(R::d1), hd2 = h * Pack(R::d2), hd3 = h * Pack(R::d3), hd4 = h * Pack(R::d4);
+  auto& k1 = k[0];
+  auto& k2 = k[1];
+  auto& k3 = k[2];
+  auto& k4 = k[3];
+  auto& k5 = k[4];
+  auto& k6 = k[5];
+  for (int i = 0; i < NX; ++i) k1[i] = f0[i] + hd1 * ft[i];
+  solve(k1.data());
+  for (int i = 0; i < NX; ++i) ys[i] = x[i] + Pack(R::a21) * k1[i];
+  f(1, t + Pack(R::c2) * h, ys.data(), fs.data());
+  for (int i = 0; i < NX; ++i) k2[i] = fs[i] + hd2 * ft[i] + hc21 * k1[i];
+  solve(k2.data());
+  for (int i = 0; i < NX; ++i) ys[i] = x[i] + Pack(R::a31) * k1[i] + Pack(R::a32) * k2[i];
+  f(2, t + Pack(R::c3) * h, ys.data(), fs.data());
+  for (int i = 0; i < NX; ++i) k3[i] = fs[i] + hd3 * ft[i] + hc31 * k1[i] + hc32 * k2[i];
+  solve(k3.data());
+  for (int i = 0; i < NX; ++i)
+    ys[i] = x[i] + Pack(R::a41) * k1[i] + Pack(R::a42) * k2[i] + Pack(R::a43) * k3[i];
+  f(3, t + Pack(R::c4) * h, ys.data(), fs.data());
+  for (int i = 0; i < NX; ++i) k4[i] = fs[i] + hd4 * ft[i] + hc41 * k1[i] + hc42 * k2[i] + hc43 * k3[i];
+  solve(k4.data());
+  for (int i = 0; i < NX; ++i)
+    ys[i] = x[i] + Pack(R::a51) * k1[i] + Pack(R::a52) * k2[i] + Pack(R::a53) * k3[i] + Pack(R::a54) * k4[i];
+  const Pack t1 = t + h;
+  f(4, t1, ys.data(), fs.data());
+  for (int i = 0; i < NX; ++i) k5[i] = fs[i] + hc51 * k1[i] + hc52 * k2[i] + hc53 * k3[i] + hc54 * k4[i];
+  solve(k5.data());
+  for (int i = 0; i < NX; ++i) ys[i] = ys[i] + k5[i];  // embedded (order 3) solution
+  f(4, t1, ys.data(), fs.data());
+  for (int i = 0; i < NX; ++i)
+    k6[i] = fs[i] + hc61 * k1[i] + hc62 * k2[i] + hc63 * k3[i] + hc64 * k4[i] + hc65 * k5[i];
+  solve(k6.data());
+
+  Pack sum(0.0);
+  finite = typename Pack::batch_bool_type(true);
+  const Pack rtol(rtol_);
+  for (int i = 0; i < NX; ++i) {
+    ynew[i] = ys[i] + k6[i];
+    finite = finite & xsimd::isfinite(ynew[i]);
+    const Pack sk = Pack(atol[i]) + rtol * xsimd::max(xsimd::abs(x[i]), xsimd::abs(ynew[i]));
+    const Pack e = k6[i] / sk;
+    sum = sum + e * e;
+  }
+  err = xsimd::sqrt(sum / Pack(double(NX)));
+  for (int i = 0; i < NX; ++i) {
+    ys[i] = Pack(R::d21) * k1[i] + Pack(R::d22) * k2[i] + Pack(R::d23) * k3[i] + Pack(R::d24) * k4[i] + Pack(R::d25) * k5[i];
+    fs[i] = Pack(R::d31) * k1[i] + Pack(R::d32) * k2[i] + Pack(R::d33) * k3[i] + Pack(R::d34) * k4[i] + Pack(R::d35) * k5[i];
+  }
+}
+
 template <class M, class Pack = xsimd::batch<double>>
 class RosenbrockBatch {
  public:
@@ -488,64 +559,17 @@ void RosenbrockBatch<M, Pack>::step(std::span<SimOutcome> out) {
     for (int j = 0; j < NX; ++j) lu_.a[i * NX + j] = (i == j ? fac : Pack(0.0)) - lu_.a[i * NX + j];
   const mask singular = lu_.factor();
 
-  const Pack hc21 = Pack(R::c21) / h_, hc31 = Pack(R::c31) / h_, hc32 = Pack(R::c32) / h_;
-  const Pack hc41 = Pack(R::c41) / h_, hc42 = Pack(R::c42) / h_, hc43 = Pack(R::c43) / h_;
-  const Pack hc51 = Pack(R::c51) / h_, hc52 = Pack(R::c52) / h_, hc53 = Pack(R::c53) / h_,
-             hc54 = Pack(R::c54) / h_;
-  const Pack hc61 = Pack(R::c61) / h_, hc62 = Pack(R::c62) / h_, hc63 = Pack(R::c63) / h_,
-             hc64 = Pack(R::c64) / h_, hc65 = Pack(R::c65) / h_;
-  const Pack hd1 = h_ * Pack(R::d1), hd2 = h_ * Pack(R::d2), hd3 = h_ * Pack(R::d3), hd4 = h_ * Pack(R::d4);
-  auto& k1 = k_[0];
-  auto& k2 = k_[1];
-  auto& k3 = k_[2];
-  auto& k4 = k_[3];
-  auto& k5 = k_[4];
-  auto& k6 = k_[5];
-  for (int i = 0; i < NX; ++i) k1[i] = f0_[i] + hd1 * ft_[i];
-  lu_.solve(k1.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a21) * k1[i];
-  f(t_ + Pack(R::c2) * h_, ys_.data(), u_[1].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k2[i] = fs_[i] + hd2 * ft_[i] + hc21 * k1[i];
-  lu_.solve(k2.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = x_p_[i] + Pack(R::a31) * k1[i] + Pack(R::a32) * k2[i];
-  f(t_ + Pack(R::c3) * h_, ys_.data(), u_[2].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k3[i] = fs_[i] + hd3 * ft_[i] + hc31 * k1[i] + hc32 * k2[i];
-  lu_.solve(k3.data());
-  for (int i = 0; i < NX; ++i)
-    ys_[i] = x_p_[i] + Pack(R::a41) * k1[i] + Pack(R::a42) * k2[i] + Pack(R::a43) * k3[i];
-  f(t_ + Pack(R::c4) * h_, ys_.data(), u_[3].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k4[i] = fs_[i] + hd4 * ft_[i] + hc41 * k1[i] + hc42 * k2[i] + hc43 * k3[i];
-  lu_.solve(k4.data());
-  for (int i = 0; i < NX; ++i)
-    ys_[i] = x_p_[i] + Pack(R::a51) * k1[i] + Pack(R::a52) * k2[i] + Pack(R::a53) * k3[i] + Pack(R::a54) * k4[i];
-  const Pack t1 = t_ + h_;
-  f(t1, ys_.data(), u_[4].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) k5[i] = fs_[i] + hc51 * k1[i] + hc52 * k2[i] + hc53 * k3[i] + hc54 * k4[i];
-  lu_.solve(k5.data());
-  for (int i = 0; i < NX; ++i) ys_[i] = ys_[i] + k5[i];  // embedded (order 3) solution
-  f(t1, ys_.data(), u_[4].data(), fs_.data());
-  for (int i = 0; i < NX; ++i)
-    k6[i] = fs_[i] + hc61 * k1[i] + hc62 * k2[i] + hc63 * k3[i] + hc64 * k4[i] + hc65 * k5[i];
-  lu_.solve(k6.data());
-
-  Pack sum(0.0);
-  mask finite(true);
-  const Pack rtol(opt_.rtol);
-  for (int i = 0; i < NX; ++i) {
-    ynew_[i] = ys_[i] + k6[i];
-    finite = finite & xsimd::isfinite(ynew_[i]);
-    const Pack sk = Pack(atol_[i]) + rtol * xsimd::max(xsimd::abs(x_p_[i]), xsimd::abs(ynew_[i]));
-    const Pack e = k6[i] / sk;
-    sum = sum + e * e;
-  }
-  const Pack err = xsimd::sqrt(sum / Pack(double(NX)));
+  Pack err;
+  mask finite;
+  rodas4_stages<Pack, NX>(
+      t_, h_, x_p_, f0_, ft_,
+      [&](int slot, const Pack& t, const Pack* y, Pack* dy) { f(t, y, u_[slot].data(), dy); },
+      [&](Pack* v) { lu_.solve(v); }, atol_, opt_.rtol, k_, ys_, fs_, ynew_, err, finite);
   for (int i = 0; i < NX; ++i) {
     x_p_[i].store_aligned(y0_[i]);
     ynew_[i].store_aligned(y1_[i]);
-    (Pack(R::d21) * k1[i] + Pack(R::d22) * k2[i] + Pack(R::d23) * k3[i] + Pack(R::d24) * k4[i] + Pack(R::d25) * k5[i])
-        .store_aligned(c3_[i]);
-    (Pack(R::d31) * k1[i] + Pack(R::d32) * k2[i] + Pack(R::d33) * k3[i] + Pack(R::d34) * k4[i] + Pack(R::d35) * k5[i])
-        .store_aligned(c4_[i]);
+    ys_[i].store_aligned(c3_[i]);  // rodas4_stages leaves the dense-output coefficients in ys, fs
+    fs_[i].store_aligned(c4_[i]);
   }
   err.store_aligned(tmp_[3]);
   xsimd::select(bad, Pack(1.0), Pack(0.0)).store_aligned(tmp_[4]);

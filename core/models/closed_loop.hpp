@@ -163,24 +163,29 @@ struct ClosedLoop {
     const double Tb = 60.0 / u[0];
     held[kSystole] = (x[phi] - held[kBeat]) * Tb < 0.34 * std::sqrt(Tb / 0.75) ? 1 : 0;
   }
-  void events(double t, const double* x, const double* p, const double* u, const double* held, double* g) const {
-    const Aux<double> a = aux(t, x, p, u, held);
-    const double dP[4] = {a.c.P_lv - a.c.P_ao, a.c.P_la - a.c.P_lv, a.c.P_ra - a.c.P_rv, a.c.P_rv - a.c.P_pa};
-    for (int c = kAv; c <= kPv; ++c) g[c] = held[c] != 0 ? dP[c] : -dP[c];
-    const double Tb = 60.0 / u[0];
-    g[kSystole] = held[kSystole] != 0 ? 0.34 * std::sqrt(Tb / 0.75) - (x[phi] - held[kBeat]) * Tb : 1.0;
+  // V: double (one instance) or a SIMD pack (one instance per lane); arithmetic only, so both.
+  template <class V>
+  void events(const V& t, const V* x, const V* p, const V* u, const V* held, V* g) const {
+    using std::sqrt;
+    const Aux<V> a = aux(t, x, p, u, held);
+    const V dP[4] = {a.c.P_lv - a.c.P_ao, a.c.P_la - a.c.P_lv, a.c.P_ra - a.c.P_rv, a.c.P_rv - a.c.P_pa};
+    for (int c = kAv; c <= kPv; ++c) g[c] = (2.0 * held[c] - 1.0) * dP[c];  // open: dP, closed: -dP
+    const V Tb = 60.0 / u[0];
+    const V to_end = 0.34 * sqrt(Tb / 0.75) - (x[phi] - held[kBeat]) * Tb;
+    g[kSystole] = held[kSystole] * to_end + (1.0 - held[kSystole]);   // diastole: 1
     g[kBeat] = held[kBeat] + 1.0 - x[phi];
   }
   // Plausible band of the compartment and ventricular pressures (mmHg): a state outside it (or
   // non-finite) is a failed instance, not a result (docs/model.md "Limits").
   static constexpr double kPlausibleLow = -50, kPlausibleHigh = 400;
-  // nullptr when every pressure at (t, x) lies in the band, else the first offending name.
-  const char* implausible(double t, const double* x, const double* p, const double* u, const double* held) const {
-    const Aux<double> a = aux(t, x, p, u, held);
-    const double* P[10] = {&a.c.P_ao, &a.c.P_sa, &a.c.P_sv, &a.c.P_ra, &a.c.P_pa,
-                           &a.c.P_par, &a.c.P_pv, &a.c.P_la, &a.c.P_lv, &a.c.P_rv};
-    static constexpr const char* names[10] = {"p_ao", "p_sa", "p_sv", "p_ra", "p_pa", "p_par", "p_pv", "p_la", "p_lv", "p_rv"};
-    for (int i = 0; i < 10; ++i) {
+  // nullptr when every compartment pressure at (t, x) lies in the band, else the first
+  // offending name (the ventricles' follow through the valves).
+  const char* implausible(const double* x, const double* p, const double* u) const {
+    Aux<double> a;
+    A::compartment_pressures(x, p, p[K_Svn] * (1.0 + p[k_v] * u[1]), a.c);
+    const double* P[8] = {&a.c.P_ao, &a.c.P_sa, &a.c.P_sv, &a.c.P_ra, &a.c.P_pa, &a.c.P_par, &a.c.P_pv, &a.c.P_la};
+    static constexpr const char* names[8] = {"p_ao", "p_sa", "p_sv", "p_ra", "p_pa", "p_par", "p_pv", "p_la"};
+    for (int i = 0; i < 8; ++i) {
       const double mm = *P[i] / units::mmHg;
       if (!(mm >= kPlausibleLow && mm <= kPlausibleHigh)) return names[i];
     }
