@@ -1,5 +1,6 @@
 #include "fitting/problem.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
@@ -83,15 +84,21 @@ class LanesBeatProblem final : public Problem {
   using Kernel = batch::GroupRodas<M>;
   static constexpr int L = Kernel::L;
   static constexpr double kCentral = 1e-4, kForward = 1e-6;  // relative perturbations
+  static constexpr double kCoarsest = 1e-4;                   // loosest tolerance of a coarse stage
 
   LanesBeatProblem(InputSignals in, double t0, Readings r, std::string site, const CvodesOptions& opt)
       : in_(std::move(in)), t0_(t0), site_(std::move(site)) {
     data_ = std::move(r);
     if (data_.time_s.empty()) throw InputError("no readings to fit");
     if (data_.time_s.front() <= t0_) throw InputError("readings must start after the first input sample");
+    if (!(opt.rtol <= kCoarsest))
+      throw InputError("rtol=" + std::to_string(opt.rtol) + ": the lanes fit kernel needs rtol <= 1e-4 (looser steps "
+                       "stall at model D's valve events; use --integrator cvodes for looser tolerances)");
     bo_.rtol = opt.rtol;
     bo_.atol = opt.atol;
-    bo_.max_steps = opt.max_steps;
+    // Step budget: 5000 steps per simulated second, about 10x what model D takes at rtol 1e-6,
+    // so a run whose step sequence stalls fails with a status in bounded time.
+    bo_.max_steps = std::min<long>(opt.max_steps, static_cast<long>(5000 * (data_.time_s.back() - t0_)) + 10000);
     bo_.h_max = opt.h_max;
     bo_.validate();
   }
@@ -108,9 +115,12 @@ class LanesBeatProblem final : public Problem {
     out.ddbp.assign(R * ns, 0.0);
     SimOutcome total;
     M model;
+    // A coarse stage never goes looser than kCoarsest: at rtol 1e-3 the valve events of model D
+    // stall the shared step sequence (measured on UCI records), at 1e-4 readings are within
+    // 0.01 mmHg (docs/benchmarks.md).
     batch::BatchOptions bo = bo_;
-    bo.rtol *= run.tol_scale;
-    bo.atol *= run.tol_scale;
+    bo.rtol = std::min(bo.rtol * run.tol_scale, std::max(bo.rtol, kCoarsest));
+    bo.atol = std::min(bo.atol * run.tol_scale, std::max(bo.atol, kCoarsest));
     auto kernel = std::make_unique<Kernel>(model, bo);
     for (size_t first = 0; first == 0 || first < ns; first += std::max<size_t>(per_group, 1)) {
       const size_t n_here = std::min(per_group, ns - first);
