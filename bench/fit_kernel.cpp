@@ -172,6 +172,11 @@ int main(int argc, char** argv) {
       err = std::max(err, std::abs(r.pr.sbp[k] - ref.pr.sbp[k]));
       err = std::max(err, std::abs(r.pr.dbp[k] - ref.pr.dbp[k]));
     }
+    if (r.pr.dsbp.size() != R * ns) {  // a run without derivatives (the plain CVODES peer)
+      std::printf("| %s | %g | %.3f | %ld | %.2e | (no derivatives) |\n", name, rtol, r.cpu, r.steps, err);
+      std::fflush(stdout);
+      return;
+    }
     for (size_t q = 0; q < ns; ++q) {
       double cmax = 0, e = 0;
       for (size_t row = 0; row < 2 * R; ++row) cmax = std::max(cmax, std::abs(jref[row * ns + q]));

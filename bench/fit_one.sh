@@ -6,7 +6,7 @@
 #        Prints wall and CPU time and the /fit summary row.
 set -eu
 B=${1:-build}
-shift || true
+[ $# -gt 0 ] && shift
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 OUT=$(mktemp -d)
 printf 'patient_id,age,sex,inputs,measurements,site\nP00100,48,M,%s/data/sets/synthetic/P00100_inputs.csv,%s/data/sets/synthetic/P00100_beat.csv,ao\n' \

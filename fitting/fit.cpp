@@ -172,6 +172,32 @@ Solve solve(Ctx& c, std::vector<double> theta, int n, const std::vector<double>&
   return s;
 }
 
+// True when the Gauss-Newton step from theta, at the current stage's tolerance, would lower
+// the cost by less than ftol (relative, as Ceres' rule): theta is then that stage's optimum as
+// far as LM can tell, without the trial step Ceres would take to find out. With the statistical
+// ftol (a change below 5e-4 chi-square units) the step is also statistically nil: a predicted
+// decrease of x chi-square units is a step of sqrt(2x) standard errors in the metric of the
+// covariance, so no log parameter moves by more than 0.032 of its standard error. With a
+// user-set ftol the step must also be below ptol (Ceres' parameter rule). The step is projected
+// onto the bounds. One run with the Jacobian, which the covariance then reuses.
+bool gauss_newton_converged(Ctx& c, const std::vector<double>& theta, const std::vector<double>& lo,
+                            const std::vector<double>& hi, double ftol, double ptol, bool statistical) {
+  std::vector<double> r, J;
+  if (!c.eval(theta.data(), r, &J)) return false;
+  const Eigen::Index n = static_cast<Eigen::Index>(r.size()), P = static_cast<Eigen::Index>(theta.size());
+  Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Jm(J.data(), n, P);
+  Eigen::Map<const Eigen::VectorXd> rv(r.data(), n);
+  const Eigen::VectorXd step = Jm.colPivHouseholderQr().solve(-rv);
+  Eigen::VectorXd d(P), th(P);
+  for (Eigen::Index i = 0; i < P; ++i) {
+    th(i) = theta[i];
+    d(i) = std::clamp(theta[i] + step(i), lo[i], hi[i]) - theta[i];
+  }
+  if (!d.allFinite()) return false;
+  const double cost = 0.5 * rv.squaredNorm(), predicted = cost - 0.5 * (rv + Jm * d).squaredNorm();
+  return predicted <= ftol * cost && (statistical || d.norm() <= ptol * (th.norm() + ptol));
+}
+
 int status_of(ceres::TerminationType t) {
   if (t == ceres::CONVERGENCE) return 0;
   if (t == ceres::NO_CONVERGENCE) return 1;
@@ -358,9 +384,11 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     int iters = std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
     if (coarse != 1 && s.summary.IsSolutionUsable()) {  // polish at the given tolerances
       c.tol_scale = 1;
-      Solve f = solve(c, s.theta, n, lo, hi, opt, ftol);
-      iters += std::max(0, static_cast<int>(f.summary.iterations.size()) - 1);
-      s = std::move(f);
+      if (!gauss_newton_converged(c, s.theta, lo, hi, ftol, opt.parameter_tolerance, !(opt.function_tolerance > 0))) {
+        Solve f = solve(c, s.theta, n, lo, hi, opt, ftol);
+        iters += std::max(0, static_cast<int>(f.summary.iterations.size()) - 1);
+        s = std::move(f);
+      }
     }
     S.iterations += iters;
     StartRecord& rec = res.starts.emplace_back();

@@ -84,7 +84,7 @@ class LanesBeatProblem final : public Problem {
   using Kernel = batch::GroupRodas<M>;
   static constexpr int L = Kernel::L;
   static constexpr double kCentral = 1e-4, kForward = 1e-6;  // relative perturbations
-  static constexpr double kCoarsest = 1e-4;                   // loosest tolerance of a coarse stage
+  static constexpr double kCoarsest = 1e-3;                   // loosest tolerance of a coarse stage
 
   LanesBeatProblem(InputSignals in, double t0, Readings r, std::string site, const CvodesOptions& opt)
       : in_(std::move(in)), t0_(t0), site_(std::move(site)) {
@@ -92,8 +92,8 @@ class LanesBeatProblem final : public Problem {
     if (data_.time_s.empty()) throw InputError("no readings to fit");
     if (data_.time_s.front() <= t0_) throw InputError("readings must start after the first input sample");
     if (!(opt.rtol <= kCoarsest))
-      throw InputError("rtol=" + std::to_string(opt.rtol) + ": the lanes fit kernel needs rtol <= 1e-4 (looser steps "
-                       "stall at model D's valve events; use --integrator cvodes for looser tolerances)");
+      throw InputError("rtol=" + std::to_string(opt.rtol) + ": the lanes fit kernel needs rtol <= 1e-3 (looser steps "
+                       "miss valve events of model D; use --integrator cvodes for looser tolerances)");
     bo_.rtol = opt.rtol;
     bo_.atol = opt.atol;
     // Step budget: 5000 steps per simulated second, about 10x what model D takes at rtol 1e-6,
@@ -115,9 +115,9 @@ class LanesBeatProblem final : public Problem {
     out.ddbp.assign(R * ns, 0.0);
     SimOutcome total;
     M model;
-    // A coarse stage never goes looser than kCoarsest: at rtol 1e-3 the valve events of model D
-    // stall the shared step sequence (measured on UCI records), at 1e-4 readings are within
-    // 0.01 mmHg (docs/benchmarks.md).
+    // A coarse stage never goes looser than kCoarsest: at rtol 1e-2 steps cross valve events
+    // unseen (measured on UCI records: 1 % of the events missed, readings off by 1 mmHg); at
+    // 1e-3 readings are within 0.03 mmHg of tight CVODES runs (docs/benchmarks.md).
     batch::BatchOptions bo = bo_;
     bo.rtol = std::min(bo.rtol * run.tol_scale, std::max(bo.rtol, kCoarsest));
     bo.atol = std::min(bo.atol * run.tol_scale, std::max(bo.atol, kCoarsest));

@@ -24,6 +24,7 @@
 #include "core/models/closed_loop.hpp"
 #include "core/readings.hpp"
 #include "data/cohort.hpp"
+#include "data/uci_heart.hpp"
 #include "fitting/fit.hpp"
 
 using namespace cvsid;
@@ -102,8 +103,8 @@ TEST(FitKernel, HeldModeRhsEqualsStateDecidedRhs) {
 
 TEST(FitKernel, ReadingsMatchTightCvodesOnTheSyntheticCohort) {
   // Source: CVODES at rtol = atol = 1e-10 is the reference solution of the same equations; the
-  // acceptance bound is 0.05 mmHg (max over readings), at the default fit tolerance 1e-6 and
-  // at the coarse tolerance 1e-4 of the first iterations.
+  // acceptance bound is 0.05 mmHg (max over readings), at rtol 1e-6 and 1e-4 (either side of
+  // the default fit tolerance 1e-5).
   const auto c = data::read_cohort(kSynth / "patients.csv");
   for (size_t i = 0; i < c.patients.size(); ++i) {
     const Patient pt = patient(i);
@@ -272,6 +273,61 @@ TEST(FitKernel, FitEqualsTheCvodesPathAndRespectsBounds) {
   const auto c = fitting::fit_patient(*lanes, p, 3.0, fo);
   EXPECT_NEAR(c.estimate[0], fo.upper[0], 1e-9 * fo.upper[0]);
   EXPECT_EQ(c.identifiable[0], 0);
+}
+
+TEST(FitKernel, BeatsStartingOnInputKnotsMatchTightCvodes) {
+  // HR 60 bpm on a 1 s input grid (as `cvsid import uci-heart` writes rest phases): every beat
+  // starts on an input knot, so the beat event's zero lies at the very start of the step after
+  // the knot. Source: CVODES at rtol = atol = 1e-10 on the same equations; bound 0.05 mmHg at
+  // the default (1e-5) and a tenfold looser kernel tolerance (at 1e-3, the coarse stage's,
+  // the start transient at 20 s is off by 1.2 mmHg, 0.07 mmHg at 30 s). A kernel that switches such an
+  // event at the end of the step instead starts those systoles a step late and is off by
+  // 0.3-1 mmHg here.
+  InputSignals in;
+  std::vector<double> t, hr, w;
+  for (int k = 0; k <= 70; ++k) t.push_back(k), hr.push_back(60), w.push_back(0);
+  in.channels = {PiecewiseLinear{t, hr}, PiecewiseLinear{t, w}};
+  const std::vector<double> times = {20, 30.4, 45, 60};
+  const auto p = default_params(M::params());
+  M model;
+  Cvodes<M> cv(model, p, &in, tol(1e-10));
+  BeatReadings<M> br(model, p, &in, times, {"ao"}, 0.0, 1e-3, false, BeatReadings<M>::Extrema::Exact);
+  Observer* obs[] = {&br};
+  ASSERT_TRUE(cv.run(0.0, cv.initial_state(), times.back(), obs).ok());
+  const ReadingSeries& ref = br.series()[0];
+  for (double r : {1e-4, 1e-5}) {
+    fitting::Readings data{times, std::vector<double>(times.size(), 120.0), std::vector<double>(times.size(), 80.0)};
+    auto prob = fitting::make_closed_loop_problem(in, 0.0, data, "ao", tol(r), fitting::FitIntegrator::lanes);
+    fitting::Prediction pr;
+    const auto o = prob->simulate(p, {}, pr);
+    ASSERT_TRUE(o.ok()) << o.message;
+    for (size_t k = 0; k < times.size(); ++k) {
+      EXPECT_NEAR(pr.sbp[k], ref.sbp[k], 0.05) << "rtol " << r << " t " << times[k];
+      EXPECT_NEAR(pr.dbp[k], ref.dbp[k], 0.05) << "rtol " << r << " t " << times[k];
+    }
+  }
+}
+
+TEST(FitKernel, AnEventStepLongerThanItsDetectingAttemptIsNotRetriedForever) {
+  // A point a fit of UCI0001 (cvsid import uci-heart, bundled Cleveland file) visited: K2 and
+  // k_v near their upper bounds, rtol 1e-4. A lane's valve zero extrapolated past the step made
+  // the event step longer than the attempt that found it; rejected, it came back to the same h
+  // and the same detection, without end. The run must finish (it takes about 110 000 steps).
+  const fs::path dir = fs::temp_directory_path() / "cvsid_fit_kernel_uci";
+  fs::remove_all(dir);
+  data::import_uci_heart(fs::path(CVSID_SOURCE_DIR) / "data/sets/uci_heart/cleveland.data", dir);
+  const auto c = data::read_cohort(dir / "patients.csv");
+  ASSERT_EQ(c.patients.at(0).id, "UCI0001");
+  const auto d = data::load_patient(c.patients[0], c.source);
+  auto p = default_params(M::params());
+  p[find_param(M::params(), "K2")] = 1.0140965911110675;
+  p[find_param(M::params(), "k_v")] = 9.6776489507957457;
+  auto prob = fitting::make_closed_loop_problem(d, "ao", tol(1e-4), INFINITY, fitting::FitIntegrator::lanes);
+  fitting::Prediction pr;
+  const auto o = prob->simulate(p, {find_param(M::params(), "K2")}, pr);
+  EXPECT_TRUE(o.ok()) << o.message;
+  EXPECT_LT(o.steps, 300000);
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -42,6 +42,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <exception>
 #include <limits>
@@ -153,6 +154,7 @@ class GroupRodas {
   double t_ref_ = 0;  // time of a lane that is not waiting at a breakpoint (attempt's input piece)
   // Jacobian colouring: colour_of_[j], and for each (row i, colour k) the column it belongs to.
   bool have_pattern_ = false;
+  bool jac_current_ = false;  // jd_, f0_, ft_ belong to the current t_, x_, held_ (attempt())
   int n_colours_ = 0;
   std::array<int, NX> colour_of_{};
   std::array<std::array<int, NX>, NX> col_of_{};  // [k][i] column of colour k touching row i, -1 none
@@ -165,7 +167,16 @@ class GroupRodas {
   std::vector<int> jac_pos_;     // for each state entry (i, j) of J's pattern: its position (r, c), packed
   std::vector<int> jac_src_;     // ... and the (colour k, row i) it is read from: k * NX + i
   std::vector<int> lu_nz_;       // every filled (r, c), r * NX + c (zeroed before each assembly)
-  std::array<std::vector<int>, NX> below_, right_, above_;  // per pivot k: rows r > k, columns c > k, rows r < k
+  std::array<std::vector<int>, NX> below_, right_;  // per pivot k: rows r > k, columns c > k
+  // The substitutions as flat lists, v[r] -= w_[w] v[k] (forward in k order; backward in
+  // descending k, each pivot's after v[k] is divided by the pivot): one
+  // pass over contiguous entries instead of a list per pivot, which the solve (six per step)
+  // was spending most of its time walking.
+  struct SubstOp {
+    std::uint8_t r, k;
+    std::uint16_t w;
+  };
+  std::vector<SubstOp> fwd_ops_, back_ops_;
   alignas(64) std::array<Pack, NX * NX> w_{};
   std::array<Pack, NX> w_inv_{};
   void factor_w();
@@ -281,17 +292,25 @@ void GroupRodas<M, Pack>::find_pattern() {
         jac_pos_.push_back(pos[i] * NX + pos[j]);
         jac_src_.push_back(colour_of_[j] * NX + i);
       }
+  static_assert(NX < 256 && NX * NX < 65536, "SubstOp indices");
+  fwd_ops_.clear();
+  back_ops_.clear();
   for (int k = 0; k < NX; ++k) {
     below_[k].clear();
     right_[k].clear();
-    above_[k].clear();
     for (int r = 0; r < NX; ++r) {
-      if (f[r][k] && r > k) below_[k].push_back(r);
-      if (f[r][k] && r < k) above_[k].push_back(r);
+      if (f[r][k] && r > k) {
+        below_[k].push_back(r);
+        fwd_ops_.push_back({std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)});
+      }
       if (f[k][r] && r > k) right_[k].push_back(r);
     }
     for (int c = 0; c < NX; ++c)
       if (f[k][c]) lu_nz_.push_back(k * NX + c);
+  }
+  for (int k = NX - 1; k >= 0; --k) {
+    for (int r = 0; r < k; ++r)
+      if (f[r][k]) back_ops_.push_back({std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)});
   }
   have_pattern_ = true;
 }
@@ -313,11 +332,12 @@ template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::solve_w(Pack* b) const {
   std::array<Pack, NX> v;
   for (int r = 0; r < NX; ++r) v[r] = b[perm_[r]];
-  for (int k = 0; k < NX; ++k)
-    for (int r : below_[k]) v[r] = v[r] - w_[r * NX + k] * v[k];
+  for (const SubstOp& o : fwd_ops_) v[o.r] = v[o.r] - w_[o.w] * v[o.k];
+  const SubstOp* op = back_ops_.data();
+  const SubstOp* const end = op + back_ops_.size();
   for (int k = NX - 1; k >= 0; --k) {
     v[k] = v[k] * w_inv_[k];
-    for (int r : above_[k]) v[r] = v[r] - w_[r * NX + k] * v[k];
+    for (; op != end && op->k == k; ++op) v[op->r] = v[op->r] - w_[op->w] * v[k];
   }
   for (int r = 0; r < NX; ++r) b[perm_[r]] = v[r];
 }
@@ -414,21 +434,26 @@ void GroupRodas<M, Pack>::attempt() {
   };
 
   // Compressed exact Jacobian: one dual evaluation per colour; jd_[k * NX + i] is row i of
-  // colour k's directional derivative.
-  bad_ = mask(false);
-  for (int k = 0; k < n_colours_; ++k) {
-    for (int i = 0; i < NX; ++i) xd_[i] = Dual<Pack>(x_p_[i], Pack(colour_of_[i] == k ? 1.0 : 0.0));
-    model_.template rhs_held<Dual<Pack>, Pack>(tp_, xd_.data(), pd_.data(), u_[0].data(), hm_.data(), dxd_.data());
-    if (k == 0)
-      for (int i = 0; i < NX; ++i) f0_[i] = dxd_[i].v;
-    for (int i = 0; i < NX; ++i) {
-      jd_[k * NX + i] = dxd_[i].d;
-      bad_ = bad_ | !xsimd::isfinite(dxd_[i].d) | !xsimd::isfinite(dxd_[i].v);
+  // colour k's directional derivative. An attempt from the same point as the last one (after a
+  // rejection, or the redo that ends on an event) has the same Jacobian and time derivative:
+  // only W, which holds h, is new.
+  if (!jac_current_) {
+    bad_ = mask(false);
+    for (int k = 0; k < n_colours_; ++k) {
+      for (int i = 0; i < NX; ++i) xd_[i] = Dual<Pack>(x_p_[i], Pack(colour_of_[i] == k ? 1.0 : 0.0));
+      model_.template rhs_held<Dual<Pack>, Pack>(tp_, xd_.data(), pd_.data(), u_[0].data(), hm_.data(), dxd_.data());
+      if (k == 0)
+        for (int i = 0; i < NX; ++i) f0_[i] = dxd_[i].v;
+      for (int i = 0; i < NX; ++i) {
+        jd_[k * NX + i] = dxd_[i].d;
+        bad_ = bad_ | !xsimd::isfinite(dxd_[i].d) | !xsimd::isfinite(dxd_[i].v);
+      }
     }
+    ++stats_.jac_evals;
+    f(tp_ + delta, x_p_.data(), u_[5].data(), fs_.data());
+    for (int i = 0; i < NX; ++i) ft_[i] = (fs_[i] - f0_[i]) / delta;
+    jac_current_ = true;
   }
-  ++stats_.jac_evals;
-  f(tp_ + delta, x_p_.data(), u_[5].data(), fs_.data());
-  for (int i = 0; i < NX; ++i) ft_[i] = (fs_[i] - f0_[i]) / delta;
   // W = I / (gamma h) - J on the filled pattern, factorised without pivoting.
   const Pack fac = Pack(1.0) / (hp_ * Pack(R::gamma));
   for (int e : lu_nz_) w_[e] = Pack(0.0);
@@ -489,11 +514,14 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     out.t_reached = t_[0];
     return out;
   };
+  jac_current_ = false;
   double h = opt_.h_init, h_acc = 0, err_acc = 0;
   bool have_history = false, last_rejected = false;
   int n_singular = 0;
   // Event the next attempt ends on: per-lane fractions of that attempt (event_c >= 0).
   int event_c = -1, redos = 0;
+  constexpr int kMaxUnaccepted = 2000;
+  int unaccepted = 0;  // attempts since the last accepted step
   std::array<double, L> event_t{};
   std::array<bool, L> located{};  // the lane found its own zero of event_c
   double stop = std::min(next_knot(t0), t_end);
@@ -532,6 +560,12 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     }
     const int r0 = ref_lane();
     t_ref_ = t_[r0];
+    // Rejections shrink h geometrically down to h_min, and an event is redone at most 4 times
+    // per step, so a few hundred attempts without an accepted step means the step sequence is
+    // cycling: a failed instance, not an endless run.
+    if (++unaccepted > kMaxUnaccepted)
+      return fail(SimStatus::StepCollapse, "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" +
+                                               num(t_ref_) + " s");
     attempt();
     err_.store_aligned(tmp_[3]);
     xsimd::select(bad_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[4]);
@@ -553,7 +587,10 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       last_rejected = true;
       if (singular && ++n_singular >= 5)
         return fail(SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s");
-      const double base = event_c >= 0 ? std::max(h_used, 1e-3 * h) : std::min(hp, h_used);
+      // An event step can be longer than the attempt that detected the event (a lane's zero
+      // extrapolated up to 1.25 h): the new h stays below that attempt's, or the same detection
+      // and the same rejected redo would repeat forever.
+      const double base = event_c >= 0 ? std::min(hp, std::max(h_used, 1e-3 * h)) : std::min(hp, h_used);
       h = (singular || !finite || !std::isfinite(err)) ? base * fac_min
                                                        : base / std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
       event_c = -1;  // re-detect from the shorter step
@@ -586,6 +623,24 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
             if (std::isfinite(s) && s < s_best) s_best = s, c_best = c;
           }
       const double stol = 100 * uround * std::max(std::abs(t_ref_), std::abs(h_used)) / h_used;
+      if (c_best >= 0 && s_best <= stol) {
+        // A zero at the step start (to rounding: an event on an input knot, e.g. a beat that
+        // starts on a whole second of a 1 s input grid): switch it there and redo the attempt.
+        // Accepting the step and switching at its end would start that systole a whole step late.
+        for (int l = 0; l < n_lanes_; ++l) {
+          if (waiting[l] || !(g1[l][c_best] < 0 && g_[l][c_best] > 0) || !(locate(l, c_best, g_[l][c_best], 1.0) <= stol))
+            continue;
+          M::switch_held(c_best, held_[l].data());
+          jac_current_ = false;
+          for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
+          std::array<double, NX> x;
+          for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
+          lane_events(l, t_[l], x.data(), g_[l].data());
+          if (l == 0) ++out.restarts;
+        }
+        ++stats_.redone;
+        continue;
+      }
       if (c_best >= 0 && s_best > stol && s_best < 1 - stol && redos < 4) {
         // Every lane ends the redone step on its own zero of c_best (ghosts, copies of lane 0,
         // on lane 0's). A lane without one nearby (far from the others) ends at the group's
@@ -608,6 +663,8 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     }
     // Accept.
     ++stats_.accepted;
+    unaccepted = 0;
+    jac_current_ = false;
     ++out.steps;
     const bool was_event = event_c >= 0;
     double fac = std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
