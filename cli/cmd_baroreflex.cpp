@@ -21,7 +21,8 @@ namespace cvsid::cli {
 namespace {
 
 struct BaroreflexArgs {
-  std::string bp, out, integrator = "cvodes";
+  std::string bp, out;
+  Integrator integrator = Integrator::cvodes;
   std::vector<std::string> sets;
   double sample_every = 1.0, rtol = 1e-8, atol = 1e-10;
   bool force = false;
@@ -32,7 +33,7 @@ std::string resolved(const BaroreflexArgs& a, const std::vector<double>& p) {
   const auto table = models::Baroreflex::params();
   std::ostringstream os;
   os.precision(17);
-  os << "model = \"baroreflex\"\nbp = \"" << a.bp << "\"\nintegrator = \"" << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
+  os << "model = \"" << models::Baroreflex::name << "\"\nbp = \"" << a.bp << "\"\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
      << "\nsample_every = " << a.sample_every << "\n[params]\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
   return os.str();
@@ -50,7 +51,7 @@ void run(const BaroreflexArgs& a, const Common& common) {
   batch::BatchOptions bopt;
   bopt.rtol = a.rtol;
   bopt.atol = a.atol;
-  if (a.integrator == "batch") bopt.validate();
+  if (a.integrator == Integrator::batch) bopt.validate();
   const data::BpReadings bp = data::read_bp_readings(a.bp);  // validates; InputError names file:line
   if (bp.time_s.size() < 2)
     throw InputError(a.bp + ": model B needs at least two readings spanning a positive time (got 1)");
@@ -62,7 +63,7 @@ void run(const BaroreflexArgs& a, const Common& common) {
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.bp}, a.force});
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p), {}});
-  const SimulationResult r = a.integrator == "batch" ? models::simulate_baroreflex(p, map, bopt, a.sample_every)
+  const SimulationResult r = a.integrator == Integrator::batch ? models::simulate_baroreflex(p, map, bopt, a.sample_every)
                                                       : models::simulate_baroreflex(p, map, opt, a.sample_every);
   results::write_simulation(file, r, std::string(Baroreflex::name));
   file.write_attr_string("/simulation", "inputs", a.bp);
@@ -97,8 +98,8 @@ void add_baroreflex(CLI::App& app, Common& common) {
   sub->add_option("--sample-every", a->sample_every, "output grid spacing in s (default 1)");
   sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-8)");
   sub->add_option("--atol", a->atol, "absolute tolerance of the dimensionless states (default 1e-10)");
-  sub->add_option("--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)")
-      ->check(CLI::IsMember({"cvodes", "batch"}));
+  add_choice(sub, "--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)",
+             {Integrator::cvodes, Integrator::batch});
   sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
   sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
   sub->add_option("--max-output", a->max_output_gb,

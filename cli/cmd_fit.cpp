@@ -141,16 +141,15 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   if (!a.site.empty() && a.site != "ao" && a.site != "sa") throw InputError("--site " + a.site + ": must be ao or sa");
   if (!(a.until > 0)) throw InputError("--until: must be > 0 s");
   // The fit kernel (lanes) is model D's default; model C always runs on CVODES.
-  const std::string integ = !a.integrator.empty() ? a.integrator : (controller ? "cvodes" : "lanes");
-  if (controller && integ == "lanes")
+  const Integrator integrator = a.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
+  if (controller && integrator == Integrator::lanes)
     throw InputError("--integrator lanes: applies to --model closed-loop only (model C is fitted with cvodes)");
-  if (integ == "lanes" && (a.sens_errcon != "on" || a.trial_runs != "plain"))
+  if (integrator == Integrator::lanes && (a.sens_errcon != "on" || a.trial_runs != "plain"))
     throw InputError("--sens-errcon/--trial-runs: apply to --integrator cvodes only (the lanes kernel's derivatives "
                      "come with every run)");
-  const fitting::FitIntegrator integrator = integ == "lanes" ? fitting::FitIntegrator::lanes : fitting::FitIntegrator::cvodes;
   // Default tolerances per integrator: the lanes kernel meets the accuracy CVODES needs 1e-6 for
   // at 1e-5 (readings within 2e-3 mmHg of rtol 1e-10, Jacobian within 4e-4: docs/benchmarks.md).
-  const double def_tol = integrator == fitting::FitIntegrator::lanes ? 1e-5 : 1e-6;
+  const double def_tol = integrator == Integrator::lanes ? 1e-5 : 1e-6;
   const double rtol = std::isnan(a.rtol) ? def_tol : a.rtol, atol = std::isnan(a.atol) ? def_tol : a.atol;
   CvodesOptions co;
   co.rtol = rtol;
@@ -165,7 +164,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   cfg << "model = " << studies::toml_quoted(a.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
       << "\nfree = " << studies::toml_quoted(a.free) << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site)
       << "\"\nmultistart = " << a.multistart << "\nglobal = " << (a.global ? "true" : "false")
-      << "\nprofile = " << (a.profile ? "true" : "false") << "\nsigma = " << shortest(a.sigma) << "\nintegrator = \"" << integ << "\"\nrtol = " << shortest(rtol)
+      << "\nprofile = " << (a.profile ? "true" : "false") << "\nsigma = " << shortest(a.sigma) << "\nintegrator = \"" << to_string(integrator) << "\"\nrtol = " << shortest(rtol)
       << "\natol = " << shortest(atol) << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs
       << "\"\nmax_iterations = " << a.max_iterations << "\nfunction_tolerance = " << shortest(fo.function_tolerance)
       << "\nparameter_tolerance = " << shortest(fo.parameter_tolerance)
@@ -273,7 +272,7 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   size_t ok = 0, failed = 0;
   auto commit = [&](size_t i, fitting::FitResult&& r) {
     results::commit_fit_patient(*file, layout, i, r);
-    status[i] = r.summary.status;
+    status[i] = static_cast<std::int64_t>(r.summary.status);
     progress.done_one();
   };
   std::unique_ptr<fitting::WorkSource> src;
@@ -317,7 +316,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   if (!lead || complete) return;
   results::finish_fit(*file, layout);
   output->commit(*file);
-  for (auto s : status) ok += s == 0, failed += s == 2;
+  for (auto s : status)
+    ok += s == static_cast<std::int64_t>(FitStatus::Converged), failed += s == static_cast<std::int64_t>(FitStatus::Failed);
   std::fprintf(stderr, "cvsid fit: %zu converged, %zu not converged, %zu failed -> %s\n", ok, N - ok - failed, failed,
                a.out.c_str());
   if (mpi.size() > 1)
@@ -346,10 +346,10 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--set", a->sets, "NAME=VALUE: fix a docs/model.md parameter (repeatable); also the start of free ones");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
-  sub->add_option("--integrator", a->integrator,
-                  "lanes (default for closed-loop): the fit kernel, readings and their derivatives from one SIMD "
-                  "pass (fitting/README.md); cvodes: CVODES forward sensitivities, the reference path")
-      ->check(CLI::IsMember({"lanes", "cvodes"}));
+  add_choice(sub, "--integrator", a->integrator,
+             "lanes (default for closed-loop): the fit kernel, readings and their derivatives from one SIMD "
+             "pass (fitting/README.md); cvodes: CVODES forward sensitivities, the reference path",
+             {Integrator::lanes, Integrator::cvodes});
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default: lanes 1e-5, cvodes 1e-6)");
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default: as --rtol)");
   sub->add_option("--sens-errcon", a->sens_errcon,

@@ -2,6 +2,7 @@
 // /simulation (docs/schema.md).
 #include <cmath>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include "cli/cmd_simulate_batch.hpp"
@@ -23,7 +24,9 @@ namespace cvsid::cli {
 namespace {
 
 struct SimulateArgs {
-  std::string model, valves = "timed", out, inputs, protocol, integrator = "cvodes";
+  std::string model, out, inputs, protocol;
+  models::ValveMode valves = models::ValveMode::Timed;
+  Integrator integrator = Integrator::cvodes;
   double reading_every = 5.0;  // closed-loop: beat-wise readings every this many seconds
   int beats = 0;
   double duration = 0;
@@ -86,7 +89,7 @@ double steady_tol(const SimulateArgs& a) {
 std::string resolved(const SimulateArgs& a, const std::vector<double>& p, std::span<const ParamInfo> table) {
   std::ostringstream os;
   os.precision(17);
-  os << "model = \"" << a.model << "\"\nvalves = \"" << a.valves << "\"\nintegrator = \"" << a.integrator
+  os << "model = \"" << a.model << "\"\nvalves = \"" << to_string(a.valves) << "\"\nintegrator = \"" << to_string(a.integrator)
      << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
      << "\nsample_every = " << a.sample_every << "\n[params]\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
@@ -124,7 +127,7 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kSimulation), {}, a.force});
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
-  SimulationResult r = a.integrator == "batch"  // --integrator batch: RODAS4 (core/batch/solo.hpp)
+  SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
                            ? simulate<M, batch::Solo<M>>(model, p, nullptr, batch::BatchOptions{a.rtol, a.atol}, spec)
                            : simulate(model, p, nullptr, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
@@ -149,7 +152,7 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   if (a.inputs.empty() == a.protocol.empty())
     throw InputError("--model closed-loop needs exactly one of --inputs FILE.csv (time_s,hr_bpm,workload) "
                      "or --protocol rest|walk|run|bruce");
-  reject_unused({a.o_valves, a.o_record}, "closed-loop");
+  reject_unused({a.o_valves, a.o_record}, a.model);
   const data::InputSeries in = a.inputs.empty() ? data::protocol_by_name(a.protocol) : data::read_inputs(a.inputs);
   const std::string src = a.inputs.empty() ? "--protocol " + a.protocol : a.inputs;
   // The inputs must cover the simulated span: holding the first or last value is not a protocol.
@@ -188,7 +191,7 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.inputs}, a.force});
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   const M model;
-  SimulationResult r = a.integrator == "batch"  // --integrator batch: RODAS4 (core/batch/solo.hpp)
+  SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
                            ? simulate<M, batch::Solo<M>>(model, p, &sig, batch::BatchOptions{a.rtol, a.atol}, spec)
                            : simulate(model, p, &sig, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
@@ -208,8 +211,7 @@ void add_simulate(CLI::App& app, Common& common) {
                   "time_s,p_ref_mmHg or BP readings time_s,sbp_mmHg,dbp_mmHg (P_ref = MAP)");
   a->o_protocol = sub->add_option("--protocol", a->protocol, "closed-loop: built-in protocol rest|walk|run|bruce (docs/model.md)");
   a->o_reading = sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)");
-  a->o_valves = sub->add_option("--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)")
-      ->check(CLI::IsMember({"timed", "pressure"}));
+  a->o_valves = add_choice(sub, "--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)");
   a->o_beats = sub->add_option("--beats", a->beats, "number of beats to simulate (default 40)");
   a->o_duration = sub->add_option("--duration", a->duration, "simulated time in s");
   a->o_steady = sub->add_option("--until-steady", a->until_steady,
@@ -232,43 +234,53 @@ void add_simulate(CLI::App& app, Common& common) {
   sub->add_option("--batch", a->batch, "CSV with one row per instance: optional first column instance_id, then docs/model.md "
                   "parameter names (absent ones keep their default/--set value); writes /batch with beat-wise "
                   "SBP/DBP/MAP at ao and sa every --sample-every s (default: every beat)");
-  a->o_integrator = sub->add_option("--integrator", a->integrator, "cvodes (BDF, default for one instance) or batch (RODAS4 "
-                                    "on SIMD lanes, default with --batch); with --batch both run in parallel over --threads")
-                        ->check(CLI::IsMember({"cvodes", "batch"}));
+  a->o_integrator = add_choice(sub, "--integrator", a->integrator, "cvodes (BDF, default for one instance) or batch (RODAS4 "
+                                "on SIMD lanes, default with --batch); with --batch both run in parallel over --threads",
+                                {Integrator::cvodes, Integrator::batch});
   sub->callback([a, &common, o_sample] {
+    const std::optional<ModelKind> kind =
+        from_string<ModelKind>(a->model, {ModelKind::OpenLoop, ModelKind::Controller, ModelKind::ClosedLoop});
+    if (!kind)
+      throw InputError("--model " + a->model + ": unknown model (known: " +
+                       names_list<ModelKind>({ModelKind::OpenLoop, ModelKind::Controller, ModelKind::ClosedLoop}) + ")");
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
-      if (a->o_steady->count() > 0 && a->model != "open-loop")
+      if (a->o_steady->count() > 0 && *kind != ModelKind::OpenLoop)
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");
       check_duration(*a);
       if (a->o_beats->count() > 0 && a->beats < 1) throw InputError("--beats=" + std::to_string(a->beats) + ": must be >= 1");
       if (o_sample->count() > 0 && !(a->sample_every > 0))
         throw InputError("--sample-every=" + std::to_string(a->sample_every) + ": must be > 0 s");
-      simulate_batch({a->model, a->valves, a->batch, a->o_integrator->count() > 0 ? a->integrator : "batch", a->inputs,
+      simulate_batch({*kind, a->valves, a->batch, a->o_integrator->count() > 0 ? a->integrator : Integrator::batch, a->inputs,
                       a->protocol, a->o_beats->count() > 0 ? a->beats : 0, a->o_duration->count() > 0 ? a->duration : 0.0,
                       o_sample->count() > 0 ? a->sample_every : 0.0, a->rtol, a->atol, a->sets, a->out, a->force, a->max_output_gb,
                       steady_tol(*a), a->max_beats},
                      common);
       return;
     }
-    if (a->model == "closed-loop") {
+    switch (*kind) {
+    case ModelKind::ClosedLoop:
       run_closed_loop(*a, common, o_sample->count() > 0);
-    } else if (a->model == "open-loop") {
-      reject_unused({a->o_inputs, a->o_protocol, a->o_reading}, "open-loop");
+      break;
+    case ModelKind::OpenLoop: {
+      reject_unused({a->o_inputs, a->o_protocol, a->o_reading}, a->model);
       if (a->o_max_beats->count() > 0 && a->o_steady->count() == 0)
         throw InputError("--max-beats: applies with --until-steady only");
       models::OpenLoop m;
-      m.valves = a->valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
+      m.valves = a->valves;
       if (a->record_beats == 0) a->record_beats = 1 << 20;
       run_fixed_period(*a, m, common);
-    } else if (a->model == "controller") {  // model C: cli/cmd_simulate_controller.cpp
+      break;
+    }
+    case ModelKind::Controller:  // model C: cli/cmd_simulate_controller.cpp
       for (auto* o : {a->o_beats, a->o_steady})
         if (o->count() > 0) throw InputError(o->get_name() + ": not used by --model controller (use --duration S)");
-      reject_unused({a->o_protocol, a->o_reading, a->o_valves, a->o_record, a->o_max_beats}, "controller");
+      reject_unused({a->o_protocol, a->o_reading, a->o_valves, a->o_record, a->o_max_beats}, a->model);
       check_duration(*a);
       simulate_controller(a->inputs, a->sets, a->o_duration->count() ? a->duration : 0.0, o_sample->count() ? a->sample_every : 0.0,
                           a->rtol, a->atol, a->integrator, a->out, a->force, a->max_output_gb, common);
-    } else {
-      throw InputError("--model " + a->model + ": unknown model (known: open-loop, closed-loop, controller)");
+      break;
+    case ModelKind::Baroreflex:  // not in the allowed set above: `cvsid baroreflex`
+      break;
     }
   });
 }

@@ -121,9 +121,9 @@ std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_ev
                      std::span<const ParamInfo> table, const std::vector<double>& base) {
   std::ostringstream os;
   os.precision(17);
-  os << "model = \"" << a.model << "\"\nvalves = \"" << a.valves << "\"\nbatch = \"" << a.csv << "\"\ninstances = " << n
+  os << "model = \"" << to_string(a.model) << "\"\nvalves = \"" << to_string(a.valves) << "\"\nbatch = \"" << a.csv << "\"\ninstances = " << n
      << "\nuntil_steady = " << a.steady_tol << "\nmax_beats = " << a.max_beats
-     << "\nintegrator = \"" << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nt_end_s = " << t_end
+     << "\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nt_end_s = " << t_end
      << "\nreading_every_s = " << reading_every << "\ninputs = \"" << a.inputs << "\"\nprotocol = \"" << a.protocol
      << "\"\n[base_params]  # every row starts from these\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << base[i] << "  # " << table[i].unit << "\n";
@@ -175,7 +175,7 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   CvodesOptions copt;
   copt.rtol = a.rtol;
   copt.atol = a.atol;
-  if (a.integrator == "batch") bopt.validate(); else copt.validate();
+  if (a.integrator == Integrator::batch) bopt.validate(); else copt.validate();
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kBatch), {a.csv, a.inputs}, a.force});
   auto file = output.create(
@@ -204,19 +204,19 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   }
   if (steady)
     std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, each until steady (tol %g, at most %d beats), integrator %s, %d thread(s)...\n",
-                 N, std::string(M::name).c_str(), a.steady_tol, a.max_beats, a.integrator.c_str(), common.threads);
+                 N, std::string(M::name).c_str(), a.steady_tol, a.max_beats, std::string(to_string(a.integrator)).c_str(), common.threads);
   else
     std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, %.6g s each, integrator %s, %d thread(s)...\n", N,
-                 std::string(M::name).c_str(), t_end, a.integrator.c_str(), common.threads);
+                 std::string(M::name).c_str(), t_end, std::string(to_string(a.integrator)).c_str(), common.threads);
   const auto t0 = std::chrono::steady_clock::now();
-  const std::vector<SimOutcome> out = a.integrator == "batch"
+  const std::vector<SimOutcome> out = a.integrator == Integrator::batch
                                           ? batch::run_batch(model, std::span<const batch::BatchJob>(jobs), bopt, common.threads)
                                           : batch::run_cvodes(model, std::span<const batch::BatchJob>(jobs), copt, common.threads);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   results::BatchTable tab;
   tab.model = std::string(M::name);
-  tab.integrator = a.integrator;
+  tab.integrator = std::string(to_string(a.integrator));
   tab.rtol = a.rtol;
   tab.atol = a.atol;
   tab.instance_id = in.ids;
@@ -275,11 +275,11 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
 }  // namespace
 
 void simulate_batch(const SimulateBatchArgs& a, const Common& common) {
-  if (a.integrator != "batch" && a.integrator != "cvodes")
-    throw InputError("--integrator " + a.integrator + ": must be batch or cvodes");
-  if (a.model == "open-loop") {
+  if (a.integrator != Integrator::batch && a.integrator != Integrator::cvodes)
+    throw InputError("--integrator " + std::string(to_string(a.integrator)) + ": must be batch or cvodes");
+  if (a.model == ModelKind::OpenLoop) {
     models::OpenLoop m;
-    m.valves = a.valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
+    m.valves = a.valves;
     if (!a.inputs.empty() || !a.protocol.empty()) throw InputError("--model open-loop has no input signals (--inputs/--protocol)");
     const auto base = base_params<models::OpenLoop>(a);
     const double T = models::OpenLoop::beat_period(0.0, base.data(), nullptr);  // base period (rows may change T)
@@ -290,7 +290,7 @@ void simulate_batch(const SimulateBatchArgs& a, const Common& common) {
       throw InputError("--until-steady: excludes --beats and --duration (each instance runs to its own steady state)");
     const double t_end = a.duration > 0 ? a.duration : (a.beats > 0 ? a.beats : 40) * T;
     run(a, m, nullptr, common, base, t_end, a.reading_every > 0 ? a.reading_every : T);
-  } else if (a.model == "closed-loop") {
+  } else if (a.model == ModelKind::ClosedLoop) {
     if (a.beats != 0) throw InputError("--beats: --model closed-loop runs the protocol's duration (use --duration)");
     if (a.inputs.empty() == a.protocol.empty())
       throw InputError("--model closed-loop needs exactly one of --inputs FILE.csv or --protocol rest|walk|run|bruce");
@@ -301,7 +301,7 @@ void simulate_batch(const SimulateBatchArgs& a, const Common& common) {
         a.duration > 0 ? a.duration : s.time_s.back(),
         a.reading_every > 0 ? a.reading_every : 5.0);
   } else {
-    throw InputError("--batch: --model " + a.model + " is not supported (known: open-loop, closed-loop)");
+    throw InputError("--batch: --model " + std::string(to_string(a.model)) + " is not supported (known: open-loop, closed-loop)");
   }
 }
 

@@ -6,13 +6,15 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "core/vocabulary.hpp"
 
 namespace cvsid::cli {
 
 struct SimulateBatchArgs {
-  std::string model, valves = "timed";   // as `simulate`
+  ModelKind model = ModelKind::OpenLoop;  // as `simulate`
+  models::ValveMode valves = models::ValveMode::Timed;
   std::string csv;                       // --batch: instance_id (optional, first), then docs/model.md names
-  std::string integrator = "batch";      // batch | cvodes
+  Integrator integrator = Integrator::batch;  // batch | cvodes
   std::string inputs, protocol;          // closed-loop: one input protocol shared by all instances
   int beats = 0;                         // 0: not given (default 40 beats of the base period)
   double duration = 0;                   // s; 0: not given

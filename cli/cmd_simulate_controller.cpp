@@ -17,7 +17,7 @@
 namespace cvsid::cli {
 
 void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s,
-                         double sample_every_s, double rtol, double atol, const std::string& integrator,
+                         double sample_every_s, double rtol, double atol, Integrator integrator,
                          const std::string& out, bool force, double max_output_gb, const Common& common) {
   using models::Controller;
   if (inputs.empty())
@@ -39,11 +39,11 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   opt.atol = atol;
   opt.validate();
   const batch::BatchOptions bopt{rtol, atol};
-  if (integrator == "batch") bopt.validate();
+  if (integrator == Integrator::batch) bopt.validate();
   std::ostringstream cfg;
   cfg.precision(17);
-  cfg << "model = \"controller\"\ninputs = \"" << inputs << "\"\nt0_s = " << t0 << "\nt_end_s = " << t_end
-      << "\nintegrator = \"" << integrator << "\"\nrtol = " << rtol << "\natol = " << atol << "\nsample_every = " << dt << "\n[params]\n";
+  cfg << "model = \"" << Controller::name << "\"\ninputs = \"" << inputs << "\"\nt0_s = " << t0 << "\nt_end_s = " << t_end
+      << "\nintegrator = \"" << to_string(integrator) << "\"\nrtol = " << rtol << "\natol = " << atol << "\nsample_every = " << dt << "\n[params]\n";
   for (size_t i = 0; i < p.size(); ++i)
     cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
   // Lock and check the output first: a refused --out fails before any work is done.
@@ -51,7 +51,7 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   auto file = output.create({CVSID_VERSION, common.command_line, cfg.str(), {}});
   const PiecewiseLinear sig = studies::as_signal(ref);
   const SimulationResult r =
-      integrator == "batch"  // RODAS4 on one SIMD lane (core/batch/solo.hpp)
+      integrator == Integrator::batch  // RODAS4 on one SIMD lane (core/batch/solo.hpp)
           ? models::simulate_controller<batch::Solo<Controller>>(p, sig, t0, t_end, dt, bopt)
           : models::simulate_controller(p, sig, t0, t_end, dt, opt);
   results::write_simulation(file, r, std::string(Controller::name));

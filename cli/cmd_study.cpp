@@ -65,7 +65,7 @@ results::StudyLayout layout_of(const studies::StudyConfig& c, const studies::Des
   l.param_names = studies::factor_names(c);
   l.output_names = studies::output_names(c);
   l.samples = d.values;
-  l.model = c.model;
+  l.model = std::string(to_string(c.model));
   l.design = studies::design_name(d.kind);
   l.protocol = c.protocol;
   l.N = d.N, l.r = d.r, l.levels = d.levels, l.seed = static_cast<std::int64_t>(c.seed);
@@ -93,7 +93,7 @@ results::File open_or_create(const std::string& path, bool resume, const studies
   if (mpi_size > 1) f.write_attr_int("/study", "mpi_size", mpi_size);
   f.flush();
   p.outputs.assign(l.M() * l.output_names.size(), NAN);
-  p.status.assign(l.M(), studies::kStatusNotRun);
+  p.status.assign(l.M(), RowStatus::NotRun);
   return f;
 }
 
@@ -151,9 +151,9 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
     const results::StudyProgress old = results::read_study_progress(g, layout);
     std::vector<std::size_t> rows;
     std::vector<double> o;
-    std::vector<std::int64_t> s;
+    std::vector<RowStatus> s;
     for (std::size_t i = static_cast<std::size_t>(rank); i < M; i += static_cast<std::size_t>(size))
-      if (old.status[i] >= 0) {
+      if (computed(old.status[i])) {
         rows.push_back(i);
         s.push_back(old.status[i]);
         o.insert(o.end(), &old.outputs[i * Q], &old.outputs[i * Q] + Q);
@@ -164,7 +164,7 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
   }
   std::vector<std::size_t> pending;
   for (std::size_t i = static_cast<std::size_t>(rank); i < M; i += static_cast<std::size_t>(size))
-    if (prog.status[i] < 0) pending.push_back(i);
+    if (!computed(prog.status[i])) pending.push_back(i);
   const std::size_t mine = (M + static_cast<std::size_t>(size - rank) - 1) / static_cast<std::size_t>(size);
   const std::size_t already = mine - pending.size();
   if (lead)
@@ -177,11 +177,11 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
   const auto start = std::chrono::steady_clock::now();
   auto last_print = start - std::chrono::hours(1);
   std::vector<double> out;
-  std::vector<std::int64_t> st;
+  std::vector<RowStatus> st;
   for (std::size_t b = 0; b < pending.size(); b += B) {
     const std::span<const std::size_t> rows(pending.data() + b, std::min(B, pending.size() - b));
     out.assign(rows.size() * Q, NAN);
-    st.assign(rows.size(), studies::kStatusNotRun);
+    st.assign(rows.size(), RowStatus::NotRun);
     studies::evaluate_samples(cfg, design, rows, common.threads, out, st);
     results::write_study_rows(f, rows, out, st, Q);
     for (std::size_t k = 0; k < rows.size(); ++k) {
@@ -206,7 +206,7 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
     if (lead) {
       results::StudyProgress all;
       all.outputs.assign(M * Q, NAN);
-      all.status.assign(M, studies::kStatusNotRun);
+      all.status.assign(M, RowStatus::NotRun);
       for (int k = 0; k < size; ++k) {
         const std::string rp = a.out + ".rank" + std::to_string(k);
         const results::StudyProgress p = results::read_study_progress(results::File::open(rp, results::Mode::ReadOnly), layout);
@@ -228,13 +228,13 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
     results::write_study_analysis(f, an, layout.param_names.size(), Q);
     output->commit(f);
     std::size_t failed = 0;
-    for (auto s : prog.status) failed += s != 0;
+    for (RowStatus s : prog.status) failed += s != RowStatus::Ok;
     std::fprintf(stderr, "cvsid study: %zu samples (%zu failed) -> %s\n", M, failed, a.out.c_str());
   }
   mpi.barrier();
   if (size > 1 && lead)
     for (int k = 0; k < size; ++k) std::filesystem::remove(a.out + ".rank" + std::to_string(k));
-  if (lead && M > 0 && std::none_of(prog.status.begin(), prog.status.end(), [](std::int64_t s) { return s == 0; }))
+  if (lead && M > 0 && std::none_of(prog.status.begin(), prog.status.end(), [](RowStatus s) { return s == RowStatus::Ok; }))
     throw InputError("all " + std::to_string(M) + " samples failed (statuses in " + a.out + "; see docs/limits.md)");
 }
 

@@ -5,6 +5,9 @@
 #pragma once
 #include <CLI/CLI.hpp>
 #include <string>
+#include <vector>
+
+#include "core/vocabulary.hpp"
 
 namespace cvsid::cli {
 
@@ -12,6 +15,23 @@ struct Common {
   std::string command_line;  // the full command line, stored in every result file
   int threads = 1;           // --threads N (global option)
 };
+
+// An option whose value is one of E's names (core/vocabulary.hpp), of `allowed` only when given;
+// stored in `var` when present. A name outside them is a CLI error naming the option and the set.
+// Var: E, or std::optional<E> for an option whose absence means a default decided later.
+template <Named E, class Var>
+CLI::Option* add_choice(CLI::App* sub, const std::string& name, Var& var, const std::string& help,
+                        std::initializer_list<E> allowed) {
+  std::vector<std::string> ok;
+  for (const auto& [v, n] : Names<E>::all)
+    if (from_string<E>(n, allowed)) ok.emplace_back(n);
+  return sub->add_option_function<std::string>(name, [&var](const std::string& s) { var = *from_string<E>(s); }, help)
+      ->check(CLI::IsMember(ok));
+}
+template <Named E>
+CLI::Option* add_choice(CLI::App* sub, const std::string& name, E& var, const std::string& help) {
+  return add_choice<E>(sub, name, var, help, {});
+}
 
 void add_simulate(CLI::App& app, Common& common);
 void add_baroreflex(CLI::App& app, Common& common);
@@ -21,6 +41,6 @@ void add_tune(CLI::App& app, Common& common);
 void add_import(CLI::App& app, Common& common);
 void add_plot(CLI::App& app, Common& common);
 // `simulate --model controller` (cli/cmd_simulate_controller.cpp); duration_s, sample_every_s <= 0: defaults.
-void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s, double sample_every_s, double rtol, double atol, const std::string& integrator, const std::string& out, bool force, double max_output_gb, const Common& common);
+void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s, double sample_every_s, double rtol, double atol, Integrator integrator, const std::string& out, bool force, double max_output_gb, const Common& common);
 
 }  // namespace cvsid::cli

@@ -68,7 +68,7 @@ FitArgs read_fit_config(const std::string& path) {
       if (!n->is_boolean()) rd.fail(n, key, "must be true or false");
       *flag = *n->value<bool>();
     }
-  a.integrator = rd.string(t, "integrator", "integrator", a.integrator, {"lanes", "cvodes"});
+  if (t.get("integrator")) a.integrator = rd.choice(t, "integrator", "integrator", Integrator::lanes, {Integrator::lanes, Integrator::cvodes});
   a.sens_errcon = rd.string(t, "sens_errcon", "sens_errcon", a.sens_errcon, {"on", "off", "optimum"});
   a.trial_runs = rd.string(t, "trial_runs", "trial_runs", a.trial_runs, {"plain", "sens"});
   auto any = [](double) { return true; };

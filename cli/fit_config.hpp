@@ -10,8 +10,11 @@
 // the file's value (--set and --bounds per parameter name).
 #pragma once
 #include <cmath>
+#include <optional>
 #include <string>
 #include <vector>
+
+#include "core/vocabulary.hpp"
 
 namespace cvsid::cli {
 
@@ -20,7 +23,7 @@ struct FitArgs {
   std::vector<std::string> sets, bounds;  // "NAME=VALUE", "NAME=LOW:HIGH"
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false, resume = false, force = false;  // force: command line only
-  std::string integrator;  // lanes | cvodes; empty: lanes for closed-loop, cvodes for controller
+  std::optional<Integrator> integrator;  // lanes | cvodes; none: lanes for closed-loop, cvodes for controller
   std::string sens_errcon = "on", trial_runs = "plain";
   // rtol/atol NaN: the integrator's default (lanes 1e-5, cvodes 1e-6; cli/cmd_fit.cpp)
   double sigma = 0, rtol = NAN, atol = NAN, until = INFINITY;

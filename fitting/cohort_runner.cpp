@@ -70,7 +70,7 @@ void worker(std::shared_ptr<Shared> s) {
 
 FitResult failed_result(const FitOptions& opt, const std::string& message, double wall_s) {
   FitResult r;
-  r.summary.status = 2;
+  r.summary.status = FitStatus::Failed;
   r.summary.termination = "FAILURE";
   r.summary.message = message;
   r.summary.wall_s = wall_s;
@@ -241,7 +241,7 @@ std::vector<char> serialize(std::size_t index, const FitResult& r) {
   Writer w;
   w.pod<std::uint64_t>(index);
   const FitSummary& S = r.summary;
-  w.pod<std::int32_t>(S.status);
+  w.pod<std::int32_t>(static_cast<std::int32_t>(S.status));
   w.str(S.termination);
   w.str(S.message);
   w.pod<std::uint8_t>(S.usable);
@@ -252,7 +252,7 @@ std::vector<char> serialize(std::size_t index, const FitResult& r) {
   w.pod<std::uint64_t>(r.starts.size());
   for (const StartRecord& st : r.starts) {
     w.vec(st.start), w.vec(st.end), w.pod(st.cost);
-    w.pod<std::int32_t>(st.iterations), w.pod<std::int32_t>(st.status);
+    w.pod<std::int32_t>(st.iterations), w.pod<std::int32_t>(static_cast<std::int32_t>(st.status));
   }
   for (const auto* v : {&r.estimate, &r.std_error, &r.ci95_low, &r.ci95_high, &r.covariance, &r.correlation}) w.vec(*v);
   w.pod<std::uint64_t>(r.identifiable.size());
@@ -270,7 +270,7 @@ FitResult deserialize(const char* data, std::size_t size, std::size_t& index) {
   FitResult r;
   index = rd.pod<std::uint64_t>();
   FitSummary& S = r.summary;
-  S.status = rd.pod<std::int32_t>();
+  S.status = static_cast<FitStatus>(rd.pod<std::int32_t>());
   S.termination = rd.str();
   S.message = rd.str();
   S.usable = rd.pod<std::uint8_t>() != 0;
@@ -283,7 +283,7 @@ FitResult deserialize(const char* data, std::size_t size, std::size_t& index) {
   for (std::uint64_t k = 0; k < ns; ++k) {
     StartRecord& st = r.starts.emplace_back();
     st.start = rd.vec(), st.end = rd.vec(), st.cost = rd.pod<double>();
-    st.iterations = rd.pod<std::int32_t>(), st.status = rd.pod<std::int32_t>();
+    st.iterations = rd.pod<std::int32_t>(), st.status = static_cast<FitStatus>(rd.pod<std::int32_t>());
   }
   for (auto* v : {&r.estimate, &r.std_error, &r.ci95_low, &r.ci95_high, &r.covariance, &r.correlation}) *v = rd.vec();
   const auto ni = rd.pod<std::uint64_t>();

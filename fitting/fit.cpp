@@ -172,10 +172,10 @@ Solve solve(Ctx& c, std::vector<double> theta, int n, const std::vector<double>&
   return s;
 }
 
-int status_of(ceres::TerminationType t) {
-  if (t == ceres::CONVERGENCE) return 0;
-  if (t == ceres::NO_CONVERGENCE) return 1;
-  return 2;
+FitStatus status_of(ceres::TerminationType t) {
+  if (t == ceres::CONVERGENCE) return FitStatus::Converged;
+  if (t == ceres::NO_CONVERGENCE) return FitStatus::NotConverged;
+  return FitStatus::Failed;
 }
 
 }  // namespace
@@ -370,7 +370,7 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     }
     rec.cost = s.summary.final_cost;
     rec.iterations = iters;
-    rec.status = s.summary.IsSolutionUsable() ? status_of(s.summary.termination_type) : 2;
+    rec.status = s.summary.IsSolutionUsable() ? status_of(s.summary.termination_type) : FitStatus::Failed;
     if (!s.summary.IsSolutionUsable()) continue;
     if (!have || s.summary.final_cost < best.summary.final_cost) best = std::move(s), have = true;
   }
@@ -390,7 +390,7 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   std::vector<double> J;
   Prediction pr;
   if (!c.eval_final(best.theta.data(), r, J, pr, opt.sens_errcon != SensErrcon::off)) {
-    S.status = 2;
+    S.status = FitStatus::Failed;
     S.message = "simulation at the optimum failed: " + c.last_failure;
     return finish();
   }

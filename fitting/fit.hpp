@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "core/cvodes.hpp"
+#include "core/vocabulary.hpp"
 #include "fitting/problem.hpp"
 
 namespace cvsid::fitting {
@@ -77,7 +78,7 @@ struct FitOptions {
 
 // Like Ceres' Summary.
 struct FitSummary {
-  int status = 2;            // 0 converged, 1 not converged, 2 failed
+  FitStatus status = FitStatus::Failed;
   std::string termination;   // Ceres termination type (CONVERGENCE, NO_CONVERGENCE, ...)
   std::string message;       // one line: termination message, correlated pairs, failures
   bool usable = false;       // Ceres IsSolutionUsable() of the best start
@@ -91,12 +92,12 @@ struct FitSummary {
 };
 
 // One start of the multistart (or the global-search start): where it began and ended, natural
-// units (P); cost and status as FitSummary (2 = the solve gave no usable solution).
+// units (P); cost and status as FitSummary (Failed: the solve gave no usable solution).
 struct StartRecord {
   std::vector<double> start, end;
   double cost = 0;
   int iterations = 0;
-  int status = 2;
+  FitStatus status = FitStatus::Failed;
 };
 
 struct FitResult {
@@ -114,7 +115,7 @@ struct FitResult {
 
 // Fits one problem starting at p0 (full parameter vector; fixed ones keep their values).
 // sigma_mmHg: the patient's noise sd, NaN if unknown. Never throws for numerical failures
-// (status 2 + message); throws InputError for bad options.
+// (FitStatus::Failed + message); throws InputError for bad options.
 FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sigma_mmHg, const FitOptions& opt,
                       unsigned long patient_index = 0);
 

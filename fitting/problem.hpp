@@ -29,6 +29,7 @@
 #include "core/inputs.hpp"
 #include "core/params.hpp"
 #include "core/status.hpp"
+#include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
 
 namespace cvsid::fitting {
@@ -52,7 +53,7 @@ struct Prediction {
 //           derivatives are central (forward when the lanes do not suffice) differences of the
 //           lanes, so a run with derivatives costs about what a run without them does.
 //   cvodes  CVODES (BDF) with forward sensitivities: the reference path.
-enum class FitIntegrator { lanes, cvodes };
+using FitIntegrator = Integrator;  // lanes | cvodes (core/vocabulary.hpp)
 
 // Settings a fit chooses per run.
 struct RunSettings {

@@ -128,7 +128,7 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fittin
   for (std::size_t j = 0; j < P && j < r.identifiable.size(); ++j) ident[j] = r.identifiable[j];
   f.write_rows(kG + "/identifiable", i, ident.data(), 1);
   // A patient without a usable solution has no cost: NaN rather than a meaningless number.
-  const bool failed = r.summary.status == 2 && !r.summary.usable;
+  const bool failed = r.summary.status == FitStatus::Failed && !r.summary.usable;
   const double cost = failed ? kNaN : r.summary.cost, rmse = failed ? kNaN : r.summary.rmse_mmHg;
   f.write_rows(kG + "/cost", i, &cost, 1);
   f.write_rows(kG + "/rmse_mmHg", i, &rmse, 1);
@@ -146,7 +146,7 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fittin
   for (std::size_t k = 0; k < S && k < r.starts.size(); ++k) {
     const fitting::StartRecord& st = r.starts[k];
     const std::size_t row = i * S + k;
-    const std::int64_t it = st.iterations, status = st.status;
+    const std::int64_t it = st.iterations, status = static_cast<std::int64_t>(st.status);
     f.write_rows(kG + "/starts/start", row, sized(st.start, P).data(), 1);
     f.write_rows(kG + "/starts/end", row, sized(st.end, P).data(), 1);
     f.write_rows(kG + "/starts/cost", row, &st.cost, 1);
@@ -163,7 +163,7 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fittin
   f.write_doubles(tg + "/dbp_data", sized(r.data.dbp, T));
   f.write_attr_string(tg, "message", r.summary.message);
   f.flush();
-  const std::int64_t status = r.summary.status;
+  const std::int64_t status = static_cast<std::int64_t>(r.summary.status);
   f.write_rows(kG + "/status", i, &status, 1);
   f.flush();
 }

@@ -43,7 +43,7 @@ void create_study(File& f, const StudyLayout& l) {
     f.write_rows(kG + "/samples", 0, l.samples.data(), M);
     const std::vector<double> nan(M * Q, std::numeric_limits<double>::quiet_NaN());
     f.write_rows(kG + "/outputs", 0, nan.data(), M);
-    const std::vector<std::int64_t> not_run(M, studies::kStatusNotRun);
+    const std::vector<std::int64_t> not_run(M, static_cast<std::int64_t>(RowStatus::NotRun));
     f.write_rows(kG + "/status", 0, not_run.data(), M);
   }
   f.flush();
@@ -51,7 +51,7 @@ void create_study(File& f, const StudyLayout& l) {
 
 std::size_t StudyProgress::done() const {
   std::size_t n = 0;
-  for (auto s : status) n += s >= 0;
+  for (RowStatus s : status) n += computed(s);
   return n;
 }
 
@@ -69,18 +69,20 @@ StudyProgress read_study_progress(const File& f, const StudyLayout& l) {
     differs("samples");
   StudyProgress p;
   p.outputs = f.read_doubles(kG + "/outputs").data;
-  p.status = f.read_ints(kG + "/status").data;
+  for (std::int64_t s : f.read_ints(kG + "/status").data) p.status.push_back(static_cast<RowStatus>(s));
   if (p.outputs.size() != M * Q || p.status.size() != M) differs("outputs or status shape");
   return p;
 }
 
 void write_study_rows(File& f, std::span<const std::size_t> rows, std::span<const double> outputs,
-                      std::span<const std::int64_t> status, std::size_t Q) {
+                      std::span<const RowStatus> status, std::size_t Q) {
   if (outputs.size() != rows.size() * Q || status.size() != rows.size())
     throw std::invalid_argument("write_study_rows: outputs must be (rows, Q) and status (rows)");
   for_runs(rows, [&](std::size_t row, std::size_t k, std::size_t n) { f.write_rows(kG + "/outputs", row, &outputs[k * Q], n); });
   f.flush();
-  for_runs(rows, [&](std::size_t row, std::size_t k, std::size_t n) { f.write_rows(kG + "/status", row, &status[k], n); });
+  std::vector<std::int64_t> codes;
+  for (RowStatus s : status) codes.push_back(static_cast<std::int64_t>(s));
+  for_runs(rows, [&](std::size_t row, std::size_t k, std::size_t n) { f.write_rows(kG + "/status", row, &codes[k], n); });
   f.flush();
 }
 

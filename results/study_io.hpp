@@ -6,7 +6,7 @@
 //   /study/samples (M, P)   float64 row dataset, written whole by create_study (the design is
 //                            known before any simulation)
 //   /study/outputs (M, Q)   float64 row dataset, NaN until the row is computed
-//   /study/status  (M)      int64 row dataset, studies::kStatusNotRun (-1) until the row is
+//   /study/status  (M)      int64 row dataset, RowStatus::NotRun (-1) until the row is
 //                            computed, then its status code: the commit marker of the row
 //   attributes of /study: model, design, protocol (str), N, r, levels, seed (int64)
 //   written by write_study_analysis at the end:
@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "core/status.hpp"
 #include "results/h5file.hpp"
 #include "studies/study.hpp"
 
@@ -42,8 +43,8 @@ void create_study(File& f, const StudyLayout& l);
 
 struct StudyProgress {
   std::vector<double> outputs;       // (M, Q)
-  std::vector<std::int64_t> status;  // (M); < 0: not computed
-  std::size_t done() const;          // rows with status >= 0
+  std::vector<RowStatus> status;  // (M); NotRun: not computed
+  std::size_t done() const;       // rows computed
 };
 // Reads an existing /study and checks it belongs to `l` (same names and bitwise the same samples);
 // InputError naming the file and what differs otherwise.
@@ -52,7 +53,7 @@ StudyProgress read_study_progress(const File& f, const StudyLayout& l);
 // Writes computed rows: rows[k] (ascending) gets outputs[k Q ...] and status[k]. Outputs are
 // written and flushed before the status (the commit marker), which is then flushed.
 void write_study_rows(File& f, std::span<const std::size_t> rows, std::span<const double> outputs,
-                      std::span<const std::int64_t> status, std::size_t Q);
+                      std::span<const RowStatus> status, std::size_t Q);
 
 // Writes the end-of-study datasets (Sobol, Morris, covariates) of `a`; P factors, Q outputs.
 void write_study_analysis(File& f, const studies::Analysis& a, std::size_t P, std::size_t Q);

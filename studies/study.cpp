@@ -163,7 +163,7 @@ void output_row(const StudyConfig& c, const ReadingPlan& plan, const SampleRun<M
 
 template <class M>
 void evaluate_model(const M& model, const StudyConfig& c, const Design& d, std::span<const std::size_t> rows,
-                    int threads, std::span<double> outputs, std::span<std::int64_t> status) {
+                    int threads, std::span<double> outputs, std::span<RowStatus> status) {
   const std::size_t Q = c.outputs.size(), n = rows.size();
   InputSignals sig;
   if constexpr (M::NU > 0)
@@ -177,7 +177,7 @@ void evaluate_model(const M& model, const StudyConfig& c, const Design& d, std::
     SampleParams sp = sample_params(c, d, rows[k]);
     std::fill_n(&outputs[k * Q], Q, kNaN);
     if (!sp.invalid.empty()) {
-      status[k] = kStatusInvalid;
+      status[k] = RowStatus::Invalid;
       continue;
     }
     SampleRun<M>& s = runs[k];
@@ -207,7 +207,7 @@ void evaluate_model(const M& model, const StudyConfig& c, const Design& d, std::
     job_of.push_back(k);
   }
   std::vector<SimOutcome> res;
-  if (c.solver.integrator == "cvodes") {
+  if (c.solver.integrator == Integrator::cvodes) {
     CvodesOptions o;
     o.rtol = c.solver.rtol, o.atol = c.solver.atol, o.h_max = c.solver.h_max, o.max_steps = c.solver.max_steps;
     res = batch::run_cvodes(model, jobs, o, threads);
@@ -218,7 +218,7 @@ void evaluate_model(const M& model, const StudyConfig& c, const Design& d, std::
   }
   for (std::size_t j = 0; j < jobs.size(); ++j) {
     const std::size_t k = job_of[j];
-    status[k] = static_cast<std::int64_t>(res[j].status);
+    status[k] = row_status(res[j].status);
     if (res[j].ok()) output_row(c, plan, runs[k], &outputs[k * Q]);
   }
 }
@@ -255,18 +255,18 @@ SampleParams sample_params(const StudyConfig& c, const Design& d, std::size_t ro
 }
 
 std::size_t default_batch_size(const StudyConfig& c, int threads, std::size_t pending) {
-  const std::size_t lanes = c.solver.integrator == "cvodes" ? 1 : batch::RosenbrockBatch<models::ClosedLoop>::L;
+  const std::size_t lanes = c.solver.integrator == Integrator::cvodes ? 1 : batch::RosenbrockBatch<models::ClosedLoop>::L;
   const std::size_t busy = lanes * static_cast<std::size_t>(std::max(threads, 1));
   return std::clamp((pending + 9) / 10, busy, 16 * busy);
 }
 
 void evaluate_samples(const StudyConfig& c, const Design& d, std::span<const std::size_t> rows, int threads,
-                      std::span<double> outputs, std::span<std::int64_t> status) {
+                      std::span<double> outputs, std::span<RowStatus> status) {
   if (outputs.size() < rows.size() * c.outputs.size() || status.size() < rows.size())
     throw std::invalid_argument("evaluate_samples: outputs/status too small");
-  if (c.model == "open-loop") {
+  if (c.model == ModelKind::OpenLoop) {
     models::OpenLoop m;
-    m.valves = c.valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
+    m.valves = c.valves;
     evaluate_model(m, c, d, rows, threads, outputs, status);
   } else {
     evaluate_model(models::ClosedLoop{}, c, d, rows, threads, outputs, status);

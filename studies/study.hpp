@@ -49,9 +49,9 @@
 //                  value at the start of exercise (NaN when it does not recover before the end)
 //                name = "..." optional (default from kind, observable/site, window or time).
 //
-// Outputs are NaN for a failed sample. Status per sample: core/status.hpp codes, plus
-// kStatusInvalid (a sampled parameter breaks its docs/model.md rule; not simulated) and
-// kStatusNotRun (not computed yet: only in files of an interrupted run).
+// Outputs are NaN for a failed sample. Status per sample: core/status.hpp RowStatus (the
+// sample's SimStatus, Invalid: a sampled parameter breaks its docs/model.md rule, not
+// simulated; NotRun: not computed yet, only in files of an interrupted run).
 //
 // Bit-identity: a sample's parameters depend only on (config, sample index); its simulation
 // and outputs only on its parameters (the batch integrator is lane-wise); the indices reduce in
@@ -68,15 +68,14 @@
 #include <vector>
 
 #include "core/params.hpp"
+#include "core/status.hpp"
+#include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
 #include "studies/covariates.hpp"
 #include "studies/design.hpp"
 #include "studies/sensitivity.hpp"
 
 namespace cvsid::studies {
-
-inline constexpr std::int64_t kStatusNotRun = -1;   // row not computed (interrupted run)
-inline constexpr std::int64_t kStatusInvalid = 5;   // sampled parameters break a rule
 
 struct Phase {
   std::string name;
@@ -95,7 +94,7 @@ struct OutputSpec {
 };
 
 struct SolverSpec {
-  std::string integrator = "batch";  // "batch" | "cvodes"
+  Integrator integrator = Integrator::batch;  // batch | cvodes
   double rtol = 1e-6, atol = 1e-6, h_max = 0;
   long max_steps = 5000000;
 };
@@ -106,8 +105,8 @@ inline constexpr int kFactorAge = -1, kFactorSex = -2;
 struct StudyConfig {
   std::string source;               // config file as given
   std::string resolved;             // the resolved configuration (TOML); --resume compares it
-  std::string model = "closed-loop";
-  std::string valves = "timed";     // open-loop only
+  ModelKind model = ModelKind::ClosedLoop;   // closed-loop | open-loop
+  models::ValveMode valves = models::ValveMode::Timed;  // open-loop only
   std::string protocol;             // built-in name or the resolved inputs path
   data::InputSeries inputs;         // closed-loop: HR and workload
   double t_end = 0;                 // s
@@ -153,7 +152,7 @@ std::size_t default_batch_size(const StudyConfig& c, int threads, std::size_t pe
 // Simulates the samples rows[k] and writes outputs[k Q + q] and status[k] (k < rows.size()).
 // Never throws for a failing sample.
 void evaluate_samples(const StudyConfig& c, const Design& d, std::span<const std::size_t> rows, int threads,
-                      std::span<double> outputs, std::span<std::int64_t> status);
+                      std::span<double> outputs, std::span<RowStatus> status);
 
 struct Analysis {
   std::optional<SobolIndices> sobol;     // Saltelli designs

@@ -45,9 +45,10 @@ struct Builder {
   std::ostringstream res;  // resolved TOML
   std::vector<std::pair<std::string, std::string>> rules;
 
+  std::string model_name() const { return std::string(to_string(c.model)); }
   std::vector<std::string> observables() const {
     std::vector<std::string> v;
-    auto names = c.model == "open-loop" ? models::OpenLoop::observable_names() : models::ClosedLoop::observable_names();
+    auto names = c.model == ModelKind::OpenLoop ? models::OpenLoop::observable_names() : models::ClosedLoop::observable_names();
     for (auto n : names) v.emplace_back(n);
     return v;
   }
@@ -57,13 +58,13 @@ struct Builder {
       if (v[i] == name) return static_cast<int>(i);
     std::string list;
     for (const auto& s : v) list += (list.empty() ? "" : ", ") + s;
-    rd.fail(n, key, "unknown observable \"" + name + "\" of model " + c.model + " (known: " + list + ")");
+    rd.fail(n, key, "unknown observable \"" + name + "\" of model " + model_name() + " (known: " + list + ")");
   }
 
   void protocol(const toml::table* t) {
     const std::string k = "protocol";
     res << "\n[protocol]\n";
-    if (c.model == "open-loop") {
+    if (c.model == ModelKind::OpenLoop) {
       if (!t) rd.fail(nullptr, k, "missing table [protocol] with duration_s = S (open-loop runs without inputs)");
       rd.only(*t, k + ".", {"duration_s", "end_s"});
       double d = 0;
@@ -71,7 +72,7 @@ struct Builder {
       rd.number(*t, "end_s", k + ".end_s", d, [](double v) { return v > 0; }, "must be > 0 s");
       if (!(d > 0)) rd.fail(t, k + ".duration_s", "missing (simulated time of model A, s)");
       c.t_end = d;
-      c.protocol = "open-loop";
+      c.protocol = model_name();
       c.phases = {{"all", 0, d}};
       res << "duration_s = " << num(d) << "\n";
       return;
@@ -181,7 +182,7 @@ struct Builder {
     SolverSpec& s = c.solver;
     if (t) {
       rd.only(*t, k + ".", {"integrator", "rtol", "atol", "h_max", "max_steps"});
-      s.integrator = rd.string(*t, "integrator", k + ".integrator", s.integrator, {"batch", "cvodes"});
+      s.integrator = rd.choice(*t, "integrator", k + ".integrator", s.integrator, {Integrator::batch, Integrator::cvodes});
       auto any = [](double) { return true; };
       rd.number(*t, "rtol", k + ".rtol", s.rtol, any, "");
       rd.number(*t, "atol", k + ".atol", s.atol, any, "");
@@ -189,7 +190,7 @@ struct Builder {
       s.max_steps = rd.integer(*t, "max_steps", k + ".max_steps", s.max_steps, 1, 1000000000000L);
     }
     rd.checked(t, k, [&] {
-      if (s.integrator == "batch") {
+      if (s.integrator == Integrator::batch) {
         batch::BatchOptions o;
         o.rtol = s.rtol, o.atol = s.atol, o.h_max = s.h_max, o.max_steps = s.max_steps;
         o.validate();
@@ -199,7 +200,7 @@ struct Builder {
         o.validate();
       }
     });
-    res << "\n[solver]\nintegrator = " << quoted(s.integrator) << "\nrtol = " << num(s.rtol) << "\natol = " << num(s.atol)
+    res << "\n[solver]\nintegrator = " << quoted(std::string(to_string(s.integrator))) << "\nrtol = " << num(s.rtol) << "\natol = " << num(s.atol)
         << "\nh_max = " << num(s.h_max) << "\nmax_steps = " << s.max_steps << "\n";
   }
 
@@ -210,7 +211,7 @@ struct Builder {
       for (auto&& [k, v] : *fixed) {
         const std::string key = "fixed." + std::string(k.str());
         const int i = find_param(table, k.str());
-        if (i < 0) rd.fail(&v, key, "not a parameter of model " + c.model + " (known: " + param_names(table) + ")");
+        if (i < 0) rd.fail(&v, key, "not a parameter of model " + model_name() + " (known: " + param_names(table) + ")");
         const double x = rd.number(v, key);
         rd.checked(&v, key, [&] { check_param(table[i], x, "value"); });
         c.base[i] = x;
@@ -282,7 +283,7 @@ struct Builder {
     }
     for (auto&& [k, v] : *params)
       if (find_param(table, k.str()) < 0)
-        rd.fail(&v, "parameters." + std::string(k.str()), "not a parameter of model " + c.model + " (known: " + param_names(table) + ")");
+        rd.fail(&v, "parameters." + std::string(k.str()), "not a parameter of model " + model_name() + " (known: " + param_names(table) + ")");
   }
 
   void covariates(const toml::table* t, const toml::table* model) {
@@ -531,7 +532,7 @@ struct Builder {
 }  // namespace
 
 std::span<const ParamInfo> StudyConfig::table() const {
-  return model == "open-loop" ? models::OpenLoop::params() : models::ClosedLoop::params();
+  return model == ModelKind::OpenLoop ? models::OpenLoop::params() : models::ClosedLoop::params();
 }
 
 StudyConfig read_study_config(const std::filesystem::path& path) {
@@ -551,13 +552,13 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
                      "covariate_model", "design", "outputs"});
   StudyConfig& c = b.c;
   c.source = source;
-  c.model = rd.string(root, "model", "model", c.model, {"closed-loop", "open-loop"});
-  if (root.get("valves") && c.model != "open-loop") rd.fail(root.get("valves"), "valves", "applies to model open-loop only");
-  c.valves = rd.string(root, "valves", "valves", c.valves, {"timed", "pressure"});
+  c.model = rd.choice(root, "model", "model", c.model, {ModelKind::ClosedLoop, ModelKind::OpenLoop});
+  if (root.get("valves") && c.model != ModelKind::OpenLoop) rd.fail(root.get("valves"), "valves", "applies to model open-loop only");
+  c.valves = rd.choice(root, "valves", "valves", c.valves);
   c.seed = static_cast<std::uint64_t>(rd.integer(root, "seed", "seed", 1, 0, INT64_MAX));
   rd.number(root, "output_dt_s", "output_dt_s", c.output_dt_s, [](double v) { return v > 0 && v <= 1; }, "must be within (0, 1] s");
-  b.res << "# cvsid study: resolved configuration\nmodel = " << quoted(c.model) << "\n";
-  if (c.model == "open-loop") b.res << "valves = " << quoted(c.valves) << "\n";
+  b.res << "# cvsid study: resolved configuration\nmodel = " << quoted(b.model_name()) << "\n";
+  if (c.model == ModelKind::OpenLoop) b.res << "valves = " << quoted(std::string(to_string(c.valves))) << "\n";
   b.res << "seed = " << c.seed << "\noutput_dt_s = " << num(c.output_dt_s) << "\n";
   b.protocol(rd.table(root, "protocol", "protocol"));
   b.solver(rd.table(root, "solver", "solver"));

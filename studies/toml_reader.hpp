@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <initializer_list>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -13,6 +14,7 @@
 #include <vector>
 
 #include "core/error.hpp"
+#include "core/vocabulary.hpp"
 
 namespace cvsid::studies {
 
@@ -90,6 +92,17 @@ struct TomlReader {
     if (allowed.size() && std::find(allowed.begin(), allowed.end(), v) == allowed.end())
       fail(n, key, "\"" + v + "\" must be one of " + list(allowed));
     return v;
+  }
+  // Optional string `k` of t naming a value of E (core/vocabulary.hpp), one of `allowed` unless
+  // that is empty; def when absent.
+  template <Named E>
+  E choice(const toml::table& t, std::string_view k, const std::string& key, E def, std::initializer_list<E> allowed = {}) const {
+    const toml::node* n = t.get(k);
+    if (!n) return def;
+    const std::string v = string(*n, key);
+    const std::optional<E> e = from_string<E>(v, allowed);
+    if (!e) fail(n, key, "\"" + v + "\" must be one of " + names_list<E>(allowed));
+    return *e;
   }
   // A number or an array of numbers.
   std::vector<double> numbers(const toml::node& n, const std::string& key) const {

@@ -68,7 +68,7 @@ std::string resolved_toml(const TuneConfig& c) {
   std::ostringstream os;
   os.precision(17);
   os << "[reference]\nfile = " << quoted(c.reference_file) << "\n\n[simulation]\nduration_s = " << c.duration_s
-     << "\nsample_every_s = " << c.sample_every_s << "\nintegrator = " << quoted(c.integrator) << "\nrtol = " << c.rtol << "\natol_ml = " << c.atol_ml << "\n"
+     << "\nsample_every_s = " << c.sample_every_s << "\nintegrator = " << quoted(std::string(to_string(c.integrator))) << "\nrtol = " << c.rtol << "\natol_ml = " << c.atol_ml << "\n"
      << (std::isnan(c.step_duration_s) ? "# step_duration_s: automatic (25 time constants of the slowest pole)\n"
                                        : "step_duration_s = " + num(c.step_duration_s) + "\n")
      << "step_samples = " << c.step_samples << "\n\n[params]\n";
@@ -150,7 +150,7 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
   if (const toml::table* s = rd.table(root, "simulation", "simulation")) {
     rd.only(*s, "simulation.",
             {"integrator", "duration_s", "sample_every_s", "rtol", "atol_ml", "step_duration_s", "step_samples"});
-    c.integrator = rd.string(*s, "integrator", "simulation.integrator", c.integrator, {"cvodes", "batch"});
+    c.integrator = rd.choice(*s, "integrator", "simulation.integrator", c.integrator, {Integrator::cvodes, Integrator::batch});
     auto pos = [](double v) { return v > 0; };
     rd.number(*s, "duration_s", "simulation.duration_s", c.duration_s, pos, "must be > 0 s");
     rd.number(*s, "sample_every_s", "simulation.sample_every_s", c.sample_every_s, pos, "must be > 0 s");
@@ -278,7 +278,7 @@ Evaluation evaluate(const TuneConfig& c, const std::vector<double>& p, bool trac
   const CvodesOptions opt = solver_options(c);
   const batch::BatchOptions bopt{c.rtol, c.atol_ml};
   auto run = [&](const PiecewiseLinear& ref, double t0, double t1, double dt, double p_ref0) {
-    return c.integrator == "batch" ? models::simulate_controller<batch::Solo<C>>(p, ref, t0, t1, dt, bopt, p_ref0)
+    return c.integrator == Integrator::batch ? models::simulate_controller<batch::Solo<C>>(p, ref, t0, t1, dt, bopt, p_ref0)
                                    : models::simulate_controller(p, ref, t0, t1, dt, opt, p_ref0);
   };
   // Tracking of the reference, from the steady state of its first sample.

@@ -53,6 +53,7 @@
 
 #include "core/inputs.hpp"
 #include "core/status.hpp"
+#include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
 
 namespace cvsid::studies {
@@ -89,7 +90,7 @@ struct TuneConfig {
   std::vector<double> params;     // model C parameters: defaults + [params]
   double duration_s = 0;          // s, from the first reference sample (resolved)
   double sample_every_s = 1.0;    // s
-  std::string integrator = "cvodes";  // [simulation] integrator: "cvodes" (BDF) | "batch" (RODAS4)
+  Integrator integrator = Integrator::cvodes;  // [simulation] integrator: cvodes (BDF) | batch (RODAS4)
   double rtol = 1e-8, atol_ml = 1e-8;
   double step_duration_s = std::numeric_limits<double>::quiet_NaN();  // NaN: automatic
   int step_samples = 20000;

@@ -16,6 +16,7 @@ cvsid_test(test_controller cvsid_core cvsid_results)
 cvsid_test(test_baroreflex cvsid_core cvsid_data cvsid_results)
 cvsid_test(test_open_loop cvsid_core)
 cvsid_test(test_integrator cvsid_core)
+cvsid_test(test_vocabulary cvsid_core)
 cvsid_test(test_batch cvsid_core cvsid_results OpenMP::OpenMP_CXX)
 # --- results
 cvsid_test(test_results cvsid_results)

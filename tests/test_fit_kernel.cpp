@@ -229,7 +229,7 @@ TEST(FitKernel, AFailingLaneFailsTheGroupWithAStatus) {
   fitting::FitOptions fo;
   fo.free = {find_param(M::params(), "K2")};
   const auto res = fitting::fit_patient(*prob, p, 3.0, fo);
-  EXPECT_EQ(res.summary.status, 2);
+  EXPECT_EQ(res.summary.status, cvsid::FitStatus::Failed);
   EXPECT_NE(res.summary.message.find("simulation at the start failed"), std::string::npos) << res.summary.message;
 }
 
@@ -264,8 +264,8 @@ TEST(FitKernel, FitEqualsTheCvodesPathAndRespectsBounds) {
   auto cv = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-6), 120, fitting::FitIntegrator::cvodes);
   const auto a = fitting::fit_patient(*lanes, p, 3.0, fo);
   const auto b = fitting::fit_patient(*cv, p, 3.0, fo);
-  ASSERT_EQ(a.summary.status, 0) << a.summary.message;
-  ASSERT_EQ(b.summary.status, 0) << b.summary.message;
+  ASSERT_EQ(a.summary.status, cvsid::FitStatus::Converged) << a.summary.message;
+  ASSERT_EQ(b.summary.status, cvsid::FitStatus::Converged) << b.summary.message;
   EXPECT_NEAR(a.estimate[0], b.estimate[0], 3e-3 * b.estimate[0]);
   EXPECT_NEAR(a.std_error[0], b.std_error[0], 0.05 * b.std_error[0]);
   fo.upper = {0.8 * a.estimate[0]};

@@ -220,7 +220,7 @@ TEST(CohortRunner, EveryPatientOnceDeliveredOnTheCallingThread) {
 // A result survives serialize/deserialize bit for bit (what an MPI rank sends to the lead).
 TEST(CohortRunner, SerializeRoundTripIsExact) {
   fitting::FitResult r;
-  r.summary.status = 1;
+  r.summary.status = cvsid::FitStatus::NotConverged;
   r.summary.termination = "NO_CONVERGENCE";
   r.summary.message = "a message, with \"quotes\"";
   r.summary.usable = true;
@@ -234,7 +234,7 @@ TEST(CohortRunner, SerializeRoundTripIsExact) {
   r.identifiable = {1, 0};
   r.profile_value = {{1, 2, 3}, {4, 5, 6}};
   r.profile_chi2 = {{0, 1, 2}, {3, 4, 5}};
-  r.starts.push_back({{1, 2}, {3, 4}, 0.25, 9, 0});
+  r.starts.push_back({{1, 2}, {3, 4}, 0.25, 9, cvsid::FitStatus::Converged});
   r.data = {{1, 2}, {100, 101}, {80, 81}};
   r.sbp_model = {99, 100};
   const std::vector<char> b = fitting::serialize(42, r);

@@ -240,7 +240,7 @@ TEST(Fitting, RecoversTruthFromNoiseFreeData) {
   const auto res = fitting::fit_patient(*prob, p0, 1.0, fo);
   std::printf("fit: %s, %d iterations, %ld simulations, %.1f s, rmse %.2e mmHg\n", res.summary.message.c_str(),
               res.summary.iterations, res.summary.simulations, res.summary.wall_s, res.summary.rmse_mmHg);
-  EXPECT_EQ(res.summary.status, 0) << res.summary.message;
+  EXPECT_EQ(res.summary.status, cvsid::FitStatus::Converged) << res.summary.message;
   for (size_t i = 0; i < fo.free.size(); ++i) {
     const double t = g.truth[fo.free[i]];
     EXPECT_NEAR(res.estimate[i] / t, 1.0, 0.005) << M::params()[fo.free[i]].name << " = " << res.estimate[i] << " vs " << t;
@@ -296,7 +296,7 @@ TEST(Fitting, ControllerAlphaFromNoisyTracking) {
   const auto res = fitting::fit_patient(*prob, default_params(C::params()), 2.0, fo);
   std::printf("alpha %.4f [%.4f, %.4f], rmse %.3f mmHg, %s\n", res.estimate[0], res.ci95_low[0], res.ci95_high[0],
               res.summary.rmse_mmHg, res.summary.message.c_str());
-  EXPECT_EQ(res.summary.status, 0);
+  EXPECT_EQ(res.summary.status, cvsid::FitStatus::Converged);
   EXPECT_NEAR(res.estimate[0] / 12.0, 1.0, 0.05);
   EXPECT_LT(res.ci95_low[0], 12.0);
   EXPECT_GT(res.ci95_high[0], 12.0);

@@ -375,10 +375,10 @@ to_s = 60
   EXPECT_EQ(d.values[0], 0.48);  // grid end points are exact: sample 0 is docs/model.md's default
   const std::vector<std::size_t> rows{0, 1};
   std::vector<double> y(2 * 4);
-  std::vector<std::int64_t> st(2);
+  std::vector<cvsid::RowStatus> st(2);
   evaluate_samples(c, d, rows, 1, y, st);
-  EXPECT_EQ(st[0], 0);
-  EXPECT_EQ(st[1], 0);
+  EXPECT_EQ(st[0], cvsid::RowStatus::Ok);
+  EXPECT_EQ(st[1], cvsid::RowStatus::Ok);
   EXPECT_NEAR(y[0], 115.6, 0.5);   // SBP
   EXPECT_NEAR(y[1], 76.5, 0.5);    // DBP
   EXPECT_NEAR(y[2], 1.968, 0.003); // Emax

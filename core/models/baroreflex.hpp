@@ -23,6 +23,7 @@
 #include "core/models/baroreflex_parts.hpp"
 #include "core/params.hpp"
 #include "core/simulate.hpp"
+#include "core/vocabulary.hpp"
 
 namespace cvsid::batch {
 struct BatchOptions;
@@ -31,7 +32,7 @@ struct BatchOptions;
 namespace cvsid::models {
 
 struct Baroreflex {
-  static constexpr std::string_view name = "baroreflex";
+  static constexpr std::string_view name = to_string(ModelKind::Baroreflex);
 
   enum X : int { x1, S, NX };
   enum P : int { P_mid, k_s, K1, T1, G_h, G_n, K2, T2, D0, L1, ESV, NP };

@@ -22,7 +22,7 @@
 namespace cvsid::models {
 
 struct ClosedLoop {
-  static constexpr std::string_view name = "closed-loop";
+  static constexpr std::string_view name = to_string(ModelKind::ClosedLoop);
   using A = OpenLoop;
 
   enum X : int { V_lv = A::NX, V_rv, Pbar, x1, S, phi, NX };

@@ -34,11 +34,12 @@
 #include "core/params.hpp"
 #include "core/simulate.hpp"
 #include "core/units.hpp"
+#include "core/vocabulary.hpp"
 
 namespace cvsid::models {
 
 struct Controller {
-  static constexpr std::string_view name = "controller";
+  static constexpr std::string_view name = to_string(ModelKind::Controller);
 
   enum X : int { f, q, g, q_c, NX };
   enum P : int { alpha, R_c, K_c, I_c, I_p, R_p, K_p, K_r, NP };

@@ -24,13 +24,12 @@
 #include "core/math.hpp"
 #include "core/params.hpp"
 #include "core/units.hpp"
+#include "core/vocabulary.hpp"
 
 namespace cvsid::models {
 
-enum class ValveMode { Timed, Pressure };
-
 struct OpenLoop {
-  static constexpr std::string_view name = "open-loop";
+  static constexpr std::string_view name = to_string(ModelKind::OpenLoop);
 
   enum X : int { V_ao, V_sa, V_sv, V_ra, V_pa, V_par, V_pv, V_la, Q_ao, Q_sa, Q_sv, Q_pa, Q_par, Q_pv, NX };
   enum P : int {
