@@ -13,6 +13,7 @@
 #include "core/models/open_loop.hpp"
 #include "data/cohort.hpp"
 #include "data/protocols.hpp"
+#include "core/batch/group_solo.hpp"
 #include "core/batch/solo.hpp"
 #include "core/simulate.hpp"
 #include "results/output_file.hpp"
@@ -153,6 +154,7 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
     throw InputError("--model closed-loop needs exactly one of --inputs FILE.csv (time_s,hr_bpm,workload) "
                      "or --protocol rest|walk|run|bruce");
   reject_unused({a.o_valves, a.o_record}, a.model);
+  if (a.o_integrator->count() == 0) a.integrator = Integrator::lanes;  // the fit kernel, as fits run model D
   const data::InputSeries in = a.inputs.empty() ? data::protocol_by_name(a.protocol) : data::read_inputs(a.inputs);
   const std::string src = a.inputs.empty() ? "--protocol " + a.protocol : a.inputs;
   // The inputs must cover the simulated span: holding the first or last value is not a protocol.
@@ -191,9 +193,12 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.inputs}, a.force});
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   const M model;
-  SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
-                           ? simulate<M, batch::Solo<M>>(model, p, &sig, batch::BatchOptions{a.rtol, a.atol}, spec)
-                           : simulate(model, p, &sig, opt, spec);
+  // lanes: the fit kernel with held valve/phase modes (core/batch/group_solo.hpp); batch: RODAS4
+  // with the state-decided right-hand side (core/batch/solo.hpp); cvodes: BDF.
+  SimulationResult r =
+      a.integrator == Integrator::lanes ? simulate<M, batch::GroupSolo<M>>(model, p, &sig, batch::BatchOptions{a.rtol, a.atol}, spec)
+      : a.integrator == Integrator::batch ? simulate<M, batch::Solo<M>>(model, p, &sig, batch::BatchOptions{a.rtol, a.atol}, spec)
+                                          : simulate(model, p, &sig, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
   output.commit(file);
   if (!r.outcome.ok()) throw InputError("simulation failed: " + r.outcome.message + " (partial result in " + a.out + ")");
@@ -234,15 +239,20 @@ void add_simulate(CLI::App& app, Common& common) {
   sub->add_option("--batch", a->batch, "CSV with one row per instance: optional first column instance_id, then docs/model.md "
                   "parameter names (absent ones keep their default/--set value); writes /batch with beat-wise "
                   "SBP/DBP/MAP at ao and sa every --sample-every s (default: every beat)");
-  a->o_integrator = add_choice(sub, "--integrator", a->integrator, "cvodes (BDF, default for one instance) or batch (RODAS4 "
-                                "on SIMD lanes, default with --batch); with --batch both run in parallel over --threads",
-                                {Integrator::cvodes, Integrator::batch});
+  a->o_integrator = add_choice(sub, "--integrator", a->integrator,
+                                "lanes (the fit kernel: RODAS4 with the valves and cardiac phase held between located "
+                                "events; default for one closed-loop instance, closed-loop only), cvodes (BDF, default "
+                                "for one open-loop or controller instance) or batch (RODAS4 on SIMD lanes, default with "
+                                "--batch); with --batch cvodes and batch run in parallel over --threads",
+                                {Integrator::lanes, Integrator::cvodes, Integrator::batch});
   sub->callback([a, &common, o_sample] {
     const std::optional<ModelKind> kind =
         from_string<ModelKind>(a->model, {ModelKind::OpenLoop, ModelKind::Controller, ModelKind::ClosedLoop});
     if (!kind)
       throw InputError("--model " + a->model + ": unknown model (known: " +
                        names_list<ModelKind>({ModelKind::OpenLoop, ModelKind::Controller, ModelKind::ClosedLoop}) + ")");
+    if (a->integrator == Integrator::lanes && (*kind != ModelKind::ClosedLoop || !a->batch.empty()))
+      throw InputError("--integrator lanes: one --model closed-loop instance only (use cvodes or batch here)");
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
       if (a->o_steady->count() > 0 && *kind != ModelKind::OpenLoop)
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");

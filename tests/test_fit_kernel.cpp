@@ -278,16 +278,17 @@ TEST(FitKernel, FitEqualsTheCvodesPathAndRespectsBounds) {
 TEST(FitKernel, BeatsStartingOnInputKnotsMatchTightCvodes) {
   // HR 60 bpm on a 1 s input grid (as `cvsid import uci-heart` writes rest phases): every beat
   // starts on an input knot, so the beat event's zero lies at the very start of the step after
-  // the knot. Source: CVODES at rtol = atol = 1e-10 on the same equations; bound 0.05 mmHg at
+  // the knot, or exactly on the knot (at 80 bpm every fourth beat). Source: CVODES at rtol = atol = 1e-10 on the same equations; bound 0.05 mmHg at
   // the default (1e-5) and a tenfold looser kernel tolerance (at 1e-3, the coarse stage's,
   // the start transient at 20 s is off by 1.2 mmHg, 0.07 mmHg at 30 s). A kernel that switches such an
-  // event at the end of the step instead starts those systoles a step late and is off by
+  // event at the end of the next step instead starts those systoles a step late and is off by
   // 0.3-1 mmHg here.
+  for (double bpm : {60.0, 80.0}) {  // 80: every fourth beat on a knot (the rest of --protocol bruce)
   InputSignals in;
   std::vector<double> t, hr, w;
-  for (int k = 0; k <= 70; ++k) t.push_back(k), hr.push_back(60), w.push_back(0);
+  for (int k = 0; k <= 70; ++k) t.push_back(k), hr.push_back(bpm), w.push_back(0);
   in.channels = {PiecewiseLinear{t, hr}, PiecewiseLinear{t, w}};
-  const std::vector<double> times = {20, 30.4, 45, 60};
+  const std::vector<double> times = {20, 30.4, 45, 50, 55, 60};
   const auto p = default_params(M::params());
   M model;
   Cvodes<M> cv(model, p, &in, tol(1e-10));
@@ -295,16 +296,17 @@ TEST(FitKernel, BeatsStartingOnInputKnotsMatchTightCvodes) {
   Observer* obs[] = {&br};
   ASSERT_TRUE(cv.run(0.0, cv.initial_state(), times.back(), obs).ok());
   const ReadingSeries& ref = br.series()[0];
-  for (double r : {1e-4, 1e-5}) {
+  for (double r : {1e-4, 1e-5, 1e-6}) {
     fitting::Readings data{times, std::vector<double>(times.size(), 120.0), std::vector<double>(times.size(), 80.0)};
     auto prob = fitting::make_closed_loop_problem(in, 0.0, data, "ao", tol(r), fitting::FitIntegrator::lanes);
     fitting::Prediction pr;
     const auto o = prob->simulate(p, {}, pr);
     ASSERT_TRUE(o.ok()) << o.message;
     for (size_t k = 0; k < times.size(); ++k) {
-      EXPECT_NEAR(pr.sbp[k], ref.sbp[k], 0.05) << "rtol " << r << " t " << times[k];
-      EXPECT_NEAR(pr.dbp[k], ref.dbp[k], 0.05) << "rtol " << r << " t " << times[k];
+      EXPECT_NEAR(pr.sbp[k], ref.sbp[k], 0.05) << bpm << " bpm, rtol " << r << " t " << times[k];
+      EXPECT_NEAR(pr.dbp[k], ref.dbp[k], 0.05) << bpm << " bpm, rtol " << r << " t " << times[k];
     }
+  }
   }
 }
 

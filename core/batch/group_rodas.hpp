@@ -89,9 +89,11 @@ class GroupRodas {
   }
 
   // Integrates lane_params.size() (1..L) instances sharing the inputs from t0 to t_end, each
-  // from the model's initial state; observers[l] see lane l's steps (may be fewer than lanes).
+  // from x0[l] (x0 empty: the model's initial state), its held states those the state implies;
+  // observers[l] see lane l's steps (may be fewer than lanes). x_end is lane 0's.
   SimOutcome run(std::span<const std::vector<double>> lane_params, const InputSignals* inputs, double t0,
-                 double t_end, std::span<const std::vector<Observer*>> observers);
+                 double t_end, std::span<const std::vector<Observer*>> observers,
+                 std::span<const std::vector<double>> x0 = {});
 
   const GroupStats& stats() const { return stats_; }
   // Structure found on the first run: Jacobian colours (dual evaluations per step), non-zeros
@@ -476,7 +478,8 @@ void GroupRodas<M, Pack>::attempt() {
 
 template <HeldModeModel M, class Pack>
 SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_params, const InputSignals* inputs,
-                                    double t0, double t_end, std::span<const std::vector<Observer*>> observers) {
+                                    double t0, double t_end, std::span<const std::vector<Observer*>> observers,
+                                    std::span<const std::vector<double>> x0) {
   if (lane_params.empty() || lane_params.size() > static_cast<size_t>(L))
     throw InputError("fit kernel: 1.." + std::to_string(L) + " lanes per group, got " + std::to_string(lane_params.size()));
   for (const auto& p : lane_params)
@@ -486,13 +489,21 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   if (M::NU > 0 && (inputs == nullptr || inputs->channels.size() != static_cast<size_t>(M::NU)))
     throw InputError("fit kernel: needs " + std::to_string(M::NU) + " input channels");
   if (!(t_end > t0)) throw InputError("fit kernel: t_end must be > t0");
+  if (!x0.empty() && x0.size() != lane_params.size())
+    throw InputError("fit kernel: " + std::to_string(x0.size()) + " start states for " + std::to_string(lane_params.size()) +
+                     " lanes");
+  for (const auto& x : x0)
+    if (x.size() != static_cast<size_t>(NX))
+      throw InputError("fit kernel: a start state has " + std::to_string(x.size()) + " entries, model " +
+                       std::string(M::name) + " has " + std::to_string(NX) + " states");
   inputs_ = inputs;
   n_lanes_ = static_cast<int>(lane_params.size());
   SimOutcome out;
   for (int l = 0; l < L; ++l) {
     params_[l] = lane_params[l < n_lanes_ ? l : 0];
     std::array<double, NX> x{};
-    model_.template initial_state<double>(params_[l].data(), x.data());
+    if (x0.empty()) model_.template initial_state<double>(params_[l].data(), x.data());
+    else std::copy(x0[l < n_lanes_ ? l : 0].begin(), x0[l < n_lanes_ ? l : 0].end(), x.begin());
     for (int i = 0; i < NX; ++i) x_[i][l] = x[i];
     for (int k = 0; k < NP; ++k) p_soa_[k][l] = params_[l][k];
     t_[l] = t0;
@@ -687,10 +698,12 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       t_[l] = was_event ? event_t[l] : (lands[l] ? stop : t_[l] + h_lane_[l]);
       if (lands[l]) waiting[l] = true;
       for (int i = 0; i < NX; ++i) x_[i][l] = y1_[i][l];
-      // Switch the located event in every lane, and any other event this lane's step ended past.
+      // Switch the located event in every lane, and any other event this lane's step ended past
+      // or exactly on: a beat can start exactly on an input knot (phi is integrated exactly at
+      // a constant HR), and left unswitched there it would start a step late.
       bool switched = false;
       for (int c = 0; c < NE; ++c)
-        if ((c == event_c && located[l]) || g1[l][c] < 0) {
+        if ((c == event_c && located[l]) || g1[l][c] <= 0) {
           M::switch_held(c, held_[l].data());
           switched = true;
         }
