@@ -24,7 +24,8 @@ struct BaroreflexArgs {
   std::string bp, out;
   Integrator integrator = Integrator::cvodes;
   std::vector<std::string> sets;
-  double sample_every = 1.0, rtol = 1e-8, atol = 1e-10;
+  double sample_every = 1.0;
+  Tolerances tol{1e-8, 1e-10};  // --rtol, --atol
   bool force = false;
   double max_output_gb = limits::kDefaultMaxOutputGB;
 };
@@ -33,7 +34,7 @@ std::string resolved(const BaroreflexArgs& a, const std::vector<double>& p) {
   const auto table = models::Baroreflex::params();
   std::ostringstream os;
   os.precision(17);
-  os << "model = \"" << models::Baroreflex::name << "\"\nbp = \"" << a.bp << "\"\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
+  os << "model = \"" << models::Baroreflex::name << "\"\nbp = \"" << a.bp << "\"\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol
      << "\nsample_every = " << a.sample_every << "\n[params]\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
   return os.str();
@@ -44,13 +45,9 @@ void run(const BaroreflexArgs& a, const Common& common) {
   auto p = default_params(Baroreflex::params());
   apply_assignments(Baroreflex::params(), a.sets, p, std::string(Baroreflex::name));
   if (!(a.sample_every > 0)) throw InputError("--sample-every=" + std::to_string(a.sample_every) + ": must be > 0 s");
-  CvodesOptions opt;
-  opt.rtol = a.rtol;
-  opt.atol = a.atol;
+  const CvodesOptions opt{a.tol};
   opt.validate();
-  batch::BatchOptions bopt;
-  bopt.rtol = a.rtol;
-  bopt.atol = a.atol;
+  const batch::BatchOptions bopt{a.tol};
   if (a.integrator == Integrator::batch) bopt.validate();
   const data::BpReadings bp = data::read_bp_readings(a.bp);  // validates; InputError names file:line
   if (bp.time_s.size() < 2)
@@ -96,8 +93,8 @@ void add_baroreflex(CLI::App& app, Common& common) {
   sub->add_option("--set", a->sets,
                   "NAME=VALUE: set a docs/model.md parameter (repeatable): " + param_names(models::Baroreflex::params()));
   sub->add_option("--sample-every", a->sample_every, "output grid spacing in s (default 1)");
-  sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-8)");
-  sub->add_option("--atol", a->atol, "absolute tolerance of the dimensionless states (default 1e-10)");
+  sub->add_option("--rtol", a->tol.rtol, "relative tolerance (default 1e-8)");
+  sub->add_option("--atol", a->tol.atol, "absolute tolerance of the dimensionless states (default 1e-10)");
   add_choice(sub, "--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)",
              {Integrator::cvodes, Integrator::batch});
   sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();

@@ -27,12 +27,14 @@
 #include "cli/commands.hpp"
 #include "cli/fit_config.hpp"
 #include "cli/mpi_session.hpp"
+#include "core/format.hpp"
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
+#include "cli/fit_row.hpp"
 #include "results/fit_io.hpp"
 #include "results/output_file.hpp"
 #include "studies/toml_reader.hpp"
@@ -271,8 +273,9 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   fitting::Progress progress("cvsid fit", N, already);
   size_t ok = 0, failed = 0;
   auto commit = [&](size_t i, fitting::FitResult&& r) {
-    results::commit_fit_patient(*file, layout, i, r);
-    status[i] = static_cast<std::int64_t>(r.summary.status);
+    const auto st = static_cast<std::int64_t>(r.summary.status);
+    results::commit_fit_patient(*file, layout, i, fit_row(std::move(r)));
+    status[i] = st;
     progress.done_one();
   };
   std::unique_ptr<fitting::WorkSource> src;

@@ -33,7 +33,8 @@ struct SimulateArgs {
   std::vector<std::string> until_steady;  // 0 or 1 value
   int max_beats = 2000;
   int record_beats = 3;
-  double sample_every = 1e-3, rtol = 1e-6, atol = 1e-6;
+  double sample_every = 1e-3;
+  Tolerances tol;  // --rtol, --atol
   std::vector<std::string> sets;
   std::string batch;  // --batch FILE.csv: many instances (cli/cmd_simulate_batch.cpp)
   bool force = false;  // --force: replace a file that is not a /simulation results file
@@ -90,7 +91,7 @@ std::string resolved(const SimulateArgs& a, const std::vector<double>& p, std::s
   std::ostringstream os;
   os.precision(17);
   os << "model = \"" << a.model << "\"\nvalves = \"" << to_string(a.valves) << "\"\nintegrator = \"" << to_string(a.integrator)
-     << "\"\nrtol = " << a.rtol << "\natol = " << a.atol
+     << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol
      << "\nsample_every = " << a.sample_every << "\n[params]\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
   return os.str();
@@ -116,9 +117,7 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   if (a.record_beats < 0) throw InputError("--record-beats=" + std::to_string(a.record_beats) + ": must be >= 0");
   spec.record_span = a.record_beats * T;
   spec.sample_dt = a.sample_every;
-  CvodesOptions opt;
-  opt.rtol = a.rtol;
-  opt.atol = a.atol;
+  const CvodesOptions opt{a.tol};
   opt.validate();
   spec.validate();  // bad input is rejected before the output file exists
   check_output_size(a, spec.estimated_bytes(M::NX, M::observable_names().size(), T),
@@ -128,7 +127,7 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   results::Output output({a.out, std::string(results::schema::kSimulation), {}, a.force});
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
-                           ? simulate<M, batch::Solo<M>>(model, p, nullptr, batch::BatchOptions{a.rtol, a.atol}, spec)
+                           ? simulate<M, batch::Solo<M>>(model, p, nullptr, batch::BatchOptions{a.tol}, spec)
                            : simulate(model, p, nullptr, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
   output.commit(file);
@@ -183,16 +182,14 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
                           std::to_string(std::llround(n_readings)) + " readings");
   }
   for (double t = a.reading_every; t <= spec.t_end + 1e-9; t += a.reading_every) spec.reading_times.push_back(t);
-  CvodesOptions opt;
-  opt.rtol = a.rtol;
-  opt.atol = a.atol;
+  const CvodesOptions opt{a.tol};
   opt.validate();
   spec.validate();
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.inputs}, a.force});
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   const M model;
   SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
-                           ? simulate<M, batch::Solo<M>>(model, p, &sig, batch::BatchOptions{a.rtol, a.atol}, spec)
+                           ? simulate<M, batch::Solo<M>>(model, p, &sig, batch::BatchOptions{a.tol}, spec)
                            : simulate(model, p, &sig, opt, spec);
   results::write_simulation(file, r, std::string(M::name));
   output.commit(file);
@@ -224,8 +221,8 @@ void add_simulate(CLI::App& app, Common& common) {
   a->o_record = sub->add_option("--record-beats", a->record_beats, "beats recorded at --sample-every at the end (default 3; 0 = all)");
   auto* o_sample = sub->add_option("--sample-every", a->sample_every,
                                    "sampling interval of the recorded states in s (default 0.001; closed-loop 0.01)");
-  sub->add_option("--rtol", a->rtol, "relative tolerance (default 1e-6)");
-  sub->add_option("--atol", a->atol, "absolute tolerance in ml and ml/s (default 1e-6)");
+  sub->add_option("--rtol", a->tol.rtol, "relative tolerance (default 1e-6)");
+  sub->add_option("--atol", a->tol.atol, "absolute tolerance in ml and ml/s (default 1e-6)");
   sub->add_option("--max-output", a->max_output_gb,
                   "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)");
   sub->add_option("--set", a->sets, "NAME=VALUE: set a docs/model.md parameter (repeatable); units as in docs/model.md");
@@ -252,7 +249,7 @@ void add_simulate(CLI::App& app, Common& common) {
         throw InputError("--sample-every=" + std::to_string(a->sample_every) + ": must be > 0 s");
       simulate_batch({*kind, a->valves, a->batch, a->o_integrator->count() > 0 ? a->integrator : Integrator::batch, a->inputs,
                       a->protocol, a->o_beats->count() > 0 ? a->beats : 0, a->o_duration->count() > 0 ? a->duration : 0.0,
-                      o_sample->count() > 0 ? a->sample_every : 0.0, a->rtol, a->atol, a->sets, a->out, a->force, a->max_output_gb,
+                      o_sample->count() > 0 ? a->sample_every : 0.0, a->tol, a->sets, a->out, a->force, a->max_output_gb,
                       steady_tol(*a), a->max_beats},
                      common);
       return;
@@ -277,7 +274,7 @@ void add_simulate(CLI::App& app, Common& common) {
       reject_unused({a->o_protocol, a->o_reading, a->o_valves, a->o_record, a->o_max_beats}, a->model);
       check_duration(*a);
       simulate_controller(a->inputs, a->sets, a->o_duration->count() ? a->duration : 0.0, o_sample->count() ? a->sample_every : 0.0,
-                          a->rtol, a->atol, a->integrator, a->out, a->force, a->max_output_gb, common);
+                          a->tol, a->integrator, a->out, a->force, a->max_output_gb, common);
       break;
     case ModelKind::Baroreflex:  // not in the allowed set above: `cvsid baroreflex`
       break;

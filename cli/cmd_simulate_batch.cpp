@@ -123,7 +123,7 @@ std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_ev
   os.precision(17);
   os << "model = \"" << to_string(a.model) << "\"\nvalves = \"" << to_string(a.valves) << "\"\nbatch = \"" << a.csv << "\"\ninstances = " << n
      << "\nuntil_steady = " << a.steady_tol << "\nmax_beats = " << a.max_beats
-     << "\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nt_end_s = " << t_end
+     << "\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol << "\nt_end_s = " << t_end
      << "\nreading_every_s = " << reading_every << "\ninputs = \"" << a.inputs << "\"\nprotocol = \"" << a.protocol
      << "\"\n[base_params]  # every row starts from these\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << base[i] << "  # " << table[i].unit << "\n";
@@ -169,13 +169,7 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
       t_end_of[i] = a.max_beats * period[i];
     }
 
-  batch::BatchOptions bopt;
-  bopt.rtol = a.rtol;
-  bopt.atol = a.atol;
-  CvodesOptions copt;
-  copt.rtol = a.rtol;
-  copt.atol = a.atol;
-  if (a.integrator == Integrator::batch) bopt.validate(); else copt.validate();
+  batch::check_tolerances(a.integrator, a.tol);
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kBatch), {a.csv, a.inputs}, a.force});
   auto file = output.create(
@@ -209,16 +203,14 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
     std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, %.6g s each, integrator %s, %d thread(s)...\n", N,
                  std::string(M::name).c_str(), t_end, std::string(to_string(a.integrator)).c_str(), common.threads);
   const auto t0 = std::chrono::steady_clock::now();
-  const std::vector<SimOutcome> out = a.integrator == Integrator::batch
-                                          ? batch::run_batch(model, std::span<const batch::BatchJob>(jobs), bopt, common.threads)
-                                          : batch::run_cvodes(model, std::span<const batch::BatchJob>(jobs), copt, common.threads);
+  const std::vector<SimOutcome> out = batch::run_jobs(model, std::span<const batch::BatchJob>(jobs), a.integrator, a.tol, common.threads);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   results::BatchTable tab;
   tab.model = std::string(M::name);
   tab.integrator = std::string(to_string(a.integrator));
-  tab.rtol = a.rtol;
-  tab.atol = a.atol;
+  tab.rtol = a.tol.rtol;
+  tab.atol = a.tol.atol;
   tab.instance_id = in.ids;
   for (const auto& p : M::params()) tab.param_names.push_back(p.name);
   for (const auto& p : in.params) tab.params.insert(tab.params.end(), p.begin(), p.end());

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 
 namespace cvsid::cli {
@@ -19,7 +20,7 @@ struct SimulateBatchArgs {
   int beats = 0;                         // 0: not given (default 40 beats of the base period)
   double duration = 0;                   // s; 0: not given
   double reading_every = 0;              // s (--sample-every); 0: one reading per base beat
-  double rtol = 1e-6, atol = 1e-6;
+  Tolerances tol;                        // --rtol, --atol
   std::vector<std::string> sets;         // --set NAME=VALUE: the base every row starts from
   std::string out;
   bool force = false;                    // --force (results/output_file.hpp)

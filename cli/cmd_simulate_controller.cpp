@@ -17,7 +17,7 @@
 namespace cvsid::cli {
 
 void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s,
-                         double sample_every_s, double rtol, double atol, Integrator integrator,
+                         double sample_every_s, const Tolerances& tol, Integrator integrator,
                          const std::string& out, bool force, double max_output_gb, const Common& common) {
   using models::Controller;
   if (inputs.empty())
@@ -34,16 +34,14 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   limits::check_bytes(8.0 * samples * (1 + Controller::NX + Controller::observable_names().size()), max_output_gb * 1e9,
                       "--out " + out, std::to_string(static_cast<long long>(std::min(samples, 9e18))) + " samples",
                       "--max-output", "raise --sample-every or lower --duration");
-  CvodesOptions opt;
-  opt.rtol = rtol;
-  opt.atol = atol;
+  const CvodesOptions opt{tol};
   opt.validate();
-  const batch::BatchOptions bopt{rtol, atol};
+  const batch::BatchOptions bopt{tol};
   if (integrator == Integrator::batch) bopt.validate();
   std::ostringstream cfg;
   cfg.precision(17);
   cfg << "model = \"" << Controller::name << "\"\ninputs = \"" << inputs << "\"\nt0_s = " << t0 << "\nt_end_s = " << t_end
-      << "\nintegrator = \"" << to_string(integrator) << "\"\nrtol = " << rtol << "\natol = " << atol << "\nsample_every = " << dt << "\n[params]\n";
+      << "\nintegrator = \"" << to_string(integrator) << "\"\nrtol = " << tol.rtol << "\natol = " << tol.atol << "\nsample_every = " << dt << "\n[params]\n";
   for (size_t i = 0; i < p.size(); ++i)
     cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
   // Lock and check the output first: a refused --out fails before any work is done.

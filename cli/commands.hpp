@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 
 namespace cvsid::cli {
@@ -41,6 +42,6 @@ void add_tune(CLI::App& app, Common& common);
 void add_import(CLI::App& app, Common& common);
 void add_plot(CLI::App& app, Common& common);
 // `simulate --model controller` (cli/cmd_simulate_controller.cpp); duration_s, sample_every_s <= 0: defaults.
-void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s, double sample_every_s, double rtol, double atol, Integrator integrator, const std::string& out, bool force, double max_output_gb, const Common& common);
+void simulate_controller(const std::string& inputs, const std::vector<std::string>& sets, double duration_s, double sample_every_s, const Tolerances& tol, Integrator integrator, const std::string& out, bool force, double max_output_gb, const Common& common);
 
 }  // namespace cvsid::cli

@@ -6,6 +6,7 @@
 #include <map>
 #include <sstream>
 
+#include "core/format.hpp"
 #include "core/error.hpp"
 #include "studies/toml_reader.hpp"
 
@@ -25,11 +26,6 @@ std::vector<std::string> override_by_name(const std::vector<std::string>& a, con
 }
 }  // namespace
 
-std::string shortest(double v) {
-  char b[40];
-  const auto r = std::to_chars(b, b + sizeof b, v);
-  return std::string(b, r.ptr);
-}
 
 FitArgs read_fit_config(const std::string& path) {
   const studies::TomlReader rd{path};

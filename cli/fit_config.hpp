@@ -37,8 +37,6 @@ FitArgs read_fit_config(const std::string& path);
 // `file` overridden by the flags of `cli` whose names are in `given` ("--free", "--set", ...).
 FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vector<std::string>& given);
 
-// The shortest text that reads back as exactly v (how the resolved configuration writes numbers).
-std::string shortest(double v);
 
 // The keys whose values differ between two resolved configurations, e.g.
 // "free (file: \"K2\", now: \"K2,T1\")"; empty if they are the same.

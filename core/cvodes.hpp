@@ -8,8 +8,7 @@
 // straddled by a step. Steps are taken in CV_ONE_STEP mode; observers see dense output of each
 // step (CVodeGetDky / CVodeGetSensDky1).
 //
-// Model concept (see core/models/open_loop.hpp): NX, NP, NU, params(), state_scale(i),
-// initial_state<T>(p, x), next_breakpoint(t, p), rhs<T, V>(t, t_seg, x, p, u, dx).
+// Model contract: the concept Model (core/model_traits.hpp).
 // Thread-safety: one Cvodes object per thread; each owns its SUNContext.
 #pragma once
 #include <array>
@@ -26,14 +25,11 @@
 #include "core/status.hpp"
 #include "core/eigen_linsol.hpp"
 #include "core/sundials.hpp"
+#include "core/tolerances.hpp"
 
 namespace cvsid {
 
-struct CvodesOptions {
-  double rtol = 1e-6;        // relative tolerance
-  double atol = 1e-6;        // absolute tolerance in user units (ml, ml/s, ...): atol * state_scale(i)
-  long max_steps = 5000000;  // accepted-step budget for one run
-  double h_max = 0.0;        // maximum step (s); 0 = no limit
+struct CvodesOptions : Tolerances {
   int max_order = 5;         // BDF order limit (1..5)
   bool sens_error_control = true;  // include sensitivities in the local error test
   // Throws InputError naming the field, value and rule.
@@ -42,6 +38,8 @@ struct CvodesOptions {
 
 template <class M>
 class Cvodes {
+  static_assert(Model<M>, "the model contract: core/model_traits.hpp");
+
  public:
   Cvodes(const M& model, std::span<const double> params, const InputSignals* inputs, CvodesOptions opt)
       : model_(model), p_(params.begin(), params.end()), inputs_(inputs), opt_(opt) {

@@ -2,22 +2,18 @@
 #include <string>
 
 #include "core/cvodes.hpp"
+#include "core/format.hpp"
 
 namespace cvsid {
 
-static std::string num(double v) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%g", v);
-  return b;
-}
 
 void CvodesOptions::validate() const {
   // Above 0.1 the error control no longer resolves a heart beat (docs/limits.md); an infinite
   // atol switches it off without a word, so both are refused.
-  if (!(rtol > 0 && rtol <= 0.1)) throw InputError("rtol=" + num(rtol) + ": must be within (0, 0.1]");
-  if (!(atol > 0 && std::isfinite(atol))) throw InputError("atol=" + num(atol) + ": must be finite and > 0");
+  if (!(rtol > 0 && rtol <= 0.1)) throw InputError("rtol=" + significant(rtol) + ": must be within (0, 0.1]");
+  if (!(atol > 0 && std::isfinite(atol))) throw InputError("atol=" + significant(atol) + ": must be finite and > 0");
   if (max_steps < 1) throw InputError("max_steps=" + std::to_string(max_steps) + ": must be >= 1");
-  if (!(h_max >= 0)) throw InputError("h_max=" + num(h_max) + ": must be >= 0 (0 = no limit)");
+  if (!(h_max >= 0)) throw InputError("h_max=" + significant(h_max) + ": must be >= 0 (0 = no limit)");
   if (max_order < 1 || max_order > 5) throw InputError("max_order=" + std::to_string(max_order) + ": must be within 1..5");
 }
 
@@ -26,9 +22,9 @@ void CvodesOptions::validate() const {
 #include "core/simulate.hpp"
 namespace cvsid {
 void SimulationSpec::validate() const {
-  if (!(t_end > 0 && std::isfinite(t_end))) throw InputError("duration=" + num(t_end) + ": must be finite and > 0 s");
-  if (!(steady_tol >= 0)) throw InputError("until-steady=" + num(steady_tol) + ": must be > 0");
-  if (!(sample_dt > 0)) throw InputError("sample-every=" + num(sample_dt) + ": must be > 0 s");
+  if (!(t_end > 0 && std::isfinite(t_end))) throw InputError("duration=" + significant(t_end) + ": must be finite and > 0 s");
+  if (!(steady_tol >= 0)) throw InputError("until-steady=" + significant(steady_tol) + ": must be > 0");
+  if (!(sample_dt > 0)) throw InputError("sample-every=" + significant(sample_dt) + ": must be > 0 s");
   for (double t : reading_times)
     if (!std::isfinite(t)) throw InputError("reading time is not finite");
 }

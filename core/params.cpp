@@ -1,4 +1,5 @@
 #include "core/params.hpp"
+#include "core/format.hpp"
 
 #include <charconv>
 #include <cmath>
@@ -14,15 +15,9 @@ int find_param(std::span<const ParamInfo> table, std::string_view name) {
   return -1;
 }
 
-static std::string fmt(double v) {
-  std::ostringstream os;
-  os.precision(12);
-  os << v;
-  return os.str();
-}
 
 void check_param(const ParamInfo& info, double value, const std::string& context) {
-  std::string head = context + ": " + info.name + "=" + fmt(value) + " ";
+  std::string head = context + ": " + info.name + "=" + significant(value, 12) + " ";
   if (!std::isfinite(value)) throw InputError(head + "is not a finite number");
   switch (info.rule) {
     case Rule::Positive:
@@ -51,7 +46,7 @@ void check_relations(std::span<const ParamInfo> table, std::span<const double> v
   for (const Less& r : kRules) {
     const int a = find_param(table, r.a), b = find_param(table, r.b);
     if (a < 0 || b < 0 || values[a] < values[b]) continue;
-    throw InputError(context + ": " + r.a + "=" + fmt(values[a]) + " must be < " + r.b + "=" + fmt(values[b]) + " (" +
+    throw InputError(context + ": " + r.a + "=" + significant(values[a], 12) + " must be < " + r.b + "=" + significant(values[b], 12) + " (" +
                      r.why + ")");
   }
 }

@@ -14,7 +14,7 @@ namespace cvsid::data {
 namespace {
 
 [[noreturn]] void bad(std::string_view field, double v, std::string_view rule) {
-  throw std::invalid_argument("BeatOptions: " + std::string(field) + "=" + format_number(v) +
+  throw std::invalid_argument("BeatOptions: " + std::string(field) + "=" + shortest(v) +
                               " " + std::string(rule));
 }
 
@@ -164,7 +164,7 @@ BeatSeries detect_beats(std::span<const double> p, double fs, const BeatOptions&
                         std::span<const std::uint8_t> at_limit) {
   o.validate();
   if (!(std::isfinite(fs) && fs > 0.0)) {
-    throw std::invalid_argument("detect_beats: fs_hz=" + format_number(fs) + " must be finite and > 0");
+    throw std::invalid_argument("detect_beats: fs_hz=" + shortest(fs) + " must be finite and > 0");
   }
   if (!at_limit.empty() && at_limit.size() != p.size()) {
     throw std::invalid_argument("detect_beats: at_limit has " + std::to_string(at_limit.size()) +

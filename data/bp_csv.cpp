@@ -12,8 +12,8 @@ namespace cvsid::data {
 
 void BpReadOptions::validate() const {
   if (!std::isfinite(min_mmHg) || !std::isfinite(max_mmHg) || !(min_mmHg < max_mmHg)) {
-    throw std::invalid_argument("BpReadOptions: min_mmHg=" + format_number(min_mmHg) +
-                                ", max_mmHg=" + format_number(max_mmHg) +
+    throw std::invalid_argument("BpReadOptions: min_mmHg=" + shortest(min_mmHg) +
+                                ", max_mmHg=" + shortest(max_mmHg) +
                                 " must be finite with min_mmHg < max_mmHg");
   }
 }
@@ -29,7 +29,7 @@ BpReadings parse_bp_readings(std::string_view text, std::string source,
   if (t.row_count() == 0) t.fail_file("no data rows (need at least one reading)");
 
   const std::string range =
-      format_number(options.min_mmHg) + "-" + format_number(options.max_mmHg) + " mmHg";
+      shortest(options.min_mmHg) + "-" + shortest(options.max_mmHg) + " mmHg";
   BpReadings r;
   r.source = t.source();
   r.sbp_mmHg.resize(t.row_count());
@@ -70,10 +70,10 @@ void write_bp_readings(const std::filesystem::path& path, const BpReadings& r) {
   }
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) fail_file(path.string(), "cannot open file for writing");
-  auto cell = [](double v) { return std::isnan(v) ? std::string() : format_number(v); };
+  auto cell = [](double v) { return std::isnan(v) ? std::string() : shortest(v); };
   out << "time_s,sbp_mmHg,dbp_mmHg\n";
   for (std::size_t i = 0; i < r.time_s.size(); ++i) {
-    out << format_number(r.time_s[i]) << ',' << cell(r.sbp_mmHg[i]) << ',' << cell(r.dbp_mmHg[i])
+    out << shortest(r.time_s[i]) << ',' << cell(r.sbp_mmHg[i]) << ',' << cell(r.dbp_mmHg[i])
         << '\n';
   }
   out.close();

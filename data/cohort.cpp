@@ -180,13 +180,13 @@ PatientData load_patient(const Patient& patient, std::string_view manifest_sourc
     // BpReadings keeps no line numbers; its times are strictly increasing, so the time names
     // the row unambiguously.
     if (tm.front() < t0) {
-      fail_file(d.measurements.source, "reading at time_s=" + format_number(tm.front()) +
-                                           " is before the first input time " + format_number(t0) +
+      fail_file(d.measurements.source, "reading at time_s=" + shortest(tm.front()) +
+                                           " is before the first input time " + shortest(t0) +
                                            " s of " + d.inputs.source);
     }
     if (tm.back() > t1) {
-      fail_file(d.measurements.source, "reading at time_s=" + format_number(tm.back()) +
-                                           " is after the last input time " + format_number(t1) +
+      fail_file(d.measurements.source, "reading at time_s=" + shortest(tm.back()) +
+                                           " is after the last input time " + shortest(t1) +
                                            " s of " + d.inputs.source);
     }
     if (!patient.p_ref_column.empty()) pref_from_readings(d.measurements, patient.p_ref_column);
@@ -216,8 +216,8 @@ void write_inputs(const std::filesystem::path& path, const InputSeries& s) {
   if (!out) fail_file(path.string(), "cannot open file for writing");
   out << "time_s,hr_bpm,workload\n";
   for (std::size_t i = 0; i < s.time_s.size(); ++i) {
-    out << format_number(s.time_s[i]) << ',' << format_number(s.hr_bpm[i]) << ','
-        << format_number(s.workload[i]) << '\n';
+    out << shortest(s.time_s[i]) << ',' << shortest(s.hr_bpm[i]) << ','
+        << shortest(s.workload[i]) << '\n';
   }
   out.close();
   if (!out) fail_file(path.string(), "write error");
@@ -234,9 +234,9 @@ void write_cohort(const std::filesystem::path& path, const std::vector<Patient>&
   out << "patient_id,age,sex,inputs,measurements,site" << (sigma ? ",sigma_mmHg" : "")
       << (pref ? ",p_ref_column" : "") << '\n';
   for (const auto& p : patients) {
-    out << p.id << ',' << format_number(p.age) << ',' << p.sex << ',' << csv_quote(p.inputs_path.string())
+    out << p.id << ',' << shortest(p.age) << ',' << p.sex << ',' << csv_quote(p.inputs_path.string())
         << ',' << csv_quote(p.measurements_path.string()) << ',' << p.site;
-    if (sigma) out << ',' << (std::isnan(p.sigma_mmHg) ? std::string() : format_number(p.sigma_mmHg));
+    if (sigma) out << ',' << (std::isnan(p.sigma_mmHg) ? std::string() : shortest(p.sigma_mmHg));
     if (pref) out << ',' << p.p_ref_column;
     out << '\n';
   }

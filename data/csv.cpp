@@ -192,11 +192,6 @@ std::optional<std::size_t> find_binary_byte(std::string_view text) {
   return std::nullopt;
 }
 
-std::string format_number(double v) {
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof buf, v);
-  return std::string(buf, r.ptr);
-}
 
 std::string csv_quote(std::string_view s) {
   const bool plain = s.find_first_of(",\"") == std::string_view::npos &&

@@ -30,6 +30,8 @@
 #include <string_view>
 #include <vector>
 
+#include "core/format.hpp"
+
 namespace cvsid::data {
 
 // Throws cvsid::InputError("<source>:<line>: <what>").
@@ -44,9 +46,8 @@ std::string read_file_bytes(const std::filesystem::path& path);
 // UTF-8 sequence), returns the byte offset of the first offending byte.
 std::optional<std::size_t> find_binary_byte(std::string_view text);
 
-// Shortest text that reads back as exactly `v` (std::to_chars); "nan"/"inf" never occur in files
-// we write because writers validate first.
-std::string format_number(double v);
+// Numbers written to CSV files: shortest(v) of core/format.hpp (reads back as exactly v);
+// "nan"/"inf" never occur in files we write because writers validate first.
 
 // `s` as a CSV field that parse_csv reads back as exactly `s`: quoted (with "" for quotes) when it
 // holds a comma or quote or starts/ends with a blank, else unchanged. `s` must not hold newlines.

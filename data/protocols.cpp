@@ -12,7 +12,7 @@ namespace {
 
 [[noreturn]] void bad(std::string_view who, std::string_view field, double v, std::string_view rule) {
   throw std::invalid_argument(std::string(who) + ": " + std::string(field) + "=" +
-                              format_number(v) + " " + std::string(rule));
+                              shortest(v) + " " + std::string(rule));
 }
 
 void check_positive(std::string_view who, std::string_view field, double v) {
@@ -34,7 +34,7 @@ long steps_of(std::string_view who, double total, double dt) {
   const double n = total / dt;
   const double r = std::round(n);
   if (std::abs(n - r) > 1e-9 * std::max(1.0, r)) {
-    bad(who, "total duration", total, "must be a whole number of dt_s=" + format_number(dt));
+    bad(who, "total duration", total, "must be a whole number of dt_s=" + shortest(dt));
   }
   if (r > 1e8) bad(who, "total duration", total, "gives more than 1e8 samples");
   return static_cast<long>(r);

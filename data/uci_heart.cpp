@@ -107,8 +107,8 @@ bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n'; 
 void check_multiple(std::string_view field, double v, double dt) {
   const double n = v / dt;
   if (std::abs(n - std::round(n)) > 1e-9 * std::max(1.0, n)) {
-    throw std::invalid_argument("UciImportOptions: " + std::string(field) + "=" + format_number(v) +
-                                " must be a whole number of dt_s=" + format_number(dt));
+    throw std::invalid_argument("UciImportOptions: " + std::string(field) + "=" + shortest(v) +
+                                " must be a whole number of dt_s=" + shortest(dt));
   }
 }
 
@@ -130,7 +130,7 @@ void write_report(const std::filesystem::path& path,
 void UciImportOptions::validate() const {
   auto pos = [](std::string_view f, double v) {
     if (!(std::isfinite(v) && v > 0.0)) {
-      throw std::invalid_argument("UciImportOptions: " + std::string(f) + "=" + format_number(v) +
+      throw std::invalid_argument("UciImportOptions: " + std::string(f) + "=" + shortest(v) +
                                   " must be finite and > 0");
     }
   };
@@ -140,17 +140,17 @@ void UciImportOptions::validate() const {
   pos("workload_recovery_tau_s", workload_recovery_tau_s);
   pos("dt_s", dt_s);
   if (!(rest_reading_s >= 0.0 && rest_reading_s <= rest_s)) {
-    throw std::invalid_argument("UciImportOptions: rest_reading_s=" + format_number(rest_reading_s) +
-                                " must be within [0, rest_s=" + format_number(rest_s) + "]");
+    throw std::invalid_argument("UciImportOptions: rest_reading_s=" + shortest(rest_reading_s) +
+                                " must be within [0, rest_s=" + shortest(rest_s) + "]");
   }
   // Bounds keep the grid size sane (a day of rest or recovery at 1 ms is 8.6e7 samples).
   for (const auto& [f, v] : std::initializer_list<std::pair<const char*, double>>{{"rest_s", rest_s}, {"recovery_s", recovery_s}}) {
     if (v > 86400.0) {
-      throw std::invalid_argument("UciImportOptions: " + std::string(f) + "=" + format_number(v) + " must be <= 86400 s");
+      throw std::invalid_argument("UciImportOptions: " + std::string(f) + "=" + shortest(v) + " must be <= 86400 s");
     }
   }
   if (dt_s < 1e-3) {
-    throw std::invalid_argument("UciImportOptions: dt_s=" + format_number(dt_s) + " must be >= 0.001 s");
+    throw std::invalid_argument("UciImportOptions: dt_s=" + shortest(dt_s) + " must be >= 0.001 s");
   }
   check_multiple("rest_s", rest_s, dt_s);
   check_multiple("recovery_s", recovery_s, dt_s);
@@ -251,7 +251,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
       continue;
     }
     if (id.empty()) {
-      skip("id=" + format_number(r.attr(kId)) + " must be an integer 1-9999");
+      skip("id=" + shortest(r.attr(kId)) + " must be an integer 1-9999");
       continue;
     }
     const long nid = static_cast<long>(r.attr(kId));
@@ -273,7 +273,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
     }
     const ProtocolDef* proto = protocol_of(r.attr(kProto));
     if (!proto) {
-      skip("protocol proto=" + format_number(r.attr(kProto)) + " is not a UCI protocol code (1-12)");
+      skip("protocol proto=" + shortest(r.attr(kProto)) + " is not a UCI protocol code (1-12)");
       continue;
     }
     const double age = r.attr(kAge), sex = r.attr(kSex);
@@ -284,20 +284,20 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
     auto rule = [&](bool ok, const std::string& what) {
       if (!ok && bad.empty()) bad = what;
     };
-    rule(age >= 0 && age <= 120, "age=" + format_number(age) + " is outside 0-120 years");
-    rule(sex == 0 || sex == 1, "sex=" + format_number(sex) + " must be 0 or 1");
+    rule(age >= 0 && age <= 120, "age=" + shortest(age) + " is outside 0-120 years");
+    rule(sex == 0 || sex == 1, "sex=" + shortest(sex) + " must be 0 or 1");
     using Named = std::pair<double, const char*>;
     for (const auto& [v, n] : std::initializer_list<Named>{{rs, "trestbps"}, {rd, "trestbpd"}, {ps, "tpeakbps"}, {pd, "tpeakbpd"}}) {
-      rule(v > 0 && v <= 300, std::string(n) + "=" + format_number(v) + " is outside (0, 300] mmHg");
+      rule(v > 0 && v <= 300, std::string(n) + "=" + shortest(v) + " is outside (0, 300] mmHg");
     }
-    rule(rs > rd, "resting SBP <= DBP (trestbps=" + format_number(rs) + ", trestbpd=" + format_number(rd) + ")");
-    rule(ps > pd, "peak SBP <= DBP (tpeakbps=" + format_number(ps) + ", tpeakbpd=" + format_number(pd) + ")");
-    rule(hr0 >= 20 && hr0 <= 250, "thalrest=" + format_number(hr0) + " is outside 20-250 bpm");
-    rule(hr1 >= 20 && hr1 <= 250, "thalach=" + format_number(hr1) + " is outside 20-250 bpm");
-    rule(hr1 > hr0, "peak HR thalach=" + format_number(hr1) + " is not above resting HR thalrest=" + format_number(hr0));
-    rule(dur > 0 && dur <= 30, "thaldur=" + format_number(dur) + " is outside (0, 30] min");
+    rule(rs > rd, "resting SBP <= DBP (trestbps=" + shortest(rs) + ", trestbpd=" + shortest(rd) + ")");
+    rule(ps > pd, "peak SBP <= DBP (tpeakbps=" + shortest(ps) + ", tpeakbpd=" + shortest(pd) + ")");
+    rule(hr0 >= 20 && hr0 <= 250, "thalrest=" + shortest(hr0) + " is outside 20-250 bpm");
+    rule(hr1 >= 20 && hr1 <= 250, "thalach=" + shortest(hr1) + " is outside 20-250 bpm");
+    rule(hr1 > hr0, "peak HR thalach=" + shortest(hr1) + " is not above resting HR thalrest=" + shortest(hr0));
+    rule(dur > 0 && dur <= 30, "thaldur=" + shortest(dur) + " is outside (0, 30] min");
     const double ramp = std::round(60.0 * dur / o.dt_s) * o.dt_s;
-    rule(ramp > 0, "thaldur=" + format_number(dur) + " min is shorter than one grid step");
+    rule(ramp > 0, "thaldur=" + shortest(dur) + " min is shorter than one grid step");
     if (!bad.empty()) {
       skip(bad);
       continue;

@@ -638,8 +638,8 @@ class Reader {
           fail_at(sh.source, 1, ctx + "record line names '" + sh.record_name + "'");
         }
         if (std::abs(sh.fs_hz - m.fs_hz) > 1e-9 * m.fs_hz) {
-          fail_at(sh.source, 1, ctx + "sampling frequency " + format_number(sh.fs_hz) +
-                                    " Hz differs from the record's " + format_number(m.fs_hz) + " Hz");
+          fail_at(sh.source, 1, ctx + "sampling frequency " + shortest(sh.fs_hz) +
+                                    " Hz differs from the record's " + shortest(m.fs_hz) + " Hz");
         }
         if (k == 0 && variable) {
           // Layout segment: signal specs only, no samples.

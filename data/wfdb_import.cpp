@@ -40,17 +40,17 @@ void write_text(const std::filesystem::path& path, const std::string& text) {
 }  // namespace
 
 void WfdbImportOptions::validate() const {
-  if (!(age >= 0.0 && age <= 120.0)) bad("age", format_number(age), "must be within 0-120 years (give --age)");
+  if (!(age >= 0.0 && age <= 120.0)) bad("age", shortest(age), "must be within 0-120 years (give --age)");
   if (sex != 'M' && sex != 'F') bad("sex", std::string(sex ? 1 : 0, sex), "must be M or F (give --sex)");
   if (site != "ao" && site != "sa") bad("site", site, "must be ao or sa");
-  if (!(dt_s >= 1e-3 && dt_s <= 60.0)) bad("dt_s", format_number(dt_s), "must be within [0.001, 60] s");
+  if (!(dt_s >= 1e-3 && dt_s <= 60.0)) bad("dt_s", shortest(dt_s), "must be within [0.001, 60] s");
   if (!(std::isfinite(hr_smooth_s) && hr_smooth_s >= dt_s)) {
-    bad("hr_smooth_s", format_number(hr_smooth_s), "must be finite and >= dt_s=" + format_number(dt_s));
+    bad("hr_smooth_s", shortest(hr_smooth_s), "must be finite and >= dt_s=" + shortest(dt_s));
   }
   beats.validate();
   // The inputs file's HR rule (cohort.hpp) bounds the beats that may enter it.
-  if (beats.min_hr_bpm < 20.0) bad("min_hr_bpm", format_number(beats.min_hr_bpm), "must be >= 20 bpm (inputs rule)");
-  if (beats.max_hr_bpm > 250.0) bad("max_hr_bpm", format_number(beats.max_hr_bpm), "must be <= 250 bpm (inputs rule)");
+  if (beats.min_hr_bpm < 20.0) bad("min_hr_bpm", shortest(beats.min_hr_bpm), "must be >= 20 bpm (inputs rule)");
+  if (beats.max_hr_bpm > 250.0) bad("max_hr_bpm", shortest(beats.max_hr_bpm), "must be <= 250 bpm (inputs rule)");
   read.validate();
 }
 
@@ -133,8 +133,8 @@ WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, cons
         continue;
       }
       if (!(v >= 0.0 && v <= 1.0)) {
-        throw InputError("record " + rec.name + ": workload signal " + w->name + " is " + format_number(v) +
-                         " at t=" + format_number(in.time_s[k]) + " s, outside [0,1]");
+        throw InputError("record " + rec.name + ": workload signal " + w->name + " is " + shortest(v) +
+                         " at t=" + shortest(in.time_s[k]) + " s, outside [0,1]");
       }
       in.workload[k] = last = v;
     }
@@ -177,7 +177,7 @@ WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, cons
     const std::string& h = header[k];
     std::string cell;
     if (h == "patient_id") cell = p.id;
-    else if (h == "age") cell = format_number(p.age);
+    else if (h == "age") cell = shortest(p.age);
     else if (h == "sex") cell = std::string(1, p.sex);
     else if (h == "inputs") cell = csv_quote(p.inputs_path.string());
     else if (h == "measurements") cell = csv_quote(p.measurements_path.string());

@@ -117,7 +117,7 @@ std::vector<std::string> read_fit_data_hash(const File& f) {
   return f.exists(kG + "/data_hash") ? f.read_strings(kG + "/data_hash") : std::vector<std::string>{};
 }
 
-void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fitting::FitResult& r) {
+void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const FitRow& r) {
   const std::size_t P = l.param_names.size(), K = l.profile_points, S = l.starts;
   if (i >= l.N()) throw std::invalid_argument("commit_fit_patient: patient index out of range");
   const std::vector<double>* per_param[] = {&r.estimate, &r.std_error, &r.ci95_low, &r.ci95_high};
@@ -127,15 +127,11 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fittin
   std::vector<std::int64_t> ident(P, 0);
   for (std::size_t j = 0; j < P && j < r.identifiable.size(); ++j) ident[j] = r.identifiable[j];
   f.write_rows(kG + "/identifiable", i, ident.data(), 1);
-  // A patient without a usable solution has no cost: NaN rather than a meaningless number.
-  const bool failed = r.summary.status == FitStatus::Failed && !r.summary.usable;
-  const double cost = failed ? kNaN : r.summary.cost, rmse = failed ? kNaN : r.summary.rmse_mmHg;
-  f.write_rows(kG + "/cost", i, &cost, 1);
-  f.write_rows(kG + "/rmse_mmHg", i, &rmse, 1);
-  f.write_rows(kG + "/wall_s", i, &r.summary.wall_s, 1);
-  const std::int64_t iters = r.summary.iterations, sims = r.summary.simulations;
-  f.write_rows(kG + "/iterations", i, &iters, 1);
-  f.write_rows(kG + "/n_simulations", i, &sims, 1);
+  f.write_rows(kG + "/cost", i, &r.cost, 1);
+  f.write_rows(kG + "/rmse_mmHg", i, &r.rmse_mmHg, 1);
+  f.write_rows(kG + "/wall_s", i, &r.wall_s, 1);
+  f.write_rows(kG + "/iterations", i, &r.iterations, 1);
+  f.write_rows(kG + "/n_simulations", i, &r.simulations, 1);
   if (K > 0)
     for (std::size_t j = 0; j < P; ++j) {
       const std::string pg = kG + "/profiles/" + l.param_names[j];
@@ -144,26 +140,26 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fittin
       f.write_rows(pg + "/chi2", i, sized(j < r.profile_chi2.size() ? r.profile_chi2[j] : none, K).data(), 1);
     }
   for (std::size_t k = 0; k < S && k < r.starts.size(); ++k) {
-    const fitting::StartRecord& st = r.starts[k];
+    const FitRow::Start& st = r.starts[k];
     const std::size_t row = i * S + k;
-    const std::int64_t it = st.iterations, status = static_cast<std::int64_t>(st.status);
+    const std::int64_t status = static_cast<std::int64_t>(st.status);
     f.write_rows(kG + "/starts/start", row, sized(st.start, P).data(), 1);
     f.write_rows(kG + "/starts/end", row, sized(st.end, P).data(), 1);
     f.write_rows(kG + "/starts/cost", row, &st.cost, 1);
-    f.write_rows(kG + "/starts/iterations", row, &it, 1);
+    f.write_rows(kG + "/starts/iterations", row, &st.iterations, 1);
     f.write_rows(kG + "/starts/status", row, &status, 1);
   }
   const std::string tg = kG + "/traces/" + l.patient_id[i];
-  const std::size_t T = r.data.time_s.size();
+  const std::size_t T = r.time_s.size();
   f.create_group(tg);
-  f.write_doubles(tg + "/time_s", r.data.time_s);
+  f.write_doubles(tg + "/time_s", r.time_s);
   f.write_doubles(tg + "/sbp_model", sized(r.sbp_model, T));
   f.write_doubles(tg + "/dbp_model", sized(r.dbp_model, T));
-  f.write_doubles(tg + "/sbp_data", sized(r.data.sbp, T));
-  f.write_doubles(tg + "/dbp_data", sized(r.data.dbp, T));
-  f.write_attr_string(tg, "message", r.summary.message);
+  f.write_doubles(tg + "/sbp_data", sized(r.sbp_data, T));
+  f.write_doubles(tg + "/dbp_data", sized(r.dbp_data, T));
+  f.write_attr_string(tg, "message", r.message);
   f.flush();
-  const std::int64_t status = static_cast<std::int64_t>(r.summary.status);
+  const std::int64_t status = static_cast<std::int64_t>(r.status);
   f.write_rows(kG + "/status", i, &status, 1);
   f.flush();
 }

@@ -26,7 +26,7 @@
 #include <string>
 #include <vector>
 
-#include "fitting/fit.hpp"
+#include "core/vocabulary.hpp"
 #include "results/h5file.hpp"
 
 namespace cvsid::results {
@@ -43,6 +43,28 @@ struct FitLayout {
   std::size_t N() const { return patient_id.size(); }
 };
 
+// One patient's row of /fit in plain types (the fit's result as a table, as BatchTable is the
+// batch's; cli/cmd_fit.cpp fills it from fitting::FitResult). Vectors shorter than the layout's
+// P, P*P, K or the trace length are padded with NaN (a failed patient's).
+struct FitRow {
+  FitStatus status = FitStatus::Failed;
+  std::vector<double> estimate, std_error, ci95_low, ci95_high;  // (P)
+  std::vector<double> covariance, correlation;                   // (P, P)
+  std::vector<int> identifiable;                                 // (P) 1 / 0
+  double cost = 0, rmse_mmHg = 0, wall_s = 0;                    // cost, rmse NaN: no usable solution
+  std::int64_t iterations = 0, simulations = 0;
+  std::vector<std::vector<double>> profile_value, profile_chi2;  // (P) x (K)
+  struct Start {
+    std::vector<double> start, end;  // (P)
+    double cost = 0;
+    std::int64_t iterations = 0;
+    FitStatus status = FitStatus::Failed;
+  };
+  std::vector<Start> starts;                                     // (S)
+  std::vector<double> time_s, sbp_data, dbp_data, sbp_model, dbp_model;  // the trace
+  std::string message;
+};
+
 // Creates /fit in `f` (see above) and flushes.
 void create_fit(File& f, const FitLayout& l);
 // The status column of an existing /fit (-1: not committed), after checking it belongs to `l`
@@ -52,7 +74,7 @@ std::vector<std::int64_t> read_fit_status(const File& f, const FitLayout& l);
 // The data_hash column of an existing /fit (empty if the file has none).
 std::vector<std::string> read_fit_data_hash(const File& f);
 // Commits patient i (see above).
-void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const fitting::FitResult& r);
+void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const FitRow& r);
 // Writes /fit/message from the committed patients' messages ("" for any not committed) and flushes.
 void finish_fit(File& f, const FitLayout& l);
 

@@ -206,16 +206,7 @@ void evaluate_model(const M& model, const StudyConfig& c, const Design& d, std::
     jobs.push_back(j);
     job_of.push_back(k);
   }
-  std::vector<SimOutcome> res;
-  if (c.solver.integrator == Integrator::cvodes) {
-    CvodesOptions o;
-    o.rtol = c.solver.rtol, o.atol = c.solver.atol, o.h_max = c.solver.h_max, o.max_steps = c.solver.max_steps;
-    res = batch::run_cvodes(model, jobs, o, threads);
-  } else {
-    batch::BatchOptions o;
-    o.rtol = c.solver.rtol, o.atol = c.solver.atol, o.h_max = c.solver.h_max, o.max_steps = c.solver.max_steps;
-    res = batch::run_batch(model, jobs, o, threads);
-  }
+  const std::vector<SimOutcome> res = batch::run_jobs(model, std::span<const batch::BatchJob>(jobs), c.solver.integrator, c.solver.tol, threads);
   for (std::size_t j = 0; j < jobs.size(); ++j) {
     const std::size_t k = job_of[j];
     status[k] = row_status(res[j].status);

@@ -69,6 +69,7 @@
 
 #include "core/params.hpp"
 #include "core/status.hpp"
+#include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
 #include "studies/covariates.hpp"
@@ -95,8 +96,7 @@ struct OutputSpec {
 
 struct SolverSpec {
   Integrator integrator = Integrator::batch;  // batch | cvodes
-  double rtol = 1e-6, atol = 1e-6, h_max = 0;
-  long max_steps = 5000000;
+  Tolerances tol;
 };
 
 // Which column of a sample a factor fills.

@@ -10,8 +10,7 @@
 #include <stdexcept>
 #include <toml++/toml.h>
 
-#include "core/batch/rosenbrock.hpp"
-#include "core/cvodes.hpp"
+#include "core/batch/run_batch.hpp"
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
@@ -27,13 +26,7 @@ namespace {
 
 using Kind = OutputSpec::Kind;
 
-std::string num(double v) {  // shortest text that reads back as the same double
-  char b[40];
-  std::string s(b, std::to_chars(b, b + sizeof b, v).ptr);
-  if (s.find_first_of(".eni") == std::string::npos) s += ".0";  // TOML floats stay floats
-  return s;
-}
-std::string short_num(double v) { return TomlReader::short_num(v); }  // for output names: 820 -> "820"
+std::string num(double v) { return shortest_float(v); }  // reads back as the same double
 std::string quoted(const std::string& s) { return toml_quoted(s); }
 
 using Reader = TomlReader;
@@ -150,7 +143,7 @@ struct Builder {
         double prev = c.inputs.time_s.front();
         res << "stage_ends_s = [";
         for (double e : rd.numbers(*s, k + ".stage_ends_s")) {
-          if (!(e > prev && e <= end)) rd.fail(s, k + ".stage_ends_s", short_num(e) + " must increase and lie within the inputs' time span");
+          if (!(e > prev && e <= end)) rd.fail(s, k + ".stage_ends_s", significant(e) + " must increase and lie within the inputs' time span");
           res << (c.phases.empty() ? "" : ", ") << num(e);
           c.phases.push_back({"stage" + std::to_string(c.phases.size() + 1), prev, e});
           prev = e;
@@ -171,7 +164,7 @@ struct Builder {
     if (const toml::node* e = t->get("end_s")) {
       const double v = rd.number(*e, k + ".end_s");
       if (!(v > c.inputs.time_s.front() && v <= c.t_end))
-        rd.fail(e, k + ".end_s", short_num(v) + " must lie after the first input sample and not after its end " + short_num(c.t_end));
+        rd.fail(e, k + ".end_s", significant(v) + " must lie after the first input sample and not after its end " + significant(c.t_end));
       c.t_end = v;
     }
     res << "end_s = " << num(c.t_end) << "\n";
@@ -184,24 +177,14 @@ struct Builder {
       rd.only(*t, k + ".", {"integrator", "rtol", "atol", "h_max", "max_steps"});
       s.integrator = rd.choice(*t, "integrator", k + ".integrator", s.integrator, {Integrator::batch, Integrator::cvodes});
       auto any = [](double) { return true; };
-      rd.number(*t, "rtol", k + ".rtol", s.rtol, any, "");
-      rd.number(*t, "atol", k + ".atol", s.atol, any, "");
-      rd.number(*t, "h_max", k + ".h_max", s.h_max, any, "");
-      s.max_steps = rd.integer(*t, "max_steps", k + ".max_steps", s.max_steps, 1, 1000000000000L);
+      rd.number(*t, "rtol", k + ".rtol", s.tol.rtol, any, "");
+      rd.number(*t, "atol", k + ".atol", s.tol.atol, any, "");
+      rd.number(*t, "h_max", k + ".h_max", s.tol.h_max, any, "");
+      s.tol.max_steps = rd.integer(*t, "max_steps", k + ".max_steps", s.tol.max_steps, 1, 1000000000000L);
     }
-    rd.checked(t, k, [&] {
-      if (s.integrator == Integrator::batch) {
-        batch::BatchOptions o;
-        o.rtol = s.rtol, o.atol = s.atol, o.h_max = s.h_max, o.max_steps = s.max_steps;
-        o.validate();
-      } else {
-        CvodesOptions o;
-        o.rtol = s.rtol, o.atol = s.atol, o.h_max = s.h_max, o.max_steps = s.max_steps;
-        o.validate();
-      }
-    });
-    res << "\n[solver]\nintegrator = " << quoted(std::string(to_string(s.integrator))) << "\nrtol = " << num(s.rtol) << "\natol = " << num(s.atol)
-        << "\nh_max = " << num(s.h_max) << "\nmax_steps = " << s.max_steps << "\n";
+    rd.checked(t, k, [&] { batch::check_tolerances(s.integrator, s.tol); });
+    res << "\n[solver]\nintegrator = " << quoted(std::string(to_string(s.integrator))) << "\nrtol = " << num(s.tol.rtol)
+        << "\natol = " << num(s.tol.atol) << "\nh_max = " << num(s.tol.h_max) << "\nmax_steps = " << s.tol.max_steps << "\n";
   }
 
   void parameters(const toml::table* fixed, const toml::table* params) {
@@ -250,20 +233,20 @@ struct Builder {
           f.dist = Dist::Normal;
           need("mean", f.a);
           need("sd", f.b);
-          if (!(f.b > 0)) rd.fail(v, key + ".sd", short_num(f.b) + " must be > 0");
+          if (!(f.b > 0)) rd.fail(v, key + ".sd", significant(f.b) + " must be > 0");
         } else {
           rd.only(*t, key + ".", {"dist", "median", "sigma_log"});
           f.dist = Dist::LogNormal;
           need("median", f.a);
           need("sigma_log", f.b);
-          if (!(f.a > 0)) rd.fail(v, key + ".median", short_num(f.a) + " must be > 0");
-          if (!(f.b > 0)) rd.fail(v, key + ".sigma_log", short_num(f.b) + " must be > 0");
+          if (!(f.a > 0)) rd.fail(v, key + ".median", significant(f.a) + " must be > 0");
+          if (!(f.b > 0)) rd.fail(v, key + ".sigma_log", significant(f.b) + " must be > 0");
         }
       } else {
         rd.fail(v, key, "must be a table {dist, ...} or [min, max]");
       }
       if (f.bounded()) {
-        if (!(f.a < f.b)) rd.fail(v, key, "min=" + short_num(f.a) + " must be < max=" + short_num(f.b));
+        if (!(f.a < f.b)) rd.fail(v, key, "min=" + significant(f.a) + " must be < max=" + significant(f.b));
         if (f.dist == Dist::LogUniform && !(f.a > 0)) rd.fail(v, key, "a log-uniform range needs min > 0");
         for (double x : {f.a, f.b}) rd.checked(v, key, [&] { check_param(table[i], x, "range"); });
       }
@@ -313,7 +296,7 @@ struct Builder {
             << " }  # years\n";
       } else {
         c.age = rd.number(*a, k + ".age");
-        if (!(c.age >= 0 && c.age <= 120)) rd.fail(a, k + ".age", short_num(c.age) + " must be within 0-120 years");
+        if (!(c.age >= 0 && c.age <= 120)) rd.fail(a, k + ".age", significant(c.age) + " must be within 0-120 years");
         res << "age = " << num(c.age) << "\n";
       }
     } else {
@@ -446,10 +429,10 @@ struct Builder {
         auto any = [](double) { return true; };
         rd.number(t, "from_s", k + ".from_s", o.t0, any, "");
         rd.number(t, "to_s", k + ".to_s", o.t1, any, "");
-        suffix = "_" + short_num(o.t0) + "_" + short_num(o.t1) + "s";
+        suffix = "_" + significant(o.t0) + "_" + significant(o.t1) + "s";
       }
       if (!(o.t0 >= 0 && o.t0 < o.t1 && o.t1 <= c.t_end))
-        rd.fail(&t, k, "window [" + short_num(o.t0) + ", " + short_num(o.t1) + "] s must satisfy 0 <= from < to <= " + short_num(c.t_end));
+        rd.fail(&t, k, "window [" + significant(o.t0) + ", " + significant(o.t1) + "] s must satisfy 0 <= from < to <= " + significant(c.t_end));
       auto add = [&](Kind kk, const std::string& nm) {
         o.kind = kk;
         o.name = nm;
@@ -479,12 +462,12 @@ struct Builder {
         if (c.phases.empty()) rd.fail(at, k + ".at", "the protocol has no stages (file protocols: stage_ends_s)");
         for (const auto& p : c.phases) times.emplace_back(p.t1, p.name);
       } else {
-        for (double x : rd.numbers(*at_s, k + ".at_s")) times.emplace_back(x, "t" + short_num(x) + "s");
+        for (double x : rd.numbers(*at_s, k + ".at_s")) times.emplace_back(x, "t" + significant(x) + "s");
       }
       if (!name.empty() && times.size() > 1) rd.fail(t.get("name"), k + ".name", "one name cannot label several reading times (leave it out)");
       for (const auto& [x, label] : times) {
         if (!(x > 0 && x <= c.t_end))
-          rd.fail(at ? at : at_s, k, "reading time " + short_num(x) + " s must lie within (0, " + short_num(c.t_end) + "]");
+          rd.fail(at ? at : at_s, k, "reading time " + significant(x) + " s must lie within (0, " + significant(c.t_end) + "]");
         o.t1 = x;
         o.name = name.empty() ? kind + "_" + site + "_" + label : name;
         c.outputs.push_back(o);

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/vocabulary.hpp"
 
 namespace cvsid::studies {
@@ -33,11 +34,6 @@ struct TomlReader {
     for (auto n : names) s += (s.empty() ? "" : ", ") + std::string(n);
     return s;
   }
-  static std::string short_num(double v) {  // 820 -> "820", 0.5 -> "0.5"
-    char b[32];
-    std::snprintf(b, sizeof b, "%g", v);
-    return b;
-  }
   [[noreturn]] void fail(const toml::node* n, const std::string& key, const std::string& rule) const {
     std::string where = source;
     if (n && n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
@@ -48,6 +44,18 @@ struct TomlReader {
     for (auto&& [k, v] : t)
       if (std::find(known.begin(), known.end(), k.str()) == known.end())
         fail(&v, prefix + std::string(k.str()), "unknown key (known: " + list(known) + ")");
+  }
+  // The key of t that holds setting `k`: `old` (its deprecated spelling) when only that is given,
+  // with a one-line deprecation message on stderr; both given is an error.
+  std::string_view renamed(const toml::table& t, std::string_view k, std::string_view old, const std::string& prefix) const {
+    const toml::node* n = t.get(old);
+    if (!n) return k;
+    const std::string was = prefix + std::string(old), now = prefix + std::string(k);
+    if (t.get(k)) fail(n, was, "give " + now + " only (" + was + " is its deprecated name)");
+    std::string where = source;
+    if (n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
+    std::fprintf(stderr, "cvsid: warning: %s: %s is deprecated, write %s\n", where.c_str(), was.c_str(), now.c_str());
+    return old;
   }
   const toml::table* table(const toml::table& t, std::string_view k, const std::string& key) const {
     const toml::node* n = t.get(k);
@@ -68,7 +76,7 @@ struct TomlReader {
     const toml::node* n = t.get(k);
     if (!n) return;
     const double v = number(*n, key);
-    if (!ok(v)) fail(n, key, short_num(v) + " " + rule);
+    if (!ok(v)) fail(n, key, significant(v) + " " + rule);
     out = v;
   }
   long integer(const toml::table& t, std::string_view k, const std::string& key, long def, long lo, long hi) const {

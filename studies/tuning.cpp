@@ -24,12 +24,7 @@ constexpr const char* kMetrics[] = {"rms_error_mmHg", "max_error_mmHg", "steady_
                                     "overshoot_pct",  "peak_u_mmHg",    "settling_time_s"};
 enum Metric { RMS, MAXERR, SSE, OVERSHOOT, PEAK_U, SETTLING, NQ };
 
-std::string num(double v) {
-  std::ostringstream os;
-  os.precision(17);
-  os << v;
-  return os.str();
-}
+std::string num(double v) { return significant(v, 17); }
 
 
 // Config reader: TomlReader (studies/toml_reader.hpp) plus model C parameter look-ups.
@@ -68,7 +63,7 @@ std::string resolved_toml(const TuneConfig& c) {
   std::ostringstream os;
   os.precision(17);
   os << "[reference]\nfile = " << quoted(c.reference_file) << "\n\n[simulation]\nduration_s = " << c.duration_s
-     << "\nsample_every_s = " << c.sample_every_s << "\nintegrator = " << quoted(std::string(to_string(c.integrator))) << "\nrtol = " << c.rtol << "\natol_ml = " << c.atol_ml << "\n"
+     << "\nsample_every_s = " << c.sample_every_s << "\nintegrator = " << quoted(std::string(to_string(c.integrator))) << "\nrtol = " << c.tol.rtol << "\natol = " << c.tol.atol << "\n"
      << (std::isnan(c.step_duration_s) ? "# step_duration_s: automatic (25 time constants of the slowest pole)\n"
                                        : "step_duration_s = " + num(c.step_duration_s) + "\n")
      << "step_samples = " << c.step_samples << "\n\n[params]\n";
@@ -92,13 +87,6 @@ std::string resolved_toml(const TuneConfig& c) {
     for (const auto& k : c.constraints) os << k.metric << " = " << k.bound << "\n";
   }
   return os.str();
-}
-
-CvodesOptions solver_options(const TuneConfig& c) {
-  CvodesOptions o;
-  o.rtol = c.rtol;
-  o.atol = c.atol_ml;
-  return o;
 }
 
 }  // namespace
@@ -149,13 +137,13 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
   c.duration_s = span;
   if (const toml::table* s = rd.table(root, "simulation", "simulation")) {
     rd.only(*s, "simulation.",
-            {"integrator", "duration_s", "sample_every_s", "rtol", "atol_ml", "step_duration_s", "step_samples"});
+            {"integrator", "duration_s", "sample_every_s", "rtol", "atol", "atol_ml", "step_duration_s", "step_samples"});
     c.integrator = rd.choice(*s, "integrator", "simulation.integrator", c.integrator, {Integrator::cvodes, Integrator::batch});
     auto pos = [](double v) { return v > 0; };
     rd.number(*s, "duration_s", "simulation.duration_s", c.duration_s, pos, "must be > 0 s");
     rd.number(*s, "sample_every_s", "simulation.sample_every_s", c.sample_every_s, pos, "must be > 0 s");
-    rd.number(*s, "rtol", "simulation.rtol", c.rtol, [](double v) { return v > 0 && v <= 0.1; }, "must be within (0, 0.1]");
-    rd.number(*s, "atol_ml", "simulation.atol_ml", c.atol_ml, pos, "must be > 0 ml");
+    rd.number(*s, "rtol", "simulation.rtol", c.tol.rtol, [](double v) { return v > 0 && v <= 0.1; }, "must be within (0, 0.1]");
+    rd.number(*s, rd.renamed(*s, "atol", "atol_ml", "simulation."), "simulation.atol", c.tol.atol, pos, "must be > 0 ml");
     rd.number(*s, "step_duration_s", "simulation.step_duration_s", c.step_duration_s, pos, "must be > 0 s");
     c.step_samples = rd.integer(*s, "step_samples", "simulation.step_samples", c.step_samples, 10, 10000000);
   }
@@ -275,8 +263,8 @@ Evaluation evaluate(const TuneConfig& c, const std::vector<double>& p, bool trac
     ev.message = "closed loop unstable (largest pole real part " + num(ev.max_pole_real) + " 1/s): not simulated";
     return ev;
   }
-  const CvodesOptions opt = solver_options(c);
-  const batch::BatchOptions bopt{c.rtol, c.atol_ml};
+  const CvodesOptions opt{c.tol};
+  const batch::BatchOptions bopt{c.tol};
   auto run = [&](const PiecewiseLinear& ref, double t0, double t1, double dt, double p_ref0) {
     return c.integrator == Integrator::batch ? models::simulate_controller<batch::Solo<C>>(p, ref, t0, t1, dt, bopt, p_ref0)
                                    : models::simulate_controller(p, ref, t0, t1, dt, opt, p_ref0);

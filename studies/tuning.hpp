@@ -25,7 +25,7 @@
 //                                     time_s,sbp_mmHg,dbp_mmHg and then P_ref = MAP)
 //   [simulation] integrator = "cvodes" | "batch", duration_s (default: the reference's span),
 //                sample_every_s = 1, rtol = 1e-8,
-//                atol_ml = 1e-8, step_duration_s (default: see above), step_samples = 20000
+//                atol = 1e-8 (ml; atol_ml: deprecated spelling), step_duration_s (default: see above), step_samples = 20000
 //   [params]     NAME = VALUE       fixed model C parameters (defaults: docs/model.md)
 //   [grid]       NAME = [v, ...] | {from, to, count, scale = "linear"|"log"}   Cartesian product;
 //                axes ordered as the model's parameter table (alpha, R_c, K_c, I_c, I_p, ...)
@@ -53,6 +53,7 @@
 
 #include "core/inputs.hpp"
 #include "core/status.hpp"
+#include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
 
@@ -91,7 +92,7 @@ struct TuneConfig {
   double duration_s = 0;          // s, from the first reference sample (resolved)
   double sample_every_s = 1.0;    // s
   Integrator integrator = Integrator::cvodes;  // [simulation] integrator: cvodes (BDF) | batch (RODAS4)
-  double rtol = 1e-8, atol_ml = 1e-8;
+  Tolerances tol{1e-8, 1e-8};    // [simulation] rtol, atol (ml)
   double step_duration_s = std::numeric_limits<double>::quiet_NaN();  // NaN: automatic
   int step_samples = 20000;
   std::vector<GridAxis> grid;     // empty: no grid

@@ -18,6 +18,7 @@
 #include "core/dual.hpp"
 #include "core/error.hpp"
 #include "core/models/baroreflex.hpp"
+#include "core/models/closed_loop.hpp"
 #include "data/bp_csv.hpp"
 #include "results/h5file.hpp"
 
@@ -230,6 +231,29 @@ TEST(BaroreflexModel, DualDerivativesMatchFiniteDifferences) {
     for (int i = 0; i < Baroreflex::NX; ++i) EXPECT_NEAR(dx[i].d, (fp[i] - fm[i]) / (2 * h), 1e-8) << "k=" << k;
     for (int i = 0; i < 6; ++i) EXPECT_NEAR(obs[i].d, (op[i] - om[i]) / (2 * h), 1e-7) << "k=" << k << " obs " << i;
   }
+}
+
+// docs/model.md "Model D": model B's P_mid ... ESV with model B's defaults; "In model D K1 and D0,
+// L1 must be positive; in model B they may be zero."
+TEST(BaroreflexModel, ModelDTakesModelBsRowsWithPositiveK1D0L1) {
+  using cvsid::models::ClosedLoop;
+  const auto b = Baroreflex::params();
+  const auto d = ClosedLoop::params();
+  for (int i = 0; i < Baroreflex::NP; ++i) {
+    const cvsid::ParamInfo& rb = b[static_cast<size_t>(i)];
+    const cvsid::ParamInfo& rd = d[static_cast<size_t>(ClosedLoop::P_mid + i)];
+    EXPECT_STREQ(rd.name, rb.name);
+    EXPECT_STREQ(rd.unit, rb.unit);
+    EXPECT_EQ(rd.value, rb.value) << rb.name;
+  }
+  for (const char* n : {"K1", "D0", "L1"}) {
+    const cvsid::ParamInfo& rb = b[static_cast<size_t>(cvsid::find_param(b, n))];
+    const cvsid::ParamInfo& rd = d[static_cast<size_t>(cvsid::find_param(d, n))];
+    EXPECT_NO_THROW(cvsid::check_param(rb, 0.0, "model B")) << n;
+    EXPECT_THROW(cvsid::check_param(rd, 0.0, "model D"), cvsid::InputError) << n;
+  }
+  // The other rows keep model B's rule: a zero sympathetic gain is a valid model D.
+  EXPECT_NO_THROW(cvsid::check_param(d[ClosedLoop::K2], 0.0, "model D"));
 }
 
 TEST(BaroreflexModel, MapSignalIsDbpPlusAThirdOfThePulse) {

@@ -18,6 +18,7 @@
 
 #include <sys/wait.h>
 
+#include "tests/test_util.hpp"
 #include "core/error.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"
@@ -63,18 +64,7 @@ fs::path out(const std::string& name) {
   return d;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const cvsid::InputError& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "expected cvsid::InputError, got: " << e.what();
-    return {};
-  }
-  ADD_FAILURE() << "expected cvsid::InputError, nothing thrown";
-  return {};
-}
+using test_util::error_of;
 
 // A record as the file writes it: 10 values a line, then "name" (8 lines a record).
 std::string render(const std::vector<double>& v, bool terminate = true) {

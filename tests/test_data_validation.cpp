@@ -10,6 +10,7 @@
 #include <functional>
 #include <string>
 
+#include "tests/test_util.hpp"
 #include "core/error.hpp"
 #include "data/bp_csv.hpp"
 #include "data/cohort.hpp"
@@ -37,19 +38,7 @@ fs::path write(const std::string& name, const std::string& text) {
   return p;
 }
 
-// Message of the InputError f() throws; fails the test if it throws nothing or something else.
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const cvsid::InputError& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "expected cvsid::InputError, got: " << e.what();
-    return {};
-  }
-  ADD_FAILURE() << "expected cvsid::InputError, nothing thrown";
-  return {};
-}
+using test_util::error_of;
 
 std::string bp_error(const std::string& name, const std::string& text, BpReadOptions o = {}) {
   const fs::path p = write(name, text);

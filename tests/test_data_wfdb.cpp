@@ -31,6 +31,7 @@
 
 #include <FLAC/stream_encoder.h>
 
+#include "tests/test_util.hpp"
 #include "core/error.hpp"
 #include "data/abp_beats.hpp"
 #include "data/csv.hpp"
@@ -57,18 +58,7 @@ void write(const fs::path& p, const std::string& bytes) {
   std::ofstream(p, std::ios::binary | std::ios::trunc) << bytes;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const cvsid::InputError& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "expected cvsid::InputError, got: " << e.what();
-    return {};
-  }
-  ADD_FAILURE() << "expected cvsid::InputError, nothing thrown";
-  return {};
-}
+using test_util::error_of;
 
 // Independent encoders (signal(5)): 16 = little-endian int16; 212 = two 12-bit samples in 3
 // bytes, an odd last sample in 2.

@@ -26,7 +26,9 @@
 #include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
+#include "cli/fit_row.hpp"
 #include "results/fit_io.hpp"
+#include "tests/test_util.hpp"
 #include "results/h5file.hpp"
 
 extern char** environ;
@@ -43,12 +45,8 @@ fs::path out_dir() {
   return d;
 }
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+using test_util::CliRun;
+using test_util::slurp;
 
 CvodesOptions tight() {
   CvodesOptions o;
@@ -95,17 +93,7 @@ fs::path write_cohort(const std::string& name, const std::vector<std::pair<std::
   return dir / "patients.csv";
 }
 
-struct CliRun {
-  int status;  // exit status, -1 if killed by a signal
-  std::string err;
-};
-CliRun run_cvsid(const std::string& args, const std::string& prefix = "") {
-  static int calls = 0;
-  const fs::path err = out_dir() / ("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++calls) + ".txt");
-  const std::string cmd = prefix + " '" + CVSID_EXE + "' " + args + " >/dev/null 2>'" + err.string() + "'";
-  const int w = std::system(cmd.c_str());
-  return {WIFEXITED(w) ? WEXITSTATUS(w) : -1, slurp(err)};
-}
+CliRun run_cvsid(const std::string& args, const std::string& prefix = "") { return test_util::run_cvsid(args, out_dir(), prefix); }
 
 // Every dataset below /fit (recursively) of a and b equal bit for bit, except wall_s; the
 // traces' messages equal too.
@@ -283,7 +271,7 @@ TEST(CohortRunner, FailingPatientsGetStatusRowsAndTheOthersFinish) {
   {
     auto f = results::File::create(path, {"test", "test", "", {}});
     results::create_fit(f, l);
-    fitting::LocalSource src({0, 1, 2, 3, 4}, [&](size_t i, fitting::FitResult&& r) { results::commit_fit_patient(f, l, i, r); });
+    fitting::LocalSource src({0, 1, 2, 3, 4}, [&](size_t i, fitting::FitResult&& r) { results::commit_fit_patient(f, l, i, cli::fit_row(std::move(r))); });
     EXPECT_EQ(fitting::run_cohort(src, 2, [&](size_t i) { return fitting::fit_one(job, fo, i); }).fitted, 5u);
     results::finish_fit(f, l);
   }

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "results/h5file.hpp"
+#include "tests/test_util.hpp"
 
 namespace study_test {
 
@@ -25,12 +26,8 @@ inline fs::path out_dir() {
   return d;
 }
 
-inline std::string slurp(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+using test_util::CliRun;
+using test_util::slurp;
 
 inline fs::path write(const std::string& name, const std::string& text) {
   const fs::path p = out_dir() / name;
@@ -38,18 +35,9 @@ inline fs::path write(const std::string& name, const std::string& text) {
   return p;
 }
 
-struct CliRun {
-  int status;       // exit status, -1 if killed
-  std::string err;  // stderr
-};
 // `<prefix> cvsid <args>` with stderr captured (prefix: e.g. an mpirun command line).
-// The stderr file is per process and call: ctest runs the study tests in parallel processes.
 inline CliRun run_cvsid(const std::string& args, const std::string& prefix = "") {
-  static int calls = 0;
-  const fs::path err = out_dir() / ("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++calls) + ".txt");
-  const std::string cmd = prefix + " '" + CVSID_EXE + "' " + args + " >/dev/null 2>'" + err.string() + "'";
-  const int w = std::system(cmd.c_str());
-  return {WIFEXITED(w) ? WEXITSTATUS(w) : -1, slurp(err)};
+  return test_util::run_cvsid(args, out_dir(), prefix);
 }
 
 // Every dataset below /study (recursively) of a and b is equal: same shape, same bytes.

@@ -61,7 +61,7 @@ TEST(Tuning, MetricsMatchEq41InClosedForm) {
   // (docs/model.md). The unit step's steady-state error is 1 - G(0); its overshoot and 2% settling
   // time equal those of the closed-form step response above.
   auto c = config(
-      "[simulation]\nduration_s = 20\nsample_every_s = 0.5\nrtol = 1e-10\natol_ml = 1e-10\n"
+      "[simulation]\nduration_s = 20\nsample_every_s = 0.5\nrtol = 1e-10\natol = 1e-10\n"
       "[grid]\nalpha = [3, 8.5, 19.42, 40, 120]\nK_c = [1e10, 3e10]\n");
   const auto r = st::run_tune(c, 2);
   ASSERT_EQ(r.param_names, (std::vector<std::string>{"alpha", "K_c"}));
@@ -179,6 +179,24 @@ TEST(Tuning, BatchIntegratorGivesTheSameMetrics) {
       const double tol = rb.metric_names[q] == "settling_time_s" ? 1.01 * (c / 2000 + 1e-3) : 1e-4 * (1 + std::abs(c));
       EXPECT_NEAR(b, c, tol) << rb.metric_names[q] << " alpha " << rb.grid[i];
     }
+  }
+}
+
+TEST(Tuning, DeprecatedAtolMlReadsAsAtolWithAWarning) {
+  // [simulation] atol_ml is the old name of atol (the name [solver] of a study and --atol use).
+  testing::internal::CaptureStderr();
+  const auto old = config("[simulation]\natol_ml = 3e-9\n[grid]\nalpha = [5]\n");
+  const std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_EQ(err, "cvsid: warning: test.toml:4: simulation.atol_ml is deprecated, write simulation.atol\n");
+  const auto now = config("[simulation]\natol = 3e-9\n[grid]\nalpha = [5]\n");
+  EXPECT_EQ(old.tol.atol, 3e-9);
+  EXPECT_EQ(old.resolved, now.resolved);  // the resolved configuration names it atol
+  EXPECT_NE(now.resolved.find("\natol = 3.0000000000000001e-09\n"), std::string::npos) << now.resolved;
+  try {
+    config("[simulation]\natol = 1e-9\natol_ml = 1e-9\n[grid]\nalpha = [5]\n");
+    ADD_FAILURE() << "both spellings accepted";
+  } catch (const cvsid::InputError& e) {
+    EXPECT_EQ(std::string(e.what()), "test.toml:5: simulation.atol_ml: give simulation.atol only (simulation.atol_ml is its deprecated name)");
   }
 }
 

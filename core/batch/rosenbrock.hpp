@@ -46,8 +46,7 @@
 // Finished lanes immediately take the next job (next()), so lanes do no work for a finished
 // instance. Bitwise equality holds for one build (same SIMD arch and compiler flags).
 //
-// Model concept: core/models/open_loop.hpp (NX, NP, NU, state_scale, initial_state, next_breakpoint,
-// rhs<T, V>). No I/O, no threads; the step arithmetic allocates nothing (outcomes and observers
+// Model contract: the concept Model (core/model_traits.hpp). No I/O, no threads; the step arithmetic allocates nothing (outcomes and observers
 // may). A RosenbrockBatch holds its work arrays inline (about 43 KB for model A, 69 KB for
 // model D with AVX-512): allocate it on the heap. Thread-safety: one RosenbrockBatch per thread
 // (core/batch/run_batch.hpp runs one per OpenMP thread).
@@ -66,21 +65,19 @@
 #include "core/batch/lane_lu.hpp"
 #include "core/dual.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/inputs.hpp"
 #include "core/math.hpp"
 #include "core/model_traits.hpp"
 #include "core/observer.hpp"
 #include "core/status.hpp"
+#include "core/tolerances.hpp"
 
 namespace cvsid::batch {
 
-struct BatchOptions {
-  double rtol = 1e-6;          // relative tolerance
-  double atol = 1e-6;          // absolute tolerance in user units (ml, ml/s ...): atol * state_scale(i)
+struct BatchOptions : Tolerances {
   double h_init = 1e-5;        // s: first step of every instance
   double h_min = 1e-12;        // s: a lane whose step size falls below is stopped (StepCollapse)
-  double h_max = 0.0;          // s: largest step; 0 = no limit
-  long max_steps = 5000000;    // accepted steps per instance
   // Throws InputError naming the field, value and rule.
   void validate() const;
 };
@@ -224,6 +221,7 @@ void rodas4_stages(const Pack& t, const Pack& h, const std::array<Pack, NX>& x, 
 
 template <class M, class Pack = xsimd::batch<double>>
 class RosenbrockBatch {
+  static_assert(Model<M>, "the model contract: core/model_traits.hpp");
  public:
   using pack = Pack;
   using mask = typename Pack::batch_bool_type;
@@ -308,11 +306,7 @@ class RosenbrockBatch {
   // false. Sets ln.event_t and ln.event_c; g1 = the roots at the step's end.
   bool locate_event(int l, double t_old, double h, std::array<double, NGA>& g1);
   static double root4(double v) { return std::sqrt(std::sqrt(v)); }  // v^(1/4), cheaper than pow
-  static std::string num(double v) {
-    char b[32];
-    std::snprintf(b, sizeof b, "%.9g", v);
-    return b;
-  }
+  static std::string num(double v) { return significant(v, 9); }
 
   M model_;
   BatchOptions opt_;

@@ -14,12 +14,15 @@
 // the same batches. Thread-safety: the model must be immutable (models are); jobs are read-only.
 #pragma once
 #include <memory>
+#include <stdexcept>
 #include <span>
 #include <string>
 #include <vector>
 
 #include "core/batch/rosenbrock.hpp"
 #include "core/cvodes.hpp"
+#include "core/tolerances.hpp"
+#include "core/vocabulary.hpp"
 
 #if defined(_OPENMP)
 #include <omp.h>
@@ -108,6 +111,21 @@ std::vector<SimOutcome> run_cvodes(const M& model, std::span<const BatchJob> job
     }
   }
   return out;
+}
+
+// The integrator chosen at the edge (cvodes | batch) over `jobs` at one set of tolerances.
+template <class M>
+std::vector<SimOutcome> run_jobs(const M& model, std::span<const BatchJob> jobs, Integrator integrator, const Tolerances& tol,
+                                 int threads = 1) {
+  if (integrator == Integrator::lanes) throw std::invalid_argument("run_jobs: the lanes kernel integrates fits only");
+  return integrator == Integrator::cvodes ? run_cvodes(model, jobs, CvodesOptions{tol}, threads)
+                                          : run_batch(model, jobs, BatchOptions{tol}, threads);
+}
+
+// Throws InputError naming the field, value and rule when `integrator` refuses `tol`.
+inline void check_tolerances(Integrator integrator, const Tolerances& tol) {
+  if (integrator == Integrator::cvodes) CvodesOptions{tol}.validate();
+  else BatchOptions{tol}.validate();
 }
 
 }  // namespace cvsid::batch

@@ -1,4 +1,5 @@
 #include "core/models/baroreflex.hpp"
+#include "core/model_traits.hpp"
 
 #include "core/batch/solo.hpp"
 
@@ -10,6 +11,8 @@
 #include "core/readings.hpp"
 
 namespace cvsid::models {
+
+static_assert(Model<Baroreflex>, "the model contract: core/model_traits.hpp");
 
 namespace {
 // docs/model.md "Model B": S-curve [reconstruction] and Table 4.1; ESV = 50 ml.

@@ -1,33 +1,36 @@
 #include "core/models/closed_loop.hpp"
+#include "core/model_traits.hpp"
+
+#include "core/models/baroreflex.hpp"
 
 namespace cvsid::models {
 
-// Defaults: docs/model.md "Model D" (circulation as model A, baroreflex as model B / Table 4.1).
+static_assert(Model<ClosedLoop>, "the model contract: core/model_traits.hpp");
+
+// Defaults: docs/model.md "Model D": model A's circulation rows, the ventricles, model B's
+// baroreflex rows (Table 4.1) with model D's rule for K1, D0 and L1 (docs/model.md: positive in
+// model D, where Emax = L1 D0 - sigma must stay a contractility and B_b a reflex; model B allows
+// zero), then the exercise extensions.
 static std::vector<ParamInfo> make_params() {
+  static_assert(ClosedLoop::ESV - ClosedLoop::P_mid == Baroreflex::ESV - Baroreflex::P_mid, "model B's rows in model B's order");
   std::vector<ParamInfo> v(OpenLoop::params().begin(), OpenLoop::params().begin() + OpenLoop::R_closed + 1);
-  const ParamInfo extra[] = {
+  const ParamInfo ventricles[] = {
       {"Emin_lv", "mmHg/ml", 0.06, Rule::Positive, "LV end-diastolic (minimum) elastance"},
       {"Emin_rv", "mmHg/ml", 0.04, Rule::Positive, "RV minimum elastance"},
       {"Emax_rv", "mmHg/ml", 0.55, Rule::Positive, "RV maximum elastance"},
       {"tau_map", "s", 1.5, Rule::Positive, "time constant of the sensed arterial pressure Pbar"},
-      {"P_mid", "mmHg", 104, Rule::Positive, "S-curve centre"},
-      {"k_s", "mmHg", 18, Rule::Positive, "S-curve slope scale"},
-      {"K1", "-", 2, Rule::Positive, "baroreceptor gain"},
-      {"T1", "s", 4, Rule::Positive, "baroreceptor time constant"},
-      {"G_h", "-", 1, Rule::NonNegative, "CVCC gain G_h"},
-      {"G_n", "-", 1, Rule::NonNegative, "CVCC gain G_n"},
-      {"K2", "mmHg/ml", 0.48, Rule::NonNegative, "sympathetic gain on contractility"},
-      {"T2", "s", 10, Rule::Positive, "sympathetic time constant"},
-      {"D0", "-", 1.24, Rule::Positive, "effector constant D0"},
-      {"L1", "mmHg/ml", 1.69, Rule::Positive, "effector constant L1"},
-      {"ESV", "ml", 50, Rule::Positive, "end-systolic volume for ESP = Emax ESV"},
+  };
+  v.insert(v.end(), std::begin(ventricles), std::end(ventricles));
+  v.insert(v.end(), Baroreflex::params().begin(), Baroreflex::params().end());
+  for (int i : {ClosedLoop::K1, ClosedLoop::D0, ClosedLoop::L1}) v[static_cast<size_t>(i)].rule = Rule::Positive;
+  const ParamInfo exercise[] = {
       {"k_w", "-", 0.3, Rule::NonNegative, "workload vasodilation of R_Sar"},
       {"g_w", "-", 0.5, Rule::Fraction, "central-command reduction of G_h with workload"},
       {"k_v", "-", 1.0, Rule::NonNegative, "venous elastance increase with workload"},
       {"G_R", "ml/mmHg", 4.0, Rule::Any, "vasomotor gain on R_Sar (per mmHg/ml of sigma)"},
       {"sigma_0", "mmHg/ml", 0.12, Rule::Any, "sigma at which R_Sar equals its base value"},
   };
-  v.insert(v.end(), std::begin(extra), std::end(extra));
+  v.insert(v.end(), std::begin(exercise), std::end(exercise));
   return v;
 }
 

@@ -8,6 +8,7 @@
 #pragma GCC diagnostic pop
 
 #include "core/models/controller.hpp"
+#include "core/model_traits.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -17,6 +18,8 @@
 #include "core/readings.hpp"
 
 namespace cvsid::models {
+
+static_assert(Model<Controller>, "the model contract: core/model_traits.hpp");
 
 namespace {
 // The plant's defaults are model A's numbers (docs/model.md Model C), taken from its table by name so

@@ -1,8 +1,11 @@
 #include "core/models/open_loop.hpp"
+#include "core/model_traits.hpp"
 
 #include <algorithm>
 
 namespace cvsid::models {
+
+static_assert(Model<OpenLoop>, "the model contract: core/model_traits.hpp");
 
 namespace {
 // docs/model.md Model A table (systemic rows are docs/model.md's reconstruction) and source/valve rows.
