@@ -92,8 +92,8 @@ std::string text_hash(const std::string& text) {
   return s;
 }
 
-void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& common, const MpiSession& mpi) {
-  const bool controller = a.model == "controller";
+void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, const Common& common, const MpiSession& mpi) {
+  const bool controller = model == ModelKind::Controller;
   const bool lead = mpi.rank() == 0;
   // Free parameters: every unknown name is reported at once, with the model's names.
   fitting::FitOptions fo;
@@ -338,7 +338,8 @@ void add_fit(CLI::App& app, Common& common) {
                   "fitting/README.md); flags given as well override it");
   sub->add_option("--cohort", a->cohort, "cohort manifest patients.csv (data/README.md)");
   sub->add_option("--model", a->model, "closed-loop (model D) or controller (model C)")
-      ->check(CLI::IsMember({"closed-loop", "controller"}));
+      ->check(CLI::IsMember(std::vector<std::string>{std::string(to_string(ModelKind::ClosedLoop)),
+                                                     std::string(to_string(ModelKind::Controller))}));
   sub->add_option("--free", a->free, "comma-separated docs/model.md names of the fitted parameters, e.g. K2,T1,T2");
   sub->add_option("--site", a->site, "measurement site ao or sa (default: the manifest's site column)")
       ->check(CLI::IsMember({"ao", "sa"}));
@@ -386,12 +387,11 @@ void add_fit(CLI::App& app, Common& common) {
     for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
                                std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
       if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");
-    if (m.model != "closed-loop" && m.model != "controller")
-      throw InputError("--model " + m.model + ": must be closed-loop or controller");
+    const ModelKind model = parse_model_kind(m.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
     MpiSession mpi;
     try {
-      if (m.model == "controller") run(m, models::Controller::params(), common, mpi);
-      else run(m, models::ClosedLoop::params(), common, mpi);
+      if (model == ModelKind::Controller) run(m, model, models::Controller::params(), common, mpi);
+      else run(m, model, models::ClosedLoop::params(), common, mpi);
     } catch (const std::exception& e) {
       if (mpi.size() <= 1) throw;  // main prints it and sets the exit code
       std::fprintf(stderr, "cvsid: error: rank %d: %s\n", mpi.rank(), e.what());

@@ -72,6 +72,21 @@ results::StudyLayout layout_of(const studies::StudyConfig& c, const studies::Des
   return l;
 }
 
+// The analysis as results/study_io.hpp's plain table, in the order docs/schema.md lists it.
+results::StudyAnalysis analysis_table(studies::Analysis&& a) {
+  results::StudyAnalysis t;
+  if (a.sobol)
+    t.indices = {{"sobol/S1", std::move(a.sobol->S1)}, {"sobol/ST", std::move(a.sobol->ST)},
+                 {"sobol/S1_conf", std::move(a.sobol->S1_conf)}, {"sobol/ST_conf", std::move(a.sobol->ST_conf)}};
+  if (a.morris)
+    for (auto& [n, v] : {std::pair{"morris/mu_star", &a.morris->mu_star}, std::pair{"morris/mu", &a.morris->mu},
+                         std::pair{"morris/sigma", &a.morris->sigma}})
+      t.indices.emplace_back(n, std::move(*v));
+  t.age = std::move(a.age), t.sex = std::move(a.sex);
+  t.covariate_params = std::move(a.covariate_params), t.covariate_values = std::move(a.covariate_values);
+  return t;
+}
+
 // Opens `path` to continue it (checking it holds this study), or creates it.
 results::File open_or_create(const std::string& path, bool resume, const studies::StudyConfig& c,
                              const results::StudyLayout& l, const results::RootInfo& info, int mpi_size,
@@ -224,8 +239,7 @@ void run_study(const StudyArgs& a, const Common& common, const MpiSession& mpi) 
     }
   }
   if (lead) {
-    const studies::Analysis an = studies::analyze(cfg, design, prog.outputs);
-    results::write_study_analysis(f, an, layout.param_names.size(), Q);
+    results::write_study_analysis(f, analysis_table(studies::analyze(cfg, design, prog.outputs)), layout.param_names.size(), Q);
     output->commit(f);
     std::size_t failed = 0;
     for (RowStatus s : prog.status) failed += s != RowStatus::Ok;

@@ -43,7 +43,7 @@ FitArgs read_fit_config(const std::string& path) {
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
-  a.model = rd.string(t, "model", "model", "", {"closed-loop", "controller"});
+  a.model = rd.string(t, "model", "model", "", {to_string(ModelKind::ClosedLoop), to_string(ModelKind::Controller)});
   if (const toml::node* n = t.get("free")) {
     if (const toml::array* arr = n->as_array()) {
       for (const toml::node& e : *arr) {

@@ -1,5 +1,6 @@
 # cvsid_data — reading and validating recorded data; see data/README.md.
-# No HDF5 and no core library: only the header core/error.hpp (cvsid::InputError).
+# No HDF5 and no core library: only core's header-only error.hpp (cvsid::InputError), limits.hpp
+# and format.hpp (numbers written to CSV).
 # FLAC signal files (WFDB formats 508/516/524) are decoded by Debian's libFLAC (libflac-dev).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(FLAC REQUIRED IMPORTED_TARGET GLOBAL flac)  # GLOBAL: the tests encode FLAC too

@@ -1,6 +1,7 @@
 # cvsid_results — the HDF5 schema writer/reader; see results/README.md and docs/schema.md.
 # HDF5 is PRIVATE: public headers use plain C++ types, so users never see HDF5 headers.
-# core/error.hpp (header-only) is reached through the repo-root include path.
+# Includes core/ and results/ only (plain types and core's vocabulary), except tune_io.hpp, which
+# takes studies/tuning.hpp's TuneResult (header only: its plain structs).
 add_library(cvsid_results STATIC h5file.cpp simulation_io.cpp output_file.cpp)
 target_link_libraries(cvsid_results PUBLIC cvsid_core)
 target_include_directories(cvsid_results PUBLIC ${PROJECT_SOURCE_DIR})

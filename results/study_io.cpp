@@ -86,19 +86,9 @@ void write_study_rows(File& f, std::span<const std::size_t> rows, std::span<cons
   f.flush();
 }
 
-void write_study_analysis(File& f, const studies::Analysis& a, std::size_t P, std::size_t Q) {
+void write_study_analysis(File& f, const StudyAnalysis& a, std::size_t P, std::size_t Q) {
   const std::vector<std::size_t> pq{P, Q};
-  if (a.sobol) {
-    f.write_doubles(kG + "/sobol/S1", a.sobol->S1, pq);
-    f.write_doubles(kG + "/sobol/ST", a.sobol->ST, pq);
-    f.write_doubles(kG + "/sobol/S1_conf", a.sobol->S1_conf, pq);
-    f.write_doubles(kG + "/sobol/ST_conf", a.sobol->ST_conf, pq);
-  }
-  if (a.morris) {
-    f.write_doubles(kG + "/morris/mu_star", a.morris->mu_star, pq);
-    f.write_doubles(kG + "/morris/mu", a.morris->mu, pq);
-    f.write_doubles(kG + "/morris/sigma", a.morris->sigma, pq);
-  }
+  for (const auto& [name, values] : a.indices) f.write_doubles(kG + "/" + name, values, pq);
   if (!a.age.empty()) {
     f.write_doubles(kG + "/covariates/age", a.age);
     f.write_strings(kG + "/covariates/sex", a.sex);

@@ -22,11 +22,11 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/status.hpp"
 #include "results/h5file.hpp"
-#include "studies/study.hpp"
 
 namespace cvsid::results {
 
@@ -55,7 +55,15 @@ StudyProgress read_study_progress(const File& f, const StudyLayout& l);
 void write_study_rows(File& f, std::span<const std::size_t> rows, std::span<const double> outputs,
                       std::span<const RowStatus> status, std::size_t Q);
 
-// Writes the end-of-study datasets (Sobol, Morris, covariates) of `a`; P factors, Q outputs.
-void write_study_analysis(File& f, const studies::Analysis& a, std::size_t P, std::size_t Q);
+// The end-of-study datasets in plain types (cli/cmd_study.cpp fills them from studies::Analysis).
+struct StudyAnalysis {
+  std::vector<std::pair<std::string, std::vector<double>>> indices;  // "sobol/S1", "morris/mu", ... (P, Q)
+  std::vector<double> age;                                           // (M) with [covariates], else empty
+  std::vector<std::string> sex;                                      // (M)
+  std::vector<std::string> covariate_params;
+  std::vector<std::vector<double>> covariate_values;                 // per covariate_params: (M)
+};
+// Writes them below /study in the order given; P factors, Q outputs.
+void write_study_analysis(File& f, const StudyAnalysis& a, std::size_t P, std::size_t Q);
 
 }  // namespace cvsid::results

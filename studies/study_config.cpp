@@ -174,13 +174,14 @@ struct Builder {
     const std::string k = "solver";
     SolverSpec& s = c.solver;
     if (t) {
-      rd.only(*t, k + ".", {"integrator", "rtol", "atol", "h_max", "max_steps"});
-      s.integrator = rd.choice(*t, "integrator", k + ".integrator", s.integrator, {Integrator::batch, Integrator::cvodes});
+      const Reader::Section sec = rd.section(*t, k);
+      sec.only({"integrator", "rtol", "atol", "h_max", "max_steps"});
+      s.integrator = sec.choice("integrator", s.integrator, {Integrator::batch, Integrator::cvodes});
       auto any = [](double) { return true; };
-      rd.number(*t, "rtol", k + ".rtol", s.tol.rtol, any, "");
-      rd.number(*t, "atol", k + ".atol", s.tol.atol, any, "");
-      rd.number(*t, "h_max", k + ".h_max", s.tol.h_max, any, "");
-      s.tol.max_steps = rd.integer(*t, "max_steps", k + ".max_steps", s.tol.max_steps, 1, 1000000000000L);
+      sec.number("rtol", s.tol.rtol, any, "");
+      sec.number("atol", s.tol.atol, any, "");
+      sec.number("h_max", s.tol.h_max, any, "");
+      s.tol.max_steps = sec.integer("max_steps", s.tol.max_steps, 1, 1000000000000L);
     }
     rd.checked(t, k, [&] { batch::check_tolerances(s.integrator, s.tol); });
     res << "\n[solver]\nintegrator = " << quoted(std::string(to_string(s.integrator))) << "\nrtol = " << num(s.tol.rtol)

@@ -133,6 +133,29 @@ struct TomlReader {
       fail(n, key, e.what());
     }
   }
+
+  // A table whose keys are looked up by their short name: messages name "<prefix><key>", so a
+  // key is spelled once at each call.
+  struct Section {
+    const TomlReader& rd;
+    const toml::table& t;
+    std::string prefix;  // "solver." ("" for the root)
+    std::string key(std::string_view k) const { return prefix + std::string(k); }
+    void only(std::initializer_list<std::string_view> known) const { rd.only(t, prefix, known); }
+    template <class Ok>
+    void number(std::string_view k, double& out, Ok ok, const std::string& rule) const {
+      rd.number(t, k, key(k), out, ok, rule);
+    }
+    long integer(std::string_view k, long def, long lo, long hi) const { return rd.integer(t, k, key(k), def, lo, hi); }
+    template <Named E>
+    E choice(std::string_view k, E def, std::initializer_list<E> allowed = {}) const {
+      return rd.choice(t, k, key(k), def, allowed);
+    }
+    // The key holding setting k: its deprecated spelling `old` when only that is given (renamed()).
+    std::string_view renamed(std::string_view k, std::string_view old) const { return rd.renamed(t, k, old, prefix); }
+  };
+  // t as a Section: name is the table's dotted name ("solver"; "" for the root).
+  Section section(const toml::table& t, const std::string& name) const { return {*this, t, name.empty() ? "" : name + "."}; }
 };
 
 }  // namespace cvsid::studies

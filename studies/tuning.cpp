@@ -136,16 +136,16 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
 
   c.duration_s = span;
   if (const toml::table* s = rd.table(root, "simulation", "simulation")) {
-    rd.only(*s, "simulation.",
-            {"integrator", "duration_s", "sample_every_s", "rtol", "atol", "atol_ml", "step_duration_s", "step_samples"});
-    c.integrator = rd.choice(*s, "integrator", "simulation.integrator", c.integrator, {Integrator::cvodes, Integrator::batch});
+    const TomlReader::Section sec = rd.section(*s, "simulation");
+    sec.only({"integrator", "duration_s", "sample_every_s", "rtol", "atol", "atol_ml", "step_duration_s", "step_samples"});
+    c.integrator = sec.choice("integrator", c.integrator, {Integrator::cvodes, Integrator::batch});
     auto pos = [](double v) { return v > 0; };
-    rd.number(*s, "duration_s", "simulation.duration_s", c.duration_s, pos, "must be > 0 s");
-    rd.number(*s, "sample_every_s", "simulation.sample_every_s", c.sample_every_s, pos, "must be > 0 s");
-    rd.number(*s, "rtol", "simulation.rtol", c.tol.rtol, [](double v) { return v > 0 && v <= 0.1; }, "must be within (0, 0.1]");
-    rd.number(*s, rd.renamed(*s, "atol", "atol_ml", "simulation."), "simulation.atol", c.tol.atol, pos, "must be > 0 ml");
-    rd.number(*s, "step_duration_s", "simulation.step_duration_s", c.step_duration_s, pos, "must be > 0 s");
-    c.step_samples = rd.integer(*s, "step_samples", "simulation.step_samples", c.step_samples, 10, 10000000);
+    sec.number("duration_s", c.duration_s, pos, "must be > 0 s");
+    sec.number("sample_every_s", c.sample_every_s, pos, "must be > 0 s");
+    sec.number("rtol", c.tol.rtol, [](double v) { return v > 0 && v <= 0.1; }, "must be within (0, 0.1]");
+    rd.number(*s, sec.renamed("atol", "atol_ml"), sec.key("atol"), c.tol.atol, pos, "must be > 0 ml");
+    sec.number("step_duration_s", c.step_duration_s, pos, "must be > 0 s");
+    c.step_samples = sec.integer("step_samples", c.step_samples, 10, 10000000);
   }
 
   if (const toml::table* ps = rd.table(root, "params", "params"))

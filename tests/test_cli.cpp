@@ -59,34 +59,34 @@ void expect_input_error(const std::string& args, std::initializer_list<std::stri
 
 const std::string kSim = "simulate --model open-loop --out '" + h5("bad.h5") + "' ";
 
-TEST(cli, UnknownModelIsNamedAndKnownOnesListed) {
+TEST(Cli, UnknownModelIsNamedAndKnownOnesListed) {
   expect_input_error("simulate --model heart-lung --out '" + h5("bad.h5") + "'",
                      {"--model heart-lung", "unknown model", "(known: ", "open-loop"});
 }
 
-TEST(cli, UnknownParameterIsNamedAndKnownOnesListed) {
+TEST(Cli, UnknownParameterIsNamedAndKnownOnesListed) {
   // The list is the whole docs/model.md table of model A, first and last names included.
   expect_input_error(kSim + "--set K_XX=1", {"unknown parameter 'K_XX'", "open-loop", "known: K_Sao,R_Sao,", ",T,Tsys)"});
 }
 
-TEST(cli, NegativeElastanceIsRejected) {
+TEST(Cli, NegativeElastanceIsRejected) {
   expect_input_error(kSim + "--set K_Sao=-1", {"K_Sao=-1 must be > 0", "aortic elastance"});
 }
 
-TEST(cli, NonPositiveAndNegativeValuesFollowEachParametersRule) {
+TEST(Cli, NonPositiveAndNegativeValuesFollowEachParametersRule) {
   expect_input_error(kSim + "--set R_Sar=0", {"R_Sar=0 must be > 0"});
   expect_input_error(kSim + "--set T=-0.75", {"T=-0.75 must be > 0"});
   expect_input_error(kSim + "--set Pd_lv=-1", {"Pd_lv=-1 must be >= 0"});
 }
 
-TEST(cli, NonNumericAndMalformedSetValues) {
+TEST(Cli, NonNumericAndMalformedSetValues) {
   expect_input_error(kSim + "--set K_Sao=abc", {"K_Sao", "'abc'", "is not a number"});
   expect_input_error(kSim + "--set K_Sao=4e8x", {"'4e8x'", "is not a number"});
   expect_input_error(kSim + "--set K_Sao", {"K_Sao", "expected NAME=VALUE"});
   expect_input_error(kSim + "--set K_Sao=nan", {"K_Sao=nan is not a finite number"});
 }
 
-TEST(cli, ZeroBeatsAndNonPositiveDurations) {
+TEST(Cli, ZeroBeatsAndNonPositiveDurations) {
   expect_input_error(kSim + "--beats 0", {"--beats=0", "must be >= 1"});
   expect_input_error(kSim + "--beats -3", {"--beats=-3", "must be >= 1"});
   expect_input_error(kSim + "--duration 0", {"--duration=", "must be > 0 s"});
@@ -94,7 +94,7 @@ TEST(cli, ZeroBeatsAndNonPositiveDurations) {
   expect_input_error(kSim + "--until-steady x", {"--until-steady=x", "must be a tolerance > 0"});
 }
 
-TEST(cli, BadTolerancesAndRecording) {
+TEST(Cli, BadTolerancesAndRecording) {
   expect_input_error(kSim + "--rtol 0", {"rtol=0", "must be within (0, 0.1]"});
   expect_input_error(kSim + "--atol -1e-6", {"atol=-1e-06", "must be finite and > 0"});
   expect_input_error(kSim + "--record-beats -1", {"--record-beats=-1", "must be >= 0"});
@@ -105,13 +105,13 @@ TEST(cli, BadTolerancesAndRecording) {
   EXPECT_FALSE(fs::exists(path));
 }
 
-TEST(cli, UnwritableOutIsReportedBeforeAnyWork) {
+TEST(Cli, UnwritableOutIsReportedBeforeAnyWork) {
   expect_input_error("simulate --model open-loop --out /nonexistent/dir/x.h5", {"/nonexistent/dir/x.h5", "cannot create"});
 }
 
 // Errors found by the argument parser (CLI11): an invalid choice, a non-number, conflicting
 // options, a missing required option. They exit non-zero (CLI11's own codes) naming the option.
-TEST(cli, ParserErrorsNameTheOption) {
+TEST(Cli, ParserErrorsNameTheOption) {
   struct Case {
     std::string args, part;
   } cases[] = {{kSim + "--valves leaky", "--valves"},
@@ -127,7 +127,7 @@ TEST(cli, ParserErrorsNameTheOption) {
 
 // The file written by a good run holds the readings the library computes for the same inputs:
 // default timed run and a pressure-valve run with a --set, beat 40 = the reading at t = 30 s.
-TEST(cli, GoodRunWritesTheLibraryResult) {
+TEST(Cli, GoodRunWritesTheLibraryResult) {
   struct Case {
     std::string file, args;
     cvsid::models::ValveMode valves;

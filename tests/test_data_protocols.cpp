@@ -50,7 +50,7 @@ double bruce_w_target(double t) {
 
 }  // namespace
 
-TEST(data_protocols, BruceShapeAndClosedForm) {
+TEST(DataProtocols, BruceShapeAndClosedForm) {
   const InputSeries b = bruce_protocol();
   // 2 + 4 x 3 + 3 = 17 min on a 1 s grid, both ends included.
   ASSERT_EQ(b.time_s.size(), 1021u);
@@ -76,7 +76,7 @@ TEST(data_protocols, BruceShapeAndClosedForm) {
   EXPECT_NEAR(b.workload[1020], b.workload[840] * std::exp(-9.0), 1e-12);
 }
 
-TEST(data_protocols, BruceMatchesIndependentOdeIntegration) {
+TEST(DataProtocols, BruceMatchesIndependentOdeIntegration) {
   const InputSeries b = bruce_protocol();
   const auto hr = rk4_lag(bruce_hr_target, 80, 30, 1020);
   const auto w = rk4_lag(bruce_w_target, 0, 20, 1020);
@@ -92,7 +92,7 @@ TEST(data_protocols, BruceMatchesIndependentOdeIntegration) {
   EXPECT_LT(max_w, 1e-10);
 }
 
-TEST(data_protocols, BruceIsParameterised) {
+TEST(DataProtocols, BruceIsParameterised) {
   BruceOptions o;
   o.stage_s = 120;
   o.hr_rest_bpm = 70;
@@ -115,7 +115,7 @@ TEST(data_protocols, BruceIsParameterised) {
   EXPECT_EQ(p.stages[4].hr_bpm, 170);
 }
 
-TEST(data_protocols, RestWalkRun) {
+TEST(DataProtocols, RestWalkRun) {
   const InputSeries r = rest_protocol();
   ASSERT_EQ(r.time_s.size(), 301u);  // 5 min
   for (std::size_t i = 0; i < r.time_s.size(); ++i) {
@@ -141,7 +141,7 @@ TEST(data_protocols, RestWalkRun) {
   }
 }
 
-TEST(data_protocols, NonIntegerStageBoundariesStayExact) {
+TEST(DataProtocols, NonIntegerStageBoundariesStayExact) {
   // A boundary between grid points: the sample after it must follow the new target from the
   // state at the boundary, not from the previous sample.
   StagedProtocol p;
@@ -157,7 +157,7 @@ TEST(data_protocols, NonIntegerStageBoundariesStayExact) {
   EXPECT_NEAR(t.hr_bpm[3], 120 - 40 * std::exp(-0.5 / 30), 1e-12);
 }
 
-TEST(data_protocols, OptionsValidate) {
+TEST(DataProtocols, OptionsValidate) {
   auto msg = [](const std::function<void()>& f) -> std::string {
     try {
       f();
@@ -186,7 +186,7 @@ TEST(data_protocols, OptionsValidate) {
   EXPECT_EQ(msg([&] { rest_protocol(r); }), "RestOptions: hr_bpm=10 must be within 20-250 bpm");
 }
 
-TEST(data_protocols, WrittenProtocolReadsBackExactly) {
+TEST(DataProtocols, WrittenProtocolReadsBackExactly) {
   const fs::path d = fs::path(CVSID_BINARY_DIR) / "test_data" / "protocols";
   fs::create_directories(d);
   const InputSeries b = bruce_protocol();

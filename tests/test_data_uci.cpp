@@ -76,7 +76,7 @@ std::string render(const std::vector<double>& v, bool terminate = true) {
 
 }  // namespace
 
-TEST(data_uci, RealFileCountsAndPatientOne) {
+TEST(DataUci, RealFileCountsAndPatientOne) {
   const std::string raw = read_file_bytes(kCleveland);
   ASSERT_EQ(raw.rfind(kRecord1, 0), 0u) << "record 1 text differs from the file";
   ASSERT_GE(raw.size(), kRecord298.size());
@@ -147,7 +147,7 @@ TEST(data_uci, RealFileCountsAndPatientOne) {
   EXPECT_EQ(rep.cell(0, 2), "");
 }
 
-TEST(data_uci, EverySkipReasonIsReported) {
+TEST(DataUci, EverySkipReasonIsReported) {
   const auto base = parse_uci_records(kRecord1, "r1").at(0).values;
   auto with = [&](double id, std::initializer_list<std::pair<int, double>> changes) {
     auto v = base;
@@ -214,7 +214,7 @@ TEST(data_uci, EverySkipReasonIsReported) {
   EXPECT_TRUE(load_patient(c.patients[0]).inputs.time_s.size() == 931u);
 }
 
-TEST(data_uci, FileLevelErrors) {
+TEST(DataUci, FileLevelErrors) {
   const fs::path d = out("errors");
   std::ofstream(d / "empty.data", std::ios::binary);
   EXPECT_EQ(error_of([&] { import_uci_heart(d / "empty.data", d / "o1"); }), (d / "empty.data").string() + ": file is empty");
@@ -240,7 +240,7 @@ TEST(data_uci, FileLevelErrors) {
   EXPECT_FALSE(fs::exists(d / "o4" / "patients.csv"));
 }
 
-TEST(data_uci, OptionsValidate) {
+TEST(DataUci, OptionsValidate) {
   UciImportOptions o;
   o.rest_reading_s = 200;
   try {
@@ -273,7 +273,7 @@ double value_at(const InputSeries& in, double t, bool hr) {
 
 }  // namespace
 
-TEST(data_uci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
+TEST(DataUci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
   // Real Hungarian, Switzerland and Long Beach VA files are not bundled: these files use their
   // documented layout (the 76-attribute format of cleveland.data), written here.
   const auto base = parse_uci_records(kRecord1, "r1").at(0).values;  // thalrest 60, thalach 150
@@ -362,7 +362,7 @@ TEST(data_uci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
   EXPECT_DOUBLE_EQ(value_at(inputs(7), 560, false), std::exp(-20.0 / 20.0));
 }
 
-TEST(data_uci, CommandLineDatabaseOption) {
+TEST(DataUci, CommandLineDatabaseOption) {
   const fs::path d = out("cli");
   std::ofstream(d / "some.data", std::ios::binary) << kRecord1;
   auto run = [&](const std::string& args) {

@@ -53,17 +53,17 @@ const char* kBpExpected = "(expected time_s,sbp_mmHg,dbp_mmHg)";
 
 // ---------------------------------------------------------------- columns
 
-TEST(data_columns, MissingColumn) {
+TEST(DataColumns, MissingColumn) {
   EXPECT_EQ(bp_error("missing_col.csv", "time_s,sbp_mmHg\n0,120\n"),
             path_of("missing_col.csv") + ":1: missing column dbp_mmHg " + kBpExpected);
 }
 
-TEST(data_columns, ExtraColumn) {
+TEST(DataColumns, ExtraColumn) {
   EXPECT_EQ(bp_error("extra_col.csv", "time_s,sbp_mmHg,dbp_mmHg,map_mmHg\n0,120,80,93\n"),
             path_of("extra_col.csv") + ":1: unexpected column 'map_mmHg' " + kBpExpected);
 }
 
-TEST(data_columns, MisnamedColumnNamesBothAndHintsCase) {
+TEST(DataColumns, MisnamedColumnNamesBothAndHintsCase) {
   // The header is on line 2 after a comment: the line number must follow.
   EXPECT_EQ(bp_error("misnamed_col.csv", "# cuff\ntime,SBP_mmHg,dbp_mmHg\n0,120,80\n"),
             path_of("misnamed_col.csv") +
@@ -72,14 +72,14 @@ TEST(data_columns, MisnamedColumnNamesBothAndHintsCase) {
                 kBpExpected);
 }
 
-TEST(data_columns, DuplicateAndEmptyHeaderNames) {
+TEST(DataColumns, DuplicateAndEmptyHeaderNames) {
   EXPECT_EQ(bp_error("dup_header.csv", "time_s,sbp_mmHg,sbp_mmHg\n"),
             path_of("dup_header.csv") + ":1: duplicate column 'sbp_mmHg' in header (columns 2 and 3)");
   EXPECT_EQ(bp_error("empty_header.csv", "time_s,,dbp_mmHg\n"),
             path_of("empty_header.csv") + ":1: empty column name in header (column 2)");
 }
 
-TEST(data_columns, ColumnOrderIsFree) {
+TEST(DataColumns, ColumnOrderIsFree) {
   const fs::path p = write("reordered.csv", "dbp_mmHg,time_s,sbp_mmHg\n80,0,120\n");
   const BpReadings r = read_bp_readings(p);
   EXPECT_EQ(r.time_s, std::vector<double>{0});
@@ -89,14 +89,14 @@ TEST(data_columns, ColumnOrderIsFree) {
 
 // ---------------------------------------------------------------- cells
 
-TEST(data_cells, NonNumeric) {
+TEST(DataCells, NonNumeric) {
   EXPECT_EQ(bp_error("non_numeric.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n# note\n60,12O,80\n"),
             path_of("non_numeric.csv") + ":4: sbp_mmHg='12O' is not a number");
   EXPECT_EQ(bp_error("trailing_text.csv", "time_s,sbp_mmHg,dbp_mmHg\n0 s,120,80\n"),
             path_of("trailing_text.csv") + ":2: time_s='0 s' is not a number");
 }
 
-TEST(data_cells, NanAndInfTextAndOverflow) {
+TEST(DataCells, NanAndInfTextAndOverflow) {
   EXPECT_EQ(bp_error("nan.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,NaN,80\n"),
             path_of("nan.csv") + ":2: sbp_mmHg=NaN is not a finite number");
   EXPECT_EQ(bp_error("inf.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,-inf\n"),
@@ -105,7 +105,7 @@ TEST(data_cells, NanAndInfTextAndOverflow) {
             path_of("overflow.csv") + ":2: time_s=1e999 is outside the range of a finite double");
 }
 
-TEST(data_cells, EmptyCellNotAllowed) {
+TEST(DataCells, EmptyCellNotAllowed) {
   EXPECT_EQ(bp_error("empty_cell.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,,80\n"),
             path_of("empty_cell.csv") + ":2: empty cell in column sbp_mmHg");
   BpReadOptions o;
@@ -117,7 +117,7 @@ TEST(data_cells, EmptyCellNotAllowed) {
             path_of("empty_both.csv") + ":3: no reading in this row (sbp_mmHg and dbp_mmHg both empty)");
 }
 
-TEST(data_cells, AllowMissingStoresNaN) {
+TEST(DataCells, AllowMissingStoresNaN) {
   BpReadOptions o;
   o.allow_missing = true;
   const fs::path p = write("missing_ok.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,\n5,,70\n10,118,76\n");
@@ -132,22 +132,22 @@ TEST(data_cells, AllowMissingStoresNaN) {
 
 // ---------------------------------------------------------------- BP rules
 
-TEST(data_bp, UnsortedTimes) {
+TEST(DataBp, UnsortedTimes) {
   EXPECT_EQ(bp_error("unsorted.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n60,121,80\n30,119,79\n"),
             path_of("unsorted.csv") + ":4: time_s=30 is before time_s=60 at line 3: times must be strictly increasing");
 }
 
-TEST(data_bp, DuplicateTimes) {
+TEST(DataBp, DuplicateTimes) {
   EXPECT_EQ(bp_error("duplicate.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n60,121,80\n60,119,79\n"),
             path_of("duplicate.csv") + ":4: duplicate time_s=60 (also at line 3)");
 }
 
-TEST(data_bp, SbpBelowDbp) {
+TEST(DataBp, SbpBelowDbp) {
   EXPECT_EQ(bp_error("sbp_lt_dbp.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n60,70,80\n"),
             path_of("sbp_lt_dbp.csv") + ":3: SBP < DBP (sbp_mmHg=70, dbp_mmHg=80)");
 }
 
-TEST(data_bp, PressureOutsideRange) {
+TEST(DataBp, PressureOutsideRange) {
   EXPECT_EQ(bp_error("sbp_neg.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n60,121,80\n120,-4,80\n"),
             path_of("sbp_neg.csv") + ":4: sbp_mmHg=-4 is outside 0-300 mmHg");
   EXPECT_EQ(bp_error("p_high.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,320,300.5\n"),
@@ -157,12 +157,12 @@ TEST(data_bp, PressureOutsideRange) {
   EXPECT_EQ(read_bp_readings(p).sbp_mmHg[0], 300);
 }
 
-TEST(data_bp, NoRows) {
+TEST(DataBp, NoRows) {
   EXPECT_EQ(bp_error("header_only.csv", "time_s,sbp_mmHg,dbp_mmHg\n"),
             path_of("header_only.csv") + ": no data rows (need at least one reading)");
 }
 
-TEST(data_bp, OptionsValidate) {
+TEST(DataBp, OptionsValidate) {
   BpReadOptions o;
   o.min_mmHg = 10;
   o.max_mmHg = 5;
@@ -174,7 +174,7 @@ TEST(data_bp, OptionsValidate) {
   }
 }
 
-TEST(data_bp, WriteReadRoundTripIsExact) {
+TEST(DataBp, WriteReadRoundTripIsExact) {
   BpReadings r;
   r.time_s = {0.1, 0.30000000000000004, 7.25, 1234.5678901234};
   r.sbp_mmHg = {120.123456789, std::nan(""), 118, 1.0 / 3.0 * 300};
@@ -193,14 +193,14 @@ TEST(data_bp, WriteReadRoundTripIsExact) {
 
 // ---------------------------------------------------------------- whole-file problems
 
-TEST(data_file, EmptyFile) {
+TEST(DataFile, EmptyFile) {
   EXPECT_EQ(bp_error("empty.csv", ""), path_of("empty.csv") + ": file is empty");
   EXPECT_EQ(bp_error("blank.csv", "\n  \r\n\n"), path_of("blank.csv") + ": file is empty (only blank lines)");
   EXPECT_EQ(bp_error("comments_only.csv", "# a\n# b\n"),
             path_of("comments_only.csv") + ": no header row (file has only comment lines)");
 }
 
-TEST(data_file, BinaryFile) {
+TEST(DataFile, BinaryFile) {
   EXPECT_EQ(bp_error("nul.csv", std::string("time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n") + '\0' + "\x01\x02"),
             path_of("nul.csv") + ":3: file looks binary (byte 0x00 at offset 34; expected UTF-8 CSV text)");
   EXPECT_EQ(bp_error("latin1.csv", "time_s,sbp_mmHg,dbp_mmHg\n# caf\xe9\n0,120,80\n"),
@@ -210,14 +210,14 @@ TEST(data_file, BinaryFile) {
             path_of("h5.csv") + ":1: file looks binary (byte 0x89 at offset 0; expected UTF-8 CSV text)");
 }
 
-TEST(data_file, ValidUtf8IsText) {
+TEST(DataFile, ValidUtf8IsText) {
   EXPECT_FALSE(find_binary_byte("# Müller, 120 mmHg — ok ✓ 😀\n").has_value());
   EXPECT_EQ(find_binary_byte("\xed\xa0\x80"), 0u);        // UTF-16 surrogate
   EXPECT_EQ(find_binary_byte("ab\xc0\xaf"), 2u);          // overlong '/'
   EXPECT_EQ(find_binary_byte("abc\xe2\x82"), 3u);         // cut-off sequence
 }
 
-TEST(data_file, TruncatedLastLine) {
+TEST(DataFile, TruncatedLastLine) {
   EXPECT_EQ(bp_error("truncated.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,120,80\n60,12"),
             path_of("truncated.csv") + ":3: truncated last line: 2 of 3 fields (file cut off?)");
   // Fewer fields in the middle is a different message; more fields too.
@@ -227,13 +227,13 @@ TEST(data_file, TruncatedLastLine) {
             path_of("long_row.csv") + ":2: 4 fields, header (line 1) has 3");
 }
 
-TEST(data_file, MissingFile) {
+TEST(DataFile, MissingFile) {
   const fs::path p = out_dir() / "does_not_exist.csv";
   EXPECT_EQ(error_of([&] { read_bp_readings(p); }), p.string() + ": cannot open file (not found)");
   EXPECT_EQ(error_of([&] { read_bp_readings(out_dir()); }), out_dir().string() + ": is a directory, not a file");
 }
 
-TEST(data_file, DialectCrlfBomCommentsQuotesBlanks) {
+TEST(DataFile, DialectCrlfBomCommentsQuotesBlanks) {
   const fs::path p = write("dialect.csv",
                            "\xEF\xBB\xBF# exported\r\n\"time_s\", \"sbp_mmHg\" ,dbp_mmHg\r\n"
                            "\r\n0, 120 ,\"80\"\r\n  # mid comment\r\n+60,1.2e2,79.5\r\n");
@@ -243,7 +243,7 @@ TEST(data_file, DialectCrlfBomCommentsQuotesBlanks) {
   EXPECT_EQ(r.dbp_mmHg, (std::vector<double>{80, 79.5}));
 }
 
-TEST(data_file, BadQuotingAndBareCarriageReturn) {
+TEST(DataFile, BadQuotingAndBareCarriageReturn) {
   EXPECT_EQ(bp_error("unterminated.csv", "time_s,sbp_mmHg,dbp_mmHg\n0,\"120,80\n"),
             path_of("unterminated.csv") + ":2: unterminated quoted field (field 2; quoted fields may not span lines)");
   EXPECT_EQ(bp_error("bare_cr.csv", "time_s,sbp_mmHg,dbp_mmHg\r0,120,80\r"),
@@ -252,7 +252,7 @@ TEST(data_file, BadQuotingAndBareCarriageReturn) {
             path_of("inner_quote.csv") + ":2: quote character inside unquoted field 2");
 }
 
-TEST(data_file, CsvQuoteRoundTrips) {
+TEST(DataFile, CsvQuoteRoundTrips) {
   for (const std::string s : {"plain", "a,b", "say \"hi\"", " lead", "x\"", "dir/with space.csv"}) {
     const CsvTable t = parse_csv("h\n" + csv_quote(s) + "\n", "q.csv");
     ASSERT_EQ(t.row_count(), 1u) << s;
@@ -260,7 +260,7 @@ TEST(data_file, CsvQuoteRoundTrips) {
   }
 }
 
-TEST(data_file, ThesisSeriesRead) {
+TEST(DataFile, ThesisSeriesRead) {
   // data/sets/thesis (copied from shared/data/thesis): one reading a minute for 30 min; TMT every
   // 3 min. Ranges from thesis.txt (printed in each file's comment line).
   for (const char* name : {"rest", "walk", "run"}) {
@@ -281,21 +281,21 @@ TEST(data_file, ThesisSeriesRead) {
 
 // ---------------------------------------------------------------- inputs and P_ref
 
-TEST(data_inputs, HeartRateOutsideRange) {
+TEST(DataInputs, HeartRateOutsideRange) {
   const fs::path p = write("hr_high.csv", "time_s,hr_bpm,workload\n0,80,0\n1,251,0.5\n");
   EXPECT_EQ(error_of([&] { read_inputs(p); }), p.string() + ":3: hr_bpm=251 is outside 20-250 bpm");
   const fs::path q = write("hr_low.csv", "time_s,hr_bpm,workload\n0,19.5,0\n");
   EXPECT_EQ(error_of([&] { read_inputs(q); }), q.string() + ":2: hr_bpm=19.5 is outside 20-250 bpm");
 }
 
-TEST(data_inputs, WorkloadOutsideUnitInterval) {
+TEST(DataInputs, WorkloadOutsideUnitInterval) {
   const fs::path p = write("w_high.csv", "time_s,hr_bpm,workload\n0,80,0\n1,90,1.2\n");
   EXPECT_EQ(error_of([&] { read_inputs(p); }), p.string() + ":3: workload=1.2 is outside [0,1]");
   const fs::path q = write("w_neg.csv", "time_s,hr_bpm,workload\n0,80,-0.1\n");
   EXPECT_EQ(error_of([&] { read_inputs(q); }), q.string() + ":2: workload=-0.1 is outside [0,1]");
 }
 
-TEST(data_inputs, ColumnsAndTimes) {
+TEST(DataInputs, ColumnsAndTimes) {
   const fs::path p = write("inputs_cols.csv", "time_s,hr,workload\n0,80,0\n");
   EXPECT_EQ(error_of([&] { read_inputs(p); }),
             p.string() + ":1: missing column hr_bpm, unexpected column 'hr' (expected time_s,hr_bpm,workload)");
@@ -306,7 +306,7 @@ TEST(data_inputs, ColumnsAndTimes) {
   EXPECT_EQ(error_of([&] { read_inputs(e); }), e.string() + ":2: empty cell in column workload");
 }
 
-TEST(data_inputs, SyntheticInputsRead) {
+TEST(DataInputs, SyntheticInputsRead) {
   // shared/data/synthetic P00100: 1 s grid over the 17 min protocol, 1021 rows.
   const InputSeries s = read_inputs(fs::path(CVSID_SOURCE_DIR) / "data/sets/synthetic/P00100_inputs.csv");
   ASSERT_EQ(s.time_s.size(), 1021u);
@@ -315,7 +315,7 @@ TEST(data_inputs, SyntheticInputsRead) {
   EXPECT_EQ(s.workload.front(), 0);
 }
 
-TEST(data_pref, ReadAndRules) {
+TEST(DataPref, ReadAndRules) {
   const fs::path p = write("pref.csv", "time_s,p_ref_mmHg\n0,93.3\n180,95\n");
   const PrefSeries s = read_pref(p);
   EXPECT_EQ(s.time_s, (std::vector<double>{0, 180}));
@@ -327,7 +327,7 @@ TEST(data_pref, ReadAndRules) {
             r.string() + ":1: missing column p_ref_mmHg, unexpected column 'pref' (expected time_s,p_ref_mmHg)");
 }
 
-TEST(data_pref, FromReadings) {
+TEST(DataPref, FromReadings) {
   BpReadings b;
   b.source = "m.csv";
   b.time_s = {0, 5, 10};
@@ -356,7 +356,7 @@ std::string manifest_error(const std::string& name, const std::string& text) {
 
 }  // namespace
 
-TEST(data_cohort, UnknownColumn) {
+TEST(DataCohort, UnknownColumn) {
   EXPECT_EQ(manifest_error("m_unknown.csv", "patient_id,age,sex,inputs,measurements,site,weight\n"
                                             "P1,40,M,a.csv,b.csv,ao,80\n"),
             path_of("m_unknown.csv") + ":1: unexpected column 'weight' " + kManifestExpected);
@@ -364,18 +364,18 @@ TEST(data_cohort, UnknownColumn) {
             path_of("m_missing.csv") + ":1: missing column sex " + kManifestExpected);
 }
 
-TEST(data_cohort, BadSex) {
+TEST(DataCohort, BadSex) {
   EXPECT_EQ(manifest_error("m_sex.csv", std::string(kManifestHeader) + "P1,40,M,a.csv,b.csv,ao\nP2,41,male,a.csv,b.csv,ao\n"),
             path_of("m_sex.csv") + ":3: sex='male' must be M or F");
 }
 
-TEST(data_cohort, DuplicateId) {
+TEST(DataCohort, DuplicateId) {
   EXPECT_EQ(manifest_error("m_dup.csv", std::string(kManifestHeader) +
                                             "P1,40,M,a.csv,b.csv,ao\nP2,41,F,c.csv,d.csv,ao\nP1,42,F,e.csv,f.csv,sa\n"),
             path_of("m_dup.csv") + ":4: duplicate patient_id P1 (also at line 2)");
 }
 
-TEST(data_cohort, AgeSiteIdPathsSigmaPref) {
+TEST(DataCohort, AgeSiteIdPathsSigmaPref) {
   EXPECT_EQ(manifest_error("m_age.csv", std::string(kManifestHeader) + "P1,130,M,a.csv,b.csv,ao\n"),
             path_of("m_age.csv") + ":2: age=130 is outside 0-120 years");
   EXPECT_EQ(manifest_error("m_site.csv", std::string(kManifestHeader) + "P1,40,M,a.csv,b.csv,lv\n"),
@@ -393,7 +393,7 @@ TEST(data_cohort, AgeSiteIdPathsSigmaPref) {
             path_of("m_empty.csv") + ": no patients (manifest has a header but no rows)");
 }
 
-TEST(data_cohort, OptionalColumnsAndRelativePaths) {
+TEST(DataCohort, OptionalColumnsAndRelativePaths) {
   const fs::path p = write("cohort_opt/sub/patients.csv",
                            "patient_id,age,sex,inputs,measurements,site,sigma_mmHg,p_ref_column\n"
                            "P1,40.5,F,in/P1.csv,../P1_m.csv,sa,3,map_mmHg\n"
@@ -417,7 +417,7 @@ TEST(data_cohort, OptionalColumnsAndRelativePaths) {
   EXPECT_EQ(b.line, 3u);
 }
 
-TEST(data_cohort, PerPatientProblemsStayPerPatient) {
+TEST(DataCohort, PerPatientProblemsStayPerPatient) {
   // Three patients: P1 good, P2's inputs file is missing, P3's measurements break SBP >= DBP.
   // The manifest reads fine; each patient loads (or fails) on its own.
   write("cohort_batch/P1_in.csv", "time_s,hr_bpm,workload\n0,80,0\n100,90,0.5\n");
@@ -445,7 +445,7 @@ TEST(data_cohort, PerPatientProblemsStayPerPatient) {
   EXPECT_EQ(error_of([&] { load_patient(c.patients[2], c.source); }), loads[2].error);
 }
 
-TEST(data_cohort, MeasurementsOutsideInputSpan) {
+TEST(DataCohort, MeasurementsOutsideInputSpan) {
   write("cohort_span/in.csv", "time_s,hr_bpm,workload\n0,80,0\n100,90,0.5\n");
   write("cohort_span/m.csv", "time_s,sbp_mmHg,dbp_mmHg\n10,120,80\n110,121,80\n");
   const fs::path m = write("cohort_span/patients.csv", std::string(kManifestHeader) + "P1,40,M,in.csv,m.csv,ao\n");
@@ -456,7 +456,7 @@ TEST(data_cohort, MeasurementsOutsideInputSpan) {
                 ": reading at time_s=110 is after the last input time 100 s of " + (d / "in.csv").string());
 }
 
-TEST(data_cohort, SyntheticCohortLoads) {
+TEST(DataCohort, SyntheticCohortLoads) {
   // data/sets/synthetic (from shared/data/synthetic): 6 patients, beat readings every 5 s from
   // 10 s to 1020 s (203 rows), inputs on a 1 s grid to 1020 s. P00100 is 48, M (its _meta.json).
   for (const char* manifest : {"patients.csv", "patients_cuff.csv", "patients_clean.csv"}) {
@@ -477,7 +477,7 @@ TEST(data_cohort, SyntheticCohortLoads) {
   EXPECT_EQ(d.inputs.time_s.size(), 1021u);
 }
 
-TEST(data_cohort, WriteCohortRoundTrip) {
+TEST(DataCohort, WriteCohortRoundTrip) {
   std::vector<Patient> ps(2);
   ps[0].id = "A1";
   ps[0].age = 33;

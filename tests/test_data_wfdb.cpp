@@ -96,7 +96,7 @@ double mean(const std::vector<double>& v) {
 
 // ---------------------------------------------------------------- real record: header and signals
 
-TEST(data_wfdb_mimic, HeaderFields) {
+TEST(DataWfdbMimic, HeaderFields) {
   const auto text = read_file_bytes(kMimic / "041s.hea");
   const WfdbHeader m = parse_wfdb_header(text, "041s.hea");
   EXPECT_TRUE(m.multi_segment());
@@ -138,7 +138,7 @@ TEST(data_wfdb_mimic, HeaderFields) {
   EXPECT_EQ(s.comments[0], "Produced by xform from record mimicdb/041/04100001, beginning at s74000");
 }
 
-TEST(data_wfdb_mimic, SignalsDecodeAndConcatenate) {
+TEST(DataWfdbMimic, SignalsDecodeAndConcatenate) {
   const WfdbRecord r = read_wfdb(kMimic / "041s");  // checksums verified by default
   EXPECT_EQ(r.name, "041s");
   EXPECT_EQ(r.fs_hz, 125);
@@ -180,7 +180,7 @@ TEST(data_wfdb_mimic, SignalsDecodeAndConcatenate) {
 
 // ---------------------------------------------------------------- real record: beats
 
-TEST(data_wfdb_mimic, BeatsMatchMeasuredAndIndependentEstimates) {
+TEST(DataWfdbMimic, BeatsMatchMeasuredAndIndependentEstimates) {
   const WfdbRecord r = read_wfdb(kMimic / "041s.hea");
   const BeatSeries b = record_beats(r);
   // Measured with this detector (see the file comment).
@@ -223,14 +223,14 @@ TEST(data_wfdb_mimic, BeatsMatchMeasuredAndIndependentEstimates) {
   EXPECT_EQ(read_bp_readings(d / "041s_beats.csv").time_s, b.time_s);
 }
 
-TEST(data_wfdb_mimic, ChannelErrors) {
+TEST(DataWfdbMimic, ChannelErrors) {
   const WfdbRecord r = read_wfdb(kMimic / "041s");
   EXPECT_EQ(error_of([&] { record_beats(r, "ART"); }),
             "record 041s: no signal named ART (signals: III, I, V, ABP, PAP, PLETH, RESP)");
   EXPECT_EQ(error_of([&] { record_beats(r, "PLETH"); }), "record 041s: signal PLETH is in mV, beat detection needs mmHg");
 }
 
-TEST(data_wfdb_mimic, MissingAndShortSignalFiles) {
+TEST(DataWfdbMimic, MissingAndShortSignalFiles) {
   const fs::path d = dir("mimic_broken");
   for (const auto& e : fs::directory_iterator(kMimic)) {
     if (e.path().extension() != ".md") fs::copy_file(e.path(), d / e.path().filename());
@@ -251,7 +251,7 @@ TEST(data_wfdb_mimic, MissingAndShortSignalFiles) {
   EXPECT_EQ(error_of([&] { read_wfdb(d / "nosuch"); }), (d / "nosuch.hea").string() + ": WFDB header not found");
 }
 
-TEST(data_wfdb_mimic, CorruptSampleWarnsChecksum) {
+TEST(DataWfdbMimic, CorruptSampleWarnsChecksum) {
   const fs::path d = dir("mimic_corrupt");
   for (const auto& e : fs::directory_iterator(kMimic)) fs::copy_file(e.path(), d / e.path().filename());
   std::string b = read_file_bytes(d / "041s01.dat");
@@ -272,7 +272,7 @@ TEST(data_wfdb_mimic, CorruptSampleWarnsChecksum) {
 
 // ---------------------------------------------------------------- synthetic records
 
-TEST(data_wfdb_synthetic, Format16WithSamplesPerFrame) {
+TEST(DataWfdbSynthetic, Format16WithSamplesPerFrame) {
   const fs::path d = dir("syn16");
   // Two signals in one file, spf 1 and 2: each frame is A, B, B.
   const std::vector<int> a{0, 100, -100, 32767, -32768};
@@ -303,7 +303,7 @@ TEST(data_wfdb_synthetic, Format16WithSamplesPerFrame) {
   for (int i = 0; i < 10; ++i) EXPECT_EQ(r.signals[1].samples[i], (bb[i] - 3) / 200.0) << i;
 }
 
-TEST(data_wfdb_synthetic, Format212OddCountsAndTwoFiles) {
+TEST(DataWfdbSynthetic, Format212OddCountsAndTwoFiles) {
   const fs::path d = dir("syn212");
   // Three 212 signals in one file: a frame has 3 samples, so pairs straddle signals and frames;
   // 5 frames = 15 samples, the last packed in 2 bytes. A second file holds a 16-bit signal.
@@ -336,7 +336,7 @@ TEST(data_wfdb_synthetic, Format212OddCountsAndTwoFiles) {
   EXPECT_EQ(r.find("T")->samples, (std::vector<double>{4.5, 4, 3.5, 3, 2.5}));
 }
 
-TEST(data_wfdb_synthetic, MultiSegmentWithNullSegment) {
+TEST(DataWfdbSynthetic, MultiSegmentWithNullSegment) {
   const fs::path d = dir("multi");
   auto seg = [&](const std::string& name, const std::vector<int>& v, int gain) {
     write(d / (name + ".dat"), encode16(v));
@@ -360,7 +360,7 @@ TEST(data_wfdb_synthetic, MultiSegmentWithNullSegment) {
   EXPECT_EQ(v[6], 2);
 }
 
-TEST(data_wfdb_synthetic, VariableLayoutMatchesByName) {
+TEST(DataWfdbSynthetic, VariableLayoutMatchesByName) {
   const fs::path d = dir("layout");
   write(d / "v_layout.hea", "v_layout 2 50 0\n~ 0 1/mmHg 16 0 0 0 0 ABP\n~ 0 1/mmHg 16 0 0 0 0 PAP\n");
   write(d / "v_1.dat", encode16({7, 8}));
@@ -392,7 +392,7 @@ std::string header_error(const std::string& text) {
 
 }  // namespace
 
-TEST(data_wfdb_header, RecordLine) {
+TEST(DataWfdbHeader, RecordLine) {
   EXPECT_EQ(header_error(""), "r.hea: header file is empty");
   EXPECT_EQ(header_error("# only a comment\n"), "r.hea: header has no record line");
   EXPECT_EQ(header_error("r\n"), "r.hea:1: record line needs at least a name and a number of signals");
@@ -406,7 +406,7 @@ TEST(data_wfdb_header, RecordLine) {
   EXPECT_EQ(header_error(std::string("r 1\n\x01\x02", 6)), "r.hea:2: header file looks binary (byte at offset 4)");
 }
 
-TEST(data_wfdb_header, SignalLines) {
+TEST(DataWfdbHeader, SignalLines) {
   EXPECT_EQ(header_error("r 2 125 10\nr.dat 212\n"), "r.hea:1: header has 1 signal lines, record line says 2");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 212\nr.dat 212\n"), "r.hea:3: unexpected line after the 1 signal lines");
   EXPECT_EQ(header_error("r 1 125 10\nr.dat 13\n"),
@@ -429,7 +429,7 @@ TEST(data_wfdb_header, SignalLines) {
             "r.hea:4: signal 3: signals of file a.dat are not consecutive (also signal 1)");
 }
 
-TEST(data_wfdb_header, SegmentLinesAndNesting) {
+TEST(DataWfdbHeader, SegmentLinesAndNesting) {
   EXPECT_EQ(header_error("m/2 1 125 10\ns1 5\n"), "r.hea:1: header has 1 segment lines, record line says 2");
   EXPECT_EQ(header_error("m/2 1 125 10\ns1 5\ns2 6\n"), "r.hea:1: segments add up to 11 samples, record line says 10");
   EXPECT_EQ(header_error("m/2 1 125\ns1 5\ns2 0\n"), "r.hea:3: segment s2 has 0 samples (only the first, layout, segment may)");
@@ -454,7 +454,7 @@ TEST(data_wfdb_header, SegmentLinesAndNesting) {
             (d / "w.hea").string() + ":1: record line names record 'other', expected 'w' (the header's file name)");
 }
 
-TEST(data_wfdb_header, MemoryGuard) {
+TEST(DataWfdbHeader, MemoryGuard) {
   const fs::path d = dir("guard");
   write(d / "g.hea", "g 1 125 1000000000\ng.dat 16\n");
   write(d / "g.dat", encode16({1, 2}));
@@ -470,7 +470,7 @@ TEST(data_wfdb_header, MemoryGuard) {
 
 // ---------------------------------------------------------------- in-memory loader
 
-TEST(data_wfdb_memory, LoaderReadsTheSameAsFiles) {
+TEST(DataWfdbMemory, LoaderReadsTheSameAsFiles) {
   std::map<std::string, std::string> files;
   for (const auto& e : fs::directory_iterator(kMimic)) files[e.path().filename().string()] = read_file_bytes(e.path());
   const WfdbLoader load = [&](const std::string& name) -> std::optional<std::string> {
@@ -509,7 +509,7 @@ std::vector<double> pulse_train(double fs, double hr, double sbp, double dbp, do
 
 }  // namespace
 
-TEST(data_beats, AnalyticPulseTrain) {
+TEST(DataBeats, AnalyticPulseTrain) {
   const auto p = pulse_train(125, 72, 120, 80, 60);
   const BeatSeries b = detect_beats(p, 125);
   // 60 s at 72 bpm: 72 onsets minus the partial ends.
@@ -526,7 +526,7 @@ TEST(data_beats, AnalyticPulseTrain) {
   EXPECT_EQ(b.n_rejected, 0u);
 }
 
-TEST(data_beats, GapsSplitRunsAndFlatSignalsGiveNoBeats) {
+TEST(DataBeats, GapsSplitRunsAndFlatSignalsGiveNoBeats) {
   auto p = pulse_train(250, 90, 140, 70, 30);
   for (std::size_t k = 2500; k < 3000; ++k) p[k] = std::nan("");  // 2 s gap from 10 s
   const BeatSeries b = detect_beats(p, 250);
@@ -787,7 +787,7 @@ void expect_signals(const WfdbRecord& r, const Built& b, int format) {
 
 }  // namespace
 
-TEST(data_wfdb_formats, EveryFormatRoundTripsWithSpfSkewAndOffset) {
+TEST(DataWfdbFormats, EveryFormatRoundTripsWithSpfSkewAndOffset) {
   for (const auto& fc : kFormatCases) {
     const fs::path d = dir("fmt" + std::to_string(fc.format));
     // 41 frames read, 43 in the file: the skewed signal C is complete; odd sample counts leave
@@ -810,7 +810,7 @@ TEST(data_wfdb_formats, EveryFormatRoundTripsWithSpfSkewAndOffset) {
   }
 }
 
-TEST(data_wfdb_formats, SkewPastTheEndIsAGapAndChecksumMismatchWarns) {
+TEST(DataWfdbFormats, SkewPastTheEndIsAGapAndChecksumMismatchWarns) {
   for (const auto& fc : kFormatCases) {
     const fs::path d = dir("fmtend" + std::to_string(fc.format));
     // The file has exactly the header's 30 frames: C's last 2 samples lie past its end.
@@ -829,7 +829,7 @@ TEST(data_wfdb_formats, SkewPastTheEndIsAGapAndChecksumMismatchWarns) {
   }
 }
 
-TEST(data_wfdb_formats, ShortAndCorruptFiles) {
+TEST(DataWfdbFormats, ShortAndCorruptFiles) {
   const fs::path d = dir("fmtbad");
   build_record(d, {24, 24, -(1 << 23)}, 41, 43);
   const std::string full = read_file_bytes(d / "f24.dat");
@@ -863,7 +863,7 @@ TEST(data_wfdb_formats, ShortAndCorruptFiles) {
             (d / "f508.hea").string() + ":2: signal file f508.flac: FLAC stream has 16-bit samples, format allows at most 8");
 }
 
-TEST(data_wfdb_formats, VariableLayoutAcrossFormatsWithAbsentSignalsAndNullSegments) {
+TEST(DataWfdbFormats, VariableLayoutAcrossFormatsWithAbsentSignalsAndNullSegments) {
   const fs::path d = dir("mixed");
   // Layout: ABP, PAP, ECG. Segment 1 (format 80): ABP and ECG; null segment; segment 2 (FLAC
   // 516): PAP only; segment 3 (311): all three, another ABP gain.
@@ -914,7 +914,7 @@ TEST(data_wfdb_formats, VariableLayoutAcrossFormatsWithAbsentSignalsAndNullSegme
   EXPECT_EQ(r.find("ABP")->adc[1].high, 511 / 5.0);
 }
 
-TEST(data_wfdb_formats, DefaultPressureChannel) {
+TEST(DataWfdbFormats, DefaultPressureChannel) {
   const fs::path d = dir("chan");
   write(d / "c.dat", encode16({1, 2, 3, 4}));
   write(d / "c.hea", "c 2 125 2\nc.dat 16 1/mV 16 0 0 0 0 II\nc.dat 16 1/mmHg 16 0 0 0 0 Art\n");
@@ -929,7 +929,7 @@ TEST(data_wfdb_formats, DefaultPressureChannel) {
 
 // ---------------------------------------------------------------- beat quality rules
 
-TEST(data_beats, QualityRulesRejectAndCountByReason) {
+TEST(DataBeats, QualityRulesRejectAndCountByReason) {
   const double fs = 125;
   const auto clean = pulse_train(fs, 72, 120, 80, 60);
   const BeatSeries ref = detect_beats(clean, fs);
@@ -999,7 +999,7 @@ TEST(data_beats, QualityRulesRejectAndCountByReason) {
   EXPECT_THROW(bad.validate(), std::invalid_argument);
 }
 
-TEST(data_beats, MimicRecordPassesTheQualityRules) {
+TEST(DataBeats, MimicRecordPassesTheQualityRules) {
   const BeatSeries b = record_beats(read_wfdb(kMimic / "041s"));  // ABP by default
   EXPECT_EQ(b.time_s.size(), 24u);
   EXPECT_EQ(b.n_rejected, 0u);
@@ -1008,7 +1008,7 @@ TEST(data_beats, MimicRecordPassesTheQualityRules) {
 
 // ---------------------------------------------------------------- record -> cohort
 
-TEST(data_wfdb_import, BeatInputsSmoothAndFillGaps) {
+TEST(DataWfdbImport, BeatInputsSmoothAndFillGaps) {
   BeatSeries b;
   b.source = "t";
   // Beats at 1..4 s with HR 60, 62, 64, 66, then none until 10 s (HR 80).
@@ -1030,7 +1030,7 @@ TEST(data_wfdb_import, BeatInputsSmoothAndFillGaps) {
   EXPECT_EQ(error_of([&] { beat_inputs(none, 5, 1, 2); }), "n: no accepted beat, no heart rate for the inputs");
 }
 
-TEST(data_wfdb_import, MimicRecordToCohortAppendsRows) {
+TEST(DataWfdbImport, MimicRecordToCohortAppendsRows) {
   const fs::path d = dir("cohort");
   WfdbImportOptions o;
   o.age = 70;
@@ -1102,7 +1102,7 @@ ExeRun cvsid_run(const fs::path& d, const std::string& args) {
 
 }  // namespace
 
-TEST(data_wfdb_import, CommandLineImportsAppendsAndReportsReasons) {
+TEST(DataWfdbImport, CommandLineImportsAppendsAndReportsReasons) {
   const fs::path d = dir("cli");
   const std::string rec = "'" + (kMimic / "041s").string() + "' ";
   const std::string cohort = "--cohort-dir '" + (d / "c").string() + "' ";

@@ -100,7 +100,7 @@ double exact_sens(double t, std::vector<double> p, int k) {
 
 constexpr double kEnd = 6 * 0.75;  // six periods, three time constants
 
-TEST(integrator, WindkesselDenseOutputMatchesClosedForm) {
+TEST(Integrator, WindkesselDenseOutputMatchesClosedForm) {
   const auto p = defaults();
   Windkessel m;
   CvodesOptions opt;
@@ -151,7 +151,7 @@ class SensGrid final : public Observer {
 // sensitivity dP(0)/dR = Q0 by differentiating initial_state) against the closed form, within
 // 1e-5 of each sensitivity's largest magnitude over the run (pointwise relative error is
 // meaningless where dP/dC crosses zero).
-TEST(integrator, WindkesselForwardSensitivities) {
+TEST(Integrator, WindkesselForwardSensitivities) {
   const auto p = defaults();
   Windkessel m;
   CvodesOptions opt;
@@ -180,7 +180,7 @@ TEST(integrator, WindkesselForwardSensitivities) {
 }
 
 // Failures are values (core/status.hpp), never exceptions.
-TEST(integrator, StepBudgetExhaustedIsAStatus) {
+TEST(Integrator, StepBudgetExhaustedIsAStatus) {
   const auto p = defaults();
   Windkessel m;
   CvodesOptions opt;
@@ -194,7 +194,7 @@ TEST(integrator, StepBudgetExhaustedIsAStatus) {
   EXPECT_NE(out.message.find("max_steps=5"), std::string::npos) << out.message;
 }
 
-TEST(integrator, NonFiniteDerivativeIsAStatus) {
+TEST(Integrator, NonFiniteDerivativeIsAStatus) {
   auto p = defaults();
   p[Windkessel::C] = std::numeric_limits<double>::quiet_NaN();  // dP/dt is NaN from the start
   Windkessel m;

@@ -73,7 +73,7 @@ BeatRun integrate(ValveMode mode, int n, double rtol, double atol_ml, double sam
 
 // Beat 40 from the initial state (docs/model.md "Reference (independent solver, beat 40 ...)"),
 // mmHg max/min, within 0.5 mmHg as issue 2 asks.
-TEST(open_loop, Beat40ReferenceTimed) {
+TEST(OpenLoop, Beat40ReferenceTimed) {
   const BeatRun r = integrate(ValveMode::Timed, 40, 1e-8, 1e-8);
   const std::map<std::string, std::array<double, 2>> ref{
       {"ao", {119.6, 80.5}}, {"sa", {103.0, 81.1}}, {"pa", {20.8, 7.2}}, {"par", {15.8, 7.2}}};
@@ -83,7 +83,7 @@ TEST(open_loop, Beat40ReferenceTimed) {
   }
 }
 
-TEST(open_loop, Beat40ReferencePressure) {
+TEST(OpenLoop, Beat40ReferencePressure) {
   const BeatRun r = integrate(ValveMode::Pressure, 40, 1e-8, 1e-8);
   EXPECT_NEAR(r.beat.at("ao").max, 119.6, 0.5);
   EXPECT_NEAR(r.beat.at("ao").min, 82.6, 0.5);
@@ -95,7 +95,7 @@ TEST(open_loop, Beat40ReferencePressure) {
 // 0.01 mmHg is the table's rounding (0.005) plus 0.005 for the reference's 1 ms grid; the engine
 // agrees within 0.0049 mmHg (several reference values sit near a rounding boundary, e.g. ao max
 // 119.545 printed 119.55).
-TEST(open_loop, PeriodicSteadyStateTimed) {
+TEST(OpenLoop, PeriodicSteadyStateTimed) {
   const BeatRun r = integrate(ValveMode::Timed, 200, 1e-9, 1e-9);
   const double tol = 0.01;
   const auto& b = r.beat;
@@ -117,7 +117,7 @@ TEST(open_loop, PeriodicSteadyStateTimed) {
   EXPECT_NEAR(b.at("la").min, 5.03, tol);
 }
 
-TEST(open_loop, PeriodicSteadyStatePressure) {
+TEST(OpenLoop, PeriodicSteadyStatePressure) {
   const BeatRun r = integrate(ValveMode::Pressure, 200, 1e-9, 1e-9);
   const double tol = 0.01;
   const auto& b = r.beat;
@@ -163,14 +163,14 @@ TEST_P(Qualitative, PulmonaryFarBelowSystemic) {
   EXPECT_LT(r.beat.at("pa").mean, 0.25 * r.beat.at("ao").mean);
 }
 
-INSTANTIATE_TEST_SUITE_P(open_loop, Qualitative, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
+INSTANTIATE_TEST_SUITE_P(OpenLoop, Qualitative, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
                          [](const auto& info) { return info.param == ValveMode::Timed ? "timed" : "pressure"; });
 
 // The notch at aortic valve closure (timed mode, av closes at tau = 0.250 s, Table 3.2): before
 // closure the open valve lets blood flow back into the relaxing LV and p_ao falls steeply; at
 // closure that backflow stops, the inertial backflow Q_ao from the arteries refills the aorta and
 // p_ao rises again — a V-shaped incisura with its minimum exactly at tau = 0.250 s.
-TEST(open_loop, NotchAtAorticValveClosure) {
+TEST(OpenLoop, NotchAtAorticValveClosure) {
   const BeatRun r = integrate(ValveMode::Timed, 40, 1e-9, 1e-9, 1e-4);
   const double tb = 39 * kT, close = tb + OpenLoop::av_close;
   auto p_at = [&](double t) {  // p_ao at the sample nearest t (grid 0.1 ms)
@@ -264,7 +264,7 @@ TEST_P(Jacobian, DualMatchesCentralDifferences) {
   EXPECT_EQ(checked, 9 * (NX + NP) * NX);
 }
 
-INSTANTIATE_TEST_SUITE_P(open_loop, Jacobian, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
+INSTANTIATE_TEST_SUITE_P(OpenLoop, Jacobian, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
                          [](const auto& info) { return info.param == ValveMode::Timed ? "timed" : "pressure"; });
 
 // Tolerance convergence (issue 2): halving rtol (1e-7 -> 5e-8) changes beat 40's max/min by less
@@ -280,7 +280,7 @@ TEST_P(Convergence, HalvingRtolChangesBeat40ByLessThan10uHg) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(open_loop, Convergence, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
+INSTANTIATE_TEST_SUITE_P(OpenLoop, Convergence, ::testing::Values(ValveMode::Timed, ValveMode::Pressure),
                          [](const auto& info) { return info.param == ValveMode::Timed ? "timed" : "pressure"; });
 
 }  // namespace

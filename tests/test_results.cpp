@@ -49,7 +49,7 @@ void expect_throw_with(F f, std::initializer_list<std::string> parts) {
   }
 }
 
-TEST(results, RootInfoAndSchemaAttributes) {
+TEST(Results, RootInfoAndSchemaAttributes) {
   const std::string path = out("root.h5");
   File::create(path, info()).close();
   File f = File::open(path, Mode::ReadOnly);
@@ -66,7 +66,7 @@ TEST(results, RootInfoAndSchemaAttributes) {
   EXPECT_TRUE(f.list("/").empty());  // attributes are not children
 }
 
-TEST(results, DoublesRoundTrip2DAnd3D) {
+TEST(Results, DoublesRoundTrip2DAnd3D) {
   const std::string path = out("doubles.h5");
   std::vector<double> a(3 * 4), b(2 * 3 * 5);
   for (std::size_t i = 0; i < a.size(); ++i) a[i] = 0.25 * static_cast<double>(i) - 1.0;
@@ -93,7 +93,7 @@ TEST(results, DoublesRoundTrip2DAnd3D) {
   EXPECT_EQ(f.shape("/fit/covariance"), (std::vector<std::size_t>{2, 3, 5}));
 }
 
-TEST(results, LargeDatasetIsCompressed) {
+TEST(Results, LargeDatasetIsCompressed) {
   const std::string path = out("large.h5");
   std::vector<double> x(1'000'000);  // 8 MB raw, smooth and repetitive
   for (std::size_t i = 0; i < x.size(); ++i) x[i] = static_cast<double>(i % 1000);
@@ -107,7 +107,7 @@ TEST(results, LargeDatasetIsCompressed) {
   EXPECT_EQ(r.data, x);
 }
 
-TEST(results, IntsRoundTrip) {
+TEST(Results, IntsRoundTrip) {
   const std::string path = out("ints.h5");
   const std::vector<std::int64_t> v{0, 1, -2, 3, std::numeric_limits<std::int64_t>::max(),
                                     std::numeric_limits<std::int64_t>::min()};
@@ -126,7 +126,7 @@ TEST(results, IntsRoundTrip) {
   EXPECT_EQ(asd.data[3], 3.0);
 }
 
-TEST(results, StringsRoundTripIncludingEmptyAndNonAscii) {
+TEST(Results, StringsRoundTripIncludingEmptyAndNonAscii) {
   const std::string path = out("strings.h5");
   const std::vector<std::string> s{"P00100", "", "Ωmega α→β", "Müller", std::string(5000, 'x'),
                                    "nonfinite state at t=1.25 s"};
@@ -139,7 +139,7 @@ TEST(results, StringsRoundTripIncludingEmptyAndNonAscii) {
   EXPECT_EQ(f.shape("/fit/patient_id"), (std::vector<std::size_t>{6}));
 }
 
-TEST(results, AttributesOnGroupsAndDatasets) {
+TEST(Results, AttributesOnGroupsAndDatasets) {
   const std::string path = out("attrs.h5");
   {
     File f = File::create(path, info());
@@ -167,7 +167,7 @@ TEST(results, AttributesOnGroupsAndDatasets) {
                                 {path, "attribute 'nope'", "/simulation", "not found"});
 }
 
-TEST(results, ZeroSizeDatasets) {
+TEST(Results, ZeroSizeDatasets) {
   const std::string path = out("zero.h5");
   {
     File f = File::create(path, info());
@@ -188,7 +188,7 @@ TEST(results, ZeroSizeDatasets) {
   EXPECT_EQ(f.shape("/study/outputs"), (std::vector<std::size_t>{0, 3}));
 }
 
-TEST(results, ExistsListAndIntermediateGroups) {
+TEST(Results, ExistsListAndIntermediateGroups) {
   const std::string path = out("groups.h5");
   File f = File::create(path, info());
   f.write_doubles("/fit/traces/P00101/time_s", {0.0, 0.8});
@@ -212,7 +212,7 @@ TEST(results, ExistsListAndIntermediateGroups) {
             (std::vector<double>{120.0, 121.5}));
 }
 
-TEST(results, ReplacingADatasetChangesShapeAndType) {
+TEST(Results, ReplacingADatasetChangesShapeAndType) {
   const std::string path = out("replace.h5");
   File f = File::create(path, info());
   f.write_doubles("/study/outputs", {1, 2, 3, 4, 5, 6}, {2, 3});
@@ -222,7 +222,7 @@ TEST(results, ReplacingADatasetChangesShapeAndType) {
   EXPECT_EQ(r.data, (std::vector<std::int64_t>{7, 8}));
 }
 
-TEST(results, IncrementalRowsAcrossReopen) {
+TEST(Results, IncrementalRowsAcrossReopen) {
   const std::string path = out("rows.h5");
   constexpr std::size_t kCols = 3;
   auto rows = [](std::size_t first, std::size_t n) {
@@ -275,7 +275,7 @@ TEST(results, IncrementalRowsAcrossReopen) {
 // freed space and keeping row chunks uncompressed (with deflate this test failed every time:
 // "inflate() failed" on the rewritten chunk). Verified with --gtest_repeat=300 and a separate
 // randomized stress of 600 kills (chunk size, batch size, flush interval, 1-8 columns).
-TEST(results, FlushedRowsSurviveSigkill) {
+TEST(Results, FlushedRowsSurviveSigkill) {
   const std::string path = out("killed.h5");
   constexpr std::size_t kCols = 4, kFlushed = 1000, kMore = 60000, kBatch = 500;
   auto value = [](std::size_t r, std::size_t c) { return 0.5 * r + 1000.0 * c; };
@@ -313,7 +313,7 @@ TEST(results, FlushedRowsSurviveSigkill) {
   EXPECT_EQ(f.read_root_info().engine_version, "0.1.0-test");
 }
 
-TEST(results, MoveTransfersOwnership) {
+TEST(Results, MoveTransfersOwnership) {
   const std::string path = out("move.h5");
   File a = File::create(path, info());
   File b = std::move(a);
@@ -327,20 +327,20 @@ TEST(results, MoveTransfersOwnership) {
   expect_throw_with<std::logic_error>([&] { b.read_ints("/x"); }, {"closed"});
 }
 
-TEST(results, ErrorOpenMissingFileNamesPath) {
+TEST(Results, ErrorOpenMissingFileNamesPath) {
   const std::string path = out("does_not_exist.h5");
   std::filesystem::remove(path);
   expect_throw_with<InputError>([&] { File::open(path, Mode::ReadOnly); }, {path, "no such file"});
 }
 
-TEST(results, ErrorOpenNonHdf5FileNamesPath) {
+TEST(Results, ErrorOpenNonHdf5FileNamesPath) {
   const std::string path = out("not_hdf5.h5");
   std::ofstream(path) << "time_s,sbp_mmHg\n0,120\n";
   expect_throw_with<InputError>([&] { File::open(path, Mode::ReadOnly); },
                                 {path, "not an HDF5 file"});
 }
 
-TEST(results, ErrorSchemaMismatch) {
+TEST(Results, ErrorSchemaMismatch) {
   const std::string path = out("other_schema.h5");
   File::create(path, info()).write_attr_string("/", "schema", "someone-else");
   expect_throw_with<InputError>([&] { File::open(path, Mode::ReadOnly); },
@@ -351,13 +351,13 @@ TEST(results, ErrorSchemaMismatch) {
                                 {path2, "schema_version 2"});
 }
 
-TEST(results, ErrorCreateInMissingDirectory) {
+TEST(Results, ErrorCreateInMissingDirectory) {
   const std::string path = out("no_such_dir/sub/out.h5");
   expect_throw_with<InputError>([&] { File::create(path, info()); },
                                 {path, "cannot create", "No such file or directory"});
 }
 
-TEST(results, ErrorMissingDatasetAndWrongType) {
+TEST(Results, ErrorMissingDatasetAndWrongType) {
   const std::string path = out("errors.h5");
   File f = File::create(path, info());
   f.write_doubles("/fit/cost", {1.5});
@@ -380,7 +380,7 @@ TEST(results, ErrorMissingDatasetAndWrongType) {
   EXPECT_EQ(f.read_doubles("/fit/cost").data, (std::vector<double>{1.5}));  // still usable
 }
 
-TEST(results, ErrorReadOnlyFileRejectsWrites) {
+TEST(Results, ErrorReadOnlyFileRejectsWrites) {
   const std::string path = out("readonly.h5");
   File::create(path, info()).close();
   File f = File::open(path, Mode::ReadOnly);
@@ -389,7 +389,7 @@ TEST(results, ErrorReadOnlyFileRejectsWrites) {
 }
 
 // Interoperability: the file reads as documented in docs/schema.md with Debian's h5py.
-TEST(results, ReadableWithH5py) {
+TEST(Results, ReadableWithH5py) {
   if (std::system("/usr/bin/python3 -c 'import h5py' >/dev/null 2>&1") != 0)
     FAIL() << "/usr/bin/python3 with h5py not available (scripts/setup installs python3-h5py)";
   const std::string path = out("h5py.h5");

@@ -2,6 +2,7 @@
 // closed form, the NLopt optimum against the analytic gain bound and a grid check, config
 // errors, and the bundled example end to end (HDF5 /tune and its plots).
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <complex>
@@ -29,9 +30,11 @@ std::filesystem::path out_dir() {
 
 // A reference file and a config around it, parsed as `cvsid tune` would.
 st::TuneConfig config(const std::string& body, const std::string& ref_csv = "time_s,p_ref_mmHg\n0,100\n20,100\n") {
+  // One reference file per process: ctest runs the tests of this file in parallel processes.
   const auto d = out_dir();
-  std::ofstream(d / "ref.csv") << ref_csv;
-  return st::parse_tune_config("[reference]\nfile = \"ref.csv\"\n" + body, "test.toml", d);
+  const std::string name = "ref_" + std::to_string(getpid()) + ".csv";
+  std::ofstream(d / name) << ref_csv;
+  return st::parse_tune_config("[reference]\nfile = \"" + name + "\"\n" + body, "test.toml", d);
 }
 
 int metric(const char* name) {
@@ -191,7 +194,7 @@ TEST(Tuning, DeprecatedAtolMlReadsAsAtolWithAWarning) {
   const auto now = config("[simulation]\natol = 3e-9\n[grid]\nalpha = [5]\n");
   EXPECT_EQ(old.tol.atol, 3e-9);
   EXPECT_EQ(old.resolved, now.resolved);  // the resolved configuration names it atol
-  EXPECT_NE(now.resolved.find("\natol = 3.0000000000000001e-09\n"), std::string::npos) << now.resolved;
+  EXPECT_NE(now.resolved.find("\natol = 3e-09\n"), std::string::npos) << now.resolved;
   try {
     config("[simulation]\natol = 1e-9\natol_ml = 1e-9\n[grid]\nalpha = [5]\n");
     ADD_FAILURE() << "both spellings accepted";
@@ -233,7 +236,7 @@ TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
     config(grid, "time_s,p_ref_mmHg\n0,100\n5,400\n");
     ADD_FAILURE();
   } catch (const cvsid::InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("ref.csv:3:"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("ref_" + std::to_string(getpid()) + ".csv:3:"), std::string::npos) << e.what();
   }
   try {
     config(grid, "time_s,pressure\n0,100\n");
