@@ -6,7 +6,7 @@ target_include_directories(cvsid_studies PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(cvsid_studies PUBLIC cvsid_core cvsid_data)
 target_link_libraries(cvsid_studies PRIVATE OpenMP::OpenMP_CXX)
 # controller tuning (model C): toml++ config, NLopt COBYLA
-target_sources(cvsid_studies PRIVATE tuning.cpp)
+target_sources(cvsid_studies PRIVATE tune_config.cpp tune_evaluate.cpp tune_optimise.cpp)
 target_include_directories(cvsid_studies PRIVATE ${NLOPT_INCLUDE_DIRS})
 target_link_libraries(cvsid_studies PRIVATE ${NLOPT_LIBRARIES} tomlplusplus::tomlplusplus)
 # parameter studies (designs, Sobol/Morris, covariate models; `cvsid study`): toml++ config, Boost.Random's

@@ -1,4 +1,4 @@
-// The TOML config reader shared by `cvsid study` (study_config.cpp), `cvsid tune` (tuning.cpp)
+// The TOML config reader shared by `cvsid study` (study_config.cpp), `cvsid tune` (tune_config.cpp)
 // and `cvsid fit --config` (cli/fit_config.cpp): typed look-ups on toml++ nodes whose every
 // failure is an InputError "<file>[:<line>]: <dotted key>: <rule>". Header-only, not installed.
 #pragma once

@@ -1,31 +1,26 @@
+// `cvsid tune`: reading the configuration (studies/tuning.hpp documents the keys) and the
+// reference, and writing the resolved configuration back.
 #include "studies/tuning.hpp"
 
 #include <algorithm>
 #include <cmath>
-#include <nlopt.hpp>
 #include <sstream>
 #include <toml++/toml.h>
 
-#include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/models/controller.hpp"
 #include "data/bp_csv.hpp"
 #include "data/csv.hpp"
 #include "studies/toml_reader.hpp"
+#include "studies/tune_metrics.hpp"
 
 namespace cvsid::studies {
 
 using models::Controller;
 using C = Controller;
+using namespace tune;
 
 namespace {
-
-constexpr const char* kMetrics[] = {"rms_error_mmHg", "max_error_mmHg", "steady_state_error",
-                                    "overshoot_pct",  "peak_u_mmHg",    "settling_time_s"};
-enum Metric { RMS, MAXERR, SSE, OVERSHOOT, PEAK_U, SETTLING, NQ };
-
-std::string num(double v) { return significant(v, 17); }
-
 
 // Config reader: TomlReader (studies/toml_reader.hpp) plus model C parameter look-ups.
 struct Reader : TomlReader {
@@ -44,12 +39,6 @@ struct Reader : TomlReader {
     }
   }
 };
-
-int metric_index(std::string_view name) {
-  for (int q = 0; q < NQ; ++q)
-    if (name == kMetrics[q]) return q;
-  return -1;
-}
 
 std::string metric_list() {
   std::string s;
@@ -252,255 +241,6 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
     rd.fail(nullptr, "simulation.sample_every_s", num(c.sample_every_s) + " must be <= duration_s = " + num(c.duration_s));
   c.resolved = resolved_toml(c);
   return c;
-}
-
-Evaluation evaluate(const TuneConfig& c, const std::vector<double>& p, bool traces) {
-  Evaluation ev;
-  ev.metrics.assign(NQ, std::numeric_limits<double>::quiet_NaN());
-  ev.max_pole_real = C::max_pole_real(p.data());
-  ev.stable = ev.max_pole_real < 0;
-  if (!ev.stable) {
-    ev.message = "closed loop unstable (largest pole real part " + num(ev.max_pole_real) + " 1/s): not simulated";
-    return ev;
-  }
-  const CvodesOptions opt{c.tol};
-  const batch::BatchOptions bopt{c.tol};
-  auto run = [&](const PiecewiseLinear& ref, double t0, double t1, double dt, double p_ref0) {
-    return c.integrator == Integrator::batch ? models::simulate_controller<batch::Solo<C>>(p, ref, t0, t1, dt, bopt, p_ref0)
-                                   : models::simulate_controller(p, ref, t0, t1, dt, opt, p_ref0);
-  };
-  // Tracking of the reference, from the steady state of its first sample.
-  const double t0 = c.reference.time_s.front();
-  auto r = run(as_signal(c.reference), t0, t0 + c.duration_s, c.sample_every_s, std::numeric_limits<double>::quiet_NaN());
-  if (!r.outcome.ok()) {
-    ev.status = r.outcome.status;
-    ev.message = "reference run: " + r.outcome.message;
-    return ev;
-  }
-  const size_t nq = r.obs_names.size(), T = r.time.size();
-  double sum2 = 0, emax = 0, umax = -std::numeric_limits<double>::infinity();
-  for (size_t k = 0; k < T; ++k) {
-    const double psa = r.obs[k * nq + 0], u = r.obs[k * nq + 1], pref = r.obs[k * nq + 2];  // observable_names order
-    sum2 += (psa - pref) * (psa - pref);
-    emax = std::max(emax, std::abs(psa - pref));
-    umax = std::max(umax, u);
-    if (traces) ev.time_s.push_back(r.time[k]), ev.p_ref.push_back(pref), ev.p_sa.push_back(psa), ev.u.push_back(u);
-  }
-  ev.metrics[RMS] = std::sqrt(sum2 / T);
-  ev.metrics[MAXERR] = emax;
-  ev.metrics[PEAK_U] = umax;
-  // Unit step of P_ref from rest; its end value is the steady state to e^-25 unless configured.
-  const double Ts = std::isnan(c.step_duration_s) ? std::clamp(25.0 / -ev.max_pole_real, 1.0, 3600.0) : c.step_duration_s;
-  auto s = run(PiecewiseLinear{{0.0}, {1.0}}, 0.0, Ts, Ts / c.step_samples, 0.0);
-  if (!s.outcome.ok()) {
-    ev.status = s.outcome.status;
-    ev.message = "step run: " + s.outcome.message;
-    return ev;
-  }
-  const size_t S = s.time.size();
-  const double y_end = s.obs[(S - 1) * nq + 0];
-  double ymax = -std::numeric_limits<double>::infinity();
-  size_t last_out = S;  // last sample outside the 2% band (S: none)
-  for (size_t k = 0; k < S; ++k) {
-    const double y = s.obs[k * nq + 0];
-    ymax = std::max(ymax, y);
-    if (std::abs(y - y_end) > 0.02 * std::abs(y_end)) last_out = k;
-  }
-  ev.metrics[SSE] = 1.0 - y_end;  // unit step
-  ev.metrics[OVERSHOOT] = 100.0 * std::max(0.0, ymax - y_end) / y_end;
-  ev.metrics[SETTLING] = last_out == S ? 0.0 : s.time[std::min(last_out + 1, S - 1)];
-  return ev;
-}
-
-namespace {
-
-// The optimisation problem on z in [0, 1]^n. NLopt asks for the objective and each constraint
-// at the same point in turn: the last evaluation is cached.
-struct Problem {
-  const TuneConfig* c;
-  const std::function<void(const std::string&)>* progress;
-  std::vector<double> last_z;
-  Evaluation last;
-  int evaluations = 0;
-
-  std::vector<double> params_at(const std::vector<double>& z) const {
-    std::vector<double> p = c->params;
-    for (size_t i = 0; i < c->free.size(); ++i) {
-      const FreeParam& f = c->free[i];
-      const double w = std::clamp(z[i], 0.0, 1.0);
-      p[f.index] = f.log_scale ? std::exp(std::log(f.lower) + w * (std::log(f.upper) - std::log(f.lower)))
-                               : f.lower + w * (f.upper - f.lower);
-    }
-    return p;
-  }
-  const Evaluation& at(const std::vector<double>& z) {
-    if (z != last_z) {
-      last_z = z;
-      try {
-        last = evaluate(*c, params_at(z));
-      } catch (const std::exception& e) {  // never let an exception unwind through NLopt's C code
-        last = Evaluation{};
-        last.metrics.assign(NQ, std::numeric_limits<double>::quiet_NaN());
-        last.status = SimStatus::SolverError;
-        last.message = e.what();
-      }
-      ++evaluations;
-      if (*progress && evaluations % 10 == 0) (*progress)("optimize: " + std::to_string(evaluations) + " evaluations");
-    }
-    return last;
-  }
-  // A metric constraint in units of its bound; NaN metrics (unstable or failed point) count as
-  // violated, more so the more unstable, so COBYLA is pushed back into the stable region.
-  double metric_violation(int q, double bound) {
-    const Evaluation& e = at(last_z);
-    const double v = e.metrics[q];
-    if (std::isnan(v)) return 1.0 + std::max(e.max_pole_real, 0.0);
-    return (v - bound) / std::max(std::abs(bound), 1e-12);
-  }
-};
-
-struct ConstraintData {
-  Problem* pb;
-  int q;          // metric index, or -1 for stability
-  double bound;
-};
-
-double objective(const std::vector<double>& z, std::vector<double>&, void* d) {
-  auto& pb = *static_cast<Problem*>(d);
-  const Evaluation& e = pb.at(z);
-  const auto& fr = pb.c->free;
-  for (size_t i = 0; i < fr.size(); ++i)
-    if (fr[i].name == pb.c->minimize) return pb.params_at(z)[fr[i].index];
-  const double v = e.metrics[metric_index(pb.c->minimize)];
-  return std::isnan(v) ? 1e6 * (1.0 + std::max(e.max_pole_real, 0.0)) : v;
-}
-
-double constraint(const std::vector<double>& z, std::vector<double>&, void* d) {
-  auto& cd = *static_cast<ConstraintData*>(d);
-  const Evaluation& e = cd.pb->at(z);
-  if (cd.q < 0) return (e.max_pole_real + cd.pb->c->min_decay_rate_per_s) / std::max(cd.pb->c->min_decay_rate_per_s, 1.0);
-  return cd.pb->metric_violation(cd.q, cd.bound);
-}
-
-std::string result_name(nlopt::result r) { return nlopt_result_to_string(static_cast<nlopt_result>(r)); }
-
-TuneOptimum optimise(const TuneConfig& c, const std::function<void(const std::string&)>& progress) {
-  const unsigned n = static_cast<unsigned>(c.free.size());
-  Problem pb{&c, &progress, {}, {}, 0};
-  std::vector<ConstraintData> cds;
-  cds.reserve(c.constraints.size() + 1);
-  for (const auto& k : c.constraints) cds.push_back({&pb, k.index, k.bound});
-  cds.push_back({&pb, -1, 0.0});
-  std::vector<double> z(n);
-  for (unsigned i = 0; i < n; ++i) {
-    const FreeParam& f = c.free[i];
-    z[i] = f.log_scale ? std::log(f.start / f.lower) / std::log(f.upper / f.lower) : (f.start - f.lower) / (f.upper - f.lower);
-  }
-  TuneOptimum out;
-  out.minimize = c.minimize;
-  // The nlopt C++ API reports every failing call by an exception; none may escape as anything
-  // but a result string (a batch never aborts on one optimisation).
-  try {
-    nlopt::opt o(nlopt::LN_COBYLA, n);
-    o.set_lower_bounds(std::vector<double>(n, 0.0));
-    o.set_upper_bounds(std::vector<double>(n, 1.0));
-    o.set_min_objective(objective, &pb);
-    for (auto& cd : cds) o.add_inequality_constraint(constraint, &cd, 1e-10);
-    o.set_xtol_rel(c.xtol_rel);
-    o.set_maxeval(c.max_evaluations);
-    o.set_initial_step(std::vector<double>(n, 0.1));
-    double f = 0;
-    out.result = result_name(o.optimize(z, f));
-  } catch (const nlopt::roundoff_limited&) {
-    out.result = "ROUNDOFF_LIMITED";
-  } catch (const nlopt::forced_stop&) {
-    out.result = "FORCED_STOP";
-  } catch (const std::exception& e) {
-    out.result = std::string("FAILURE: ") + e.what();
-  }
-  out.evaluations = pb.evaluations;
-  out.params = pb.params_at(z);
-  for (const auto& f : c.free) out.param_names.push_back(f.name), out.param_values.push_back(out.params[f.index]);
-  Evaluation e = evaluate(c, out.params, true);
-  out.metrics = e.metrics;
-  out.stable = e.stable;
-  out.max_pole_real = e.max_pole_real;
-  out.time_s = std::move(e.time_s), out.p_ref = std::move(e.p_ref), out.p_sa = std::move(e.p_sa), out.u = std::move(e.u);
-  const int qm = metric_index(c.minimize);
-  out.objective = qm >= 0 ? e.metrics[qm] : out.params[find_param(C::params(), c.minimize)];
-  auto add = [&](std::string name, std::string sense, double bound, double value) {
-    const double tol = c.active_tol * std::max(std::abs(bound), 1e-12);
-    const bool ok = sense == "<=" ? value <= bound + tol : value >= bound - tol;
-    out.feasible = out.feasible && ok;
-    out.constraint_names.push_back(std::move(name)), out.constraint_sense.push_back(std::move(sense));
-    out.constraint_bounds.push_back(bound), out.constraint_values.push_back(value);
-    out.active.push_back(std::abs(value - bound) <= tol ? 1 : 0);
-  };
-  out.feasible = e.stable && e.status == SimStatus::Ok;
-  for (const auto& k : c.constraints) add(k.metric, "<=", k.bound, e.metrics[k.index]);
-  add("max_pole_real_per_s", "<=", -c.min_decay_rate_per_s, e.max_pole_real);
-  for (const auto& f : c.free) {
-    add(f.name + ":lower", ">=", f.lower, out.params[f.index]);
-    add(f.name + ":upper", "<=", f.upper, out.params[f.index]);
-  }
-  return out;
-}
-
-}  // namespace
-
-TuneResult run_tune(const TuneConfig& c, int threads, const std::function<void(const std::string&)>& progress) {
-  TuneResult res;
-  res.reference_file = c.reference_file;
-  for (auto m : kMetrics) res.metric_names.push_back(m);
-  const size_t P = c.grid.size();
-  size_t M = P ? 1 : 0;
-  for (const auto& a : c.grid) res.param_names.push_back(a.name), M *= a.values.size();
-  res.grid.resize(M * P);
-  res.metrics.assign(M * NQ, std::numeric_limits<double>::quiet_NaN());
-  res.stable.assign(M, 0);
-  res.status.assign(M, 0);
-  res.max_pole_real.assign(M, 0.0);
-  res.message.assign(M, "");
-  for (size_t i = 0; i < M; ++i) {  // row-major: the last axis varies fastest
-    size_t r = i;
-    for (size_t j = P; j-- > 0;) {
-      res.grid[i * P + j] = c.grid[j].values[r % c.grid[j].values.size()];
-      r /= c.grid[j].values.size();
-    }
-  }
-  long done = 0;
-#pragma omp parallel for schedule(dynamic) num_threads(std::max(threads, 1))
-  for (long i = 0; i < static_cast<long>(M); ++i) {
-    std::vector<double> p = c.params;
-    for (size_t j = 0; j < P; ++j) p[c.grid[j].index] = res.grid[i * P + j];
-    Evaluation ev;
-    try {
-      ev = evaluate(c, p);
-    } catch (const std::exception& e) {  // exceptions never cross the OpenMP region
-      ev.metrics.assign(NQ, std::numeric_limits<double>::quiet_NaN());
-      ev.status = SimStatus::SolverError;
-      ev.message = e.what();
-    }
-    std::copy(ev.metrics.begin(), ev.metrics.end(), res.metrics.begin() + i * NQ);
-    res.stable[i] = ev.stable ? 1 : 0;
-    res.status[i] = static_cast<std::int64_t>(ev.status);
-    res.max_pole_real[i] = ev.max_pole_real;
-    res.message[i] = ev.message;
-#pragma omp critical(cvsid_tune_progress)
-    {
-      ++done;
-      if (progress && (done % 10 == 0 || done == static_cast<long>(M)))
-        progress("grid: " + std::to_string(done) + "/" + std::to_string(M) + " points");
-    }
-  }
-  if (c.optimize) {
-    res.optimum = optimise(c, progress);
-    if (progress)
-      progress("optimize: " + res.optimum->result + " after " + std::to_string(res.optimum->evaluations) +
-               " evaluations, " + c.minimize + " = " + num(res.optimum->objective) +
-               (res.optimum->feasible ? "" : " (constraints NOT met)"));
-  }
-  return res;
 }
 
 }  // namespace cvsid::studies
