@@ -1,4 +1,4 @@
-// The TOML config reader shared by `cvsid study` (study_config.cpp), `cvsid tune` (tuning.cpp)
+// The TOML config reader shared by `cvsid study` (study_config.cpp), `cvsid tune` (tune_config.cpp)
 // and `cvsid fit --config` (cli/fit_config.cpp): typed look-ups on toml++ nodes whose every
 // failure is an InputError "<file>[:<line>]: <dotted key>: <rule>". Header-only, not installed.
 #pragma once
@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/vocabulary.hpp"
 
 namespace cvsid::studies {
@@ -33,11 +34,6 @@ struct TomlReader {
     for (auto n : names) s += (s.empty() ? "" : ", ") + std::string(n);
     return s;
   }
-  static std::string short_num(double v) {  // 820 -> "820", 0.5 -> "0.5"
-    char b[32];
-    std::snprintf(b, sizeof b, "%g", v);
-    return b;
-  }
   [[noreturn]] void fail(const toml::node* n, const std::string& key, const std::string& rule) const {
     std::string where = source;
     if (n && n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
@@ -48,6 +44,18 @@ struct TomlReader {
     for (auto&& [k, v] : t)
       if (std::find(known.begin(), known.end(), k.str()) == known.end())
         fail(&v, prefix + std::string(k.str()), "unknown key (known: " + list(known) + ")");
+  }
+  // The key of t that holds setting `k`: `old` (its deprecated spelling) when only that is given,
+  // with a one-line deprecation message on stderr; both given is an error.
+  std::string_view renamed(const toml::table& t, std::string_view k, std::string_view old, const std::string& prefix) const {
+    const toml::node* n = t.get(old);
+    if (!n) return k;
+    const std::string was = prefix + std::string(old), now = prefix + std::string(k);
+    if (t.get(k)) fail(n, was, "give " + now + " only (" + was + " is its deprecated name)");
+    std::string where = source;
+    if (n->source().begin.line > 0) where += ":" + std::to_string(n->source().begin.line);
+    std::fprintf(stderr, "cvsid: warning: %s: %s is deprecated, write %s\n", where.c_str(), was.c_str(), now.c_str());
+    return old;
   }
   const toml::table* table(const toml::table& t, std::string_view k, const std::string& key) const {
     const toml::node* n = t.get(k);
@@ -68,7 +76,7 @@ struct TomlReader {
     const toml::node* n = t.get(k);
     if (!n) return;
     const double v = number(*n, key);
-    if (!ok(v)) fail(n, key, short_num(v) + " " + rule);
+    if (!ok(v)) fail(n, key, significant(v) + " " + rule);
     out = v;
   }
   long integer(const toml::table& t, std::string_view k, const std::string& key, long def, long lo, long hi) const {
@@ -125,6 +133,29 @@ struct TomlReader {
       fail(n, key, e.what());
     }
   }
+
+  // A table whose keys are looked up by their short name: messages name "<prefix><key>", so a
+  // key is spelled once at each call.
+  struct Section {
+    const TomlReader& rd;
+    const toml::table& t;
+    std::string prefix;  // "solver." ("" for the root)
+    std::string key(std::string_view k) const { return prefix + std::string(k); }
+    void only(std::initializer_list<std::string_view> known) const { rd.only(t, prefix, known); }
+    template <class Ok>
+    void number(std::string_view k, double& out, Ok ok, const std::string& rule) const {
+      rd.number(t, k, key(k), out, ok, rule);
+    }
+    long integer(std::string_view k, long def, long lo, long hi) const { return rd.integer(t, k, key(k), def, lo, hi); }
+    template <Named E>
+    E choice(std::string_view k, E def, std::initializer_list<E> allowed = {}) const {
+      return rd.choice(t, k, key(k), def, allowed);
+    }
+    // The key holding setting k: its deprecated spelling `old` when only that is given (renamed()).
+    std::string_view renamed(std::string_view k, std::string_view old) const { return rd.renamed(t, k, old, prefix); }
+  };
+  // t as a Section: name is the table's dotted name ("solver"; "" for the root).
+  Section section(const toml::table& t, const std::string& name) const { return {*this, t, name.empty() ? "" : name + "."}; }
 };
 
 }  // namespace cvsid::studies

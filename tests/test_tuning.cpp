@@ -2,6 +2,7 @@
 // closed form, the NLopt optimum against the analytic gain bound and a grid check, config
 // errors, and the bundled example end to end (HDF5 /tune and its plots).
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <complex>
@@ -29,9 +30,11 @@ std::filesystem::path out_dir() {
 
 // A reference file and a config around it, parsed as `cvsid tune` would.
 st::TuneConfig config(const std::string& body, const std::string& ref_csv = "time_s,p_ref_mmHg\n0,100\n20,100\n") {
+  // One reference file per process: ctest runs the tests of this file in parallel processes.
   const auto d = out_dir();
-  std::ofstream(d / "ref.csv") << ref_csv;
-  return st::parse_tune_config("[reference]\nfile = \"ref.csv\"\n" + body, "test.toml", d);
+  const std::string name = "ref_" + std::to_string(getpid()) + ".csv";
+  std::ofstream(d / name) << ref_csv;
+  return st::parse_tune_config("[reference]\nfile = \"" + name + "\"\n" + body, "test.toml", d);
 }
 
 int metric(const char* name) {
@@ -61,7 +64,7 @@ TEST(Tuning, MetricsMatchEq41InClosedForm) {
   // (docs/model.md). The unit step's steady-state error is 1 - G(0); its overshoot and 2% settling
   // time equal those of the closed-form step response above.
   auto c = config(
-      "[simulation]\nduration_s = 20\nsample_every_s = 0.5\nrtol = 1e-10\natol_ml = 1e-10\n"
+      "[simulation]\nduration_s = 20\nsample_every_s = 0.5\nrtol = 1e-10\natol = 1e-10\n"
       "[grid]\nalpha = [3, 8.5, 19.42, 40, 120]\nK_c = [1e10, 3e10]\n");
   const auto r = st::run_tune(c, 2);
   ASSERT_EQ(r.param_names, (std::vector<std::string>{"alpha", "K_c"}));
@@ -182,6 +185,24 @@ TEST(Tuning, BatchIntegratorGivesTheSameMetrics) {
   }
 }
 
+TEST(Tuning, DeprecatedAtolMlReadsAsAtolWithAWarning) {
+  // [simulation] atol_ml is the old name of atol (the name [solver] of a study and --atol use).
+  testing::internal::CaptureStderr();
+  const auto old = config("[simulation]\natol_ml = 3e-9\n[grid]\nalpha = [5]\n");
+  const std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_EQ(err, "cvsid: warning: test.toml:4: simulation.atol_ml is deprecated, write simulation.atol\n");
+  const auto now = config("[simulation]\natol = 3e-9\n[grid]\nalpha = [5]\n");
+  EXPECT_EQ(old.tol.atol, 3e-9);
+  EXPECT_EQ(old.resolved, now.resolved);  // the resolved configuration names it atol
+  EXPECT_NE(now.resolved.find("\natol = 3e-09\n"), std::string::npos) << now.resolved;
+  try {
+    config("[simulation]\natol = 1e-9\natol_ml = 1e-9\n[grid]\nalpha = [5]\n");
+    ADD_FAILURE() << "both spellings accepted";
+  } catch (const cvsid::InputError& e) {
+    EXPECT_EQ(std::string(e.what()), "test.toml:5: simulation.atol_ml: give simulation.atol only (simulation.atol_ml is its deprecated name)");
+  }
+}
+
 TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
   auto expect_error = [](const std::string& body, std::vector<std::string> parts) {
     try {
@@ -215,7 +236,7 @@ TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
     config(grid, "time_s,p_ref_mmHg\n0,100\n5,400\n");
     ADD_FAILURE();
   } catch (const cvsid::InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("ref.csv:3:"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("ref_" + std::to_string(getpid()) + ".csv:3:"), std::string::npos) << e.what();
   }
   try {
     config(grid, "time_s,pressure\n0,100\n");
