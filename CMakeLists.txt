@@ -20,6 +20,26 @@ option(CVSID_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(CVSID_BUILD_BENCH "Build the benchmarks" ON)
 option(CVSID_WITH_MPI "Build MPI distribution of studies (OpenMPI)" ON)
 option(CVSID_FUZZ "Build libFuzzer harnesses (needs clang)" OFF)
+# The Python module `cvsid` (python/): on by default when Debian's python3-dev and pybind11-dev
+# are there. Debian's /usr/bin/python3 is the interpreter (h5py, pandas, matplotlib are its packages).
+if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+  set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python interpreter of the cvsid module")
+endif()
+find_package(Python3 COMPONENTS Interpreter Development.Module)
+find_package(pybind11 CONFIG QUIET)
+if(Python3_FOUND AND pybind11_FOUND)
+  option(CVSID_PYTHON "Build the Python module cvsid (python/, pybind11)" ON)
+else()
+  option(CVSID_PYTHON "Build the Python module cvsid (python/, pybind11)" OFF)
+  message(STATUS "cvsid: Python module off: needs python3-dev and pybind11-dev (bash scripts/setup)")
+endif()
+if(CVSID_PYTHON)
+  if(NOT Python3_FOUND OR NOT pybind11_FOUND)
+    message(FATAL_ERROR "CVSID_PYTHON=ON needs python3-dev and pybind11-dev (bash scripts/setup), or -DCVSID_PYTHON=OFF")
+  endif()
+  # The module is a shared object linking the static libraries: they must be position independent.
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
 
 add_compile_options(-Wall -Wextra)
 # GCC 12's AVX-512 intrinsics headers initialise locals with themselves (`__m256d __Y = __Y;`),
@@ -54,6 +74,7 @@ add_subdirectory(results)
 add_subdirectory(fitting)
 add_subdirectory(studies)
 add_subdirectory(cli)
+add_subdirectory(python)  # the pure-Python package always (cvsid plot); the compiled module with CVSID_PYTHON
 include(cmake/install.cmake)  # cmake --install: executable, plot script, docs, exported package cvsid::
 if(CVSID_BUILD_TESTS)
   enable_testing()

@@ -110,7 +110,8 @@ void run(const FitArgs& a, std::span<const ParamInfo> table, const Common& commo
   std::vector<double> p0 = default_params(table);
   apply_assignments(table, a.sets, p0, a.model);
   // --bounds NAME=LO:HI replaces [default/10, default*10] for that free parameter.
-  for (int i : fo.free) fo.lower.push_back(table[i].value / 10), fo.upper.push_back(table[i].value * 10);
+  for (int i : fo.free)
+    fo.lower.push_back(table[i].value / fitting::kDefaultBoundFactor), fo.upper.push_back(table[i].value * fitting::kDefaultBoundFactor);
   for (const auto& b : a.bounds) {
     const auto eq = b.find('='), colon = b.find(':');
     if (eq == std::string::npos || colon == std::string::npos || colon < eq)

@@ -165,6 +165,23 @@ PrefSeries pref_from_readings(const BpReadings& readings, std::string_view p_ref
   return p;
 }
 
+void check_patient_data(const PatientData& d) {
+  const double t0 = d.inputs.time_s.front(), t1 = d.inputs.time_s.back();
+  const auto& tm = d.measurements.time_s;
+  // BpReadings keeps no line numbers; its times are strictly increasing, so the time names
+  // the row unambiguously.
+  if (tm.front() < t0) {
+    fail_file(d.measurements.source, "reading at time_s=" + format_number(tm.front()) +
+                                         " is before the first input time " + format_number(t0) +
+                                         " s of " + d.inputs.source);
+  }
+  if (tm.back() > t1) {
+    fail_file(d.measurements.source, "reading at time_s=" + format_number(tm.back()) +
+                                         " is after the last input time " + format_number(t1) +
+                                         " s of " + d.inputs.source);
+  }
+}
+
 PatientData load_patient(const Patient& patient, std::string_view manifest_source) {
   const std::string who = "patient " + patient.id + " (" +
                           (manifest_source.empty() ? std::string("manifest") : std::string(manifest_source)) +
@@ -175,20 +192,7 @@ PatientData load_patient(const Patient& patient, std::string_view manifest_sourc
     BpReadOptions opt;
     opt.allow_missing = true;
     d.measurements = read_bp_readings(patient.measurements_path, opt);
-    const double t0 = d.inputs.time_s.front(), t1 = d.inputs.time_s.back();
-    const auto& tm = d.measurements.time_s;
-    // BpReadings keeps no line numbers; its times are strictly increasing, so the time names
-    // the row unambiguously.
-    if (tm.front() < t0) {
-      fail_file(d.measurements.source, "reading at time_s=" + format_number(tm.front()) +
-                                           " is before the first input time " + format_number(t0) +
-                                           " s of " + d.inputs.source);
-    }
-    if (tm.back() > t1) {
-      fail_file(d.measurements.source, "reading at time_s=" + format_number(tm.back()) +
-                                           " is after the last input time " + format_number(t1) +
-                                           " s of " + d.inputs.source);
-    }
+    check_patient_data(d);
     if (!patient.p_ref_column.empty()) pref_from_readings(d.measurements, patient.p_ref_column);
     return d;
   } catch (const InputError& e) {

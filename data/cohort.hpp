@@ -93,6 +93,9 @@ struct PatientData {
 // must lie within the inputs' time span (the model cannot be driven outside it). Throws
 // InputError "patient <id> (<manifest>:<line>): <file>:<line>: <rule>".
 PatientData load_patient(const Patient& patient, std::string_view manifest_source = "");
+// The cross-check load_patient makes, for series read otherwise (e.g. in memory): every
+// measurement time within the inputs' span. Throws InputError "<measurements>: <rule>".
+void check_patient_data(const PatientData& d);
 
 struct PatientLoad {
   std::optional<PatientData> data;  // set on success

@@ -270,8 +270,8 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   std::vector<double> lo(P), hi(P), theta0(P);
   for (size_t i = 0; i < P; ++i) {
     const double def = table[opt.free[i]].value;
-    lo[i] = std::log(opt.lower.empty() ? def / 10 : opt.lower[i]);
-    hi[i] = std::log(opt.upper.empty() ? def * 10 : opt.upper[i]);
+    lo[i] = std::log(opt.lower.empty() ? def / kDefaultBoundFactor : opt.lower[i]);
+    hi[i] = std::log(opt.upper.empty() ? def * kDefaultBoundFactor : opt.upper[i]);
     if (!(p0[opt.free[i]] > 0)) throw InputError(std::string(table[opt.free[i]].name) + ": start must be > 0 (log-space fit)");
     theta0[i] = std::clamp(std::log(p0[opt.free[i]]), lo[i], hi[i]);
   }

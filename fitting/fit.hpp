@@ -47,6 +47,9 @@ enum class SensErrcon { on, off, at_optimum };
 // What a trial point (Ceres asks for residuals only) is simulated with.
 enum class TrialRuns { plain, with_sensitivities };
 
+// Default bounds of a free parameter: [default / kDefaultBoundFactor, default * kDefaultBoundFactor].
+inline constexpr double kDefaultBoundFactor = 10;
+
 struct FitOptions {
   std::vector<int> free;           // indices into the model's parameter table (>= 1)
   std::vector<double> lower, upper;  // natural units per free parameter; empty = default/10, *10

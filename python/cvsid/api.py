@@ -1,0 +1,316 @@
+"""The engine from Python: simulations, batches, cohort fits and studies run by the C++
+libraries (the compiled module cvsid._cvsid), results as numpy arrays and pandas DataFrames.
+
+The keywords are the executable's options (``--until-steady TOL`` is ``until_steady=TOL``,
+``--sample-every`` is ``sample_every``, ...; python/README.md). Bad arguments raise
+:class:`InputError` (a ValueError) with the engine's one-line message; a failing library call
+raises :class:`LibraryError` (a RuntimeError). A numerical failure of one instance or patient is
+not an exception: it is that instance's status and message, as in the results files.
+
+The GIL is released while the engine runs. Ctrl-C (SIGINT) during a call raises
+KeyboardInterrupt: a batch stops its integrations at once, a cohort fit hands out no further
+patient and returns when the patients being fitted are done, a study stops after the current
+batch of samples (its rows up to there stay in OUT.part when out= is given), and a single
+simulation finishes its run first. Nothing is written when a simulate or batch call is
+interrupted.
+"""
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from . import _cvsid
+from . import readers
+
+InputError = _cvsid.InputError
+LibraryError = _cvsid.LibraryError
+__version__ = _cvsid.__version__
+
+MODELS = ("open-loop", "baroreflex", "controller", "closed-loop")
+DEFAULT_STEADY_TOL = 1e-3  # mmHg, ml/s: `cvsid simulate --until-steady` without a value
+
+
+def _command(name, **kw):
+    """How the call is recorded in a results file's root attribute command_line."""
+    shown = ", ".join(f"{k}={v!r}" for k, v in kw.items() if v is not None and not isinstance(v, (pd.DataFrame, list, dict, np.ndarray)))
+    return f"cvsid.{name}({shown})"
+
+
+def params(model):
+    """The parameter table of a model (docs/model.md): a DataFrame indexed by name with the
+    columns unit, default, rule (the validity rule), fit_lower, fit_upper (the default fit
+    bounds, default / 10 and default * 10) and description."""
+    t = _cvsid.param_table(model)
+    frame = pd.DataFrame({k: t[k] for k in ("name", "unit", "default", "rule", "fit_lower", "fit_upper", "description")})
+    return frame.set_index("name")
+
+
+def _columns(obj, names, what):
+    """Arrays of the columns `names` from a DataFrame, a dict of arrays or a tuple/list of arrays."""
+    if isinstance(obj, pd.DataFrame):
+        missing = [n for n in names if n not in obj.columns]
+        if missing:
+            raise InputError(f"{what}: missing column(s) {', '.join(missing)} (need {', '.join(names)})")
+        return [obj[n].to_numpy(dtype=float) for n in names]
+    if isinstance(obj, dict):
+        missing = [n for n in names if n not in obj]
+        if missing:
+            raise InputError(f"{what}: missing key(s) {', '.join(missing)} (need {', '.join(names)})")
+        return [np.asarray(obj[n], dtype=float) for n in names]
+    if isinstance(obj, (tuple, list)) and len(obj) == len(names):
+        return [np.asarray(v, dtype=float) for v in obj]
+    raise InputError(f"{what}: expected a DataFrame or dict with columns {', '.join(names)}, or {len(names)} arrays")
+
+
+def _inputs(inputs):
+    if inputs is None:
+        return None, None, None
+    t, hr, w = _columns(inputs, ("time_s", "hr_bpm", "workload"), "inputs")
+    return t.tolist(), hr.tolist(), w.tolist()
+
+
+def _params(p):
+    if p is None:
+        return {}
+    if isinstance(p, pd.Series):
+        p = p.to_dict()
+    if not isinstance(p, dict):
+        raise InputError("params: expected a dict {name: value} of docs/model.md parameters")
+    return {str(k): v for k, v in p.items()}
+
+
+def _steady(until_steady):
+    if until_steady is None or until_steady is False:
+        return None
+    if until_steady is True:
+        return DEFAULT_STEADY_TOL
+    return float(until_steady)
+
+
+@dataclass
+class Simulation:
+    """One simulated instance (the /simulation group): arrays and their DataFrames."""
+
+    model: str
+    time_s: np.ndarray           # (T) s, the sampled window
+    state_names: list
+    states: np.ndarray           # (T, n) SI units
+    observables: dict            # name -> (T) array, units from the name (docs/schema.md)
+    reading_time_s: np.ndarray   # (R) s
+    readings: dict               # sbp_ao, dbp_ao, map_ao, sbp_sa, ... -> (R) mmHg
+    status: int = 0
+    message: str = ""
+    steps: int = 0
+    steady: bool = False
+    steady_change: float = float("nan")
+    beats: int = 0
+
+    @property
+    def ok(self):
+        return self.status == 0
+
+    @property
+    def trajectory(self):
+        """The sampled observables: a DataFrame indexed by time_s (as :func:`cvsid.read_simulation`)."""
+        return pd.DataFrame(self.observables, index=pd.Index(self.time_s, name="time_s"))
+
+    @property
+    def beat_readings(self):
+        """The beat-wise readings, one row per reading (as :func:`cvsid.read_simulation_readings`)."""
+        return pd.DataFrame({"reading_time_s": self.reading_time_s, **self.readings})
+
+
+def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, beats=None, duration=None,
+             until_steady=None, max_beats=None, record_beats=None, sample_every=None, reading_every=None,
+             rtol=1e-6, atol=1e-6, integrator="cvodes", out=None, force=False):
+    """One instance of model A (``"open-loop"``) or D (``"closed-loop"``), as ``cvsid simulate``.
+
+    params: {name: value} in docs/model.md units. Model D: ``protocol`` ("rest", "walk", "run",
+    "bruce") or ``inputs`` (a DataFrame or dict with time_s, hr_bpm, workload), readings every
+    ``reading_every`` s (default 5), samples every ``sample_every`` s (default 0.01), ``duration``
+    cuts the protocol. Model A: ``beats`` (default 40), ``duration`` or ``until_steady`` (True or
+    a tolerance; ``max_beats`` default 2000), the last ``record_beats`` beats (default 3; 0 = all)
+    sampled every ``sample_every`` s (default 0.001), ``valves`` "timed" or "pressure".
+    integrator: "cvodes" (default) or "batch" (RODAS4). out: also write the /simulation file the
+    executable writes for the same settings. Returns a :class:`Simulation`.
+    """
+    t, hr, w = _inputs(inputs)
+    d = _cvsid.simulate(model, _params(params), t, hr, w, protocol or "", valves or "", beats, duration,
+                        _steady(until_steady), max_beats, record_beats, sample_every, reading_every, float(rtol),
+                        float(atol), integrator, os.fspath(out) if out else "", bool(force),
+                        _command("simulate", model=model, protocol=protocol, beats=beats, duration=duration,
+                                 until_steady=until_steady, integrator=integrator))
+    return Simulation(model=model, time_s=d["time_s"], state_names=list(d["state_names"]), states=d["states"],
+                      observables=dict(d["observables"]), reading_time_s=d["reading_time_s"],
+                      readings=dict(d["readings"]), status=d["status"], message=d["message"], steps=d["steps"],
+                      steady=bool(d["steady"]), steady_change=d["steady_change"], beats=d["beats"])
+
+
+@dataclass
+class Batch:
+    """Many simulated instances (the /batch group)."""
+
+    model: str
+    table: pd.DataFrame          # one row per instance (as cvsid.read_batch)
+    reading_time_s: np.ndarray   # (R) s
+    readings_arrays: dict        # name -> (N, R) mmHg
+
+    @property
+    def readings(self):
+        """One row per (instance, reading time), as :func:`cvsid.read_batch_readings`."""
+        return readers.batch_readings_frame(self.table["instance_id"], self.reading_time_s, self.readings_arrays)
+
+
+def simulate_batch(model, params_table, *, params=None, protocol=None, inputs=None, valves=None, beats=None,
+                   duration=None, sample_every=None, rtol=1e-6, atol=1e-6, integrator="batch", threads=1, out=None,
+                   force=False):
+    """Many instances at once, as ``cvsid simulate --batch``: one row of ``params_table`` (a
+    DataFrame or dict of columns) per instance, with an optional column instance_id (default the
+    1-based row number) and any docs/model.md parameter names; absent parameters keep the base
+    values (defaults and ``params``). integrator "batch" (RODAS4 on SIMD lanes, default) or
+    "cvodes", on ``threads`` threads; readings every ``sample_every`` s (default every base beat;
+    closed-loop 5 s). Returns a :class:`Batch`; out: also write /batch."""
+    frame = pd.DataFrame(params_table) if isinstance(params_table, dict) else params_table
+    if not isinstance(frame, pd.DataFrame):
+        raise InputError("params_table: expected a DataFrame or dict of columns (instance_id, parameter names)")
+    if "instance_id" in frame.columns:
+        ids = [str(v) for v in frame["instance_id"]]
+        cols = [c for c in frame.columns if c != "instance_id"]
+    else:
+        ids = [str(i + 1) for i in range(len(frame))]
+        cols = list(frame.columns)
+    values = frame[cols].to_numpy(dtype=float).reshape(-1).tolist() if cols else []
+    t, hr, w = _inputs(inputs)
+    d = _cvsid.simulate_batch(model, ids, [str(c) for c in cols], values, _params(params), t, hr, w, protocol or "",
+                              valves or "", beats, duration, sample_every, float(rtol), float(atol), integrator,
+                              int(threads), os.fspath(out) if out else "", bool(force),
+                              _command("simulate_batch", model=model, protocol=protocol, integrator=integrator))
+    table = readers.batch_frame(d["instance_id"], d["status"], d["message"], d["steps"], d["param_names"], d["params"])
+    return Batch(model=model, table=table, reading_time_s=d["reading_time_s"], readings_arrays=dict(d["readings"]))
+
+
+def load_cohort(manifest):
+    """A cohort manifest (data/README.md) and its patients' files as in-memory data: a list of
+    dicts (patient_id, age, sex, site, sigma_mmHg, inputs and measurements DataFrames) that
+    :func:`fit` takes as ``patients``. Reads with pandas; the engine checks the values when fitting."""
+    m = pd.read_csv(manifest, comment="#", dtype={"patient_id": str, "sex": str, "site": str})
+    base = os.path.dirname(os.path.abspath(manifest))
+    out = []
+    for _, row in m.iterrows():
+        sigma = row["sigma_mmHg"] if "sigma_mmHg" in m.columns else float("nan")
+        out.append({
+            "patient_id": row["patient_id"], "age": float(row["age"]), "sex": row["sex"], "site": row["site"],
+            "sigma_mmHg": float(sigma) if pd.notna(sigma) else float("nan"),
+            "inputs": pd.read_csv(os.path.join(base, row["inputs"]), comment="#"),
+            "measurements": pd.read_csv(os.path.join(base, row["measurements"]), comment="#"),
+        })
+    return out
+
+
+def _patient(p):
+    if not isinstance(p, dict) or "patient_id" not in p:
+        raise InputError("patients: each patient is a dict with patient_id, inputs, measurements (age, sex, site, sigma_mmHg optional)")
+    t, hr, w = _columns(p.get("inputs"), ("time_s", "hr_bpm", "workload"), f"patient {p['patient_id']}: inputs")
+    mt, sbp, dbp = _columns(p.get("measurements"), ("time_s", "sbp_mmHg", "dbp_mmHg"), f"patient {p['patient_id']}: measurements")
+    sigma = p.get("sigma_mmHg", float("nan"))
+    return {"patient_id": str(p["patient_id"]), "age": float(p.get("age", 40.0)), "sex": str(p.get("sex", "M")),
+            "site": str(p.get("site", "ao")), "sigma_mmHg": float("nan") if sigma is None else float(sigma),
+            "time_s": t.tolist(), "hr_bpm": hr.tolist(), "workload": w.tolist(), "m_time_s": mt.tolist(),
+            "sbp_mmHg": sbp.tolist(), "dbp_mmHg": dbp.tolist()}
+
+
+@dataclass
+class Fit:
+    """A cohort fit (the /fit group): frames as the readers give them for a /fit file."""
+
+    model: str
+    param_names: list
+    table: pd.DataFrame          # one row per patient (cvsid.read_fit)
+    traces: pd.DataFrame         # one row per (patient, reading) (cvsid.read_fit_traces)
+    starts: pd.DataFrame         # one row per start (cvsid.read_fit_starts)
+    profiles: pd.DataFrame       # one row per profile point (cvsid.read_fit_profiles)
+    correlation: pd.DataFrame    # one row per (patient, parameter pair) (cvsid.read_fit_correlation)
+    covariance: np.ndarray       # (N, P, P)
+
+
+def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, bounds=None, sigma=0.0, until=None,
+        multistart=1, global_search=False, profile=False, max_iterations=50, function_tolerance=0.0,
+        parameter_tolerance=1e-4, site=None, integrator=None, rtol=None, atol=None, threads=1, out=None, force=False):
+    """Fits the free parameters of every patient, as ``cvsid fit``.
+
+    cohort: a manifest path (data/README.md); or patients: in-memory data (a list of dicts with
+    patient_id, age, sex, site, optional sigma_mmHg, inputs (time_s, hr_bpm, workload) and
+    measurements (time_s, sbp_mmHg, dbp_mmHg; NaN = not measured), e.g. from
+    :func:`load_cohort`). free: parameter names (list or "K2,T1,T2"); bounds: {name: (low,
+    high)}; until: fit readings up to this time (s). The other keywords are ``cvsid fit``'s
+    options. Returns a :class:`Fit`; out: also write /fit (as OUT.part until complete).
+    """
+    if isinstance(free, str):
+        free = [s for s in free.split(",") if s]
+    mem = [_patient(p) for p in patients] if patients is not None else []
+    d = _cvsid.fit(model, os.fspath(cohort) if cohort else "", mem, list(free), _params(params),
+                   {str(k): (float(v[0]), float(v[1])) for k, v in (bounds or {}).items()}, float(sigma),
+                   float("inf") if until is None else float(until), int(multistart), bool(global_search),
+                   bool(profile), int(max_iterations), float(function_tolerance), float(parameter_tolerance),
+                   site or "", integrator or "", rtol, atol, int(threads), os.fspath(out) if out else "", bool(force),
+                   _command("fit", cohort=os.fspath(cohort) if cohort else None, model=model, free=",".join(free),
+                            until=until, multistart=multistart, profile=profile or None))
+    names, ids, rs = list(d["param_names"]), list(d["patient_id"]), d["results"]
+    P = len(names)
+    stack = lambda k: np.array([r[k] for r in rs], dtype=float).reshape(len(rs), P)  # noqa: E731
+    table = readers.fit_frame(names, ids, d["age"], d["sex"], [r["status"] for r in rs], [r["message"] for r in rs],
+                              stack("estimate"), stack("std_error"), stack("ci95_low"), stack("ci95_high"),
+                              np.array([r["identifiable"] for r in rs]).reshape(len(rs), P),
+                              {k: np.array([r[k] for r in rs]) for k in ("cost", "rmse_mmHg", "iterations",
+                                                                          "n_simulations", "wall_s")})
+    table.attrs.update({"model": model})
+    traces = readers.fit_traces_frame([(pid, {"time_s": r["time_s"], "sbp_data": r["sbp_data"],
+                                              "dbp_data": r["dbp_data"], "sbp_model": r["sbp_model"],
+                                              "dbp_model": r["dbp_model"]}) for pid, r in zip(ids, rs)])
+    s_idx, s_start, s_end, s_cost, s_it, s_st = [], [], [], [], [], []
+    for i, r in enumerate(rs):
+        for s in r["starts"]:
+            s_idx.append(i), s_start.append(s["start"]), s_end.append(s["end"])
+            s_cost.append(s["cost"]), s_it.append(s["iterations"]), s_st.append(s["status"])
+    starts = readers.fit_starts_frame(names, ids, s_idx, np.array(s_start).reshape(-1, P),
+                                      np.array(s_end).reshape(-1, P), s_cost, s_it, s_st)
+    prof = {}
+    if profile:
+        for j, n in enumerate(names):
+            prof[n] = (np.array([r["profile_value"][j] for r in rs]), np.array([r["profile_chi2"][j] for r in rs]))
+    corr = np.array([r["correlation"] for r in rs]).reshape(len(rs), P, P)
+    return Fit(model=model, param_names=names, table=table, traces=traces, starts=starts,
+               profiles=readers.fit_profiles_frame(ids, prof), correlation=readers.fit_correlation_frame(names, ids, corr),
+               covariance=np.array([r["covariance"] for r in rs]).reshape(len(rs), P, P))
+
+
+@dataclass
+class Study:
+    """A parameter study (the /study group)."""
+
+    model: str
+    design: str
+    config: str                  # the resolved configuration (TOML)
+    table: pd.DataFrame          # one row per sample (cvsid.read_study)
+    indices: pd.DataFrame        # Sobol / Morris indices (cvsid.read_study_indices)
+
+
+def study(config=None, *, text=None, out=None, force=False, threads=1, batch=0):
+    """A parameter study, as ``cvsid study``: config, a study TOML file (studies/README.md), or
+    text, its content (relative paths from the current directory). threads: worker threads;
+    batch: samples per committed batch (0: the executable's default; changes no result).
+    Returns a :class:`Study`; out: also write /study (as OUT.part, batch by batch)."""
+    d = _cvsid.study(os.fspath(config) if config else "", text or "", os.fspath(out) if out else "", bool(force),
+                     int(threads), int(batch), _command("study", config=os.fspath(config) if config else None))
+    cov = None
+    if "covariates" in d:
+        cov = {k: (list(v) if k == "sex" else np.asarray(v)) for k, v in d["covariates"].items()}
+    table = readers.study_frame(list(d["param_names"]), list(d["output_names"]), d["samples"], d["outputs"],
+                                d["status"], cov)
+    table.attrs.update({"model": d["model"], "design": d["design"], "protocol": d["protocol"]})
+    indices = readers.study_indices_frame(list(d["param_names"]), list(d["output_names"]),
+                                          dict(d["sobol"]) if "sobol" in d else None,
+                                          dict(d["morris"]) if "morris" in d else None)
+    return Study(model=d["model"], design=d["design"], config=d["config"], table=table, indices=indices)
+

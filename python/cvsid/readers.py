@@ -1,0 +1,438 @@
+"""Readers of cvsid results files (docs/schema.md) into pandas DataFrames.
+
+Every reader opens the file, reads only the datasets its frame needs (h5py reads a dataset
+when it is sliced, so a large file is never loaded whole) and closes it again. The frames of
+:func:`cvsid.fit` and :func:`cvsid.study` results are built by the same functions, so plots
+take either.
+
+    read_root(path)                  root attributes (schema, engine_version, command_line, config, ...)
+    read_simulation(path, ...)       /simulation trajectory: one row per sample, a time window and columns on request
+    read_simulation_readings(path)   /simulation beat-wise readings: one row per reading
+    read_batch(path)                 /batch: one row per instance (status, message, steps, parameters)
+    read_batch_readings(path, ...)   /batch readings: one row per (instance, reading time)
+    read_fit(path)                   /fit: one row per patient (estimates, intervals, status, ...)
+    read_fit_traces(path, ...)       /fit/traces: one row per (patient, reading)
+    read_fit_starts(path)            /fit/starts: one row per multistart start
+    read_fit_profiles(path)          /fit/profiles: one row per (patient, parameter, profile point)
+    read_fit_correlation(path)       /fit/correlation: one row per (patient, parameter pair)
+    read_study(path)                 /study: one row per sample (factors, outputs, status, covariates)
+    read_study_indices(path)         /study/sobol and /study/morris: one row per (factor, output)
+    read_tune(path)                  /tune grid: one row per candidate (parameters, metrics, stability)
+    read_tune_optimum(path)          /tune/optimum: a dict (values, constraints, reference run frame)
+
+Missing numbers are NaN as in the file; a row not committed yet (status -1 of an unfinished
+``.part`` file) is kept, with its status.
+"""
+import os
+
+import numpy as np
+import pandas as pd
+
+try:
+    import h5py
+except ImportError as e:  # pragma: no cover - Debian's python3-h5py is a dependency
+    raise ImportError("cvsid.readers needs h5py (Debian: python3-h5py)") from e
+
+SCHEMA = "cvsid-results"
+SCHEMA_VERSION = 1
+
+
+class SchemaError(ValueError):
+    """The file is not a cvsid results file, or lacks the group a reader needs."""
+
+
+def _open(path, group):
+    if not os.path.exists(path):
+        raise SchemaError(f"{path}: no such results file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise SchemaError(f"{path}: not an HDF5 file ({e})") from e
+    schema = f.attrs.get("schema")
+    if isinstance(schema, bytes):
+        schema = schema.decode()
+    if schema != SCHEMA:
+        f.close()
+        raise SchemaError(f"{path}: not a cvsid results file (root attribute schema={schema!r})")
+    version = int(f.attrs.get("schema_version", -1))
+    if version != SCHEMA_VERSION:
+        f.close()
+        raise SchemaError(f"{path}: schema_version {version}; this reader knows {SCHEMA_VERSION}")
+    if group is not None and group not in f:
+        f.close()
+        raise SchemaError(f"{path}: no {group} group (this file holds {', '.join(sorted(f.keys())) or 'nothing'})")
+    return f
+
+
+def _attr(obj, name, default=None):
+    v = obj.attrs.get(name, default)
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _strs(ds):
+    return [s.decode() if isinstance(s, bytes) else str(s) for s in ds[()]]
+
+
+def read_root(path):
+    """The root attributes as a dict (docs/schema.md "Root attributes")."""
+    with _open(path, None) as f:
+        return {k: _attr(f, k) for k in f.attrs.keys()}
+
+
+# ---- /simulation
+
+
+def read_simulation(path, columns=None, t0=None, t1=None, states=False):
+    """The sampled trajectory of /simulation: a DataFrame indexed by ``time_s``.
+
+    columns: observable names to read (default: all continuous observables); t0, t1: read only
+    samples within [t0, t1] s; states: add the state columns (SI units, docs/schema.md) as well.
+    Attributes of /simulation are in ``frame.attrs`` (model, status, message, steady, beats, ...).
+    """
+    with _open(path, "/simulation") as f:
+        g = f["/simulation"]
+        t = g["time_s"][()]
+        lo = 0 if t0 is None else int(np.searchsorted(t, t0, side="left"))
+        hi = len(t) if t1 is None else int(np.searchsorted(t, t1, side="right"))
+        obs = g["observables"] if "observables" in g else {}
+        names = [k for k in obs.keys() if obs[k].shape == t.shape] if columns is None else list(columns)
+        data = {}
+        for n in names:
+            if n not in obs:
+                raise SchemaError(f"{path}: /simulation/observables has no {n} (has {', '.join(sorted(obs.keys()))})")
+            data[n] = obs[n][lo:hi]
+        if states and "states" in g:
+            st = g["states"][lo:hi, :]
+            for j, n in enumerate(_strs(g["state_names"])):
+                data[f"state_{n}"] = st[:, j]
+        frame = pd.DataFrame(data, index=pd.Index(t[lo:hi], name="time_s"))
+        frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+        return frame
+
+
+def read_simulation_readings(path):
+    """The beat-wise readings of /simulation: one row per reading (reading_time_s, sbp_ao, ...)."""
+    with _open(path, "/simulation") as f:
+        g = f["/simulation"]
+        rt = g["reading_time_s"][()] if "reading_time_s" in g else np.zeros(0)
+        obs = g["observables"] if "observables" in g else {}
+        data = {"reading_time_s": rt}
+        for n in sorted(obs.keys()):
+            if n.split("_")[0] in ("sbp", "dbp", "map") and obs[n].shape == rt.shape:
+                data[n] = obs[n][()]
+        frame = pd.DataFrame(data)
+        frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+        return frame
+
+
+# ---- /batch
+
+
+def batch_frame(instance_id, status, message, steps, param_names, params, extra=None):
+    """One row per instance: instance_id, status, message, steps, then every parameter."""
+    data = {"instance_id": list(instance_id), "status": np.asarray(status, dtype=np.int64),
+            "message": list(message), "steps": np.asarray(steps, dtype=np.int64)}
+    for k, v in (extra or {}).items():
+        data[k] = v
+    params = np.asarray(params, dtype=float).reshape(len(data["instance_id"]), len(param_names))
+    for j, n in enumerate(param_names):
+        data[n] = params[:, j]
+    return pd.DataFrame(data)
+
+
+def batch_readings_frame(instance_id, reading_time, readings, rows=None):
+    """One row per (instance, reading time); readings: name -> (N, R) array."""
+    ids = np.asarray(list(instance_id), dtype=object)
+    rows = np.arange(len(ids)) if rows is None else np.asarray(rows)
+    R = len(reading_time)
+    data = {"instance_id": np.repeat(ids[rows], R), "reading_time_s": np.tile(np.asarray(reading_time), len(rows))}
+    for n, v in readings.items():
+        data[n] = np.asarray(v).reshape(-1, R)[rows if v.shape[0] == len(ids) else slice(None)].reshape(-1)
+    return pd.DataFrame(data)
+
+
+def read_batch(path):
+    """/batch: one row per instance (instance_id, status, message, steps, the parameters;
+    steady, beats, steady_change, steady_time_s with --until-steady). Attributes in ``attrs``."""
+    with _open(path, "/batch") as f:
+        g = f["/batch"]
+        extra = {k: g[k][()] for k in ("steady", "beats", "steady_change", "steady_time_s") if k in g}
+        frame = batch_frame(_strs(g["instance_id"]), g["status"][()], _strs(g["message"]), g["steps"][()],
+                            _strs(g["param_names"]), g["params"][()], extra)
+        frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+        return frame
+
+
+def read_batch_readings(path, instances=None, names=None):
+    """/batch readings: one row per (instance, reading time) with the columns sbp_ao, dbp_ao, ...
+
+    instances: instance ids to read (default all; only their rows are read from the file);
+    names: observables to read (default all).
+    """
+    with _open(path, "/batch") as f:
+        g = f["/batch"]
+        ids = _strs(g["instance_id"])
+        if instances is None:
+            rows = np.arange(len(ids))
+        else:
+            where = {s: i for i, s in enumerate(ids)}
+            missing = [s for s in instances if s not in where]
+            if missing:
+                raise SchemaError(f"{path}: /batch has no instance {missing[0]}")
+            rows = np.array(sorted(where[s] for s in instances), dtype=int)
+        obs = g["observables"]
+        names = sorted(obs.keys()) if names is None else list(names)
+        readings = {n: obs[n][rows.tolist(), :] if len(rows) else np.zeros((0, obs[n].shape[1])) for n in names}
+        rt = g["reading_time_s"][()]
+        ids_sel = [ids[i] for i in rows]
+        return batch_readings_frame(ids_sel, rt, readings)
+
+
+# ---- /fit
+
+
+def fit_frame(param_names, patient_id, age, sex, status, message, estimate, std_error, lo, hi, identifiable,
+              scalars):
+    """One row per patient: patient_id, age, sex, status, message, the scalars (cost, rmse_mmHg,
+    iterations, n_simulations, wall_s), then per parameter P: P, P_se, P_lo, P_hi, P_identifiable."""
+    N, P = len(patient_id), len(param_names)
+    data = {"patient_id": list(patient_id), "age": np.asarray(age, dtype=float), "sex": list(sex),
+            "status": np.asarray(status, dtype=np.int64), "message": list(message)}
+    data.update(scalars)
+    shaped = [np.asarray(a, dtype=float).reshape(N, P) for a in (estimate, std_error, lo, hi)]
+    ident = np.asarray(identifiable, dtype=np.int64).reshape(N, P)
+    for j, n in enumerate(param_names):
+        data[n] = shaped[0][:, j]
+        data[f"{n}_se"] = shaped[1][:, j]
+        data[f"{n}_lo"] = shaped[2][:, j]
+        data[f"{n}_hi"] = shaped[3][:, j]
+        data[f"{n}_identifiable"] = ident[:, j]
+    frame = pd.DataFrame(data)
+    frame.attrs["param_names"] = list(param_names)
+    return frame
+
+
+def fit_traces_frame(traces):
+    """traces: [(patient_id, dict of time_s, sbp_data, dbp_data, sbp_model, dbp_model)]."""
+    parts = []
+    for pid, t in traces:
+        d = {"patient_id": [pid] * len(t["time_s"])}
+        for k in ("time_s", "sbp_data", "dbp_data", "sbp_model", "dbp_model"):
+            d[k] = np.asarray(t[k], dtype=float)
+        parts.append(pd.DataFrame(d))
+    cols = ["patient_id", "time_s", "sbp_data", "dbp_data", "sbp_model", "dbp_model"]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=cols)
+
+
+def fit_starts_frame(param_names, patient_id, patient_index, start, end, cost, iterations, status):
+    P = len(param_names)
+    patient_index = np.asarray(patient_index, dtype=np.int64)
+    start = np.asarray(start, dtype=float).reshape(-1, P)
+    end = np.asarray(end, dtype=float).reshape(-1, P)
+    data = {"patient_id": [patient_id[i] for i in patient_index], "patient_index": patient_index,
+            "cost": np.asarray(cost, dtype=float), "iterations": np.asarray(iterations, dtype=np.int64),
+            "status": np.asarray(status, dtype=np.int64)}
+    for j, n in enumerate(param_names):
+        data[f"{n}_start"] = start[:, j]
+        data[f"{n}_end"] = end[:, j]
+    return pd.DataFrame(data)
+
+
+def fit_profiles_frame(patient_id, profiles):
+    """profiles: {param: (values (N, K), chi2 (N, K))}."""
+    rows = {"patient_id": [], "param": [], "value": [], "chi2": []}
+    for name, (v, c) in profiles.items():
+        v, c = np.asarray(v, dtype=float), np.asarray(c, dtype=float)
+        for i, pid in enumerate(patient_id):
+            rows["patient_id"] += [pid] * v.shape[1]
+            rows["param"] += [name] * v.shape[1]
+            rows["value"] += list(v[i])
+            rows["chi2"] += list(c[i])
+    return pd.DataFrame(rows)
+
+
+def fit_correlation_frame(param_names, patient_id, correlation):
+    P = len(param_names)
+    c = np.asarray(correlation, dtype=float).reshape(len(patient_id), P, P)
+    rows = {"patient_id": [], "param_i": [], "param_j": [], "correlation": []}
+    for i, pid in enumerate(patient_id):
+        for a in range(P):
+            for b in range(P):
+                rows["patient_id"].append(pid)
+                rows["param_i"].append(param_names[a])
+                rows["param_j"].append(param_names[b])
+                rows["correlation"].append(c[i, a, b])
+    return pd.DataFrame(rows)
+
+
+_FIT_SCALARS = ("cost", "rmse_mmHg", "iterations", "n_simulations", "wall_s")
+
+
+def read_fit(path):
+    """/fit: one row per patient (see :func:`fit_frame`); attrs: model, site, param_names."""
+    with _open(path, "/fit") as f:
+        g = f["/fit"]
+        names = _strs(g["param_names"])
+        ids = _strs(g["patient_id"])
+        message = _strs(g["message"]) if "message" in g else [""] * len(ids)
+        frame = fit_frame(names, ids, g["age"][()], _strs(g["sex"]), g["status"][()], message, g["estimate"][()],
+                          g["std_error"][()], g["ci95_low"][()], g["ci95_high"][()], g["identifiable"][()],
+                          {k: g[k][()] for k in _FIT_SCALARS if k in g})
+        frame.attrs.update({k: _attr(g, k) for k in g.attrs.keys()})
+        return frame
+
+
+def read_fit_traces(path, patients=None):
+    """/fit/traces: one row per (patient, reading): time_s, sbp_data, dbp_data, sbp_model,
+    dbp_model. patients: ids to read (default every patient with a trace)."""
+    with _open(path, "/fit") as f:
+        tr = f["/fit/traces"] if "traces" in f["/fit"] else {}
+        ids = list(tr.keys()) if patients is None else list(patients)
+        order = _strs(f["/fit/patient_id"])
+        ids.sort(key=lambda s: order.index(s) if s in order else len(order))
+        out = []
+        for pid in ids:
+            if pid not in tr:
+                continue
+            g = tr[pid]
+            out.append((pid, {k: g[k][()] for k in ("time_s", "sbp_data", "dbp_data", "sbp_model", "dbp_model")}))
+        return fit_traces_frame(out)
+
+
+def read_fit_starts(path):
+    """/fit/starts: one row per multistart start (patient_id, cost, status, P_start, P_end, ...)."""
+    with _open(path, "/fit") as f:
+        g = f["/fit"]
+        names, ids = _strs(g["param_names"]), _strs(g["patient_id"])
+        if "starts" not in g:
+            return fit_starts_frame(names, ids, [], np.zeros((0, len(names))), np.zeros((0, len(names))), [], [], [])
+        s = g["starts"]
+        return fit_starts_frame(names, ids, s["patient_index"][()], s["start"][()], s["end"][()], s["cost"][()],
+                                s["iterations"][()], s["status"][()])
+
+
+def read_fit_profiles(path):
+    """/fit/profiles (with --profile): one row per (patient, param, point): value, chi2."""
+    with _open(path, "/fit") as f:
+        g = f["/fit"]
+        ids = _strs(g["patient_id"])
+        prof = {}
+        if "profiles" in g:
+            for n in _strs(g["param_names"]):
+                if n in g["profiles"]:
+                    prof[n] = (g["profiles"][n]["value"][()], g["profiles"][n]["chi2"][()])
+        return fit_profiles_frame(ids, prof)
+
+
+def read_fit_correlation(path):
+    """/fit/correlation: one row per (patient, param_i, param_j)."""
+    with _open(path, "/fit") as f:
+        g = f["/fit"]
+        return fit_correlation_frame(_strs(g["param_names"]), _strs(g["patient_id"]), g["correlation"][()])
+
+
+# ---- /study
+
+
+def study_frame(param_names, output_names, samples, outputs, status, covariates=None):
+    """One row per sample: sample, status, the factors, the outputs, then the covariates (age,
+    sex and the parameters the covariate model set, prefixed "cov_" where a factor has the name)."""
+    samples = np.asarray(samples, dtype=float).reshape(-1, len(param_names))
+    outputs = np.asarray(outputs, dtype=float).reshape(-1, len(output_names))
+    data = {"sample": np.arange(samples.shape[0]), "status": np.asarray(status, dtype=np.int64)}
+    for j, n in enumerate(param_names):
+        data[n] = samples[:, j]
+    for j, n in enumerate(output_names):
+        data[n] = outputs[:, j]
+    for k, v in (covariates or {}).items():
+        data[k if k not in data else f"cov_{k}"] = v
+    frame = pd.DataFrame(data)
+    frame.attrs["param_names"] = list(param_names)
+    frame.attrs["output_names"] = list(output_names)
+    return frame
+
+
+def study_indices_frame(param_names, output_names, sobol=None, morris=None):
+    """One row per (factor, output) with the Sobol (S1, ST, S1_conf, ST_conf) or Morris
+    (mu_star, mu, sigma) indices."""
+    P, Q = len(param_names), len(output_names)
+    data = {"param": np.repeat(list(param_names), Q), "output": np.tile(list(output_names), P)}
+    for block in (sobol or {}), (morris or {}):
+        for k, v in block.items():
+            data[k] = np.asarray(v, dtype=float).reshape(P * Q)
+    return pd.DataFrame(data)
+
+
+def read_study(path):
+    """/study: one row per sample (see :func:`study_frame`); attrs: model, design, protocol, ..."""
+    with _open(path, "/study") as f:
+        g = f["/study"]
+        cov = None
+        if "covariates" in g:
+            cov = {k: (_strs(g["covariates"][k]) if k == "sex" else g["covariates"][k][()]) for k in g["covariates"].keys()}
+        frame = study_frame(_strs(g["param_names"]), _strs(g["output_names"]), g["samples"][()], g["outputs"][()],
+                            g["status"][()], cov)
+        frame.attrs.update({k: _attr(g, k) for k in g.attrs.keys()})
+        return frame
+
+
+def read_study_indices(path):
+    """/study/sobol or /study/morris: one row per (factor, output); empty without either."""
+    with _open(path, "/study") as f:
+        g = f["/study"]
+        sobol = {k: g["sobol"][k][()] for k in g["sobol"].keys()} if "sobol" in g else None
+        morris = {k: g["morris"][k][()] for k in g["morris"].keys()} if "morris" in g else None
+        return study_indices_frame(_strs(g["param_names"]), _strs(g["output_names"]), sobol, morris)
+
+
+# ---- /tune
+
+
+def read_tune(path):
+    """/tune grid: one row per candidate: the grid parameters, the metrics, stable, status,
+    message, max_pole_real_per_s. Empty when the config had no [grid]."""
+    with _open(path, "/tune") as f:
+        g = f["/tune"]
+        if "grid" not in g:
+            return pd.DataFrame()
+        names = _strs(g["param_names"])
+        grid = g["grid"][()].reshape(-1, len(names))
+        data = {n: grid[:, j] for j, n in enumerate(names)}
+        metrics = _strs(g["metric_names"])
+        m = g["metrics"][()].reshape(-1, len(metrics))
+        for j, n in enumerate(metrics):
+            data[n] = m[:, j]
+        for k in ("stable", "status", "max_pole_real_per_s"):
+            if k in g:
+                data[k] = g[k][()]
+        if "message" in g:
+            data["message"] = _strs(g["message"])
+        frame = pd.DataFrame(data)
+        frame.attrs.update({k: _attr(g, k) for k in g.attrs.keys()})
+        frame.attrs["param_names"], frame.attrs["metric_names"] = names, metrics
+        return frame
+
+
+def read_tune_optimum(path):
+    """/tune/optimum as a dict: params {name: value}, metrics {name: value}, constraints (a
+    DataFrame), run (a DataFrame time_s, p_ref, p_sa, u) and the attributes; None without one."""
+    with _open(path, "/tune") as f:
+        g = f["/tune"]
+        if "optimum" not in g:
+            return None
+        o = g["optimum"]
+        out = {k: _attr(o, k) for k in o.attrs.keys()}
+        out["params"] = dict(zip(_strs(o["param_names"]), o["param_values"][()]))
+        out["metrics"] = dict(zip(_strs(g["metric_names"]), o["metrics"][()]))
+        if "constraint_names" in o:
+            out["constraints"] = pd.DataFrame({
+                "name": _strs(o["constraint_names"]), "sense": _strs(o["constraint_sense"]),
+                "bound": o["constraint_bounds"][()], "value": o["constraint_values"][()],
+                "active": o["active_constraints"][()]})
+        if "time_s" in o:
+            out["run"] = pd.DataFrame({k: o[k][()] for k in ("time_s", "p_ref", "p_sa", "u") if k in o})
+        return out
