@@ -2,7 +2,8 @@
 # documentation, and the libraries as an exported CMake package:
 #   find_package(cvsid CONFIG REQUIRED)
 #   target_link_libraries(app PRIVATE cvsid::core)   # also cvsid::data, ::results, ::fitting, ::studies
-# Layout (GNUInstallDirs): bin/cvsid, share/cvsid/plot.py, share/doc/cvsid/, include/cvsid/<folder>/*.hpp,
+# Layout (GNUInstallDirs): bin/cvsid, share/cvsid/plot.py, lib/python3.<minor>/dist-packages/cvsid/ (the
+# Python package, python/CMakeLists.txt), share/doc/cvsid/, include/cvsid/<folder>/*.hpp,
 # lib/libcvsid_*.a, lib/cmake/cvsid/. tests/consumer/ is the project CI builds against it.
 include(CMakePackageConfigHelpers)
 
@@ -32,8 +33,15 @@ write_basic_package_version_file(${PROJECT_BINARY_DIR}/cvsidConfigVersion.cmake 
 install(FILES ${PROJECT_BINARY_DIR}/cvsidConfig.cmake ${PROJECT_BINARY_DIR}/cvsidConfigVersion.cmake
         DESTINATION ${CVSID_INSTALL_CMAKEDIR})
 
-# `cvsid plot` looks for the script at this path relative to its own executable (cli/cmd_plot.cpp).
-install(FILES scripts/plot.py DESTINATION ${CMAKE_INSTALL_DATADIR}/cvsid)
+# `cvsid plot` looks for the script at this path relative to its own executable (cli/cmd_plot.cpp);
+# the installed copy finds the installed Python package (python/CMakeLists.txt) relative to itself.
+file(RELATIVE_PATH cvsid_plot_to_package "${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_DATADIR}/cvsid"
+     "${CMAKE_INSTALL_PREFIX}/${CVSID_PYTHON_INSTALL_DIR}")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS scripts/plot.py)
+file(READ scripts/plot.py cvsid_plot_text)
+string(REPLACE "PACKAGE_DIR = \"../python\"" "PACKAGE_DIR = \"${cvsid_plot_to_package}\"" cvsid_plot_text "${cvsid_plot_text}")
+file(GENERATE OUTPUT ${PROJECT_BINARY_DIR}/installed/plot.py CONTENT "${cvsid_plot_text}")
+install(PROGRAMS ${PROJECT_BINARY_DIR}/installed/plot.py DESTINATION ${CMAKE_INSTALL_DATADIR}/cvsid)
 install(FILES README.md LICENSE CHANGELOG.md CITATION.cff DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/docs)
 install(DIRECTORY studies/examples/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/examples)

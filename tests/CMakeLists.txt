@@ -53,7 +53,8 @@ add_test(NAME tree_stands_alone COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_
 add_test(NAME docs_commands COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/check_docs.py ${PROJECT_SOURCE_DIR}
   $<TARGET_FILE:cvsid> ${CMAKE_CTEST_COMMAND} ${PROJECT_BINARY_DIR})
 add_test(NAME install_consumer COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DSRC=${PROJECT_SOURCE_DIR}
-  -DWORK=${PROJECT_BINARY_DIR}/test_out/install_consumer -P ${PROJECT_SOURCE_DIR}/tests/consumer_test.cmake)
+  -DWORK=${PROJECT_BINARY_DIR}/test_out/install_consumer -DPYDIR=${CVSID_PYTHON_INSTALL_DIR} -DWITH_PYTHON=${CVSID_PYTHON}
+  -DPYTHON=${Python3_EXECUTABLE} -P ${PROJECT_SOURCE_DIR}/tests/consumer_test.cmake)
 set_tests_properties(docs_commands install_consumer PROPERTIES TIMEOUT 600)
 # --- cohort fits at scale (runner, per-patient commits, resume, config, MPI)
 cvsid_test(test_fit_scale cvsid_fitting cvsid_results)

@@ -1,6 +1,9 @@
 # ctest `install_consumer`: installs the build into PREFIX, then configures, builds and runs
 # tests/consumer/ (find_package(cvsid) + cvsid::core) against that prefix only.
-#   cmake -DBUILD=<build dir> -DSRC=<source dir> -DWORK=<scratch dir> -P consumer_test.cmake
+# Then the installed Python package: `cvsid plot` draws through it, and (with the module built)
+# it imports from PREFIX/PYDIR and simulates.
+#   cmake -DBUILD=<build dir> -DSRC=<source dir> -DWORK=<scratch dir> -DPYDIR=<package dir, relative>
+#         -DWITH_PYTHON=ON|OFF -DPYTHON=<python3> -P consumer_test.cmake
 file(REMOVE_RECURSE "${WORK}")
 set(prefix "${WORK}/prefix")
 macro(run)
@@ -34,3 +37,30 @@ if(at EQUAL -1)
   message(FATAL_ERROR "installed cvsid plot does not use ${prefix}/share/cvsid/plot.py: ${out}")
 endif()
 message(STATUS "installed cvsid plot runs ${prefix}/share/cvsid/plot.py")
+
+# The installed script runs the installed package (not the source tree's): a real plot of the file.
+unset(ENV{CVSID_PYTHON})
+foreach(f __init__.py plot.py readers.py plots.py)
+  if(NOT EXISTS "${prefix}/${PYDIR}/cvsid/${f}")
+    message(FATAL_ERROR "cmake --install did not install ${PYDIR}/cvsid/${f}")
+  endif()
+endforeach()
+set(ENV{MPLCONFIGDIR} "${WORK}")
+run("${prefix}/bin/cvsid" plot "${WORK}/one.h5" --out "${WORK}/plots")
+if(NOT EXISTS "${WORK}/plots/fig_3_7_systemic_pulmonary.png")
+  message(FATAL_ERROR "installed cvsid plot wrote no fig_3_7_systemic_pulmonary.png: ${out}")
+endif()
+run("${PYTHON}" -c "import sys; sys.path.insert(0, '${prefix}/${PYDIR}'); import cvsid.plot; print(cvsid.plot.__file__)")
+string(FIND "${out}" "${prefix}/${PYDIR}/cvsid/plot.py" at)
+if(at EQUAL -1)
+  message(FATAL_ERROR "the installed package is not the one imported: ${out}")
+endif()
+if(WITH_PYTHON)
+  set(ENV{PYTHONPATH} "${prefix}/${PYDIR}")
+  run("${PYTHON}" -c "import cvsid; s = cvsid.simulate('open-loop', beats=2); assert s.ok and s.beats == 2, s; print(cvsid.__file__)")
+  string(FIND "${out}" "${prefix}/${PYDIR}/cvsid/__init__.py" at)
+  if(at EQUAL -1)
+    message(FATAL_ERROR "import cvsid did not load the installed package: ${out}")
+  endif()
+  message(STATUS "installed Python package: ${out}")
+endif()

@@ -59,8 +59,9 @@ def _open(path, group):
         f.close()
         raise SchemaError(f"{path}: schema_version {version}; this reader knows {SCHEMA_VERSION}")
     if group is not None and group not in f:
+        holds = ", ".join("/" + k for k in sorted(f.keys())) or "nothing"
         f.close()
-        raise SchemaError(f"{path}: no {group} group (this file holds {', '.join(sorted(f.keys())) or 'nothing'})")
+        raise SchemaError(f"{path}: no {group} group (this file holds {holds})")
     return f
 
 
@@ -132,6 +133,12 @@ def read_simulation_readings(path):
 # ---- /batch
 
 
+def _reading_order(name):
+    """sbp_ao, dbp_ao, map_ao, sbp_sa, ...: by site, then SBP, DBP, MAP."""
+    kind, _, site = name.partition("_")
+    return site, {"sbp": 0, "dbp": 1, "map": 2}.get(kind, 3), name
+
+
 def batch_frame(instance_id, status, message, steps, param_names, params, extra=None):
     """One row per instance: instance_id, status, message, steps, then every parameter."""
     data = {"instance_id": list(instance_id), "status": np.asarray(status, dtype=np.int64),
@@ -150,7 +157,7 @@ def batch_readings_frame(instance_id, reading_time, readings, rows=None):
     rows = np.arange(len(ids)) if rows is None else np.asarray(rows)
     R = len(reading_time)
     data = {"instance_id": np.repeat(ids[rows], R), "reading_time_s": np.tile(np.asarray(reading_time), len(rows))}
-    for n, v in readings.items():
+    for n, v in sorted(readings.items(), key=lambda kv: _reading_order(kv[0])):
         data[n] = np.asarray(v).reshape(-1, R)[rows if v.shape[0] == len(ids) else slice(None)].reshape(-1)
     return pd.DataFrame(data)
 
@@ -340,7 +347,8 @@ def read_fit_correlation(path):
 
 def study_frame(param_names, output_names, samples, outputs, status, covariates=None):
     """One row per sample: sample, status, the factors, the outputs, then the covariates (age,
-    sex and the parameters the covariate model set, prefixed "cov_" where a factor has the name)."""
+    sex, then the parameters the covariate model set in name order; a covariate equal to the
+    factor of its name is not repeated, one that differs is prefixed "cov_")."""
     samples = np.asarray(samples, dtype=float).reshape(-1, len(param_names))
     outputs = np.asarray(outputs, dtype=float).reshape(-1, len(output_names))
     data = {"sample": np.arange(samples.shape[0]), "status": np.asarray(status, dtype=np.int64)}
@@ -348,8 +356,15 @@ def study_frame(param_names, output_names, samples, outputs, status, covariates=
         data[n] = samples[:, j]
     for j, n in enumerate(output_names):
         data[n] = outputs[:, j]
-    for k, v in (covariates or {}).items():
-        data[k if k not in data else f"cov_{k}"] = v
+    cov = covariates or {}
+    for k in sorted(cov, key=lambda n: ({"age": 0, "sex": 1}.get(n, 2), n)):
+        v = cov[k]
+        if k in data:  # a factor of the same name: the covariate column only where it differs
+            if k != "sex" and np.array_equal(np.asarray(v, dtype=float), data[k], equal_nan=True):
+                continue
+            data[f"cov_{k}"] = v
+        else:
+            data[k] = v
     frame = pd.DataFrame(data)
     frame.attrs["param_names"] = list(param_names)
     frame.attrs["output_names"] = list(output_names)
@@ -361,9 +376,9 @@ def study_indices_frame(param_names, output_names, sobol=None, morris=None):
     (mu_star, mu, sigma) indices."""
     P, Q = len(param_names), len(output_names)
     data = {"param": np.repeat(list(param_names), Q), "output": np.tile(list(output_names), P)}
-    for block in (sobol or {}), (morris or {}):
-        for k, v in block.items():
-            data[k] = np.asarray(v, dtype=float).reshape(P * Q)
+    for block, order in ((sobol or {}, ("S1", "ST", "S1_conf", "ST_conf")), (morris or {}, ("mu_star", "mu", "sigma"))):
+        for k in sorted(block, key=lambda n: (order.index(n) if n in order else len(order), n)):
+            data[k] = np.asarray(block[k], dtype=float).reshape(P * Q)
     return pd.DataFrame(data)
 
 
