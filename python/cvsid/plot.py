@@ -705,10 +705,7 @@ class Plotter:
             cov["age"] = age.reshape(-1)[:m]
         if sex is not None and len(sex) >= m:
             cov["sex"] = sex[:m]
-        table = study_frame(pn, on, X[:m], Y[:m], status, None)
-        for k, v in cov.items():  # the covariates group holds the real age and sex of each sample
-            table[k] = v
-        return table
+        return study_frame(pn, on, X[:m], Y[:m], status, cov)
 
     def fig_study_age(self):
         table = self.study_table()

@@ -347,8 +347,10 @@ def read_fit_correlation(path):
 
 def study_frame(param_names, output_names, samples, outputs, status, covariates=None):
     """One row per sample: sample, status, the factors, the outputs, then the covariates (age,
-    sex, then the parameters the covariate model set in name order; a covariate equal to the
-    factor of its name is not repeated, one that differs is prefixed "cov_")."""
+    sex as "M"/"F", then the parameters the covariate model set, in name order). A varied sex is
+    the design factor "sex" (1 = female, docs/schema.md); with covariates that column is
+    sex_code and "sex" holds the letters. A covariate equal to the factor of its name is not
+    repeated; one that differs is prefixed "cov_"."""
     samples = np.asarray(samples, dtype=float).reshape(-1, len(param_names))
     outputs = np.asarray(outputs, dtype=float).reshape(-1, len(output_names))
     data = {"sample": np.arange(samples.shape[0]), "status": np.asarray(status, dtype=np.int64)}
@@ -359,10 +361,13 @@ def study_frame(param_names, output_names, samples, outputs, status, covariates=
     cov = covariates or {}
     for k in sorted(cov, key=lambda n: ({"age": 0, "sex": 1}.get(n, 2), n)):
         v = cov[k]
-        if k in data:  # a factor of the same name: the covariate column only where it differs
-            if k != "sex" and np.array_equal(np.asarray(v, dtype=float), data[k], equal_nan=True):
-                continue
-            data[f"cov_{k}"] = v
+        if k == "sex":  # "M"/"F"; the design's code (1 = female) of a varied sex stays as sex_code
+            if "sex" in data:
+                data["sex_code"] = data.pop("sex")
+            data["sex"] = list(v)
+        elif k in data:  # a factor of the same name: the covariate column only where it differs
+            if not np.array_equal(np.asarray(v, dtype=float), data[k], equal_nan=True):
+                data[f"cov_{k}"] = v
         else:
             data[k] = v
     frame = pd.DataFrame(data)
