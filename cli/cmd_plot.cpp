@@ -1,5 +1,6 @@
-// `cvsid plot F.h5 --out DIR`: draws PNG figures of whatever F.h5 holds with scripts/plot.py
-// (Debian's /usr/bin/python3 with matplotlib + h5py; CVSID_PYTHON / CVSID_PLOT_SCRIPT override).
+// `cvsid plot F.h5 --out DIR`: draws PNG figures of whatever F.h5 holds with scripts/plot.py, which
+// runs the Python package's plotting command (python/cvsid/plot.py; Debian's /usr/bin/python3 with
+// matplotlib, h5py, pandas; CVSID_PYTHON / CVSID_PLOT_SCRIPT override).
 // The script is looked up beside an installed executable first (CVSID_PLOT_FROM_BIN, e.g.
 // ../share/cvsid/plot.py), then in the source tree the executable was built from.
 #include <sys/wait.h>
