@@ -79,3 +79,22 @@ def test_fit_bad_arguments(fits, tmp_path):
     code, err = run_exe("fit", "--cohort", fits["manifest"], "--model", "closed-loop", "--free", "K2,nope",
                         "--out", str(tmp_path / "x.h5"), check=False)
     assert code == 2 and "--free K2,nope: unknown parameter(s) nope for model closed-loop" in err
+
+
+def test_keyboard_interrupt_stops_handing_out_patients(tmp_path):
+    # Six patients fitted one after the other; SIGINT during the first: the call returns with
+    # KeyboardInterrupt once the patient in flight is done, without fitting the others, and the
+    # committed patients stay in OUT.part.
+    import os
+    import signal
+    import threading
+    from conftest import SYNTHETIC
+    out = tmp_path / "fits.h5"
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt, match=r"cvsid.fit interrupted: [1-5] of 6 patients fitted"):
+        cvsid.fit(f"{SYNTHETIC}/patients.csv", free=FREE, until=60, threads=1, out=str(out))
+    timer.join()
+    assert not out.exists() and (tmp_path / "fits.h5.part").exists()
+    part = cvsid.read_fit(str(tmp_path / "fits.h5.part"))
+    assert (part["status"] >= 0).sum() in range(1, 6) and (part["status"] == -1).sum() >= 1
