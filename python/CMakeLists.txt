@@ -29,6 +29,7 @@ if(CVSID_PYTHON)
   target_compile_definitions(cvsid_python PRIVATE CVSID_VERSION="${CVSID_VERSION_STRING}")
   install(TARGETS cvsid_python LIBRARY DESTINATION ${CVSID_PYTHON_INSTALL_DIR}/cvsid)
   if(CVSID_BUILD_TESTS)
+    enable_testing()  # this directory is added before the top level enables testing for tests/
     # python/tests (pytest) against the build tree; temp files and matplotlib's cache in the build tree.
     set(work ${PROJECT_BINARY_DIR}/test_out/python)
     file(MAKE_DIRECTORY ${work})
