@@ -124,23 +124,30 @@ class Simulation:
 def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, beats=None, duration=None,
              until_steady=None, max_beats=None, record_beats=None, sample_every=None, reading_every=None,
              rtol=1e-6, atol=1e-6, integrator="cvodes", out=None, force=False):
-    """One instance of model A (``"open-loop"``) or D (``"closed-loop"``), as ``cvsid simulate``.
+    """One instance of model A (``"open-loop"``), C (``"controller"``) or D (``"closed-loop"``),
+    as ``cvsid simulate``.
 
     params: {name: value} in docs/model.md units. Model D: ``protocol`` ("rest", "walk", "run",
     "bruce") or ``inputs`` (a DataFrame or dict with time_s, hr_bpm, workload), readings every
     ``reading_every`` s (default 5), samples every ``sample_every`` s (default 0.01), ``duration``
     cuts the protocol. Model A: ``beats`` (default 40), ``duration`` or ``until_steady`` (True or
     a tolerance; ``max_beats`` default 2000), the last ``record_beats`` beats (default 3; 0 = all)
-    sampled every ``sample_every`` s (default 0.001), ``valves`` "timed" or "pressure".
+    sampled every ``sample_every`` s (default 0.001), ``valves`` "timed" or "pressure". Model C:
+    ``inputs`` the reference (time_s, p_ref_mmHg), sampled every ``sample_every`` s (default 1),
+    ``duration`` from its first time (default: to its end).
     integrator: "cvodes" (default) or "batch" (RODAS4). out: also write the /simulation file the
     executable writes for the same settings. Returns a :class:`Simulation`.
     """
-    t, hr, w = _inputs(inputs)
+    t = hr = w = rt = pref = None
+    if model == "controller" and inputs is not None:
+        rt, pref = (v.tolist() for v in _columns(inputs, ("time_s", "p_ref_mmHg"), "inputs"))
+    else:
+        t, hr, w = _inputs(inputs)
     d = _cvsid.simulate(model, _params(params), t, hr, w, protocol or "", valves or "", beats, duration,
                         _steady(until_steady), max_beats, record_beats, sample_every, reading_every, float(rtol),
                         float(atol), integrator, os.fspath(out) if out else "", bool(force),
                         _command("simulate", model=model, protocol=protocol, beats=beats, duration=duration,
-                                 until_steady=until_steady, integrator=integrator))
+                                 until_steady=until_steady, integrator=integrator), rt, pref)
     return Simulation(model=model, time_s=d["time_s"], state_names=list(d["state_names"]), states=d["states"],
                       observables=dict(d["observables"]), reading_time_s=d["reading_time_s"],
                       readings=dict(d["readings"]), status=d["status"], message=d["message"], steps=d["steps"],

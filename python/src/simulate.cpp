@@ -13,6 +13,7 @@
 #include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
+#include "core/models/controller.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/readings.hpp"
 #include "core/simulate.hpp"
@@ -23,6 +24,7 @@
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
 #include "results/simulation_io.hpp"
+#include "studies/tuning.hpp"
 
 namespace cvsid::py {
 
@@ -126,6 +128,7 @@ struct SimArgs {
   std::string model;
   pb::dict params;
   InputsArg inputs;
+  std::optional<std::vector<double>> ref_time_s, p_ref;  // model C's reference
   std::string protocol, valves;
   OptI beats;
   OptD duration, until_steady;
@@ -135,6 +138,66 @@ struct SimArgs {
   std::string integrator = "cvodes", out, command;
   bool force = false;
 };
+
+// Model C over a reference P_ref(t), as cli/cmd_simulate_controller.cpp: the reference arrays
+// pass the P_ref CSV reader's rules ("inputs:<line>: ...").
+pb::dict simulate_controller_py(const SimArgs& a) {
+  using models::Controller;
+  reject(a.beats.has_value(), "beats", a.model), reject(a.until_steady.has_value(), "until_steady", a.model);
+  reject(a.max_beats.has_value(), "max_beats", a.model), reject(a.record_beats.has_value(), "record_beats", a.model);
+  reject(!a.valves.empty(), "valves", a.model), reject(!a.protocol.empty(), "protocol", a.model);
+  reject(a.reading_every.has_value(), "reading_every", a.model), reject(a.inputs.given(), "inputs (time_s, hr_bpm, workload)", a.model);
+  if (!a.p_ref) throw InputError("model controller needs inputs with time_s, p_ref_mmHg (the reference pressure)");
+  if (a.ref_time_s->size() != a.p_ref->size())
+    throw InputError("inputs: time_s and p_ref_mmHg differ in length (" + std::to_string(a.ref_time_s->size()) + ", " +
+                     std::to_string(a.p_ref->size()) + ")");
+  std::string text = "time_s,p_ref_mmHg\n";
+  for (size_t k = 0; k < a.p_ref->size(); ++k) text += shortest((*a.ref_time_s)[k]) + "," + shortest((*a.p_ref)[k]) + "\n";
+  const data::PrefSeries ref = data::parse_pref(text, "inputs");
+  auto p = default_params(Controller::params());
+  apply_assignments(Controller::params(), assignments(a.params), p, a.model, "params");
+  const double t0 = ref.time_s.front();
+  const double t_end = a.duration ? t0 + *a.duration : ref.time_s.back();
+  if (!(t_end > t0)) throw InputError("inputs: a single reference sample: give duration");
+  const double dt = a.sample_every.value_or(1.0);  // the model's default sampling: 1 s
+  CvodesOptions opt;
+  opt.rtol = a.rtol;
+  opt.atol = a.atol;
+  opt.validate();
+  const batch::BatchOptions bopt{a.rtol, a.atol};
+  if (a.integrator == "batch") bopt.validate();
+  std::optional<results::Output> output;
+  std::optional<results::File> file;
+  if (!a.out.empty()) {
+    std::ostringstream cfg;  // the executable's resolved configuration; inputs: the arrays
+    cfg.precision(17);
+    cfg << "model = \"controller\"\ninputs = \"(in memory)\"\nt0_s = " << t0 << "\nt_end_s = " << t_end
+        << "\nintegrator = \"" << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nsample_every = " << dt
+        << "\n[params]\n";
+    for (size_t i = 0; i < p.size(); ++i)
+      cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
+    output.emplace(results::OutputSpec{a.out, std::string(results::schema::kSimulation), {}, a.force});
+    file.emplace(output->create({CVSID_VERSION, a.command, cfg.str(), {}}));
+  }
+  const PiecewiseLinear sig = studies::as_signal(ref);
+  SimulationResult r;
+  {
+    Interrupt stop;
+    {
+      pb::gil_scoped_release nogil;
+      r = a.integrator == "batch" ? models::simulate_controller<batch::Solo<Controller>>(p, sig, t0, t_end, dt, bopt)
+                                  : models::simulate_controller(p, sig, t0, t_end, dt, opt);
+    }
+    stop.raise_if_requested("cvsid.simulate interrupted (nothing written)");
+  }
+  if (file) {
+    results::write_simulation(*file, r, a.model);
+    file->write_attr_double("/simulation", "alpha", p[Controller::alpha]);
+    file->write_attr_string("/simulation", "inputs", "(in memory)");
+    output->commit(*file);
+  }
+  return simulation_dict(r);
+}
 
 pb::dict simulate_py(const SimArgs& a) {
   check_integrator(a.integrator);
@@ -204,9 +267,10 @@ pb::dict simulate_py(const SimArgs& a) {
     const double every = a.reading_every.value_or(5.0);
     if (!(every > 0)) throw InputError("reading_every=" + shortest(every) + ": must be > 0 s");
     for (double t = every; t <= spec.t_end + 1e-9; t += every) spec.reading_times.push_back(t);
+  } else if (a.model == "controller") {
+    return simulate_controller_py(a);
   } else {
-    throw InputError("model " + a.model + ": cvsid.simulate runs open-loop or closed-loop (model C: the executable's "
-                     "`cvsid simulate --model controller`)");
+    throw InputError("model " + a.model + ": cvsid.simulate runs open-loop, closed-loop or controller");
   }
   spec.validate();
   std::optional<results::Output> output;
@@ -414,15 +478,17 @@ void add_simulate(pb::module_& m) {
          std::optional<std::vector<double>> hr_bpm, std::optional<std::vector<double>> workload, const std::string& protocol,
          const std::string& valves, OptI beats, OptD duration, OptD until_steady, OptI max_beats, OptI record_beats,
          OptD sample_every, OptD reading_every, double rtol, double atol, const std::string& integrator,
-         const std::string& out, bool force, const std::string& command) {
-        SimArgs a{model, params, {time_s, hr_bpm, workload}, protocol, valves, beats, duration, until_steady, max_beats,
-                  record_beats, sample_every, reading_every, rtol, atol, integrator, out, command, force};
+         const std::string& out, bool force, const std::string& command, std::optional<std::vector<double>> ref_time_s,
+         std::optional<std::vector<double>> p_ref) {
+        SimArgs a{model, params, {time_s, hr_bpm, workload}, ref_time_s, p_ref, protocol, valves, beats, duration,
+                  until_steady, max_beats, record_beats, sample_every, reading_every, rtol, atol, integrator, out, command,
+                  force};
         return simulate_py(a);
       },
       pb::arg("model"), pb::arg("params"), pb::arg("time_s"), pb::arg("hr_bpm"), pb::arg("workload"), pb::arg("protocol"),
       pb::arg("valves"), pb::arg("beats"), pb::arg("duration"), pb::arg("until_steady"), pb::arg("max_beats"),
       pb::arg("record_beats"), pb::arg("sample_every"), pb::arg("reading_every"), pb::arg("rtol"), pb::arg("atol"),
-      pb::arg("integrator"), pb::arg("out"), pb::arg("force"), pb::arg("command"));
+      pb::arg("integrator"), pb::arg("out"), pb::arg("force"), pb::arg("command"), pb::arg("ref_time_s"), pb::arg("p_ref"));
   m.def(
       "simulate_batch",
       [](const std::string& model, std::vector<std::string> ids, std::vector<std::string> columns, std::vector<double> values,

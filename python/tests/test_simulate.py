@@ -166,3 +166,19 @@ def test_gil_released_during_a_run():
     t.join()
     # With the GIL held the loop could not run at all between the start and the end of the call.
     assert len(ticks) > 20
+
+
+def test_controller_same_as_executable(tmp_path):
+    # Model C over a reference P_ref(t): the executable reads it from a file, Python from a frame.
+    ref = pd.DataFrame({"time_s": [0.0, 60.0, 120.0, 300.0], "p_ref_mmHg": [93.0, 110.0, 105.0, 95.0]})
+    csv = tmp_path / "ref.csv"
+    ref.to_csv(csv, index=False)
+    a, b = str(tmp_path / "exe.h5"), str(tmp_path / "py.h5")
+    run_exe("simulate", "--model", "controller", "--inputs", str(csv), "--set", "alpha=12", "--sample-every", "0.5",
+            "--out", a)
+    s = cvsid.simulate("controller", {"alpha": 12}, inputs=ref, sample_every=0.5, out=b)
+    # Only the name of the inputs differs: the file's path, or "(in memory)".
+    assert_same_group(a, b, "/simulation", skip={"@inputs"})
+    assert s.ok and s.time_s[0] == 0.0 and s.time_s[-1] == 300.0
+    with pytest.raises(cvsid.InputError, match="needs inputs with time_s, p_ref_mmHg"):
+        cvsid.simulate("controller")

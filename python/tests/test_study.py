@@ -127,3 +127,45 @@ def test_tune_reader_round_trip(tmp_path):
         assert np.array_equal(t["stable"].to_numpy(), f["tune/stable"][()])
     assert list(t["alpha"]) == [5.0, 10.0, 20.0]
     assert cvsid.read_tune_optimum(path) is None  # no [optimize] table
+
+
+INTERRUPTED = """model = "closed-loop"
+seed = 5
+[protocol]
+builtin = "rest"
+duration_s = 20
+[parameters]
+K2 = [0.2, 0.8]
+[design]
+type = "lhs"
+N = 32
+[[outputs]]
+kind = "mean"
+observable = "p_ao"
+window = "all"
+"""
+
+
+def test_keyboard_interrupt_keeps_committed_rows_and_the_executable_resumes(tmp_path):
+    # One sample per batch: SIGINT after 0.3 s stops the study between two batches with the rows
+    # so far committed in OUT.part; `cvsid study --resume` completes that file, and the result is
+    # the uninterrupted study's.
+    import os
+    import signal
+    import threading
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(INTERRUPTED)
+    out = tmp_path / "s.h5"
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt, match=r"cvsid.study interrupted: \d+ of 32 samples computed and committed"):
+        cvsid.study(str(cfg), out=str(out), threads=1, batch=1)
+    timer.join()
+    part = tmp_path / "s.h5.part"
+    assert not out.exists() and part.exists()
+    status = cvsid.read_study(str(part))["status"]
+    assert (status == 0).sum() >= 1 and (status == -1).sum() >= 1
+    run_exe("study", "--config", str(cfg), "--out", str(out), "--resume")
+    whole = cvsid.study(str(cfg), threads=2)
+    pd.testing.assert_frame_equal(cvsid.read_study(str(out)), whole.table, check_like=False, check_exact=True,
+                                  obj="resumed study")
