@@ -39,17 +39,14 @@ pb::array_t<double> array(const std::vector<double>& v);
 // The flag the SIGINT handler sets during a call (see the header comment).
 class Interrupt {
  public:
-  Interrupt();   // installs the handler, clears the flag
-  ~Interrupt();  // restores the previous handler
+  Interrupt();   // installs the handler and clears the flag (the first of overlapping calls)
+  ~Interrupt();  // restores Python's handler (the last of overlapping calls)
   Interrupt(const Interrupt&) = delete;
   Interrupt& operator=(const Interrupt&) = delete;
   static bool requested() { return flag().load(std::memory_order_relaxed); }
   static std::atomic<bool>& flag();
   // With the GIL held: raises KeyboardInterrupt (throws error_already_set) if SIGINT came.
   void raise_if_requested(const std::string& what) const;
-
- private:
-  struct sigaction old_ = {};
 };
 
 // Stops an integration once Interrupt::requested().

@@ -2,6 +2,7 @@
 // C++ libraries become cvsid.InputError (a ValueError) and cvsid.LibraryError (a RuntimeError)
 // with the same one-line message.
 #include <charconv>
+#include <mutex>
 
 #include "core/error.hpp"
 #include "core/models/baroreflex.hpp"
@@ -84,15 +85,28 @@ std::atomic<bool>& Interrupt::flag() {
   return f;
 }
 
+namespace {
+// Calls may overlap (from Python threads): the first one in installs the handler, the last one
+// out restores Python's.
+std::mutex g_interrupt_mutex;
+int g_interrupt_depth = 0;
+struct sigaction g_interrupt_old = {};
+}  // namespace
+
 Interrupt::Interrupt() {
+  const std::lock_guard<std::mutex> lock(g_interrupt_mutex);
+  if (g_interrupt_depth++ > 0) return;
   flag().store(false);
   struct sigaction sa = {};
   sa.sa_handler = on_sigint;
   sigemptyset(&sa.sa_mask);
-  sigaction(SIGINT, &sa, &old_);
+  sigaction(SIGINT, &sa, &g_interrupt_old);
 }
 
-Interrupt::~Interrupt() { sigaction(SIGINT, &old_, nullptr); }
+Interrupt::~Interrupt() {
+  const std::lock_guard<std::mutex> lock(g_interrupt_mutex);
+  if (--g_interrupt_depth == 0) sigaction(SIGINT, &g_interrupt_old, nullptr);
+}
 
 void Interrupt::raise_if_requested(const std::string& what) const {
   if (!requested()) return;
