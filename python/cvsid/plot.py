@@ -49,8 +49,7 @@ SCHEMA_VERSIONS = (1,)  # the schema_version values this script knows (results/s
 from . import plots  # noqa: E402
 from .readers import (fit_correlation_frame, fit_frame, fit_profiles_frame, fit_starts_frame,  # noqa: E402
                       fit_traces_frame, study_frame, study_indices_frame)
-from .plots import (DPI, ENVELOPE_BINS, MAX_POINTS, PARAM_UNITS, PER_PAGE, SEX_COLOUR, SITE_LABEL,  # noqa: E402,F401
-                    UNIT_OVERRIDE, headroom, label, safe, series, unit)
+from .plots import DPI, SITE_LABEL, UNIT_OVERRIDE, headroom, label, series, unit  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -559,7 +558,6 @@ class Plotter:
         if est.shape[1] != len(names) and est.shape[0] == len(names):
             est = est.T
         n = est.shape[0]
-        nan = np.full(est.shape, np.nan)
 
         def rows(path, shape, fill=np.nan):
             v = arr(self.f, path, required=False)

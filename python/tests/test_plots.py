@@ -7,12 +7,11 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 import cvsid  # noqa: E402
 from cvsid import plots  # noqa: E402
-from conftest import EXE, SRC, run_exe  # noqa: E402
+from conftest import run_exe  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 import cvsid
-from conftest import EXE, SRC, SYNTHETIC, assert_same_group, run_exe
+from conftest import SYNTHETIC, assert_same_group, run_exe
 
 
 def test_open_loop_same_as_executable(tmp_path):
