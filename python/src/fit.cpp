@@ -16,6 +16,7 @@
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
 #include "python/src/bindings.hpp"
+#include "cli/fit_row.hpp"  // the /fit row of a FitResult, as the executable commits it
 #include "results/fit_io.hpp"
 #include "results/output_file.hpp"
 
@@ -227,7 +228,7 @@ pb::dict fit_py(const FitCall& a) {
   std::vector<std::optional<fitting::FitResult>> res(N);
   size_t done = 0;
   StoppableSource src(N, [&](size_t i, fitting::FitResult&& r) {
-    if (file) results::commit_fit_patient(*file, layout, i, r);
+    if (file) results::commit_fit_patient(*file, layout, i, cli::fit_row(fitting::FitResult(r)));
     res[i] = std::move(r);
     ++done;
   });

@@ -10,6 +10,7 @@
 #include "python/src/bindings.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
+#include "cli/study_table.hpp"  // the plain /study tables, as the executable writes them
 #include "results/study_io.hpp"
 #include "studies/study.hpp"
 
@@ -36,14 +37,7 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   } catch (const std::invalid_argument& e) {
     throw InputError(cfg.source + ": design: " + e.what());
   }
-  results::StudyLayout l;  // as cli/cmd_study.cpp layout_of
-  l.param_names = studies::factor_names(cfg);
-  l.output_names = studies::output_names(cfg);
-  l.samples = design.values;
-  l.model = cfg.model;
-  l.design = studies::design_name(design.kind);
-  l.protocol = cfg.protocol;
-  l.N = design.N, l.r = design.r, l.levels = design.levels, l.seed = static_cast<std::int64_t>(cfg.seed);
+  const results::StudyLayout l = cli::layout_of(cfg, design);
   const size_t M = design.M, Q = l.output_names.size(), P = l.param_names.size();
   std::optional<results::Output> output;
   std::optional<results::File> file;
@@ -54,7 +48,7 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
     results::create_study(*file, l);
   }
   std::vector<double> outputs(M * Q, NAN);
-  std::vector<std::int64_t> status(M, studies::kStatusNotRun);
+  std::vector<RowStatus> status(M, RowStatus::NotRun);
   const size_t B = batch > 0 ? static_cast<size_t>(batch) : studies::default_batch_size(cfg, threads, M);
   std::vector<size_t> rows;
   Interrupt stop;
@@ -64,10 +58,10 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
     {
       pb::gil_scoped_release nogil;
       studies::evaluate_samples(cfg, design, rows, threads, std::span<double>(outputs).subspan(b * Q, rows.size() * Q),
-                                std::span<std::int64_t>(status).subspan(b, rows.size()));
+                                std::span<RowStatus>(status).subspan(b, rows.size()));
       if (file)
         results::write_study_rows(*file, rows, std::span<const double>(outputs).subspan(b * Q, rows.size() * Q),
-                                  std::span<const std::int64_t>(status).subspan(b, rows.size()), Q);
+                                  std::span<const RowStatus>(status).subspan(b, rows.size()), Q);
     }
     if (Interrupt::requested()) {
       if (file) file->close();
@@ -77,13 +71,16 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   }
   const studies::Analysis an = studies::analyze(cfg, design, outputs);
   if (file) {
-    results::write_study_analysis(*file, an, P, Q);
+    results::write_study_analysis(*file, cli::analysis_table(studies::Analysis(an)), P, Q);
     output->commit(*file);
   }
   pb::dict d;
-  d["model"] = cfg.model, d["design"] = l.design, d["protocol"] = cfg.protocol, d["config"] = cfg.resolved;
+  d["model"] = std::string(to_string(cfg.model)), d["design"] = l.design, d["protocol"] = cfg.protocol, d["config"] = cfg.resolved;
   d["param_names"] = l.param_names, d["output_names"] = l.output_names;
-  d["samples"] = matrix(design.values, P), d["outputs"] = matrix(outputs, Q), d["status"] = status;
+  d["samples"] = matrix(design.values, P), d["outputs"] = matrix(outputs, Q);
+  std::vector<std::int64_t> codes;
+  for (RowStatus st : status) codes.push_back(static_cast<std::int64_t>(st));  // the /study/status codes
+  d["status"] = codes;
   if (an.sobol) {
     pb::dict s;
     s["S1"] = matrix(an.sobol->S1, Q), s["ST"] = matrix(an.sobol->ST, Q);
