@@ -172,4 +172,29 @@ TEST(Cli, GoodRunWritesTheLibraryResult) {
   }
 }
 
+TEST(Cli, ClosedLoopRunsOnTheFitKernelByDefaultAndMatchesTightCvodes) {
+  // One closed-loop instance runs on the lanes fit kernel unless --integrator says otherwise.
+  // Source: CVODES at rtol = atol = 1e-9 over the same protocol (the Bruce test's rest, HR 80
+  // bpm on a 1 s input grid, so beats start on input knots); bound 0.02 mmHg (grid readings
+  // with the integrators' own step points, docs/model.md "Observables").
+  const std::string a = h5("cl_default.h5"), b = h5("cl_cvodes.h5");
+  ASSERT_EQ(cvsid("simulate --model closed-loop --protocol bruce --duration 60 --out '" + a + "' --force").status, 0);
+  ASSERT_EQ(cvsid("simulate --model closed-loop --protocol bruce --duration 60 --integrator cvodes --rtol 1e-9 --atol 1e-9 --out '" +
+                  b + "' --force")
+                .status,
+            0);
+  const auto fa = cvsid::results::File::open(a, cvsid::results::Mode::ReadOnly);
+  const auto fb = cvsid::results::File::open(b, cvsid::results::Mode::ReadOnly);
+  EXPECT_NE(fa.read_root_info().config.find("integrator = \"lanes\""), std::string::npos);
+  for (const char* k : {"sbp_ao", "dbp_ao", "sbp_sa", "dbp_sa"}) {
+    const auto va = fa.read_doubles(std::string("/simulation/observables/") + k).data;
+    const auto vb = fb.read_doubles(std::string("/simulation/observables/") + k).data;
+    ASSERT_EQ(va.size(), 12u);
+    ASSERT_EQ(va.size(), vb.size());
+    for (size_t i = 0; i < va.size(); ++i) EXPECT_NEAR(va[i], vb[i], 0.02) << k << " reading " << i;
+  }
+  expect_input_error("simulate --model open-loop --integrator lanes --out '" + h5("bad.h5") + "'",
+                     {"--integrator lanes", "closed-loop"});
+}
+
 }  // namespace

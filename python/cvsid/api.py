@@ -123,7 +123,7 @@ class Simulation:
 
 def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, beats=None, duration=None,
              until_steady=None, max_beats=None, record_beats=None, sample_every=None, reading_every=None,
-             rtol=1e-6, atol=1e-6, integrator="cvodes", out=None, force=False):
+             rtol=1e-6, atol=1e-6, integrator=None, out=None, force=False):
     """One instance of model A (``"open-loop"``), C (``"controller"``) or D (``"closed-loop"``),
     as ``cvsid simulate``.
 
@@ -135,7 +135,8 @@ def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, bea
     sampled every ``sample_every`` s (default 0.001), ``valves`` "timed" or "pressure". Model C:
     ``inputs`` the reference (time_s, p_ref_mmHg), sampled every ``sample_every`` s (default 1),
     ``duration`` from its first time (default: to its end).
-    integrator: "cvodes" (default) or "batch" (RODAS4). out: also write the /simulation file the
+    integrator: None (default: "lanes", the fit kernel, for model D; "cvodes" otherwise), "lanes"
+    (model D only), "cvodes" or "batch" (RODAS4). out: also write the /simulation file the
     executable writes for the same settings. Returns a :class:`Simulation`.
     """
     t = hr = w = rt = pref = None
@@ -145,7 +146,7 @@ def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, bea
         t, hr, w = _inputs(inputs)
     d = _cvsid.simulate(model, _params(params), t, hr, w, protocol or "", valves or "", beats, duration,
                         _steady(until_steady), max_beats, record_beats, sample_every, reading_every, float(rtol),
-                        float(atol), integrator, os.fspath(out) if out else "", bool(force),
+                        float(atol), integrator or "", os.fspath(out) if out else "", bool(force),
                         _command("simulate", model=model, protocol=protocol, beats=beats, duration=duration,
                                  until_steady=until_steady, integrator=integrator), rt, pref)
     return Simulation(model=model, time_s=d["time_s"], state_names=list(d["state_names"]), states=d["states"],

@@ -76,7 +76,7 @@ pb::dict result_dict(const fitting::FitResult& r, size_t P) {
   const auto p = static_cast<pb::ssize_t>(P);
   pb::dict d;
   const fitting::FitSummary& s = r.summary;
-  d["status"] = s.status, d["termination"] = s.termination, d["message"] = s.message, d["usable"] = s.usable;
+  d["status"] = static_cast<int>(s.status), d["termination"] = s.termination, d["message"] = s.message, d["usable"] = s.usable;
   d["iterations"] = s.iterations, d["n_simulations"] = s.simulations, d["wall_s"] = s.wall_s, d["cost"] = s.cost;
   d["rmse_mmHg"] = s.rmse_mmHg, d["noise_var"] = s.noise_var, d["n_residuals"] = s.n_residuals;
   d["estimate"] = array(r.estimate), d["std_error"] = array(r.std_error);
@@ -87,7 +87,7 @@ pb::dict result_dict(const fitting::FitResult& r, size_t P) {
   for (const fitting::StartRecord& st : r.starts) {
     pb::dict sd;
     sd["start"] = array(st.start), sd["end"] = array(st.end), sd["cost"] = st.cost;
-    sd["iterations"] = st.iterations, sd["status"] = st.status;
+    sd["iterations"] = st.iterations, sd["status"] = static_cast<int>(st.status);
     starts.append(sd);
   }
   d["starts"] = starts;

@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "core/batch/run_batch.hpp"
+#include "core/batch/group_solo.hpp"
 #include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
@@ -66,6 +67,18 @@ void check_integrator(const std::string& integrator) {
     throw InputError("integrator=" + integrator + ": must be cvodes or batch");
 }
 
+// simulate(): "" is the executable's default (lanes for model D, else cvodes); lanes is for
+// model D only, as `cvsid simulate --integrator lanes`.
+std::string simulate_integrator(const std::string& integrator, const std::string& model) {
+  if (integrator.empty()) return model == "closed-loop" ? "lanes" : "cvodes";
+  if (integrator == "lanes") {
+    if (model != "closed-loop") throw InputError("integrator=lanes: model closed-loop only (use cvodes or batch)");
+    return integrator;
+  }
+  check_integrator(integrator);
+  return integrator;
+}
+
 void check_positive(const OptD& v, const std::string& keyword, const std::string& unit) {
   if (v && !(*v > 0 && std::isfinite(*v)))
     throw InputError(keyword + "=" + shortest(*v) + ": must be > 0 " + unit + " and finite");
@@ -116,6 +129,8 @@ std::string resolved(const std::string& model, const std::string& valves, const 
 template <class M>
 SimulationResult run_one(const M& model, const std::vector<double>& p, const InputSignals* sig, const std::string& integrator,
                          double rtol, double atol, const SimulationSpec& spec) {
+  if constexpr (batch::HeldModeModel<M>)
+    if (integrator == "lanes") return simulate<M, batch::GroupSolo<M>>(model, p, sig, batch::BatchOptions{rtol, atol}, spec);
   if (integrator == "batch") return simulate<M, batch::Solo<M>>(model, p, sig, batch::BatchOptions{rtol, atol}, spec);
   CvodesOptions opt;
   opt.rtol = rtol;
@@ -199,8 +214,9 @@ pb::dict simulate_controller_py(const SimArgs& a) {
   return simulation_dict(r);
 }
 
-pb::dict simulate_py(const SimArgs& a) {
-  check_integrator(a.integrator);
+pb::dict simulate_py(const SimArgs& args) {
+  SimArgs a = args;
+  a.integrator = simulate_integrator(a.integrator, a.model);
   check_positive(a.duration, "duration", "s");
   check_positive(a.sample_every, "sample_every", "s");
   const std::vector<std::string> sets = assignments(a.params);
