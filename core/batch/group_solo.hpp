@@ -10,34 +10,21 @@
 #include <vector>
 
 #include "core/batch/group_rodas.hpp"
+#include "core/batch/solo.hpp"
 
 namespace cvsid::batch {
 
 template <HeldModeModel M>
-class GroupSolo {
+class GroupSolo : public SoloBase<M> {
  public:
-  GroupSolo(const M& model, std::span<const double> params, const InputSignals* inputs, const BatchOptions& opt)
-      : model_(model), p_(params.begin(), params.end()), inputs_(inputs), opt_(opt) {
-    opt_.validate();
-  }
-  std::vector<double> initial_state() const {
-    std::vector<double> x(M::NX);
-    model_.template initial_state<double>(p_.data(), x.data());
-    return x;
-  }
+  using SoloBase<M>::SoloBase;
   // Integrates from (t0, x0) to t_end; numerical failures are statuses (never thrown).
   SimOutcome run(double t0, std::span<const double> x0, double t_end, std::span<Observer* const> observers) {
-    const std::vector<std::vector<double>> lanes{p_}, starts{std::vector<double>(x0.begin(), x0.end())};
+    const std::vector<std::vector<double>> lanes{this->p_}, starts{std::vector<double>(x0.begin(), x0.end())};
     const std::vector<std::vector<Observer*>> obs{std::vector<Observer*>(observers.begin(), observers.end())};
-    auto kernel = std::make_unique<GroupRodas<M>>(model_, opt_);  // large: keep it off the stack
-    return kernel->run(lanes, inputs_, t0, t_end, obs, starts);
+    auto kernel = std::make_unique<GroupRodas<M>>(this->model_, this->opt_);  // large: keep it off the stack
+    return kernel->run(lanes, this->inputs_, t0, t_end, obs, starts);
   }
-
- private:
-  M model_;
-  std::vector<double> p_;
-  const InputSignals* inputs_;
-  BatchOptions opt_;
 };
 
 }  // namespace cvsid::batch
