@@ -23,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/bench_patient.hpp"
 #include "bench/bench_util.hpp"
 #include "core/models/closed_loop.hpp"
 #include "data/cohort.hpp"
@@ -72,22 +73,11 @@ int main(int argc, char** argv) {
     else if (a == "--rtols") rtols = next();
     else if (a == "--ref-rtol") ref_rtol = std::stod(next());
   }
-  const auto c = cvsid::data::read_cohort(cohort);
-  if (patient < 0 || patient >= static_cast<int>(c.patients.size())) {
-    std::fprintf(stderr, "--patient %d: the cohort has %zu patients\n", patient, c.patients.size());
-    return 2;
-  }
-  const auto& pt = c.patients[patient];
-  const auto d = cvsid::data::load_patient(pt, c.source);
-  std::vector<int> sens;
-  for (const auto& n : split_list(free)) {
-    const int k = cvsid::find_param(M::params(), n);
-    if (k < 0) {
-      std::fprintf(stderr, "--free: unknown parameter %s\n", n.c_str());
-      return 2;
-    }
-    sens.push_back(k);
-  }
+  const auto bp = cvsid::bench::load_bench_patient(cohort, patient, free);
+  if (!bp) return 2;
+  const auto& pt = bp->patient;
+  const auto& d = bp->data;
+  const std::vector<int>& sens = bp->sens;
   const size_t ns = sens.size();
   const Run ref = run(d, pt.site, ref_rtol, sens, true);
   const size_t last = ref.pr.sbp.size() - 1;
