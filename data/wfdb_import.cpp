@@ -63,6 +63,10 @@ InputSeries beat_inputs(const BeatSeries& b, double t_end, double dt, double smo
   // Moving average over [t - smooth/2, t + smooth/2] with two pointers into the sorted beats.
   std::size_t lo = 0, hi = 0;
   double sum = 0.0;
+  // A mean of beats lies within their range; the running sum's rounding must not take it out
+  // (a window of 20 bpm beats read 19.999999999996, below the accepted band).
+  double hr_min = std::numeric_limits<double>::infinity(), hr_max = -hr_min;
+  for (double h : b.hr_bpm) hr_min = std::min(hr_min, h), hr_max = std::max(hr_max, h);
   for (long k = 0; k <= n; ++k) {
     const double t = static_cast<double>(k) * dt;
     in.time_s[static_cast<std::size_t>(k)] = t;
@@ -75,7 +79,7 @@ InputSeries beat_inputs(const BeatSeries& b, double t_end, double dt, double smo
         for (std::size_t i = lo; i < hi; ++i) s += b.hr_bpm[i];
         sum = s;
       }
-      in.hr_bpm[static_cast<std::size_t>(k)] = sum / static_cast<double>(hi - lo);
+      in.hr_bpm[static_cast<std::size_t>(k)] = std::clamp(sum / static_cast<double>(hi - lo), hr_min, hr_max);
     }
   }
   // Fill grid times without beats: linear between neighbours, constant at the ends.
