@@ -11,9 +11,11 @@
 #include <utility>
 #include <fstream>
 #include <memory>
+#include <optional>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
+#include "data/output_files.hpp"
 #include "data/protocols.hpp"
 #include "data/uci_heart.hpp"
 #include "data/wfdb.hpp"
@@ -68,6 +70,7 @@ void add_import(CLI::App& app, Common&) {
   w->add_option("--cohort-dir", a->cohort_dir,
                 "write <id>_measurements.csv, <id>_inputs.csv and append a row to DIR/patients.csv");
   w->add_option("--patient-id", o.patient_id, "manifest patient_id (default: the record name)");
+  w->add_flag("--force", o.force, "replace output files that are not cvsid import outputs of their kind");
   w->add_option("--age", o.age, "patient age in years (required with --cohort-dir)");
   w->add_option("--sex", a->sex, "M or F (required with --cohort-dir)");
   w->add_option("--site", o.site, "measurement site ao or sa (default ao)");
@@ -94,6 +97,14 @@ void add_import(CLI::App& app, Common&) {
       o.beats.validate();
     } catch (const std::invalid_argument& e) {
       rethrow_option_error(e);
+    }
+    // --out: locked and checked before the record is read; written beside it and renamed into place
+    // when complete (data/output_files.hpp).
+    std::optional<data::OutputFiles> files;
+    std::string tmp;
+    if (!a->out.empty()) {
+      files.emplace(data::record_files(a->rec), o.force);
+      tmp = files->stage(a->out, "time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm", true).string();
     }
     data::BeatSeries b;
     std::string channel;
@@ -128,9 +139,9 @@ void add_import(CLI::App& app, Common&) {
       warnings = r.warnings;
     }
     for (const auto& x : warnings) std::fprintf(stderr, "cvsid: warning: %s\n", x.c_str());
-    if (!a->out.empty()) {
-      std::ofstream os(a->out);
-      if (!os) throw InputError(a->out + ": cannot create output file");
+    if (files) {
+      std::ofstream os(tmp, std::ios::binary | std::ios::trunc);
+      if (!os) throw InputError(tmp + ": cannot create output file");
       os << "# per-beat readings of " << a->rec << " channel " << channel << " (cvsid import wfdb)\n";
       os << "time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm\n";
       char line[160];
@@ -139,7 +150,9 @@ void add_import(CLI::App& app, Common&) {
                       b.map_mmHg[k], b.hr_bpm[k]);
         os << line;
       }
-      if (!os) throw InputError(a->out + ": write failed");
+      os.close();
+      if (!os) throw LibraryError(tmp + ": write failed; " + a->out + " is unchanged");
+      files->commit();
     }
     const auto& x = b.rejected;
     std::fprintf(stderr,
@@ -160,6 +173,7 @@ void add_import(CLI::App& app, Common&) {
                 "cleveland, hungarian, switzerland or long-beach-va: sets the id prefix UCI/HUN/SWI/VAL "
                 "(default: from the file name, else cleveland)")
       ->check(CLI::IsMember({"cleveland", "hungarian", "switzerland", "long-beach-va"}));
+  u->add_flag("--force", uo->force, "replace files in --out that are not cvsid import outputs of their kind");
   u->callback([file, dir, uo] {
     const data::UciImportSummary s = data::import_uci_heart(*file, *dir, *uo);
     std::string protos;

@@ -215,7 +215,10 @@ void add_simulate(CLI::App& app, Common& common) {
   a->o_reading = sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)");
   a->o_valves = add_choice(sub, "--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)");
   a->o_beats = sub->add_option("--beats", a->beats, "number of beats to simulate (default 40)");
-  a->o_duration = sub->add_option("--duration", a->duration, "simulated time in s");
+  a->o_duration = sub->add_option("--duration", a->duration,
+                                  "simulated time in s; closed-loop: at most the inputs' end; controller: at most the "
+                                  "reference's span from its first sample (a one-sample reference is a constant set-point "
+                                  "held for S)");
   a->o_steady = sub->add_option("--until-steady", a->until_steady,
                                 "run until one more beat changes no compartment pressure by more than TOL mmHg "
                                 "and no flow by more than TOL ml/s (TOL default 1e-3), then record")

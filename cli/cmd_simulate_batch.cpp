@@ -1,6 +1,7 @@
-// `cvsid simulate --batch params.csv`: reads the instances, runs them with the chosen integrator
-// on --threads threads and writes /batch (results/batch_io.hpp). Wiring only: the numerics are
-// core/batch (run_batch, run_cvodes) and core/readings.hpp (BeatReadings).
+// `cvsid simulate --batch params.csv`: reads the instances (data/instances.hpp, core/params.hpp
+// instance_params), runs them with the chosen integrator on --threads threads and writes /batch
+// (results/batch_io.hpp batch_table). Wiring only: the numerics are core/batch (run_batch,
+// run_cvodes) and core/readings.hpp (BeatReadings).
 #include "cli/cmd_simulate_batch.hpp"
 
 #include <atomic>
@@ -8,7 +9,6 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
-#include <map>
 #include <memory>
 #include <sstream>
 
@@ -20,7 +20,7 @@
 #include "core/params.hpp"
 #include "core/readings.hpp"
 #include "data/cohort.hpp"
-#include "data/csv.hpp"
+#include "data/instances.hpp"
 #include "data/protocols.hpp"
 #include "results/batch_io.hpp"
 #include "results/output_file.hpp"
@@ -56,67 +56,6 @@ class Progress final : public Observer {
   bool counted_ = false;
 };
 
-struct Instances {
-  std::vector<std::string> ids;
-  std::vector<std::vector<double>> params;  // (N) x NP, docs/model.md units
-};
-
-// CsvTable reports "<src>:<line>: <what>"; the batch file's messages also name the column.
-[[noreturn]] void fail_cell(const data::CsvTable& t, size_t row, size_t col, const std::string& what) {
-  throw InputError(t.source() + ":" + std::to_string(t.line(row)) + ":" + std::to_string(col + 1) + ": " + what);
-}
-
-double cell_number(const data::CsvTable& t, size_t row, size_t col) {
-  try {
-    return t.number(row, col);
-  } catch (const InputError& e) {
-    const std::string head = t.source() + ":" + std::to_string(t.line(row)) + ": ";
-    const std::string m = e.what();
-    fail_cell(t, row, col, m.rfind(head, 0) == 0 ? m.substr(head.size()) : m);
-  }
-}
-
-// One row per instance: optional first column instance_id, then any of the model's parameter
-// names; absent parameters keep the base value (docs/model.md default + --set).
-Instances read_instances(const std::string& path, std::span<const ParamInfo> table, const std::vector<double>& base,
-                         const std::string& model_name) {
-  const data::CsvTable t = data::read_csv(path);
-  const auto& header = t.header();
-  std::vector<int> col_param(header.size(), -1);
-  const bool has_id = !header.empty() && header[0] == "instance_id";
-  for (size_t c = has_id ? 1 : 0; c < header.size(); ++c) {
-    if (header[c] == "instance_id")
-      throw InputError(t.source() + ":" + std::to_string(t.header_line()) + ":" + std::to_string(c + 1) +
-                       ": instance_id must be the first column");
-    col_param[c] = find_param(table, header[c]);
-    if (col_param[c] < 0)
-      throw InputError(t.source() + ":" + std::to_string(t.header_line()) + ":" + std::to_string(c + 1) +
-                       ": unknown column '" + header[c] + "' for model " + model_name +
-                       " (known: instance_id," + param_names(table) + ")");
-  }
-  if (t.row_count() == 0) t.fail_file("no data rows (one row per instance expected)");
-  Instances in;
-  std::map<std::string, size_t> seen;  // id -> line
-  for (size_t r = 0; r < t.row_count(); ++r) {
-    std::string id = has_id ? std::string(t.cell(r, 0)) : std::to_string(r + 1);
-    if (id.empty()) fail_cell(t, r, 0, "empty instance_id");
-    if (auto [it, fresh] = seen.emplace(id, t.line(r)); !fresh)
-      fail_cell(t, r, 0, "duplicate instance_id '" + id + "' (also at line " + std::to_string(it->second) + ")");
-    std::vector<double> p = base;
-    for (size_t c = 0; c < header.size(); ++c) {
-      if (col_param[c] < 0) continue;
-      const double v = cell_number(t, r, c);
-      check_param(table[col_param[c]], v,
-                  t.source() + ":" + std::to_string(t.line(r)) + ":" + std::to_string(c + 1));
-      p[col_param[c]] = v;
-    }
-    check_relations(table, p, t.source() + ":" + std::to_string(t.line(r)));
-    in.ids.push_back(std::move(id));
-    in.params.push_back(std::move(p));
-  }
-  return in;
-}
-
 std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_every, size_t n,
                      std::span<const ParamInfo> table, const std::vector<double>& base) {
   std::ostringstream os;
@@ -149,7 +88,8 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   if (!steady && !(reading_every > 0 && reading_every <= t_end))
     throw InputError("--sample-every=" + std::to_string(reading_every) + ": must be within (0, " +
                      std::to_string(t_end) + "] s (one beat-wise reading every S seconds)");
-  const Instances in = read_instances(a.csv, M::params(), base, std::string(M::name));
+  const InstanceTable in = data::read_instance_table(a.csv);
+  const std::vector<std::vector<double>> params = instance_params(in, M::params(), base, M::name);
   {  // /batch holds 6 series (SBP/DBP/MAP at ao, sa) x readings per instance: estimated before any work
     const double R_est = steady ? 1.0 : std::floor(t_end / reading_every);
     limits::check_bytes(8.0 * 6.0 * R_est * static_cast<double>(in.ids.size()), a.max_output_gb * 1e9, "--out " + a.out,
@@ -161,11 +101,10 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   std::vector<double> times;
   if (!steady)
     for (long k = 1; k * reading_every <= t_end * (1 + 1e-12); ++k) times.push_back(k * reading_every);
-  const size_t R = steady ? 1 : times.size();
   std::vector<double> t_end_of(N, t_end), period(N, 0.0);
   if (steady)
     for (size_t i = 0; i < N; ++i) {
-      period[i] = M::beat_period(0.0, in.params[i].data(), nullptr);
+      period[i] = M::beat_period(0.0, params[i].data(), nullptr);
       t_end_of[i] = a.max_beats * period[i];
     }
 
@@ -186,15 +125,15 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
     std::vector<double> ti = times;
     if (steady)  // a reading at the end of every beat: the one where the instance became steady is kept
       for (int k = 1; k <= a.max_beats; ++k) ti.push_back(k * period[i]);
-    readings[i] = std::make_unique<BeatReadings<M>>(model, in.params[i], sig, std::move(ti), sites, 0.0);
+    readings[i] = std::make_unique<BeatReadings<M>>(model, params[i], sig, std::move(ti), sites, 0.0);
     obs[i] = {readings[i].get()};
     if (steady) {
-      steadies[i] = std::make_unique<SteadyState<M>>(model, in.params[i], 0.0, a.steady_tol);
+      steadies[i] = std::make_unique<SteadyState<M>>(model, params[i], 0.0, a.steady_tol);
       obs[i].push_back(steadies[i].get());
     }
     progress[i] = std::make_unique<Progress<M>>(done, static_cast<long>(N), t_end_of[i], steadies[i].get());
     obs[i].push_back(progress[i].get());
-    jobs[i] = batch::BatchJob{in.params[i], sig, 0.0, t_end_of[i], {}, obs[i]};
+    jobs[i] = batch::BatchJob{params[i], sig, 0.0, t_end_of[i], {}, obs[i]};
   }
   if (steady)
     std::fprintf(stderr, "cvsid simulate --batch: %zu instances of %s, each until steady (tol %g, at most %d beats), integrator %s, %d thread(s)...\n",
@@ -206,43 +145,28 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   const std::vector<SimOutcome> out = batch::run_jobs(model, std::span<const batch::BatchJob>(jobs), a.integrator, a.tol, common.threads);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  results::BatchTable tab;
-  tab.model = std::string(M::name);
-  tab.integrator = std::string(to_string(a.integrator));
-  tab.rtol = a.tol.rtol;
-  tab.atol = a.tol.atol;
-  tab.instance_id = in.ids;
-  for (const auto& p : M::params()) tab.param_names.push_back(p.name);
-  for (const auto& p : in.params) tab.params.insert(tab.params.end(), p.begin(), p.end());
+  // --until-steady: the one reading of an instance is the beat that ended steady (none if it never was).
+  std::vector<std::vector<ReadingSeries>> steady_beat(steady ? N : 0);
+  for (size_t i = 0; i < steady_beat.size(); ++i)
+    for (const ReadingSeries& rs : readings[i]->series()) {
+      ReadingSeries& b = steady_beat[i].emplace_back();
+      if (!steadies[i]->steady) continue;
+      const size_t k = static_cast<size_t>(steadies[i]->beats() - 1);
+      b.sbp = {rs.sbp[k]}, b.dbp = {rs.dbp[k]}, b.map = {rs.map[k]};
+    }
+  results::BatchTable tab = results::batch_table(
+      std::string(M::name), a.integrator, a.tol, in.ids, M::params(), params, out,
+      steady ? std::vector<double>{std::numeric_limits<double>::quiet_NaN()} : times, sites,
+      [&](size_t i) -> const std::vector<ReadingSeries>& { return steady ? steady_beat[i] : readings[i]->series(); });
   size_t failed = 0, unsteady = 0;
   for (size_t i = 0; i < N; ++i) {
-    const SimOutcome& o = out[i];
-    tab.status.push_back(static_cast<std::int64_t>(o.status));
-    std::string msg = o.message;
-    if (steady && o.ok() && !steadies[i]->steady) {
+    failed += out[i].ok() ? 0 : 1;
+    if (steady && out[i].ok() && !steadies[i]->steady) {
       ++unsteady;
-      msg = "not steady within --max-beats=" + std::to_string(a.max_beats) + " (last change " +
-            std::to_string(steadies[i]->change) + ")";
+      tab.message[i] = "not steady within --max-beats=" + std::to_string(a.max_beats) + " (last change " +
+                       std::to_string(steadies[i]->change) + ")";
     }
-    tab.message.push_back(msg);
-    tab.steps.push_back(o.steps);
-    failed += o.ok() ? 0 : 1;
   }
-  tab.reading_time = steady ? std::vector<double>{std::numeric_limits<double>::quiet_NaN()} : times;
-  for (size_t s = 0; s < sites.size(); ++s)
-    for (const char* kind : {"sbp_", "dbp_", "map_"}) {
-      std::vector<double> v(N * R, std::numeric_limits<double>::quiet_NaN());
-      for (size_t i = 0; i < N; ++i) {
-        const ReadingSeries& rs = readings[i]->series()[s];
-        const std::vector<double>& src = kind[0] == 's' ? rs.sbp : kind[0] == 'd' ? rs.dbp : rs.map;
-        if (!steady) {
-          std::copy(src.begin(), src.end(), v.begin() + static_cast<long>(i * R));  // NaN where not reached
-        } else if (steadies[i]->steady) {
-          v[i] = src[static_cast<size_t>(steadies[i]->beats() - 1)];  // the beat that ended steady
-        }
-      }
-      tab.observables.emplace_back(kind + sites[s], std::move(v));
-    }
   if (steady)
     for (size_t i = 0; i < N; ++i) {
       const bool ok = steadies[i]->steady;

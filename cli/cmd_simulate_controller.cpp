@@ -26,9 +26,7 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   apply_assignments(Controller::params(), sets, p, std::string(Controller::name));
   const data::PrefSeries ref = studies::read_reference(inputs);
   const double t0 = ref.time_s.front();
-  // Without --duration the run covers the reference; a one-sample reference needs --duration.
-  const double t_end = duration_s > 0 ? t0 + duration_s : ref.time_s.back();
-  if (!(t_end > t0)) throw InputError(inputs + ": a single reference sample: give --duration S");
+  const double t_end = studies::reference_end(ref, duration_s, "--duration");
   const double dt = sample_every_s > 0 ? sample_every_s : 1.0;  // the model's default sampling: 1 s
   const double samples = (t_end - t0) / dt + 2;
   limits::check_bytes(8.0 * samples * (1 + Controller::NX + Controller::observable_names().size()), max_output_gb * 1e9,

@@ -3,7 +3,9 @@
 
 #include <charconv>
 #include <cmath>
+#include <map>
 #include <sstream>
+#include <stdexcept>
 
 #include "core/error.hpp"
 
@@ -87,6 +89,46 @@ void apply_assignments(std::span<const ParamInfo> table, const std::vector<std::
     values[i] = v;
   }
   check_relations(table, values, context);
+}
+
+std::vector<std::vector<double>> instance_params(const InstanceTable& t, std::span<const ParamInfo> table,
+                                                 const std::vector<double>& base, std::string_view model_name) {
+  const std::size_t N = t.ids.size(), C = t.columns.size();
+  if (t.values.size() != N * C || (!t.lines.empty() && t.lines.size() != N))
+    throw std::invalid_argument("instance_params: values must be N x C and lines N (or empty)");
+  const bool file = !t.lines.empty();
+  const std::size_t first_col = t.id_column ? 2 : 1;  // file column of columns[0]
+  auto row = [&](std::size_t r) {
+    if (file) return t.source + ":" + std::to_string(t.lines[r]);
+    return t.source + " row " + std::to_string(r) + (t.ids[r].empty() ? "" : " (" + t.ids[r] + ")");
+  };
+  auto cell = [&](std::size_t r, std::size_t file_col) {
+    return file ? row(r) + ":" + std::to_string(file_col) : row(r);
+  };
+  std::vector<int> col(C);
+  for (std::size_t c = 0; c < C; ++c) {
+    col[c] = find_param(table, t.columns[c]);
+    if (col[c] < 0)
+      throw InputError((file ? t.source + ":" + std::to_string(t.header_line) + ":" + std::to_string(first_col + c) : t.source) +
+                       ": unknown column '" + t.columns[c] + "' for model " + std::string(model_name) +
+                       " (known: instance_id," + param_names(table) + ")");
+  }
+  if (N == 0) throw InputError(t.source + ": no data rows (one row per instance expected)");
+  std::map<std::string, std::size_t> seen;  // id -> row
+  std::vector<std::vector<double>> params(N, base);
+  for (std::size_t r = 0; r < N; ++r) {
+    if (t.ids[r].empty()) throw InputError(cell(r, 1) + ": empty instance_id");
+    if (auto [it, fresh] = seen.emplace(t.ids[r], r); !fresh)
+      throw InputError(cell(r, 1) + ": duplicate instance_id '" + t.ids[r] + "' (also at " +
+                       (file ? "line " + std::to_string(t.lines[it->second]) : "row " + std::to_string(it->second)) + ")");
+    for (std::size_t c = 0; c < C; ++c) {
+      const double v = t.values[r * C + c];
+      check_param(table[col[c]], v, cell(r, first_col + c));
+      params[r][col[c]] = v;
+    }
+    check_relations(table, params[r], row(r));
+  }
+  return params;
 }
 
 }  // namespace cvsid

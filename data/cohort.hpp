@@ -108,6 +108,9 @@ std::vector<PatientLoad> load_patients(const Cohort& cohort);
 // Writers for importers (UCI heart, protocols): numbers in shortest round-trip form. Paths in
 // the manifest are written as given in each Patient (callers pass names relative to the
 // manifest). Throw InputError if a file cannot be written.
+// The header lines write_inputs and write_cohort write (the kinds of an import's outputs).
+inline constexpr const char* kInputsHeader = "time_s,hr_bpm,workload";
+inline constexpr const char* kManifestHeader = "patient_id,age,sex,inputs,measurements,site";
 void write_inputs(const std::filesystem::path& path, const InputSeries& s);
 void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients);
 

@@ -13,6 +13,7 @@
 #include "data/bp_csv.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"
+#include "data/output_files.hpp"
 
 namespace cvsid::data {
 
@@ -112,11 +113,13 @@ void check_multiple(std::string_view field, double v, double dt) {
   }
 }
 
+constexpr const char* kReportHeader = "patient_id,status,reason";
+
 void write_report(const std::filesystem::path& path,
                   const std::vector<std::pair<std::string, std::string>>& rows) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) fail_file(path.string(), "cannot open file for writing");
-  out << "patient_id,status,reason\n";
+  out << kReportHeader << '\n';
   for (const auto& [id, reason] : rows) {
     out << csv_quote(id) << ',' << (reason.empty() ? "imported" : "skipped") << ','
         << csv_quote(reason) << '\n';
@@ -229,6 +232,11 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
   sum.records = recs.size();
   sum.manifest = out_dir / "patients.csv";
   sum.report = out_dir / "import_report.csv";
+  // Every file goes through `files` (data/output_files.hpp): the manifest's lock covers the
+  // directory, and nothing replaces a previous import's file until all are written.
+  OutputFiles files({src}, o.force);
+  const std::filesystem::path manifest_tmp = files.stage(sum.manifest, kManifestHeader, true);
+  const std::filesystem::path report_tmp = files.stage(sum.report, kReportHeader);
   std::vector<Patient> patients;
   std::vector<std::pair<std::string, std::string>> report;  // (id, reason or "")
   std::map<long, std::size_t> seen;                         // id -> line
@@ -351,19 +359,21 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
     p.site = "ao";
     p.line = r.line;
     ++sum.by_protocol[proto->name];
-    write_inputs(out_dir / p.inputs_path, in);
-    write_bp_readings(out_dir / p.measurements_path, m);
+    write_inputs(files.stage(out_dir / p.inputs_path, kInputsHeader), in);
+    write_bp_readings(files.stage(out_dir / p.measurements_path, kBpReadingsHeader), m);
     patients.push_back(std::move(p));
     report.emplace_back(id, "");
   }
   sum.imported = patients.size();
   sum.skipped = sum.skips.size();
-  write_report(sum.report, report);
+  write_report(report_tmp, report);
   if (patients.empty()) {
+    files.commit_one(sum.report);  // the reasons; the previous manifest and patient files stay
     fail_file(src, "no record could be imported (" + std::to_string(sum.skipped) + " skipped; see " +
                        sum.report.string() + ")");
   }
-  write_cohort(sum.manifest, patients);
+  write_cohort(manifest_tmp, patients);
+  files.commit();
   return sum;
 }
 

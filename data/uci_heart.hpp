@@ -39,6 +39,10 @@
 // outside 0-120, sex not 0/1, id not an integer 1-9999 or repeated, HR outside 20-250 bpm,
 // thalach <= thalrest, pressures outside (0, 300] mmHg, SBP <= DBP (rest or peak), thaldur
 // outside (0, 30] min.
+// Every file is written under data/output_files.hpp's rules (the manifest's lock covers out_dir;
+// the data file may not be an output; an existing file of another kind needs options.force) and
+// all are renamed into place together when complete; when no record can be imported only the
+// report is, so the previous import stays as it was.
 #pragma once
 
 #include <cstddef>
@@ -69,6 +73,7 @@ struct UciImportOptions {
   double rest_reading_s = 60.0;           // time of the resting reading (s), within [0, rest_s]
   double dt_s = 1.0;                      // grid (s); rest_s, recovery_s multiples of it
   std::string database;                   // cleveland|hungarian|switzerland|long-beach-va; "" = by file name
+  bool force = false;                     // replace files in out_dir that are not import outputs of their kind
   void validate() const;                  // std::invalid_argument naming field, value and rule
 };
 

@@ -8,6 +8,7 @@
 
 #include "core/error.hpp"
 #include "data/csv.hpp"
+#include "data/output_files.hpp"
 
 namespace cvsid::data {
 
@@ -28,6 +29,22 @@ double protocol_workload(const InputSeries& p, double x) {
   const double f = (x - t0) / (t1 - t0);
   return p.workload[k - 1] + f * (p.workload[k] - p.workload[k - 1]);
 }
+
+}  // namespace
+
+std::vector<std::string> record_files(const std::filesystem::path& record) {
+  std::filesystem::path p = record;
+  if (p.extension() == ".hea") p.replace_extension();
+  const std::string name = p.filename().string();
+  const std::filesystem::path dir = p.has_parent_path() ? p.parent_path() : std::filesystem::path(".");
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec))
+    if (e.is_regular_file(ec) && e.path().filename().string().rfind(name, 0) == 0) files.push_back(e.path().string());
+  return files;
+}
+
+namespace {
 
 void write_text(const std::filesystem::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
@@ -148,6 +165,8 @@ WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, cons
   std::filesystem::create_directories(dir, ec);
   if (ec) fail_file(dir.string(), "cannot create output directory (" + ec.message() + ")");
   res.manifest = dir / "patients.csv";
+  OutputFiles files(record_files(record), o.force);
+  const std::filesystem::path manifest_tmp = files.stage(res.manifest, kManifestHeader, true);  // locked before it is read
 
   // The manifest first (validated, id free), so that a refused import writes nothing.
   std::string text;
@@ -194,12 +213,10 @@ WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, cons
 
   res.inputs = dir / p.inputs_path;
   res.measurements = dir / p.measurements_path;
-  write_inputs(res.inputs, in);
-  write_bp_readings(res.measurements, to_bp_readings(b));
-  const std::filesystem::path part = res.manifest.string() + ".part";
-  write_text(part, text);
-  std::filesystem::rename(part, res.manifest, ec);
-  if (ec) fail_file(res.manifest.string(), "cannot rename " + part.string() + " onto it (" + ec.message() + ")");
+  write_inputs(files.stage(res.inputs, kInputsHeader), in);
+  write_bp_readings(files.stage(res.measurements, kBpReadingsHeader), to_bp_readings(b));
+  write_text(manifest_tmp, text);
+  files.commit();  // the manifest last: its new row never points at missing files
   return res;
 }
 

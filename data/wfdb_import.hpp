@@ -13,9 +13,12 @@
 //                          value), or from a protocol's series (interpolated; 0 after its end);
 //   patients.csv           the manifest; created with one row, or the row appended to an
 //                          existing manifest (validated first; a patient_id already present is
-//                          an InputError and nothing is written). The manifest is written to
-//                          patients.csv.part and renamed, the last step, so an interrupted
-//                          import never leaves a row pointing at missing files.
+//                          an InputError and nothing is written).
+// All three are written under data/output_files.hpp's rules: the manifest's lock is taken before
+// it is read (two imports into one directory cannot lose each other's rows), no output may be a
+// file of the record, an existing file of another kind needs options.force, and the files are
+// renamed into place together when all are written, so a failed or interrupted import leaves
+// the directory as it was (never a row pointing at missing files).
 // Paths in the manifest are relative to dir. patient_id defaults to the record name.
 // Errors: InputError (bad record, no pressure channel, no accepted beat, bad manifest);
 // std::invalid_argument for bad options (naming field, value and rule).
@@ -43,6 +46,7 @@ struct WfdbImportOptions {
   std::string workload_channel;  // "" = none
   BeatOptions beats;
   WfdbReadOptions read;
+  bool force = false;            // replace files in dir that are not import outputs of their kind
   void validate() const;
 };
 
@@ -57,6 +61,11 @@ struct WfdbImportResult {
 
 // Smoothed HR on the grid described above (workload 0). t_end: last grid time (>= 0).
 InputSeries beat_inputs(const BeatSeries& beats, double t_end, double dt_s, double hr_smooth_s);
+
+// The files of record `record` ("dir/name" or "dir/name.hea"): every regular file in its
+// directory whose name starts with the record's name (header, signal files, segments): the
+// inputs no import output may be.
+std::vector<std::string> record_files(const std::filesystem::path& record);
 
 // `protocol`: optional workload source (nullptr = none; exclusive with workload_channel).
 WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, const std::filesystem::path& dir,

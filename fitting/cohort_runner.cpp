@@ -12,6 +12,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "core/format.hpp"
+
 namespace cvsid::fitting {
 
 namespace {
@@ -19,16 +21,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 double seconds_now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-std::string duration(double s) {
-  if (!std::isfinite(s)) return "?";
-  char b[32];
-  const long t = std::lround(s);
-  if (t >= 3600) std::snprintf(b, sizeof b, "%ldh%02ldm", t / 3600, t / 60 % 60);
-  else if (t >= 60) std::snprintf(b, sizeof b, "%ldm%02lds", t / 60, t % 60);
-  else std::snprintf(b, sizeof b, "%lds", t);
-  return b;
 }
 
 // State shared by the calling thread and the workers; owned jointly, so detached workers
@@ -180,8 +172,8 @@ void Progress::done_one() {
   last_s_ = now;
   const double el = now - start_s_, rate = static_cast<double>(done_ - already_) / el;
   std::fprintf(stderr, "%s: %zu/%zu patients done (%.1f%%), elapsed %s, ETA %s\n", what_.c_str(), done_, total_,
-               100.0 * static_cast<double>(done_) / static_cast<double>(total_), duration(el).c_str(),
-               duration(static_cast<double>(total_ - done_) / rate).c_str());
+               100.0 * static_cast<double>(done_) / static_cast<double>(total_), clock_time(el).c_str(),
+               clock_time(static_cast<double>(total_ - done_) / rate).c_str());
 }
 
 // ---- serialization: a flat little-endian record of the fields in declaration order

@@ -1,5 +1,7 @@
 #include "results/batch_io.hpp"
 
+#include <algorithm>
+#include <limits>
 #include <stdexcept>
 
 #include "results/schema.hpp"
@@ -38,6 +40,39 @@ void write_batch(File& f, const BatchTable& t) {
     f.write_doubles(g + "/steady_change", t.steady_change);
     f.write_doubles(g + "/steady_time_s", t.steady_time);
   }
+}
+
+BatchTable batch_table(std::string model, Integrator integrator, const Tolerances& tol, std::vector<std::string> ids,
+                       std::span<const ParamInfo> table, std::span<const std::vector<double>> params,
+                       std::span<const SimOutcome> outcomes, std::vector<double> reading_time,
+                       std::span<const std::string> sites,
+                       const std::function<const std::vector<ReadingSeries>&(std::size_t)>& series) {
+  BatchTable t;
+  t.model = std::move(model);
+  t.integrator = std::string(to_string(integrator));
+  t.rtol = tol.rtol;
+  t.atol = tol.atol;
+  t.instance_id = std::move(ids);
+  for (const auto& p : table) t.param_names.push_back(p.name);
+  for (const auto& p : params) t.params.insert(t.params.end(), p.begin(), p.end());
+  for (const SimOutcome& o : outcomes) {
+    t.status.push_back(static_cast<std::int64_t>(o.status));
+    t.message.push_back(o.message);
+    t.steps.push_back(o.steps);
+  }
+  t.reading_time = std::move(reading_time);
+  const std::size_t N = outcomes.size(), R = t.reading_time.size();
+  for (std::size_t s = 0; s < sites.size(); ++s)
+    for (const char* kind : {"sbp_", "dbp_", "map_"}) {
+      std::vector<double> v(N * R, std::numeric_limits<double>::quiet_NaN());
+      for (std::size_t i = 0; i < N; ++i) {
+        const ReadingSeries& rs = series(i)[s];
+        const std::vector<double>& src = kind[0] == 's' ? rs.sbp : kind[0] == 'd' ? rs.dbp : rs.map;
+        std::copy_n(src.begin(), std::min(src.size(), R), v.begin() + static_cast<long>(i * R));
+      }
+      t.observables.emplace_back(kind + sites[s], std::move(v));
+    }
+  return t;
 }
 
 }  // namespace cvsid::results

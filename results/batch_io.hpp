@@ -4,15 +4,23 @@
 //   steps (N) int, reading_time_s (R), observables/<name> (N,R) (e.g. sbp_ao, dbp_sa, map_ao);
 //   with --until-steady also steady (N) int, beats (N) int, steady_change (N), steady_time_s (N);
 //   attributes of /batch: model, integrator, rtol, atol.
-// Plain C++ inputs (no core/batch types), so studies can write the same table. Shapes are
+// Plain C++ inputs (no core/batch types), so studies can write the same table; batch_table builds
+// it from core's results. Shapes are
 // checked (std::invalid_argument on a mismatch). Not thread-safe (HDF5): call from one thread
 // after the batch finished.
 #pragma once
 #include <cstdint>
+#include <functional>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "core/params.hpp"
+#include "core/readings.hpp"
+#include "core/status.hpp"
+#include "core/tolerances.hpp"
+#include "core/vocabulary.hpp"
 #include "results/h5file.hpp"
 
 namespace cvsid::results {
@@ -36,5 +44,16 @@ struct BatchTable {
 };
 
 void write_batch(File& f, const BatchTable& t);
+
+// The columns every batch has, from core's per-instance results (cvsid simulate --batch and
+// cvsid.simulate_batch fill /batch through it): params (N rows in `table` order), status,
+// message and steps from the outcomes, and the observables sbp_<site>, dbp_<site>, map_<site>
+// (N, R) in `sites` order from series(i): instance i's beat-wise readings, one ReadingSeries per
+// site with up to R = reading_time.size() values (NaN beyond them: not reached).
+BatchTable batch_table(std::string model, Integrator integrator, const Tolerances& tol, std::vector<std::string> ids,
+                       std::span<const ParamInfo> table, std::span<const std::vector<double>> params,
+                       std::span<const SimOutcome> outcomes, std::vector<double> reading_time,
+                       std::span<const std::string> sites,
+                       const std::function<const std::vector<ReadingSeries>&(std::size_t)>& series);
 
 }  // namespace cvsid::results

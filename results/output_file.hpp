@@ -1,6 +1,7 @@
 // cvsid::results::Output — how a command replaces its --out file without ever losing results.
 //
-// Rules (checked by the constructor, before anything on disk is touched):
+// Rules (core/output_target.hpp, which the CSV outputs of `cvsid import` share; checked by the
+// constructor, before anything on disk is touched):
 // - An exclusive lock (flock on "<out>.lock", beside the target) is held for the Output's
 //   lifetime; a second run writing the same target is refused at once (InputError), and the
 //   file the first run is writing is left alone.
@@ -20,6 +21,7 @@
 #include <string_view>
 #include <vector>
 
+#include "core/output_target.hpp"
 #include "results/h5file.hpp"
 
 namespace cvsid::results {
@@ -35,13 +37,11 @@ struct OutputSpec {
 class Output {
  public:
   explicit Output(OutputSpec spec);  // locks and checks; throws InputError
-  Output(const Output&) = delete;
-  Output& operator=(const Output&) = delete;
-  ~Output();  // removes an uncommitted temporary file (not "<out>.part"), releases the lock
+  ~Output();                         // uncommitted: removes the temporary file (not "<out>.part")
 
-  const std::string& target() const { return target_; }  // the resolved --out
-  const std::string& temp() const { return temp_; }      // where create() writes
-  bool has_part() const;  // Incremental: "<out>.part" exists (a run to resume)
+  const std::string& target() const { return target_.target(); }  // the resolved --out
+  const std::string& temp() const { return target_.temp(); }      // where create() writes
+  bool has_part() const { return target_.has_part(); }           // Incremental: a run to resume
 
   File create(const RootInfo& info);  // File::create(temp())
   File resume();                      // Incremental: File::open(temp(), ReadWrite)
@@ -50,11 +50,7 @@ class Output {
   void commit(File& f);
 
  private:
-  void release_lock() noexcept;
-  OutputSpec spec_;
-  std::string target_, temp_, lock_path_;
-  int lock_fd_ = -1;
-  bool committed_ = false;
+  OutputTarget target_;  // the rules above (core/output_target.hpp, shared with the CSV outputs)
 };
 
 }  // namespace cvsid::results

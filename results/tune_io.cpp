@@ -5,7 +5,7 @@
 
 namespace cvsid::results {
 
-void write_tune(File& f, const studies::TuneResult& r) {
+void write_tune(File& f, const TuneTable& r) {
   const std::string g(schema::kTune);
   f.create_group(g);
   f.write_attr_string(g, "model", std::string(models::Controller::name));
@@ -22,7 +22,7 @@ void write_tune(File& f, const studies::TuneResult& r) {
     f.write_doubles(g + "/max_pole_real_per_s", r.max_pole_real);
   }
   if (!r.optimum) return;
-  const studies::TuneOptimum& o = *r.optimum;
+  const TuneTable::Optimum& o = *r.optimum;
   const std::string h = g + "/optimum";
   f.create_group(h);
   f.write_attr_double(h, "alpha", o.params.at(models::Controller::alpha));

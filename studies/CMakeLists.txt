@@ -14,3 +14,7 @@ target_link_libraries(cvsid_studies PRIVATE ${NLOPT_LIBRARIES} tomlplusplus::tom
 target_sources(cvsid_studies PRIVATE design.cpp sensitivity.cpp covariates.cpp study_config.cpp study.cpp)
 find_package(Boost 1.74 REQUIRED CONFIG)
 target_link_libraries(cvsid_studies PRIVATE Boost::headers)
+# the study runner (`cvsid study`: batches committed to the results file, resume, ranks): writes /study
+# through results/ (study_io.hpp, output_file.hpp)
+target_sources(cvsid_studies PRIVATE study_runner.cpp)
+target_link_libraries(cvsid_studies PUBLIC cvsid_results)

@@ -65,6 +65,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <variant>
 #include <vector>
 
 #include "core/params.hpp"
@@ -72,6 +73,7 @@
 #include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
+#include "data/protocols.hpp"
 #include "studies/covariates.hpp"
 #include "studies/design.hpp"
 #include "studies/sensitivity.hpp"
@@ -108,6 +110,8 @@ struct StudyConfig {
   ModelKind model = ModelKind::ClosedLoop;   // closed-loop | open-loop
   models::ValveMode valves = models::ValveMode::Timed;  // open-loop only
   std::string protocol;             // built-in name or the resolved inputs path
+  // A built-in protocol's options as configured, defaults included (monostate: a file or open-loop).
+  std::variant<std::monostate, data::RestOptions, data::SteadyExerciseOptions, data::BruceOptions> protocol_options;
   data::InputSeries inputs;         // closed-loop: HR and workload
   double t_end = 0;                 // s
   std::vector<Phase> phases;
@@ -119,6 +123,7 @@ struct StudyConfig {
   bool covariates = false;          // a [covariates] table was given
   double age = 40, sex_female = 0;  // fixed covariate values (when not factors)
   CovariateModel covariate_model;
+  bool covariate_model_default = false;  // no [covariate_model] table: docs/model.md's default rule
   DesignSpec design;
   int bootstrap = 1000;
   double confidence = 0.95;
@@ -132,6 +137,10 @@ struct StudyConfig {
 
 StudyConfig read_study_config(const std::filesystem::path& path);
 StudyConfig parse_study_config(std::string_view text, const std::string& source, const std::filesystem::path& base_dir);
+// The resolved configuration (StudyConfig::resolved): every key with its value, defaults
+// included, in the order of the keys above; numbers in the shortest text that reads back as the
+// same double (core/format.hpp).
+std::string to_toml(const StudyConfig& c);
 
 std::vector<std::string> factor_names(const StudyConfig& c);  // /study/param_names
 std::vector<std::string> output_names(const StudyConfig& c);  // /study/output_names

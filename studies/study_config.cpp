@@ -1,6 +1,7 @@
-// Reading a study configuration (studies/study.hpp documents the keys) and writing it back
-// resolved: every key with its value, defaults included, so the file's `config` attribute says
-// exactly what ran and `--resume` can refuse a file written by a different study.
+// Reading a study configuration (studies/study.hpp documents the keys): parse_study_config, and
+// writing it back resolved: to_toml, every key with its value, defaults included, so the file's
+// `config` attribute says exactly what ran and `--resume` can refuse a file written by a
+// different study.
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -8,6 +9,7 @@
 #include <map>
 #include <sstream>
 #include <stdexcept>
+#include <variant>
 #include <toml++/toml.h>
 
 #include "core/batch/run_batch.hpp"
@@ -26,16 +28,37 @@ namespace {
 
 using Kind = OutputSpec::Kind;
 
-std::string num(double v) { return shortest_float(v); }  // reads back as the same double
 std::string quoted(const std::string& s) { return toml_quoted(s); }
 
 using Reader = TomlReader;
+
+// The numeric options of the built-in protocols, in the order the resolved configuration lists
+// them (the reader and to_toml share the table). Bruce's rest_s and n_stages come first.
+template <class O>
+struct OptionField {
+  const char* key;
+  double O::*member;
+};
+constexpr OptionField<data::RestOptions> kRestFields[] = {
+    {"duration_s", &data::RestOptions::duration_s}, {"hr_bpm", &data::RestOptions::hr_bpm}, {"dt_s", &data::RestOptions::dt_s}};
+using Exercise = data::SteadyExerciseOptions;
+constexpr OptionField<Exercise> kExerciseFields[] = {
+    {"duration_s", &Exercise::duration_s}, {"hr_rest_bpm", &Exercise::hr_rest_bpm}, {"hr_bpm", &Exercise::hr_bpm},
+    {"workload", &Exercise::workload},     {"hr_lag_s", &Exercise::hr_lag_s},       {"workload_lag_s", &Exercise::workload_lag_s},
+    {"dt_s", &Exercise::dt_s}};
+using Bruce = data::BruceOptions;
+constexpr OptionField<Bruce> kBruceFields[] = {
+    {"stage_s", &Bruce::stage_s},       {"recovery_s", &Bruce::recovery_s},         {"hr_rest_bpm", &Bruce::hr_rest_bpm},
+    {"hr_peak_bpm", &Bruce::hr_peak_bpm}, {"hr_recovery_bpm", &Bruce::hr_recovery_bpm}, {"hr_lag_s", &Bruce::hr_lag_s},
+    {"workload_lag_s", &Bruce::workload_lag_s}, {"dt_s", &Bruce::dt_s}};
+
+// [[outputs]] kind of each OutputSpec::Kind in the resolved configuration.
+constexpr const char* kOutputKinds[] = {"max", "min", "mean", "sbp", "dbp", "map", "recovery_time"};
 
 struct Builder {
   Reader rd;
   std::filesystem::path base_dir;
   StudyConfig c;
-  std::ostringstream res;  // resolved TOML
   std::vector<std::pair<std::string, std::string>> rules;
 
   std::string model_name() const { return std::string(to_string(c.model)); }
@@ -56,7 +79,6 @@ struct Builder {
 
   void protocol(const toml::table* t) {
     const std::string k = "protocol";
-    res << "\n[protocol]\n";
     if (c.model == ModelKind::OpenLoop) {
       if (!t) rd.fail(nullptr, k, "missing table [protocol] with duration_s = S (open-loop runs without inputs)");
       rd.only(*t, k + ".", {"duration_s", "end_s"});
@@ -67,40 +89,29 @@ struct Builder {
       c.t_end = d;
       c.protocol = model_name();
       c.phases = {{"all", 0, d}};
-      res << "duration_s = " << num(d) << "\n";
       return;
     }
     if (!t) rd.fail(nullptr, k, "missing table [protocol] (builtin = \"rest\"|\"walk\"|\"run\"|\"bruce\", or file = \"inputs.csv\")");
     const toml::node* b = t->get("builtin");
     const toml::node* f = t->get("file");
     if (!b == !f) rd.fail(t, k, "needs exactly one of builtin = \"rest\"|\"walk\"|\"run\"|\"bruce\" or file = \"inputs.csv\"");
-    auto opt = [&](std::string_view name, double& v, auto ok, const char* rule) {
-      rd.number(*t, name, k + "." + std::string(name), v, ok, rule);
-      res << name << " = " << num(v) << "\n";
+    // Every option of a built-in protocol is optional; the protocol function checks its rules.
+    auto opts = [&](auto& o, const auto& fields) {
+      for (const auto& f : fields) rd.number(*t, f.key, k + "." + f.key, o.*f.member, [](double) { return true; }, "");
     };
-    auto any = [](double) { return true; };
     if (b) {
       const std::string name = rd.string(*t, "builtin", k + ".builtin", "", {"rest", "walk", "run", "bruce"});
       c.protocol = name;
-      res << "builtin = " << quoted(name) << "\n";
       if (name == "rest") {
         rd.only(*t, k + ".", {"builtin", "end_s", "duration_s", "hr_bpm", "dt_s"});
-        data::RestOptions o;
-        opt("duration_s", o.duration_s, any, "");
-        opt("hr_bpm", o.hr_bpm, any, "");
-        opt("dt_s", o.dt_s, any, "");
+        data::RestOptions& o = c.protocol_options.emplace<data::RestOptions>();
+        opts(o, kRestFields);
         rd.checked(t, k, [&] { c.inputs = data::rest_protocol(o); });
         c.phases = {{"rest", 0, o.duration_s}};
       } else if (name == "walk" || name == "run") {
         rd.only(*t, k + ".", {"builtin", "end_s", "duration_s", "hr_rest_bpm", "hr_bpm", "workload", "hr_lag_s", "workload_lag_s", "dt_s"});
-        data::SteadyExerciseOptions o = name == "walk" ? data::walk_defaults() : data::run_defaults();
-        opt("duration_s", o.duration_s, any, "");
-        opt("hr_rest_bpm", o.hr_rest_bpm, any, "");
-        opt("hr_bpm", o.hr_bpm, any, "");
-        opt("workload", o.workload, any, "");
-        opt("hr_lag_s", o.hr_lag_s, any, "");
-        opt("workload_lag_s", o.workload_lag_s, any, "");
-        opt("dt_s", o.dt_s, any, "");
+        Exercise& o = c.protocol_options.emplace<Exercise>(name == "walk" ? data::walk_defaults() : data::run_defaults());
+        opts(o, kExerciseFields);
         rd.checked(t, k, [&] { c.inputs = data::steady_exercise_protocol(o, name); });
         c.phases = {{"exercise", 0, o.duration_s}};
         c.has_exercise = true;
@@ -109,18 +120,10 @@ struct Builder {
       } else {
         rd.only(*t, k + ".", {"builtin", "end_s", "rest_s", "n_stages", "stage_s", "recovery_s", "hr_rest_bpm", "hr_peak_bpm",
                               "hr_recovery_bpm", "hr_lag_s", "workload_lag_s", "dt_s"});
-        data::BruceOptions o;
-        opt("rest_s", o.rest_s, any, "");
+        Bruce& o = c.protocol_options.emplace<Bruce>();
+        rd.number(*t, "rest_s", k + ".rest_s", o.rest_s, [](double) { return true; }, "");
         o.n_stages = static_cast<int>(rd.integer(*t, "n_stages", k + ".n_stages", o.n_stages, 1, 100));
-        res << "n_stages = " << o.n_stages << "\n";
-        opt("stage_s", o.stage_s, any, "");
-        opt("recovery_s", o.recovery_s, any, "");
-        opt("hr_rest_bpm", o.hr_rest_bpm, any, "");
-        opt("hr_peak_bpm", o.hr_peak_bpm, any, "");
-        opt("hr_recovery_bpm", o.hr_recovery_bpm, any, "");
-        opt("hr_lag_s", o.hr_lag_s, any, "");
-        opt("workload_lag_s", o.workload_lag_s, any, "");
-        opt("dt_s", o.dt_s, any, "");
+        opts(o, kBruceFields);
         rd.checked(t, k, [&] { c.inputs = data::bruce_protocol(o); });
         double t0 = 0;
         c.phases.push_back({"rest", 0, o.rest_s});
@@ -136,19 +139,15 @@ struct Builder {
       std::filesystem::path p = rd.string(*f, k + ".file");
       if (p.is_relative()) p = base_dir / p;
       c.protocol = p.lexically_normal().string();
-      res << "file = " << quoted(c.protocol) << "\n";
       c.inputs = data::read_inputs(c.protocol);
       const double end = c.inputs.time_s.back();
       if (const toml::node* s = t->get("stage_ends_s")) {
         double prev = c.inputs.time_s.front();
-        res << "stage_ends_s = [";
         for (double e : rd.numbers(*s, k + ".stage_ends_s")) {
           if (!(e > prev && e <= end)) rd.fail(s, k + ".stage_ends_s", significant(e) + " must increase and lie within the inputs' time span");
-          res << (c.phases.empty() ? "" : ", ") << num(e);
           c.phases.push_back({"stage" + std::to_string(c.phases.size() + 1), prev, e});
           prev = e;
         }
-        res << "]\n";
       }
       if (const toml::node* e = t->get("exercise_s")) {
         const auto v = rd.numbers(*e, k + ".exercise_s");
@@ -157,7 +156,6 @@ struct Builder {
         c.has_exercise = true;
         c.exercise_t0 = v[0];
         c.exercise_t1 = v[1];
-        res << "exercise_s = [" << num(v[0]) << ", " << num(v[1]) << "]\n";
       }
     }
     c.t_end = c.inputs.time_s.back();
@@ -167,7 +165,6 @@ struct Builder {
         rd.fail(e, k + ".end_s", significant(v) + " must lie after the first input sample and not after its end " + significant(c.t_end));
       c.t_end = v;
     }
-    res << "end_s = " << num(c.t_end) << "\n";
   }
 
   void solver(const toml::table* t) {
@@ -184,8 +181,6 @@ struct Builder {
       s.tol.max_steps = sec.integer("max_steps", s.tol.max_steps, 1, 1000000000000L);
     }
     rd.checked(t, k, [&] { batch::check_tolerances(s.integrator, s.tol); });
-    res << "\n[solver]\nintegrator = " << quoted(std::string(to_string(s.integrator))) << "\nrtol = " << num(s.tol.rtol)
-        << "\natol = " << num(s.tol.atol) << "\nh_max = " << num(s.tol.h_max) << "\nmax_steps = " << s.tol.max_steps << "\n";
   }
 
   void parameters(const toml::table* fixed, const toml::table* params) {
@@ -200,9 +195,6 @@ struct Builder {
         rd.checked(&v, key, [&] { check_param(table[i], x, "value"); });
         c.base[i] = x;
       }
-    res << "\n[fixed]  # every parameter of the model before the design and the covariate model\n";
-    for (std::size_t i = 0; i < table.size(); ++i) res << table[i].name << " = " << num(c.base[i]) << "  # " << table[i].unit << "\n";
-    res << "\n[parameters]\n";
     if (!params) return;
     // Columns in the model's parameter-table order (toml++ tables iterate alphabetically).
     for (std::size_t i = 0; i < table.size(); ++i) {
@@ -253,17 +245,6 @@ struct Builder {
       }
       c.factors.push_back(f);
       c.factor_param.push_back(static_cast<int>(i));
-      res << f.name << " = { dist = ";
-      switch (f.dist) {
-        case Dist::Uniform:
-        case Dist::LogUniform:
-          res << (f.dist == Dist::Uniform ? "\"uniform\"" : "\"log-uniform\"") << ", min = " << num(f.a) << ", max = " << num(f.b);
-          if (f.levels) res << ", levels = " << f.levels;
-          break;
-        case Dist::Normal: res << "\"normal\", mean = " << num(f.a) << ", sd = " << num(f.b); break;
-        default: res << "\"lognormal\", median = " << num(f.a) << ", sigma_log = " << num(f.b); break;
-      }
-      res << " }  # " << f.unit << "\n";
     }
     for (auto&& [k, v] : *params)
       if (find_param(table, k.str()) < 0)
@@ -278,7 +259,6 @@ struct Builder {
     c.covariates = true;
     const std::string k = "covariates";
     rd.only(*t, k + ".", {"age", "sex"});
-    res << "\n[covariates]\n";
     if (const toml::node* a = t->get("age")) {
       if (const toml::table* at = a->as_table()) {
         rd.only(*at, k + ".age.", {"min", "max", "levels"});
@@ -293,15 +273,10 @@ struct Builder {
         f.levels = static_cast<int>(rd.integer(*at, "levels", k + ".age.levels", 0, 1, 100000));
         c.factors.push_back(f);
         c.factor_param.push_back(kFactorAge);
-        res << "age = { min = " << num(f.a) << ", max = " << num(f.b) << (f.levels ? ", levels = " + std::to_string(f.levels) : "")
-            << " }  # years\n";
       } else {
         c.age = rd.number(*a, k + ".age");
         if (!(c.age >= 0 && c.age <= 120)) rd.fail(a, k + ".age", significant(c.age) + " must be within 0-120 years");
-        res << "age = " << num(c.age) << "\n";
       }
-    } else {
-      res << "age = " << num(c.age) << "\n";
     }
     std::vector<std::string> sexes{"M"};
     const toml::node* s = t->get("sex");
@@ -324,21 +299,18 @@ struct Builder {
       for (const auto& x : sexes) f.values.push_back(x == "F" ? 1.0 : 0.0), f.labels.push_back(x);
       c.factors.push_back(f);
       c.factor_param.push_back(kFactorSex);
-      res << "sex = [" << quoted(sexes[0]) << ", " << quoted(sexes[1]) << "]\n";
     } else {
       c.sex_female = sexes[0] == "F" ? 1.0 : 0.0;
-      res << "sex = " << quoted(sexes[0]) << "\n";
     }
     if (model) {
       for (auto&& [name, v] : *model) rules.emplace_back(std::string(name.str()), rd.string(v, "covariate_model." + std::string(name.str())));
     } else {
       rules.emplace_back(kDefaultCovariateParam, kDefaultCovariateFormula);
+      c.covariate_model_default = true;
     }
     std::string where = rd.source;
     if (model && model->source().begin.line > 0) where += ":" + std::to_string(model->source().begin.line);
     c.covariate_model = CovariateModel(c.table(), rules, where + ": covariate_model");
-    res << "\n[covariate_model]" << (model ? "" : "  # docs/model.md default (Kardos 2001, Laitinen 1998)") << "\n";
-    for (const auto& [name, f] : rules) res << name << " = " << quoted(f) << "\n";
   }
 
   void design(const toml::table* t) {
@@ -348,19 +320,16 @@ struct Builder {
     if (type.empty()) rd.fail(t, k + ".type", "missing (\"grid\", \"lhs\", \"sobol\" or \"morris\")");
     DesignSpec& d = c.design;
     d.seed = c.seed;
-    res << "\n[design]\ntype = " << quoted(type) << "\n";
     if (c.factors.empty()) rd.fail(t, k, "the study varies nothing: give [parameters] or varying [covariates]");
     if (type == "grid") {
       rd.only(*t, k + ".", {"type", "levels"});
       d.kind = DesignKind::Grid;
       d.levels = static_cast<int>(rd.integer(*t, "levels", k + ".levels", 3, 1, 100000));
-      res << "levels = " << d.levels << "\n";
     } else if (type == "lhs") {
       rd.only(*t, k + ".", {"type", "N"});
       d.kind = DesignKind::Lhs;
       d.n = rd.integer(*t, "N", k + ".N", 0, 1, 100000000);
       if (!d.n) rd.fail(t, k + ".N", "missing (number of samples)");
-      res << "N = " << d.n << "\n";
     } else if (type == "sobol") {
       rd.only(*t, k + ".", {"type", "N", "bootstrap", "confidence"});
       d.kind = DesignKind::Saltelli;
@@ -368,7 +337,6 @@ struct Builder {
       if (!d.n) rd.fail(t, k + ".N", "missing (base samples; the study runs N (P + 2) samples)");
       c.bootstrap = static_cast<int>(rd.integer(*t, "bootstrap", k + ".bootstrap", c.bootstrap, 0, 100000));
       rd.number(*t, "confidence", k + ".confidence", c.confidence, [](double v) { return v > 0 && v < 1; }, "must be within (0, 1)");
-      res << "N = " << d.n << "\nbootstrap = " << c.bootstrap << "\nconfidence = " << num(c.confidence) << "\n";
     } else {
       rd.only(*t, k + ".", {"type", "r", "levels"});
       d.kind = DesignKind::Morris;
@@ -376,7 +344,6 @@ struct Builder {
       if (!d.r) rd.fail(t, k + ".r", "missing (number of trajectories)");
       d.levels = static_cast<int>(rd.integer(*t, "levels", k + ".levels", 4, 2, 1000));
       if (d.levels % 2) rd.fail(t->get("levels"), k + ".levels", std::to_string(d.levels) + " must be even (Morris' Delta = p / (2 (p - 1)))");
-      res << "r = " << d.r << "\nlevels = " << d.levels << "\n";
     }
     if (d.kind == DesignKind::Grid || d.kind == DesignKind::Morris)
       for (const Factor& f : c.factors)
@@ -501,17 +468,109 @@ struct Builder {
     for (std::size_t i = 0; i < c.outputs.size(); ++i)
       for (std::size_t j = 0; j < i; ++j)
         if (c.outputs[i].name == c.outputs[j].name) rd.fail(n, "outputs", "two outputs are named \"" + c.outputs[i].name + "\" (give name = ...)");
-    static const char* kinds[] = {"max", "min", "mean", "sbp", "dbp", "map", "recovery_time"};
-    for (const OutputSpec& o : c.outputs) {
-      res << "\n[[outputs]]\nname = " << quoted(o.name) << "\nkind = " << quoted(kinds[static_cast<int>(o.kind)]) << "\n";
-      if (o.obs >= 0) res << "observable = " << quoted(o.observable) << "\nfrom_s = " << num(o.t0) << "\nto_s = " << num(o.t1) << "\n";
-      else if (o.kind == Kind::RecoveryTime)
-        res << "site = " << quoted(o.site) << "\ntolerance_mmHg = " << num(o.tol_mmHg) << "\nevery_s = " << num(o.every_s)
-            << "  # exercise " << num(o.t0) << " to " << num(o.t1) << " s\n";
-      else res << "site = " << quoted(o.site) << "\nat_s = " << num(o.t1) << "\n";
-    }
   }
 };
+
+template <class O, std::size_t N>
+void write_fields(std::ostream& res, const O& o, const OptionField<O> (&fields)[N]) {
+  for (const auto& f : fields) res << f.key << " = " << shortest_float(o.*f.member) << "\n";
+}
+
+void write_protocol(std::ostream& res, const StudyConfig& c) {
+  res << "\n[protocol]\n";
+  if (c.model == ModelKind::OpenLoop) {
+    res << "duration_s = " << shortest_float(c.t_end) << "\n";
+    return;
+  }
+  if (const auto* o = std::get_if<data::RestOptions>(&c.protocol_options)) {
+    res << "builtin = " << quoted(c.protocol) << "\n";
+    write_fields(res, *o, kRestFields);
+  } else if (const auto* o = std::get_if<Exercise>(&c.protocol_options)) {
+    res << "builtin = " << quoted(c.protocol) << "\n";
+    write_fields(res, *o, kExerciseFields);
+  } else if (const auto* o = std::get_if<Bruce>(&c.protocol_options)) {
+    res << "builtin = " << quoted(c.protocol) << "\nrest_s = " << shortest_float(o->rest_s) << "\nn_stages = " << o->n_stages << "\n";
+    write_fields(res, *o, kBruceFields);
+  } else {
+    res << "file = " << quoted(c.protocol) << "\n";
+    if (!c.phases.empty()) {  // a file protocol's phases are its stage_ends_s
+      res << "stage_ends_s = [";
+      for (std::size_t i = 0; i < c.phases.size(); ++i) res << (i ? ", " : "") << shortest_float(c.phases[i].t1);
+      res << "]\n";
+    }
+    if (c.has_exercise) res << "exercise_s = [" << shortest_float(c.exercise_t0) << ", " << shortest_float(c.exercise_t1) << "]\n";
+  }
+  res << "end_s = " << shortest_float(c.t_end) << "\n";
+}
+
+void write_parameters(std::ostream& res, const StudyConfig& c) {
+  const auto table = c.table();
+  res << "\n[fixed]  # every parameter of the model before the design and the covariate model\n";
+  for (std::size_t i = 0; i < table.size(); ++i) res << table[i].name << " = " << shortest_float(c.base[i]) << "  # " << table[i].unit << "\n";
+  res << "\n[parameters]\n";
+  for (std::size_t k = 0; k < c.factors.size(); ++k) {
+    if (c.factor_param[k] < 0) continue;  // age, sex: [covariates]
+    const Factor& f = c.factors[k];
+    res << f.name << " = { dist = ";
+    switch (f.dist) {
+      case Dist::Uniform:
+      case Dist::LogUniform:
+        res << (f.dist == Dist::Uniform ? "\"uniform\"" : "\"log-uniform\"") << ", min = " << shortest_float(f.a) << ", max = " << shortest_float(f.b);
+        if (f.levels) res << ", levels = " << f.levels;
+        break;
+      case Dist::Normal: res << "\"normal\", mean = " << shortest_float(f.a) << ", sd = " << shortest_float(f.b); break;
+      default: res << "\"lognormal\", median = " << shortest_float(f.a) << ", sigma_log = " << shortest_float(f.b); break;
+    }
+    res << " }  # " << f.unit << "\n";
+  }
+}
+
+void write_covariates(std::ostream& res, const StudyConfig& c) {
+  if (!c.covariates) return;
+  res << "\n[covariates]\n";
+  const Factor* age = nullptr;
+  const Factor* sex = nullptr;
+  for (std::size_t k = 0; k < c.factors.size(); ++k) {
+    if (c.factor_param[k] == kFactorAge) age = &c.factors[k];
+    if (c.factor_param[k] == kFactorSex) sex = &c.factors[k];
+  }
+  if (age)
+    res << "age = { min = " << shortest_float(age->a) << ", max = " << shortest_float(age->b)
+        << (age->levels ? ", levels = " + std::to_string(age->levels) : "") << " }  # years\n";
+  else
+    res << "age = " << shortest_float(c.age) << "\n";
+  if (sex)
+    res << "sex = [" << quoted(sex->labels[0]) << ", " << quoted(sex->labels[1]) << "]\n";
+  else
+    res << "sex = " << quoted(c.sex_female == 1.0 ? "F" : "M") << "\n";
+  const auto table = c.table();
+  res << "\n[covariate_model]" << (c.covariate_model_default ? "  # docs/model.md default (Kardos 2001, Laitinen 1998)" : "") << "\n";
+  for (const CovariateRule& r : c.covariate_model.rules()) res << table[r.param].name << " = " << quoted(r.formula.text()) << "\n";
+}
+
+void write_design(std::ostream& res, const StudyConfig& c) {
+  const DesignSpec& d = c.design;
+  res << "\n[design]\ntype = " << quoted(design_name(d.kind)) << "\n";
+  switch (d.kind) {
+    case DesignKind::Grid: res << "levels = " << d.levels << "\n"; break;
+    case DesignKind::Lhs: res << "N = " << d.n << "\n"; break;
+    case DesignKind::Saltelli:
+      res << "N = " << d.n << "\nbootstrap = " << c.bootstrap << "\nconfidence = " << shortest_float(c.confidence) << "\n";
+      break;
+    case DesignKind::Morris: res << "r = " << d.r << "\nlevels = " << d.levels << "\n"; break;
+  }
+}
+
+void write_outputs(std::ostream& res, const StudyConfig& c) {
+  for (const OutputSpec& o : c.outputs) {
+    res << "\n[[outputs]]\nname = " << quoted(o.name) << "\nkind = " << quoted(kOutputKinds[static_cast<int>(o.kind)]) << "\n";
+    if (o.obs >= 0) res << "observable = " << quoted(o.observable) << "\nfrom_s = " << shortest_float(o.t0) << "\nto_s = " << shortest_float(o.t1) << "\n";
+    else if (o.kind == Kind::RecoveryTime)
+      res << "site = " << quoted(o.site) << "\ntolerance_mmHg = " << shortest_float(o.tol_mmHg) << "\nevery_s = " << shortest_float(o.every_s)
+          << "  # exercise " << shortest_float(o.t0) << " to " << shortest_float(o.t1) << " s\n";
+    else res << "site = " << quoted(o.site) << "\nat_s = " << shortest_float(o.t1) << "\n";
+  }
+}
 
 }  // namespace
 
@@ -524,7 +583,7 @@ StudyConfig read_study_config(const std::filesystem::path& path) {
 }
 
 StudyConfig parse_study_config(std::string_view text, const std::string& source, const std::filesystem::path& base_dir) {
-  Builder b{Reader{source}, base_dir, {}, {}, {}};
+  Builder b{Reader{source}, base_dir, {}, {}};
   const Reader& rd = b.rd;
   toml::table root;
   try {
@@ -541,17 +600,30 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
   c.valves = rd.choice(root, "valves", "valves", c.valves);
   c.seed = static_cast<std::uint64_t>(rd.integer(root, "seed", "seed", 1, 0, INT64_MAX));
   rd.number(root, "output_dt_s", "output_dt_s", c.output_dt_s, [](double v) { return v > 0 && v <= 1; }, "must be within (0, 1] s");
-  b.res << "# cvsid study: resolved configuration\nmodel = " << quoted(b.model_name()) << "\n";
-  if (c.model == ModelKind::OpenLoop) b.res << "valves = " << quoted(std::string(to_string(c.valves))) << "\n";
-  b.res << "seed = " << c.seed << "\noutput_dt_s = " << num(c.output_dt_s) << "\n";
   b.protocol(rd.table(root, "protocol", "protocol"));
   b.solver(rd.table(root, "solver", "solver"));
   b.parameters(rd.table(root, "fixed", "fixed"), rd.table(root, "parameters", "parameters"));
   b.covariates(rd.table(root, "covariates", "covariates"), rd.table(root, "covariate_model", "covariate_model"));
   b.design(rd.table(root, "design", "design"));
   b.outputs(root.get("outputs"));
-  c.resolved = b.res.str();
+  c.resolved = to_toml(c);
   return std::move(b.c);
+}
+
+std::string to_toml(const StudyConfig& c) {
+  std::ostringstream res;
+  res << "# cvsid study: resolved configuration\nmodel = " << quoted(std::string(to_string(c.model))) << "\n";
+  if (c.model == ModelKind::OpenLoop) res << "valves = " << quoted(std::string(to_string(c.valves))) << "\n";
+  res << "seed = " << c.seed << "\noutput_dt_s = " << shortest_float(c.output_dt_s) << "\n";
+  write_protocol(res, c);
+  res << "\n[solver]\nintegrator = " << quoted(std::string(to_string(c.solver.integrator))) << "\nrtol = " << shortest_float(c.solver.tol.rtol)
+      << "\natol = " << shortest_float(c.solver.tol.atol) << "\nh_max = " << shortest_float(c.solver.tol.h_max)
+      << "\nmax_steps = " << c.solver.tol.max_steps << "\n";
+  write_parameters(res, c);
+  write_covariates(res, c);
+  write_design(res, c);
+  write_outputs(res, c);
+  return res.str();
 }
 
 std::vector<std::string> factor_names(const StudyConfig& c) {

@@ -54,7 +54,7 @@ std::string resolved_toml(const TuneConfig& c) {
   os << "[reference]\nfile = " << quoted(c.reference_file) << "\n\n[simulation]\nduration_s = " << c.duration_s
      << "\nsample_every_s = " << c.sample_every_s << "\nintegrator = " << quoted(std::string(to_string(c.integrator))) << "\nrtol = " << c.tol.rtol << "\natol = " << c.tol.atol << "\n"
      << (std::isnan(c.step_duration_s) ? "# step_duration_s: automatic (25 time constants of the slowest pole)\n"
-                                       : "step_duration_s = " + num(c.step_duration_s) + "\n")
+                                       : "step_duration_s = " + significant(c.step_duration_s, 17) + "\n")
      << "step_samples = " << c.step_samples << "\n\n[params]\n";
   for (int i = 0; i < C::NP; ++i) os << C::params()[i].name << " = " << c.params[i] << "  # " << C::params()[i].unit << "\n";
   if (!c.grid.empty()) {
@@ -81,6 +81,18 @@ std::string resolved_toml(const TuneConfig& c) {
 }  // namespace
 
 std::span<const char* const> metric_names() { return kMetrics; }
+
+double reference_end(const data::PrefSeries& ref, double duration_s, const std::string& option) {
+  const double t0 = ref.time_s.front(), span = ref.time_s.back() - t0;
+  if (!(duration_s > 0)) {
+    if (!(span > 0)) throw InputError(ref.source + ": a single reference sample (a constant set-point): give " + option);
+    return ref.time_s.back();
+  }
+  if (span > 0 && duration_s > span * (1 + 1e-12))
+    throw InputError(option + "=" + shortest(duration_s) + ": beyond the end of the reference (" + ref.source + " spans " +
+                     shortest(span) + " s from its first sample; only a one-sample reference is held as a constant)");
+  return t0 + duration_s;
+}
 
 data::PrefSeries read_reference(const std::filesystem::path& path) {
   // One read; the header decides which of the two data/ readers validates the file.
@@ -121,15 +133,14 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
   if (rp.is_relative()) rp = base_dir / rp;
   c.reference_file = rp.lexically_normal().string();
   c.reference = read_reference(c.reference_file);
-  const double span = c.reference.time_s.back() - c.reference.time_s.front();
 
-  c.duration_s = span;
+  double duration_s = 0;  // not given: the reference's span (reference_end)
   if (const toml::table* s = rd.table(root, "simulation", "simulation")) {
     const TomlReader::Section sec = rd.section(*s, "simulation");
     sec.only({"integrator", "duration_s", "sample_every_s", "rtol", "atol", "atol_ml", "step_duration_s", "step_samples"});
     c.integrator = sec.choice("integrator", c.integrator, {Integrator::cvodes, Integrator::batch});
     auto pos = [](double v) { return v > 0; };
-    sec.number("duration_s", c.duration_s, pos, "must be > 0 s");
+    sec.number("duration_s", duration_s, pos, "must be > 0 s");
     sec.number("sample_every_s", c.sample_every_s, pos, "must be > 0 s");
     sec.number("rtol", c.tol.rtol, [](double v) { return v > 0 && v <= 0.1; }, "must be within (0, 0.1]");
     rd.number(*s, sec.renamed("atol", "atol_ml"), sec.key("atol"), c.tol.atol, pos, "must be > 0 ml");
@@ -206,7 +217,7 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
       rd.number(*t, "upper", key + ".upper", f.upper, [](double) { return true; }, "");
       rd.check_value(v, f.index, f.lower, key + ".lower");
       rd.check_value(v, f.index, f.upper, key + ".upper");
-      if (!(f.lower < f.upper)) rd.fail(&v, key, "lower = " + num(f.lower) + " must be < upper = " + num(f.upper));
+      if (!(f.lower < f.upper)) rd.fail(&v, key, "lower = " + significant(f.lower, 17) + " must be < upper = " + significant(f.upper, 17));
       if (const toml::node* sc = t->get("scale")) {
         const std::string s = rd.string(*sc, key + ".scale");
         if (s != "linear" && s != "log") rd.fail(sc, key + ".scale", "'" + s + "' must be \"linear\" or \"log\"");
@@ -215,7 +226,7 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
       if (f.log_scale && !(f.lower > 0)) rd.fail(&v, key + ".lower", "a log-scaled parameter needs lower > 0");
       f.start = f.log_scale ? std::sqrt(f.lower * f.upper) : 0.5 * (f.lower + f.upper);
       rd.number(*t, "start", key + ".start", f.start, [&](double s) { return s >= f.lower && s <= f.upper; },
-                "must be within [lower, upper] = [" + num(f.lower) + ", " + num(f.upper) + "]");
+                "must be within [lower, upper] = [" + significant(f.lower, 17) + ", " + significant(f.upper, 17) + "]");
       c.free.push_back(f);
     }
     if (const toml::table* cs = rd.table(*o, "constraints", "optimize.constraints"))
@@ -234,11 +245,13 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
   }
   if (c.grid.empty() && !c.optimize) rd.fail(nullptr, "grid", "nothing to do: give a [grid] and/or an [optimize] table");
   // Cross-checks last, so that a bad key is reported as such first.
-  if (!(c.duration_s > 0))
-    rd.fail(nullptr, "simulation.duration_s",
-            "the reference " + c.reference_file + " has a single sample: give the simulated time (> 0 s)");
+  rd.checked(root.get("simulation"), "simulation.duration_s",
+             [&] {
+               const double end = reference_end(c.reference, duration_s, "duration_s");
+               c.duration_s = duration_s > 0 ? duration_s : end - c.reference.time_s.front();
+             });
   if (c.sample_every_s > c.duration_s)
-    rd.fail(nullptr, "simulation.sample_every_s", num(c.sample_every_s) + " must be <= duration_s = " + num(c.duration_s));
+    rd.fail(nullptr, "simulation.sample_every_s", significant(c.sample_every_s, 17) + " must be <= duration_s = " + significant(c.duration_s, 17));
   c.resolved = resolved_toml(c);
   return c;
 }

@@ -22,7 +22,7 @@ Evaluation evaluate(const TuneConfig& c, const std::vector<double>& p, bool trac
   ev.max_pole_real = C::max_pole_real(p.data());
   ev.stable = ev.max_pole_real < 0;
   if (!ev.stable) {
-    ev.message = "closed loop unstable (largest pole real part " + num(ev.max_pole_real) + " 1/s): not simulated";
+    ev.message = "closed loop unstable (largest pole real part " + significant(ev.max_pole_real, 17) + " 1/s): not simulated";
     return ev;
   }
   const CvodesOptions opt{c.tol};

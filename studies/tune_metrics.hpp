@@ -19,7 +19,4 @@ inline int metric_index(std::string_view name) {
   return -1;
 }
 
-// Numbers in the tuning's messages and resolved configuration (17 significant digits).
-inline std::string num(double v) { return significant(v, 17); }
-
 }  // namespace cvsid::studies::tune

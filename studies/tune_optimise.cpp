@@ -201,7 +201,7 @@ TuneResult run_tune(const TuneConfig& c, int threads, const std::function<void(c
     res.optimum = optimise(c, progress);
     if (progress)
       progress("optimize: " + res.optimum->result + " after " + std::to_string(res.optimum->evaluations) +
-               " evaluations, " + c.minimize + " = " + num(res.optimum->objective) +
+               " evaluations, " + c.minimize + " = " + significant(res.optimum->objective, 17) +
                (res.optimum->feasible ? "" : " (constraints NOT met)"));
   }
   return res;

@@ -64,6 +64,13 @@ namespace cvsid::studies {
 // DBP + (SBP - DBP)/3. InputError "<file>:<line>: <rule>" otherwise.
 data::PrefSeries read_reference(const std::filesystem::path& path);
 inline PiecewiseLinear as_signal(const data::PrefSeries& s) { return {s.time_s, s.p_ref_mmHg}; }
+// End time of a model C run over `ref` from its first sample (the rule of `simulate --model
+// controller --duration` and of [simulation] duration_s, as for model D's inputs): duration_s
+// (s; <= 0: not given) defaults to the reference's span. A reference of one sample is a constant
+// set-point, held for the whole run, and needs a duration; a longer reference must cover the run,
+// so a duration past its last sample is an InputError "<option>=<v>: ..." (holding its last value
+// would track a reference nobody gave).
+double reference_end(const data::PrefSeries& ref, double duration_s, const std::string& option);
 
 std::span<const char* const> metric_names();
 

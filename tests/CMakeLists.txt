@@ -32,6 +32,7 @@ cvsid_test(test_fit_kernel cvsid_fitting cvsid_data)
 cvsid_test(test_tuning cvsid_studies cvsid_results)
 cvsid_test(test_studies cvsid_studies cvsid_results)
 add_dependencies(test_studies cvsid)  # runs CVSID_EXE (resume after SIGKILL, threads)
+cvsid_test(test_study_runner cvsid_studies cvsid_results)  # studies/study_runner.hpp: resume, ranks
 if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid study vs one process
   cvsid_test(test_study_mpi cvsid_results)
   target_compile_definitions(test_study_mpi PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")

@@ -13,11 +13,13 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "core/error.hpp"
+#include "core/output_target.hpp"
 #include "results/h5file.hpp"
 #include "results/output_file.hpp"
 
@@ -189,6 +191,106 @@ TEST(SafeOutput, ReplacingAFileThatIsNotOursNeedsForce) {
   // A results file of the same command is replaced without --force.
   EXPECT_EQ(cvsid("simulate --model open-loop --beats 3 --batch '" + batch + "' --out '" + sim + "'").status, 0);
   expect_no_leftovers(sim);
+}
+
+// `cvsid import` writes CSV files under the same rules (core/output_target.hpp, data/output_files.hpp).
+const std::string kMimic = std::string(CVSID_SOURCE_DIR) + "/data/sets/mimic_041/041s";
+const std::string kCleveland = std::string(CVSID_SOURCE_DIR) + "/data/sets/uci_heart/cleveland.data";
+
+// Every file of a directory and its bytes.
+std::map<std::string, std::string> files_of(const fs::path& d) {
+  std::map<std::string, std::string> m;
+  for (const auto& e : fs::directory_iterator(d)) m[e.path().filename().string()] = slurp(e.path().string());
+  return m;
+}
+
+TEST(SafeImport, WfdbOutRefusesForeignFilesAndRecordFilesAndRenamesIntoPlace) {
+  const std::string out = path("import_beats.csv");
+  put(out, "notes I want to keep\n");
+  expect_input_error("import wfdb '" + kMimic + "' --out '" + out + "'",
+                     {out, "exists and is not a cvsid import output of this kind", "--force"});
+  EXPECT_EQ(slurp(out), "notes I want to keep\n");
+  const std::string h5 = previous_simulation("import_over_results.h5"), h5_before = slurp(h5);
+  expect_input_error("import wfdb '" + kMimic + "' --out '" + h5 + "'", {"not a cvsid import output", "--force"});
+  EXPECT_EQ(slurp(h5), h5_before);
+  // A file of the record itself, even with --force.
+  const std::string hea = path("rec/041s.hea");
+  fs::create_directories(path("rec"));
+  for (const char* f : {"041s.hea", "041s01.hea", "041s01.dat", "041s02.hea", "041s02.dat"})
+    fs::copy_file(std::string(CVSID_SOURCE_DIR) + "/data/sets/mimic_041/" + f, path("rec/") + f, fs::copy_options::overwrite_existing);
+  const std::string hea_before = slurp(hea);
+  expect_input_error("import wfdb '" + path("rec/041s") + "' --out '" + path("rec/041s01.dat") + "' --force",
+                     {"is also an input of this run"});
+  EXPECT_EQ(slurp(hea), hea_before);
+  // --force replaces the foreign file; an import output of the same kind needs no --force.
+  ASSERT_EQ(cvsid("import wfdb '" + kMimic + "' --out '" + out + "' --force").status, 0);
+  EXPECT_NE(slurp(out).find("time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm\n"), std::string::npos);
+  ASSERT_EQ(cvsid("import wfdb '" + kMimic + "' --out '" + out + "' --max-hr 96").status, 0);
+  expect_no_leftovers(out);
+  // A failing import (no such channel) leaves the previous output as it was.
+  const std::string before = slurp(out);
+  expect_input_error("import wfdb '" + kMimic + "' --channel PAPX --out '" + out + "'", {"PAPX"});
+  EXPECT_EQ(slurp(out), before);
+  expect_no_leftovers(out);
+}
+
+TEST(SafeImport, WfdbCohortAppendIsLockedAndAFailureChangesNothing) {
+  const fs::path d = path("import_cohort");
+  fs::remove_all(d);
+  ASSERT_EQ(cvsid("import wfdb '" + kMimic + "' --cohort-dir '" + d.string() + "' --age 70 --sex M").status, 0);
+  const auto before = files_of(d);
+  EXPECT_EQ(before.size(), 3u);  // patients.csv, 041s_inputs.csv, 041s_measurements.csv: no temporaries
+  // A second import into the directory while one holds the manifest's lock is refused at once.
+  {
+    cvsid::OutputTarget held({(d / "patients.csv").string(), {}, false, {}});
+    expect_input_error("import wfdb '" + kMimic + "' --cohort-dir '" + d.string() + "' --age 70 --sex M --patient-id b",
+                       {"another cvsid run is writing this file"});
+  }
+  EXPECT_EQ(files_of(d), before);
+  // A manifest row's files that are not import outputs of their kind need --force; nothing changes.
+  put((d / "c_inputs.csv").string(), "my own notes\n");
+  auto foreign = files_of(d);
+  expect_input_error("import wfdb '" + kMimic + "' --cohort-dir '" + d.string() + "' --age 70 --sex M --patient-id c",
+                     {"c_inputs.csv", "not a cvsid import output of this kind", "--force"});
+  EXPECT_EQ(files_of(d), foreign);
+  // The append: a second patient joins the manifest, the first one's files stay as they were.
+  ASSERT_EQ(cvsid("import wfdb '" + kMimic + "' --cohort-dir '" + d.string() + "' --age 60 --sex F --patient-id b").status, 0);
+  const auto after = files_of(d);
+  EXPECT_EQ(after.at("041s_inputs.csv"), before.at("041s_inputs.csv"));
+  EXPECT_EQ(after.at("patients.csv").rfind(before.at("patients.csv"), 0), 0u);  // the old rows, then the new one
+  EXPECT_EQ(after.size(), 6u);
+}
+
+TEST(SafeImport, UciRefusesForeignFilesAndItsInputAndAFailureKeepsThePreviousImport) {
+  const fs::path d = path("import_uci");
+  fs::remove_all(d);
+  fs::create_directories(d);
+  put((d / "patients.csv").string(), "a list of my patients\n");
+  expect_input_error("import uci-heart '" + kCleveland + "' --out '" + d.string() + "'",
+                     {"patients.csv", "exists and is not a cvsid import output of this kind", "--force"});
+  EXPECT_EQ(files_of(d).size(), 1u);  // nothing written
+  ASSERT_EQ(cvsid("import uci-heart '" + kCleveland + "' --out '" + d.string() + "' --force").status, 0);
+  const auto imported = files_of(d);
+  EXPECT_EQ(imported.size(), 2u + 2u * 282u);  // manifest, report, inputs + measurements of 282 patients
+  // The input may not be an output, even with --force.
+  fs::copy_file(kCleveland, d / "import_report.csv", fs::copy_options::overwrite_existing);
+  const auto with_input = files_of(d);
+  expect_input_error("import uci-heart '" + (d / "import_report.csv").string() + "' --out '" + d.string() + "' --force",
+                     {"is also an input of this run"});
+  EXPECT_EQ(files_of(d), with_input);
+  // A file with no importable record: only the report (its reasons) changes; the previous
+  // manifest and patient files stay, and no temporary file is left.
+  const std::string bad = path("uci_bad.data");
+  std::string record = "1";  // id 1, then 74 attributes all missing (-9), then the end marker
+  for (int k = 0; k < 74; ++k) record += " -9";
+  put(bad, record + " name\n");
+  const CliRun r = cvsid("import uci-heart '" + bad + "' --out '" + d.string() + "' --force");
+  EXPECT_EQ(r.status, 2) << r.err;
+  const auto after = files_of(d);
+  EXPECT_EQ(after.size(), with_input.size());
+  for (const auto& [name, bytes] : with_input)
+    if (name != "import_report.csv") EXPECT_EQ(after.at(name), bytes) << name;
+  EXPECT_NE(after.at("import_report.csv").find("skipped"), std::string::npos);
 }
 
 TEST(SafeOutput, SymlinkIsFollowedAndKept) {
@@ -374,6 +476,17 @@ TEST(Plausibility, OptionsThatDoNotApplyAndInputsThatDoNotCover) {
                      {late, "inputs start at 100", "must start at 0 s"});
   expect_input_error("simulate --model closed-loop --inputs '" + csv + "' --duration 40 --out '" + out + "'",
                      {"--duration=40", "beyond the end of the inputs", "30"});
+  // Model C: the reference must cover the run as model D's inputs do; a one-sample reference is
+  // the documented constant set-point (docs/model.md "Model C").
+  const std::string ref = path("apply_ref.csv"), one = path("apply_ref_one.csv");
+  put(ref, "time_s,p_ref_mmHg\n10,100\n40,110\n");
+  put(one, "time_s,p_ref_mmHg\n0,100\n");
+  expect_input_error("simulate --model controller --inputs '" + ref + "' --duration 31 --out '" + out + "'",
+                     {"--duration=31", "beyond the end of the reference", ref, "spans 30 s"});
+  expect_input_error("simulate --model controller --inputs '" + one + "' --out '" + out + "'",
+                     {one, "single reference sample", "give --duration"});
+  EXPECT_EQ(cvsid("simulate --model controller --inputs '" + ref + "' --duration 30 --out '" + out + "'").status, 0);
+  EXPECT_EQ(cvsid("simulate --model controller --inputs '" + one + "' --duration 5 --out '" + out + "'").status, 0);
 }
 
 // K_Sao = 1e300 drives the aortic pressure far outside the band: both integrators end the

@@ -342,6 +342,79 @@ TEST(StudyConfig, ErrorsNameTheKeyAndTheRule) {
   EXPECT_NE(r.err.find("design.typo: unknown key"), std::string::npos) << r.err;
 }
 
+// The resolved configuration (to_toml): every key with its value, defaults included, numbers in
+// their shortest exact text; read back it is the same study (to_toml's fixpoint).
+TEST(StudyConfig, ResolvedConfigurationListsEveryKeyAndReadsBackAsTheSameStudy) {
+  const std::string open_loop = R"(model = "open-loop"
+valves = "pressure"
+seed = 7
+[protocol]
+duration_s = 3.5
+[solver]
+integrator = "cvodes"
+rtol = 1e-7
+[parameters]
+R_Sar = { dist = "log-uniform", min = 1e8, max = 2e8, levels = 3 }
+K_Sao = [4e8, 5e8]
+[design]
+type = "grid"
+levels = 2
+[[outputs]]
+kind = "mean"
+observable = "p_ao"
+from_s = 1
+to_s = 2.5
+name = "mid"
+[[outputs]]
+kind = "sbp"
+at_s = [1.5, 3]
+)";
+  const cvsid::studies::StudyConfig c = parse_study_config(open_loop, "s.toml", out_dir());
+  EXPECT_EQ(c.resolved, to_toml(c));
+  for (const char* part :
+       {"# cvsid study: resolved configuration\nmodel = \"open-loop\"\nvalves = \"pressure\"\nseed = 7\noutput_dt_s = 0.001\n",
+        "\n[protocol]\nduration_s = 3.5\n",
+        "\n[solver]\nintegrator = \"cvodes\"\nrtol = 1e-07\natol = 1e-06\nh_max = 0.0\nmax_steps = 5000000\n",
+        "\nT = 0.75  # s\nTsys = 0.34  # s\n",  // [fixed]: the docs/model.md defaults
+        // table order (K_Sao before R_Sar), whatever the file's order
+        "\n[parameters]\nK_Sao = { dist = \"uniform\", min = 4e+08, max = 5e+08 }  # N/m^5\n"
+        "R_Sar = { dist = \"log-uniform\", min = 1e+08, max = 2e+08, levels = 3 }  # Ns/m^5\n",
+        "\n[design]\ntype = \"grid\"\nlevels = 2\n",
+        "\n[[outputs]]\nname = \"mid\"\nkind = \"mean\"\nobservable = \"p_ao\"\nfrom_s = 1.0\nto_s = 2.5\n",
+        "\n[[outputs]]\nname = \"sbp_ao_t1.5s\"\nkind = \"sbp\"\nsite = \"ao\"\nat_s = 1.5\n"})
+    EXPECT_NE(c.resolved.find(part), std::string::npos) << part << "\nnot in:\n" << c.resolved;
+  const std::string bruce = R"toml([protocol]
+builtin = "bruce"
+n_stages = 3
+hr_peak_bpm = 150
+[parameters]
+K2 = { dist = "normal", mean = 0.48, sd = 0.05 }
+[covariates]
+age = { min = 30, max = 70 }
+sex = ["F", "M"]
+[covariate_model]
+K2 = "ref * (1 - 0.002 * (age - 40))"
+[design]
+type = "sobol"
+N = 4
+[[outputs]]
+kind = "recovery_time"
+)toml";
+  for (const std::string& text : {open_loop, bruce}) {
+    const cvsid::studies::StudyConfig a = parse_study_config(text, "s.toml", out_dir());
+    const cvsid::studies::StudyConfig b = parse_study_config(a.resolved, "resolved.toml", out_dir());
+    EXPECT_EQ(b.resolved, a.resolved);
+    EXPECT_EQ(factor_names(b), factor_names(a));
+    EXPECT_EQ(output_names(b), output_names(a));
+    EXPECT_EQ(b.base, a.base);
+  }
+  const cvsid::studies::StudyConfig b = parse_study_config(bruce, "s.toml", out_dir());
+  EXPECT_NE(b.resolved.find("builtin = \"bruce\"\nrest_s = 120.0\nn_stages = 3\nstage_s = 180.0\n"), std::string::npos) << b.resolved;
+  EXPECT_NE(b.resolved.find("hr_peak_bpm = 150.0\n"), std::string::npos);
+  EXPECT_NE(b.resolved.find("age = { min = 30.0, max = 70.0 }  # years\nsex = [\"F\", \"M\"]\n"), std::string::npos);
+  EXPECT_NE(b.resolved.find("[covariate_model]\nK2 = \"ref * (1 - 0.002 * (age - 40))\"\n"), std::string::npos);
+}
+
 // ---- model D through the study pipeline --------------------------------------------------------
 
 TEST(StudyOutputs, ModelDRestingReadingsMatchModelReference) {

@@ -231,6 +231,35 @@ TEST(Tuning, ConfigErrorsNameTheKeyAndTheRule) {
   expect_error("[grid\nalpha = [5]\n", {"test.toml:3:"});  // TOML syntax: toml++'s message and line
   expect_error("[simulation]\nduration_s = 0\n" + grid, {"simulation.duration_s", "must be > 0"});
   expect_error("[simulation]\nsample_every_s = 30\n" + grid, {"simulation.sample_every_s", "must be <= duration_s = 20"});
+  // Non-finite numbers are refused naming the key and the rule, for every kind of numeric key.
+  for (const std::string v : {"inf", "-inf", "nan"}) {
+    expect_error("[simulation]\nrtol = " + v + "\n" + grid, {"test.toml:4:", "simulation.rtol", "must be finite"});
+    expect_error("[simulation]\natol = " + v + "\n" + grid, {"simulation.atol", "must be finite"});
+    expect_error("[simulation]\natol_ml = " + v + "\n" + grid, {"simulation.atol", "must be finite"});
+    expect_error("[simulation]\nduration_s = " + v + "\n" + grid, {"simulation.duration_s", "must be finite"});
+    expect_error("[simulation]\nstep_duration_s = " + v + "\n" + grid, {"simulation.step_duration_s", "must be finite"});
+    expect_error("[params]\nK_c = " + v + "\n" + grid, {"test.toml:4:", "params.K_c", "must be finite"});
+    expect_error("[grid]\nalpha = [5, " + v + "]\n", {"grid.alpha", "must be finite"});
+    expect_error("[grid]\nalpha = { from = 1, to = " + v + ", count = 3 }\n", {"grid.alpha.to", "must be finite"});
+    expect_error("[optimize]\nxtol_rel = " + v + "\n[optimize.free]\nalpha = { lower = 1, upper = 9 }\n",
+                 {"optimize.xtol_rel", "must be finite"});
+    expect_error("[optimize]\n[optimize.free]\nalpha = { lower = 1, upper = " + v + " }\n",
+                 {"optimize.free.alpha.upper", "must be finite"});
+    expect_error("[optimize]\n[optimize.free]\nalpha = { lower = 1, upper = 9 }\n[optimize.constraints]\novershoot_pct = " +
+                     v + "\n",
+                 {"optimize.constraints.overshoot_pct", "must be finite"});
+  }
+  // The reference (20 s) must cover the run; a one-sample reference is a constant set-point.
+  expect_error("[simulation]\nduration_s = 25\n" + grid,
+               {"simulation.duration_s", "duration_s=25", "beyond the end of the reference", "spans 20 s"});
+  EXPECT_EQ(config("[simulation]\nduration_s = 20\n" + grid).duration_s, 20.0);
+  try {
+    config(grid, "time_s,p_ref_mmHg\n0,100\n");
+    ADD_FAILURE() << "a one-sample reference without duration_s was accepted";
+  } catch (const cvsid::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("single reference sample"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(config("[simulation]\nduration_s = 7\n" + grid, "time_s,p_ref_mmHg\n0,100\n").duration_s, 7.0);
   // Reference problems are reported by the data/ readers with file and line.
   try {
     config(grid, "time_s,p_ref_mmHg\n0,100\n5,400\n");

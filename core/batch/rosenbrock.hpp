@@ -306,7 +306,6 @@ class RosenbrockBatch {
   // false. Sets ln.event_t and ln.event_c; g1 = the roots at the step's end.
   bool locate_event(int l, double t_old, double h, std::array<double, NGA>& g1);
   static double root4(double v) { return std::sqrt(std::sqrt(v)); }  // v^(1/4), cheaper than pow
-  static std::string num(double v) { return significant(v, 9); }
 
   M model_;
   BatchOptions opt_;
@@ -580,7 +579,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
   ++stats_.attempts;
   const double h = ln.h_try;
   if (bad_rhs) {
-    finish(l, SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + num(ln.t) + " s", out);
+    finish(l, SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + significant(ln.t, 9) + " s", out);
     return;
   }
   if (singular || !finite || !std::isfinite(err) || err > 1.0) {  // reject
@@ -590,7 +589,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
     if (singular) {
       ln.h = 0.5 * h;
       if (++ln.n_singular >= 5) {
-        finish(l, SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(ln.t) + " s", out);
+        finish(l, SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + significant(ln.t, 9) + " s", out);
         return;
       }
     } else if (ln.last_nonfinite) {
@@ -600,8 +599,8 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
     }
     if (ln.h < opt_.h_min || 0.1 * ln.h <= std::abs(ln.t) * uround)
       finish(l, ln.last_nonfinite ? SimStatus::NonFinite : SimStatus::StepCollapse,
-             std::string(ln.last_nonfinite ? "state became non-finite; " : "") + "step size " + num(ln.h) +
-                 " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(ln.t) + " s",
+             std::string(ln.last_nonfinite ? "state became non-finite; " : "") + "step size " + significant(ln.h, 9) +
+                 " s fell below h_min=" + significant(opt_.h_min, 9) + " s at t=" + significant(ln.t, 9) + " s",
              out);
     return;
   }
@@ -659,7 +658,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
     for (int i = 0; i < NX; ++i) xl[i] = x_[i][l];
     for (int k = 0; k < NP; ++k) pl[k] = p_soa_[k][l];
     if (std::string why = implausible_state<M>(xl, pl); !why.empty()) {
-      finish(l, SimStatus::Implausible, why + " at t=" + num(ln.t) + " s", out);
+      finish(l, SimStatus::Implausible, why + " at t=" + significant(ln.t, 9) + " s", out);
       return;
     }
   }
@@ -668,7 +667,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
     LaneView view(*this, l, t_old, h);
     for (Observer* o : ln.src->observers) go_on = o->on_step(t_old, ln.t, ln.t_seg, view) && go_on;
   } catch (const std::exception& e) {
-    finish(l, SimStatus::SolverError, std::string("observer failed at t=") + num(ln.t) + " s: " + e.what(), out);
+    finish(l, SimStatus::SolverError, std::string("observer failed at t=") + significant(ln.t, 9) + " s: " + e.what(), out);
     return;
   }
   if (!go_on || ln.t >= ln.t_end) {
@@ -677,7 +676,7 @@ void RosenbrockBatch<M, Pack>::decide(int l, double err, bool bad_rhs, bool sing
   }
   if (ln.steps >= opt_.max_steps) {
     finish(l, SimStatus::TooManySteps,
-           "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + num(ln.t) + " s", out);
+           "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + significant(ln.t, 9) + " s", out);
     return;
   }
   if (ln.clipped && !ln.clip_event) start_segment(l);

@@ -172,8 +172,7 @@ pb::dict simulate_controller_py(const SimArgs& a) {
   auto p = default_params(Controller::params());
   apply_assignments(Controller::params(), assignments(a.params), p, a.model, "params");
   const double t0 = ref.time_s.front();
-  const double t_end = a.duration ? t0 + *a.duration : ref.time_s.back();
-  if (!(t_end > t0)) throw InputError("inputs: a single reference sample: give duration");
+  const double t_end = studies::reference_end(ref, a.duration.value_or(0.0), "duration");
   const double dt = a.sample_every.value_or(1.0);  // the model's default sampling: 1 s
   CvodesOptions opt;
   opt.rtol = a.rtol;
@@ -321,7 +320,8 @@ pb::dict simulate_py(const SimArgs& args) {
   return simulation_dict(r);
 }
 
-// ---- many instances (cli/cmd_simulate_batch.cpp's run, with the table given in memory)
+// ---- many instances (cli/cmd_simulate_batch.cpp's run, with the table given in memory: the same
+// core/params.hpp instance_params and results/batch_io.hpp batch_table)
 
 struct BatchArgs {
   std::string model;
@@ -344,29 +344,10 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
   if (!(every > 0 && every <= t_end))
     throw InputError("sample_every=" + shortest(every) + ": must be within (0, " + shortest(t_end) +
                      "] s (one beat-wise reading every S seconds)");
-  const size_t N = a.ids.size(), C = a.columns.size();
-  if (N == 0) throw InputError("params_table: no rows (one row per instance expected)");
-  std::vector<int> col(C);
-  for (size_t c = 0; c < C; ++c) {
-    col[c] = find_param(table, a.columns[c]);
-    if (col[c] < 0)
-      throw InputError("params_table: unknown column '" + a.columns[c] + "' for model " + a.model + " (known: " +
-                       param_names(table) + ")");
-  }
-  std::map<std::string, size_t> seen;
-  std::vector<std::vector<double>> params(N, base);
-  for (size_t i = 0; i < N; ++i) {
-    const std::string where = "params_table row " + std::to_string(i) + " (" + a.ids[i] + ")";
-    if (a.ids[i].empty()) throw InputError("params_table row " + std::to_string(i) + ": empty instance_id");
-    if (auto [it, fresh] = seen.emplace(a.ids[i], i); !fresh)
-      throw InputError(where + ": duplicate instance_id (also row " + std::to_string(it->second) + ")");
-    for (size_t c = 0; c < C; ++c) {
-      const double v = a.values[i * C + c];
-      check_param(table[col[c]], v, where);
-      params[i][col[c]] = v;
-    }
-    check_relations(table, params[i], where);
-  }
+  InstanceTable in;  // the table given in memory, checked as the executable checks its CSV
+  in.source = "params_table", in.ids = a.ids, in.columns = a.columns, in.values = a.values;
+  const std::vector<std::vector<double>> params = instance_params(in, table, base, a.model);
+  const size_t N = params.size();
   std::vector<double> times;
   for (long k = 1; k * every <= t_end * (1 + 1e-12); ++k) times.push_back(k * every);
   const size_t R = times.size();
@@ -408,30 +389,10 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
                                   : batch::run_cvodes(model, std::span<const batch::BatchJob>(jobs), copt, a.threads);
   }
   stop.raise_if_requested("cvsid.simulate_batch interrupted (nothing written)");
-  results::BatchTable tab;
-  tab.model = a.model;
-  tab.integrator = a.integrator;
-  tab.rtol = a.rtol;
-  tab.atol = a.atol;
-  tab.instance_id = a.ids;
-  for (const auto& p : table) tab.param_names.push_back(p.name);
-  for (const auto& p : params) tab.params.insert(tab.params.end(), p.begin(), p.end());
-  for (const SimOutcome& o : out) {
-    tab.status.push_back(static_cast<std::int64_t>(o.status));
-    tab.message.push_back(o.message);
-    tab.steps.push_back(o.steps);
-  }
-  tab.reading_time = times;
-  for (size_t s = 0; s < sites.size(); ++s)
-    for (const char* kind : {"sbp_", "dbp_", "map_"}) {
-      std::vector<double> v(N * R, std::numeric_limits<double>::quiet_NaN());
-      for (size_t i = 0; i < N; ++i) {
-        const ReadingSeries& rs = readings[i]->series()[s];
-        const std::vector<double>& src = kind[0] == 's' ? rs.sbp : kind[0] == 'd' ? rs.dbp : rs.map;
-        std::copy(src.begin(), src.end(), v.begin() + static_cast<long>(i * R));
-      }
-      tab.observables.emplace_back(kind + sites[s], std::move(v));
-    }
+  const results::BatchTable tab =
+      results::batch_table(a.model, a.integrator == "batch" ? Integrator::batch : Integrator::cvodes, {a.rtol, a.atol},
+                           a.ids, table, params, out, times, sites,
+                           [&](size_t i) -> const std::vector<ReadingSeries>& { return readings[i]->series(); });
   if (file) {
     results::write_batch(*file, tab);
     output->commit(*file);

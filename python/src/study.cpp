@@ -10,9 +10,9 @@
 #include "python/src/bindings.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
-#include "cli/study_table.hpp"  // the plain /study tables, as the executable writes them
 #include "results/study_io.hpp"
 #include "studies/study.hpp"
+#include "studies/study_table.hpp"  // the plain /study tables, as the executable writes them
 
 namespace cvsid::py {
 
@@ -37,7 +37,7 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   } catch (const std::invalid_argument& e) {
     throw InputError(cfg.source + ": design: " + e.what());
   }
-  const results::StudyLayout l = cli::layout_of(cfg, design);
+  const results::StudyLayout l = studies::layout_of(cfg, design);
   const size_t M = design.M, Q = l.output_names.size(), P = l.param_names.size();
   std::optional<results::Output> output;
   std::optional<results::File> file;
@@ -71,7 +71,7 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   }
   const studies::Analysis an = studies::analyze(cfg, design, outputs);
   if (file) {
-    results::write_study_analysis(*file, cli::analysis_table(studies::Analysis(an)), P, Q);
+    results::write_study_analysis(*file, studies::analysis_table(studies::Analysis(an)), P, Q);
     output->commit(*file);
   }
   pb::dict d;

@@ -1,6 +1,6 @@
-// Wiring between studies/ and results/: a study's layout and analysis as the plain tables
-// results/study_io.hpp writes (results/ takes plain types only). Header-only: cli/cmd_study.cpp
-// and the Python module write through it.
+// A study's layout and analysis as the plain tables results/study_io.hpp writes (results/ takes
+// plain types only). Header-only: the study runner (studies/study_runner.hpp) and the Python
+// module write through it.
 #pragma once
 #include <cstdint>
 #include <string>
@@ -11,7 +11,7 @@
 #include "studies/design.hpp"
 #include "studies/study.hpp"
 
-namespace cvsid::cli {
+namespace cvsid::studies {
 
 inline results::StudyLayout layout_of(const studies::StudyConfig& c, const studies::Design& d) {
   results::StudyLayout l;
@@ -40,4 +40,4 @@ inline results::StudyAnalysis analysis_table(studies::Analysis&& a) {
   return t;
 }
 
-}  // namespace cvsid::cli
+}  // namespace cvsid::studies
