@@ -71,7 +71,7 @@ void write_bp_readings(const std::filesystem::path& path, const BpReadings& r) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) fail_file(path.string(), "cannot open file for writing");
   auto cell = [](double v) { return std::isnan(v) ? std::string() : shortest(v); };
-  out << kBpReadingsHeader << '\n';
+  out << kBpReadingsColumns << '\n';
   for (std::size_t i = 0; i < r.time_s.size(); ++i) {
     out << shortest(r.time_s[i]) << ',' << cell(r.sbp_mmHg[i]) << ',' << cell(r.dbp_mmHg[i])
         << '\n';

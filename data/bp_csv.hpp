@@ -45,6 +45,6 @@ BpReadings parse_bp_readings(std::string_view text, std::string source,
 // allow_missing reads back exactly the same numbers. Throws InputError if the file cannot be
 // written.
 void write_bp_readings(const std::filesystem::path& path, const BpReadings& r);
-inline constexpr const char* kBpReadingsHeader = "time_s,sbp_mmHg,dbp_mmHg";  // the header it writes
+inline constexpr const char* kBpReadingsColumns = "time_s,sbp_mmHg,dbp_mmHg";  // the header it writes
 
 }  // namespace cvsid::data

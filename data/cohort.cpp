@@ -218,7 +218,7 @@ void write_inputs(const std::filesystem::path& path, const InputSeries& s) {
   }
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) fail_file(path.string(), "cannot open file for writing");
-  out << kInputsHeader << '\n';
+  out << kInputsColumns << '\n';
   for (std::size_t i = 0; i < s.time_s.size(); ++i) {
     out << shortest(s.time_s[i]) << ',' << shortest(s.hr_bpm[i]) << ','
         << shortest(s.workload[i]) << '\n';
@@ -235,7 +235,7 @@ void write_cohort(const std::filesystem::path& path, const std::vector<Patient>&
   }
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) fail_file(path.string(), "cannot open file for writing");
-  out << kManifestHeader << (sigma ? ",sigma_mmHg" : "")
+  out << kManifestColumns << (sigma ? ",sigma_mmHg" : "")
       << (pref ? ",p_ref_column" : "") << '\n';
   for (const auto& p : patients) {
     out << p.id << ',' << shortest(p.age) << ',' << p.sex << ',' << csv_quote(p.inputs_path.string())

@@ -109,8 +109,8 @@ std::vector<PatientLoad> load_patients(const Cohort& cohort);
 // the manifest are written as given in each Patient (callers pass names relative to the
 // manifest). Throw InputError if a file cannot be written.
 // The header lines write_inputs and write_cohort write (the kinds of an import's outputs).
-inline constexpr const char* kInputsHeader = "time_s,hr_bpm,workload";
-inline constexpr const char* kManifestHeader = "patient_id,age,sex,inputs,measurements,site";
+inline constexpr const char* kInputsColumns = "time_s,hr_bpm,workload";
+inline constexpr const char* kManifestColumns = "patient_id,age,sex,inputs,measurements,site";
 void write_inputs(const std::filesystem::path& path, const InputSeries& s);
 void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients);
 

@@ -235,7 +235,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
   // Every file goes through `files` (data/output_files.hpp): the manifest's lock covers the
   // directory, and nothing replaces a previous import's file until all are written.
   OutputFiles files({src}, o.force);
-  const std::filesystem::path manifest_tmp = files.stage(sum.manifest, kManifestHeader, true);
+  const std::filesystem::path manifest_tmp = files.stage(sum.manifest, kManifestColumns, true);
   const std::filesystem::path report_tmp = files.stage(sum.report, kReportHeader);
   std::vector<Patient> patients;
   std::vector<std::pair<std::string, std::string>> report;  // (id, reason or "")
@@ -359,8 +359,8 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
     p.site = "ao";
     p.line = r.line;
     ++sum.by_protocol[proto->name];
-    write_inputs(files.stage(out_dir / p.inputs_path, kInputsHeader), in);
-    write_bp_readings(files.stage(out_dir / p.measurements_path, kBpReadingsHeader), m);
+    write_inputs(files.stage(out_dir / p.inputs_path, kInputsColumns), in);
+    write_bp_readings(files.stage(out_dir / p.measurements_path, kBpReadingsColumns), m);
     patients.push_back(std::move(p));
     report.emplace_back(id, "");
   }

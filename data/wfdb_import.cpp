@@ -166,7 +166,7 @@ WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, cons
   if (ec) fail_file(dir.string(), "cannot create output directory (" + ec.message() + ")");
   res.manifest = dir / "patients.csv";
   OutputFiles files(record_files(record), o.force);
-  const std::filesystem::path manifest_tmp = files.stage(res.manifest, kManifestHeader, true);  // locked before it is read
+  const std::filesystem::path manifest_tmp = files.stage(res.manifest, kManifestColumns, true);  // locked before it is read
 
   // The manifest first (validated, id free), so that a refused import writes nothing.
   std::string text;
@@ -213,8 +213,8 @@ WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, cons
 
   res.inputs = dir / p.inputs_path;
   res.measurements = dir / p.measurements_path;
-  write_inputs(files.stage(res.inputs, kInputsHeader), in);
-  write_bp_readings(files.stage(res.measurements, kBpReadingsHeader), to_bp_readings(b));
+  write_inputs(files.stage(res.inputs, kInputsColumns), in);
+  write_bp_readings(files.stage(res.measurements, kBpReadingsColumns), to_bp_readings(b));
   write_text(manifest_tmp, text);
   files.commit();  // the manifest last: its new row never points at missing files
   return res;
