@@ -3,6 +3,7 @@
 // readings. Generic over the model; integrator: core/cvodes.hpp.
 #pragma once
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -19,6 +20,8 @@ struct SimulationSpec {
   double sample_dt = 1e-3;     // s: grid of the sampled window
   std::vector<std::string> reading_sites{"ao", "sa"};
   std::vector<double> reading_times;  // empty: every beat end (models with a fixed period)
+  // Set: simulate() throws Cancelled within a step of *cancel becoming true (CancelCheck).
+  const std::atomic<bool>* cancel = nullptr;
   void validate() const;
   // Bytes of the result before it is computed, for --max-output: the sampled window (time,
   // nx states, nobs observables per sample) and the beat-wise readings (6 series per site;
@@ -83,11 +86,13 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
     return n;
   };
   double t0 = 0.0, t_end = spec.t_end;
+  CancelCheck cancel(spec.cancel);  // stateless: one for both runs
   if (spec.steady_tol > 0) {
     SteadyState<M> ss(model, p, 0.0, spec.steady_tol);
     BeatReadings<M> br(model, p, inputs, beat_ends(0.0, spec.t_end), spec.reading_sites, 0.0);
-    Observer* obs[] = {&ss, &br};
+    Observer* obs[] = {&ss, &br, &cancel};
     res.outcome = cv.run(0.0, x, spec.t_end, obs);
+    cancel.throw_if_set();
     append(br, completed(br));
     res.steady = ss.steady;
     res.steady_change = ss.change;
@@ -100,8 +105,9 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
   Sampler<M> sampler(model, p, inputs, rec_from, t_end, spec.sample_dt);
   std::vector<double> rtimes = spec.reading_times.empty() ? beat_ends(t0, t_end) : spec.reading_times;
   BeatReadings<M> br(model, p, inputs, rtimes, spec.reading_sites, t0);
-  Observer* obs[] = {&sampler, &br};
+  Observer* obs[] = {&sampler, &br, &cancel};
   SimOutcome o2 = cv.run(t0, x, t_end, obs);
+  cancel.throw_if_set();
   o2.steps += res.outcome.steps;
   res.outcome = o2;
   append(br, completed(br));
@@ -114,17 +120,20 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
 
 // A run over [t0, t_end] from the model's initial state, sampled every sample_dt (no beats):
 // models B and C, whose outputs are signals rather than beat-wise readings. Integrator and
-// Options as for simulate().
+// Options as for simulate(); cancel as SimulationSpec::cancel.
 template <class M, class Integrator = Cvodes<M>, class Options = CvodesOptions>
 SimulationResult simulate_sampled(const M& model, const std::vector<double>& p, const InputSignals* inputs,
-                                  const Options& opt, double t0, double t_end, double sample_dt) {
+                                  const Options& opt, double t0, double t_end, double sample_dt,
+                                  const std::atomic<bool>* cancel = nullptr) {
   SimulationResult res;
   for (auto n : M::state_names()) res.state_names.push_back(n);
   for (auto n : M::observable_names()) res.obs_names.push_back(n);
   Integrator cv(model, p, inputs, opt);
   Sampler<M> sampler(model, p, inputs, t0, t_end, sample_dt);
-  Observer* obs[] = {&sampler};
+  CancelCheck check(cancel);
+  Observer* obs[] = {&sampler, &check};
   res.outcome = cv.run(t0, cv.initial_state(), t_end, obs);
+  check.throw_if_set();
   res.time = std::move(sampler.time);
   res.states = std::move(sampler.states);
   res.obs = std::move(sampler.obs);

@@ -115,17 +115,18 @@ struct Controller {
 // Returns the samples (states SI, observables as observable_names()) and the integrator's
 // outcome; numerical failures are a status, never an exception. Integrator/Options: CVODES by
 // default, or simulate_controller<batch::Solo<Controller>>(..., batch::BatchOptions{...}) for
-// the batch integrator (core/batch/solo.hpp).
+// the batch integrator (core/batch/solo.hpp). cancel: as SimulationSpec::cancel (core/simulate.hpp).
 template <class Integrator = Cvodes<Controller>, class Options = CvodesOptions>
 SimulationResult simulate_controller(const std::vector<double>& p, const PiecewiseLinear& p_ref, double t0,
                                      double t_end, double sample_dt, const Options& opt,
-                                     double p_ref_initial = std::numeric_limits<double>::quiet_NaN()) {
+                                     double p_ref_initial = std::numeric_limits<double>::quiet_NaN(),
+                                     const std::atomic<bool>* cancel = nullptr) {
   if (p.size() != static_cast<size_t>(Controller::NP)) throw InputError("simulate_controller: wrong number of parameters");
   if (!(t_end > t0)) throw InputError("simulate_controller: t_end must be after t0");
   Controller m;
   m.p_ref0 = std::isnan(p_ref_initial) ? p_ref.at(t0) : p_ref_initial;
   InputSignals inputs{{p_ref}};
-  return simulate_sampled<Controller, Integrator>(m, p, &inputs, opt, t0, t_end, sample_dt);
+  return simulate_sampled<Controller, Integrator>(m, p, &inputs, opt, t0, t_end, sample_dt, cancel);
 }
 
 }  // namespace cvsid::models

@@ -2,7 +2,9 @@
 // Python edge, numpy results, and the interruption rule.
 //
 // Interruption: a long call releases the GIL and runs with its own SIGINT handler (Interrupt),
-// which only sets a flag. Integrations poll the flag through StopObserver and stop; cohort fits
+// which only sets a flag. A single simulation passes the flag as its cancellation hook
+// (SimulationSpec::cancel, core/observer.hpp CancelCheck) and ends within a step; a batch's
+// integrations poll it through StopObserver and stop; cohort fits
 // hand out no further patient (the patients in flight finish); studies stop after the current
 // batch of samples. The call then raises KeyboardInterrupt. The previous handler (Python's) is
 // restored when the call returns.

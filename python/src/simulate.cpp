@@ -200,8 +200,13 @@ pb::dict simulate_controller_py(const SimArgs& a) {
     Interrupt stop;
     {
       pb::gil_scoped_release nogil;
-      r = a.integrator == "batch" ? models::simulate_controller<batch::Solo<Controller>>(p, sig, t0, t_end, dt, bopt)
-                                  : models::simulate_controller(p, sig, t0, t_end, dt, opt);
+      const double from_ref = std::numeric_limits<double>::quiet_NaN();  // start at the steady state of P_ref(t0)
+      try {
+        r = a.integrator == "batch"
+                ? models::simulate_controller<batch::Solo<Controller>>(p, sig, t0, t_end, dt, bopt, from_ref, &Interrupt::flag())
+                : models::simulate_controller(p, sig, t0, t_end, dt, opt, from_ref, &Interrupt::flag());
+      } catch (const Cancelled&) {  // raised below
+      }
     }
     stop.raise_if_requested("cvsid.simulate interrupted (nothing written)");
   }
@@ -299,19 +304,21 @@ pb::dict simulate_py(const SimArgs& args) {
   SimulationResult r;
   {
     Interrupt stop;
+    spec.cancel = &Interrupt::flag();  // SIGINT ends the run within a step (core/observer.hpp CancelCheck)
     {
       pb::gil_scoped_release nogil;
-      if (a.model == "open-loop") {
-        models::OpenLoop m;
-        m.valves = valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
-        r = run_one(m, p, nullptr, a.integrator, a.rtol, a.atol, spec);
-      } else {
-        const InputSignals sig = signals(*in);
-        r = run_one(models::ClosedLoop{}, p, &sig, a.integrator, a.rtol, a.atol, spec);
+      try {
+        if (a.model == "open-loop") {
+          models::OpenLoop m;
+          m.valves = valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
+          r = run_one(m, p, nullptr, a.integrator, a.rtol, a.atol, spec);
+        } else {
+          const InputSignals sig = signals(*in);
+          r = run_one(models::ClosedLoop{}, p, &sig, a.integrator, a.rtol, a.atol, spec);
+        }
+      } catch (const Cancelled&) {  // raised below, with the GIL
       }
     }
-    // One run polls no flag (core/simulate.hpp takes no observer): a SIGINT during it is raised
-    // here, after the run, and nothing is written.
     stop.raise_if_requested("cvsid.simulate interrupted (nothing written)");
   }
   if (file) {

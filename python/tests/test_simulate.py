@@ -4,6 +4,7 @@ config too), and the returned arrays are the file's."""
 import os
 import signal
 import threading
+import time
 
 import h5py
 import numpy as np
@@ -146,6 +147,50 @@ def test_keyboard_interrupt_stops_a_batch_and_writes_nothing(tmp_path):
     timer.join()
     assert not out.exists()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def square_reference(t_end):
+    """Model C's reference stepping between 93 and 110 mmHg every 5 s up to t_end."""
+    t = np.arange(0.0, t_end, 5.0)
+    return {"time_s": t, "p_ref_mmHg": np.where(np.arange(t.size) % 2 == 0, 93.0, 110.0)}
+
+
+# One long run per integrator and driver: each takes several seconds uninterrupted (measured on
+# the 2-core test machine: 4 to 30 s; model D over the whole Bruce protocol, model A for 20000
+# beats, model C over hours of a stepping reference), so a return within the bound after
+# SIGINT means the run stopped, not finished.
+LONG_RUNS = [
+    ("cvodes", lambda out: cvsid.simulate("closed-loop", protocol="bruce", integrator="cvodes", out=out)),
+    ("batch", lambda out: cvsid.simulate("closed-loop", protocol="bruce", integrator="batch", out=out)),
+    ("lanes", lambda out: cvsid.simulate("closed-loop", protocol="bruce", integrator="lanes", out=out)),
+    ("open-loop", lambda out: cvsid.simulate("open-loop", beats=20000, record_beats=1, out=out)),
+    ("controller", lambda out: cvsid.simulate("controller", inputs=square_reference(40000.0), sample_every=60,
+                                              out=out)),
+    ("controller-batch", lambda out: cvsid.simulate("controller", inputs=square_reference(200000.0), sample_every=60,
+                                                    integrator="batch", out=out)),
+]
+
+
+@pytest.mark.parametrize("name,run", LONG_RUNS, ids=[n for n, _ in LONG_RUNS])
+def test_keyboard_interrupt_stops_a_single_simulate(tmp_path, name, run):
+    before = cvsid.simulate("closed-loop", protocol="rest", duration=20)
+    out = tmp_path / "never.h5"
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    t0 = time.monotonic()
+    timer.start()
+    with pytest.raises(KeyboardInterrupt, match="cvsid.simulate interrupted"):
+        run(str(out))
+    elapsed = time.monotonic() - t0
+    timer.join()
+    # Stopped within a step of the signal (steps take micro- to milliseconds); 1.5 s leaves room
+    # for a loaded machine and is far below the uninterrupted run.
+    assert elapsed < 1.5, f"{name}: KeyboardInterrupt only after {elapsed:.2f} s"
+    assert not out.exists() and not (tmp_path / "never.h5.part").exists()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # The module still works after the interruption, with the numbers of before it.
+    after = cvsid.simulate("closed-loop", protocol="rest", duration=20)
+    assert after.ok and np.array_equal(after.readings["sbp_ao"], before.readings["sbp_ao"])
+    assert np.array_equal(after.states, before.states)
 
 
 def test_gil_released_during_a_run():
