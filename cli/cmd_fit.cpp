@@ -1,6 +1,7 @@
 // `cvsid fit`: per-patient identification of a cohort (fitting/fit.hpp), written as /fit
-// (docs/schema.md, results/fit_io.hpp). Wiring only: settings (flags, --config: cli/fit_config.hpp),
-// the manifest, the output file, the cohort runner (fitting/cohort_runner.hpp), MPI ranks.
+// (docs/schema.md, results/fit_io.hpp). Wiring only: settings (flags, --config: cli/fit_config.hpp)
+// parsed into the shared fit job (fitting/fit_job.hpp: problems, configuration, layout, hashes,
+// rows), --resume's checks, MPI ranks and signals.
 //
 // Output: the run writes OUT.part and commits each patient as soon as it is fitted; at the end
 // it writes /fit/message and renames OUT.part onto OUT. --resume reopens OUT.part after checking
@@ -12,7 +13,6 @@
 // and writes the one output file (fitting/cohort_mpi.hpp); results and file are those of a
 // single process, for any rank or thread count.
 #include <atomic>
-#include <charconv>
 #include <cmath>
 #include <signal.h>
 
@@ -20,24 +20,17 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <memory>
 #include <sstream>
 
 #include "cli/commands.hpp"
 #include "cli/fit_config.hpp"
 #include "cli/mpi_session.hpp"
-#include "core/format.hpp"
 #include "core/error.hpp"
-#include "core/models/closed_loop.hpp"
-#include "core/models/controller.hpp"
-#include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
-#include "fitting/fit.hpp"
-#include "cli/fit_row.hpp"
+#include "fitting/fit_job.hpp"
 #include "results/fit_io.hpp"
 #include "results/output_file.hpp"
-#include "studies/toml_reader.hpp"
 #ifdef CVSID_HAVE_MPI
 #include "fitting/cohort_mpi.hpp"
 #endif
@@ -69,130 +62,38 @@ double number(const std::string& s, const std::string& what) {
   return v;
 }
 
-// FNV-1a 64 of a file's bytes as 16 hex digits, "missing" if it cannot be read: detects a data
-// file changed between a run and its --resume (not a defence against deliberate collisions).
-std::string content_hash(const std::filesystem::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  if (!in) return "missing";
-  std::uint64_t h = 1469598103934665603ull;
-  char buf[1 << 16];
-  while (in) {
-    in.read(buf, sizeof buf);
-    for (std::streamsize k = 0; k < in.gcount(); ++k) h = (h ^ static_cast<unsigned char>(buf[k])) * 1099511628211ull;
-  }
-  char s[17];
-  std::snprintf(s, sizeof s, "%016llx", static_cast<unsigned long long>(h));
-  return s;
-}
-std::string text_hash(const std::string& text) {
-  std::uint64_t h = 1469598103934665603ull;
-  for (char c : text) h = (h ^ static_cast<unsigned char>(c)) * 1099511628211ull;
-  char s[17];
-  std::snprintf(s, sizeof s, "%016llx", static_cast<unsigned long long>(h));
-  return s;
-}
-
-void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, const Common& common, const MpiSession& mpi) {
-  const bool controller = model == ModelKind::Controller;
-  const bool lead = mpi.rank() == 0;
-  // Free parameters: every unknown name is reported at once, with the model's names.
-  fitting::FitOptions fo;
-  std::vector<std::string> names = split(a.free, ','), unknown;
-  for (const auto& n : names) {
-    const int i = find_param(table, n);
-    if (i < 0) unknown.push_back(n);
-    else fo.free.push_back(i);
-  }
-  if (!unknown.empty()) {
-    std::string u;
-    for (const auto& n : unknown) u += (u.empty() ? "" : ",") + n;
-    throw InputError("--free " + a.free + ": unknown parameter(s) " + u + " for model " + a.model + " (known: " +
-                     param_names(table) + ")");
-  }
-  std::vector<double> p0 = default_params(table);
-  apply_assignments(table, a.sets, p0, a.model);
-  // --bounds NAME=LO:HI replaces [default/10, default*10] for that free parameter.
-  for (int i : fo.free)
-    fo.lower.push_back(table[i].value / fitting::kDefaultBoundFactor), fo.upper.push_back(table[i].value * fitting::kDefaultBoundFactor);
-  for (const auto& b : a.bounds) {
+// The flags as typed settings of the shared fit job (fitting/fit_job.hpp).
+fitting::FitSettings settings(const FitArgs& a, ModelKind model) {
+  fitting::FitSettings s;
+  s.model = model;
+  s.cohort = a.cohort;
+  s.free = split(a.free, ',');
+  s.sets = a.sets;
+  for (const auto& b : a.bounds) {  // NAME=LOW:HIGH
     const auto eq = b.find('='), colon = b.find(':');
     if (eq == std::string::npos || colon == std::string::npos || colon < eq)
       throw InputError("--bounds " + b + ": expected NAME=LOW:HIGH");
-    const std::string n = b.substr(0, eq);
-    size_t k = 0;
-    while (k < fo.free.size() && n != table[fo.free[k]].name) ++k;
-    if (k == fo.free.size()) throw InputError("--bounds " + b + ": " + n + " is not a free parameter (--free " + a.free + ")");
-    fo.lower[k] = number(b.substr(eq + 1, colon - eq - 1), "--bounds " + b);
-    fo.upper[k] = number(b.substr(colon + 1), "--bounds " + b);
+    s.bounds.push_back({b.substr(0, eq), {number(b.substr(eq + 1, colon - eq - 1), "--bounds " + b),
+                                          number(b.substr(colon + 1), "--bounds " + b)}});
   }
-  fo.sigma = a.sigma;
-  fo.multistart = a.multistart;
-  fo.global = a.global;
-  fo.profile = a.profile;
-  fo.max_iterations = a.max_iterations;
-  fo.function_tolerance = a.function_tolerance;
-  fo.parameter_tolerance = a.parameter_tolerance;
-  fo.sens_errcon = a.sens_errcon == "on"    ? fitting::SensErrcon::on
-                   : a.sens_errcon == "off" ? fitting::SensErrcon::off
-                                            : fitting::SensErrcon::at_optimum;
-  fo.trial_runs = a.trial_runs == "sens" ? fitting::TrialRuns::with_sensitivities : fitting::TrialRuns::plain;
-  fo.validate(static_cast<int>(table.size()));
-  for (size_t k = 0; k < fo.free.size(); ++k)
-    if (!(p0[fo.free[k]] >= fo.lower[k] && p0[fo.free[k]] <= fo.upper[k]))
-      throw InputError(std::string(table[fo.free[k]].name) + "=" + std::to_string(p0[fo.free[k]]) +
-                       ": start outside its bounds");
-  if (!a.site.empty() && a.site != "ao" && a.site != "sa") throw InputError("--site " + a.site + ": must be ao or sa");
-  if (!(a.until > 0)) throw InputError("--until: must be > 0 s");
-  // The fit kernel (lanes) is model D's default; model C always runs on CVODES.
-  const Integrator integrator = a.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
-  if (controller && integrator == Integrator::lanes)
-    throw InputError("--integrator lanes: applies to --model closed-loop only (model C is fitted with cvodes)");
-  if (integrator == Integrator::lanes && (a.sens_errcon != "on" || a.trial_runs != "plain"))
-    throw InputError("--sens-errcon/--trial-runs: apply to --integrator cvodes only (the lanes kernel's derivatives "
-                     "come with every run)");
-  // Default tolerances per integrator: the lanes kernel meets the accuracy CVODES needs 1e-6 for
-  // at 1e-5 (readings within 2e-3 mmHg of rtol 1e-10, Jacobian within 4e-4: docs/benchmarks.md).
-  const double def_tol = integrator == Integrator::lanes ? 1e-5 : 1e-6;
-  const double rtol = std::isnan(a.rtol) ? def_tol : a.rtol, atol = std::isnan(a.atol) ? def_tol : a.atol;
-  CvodesOptions co;
-  co.rtol = rtol;
-  co.atol = atol;
-  co.validate();
-  const data::Cohort cohort = data::read_cohort(a.cohort);
-  const auto& pts = cohort.patients;
-  const size_t N = pts.size();
+  s.site = a.site;
+  s.multistart = a.multistart, s.max_iterations = a.max_iterations;
+  s.global = a.global, s.profile = a.profile;
+  s.sigma = a.sigma, s.until = a.until;
+  s.integrator = a.integrator;
+  s.rtol = a.rtol, s.atol = a.atol;
+  s.sens_errcon = a.sens_errcon, s.trial_runs = a.trial_runs;
+  s.function_tolerance = a.function_tolerance, s.parameter_tolerance = a.parameter_tolerance;
+  return s;
+}
 
-  // The resolved configuration: a fit.toml that reruns this fit (cli/fit_config.hpp).
-  std::ostringstream cfg;
-  cfg << "model = " << studies::toml_quoted(a.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
-      << "\nfree = " << studies::toml_quoted(a.free) << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site)
-      << "\"\nmultistart = " << a.multistart << "\nglobal = " << (a.global ? "true" : "false")
-      << "\nprofile = " << (a.profile ? "true" : "false") << "\nsigma = " << shortest(a.sigma) << "\nintegrator = \"" << to_string(integrator) << "\"\nrtol = " << shortest(rtol)
-      << "\natol = " << shortest(atol) << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs
-      << "\"\nmax_iterations = " << a.max_iterations << "\nfunction_tolerance = " << shortest(fo.function_tolerance)
-      << "\nparameter_tolerance = " << shortest(fo.parameter_tolerance)
-      << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf") << "\n[bounds]\n";
-  for (size_t k = 0; k < fo.free.size(); ++k)
-    cfg << table[fo.free[k]].name << " = [" << shortest(fo.lower[k]) << ", " << shortest(fo.upper[k]) << "]\n";
-  cfg << "[params]\n";
-  for (size_t i = 0; i < table.size(); ++i) cfg << table[i].name << " = " << shortest(p0[i]) << "  # " << table[i].unit << "\n";
-  const std::string config = cfg.str();
-
-  results::FitLayout layout;
-  layout.model = a.model;
-  layout.site = controller ? "sa" : (a.site.empty() ? "manifest" : a.site);
-  for (int i : fo.free) layout.param_names.push_back(table[i].name);
-  std::string all_hashes = config + "manifest " + content_hash(a.cohort) + "\n";
-  for (const auto& p : pts) {
-    layout.patient_id.push_back(p.id);
-    layout.age.push_back(p.age);
-    layout.sex.push_back(std::string(1, p.sex));
-    layout.data_hash.push_back("inputs " + content_hash(p.inputs_path) + ", measurements " + content_hash(p.measurements_path));
-    all_hashes += layout.data_hash.back() + "\n";
-  }
-  layout.settings_hash = text_hash(all_hashes);
-  layout.profile_points = a.profile ? static_cast<size_t>(2 * fo.profile_points + 1) : 0;
-  layout.starts = static_cast<size_t>(a.multistart + (a.global ? 1 : 0));
+void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSession& mpi) {
+  const bool lead = mpi.rank() == 0;
+  const fitting::FitJob fit(settings(a, model), {}, fitting::SettingNames::flags);
+  const std::string& config = fit.config();
+  const results::FitLayout& layout = fit.layout();
+  const auto& pts = fit.cohort().patients;
+  const size_t N = fit.size();
 
   // The output (rank 0 only): a fresh OUT.part, or the one --resume continues. results::Output
   // locks OUT, refuses an OUT that is one of the inputs or (without --force) not a fit results
@@ -203,15 +104,7 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
   std::optional<results::File> file;
   bool complete = false;  // --resume found OUT complete
   if (lead) {
-    results::OutputSpec spec;
-    spec.path = a.out;
-    spec.group = "/fit";
-    spec.force = a.force;
-    spec.kind = results::OutputSpec::Kind::Incremental;
-    spec.inputs = {a.cohort};
-    if (!a.config.empty()) spec.inputs.push_back(a.config);
-    for (const auto& p : pts) spec.inputs.push_back(p.inputs_path), spec.inputs.push_back(p.measurements_path);
-    output.emplace(spec);
+    output.emplace(fit.output_spec(a.out, a.force, a.config));
     part = output->temp();
     // Readers (h5py, `cvsid plot`) may open OUT.part while this run writes it: HDF5 1.10 would
     // otherwise hold an exclusive lock on it until the end. Crash safety does not rest on the
@@ -247,8 +140,7 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
         if (a.resume) std::fprintf(stderr, "cvsid fit: --resume: no %s yet, starting the fit\n", part.c_str());
         else if (std::filesystem::exists(part))
           std::fprintf(stderr, "cvsid fit: replacing %s of an earlier run (--resume would continue it)\n", part.c_str());
-        file = output->create({CVSID_VERSION, common.command_line, config, {}});
-        results::create_fit(*file, layout);
+        file.emplace(fit.create_output(*output, CVSID_VERSION, common.command_line));
       }
     }
   }
@@ -257,15 +149,6 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
     if (status[i] < 0) pending.push_back(i);
   const size_t already = N - pending.size();
 
-  fitting::CohortJob job;
-  job.n = N;
-  job.p0 = [&](size_t) { return p0; };
-  job.sigma = [&](size_t i) { return pts[i].sigma_mmHg; };
-  job.make = [&](size_t i) -> std::unique_ptr<fitting::Problem> {
-    if (controller) return fitting::make_controller_problem(pts[i], co, a.until);
-    const data::PatientData d = data::load_patient(pts[i], cohort.source);
-    return fitting::make_closed_loop_problem(d, a.site.empty() ? pts[i].site : a.site, co, a.until, integrator);
-  };
   const int threads = a.threads > 0 ? a.threads : common.threads;
   if (lead && !complete)
     std::fprintf(stderr, "cvsid fit: %zu patients, model %s, free %s, %d thread(s)%s%s\n", N, a.model.c_str(),
@@ -275,7 +158,7 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
   size_t ok = 0, failed = 0;
   auto commit = [&](size_t i, fitting::FitResult&& r) {
     const auto st = static_cast<std::int64_t>(r.summary.status);
-    results::commit_fit_patient(*file, layout, i, fit_row(std::move(r)));
+    fit.commit(*file, i, std::move(r));
     status[i] = st;
     progress.done_one();
   };
@@ -292,14 +175,14 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
   sigaction(SIGTERM, &sa, &old_term);
   fitting::CohortOutcome outcome;
   try {
-    outcome = fitting::run_cohort(*src, threads, [&](size_t i) { return fitting::fit_one(job, fo, i); }, &g_stop);
+    outcome = fit.run(*src, threads, &g_stop);
   } catch (const std::exception&) {
     // E.g. the disk is full: say where the committed patients are before main reports the error.
     if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
     throw;
   }
   if (outcome.interrupted) {
-    // Workers still run on `job` (fitting/cohort_runner.hpp): close the file and end the process here.
+    // Workers still run on `fit` (fitting/cohort_runner.hpp): close the file and end the process here.
     const int code = 128 + static_cast<int>(g_signal);
     if (lead) {
       file->close();
@@ -357,15 +240,13 @@ void add_fit(CLI::App& app, Common& common) {
              {Integrator::lanes, Integrator::cvodes});
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default: lanes 1e-5, cvodes 1e-6)");
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default: as --rtol)");
-  sub->add_option("--sens-errcon", a->sens_errcon,
-                  "--integrator cvodes: whether the sensitivities take part in the integrator's error test "
-                  "(CVodeSetSensErrCon): on (default): in every run; off: in none; optimum: only in the run at the "
-                  "optimum that gives the covariance")
-      ->check(CLI::IsMember({"on", "off", "optimum"}));
-  sub->add_option("--trial-runs", a->trial_runs,
-                  "--integrator cvodes: plain (default): trial points without sensitivities, one sensitivity run per "
-                  "accepted point; sens: every run with sensitivities")
-      ->check(CLI::IsMember({"plain", "sens"}));
+  add_choice(sub, "--sens-errcon", a->sens_errcon,
+             "--integrator cvodes: whether the sensitivities take part in the integrator's error test "
+             "(CVodeSetSensErrCon): on (default): in every run; off: in none; optimum: only in the run at the "
+             "optimum that gives the covariance");
+  add_choice(sub, "--trial-runs", a->trial_runs,
+             "--integrator cvodes: plain (default): trial points without sensitivities, one sensitivity run per "
+             "accepted point; sens: every run with sensitivities");
   sub->add_option("--max-iterations", a->max_iterations, "Ceres iterations per start (default 50)");
   sub->add_option("--function-tolerance", a->function_tolerance,
                   "Ceres: stop when the cost changes by less than this fraction; 0 (default): statistical, a change "
@@ -391,8 +272,7 @@ void add_fit(CLI::App& app, Common& common) {
     const ModelKind model = parse_model_kind(m.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
     MpiSession mpi;
     try {
-      if (model == ModelKind::Controller) run(m, model, models::Controller::params(), common, mpi);
-      else run(m, model, models::ClosedLoop::params(), common, mpi);
+      run(m, model, common, mpi);
     } catch (const std::exception& e) {
       if (mpi.size() <= 1) throw;  // main prints it and sets the exit code
       std::fprintf(stderr, "cvsid: error: rank %d: %s\n", mpi.rank(), e.what());

@@ -65,8 +65,8 @@ FitArgs read_fit_config(const std::string& path) {
       *flag = *n->value<bool>();
     }
   if (t.get("integrator")) a.integrator = rd.choice(t, "integrator", "integrator", Integrator::lanes, {Integrator::lanes, Integrator::cvodes});
-  a.sens_errcon = rd.string(t, "sens_errcon", "sens_errcon", a.sens_errcon, {"on", "off", "optimum"});
-  a.trial_runs = rd.string(t, "trial_runs", "trial_runs", a.trial_runs, {"plain", "sens"});
+  a.sens_errcon = rd.choice(t, "sens_errcon", "sens_errcon", a.sens_errcon);
+  a.trial_runs = rd.choice(t, "trial_runs", "trial_runs", a.trial_runs);
   auto any = [](double) { return true; };
   rd.number(t, "sigma", "sigma", a.sigma, [](double v) { return v >= 0; }, "must be >= 0 mmHg");
   rd.number(t, "rtol", "rtol", a.rtol, any, "");

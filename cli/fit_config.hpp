@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/vocabulary.hpp"
+#include "fitting/fit_job.hpp"  // SensErrcon, TrialRuns and their names
 
 namespace cvsid::cli {
 
@@ -24,7 +25,8 @@ struct FitArgs {
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false, resume = false, force = false;  // force: command line only
   std::optional<Integrator> integrator;  // lanes | cvodes; none: lanes for closed-loop, cvodes for controller
-  std::string sens_errcon = "on", trial_runs = "plain";
+  fitting::SensErrcon sens_errcon = fitting::SensErrcon::on;
+  fitting::TrialRuns trial_runs = fitting::TrialRuns::plain;
   // rtol/atol NaN: the integrator's default (lanes 1e-5, cvodes 1e-6; cli/cmd_fit.cpp)
   double sigma = 0, rtol = NAN, atol = NAN, until = INFINITY;
   // 0: the statistical rule (fitting/fit.hpp FitOptions)

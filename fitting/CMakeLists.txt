@@ -10,3 +10,7 @@ if(CVSID_WITH_MPI)  # the MPI work sources of `mpirun cvsid fit` (rank 0 hands o
   add_library(cvsid_fitting_mpi STATIC cohort_mpi.cpp)
   target_link_libraries(cvsid_fitting_mpi PUBLIC cvsid_fitting PRIVATE MPI::MPI_CXX)
 endif()
+# The cohort fit of `cvsid fit` and cvsid.fit from typed settings: problems, options, resolved
+# configuration, /fit layout, hashes and rows (fitting/fit_job.hpp); writes through cvsid_results.
+add_library(cvsid_fit_job STATIC fit_job.cpp)
+target_link_libraries(cvsid_fit_job PUBLIC cvsid_fitting cvsid_results PRIVATE tomlplusplus::tomlplusplus)

@@ -58,7 +58,7 @@ add_test(NAME install_consumer COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY
   -DPYTHON=${Python3_EXECUTABLE} -P ${PROJECT_SOURCE_DIR}/tests/consumer_test.cmake)
 set_tests_properties(docs_commands install_consumer PROPERTIES TIMEOUT 600)
 # --- cohort fits at scale (runner, per-patient commits, resume, config, MPI)
-cvsid_test(test_fit_scale cvsid_fitting cvsid_results)
+cvsid_test(test_fit_scale cvsid_fit_job)
 if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit vs one process
   target_compile_definitions(test_fit_scale PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")
 endif()

@@ -26,7 +26,7 @@
 #include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
-#include "cli/fit_row.hpp"
+#include "fitting/fit_job.hpp"
 #include "results/fit_io.hpp"
 #include "tests/test_util.hpp"
 #include "results/h5file.hpp"
@@ -271,7 +271,7 @@ TEST(CohortRunner, FailingPatientsGetStatusRowsAndTheOthersFinish) {
   {
     auto f = results::File::create(path, {"test", "test", "", {}});
     results::create_fit(f, l);
-    fitting::LocalSource src({0, 1, 2, 3, 4}, [&](size_t i, fitting::FitResult&& r) { results::commit_fit_patient(f, l, i, cli::fit_row(std::move(r))); });
+    fitting::LocalSource src({0, 1, 2, 3, 4}, [&](size_t i, fitting::FitResult&& r) { results::commit_fit_patient(f, l, i, fitting::fit_row(std::move(r))); });
     EXPECT_EQ(fitting::run_cohort(src, 2, [&](size_t i) { return fitting::fit_one(job, fo, i); }).fitted, 5u);
     results::finish_fit(f, l);
   }

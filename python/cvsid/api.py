@@ -8,11 +8,11 @@ raises :class:`LibraryError` (a RuntimeError). A numerical failure of one instan
 not an exception: it is that instance's status and message, as in the results files.
 
 The GIL is released while the engine runs. Ctrl-C (SIGINT) during a call raises
-KeyboardInterrupt: a batch stops its integrations at once, a cohort fit hands out no further
-patient and returns when the patients being fitted are done, a study stops after the current
-batch of samples (its rows up to there stay in OUT.part when out= is given), and a single
-simulation finishes its run first. Nothing is written when a simulate or batch call is
-interrupted.
+KeyboardInterrupt: a single simulation stops within an integrator step, a batch stops its
+integrations at once, a cohort fit hands out no further patient and returns when the patients
+being fitted are done, a study stops after the current batch of samples (a fit's or study's
+rows up to there stay in OUT.part when out= is given). Nothing is written when a simulate or
+batch call is interrupted.
 """
 import os
 from dataclasses import dataclass
@@ -110,15 +110,24 @@ class Simulation:
     def ok(self):
         return self.status == 0
 
+    def _attrs(self):
+        return {"model": self.model, "status": self.status, "message": self.message, "steps": self.steps,
+                "steady": self.steady, "beats": self.beats}
+
     @property
     def trajectory(self):
-        """The sampled observables: a DataFrame indexed by time_s (as :func:`cvsid.read_simulation`)."""
-        return pd.DataFrame(self.observables, index=pd.Index(self.time_s, name="time_s"))
+        """The sampled observables: a DataFrame indexed by time_s (as :func:`cvsid.read_simulation`),
+        attrs model, status, message, steps, steady, beats."""
+        frame = pd.DataFrame(self.observables, index=pd.Index(self.time_s, name="time_s"))
+        frame.attrs = self._attrs()
+        return frame
 
     @property
     def beat_readings(self):
         """The beat-wise readings, one row per reading (as :func:`cvsid.read_simulation_readings`)."""
-        return pd.DataFrame({"reading_time_s": self.reading_time_s, **self.readings})
+        frame = pd.DataFrame({"reading_time_s": self.reading_time_s, **self.readings})
+        frame.attrs = self._attrs()
+        return frame
 
 
 def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, beats=None, duration=None,
@@ -244,7 +253,8 @@ class Fit:
 
 def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, bounds=None, sigma=0.0, until=None,
         multistart=1, global_search=False, profile=False, max_iterations=50, function_tolerance=0.0,
-        parameter_tolerance=1e-4, site=None, integrator=None, rtol=None, atol=None, threads=1, out=None, force=False):
+        parameter_tolerance=1e-4, site=None, integrator=None, rtol=None, atol=None, sens_errcon="on",
+        trial_runs="plain", threads=1, out=None, force=False):
     """Fits the free parameters of every patient, as ``cvsid fit``.
 
     cohort: a manifest path (data/README.md); or patients: in-memory data (a list of dicts with
@@ -252,7 +262,9 @@ def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, b
     measurements (time_s, sbp_mmHg, dbp_mmHg; NaN = not measured), e.g. from
     :func:`load_cohort`). free: parameter names (list or "K2,T1,T2"); bounds: {name: (low,
     high)}; until: fit readings up to this time (s). The other keywords are ``cvsid fit``'s
-    options. Returns a :class:`Fit`; out: also write /fit (as OUT.part until complete).
+    options. Returns a :class:`Fit`; out: also write /fit (as OUT.part until complete), with the
+    executable's configuration and hashes: ``cvsid fit --resume`` with the same settings
+    continues an interrupted one.
     """
     if isinstance(free, str):
         free = [s for s in free.split(",") if s]
@@ -261,7 +273,8 @@ def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, b
                    {str(k): (float(v[0]), float(v[1])) for k, v in (bounds or {}).items()}, float(sigma),
                    float("inf") if until is None else float(until), int(multistart), bool(global_search),
                    bool(profile), int(max_iterations), float(function_tolerance), float(parameter_tolerance),
-                   site or "", integrator or "", rtol, atol, int(threads), os.fspath(out) if out else "", bool(force),
+                   site or "", integrator or "", rtol, atol, str(sens_errcon), str(trial_runs), int(threads),
+                   os.fspath(out) if out else "", bool(force),
                    _command("fit", cohort=os.fspath(cohort) if cohort else None, model=model, free=",".join(free),
                             until=until, multistart=multistart, profile=profile or None))
     names, ids, rs = list(d["param_names"]), list(d["patient_id"]), d["results"]

@@ -41,9 +41,20 @@ def test_fit_equals_the_executables_file(fits):
     mine = fits["from_manifest"].table
     pd.testing.assert_frame_equal(exe[NUMBERS + ["patient_id", "age", "sex"]], mine[NUMBERS + ["patient_id", "age", "sex"]])
     pd.testing.assert_frame_equal(cvsid.read_fit_traces(fits["exe"]), fits["from_manifest"].traces)
-    # The file written from Python holds the same /fit, up to the run's own records: the wall
-    # time, the data hashes (a Python call records none) and the settings hash.
-    assert_same_group(fits["exe"], fits["py"], "/fit", skip={"wall_s", "data_hash", "@settings_hash"})
+    # The file written from Python holds the same /fit, up to the wall time, with the same data
+    # and settings hashes, and the same resolved configuration: the executable continues it.
+    assert_same_group(fits["exe"], fits["py"], "/fit", skip={"wall_s"})
+    assert cvsid.read_root(fits["exe"])["config"] == cvsid.read_root(fits["py"])["config"]
+
+
+def test_executable_resume_accepts_a_complete_python_file(fits):
+    code, err = run_exe("fit", "--cohort", fits["manifest"], "--model", "closed-loop", "--free", ",".join(FREE),
+                        "--until", "60", "--out", fits["py"], "--resume")
+    assert code == 0 and "is complete, nothing to do" in err, err
+    # Other settings are refused, naming the difference.
+    code, err = run_exe("fit", "--cohort", fits["manifest"], "--model", "closed-loop", "--free", ",".join(FREE),
+                        "--until", "50", "--out", fits["py"], "--resume", check=False)
+    assert code == 2 and "settings differ from the file's: until (file: 60, now: 50)" in err, err
 
 
 def test_fit_result_is_sane(fits):
@@ -98,3 +109,17 @@ def test_keyboard_interrupt_stops_handing_out_patients(tmp_path):
     assert not out.exists() and (tmp_path / "fits.h5.part").exists()
     part = cvsid.read_fit(str(tmp_path / "fits.h5.part"))
     assert (part["status"] >= 0).sum() in range(1, 6) and (part["status"] == -1).sum() >= 1
+    # The executable continues the file written from Python (same settings, manifest and data
+    # hashes): it fits only the rest and keeps the committed rows as they are.
+    code, err = run_exe("fit", "--cohort", f"{SYNTHETIC}/patients.csv", "--model", "closed-loop", "--free",
+                        ",".join(FREE), "--until", "60", "--out", str(out), "--resume")
+    assert code == 0 and f"resuming: {(part['status'] >= 0).sum()} done" in err, err
+    full = cvsid.read_fit(str(out))
+    assert (full["status"] >= 0).all() and not (tmp_path / "fits.h5.part").exists()
+    done = part["status"] >= 0
+    pd.testing.assert_frame_equal(full.loc[done, NUMBERS + ["wall_s"]], part.loc[done, NUMBERS + ["wall_s"]])
+    # The rows the executable added are those an uninterrupted Python fit gives.
+    rest = [p for p, d in zip(cvsid.load_cohort(f"{SYNTHETIC}/patients.csv"), done) if not d][:1]
+    again = cvsid.fit(patients=rest, free=FREE, until=60).table
+    pd.testing.assert_frame_equal(full.loc[full["patient_id"] == rest[0]["patient_id"], NUMBERS].reset_index(drop=True),
+                                  again[NUMBERS])

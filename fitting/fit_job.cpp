@@ -1,0 +1,253 @@
+#include "fitting/fit_job.hpp"
+
+#include <cstdint>
+#include <cstdio>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "core/format.hpp"
+#include "core/models/closed_loop.hpp"
+#include "core/models/controller.hpp"
+#include "studies/toml_reader.hpp"
+
+namespace cvsid::fitting {
+
+namespace {
+
+// The name of setting `key` (the flag spelling with '_') in messages.
+std::string setting(SettingNames names, std::string key) {
+  if (names == SettingNames::keywords) {
+    if (key == "set") return "params";
+    if (key == "global") return "global_search";
+    return key;
+  }
+  for (char& c : key)
+    if (c == '_') c = '-';
+  return "--" + key;
+}
+
+std::string joined(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += (s.empty() ? "" : ",") + x;
+  return s;
+}
+
+std::string hex(std::uint64_t h) {
+  char s[17];
+  std::snprintf(s, sizeof s, "%016llx", static_cast<unsigned long long>(h));
+  return s;
+}
+constexpr std::uint64_t kFnvOffset = 1469598103934665603ull, kFnvPrime = 1099511628211ull;
+
+}  // namespace
+
+std::string content_hash(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  if (!in) return "missing";
+  std::uint64_t h = kFnvOffset;
+  char buf[1 << 16];
+  while (in) {
+    in.read(buf, sizeof buf);
+    for (std::streamsize k = 0; k < in.gcount(); ++k) h = (h ^ static_cast<unsigned char>(buf[k])) * kFnvPrime;
+  }
+  return hex(h);
+}
+
+std::string text_hash(const std::string& text) {
+  std::uint64_t h = kFnvOffset;
+  for (char c : text) h = (h ^ static_cast<unsigned char>(c)) * kFnvPrime;
+  return hex(h);
+}
+
+FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients, SettingNames names) : s_(settings) {
+  auto opt = [names](const char* key) { return setting(names, key); };
+  const bool controller = s_.model == ModelKind::Controller;
+  if (!controller && s_.model != ModelKind::ClosedLoop)
+    throw InputError(opt("model") + " " + std::string(to_string(s_.model)) + ": must be closed-loop or controller");
+  const std::string model = std::string(to_string(s_.model));
+  table_ = controller ? models::Controller::params() : models::ClosedLoop::params();
+  if (s_.cohort.empty() == patients.empty())
+    throw InputError("fit: give exactly one of " + opt("cohort") + " (a manifest) or patients in memory");
+  if (controller && !patients.empty())
+    throw InputError("patients: model controller is fitted from a manifest (" + opt("cohort") + ")");
+
+  // Free parameters: every unknown name is reported at once, with the model's names.
+  const std::string free = joined(s_.free);
+  if (s_.free.empty()) throw InputError(opt("free") + ": at least one parameter name");
+  std::vector<std::string> unknown;
+  for (const auto& n : s_.free) {
+    const int i = find_param(table_, n);
+    if (i < 0) unknown.push_back(n);
+    else fo_.free.push_back(i);
+  }
+  if (!unknown.empty())
+    throw InputError(opt("free") + " " + free + ": unknown parameter(s) " + joined(unknown) + " for model " + model +
+                     " (known: " + param_names(table_) + ")");
+  p0_ = default_params(table_);
+  apply_assignments(table_, s_.sets, p0_, model, opt("set"));
+  // Bounds: [default/10, default*10] unless given.
+  for (int i : fo_.free)
+    fo_.lower.push_back(table_[i].value / kDefaultBoundFactor), fo_.upper.push_back(table_[i].value * kDefaultBoundFactor);
+  for (const auto& [n, lh] : s_.bounds) {
+    size_t k = 0;
+    while (k < fo_.free.size() && n != table_[fo_.free[k]].name) ++k;
+    if (k == fo_.free.size())
+      throw InputError(opt("bounds") + " " + n + ": not a free parameter (" + opt("free") + " " + free + ")");
+    fo_.lower[k] = lh.first, fo_.upper[k] = lh.second;
+  }
+  fo_.sigma = s_.sigma;
+  fo_.multistart = s_.multistart;
+  fo_.global = s_.global;
+  fo_.profile = s_.profile;
+  fo_.max_iterations = s_.max_iterations;
+  fo_.function_tolerance = s_.function_tolerance;
+  fo_.parameter_tolerance = s_.parameter_tolerance;
+  fo_.sens_errcon = s_.sens_errcon;
+  fo_.trial_runs = s_.trial_runs;
+  fo_.validate(static_cast<int>(table_.size()));
+  for (size_t k = 0; k < fo_.free.size(); ++k)
+    if (!(p0_[fo_.free[k]] >= fo_.lower[k] && p0_[fo_.free[k]] <= fo_.upper[k]))
+      throw InputError(std::string(table_[fo_.free[k]].name) + "=" + shortest(p0_[fo_.free[k]]) +
+                       ": start outside its bounds");
+  if (!s_.site.empty() && s_.site != "ao" && s_.site != "sa")
+    throw InputError(opt("site") + " " + s_.site + ": must be ao or sa");
+  if (!(s_.until > 0)) throw InputError(opt("until") + " " + shortest(s_.until) + ": must be > 0 s");
+  // The fit kernel (lanes) is model D's default; model C always runs on CVODES.
+  integrator_ = s_.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
+  if (integrator_ != Integrator::lanes && integrator_ != Integrator::cvodes)
+    throw InputError(opt("integrator") + " " + std::string(to_string(integrator_)) + ": must be lanes or cvodes");
+  if (controller && integrator_ == Integrator::lanes)
+    throw InputError(opt("integrator") + " lanes: applies to " + opt("model") +
+                     " closed-loop only (model C is fitted with cvodes)");
+  if (integrator_ == Integrator::lanes && (s_.sens_errcon != SensErrcon::on || s_.trial_runs != TrialRuns::plain))
+    throw InputError(opt("sens_errcon") + "/" + opt("trial_runs") + ": apply to " + opt("integrator") +
+                     " cvodes only (the lanes kernel's derivatives come with every run)");
+  // Default tolerances per integrator: the lanes kernel meets the accuracy CVODES needs 1e-6 for
+  // at 1e-5 (readings within 2e-3 mmHg of rtol 1e-10, Jacobian within 4e-4: docs/benchmarks.md).
+  const double def_tol = integrator_ == Integrator::lanes ? 1e-5 : 1e-6;
+  co_.rtol = std::isnan(s_.rtol) ? def_tol : s_.rtol;
+  co_.atol = std::isnan(s_.atol) ? def_tol : s_.atol;
+  co_.validate();
+
+  // The patients: a manifest's (files read per patient by the workers) or the given series.
+  std::vector<std::string> data_hash;
+  std::string manifest_hash;
+  if (!s_.cohort.empty()) {
+    cohort_ = data::read_cohort(s_.cohort);
+    memory_.resize(cohort_.patients.size());
+    manifest_hash = content_hash(s_.cohort);
+    for (const auto& p : cohort_.patients)
+      data_hash.push_back("inputs " + content_hash(p.inputs_path) + ", measurements " + content_hash(p.measurements_path));
+  } else {
+    cohort_.source = "patients";
+    manifest_hash = "(in memory)";
+    for (MemoryPatient& m : patients) {
+      data_hash.push_back("inputs " + text_hash(m.inputs_csv) + ", measurements " + text_hash(m.measurements_csv));
+      cohort_.patients.push_back(std::move(m.row));
+      memory_.emplace_back(std::move(m.data));
+    }
+  }
+  const auto& pts = cohort_.patients;
+
+  // The resolved configuration: a fit.toml that reruns this fit (cli/fit_config.hpp).
+  std::ostringstream cfg;
+  cfg << "model = " << studies::toml_quoted(model)
+      << "\ncohort = " << studies::toml_quoted(s_.cohort.empty() ? "(in memory)" : s_.cohort)
+      << "\nfree = " << studies::toml_quoted(free) << "\nsite = \"" << (s_.site.empty() ? "manifest" : s_.site)
+      << "\"\nmultistart = " << s_.multistart << "\nglobal = " << (s_.global ? "true" : "false")
+      << "\nprofile = " << (s_.profile ? "true" : "false") << "\nsigma = " << shortest(s_.sigma)
+      << "\nintegrator = \"" << to_string(integrator_) << "\"\nrtol = " << shortest(co_.rtol)
+      << "\natol = " << shortest(co_.atol) << "\nsens_errcon = \"" << to_string(s_.sens_errcon)
+      << "\"\ntrial_runs = \"" << to_string(s_.trial_runs) << "\"\nmax_iterations = " << s_.max_iterations
+      << "\nfunction_tolerance = " << shortest(fo_.function_tolerance)
+      << "\nparameter_tolerance = " << shortest(fo_.parameter_tolerance)
+      << "\nuntil = " << (std::isfinite(s_.until) ? shortest(s_.until) : "inf") << "\n[bounds]\n";
+  for (size_t k = 0; k < fo_.free.size(); ++k)
+    cfg << table_[fo_.free[k]].name << " = [" << shortest(fo_.lower[k]) << ", " << shortest(fo_.upper[k]) << "]\n";
+  cfg << "[params]\n";
+  for (size_t i = 0; i < table_.size(); ++i) cfg << table_[i].name << " = " << shortest(p0_[i]) << "  # " << table_[i].unit << "\n";
+  config_ = cfg.str();
+
+  layout_.model = model;
+  layout_.site = controller ? "sa" : (s_.site.empty() ? "manifest" : s_.site);
+  for (int i : fo_.free) layout_.param_names.push_back(table_[i].name);
+  std::string all_hashes = config_ + "manifest " + manifest_hash + "\n";
+  for (size_t i = 0; i < pts.size(); ++i) {
+    layout_.patient_id.push_back(pts[i].id);
+    layout_.age.push_back(pts[i].age);
+    layout_.sex.push_back(std::string(1, pts[i].sex));
+    layout_.data_hash.push_back(data_hash[i]);
+    all_hashes += data_hash[i] + "\n";
+  }
+  layout_.settings_hash = text_hash(all_hashes);
+  layout_.profile_points = s_.profile ? static_cast<size_t>(2 * fo_.profile_points + 1) : 0;
+  layout_.starts = static_cast<size_t>(s_.multistart + (s_.global ? 1 : 0));
+
+  job_.n = pts.size();
+  job_.p0 = [this](size_t) { return p0_; };
+  job_.sigma = [this](size_t i) { return cohort_.patients[i].sigma_mmHg; };
+  job_.make = [this, controller](size_t i) -> std::unique_ptr<Problem> {
+    const data::Patient& p = cohort_.patients[i];
+    if (controller) return make_controller_problem(p, co_, s_.until);
+    const std::string& site = s_.site.empty() ? p.site : s_.site;
+    if (memory_[i]) return make_closed_loop_problem(*memory_[i], site, co_, s_.until, integrator_);
+    return make_closed_loop_problem(data::load_patient(p, cohort_.source), site, co_, s_.until, integrator_);
+  };
+}
+
+results::OutputSpec FitJob::output_spec(const std::string& out, bool force, const std::string& config_file) const {
+  results::OutputSpec spec;
+  spec.path = out;
+  spec.group = "/fit";
+  spec.force = force;
+  spec.kind = results::OutputSpec::Kind::Incremental;
+  if (!s_.cohort.empty()) spec.inputs.push_back(s_.cohort);
+  if (!config_file.empty()) spec.inputs.push_back(config_file);
+  for (size_t i = 0; i < size(); ++i)
+    if (!memory_[i]) {
+      spec.inputs.push_back(cohort_.patients[i].inputs_path);
+      spec.inputs.push_back(cohort_.patients[i].measurements_path);
+    }
+  return spec;
+}
+
+results::File FitJob::create_output(results::Output& output, const std::string& engine_version,
+                                    const std::string& command_line) const {
+  results::File f = output.create({engine_version, command_line, config_, {}});
+  results::create_fit(f, layout_);
+  return f;
+}
+
+void FitJob::commit(results::File& f, std::size_t i, FitResult&& r) const {
+  results::commit_fit_patient(f, layout_, i, fit_row(std::move(r)));
+}
+
+CohortOutcome FitJob::run(WorkSource& src, int threads, const std::atomic<bool>* stop) const {
+  return run_cohort(src, threads, [this](size_t i) { return fit(i); }, stop);
+}
+
+results::FitRow fit_row(FitResult&& r) {
+  results::FitRow w;
+  const FitSummary& s = r.summary;
+  w.status = s.status;
+  w.estimate = std::move(r.estimate), w.std_error = std::move(r.std_error);
+  w.ci95_low = std::move(r.ci95_low), w.ci95_high = std::move(r.ci95_high);
+  w.covariance = std::move(r.covariance), w.correlation = std::move(r.correlation);
+  w.identifiable = std::move(r.identifiable);
+  // A patient without a usable solution has no cost: NaN rather than a meaningless number.
+  const bool failed = s.status == FitStatus::Failed && !s.usable;
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  w.cost = failed ? kNaN : s.cost, w.rmse_mmHg = failed ? kNaN : s.rmse_mmHg, w.wall_s = s.wall_s;
+  w.iterations = s.iterations, w.simulations = s.simulations;
+  w.profile_value = std::move(r.profile_value), w.profile_chi2 = std::move(r.profile_chi2);
+  for (StartRecord& st : r.starts)
+    w.starts.push_back({std::move(st.start), std::move(st.end), st.cost, st.iterations, st.status});
+  w.time_s = std::move(r.data.time_s), w.sbp_data = std::move(r.data.sbp), w.dbp_data = std::move(r.data.dbp);
+  w.sbp_model = std::move(r.sbp_model), w.dbp_model = std::move(r.dbp_model);
+  w.message = s.message;
+  return w;
+}
+
+}  // namespace cvsid::fitting
