@@ -26,9 +26,7 @@ Sections (each figure is skipped silently when its datasets are absent):
   /tune         tune_metrics, tune_optimum_tracking
 """
 import argparse
-import math
 import os
-import re
 import sys
 
 import matplotlib
@@ -47,9 +45,10 @@ except ImportError:  # pragma: no cover - environment problem
 SCHEMA = "cvsid-results"
 SCHEMA_VERSIONS = (1,)  # the schema_version values this script knows (results/schema.hpp kVersion)
 from . import plots  # noqa: E402
-from .readers import (fit_correlation_frame, fit_frame, fit_profiles_frame, fit_starts_frame,  # noqa: E402
-                      fit_traces_frame, study_frame, study_indices_frame)
-from .plots import DPI, SITE_LABEL, UNIT_OVERRIDE, headroom, label, series, unit  # noqa: E402
+from .readers import (batch_readings_frame, fit_correlation_frame, fit_frame, fit_profiles_frame,  # noqa: E402
+                      fit_starts_frame, fit_traces_frame, simulation_frame, simulation_readings_frame, study_frame,
+                      study_indices_frame)
+from .plots import DPI, UNIT_OVERRIDE  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -157,388 +156,50 @@ class Plotter:
             sys.stderr.write(f"plot.py: warning: {self.src}: figure {name} skipped: "
                              f"{type(e).__name__}: {e}\n")
 
-    def suptitle(self, fig, text):
-        fig.suptitle(text, fontsize=12)
-
-    # ------------------------------------------------------------------ /simulation
-    def obs(self, name, required=True):
-        return arr(self.f, f"/simulation/observables/{name}", required)
-
-    def has_obs(self, name):
-        return node(self.f, f"/simulation/observables/{name}") is not None
-
-    def sim_model(self):
-        g = node(self.f, "/simulation")
-        m = attr(g, "model") or attr(self.f, "model")
-        if m:
-            return str(m)
-        # no attribute: infer from what is stored
-        if self.has_obs("p_ref") or self.has_obs("u"):
-            return "controller"
-        if self.has_obs("p_lv") and (self.has_obs("emax") or self.has_obs("hr")):
-            return "closed-loop"
-        if self.has_obs("p_lv"):
-            return "open-loop"
-        if self.has_obs("emax") or self.has_obs("b_prime"):
-            return "baroreflex"
-        return "unknown"
-
-    def sim_tag(self):
-        g = node(self.f, "/simulation")
-        tag = ""
-        for k in ("protocol", "label", "name", "inputs"):
-            v = attr(g, k)
-            if v:
-                tag = f" — {os.path.basename(str(v))}"
-                break
-        st = attr(g, "status")
-        if isinstance(st, (int, float)) and st != 0:
-            tag += f"\n[run failed, status {int(st)}: {attr(g, 'message', '')}]"
-        return tag
-
-    def last_beats_window(self, t, nbeats=3):
-        """(t0, t1) spanning the last nbeats beats, found from p_lv onsets (or HR)."""
-        t = np.asarray(t, float)
-        plv = self.obs("p_lv", required=False)
-        if plv is not None and plv.size == t.size and np.ptp(plv[np.isfinite(plv)]) > 0:
-            lo, hi = np.nanmin(plv), np.nanmax(plv)
-            thr = lo + 0.03 * (hi - lo)
-            up = np.nonzero((plv[:-1] <= thr) & (plv[1:] > thr))[0]
-            if up.size >= 2:
-                onsets = t[up]
-                period = float(np.median(np.diff(onsets)))
-                k = min(nbeats, up.size)
-                t0 = onsets[-k] - 0.03 * period
-                if t[-1] - onsets[-1] < 0.5 * period and up.size > k:  # last beat cut short
-                    t0 = onsets[-k - 1] - 0.03 * period
-                return max(t0, t[0]), t[-1]
-        hr = self.obs("hr", required=False)
-        period = 60.0 / float(hr[-1]) if hr is not None and hr.size and hr[-1] > 0 else 0.75
-        return max(t[0], t[-1] - nbeats * period), t[-1]
-
-    def window(self, t, names, nbeats=3):
-        t0, t1 = self.last_beats_window(t, nbeats)
-        m = (t >= t0) & (t <= t1)
-        out = {}
-        for n in names:
-            y = self.obs(n, required=False)
-            if y is not None and y.size == t.size:
-                out[n] = y[m]
-        return t[m], out
-
-    def fig_3_6(self):
-        t = arr(self.f, "/simulation/time_s")
-        tw, d = self.window(t, ["p_lv", "p_rv"])
-        if not d:
-            raise Skip("p_lv/p_rv")
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        styles = {"p_lv": dict(color="tab:red", label="p_lv (left ventricle)"),
-                  "p_rv": dict(color="tab:blue", label="p_rv (right ventricle)")}
-        for n, y in d.items():
-            ax.plot(tw, y, lw=1.4, **styles[n])
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("pressure (mmHg)")
-        ax.set_title("Ventricular pressure inputs, last beats (cf. thesis Fig 3.6)" + self.sim_tag())
-        ax.grid(alpha=0.3)
-        headroom(ax, 0.2)
-        ax.legend(loc="upper center", ncol=2)
-        fig.tight_layout()
-        self.save(fig, "fig_3_6_ventricular_inputs.png")
-
-    def fig_3_7(self):
-        t = arr(self.f, "/simulation/time_s")
-        sysn = ["p_lv", "p_ao", "p_sa", "p_sv"]
-        puln = ["p_rv", "p_pa", "p_par", "p_pv"]
-        tw, d = self.window(t, sysn + puln)
-        if not any(n in d for n in sysn + puln):
-            raise Skip("pressures")
-        fig, axs = plt.subplots(2, 1, figsize=(8, 8), sharex=True)
-        for ax, names, title in ((axs[0], sysn, "(a) systemic circulation"),
-                                 (axs[1], puln, "(b) pulmonary circulation")):
-            for n in names:
-                if n in d:
-                    site = n[2:]
-                    ls = "--" if site in ("lv", "rv") else "-"
-                    ax.plot(tw, d[n], ls, lw=1.3, label=f"{n} ({SITE_LABEL.get(site, site)})")
-            ax.set_ylabel("pressure (mmHg)")
-            ax.set_title(title)
-            ax.grid(alpha=0.3)
-            headroom(ax)
-            ax.legend(loc="upper center", ncol=2, fontsize=8)
-        axs[1].set_xlabel("time (s)")
-        self.suptitle(fig, "Systemic and pulmonary pressures, last beats (cf. thesis Fig 3.7)" + self.sim_tag())
-        fig.tight_layout()
-        self.save(fig, "fig_3_7_systemic_pulmonary.png")
-
-    def fig_sim_full_run(self):
-        t = arr(self.f, "/simulation/time_s")
-        names = [n for n in ("p_ao", "p_sa", "p_sv", "p_pa") if self.has_obs(n)]
-        if not names:
-            raise Skip("pressures")
-        fig, ax = plt.subplots(figsize=(9, 4.5))
-        for n in names:
-            series(ax, t, self.obs(n), lw=0.7, label=f"{n} ({SITE_LABEL[n[2:]]})")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("pressure (mmHg)")
-        ax.set_title("Pressures over the whole run (settling from the initial state)" + self.sim_tag())
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-        fig.tight_layout()
-        self.save(fig, "fig_sim_full_run.png")
-
-    def reading_series(self, prefix):
-        g = node(self.f, "/simulation/observables")
-        if g is None:
-            return []
-        return sorted(k for k in g.keys() if k.startswith(prefix))
-
-    def fig_beatwise(self):
-        rt = arr(self.f, "/simulation/reading_time_s")
-        names = [n for p in ("sbp_", "dbp_", "map_") for n in self.reading_series(p)]
-        if not names:
-            raise Skip("readings")
-        fig, ax = plt.subplots(figsize=(9, 4.5))
-        colours = {}
-        for n in names:
-            y = self.obs(n)
-            site = n.split("_", 1)[1]
-            c = colours.setdefault(site, f"C{len(colours)}")
-            ls = {"sbp": "-", "dbp": "--", "map": ":"}[n.split("_")[0]]
-            mk = "o" if y.size <= 60 else None
-            ax.plot(rt[: y.size], y[: rt.size], ls, color=c, marker=mk, ms=3, lw=1.2,
-                    label=f"{n} ({SITE_LABEL.get(site, site)})")
-        ax.set_xlabel("reading time (s)")
-        ax.set_ylabel("pressure (mmHg)")
-        ax.set_title("Beat-wise systolic / diastolic / mean pressure" + self.sim_tag())
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        self.save(fig, "fig_sim_beatwise_bp.png")
-
-    def panels(self, t, specs, fname, title, figsize=None, hook=None):
-        """specs: list of (list of (name, style-kwargs), ylabel, panel title)."""
-        specs = [s for s in specs if any(self.has_obs(n) for n, _ in s[0])]
-        if not specs:
-            raise Skip(fname)
-        fig, axs = plt.subplots(len(specs), 1, figsize=figsize or (9, 2.8 * len(specs) + 0.8),
-                                sharex=True, squeeze=False)
-        for ax, (lines, ylabel, ptitle) in zip(axs[:, 0], specs):
-            for n, kw in lines:
-                y = self.obs(n, required=False)
-                if y is None:
-                    continue
-                series(ax, t, y, **{"label": n, "lw": 1.2, **kw})
-            ax.set_ylabel(ylabel)
-            ax.set_title(ptitle, fontsize=10)
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=8)
-        axs[-1, 0].set_xlabel("time (s)")
-        if hook is not None:
-            hook(axs[:, 0])
-        self.suptitle(fig, title + self.sim_tag())
-        fig.tight_layout()
-        self.save(fig, fname)
-
-    def value_range(self, name, fmt):
-        y = self.obs(name, required=False)
-        if y is None or not np.isfinite(y).any():
-            return ""
-        return f", range {fmt % np.nanmin(y)}–{fmt % np.nanmax(y)}"
-
-    def fig_baroreflex(self):
-        t = arr(self.f, "/simulation/time_s")
-        self.panels(t, [
-            ([("map", dict(color="tab:purple", label="MAP"))], "MAP (mmHg)",
-             "(a) mean arterial pressure (input)" + self.value_range("map", "%.1f") + " mmHg"),
-            ([("emax", dict(color="tab:red", label="Emax"))], "Emax (mmHg/ml)",
-             "(b) LV contractility Emax" + self.value_range("emax", "%.3f") + " mmHg/ml"),
-            ([("esp", dict(color="tab:green", label="ESP = Emax · 50 ml"))], "ESP (mmHg)",
-             "(c) end-systolic pressure" + self.value_range("esp", "%.1f") + " mmHg"),
-        ], "fig_4_9_baroreflex.png", "Forward baroreflex response (cf. thesis Fig 4.9–4.11)")
-
-    def fig_baroreflex_signals(self):
-        t = arr(self.f, "/simulation/time_s")
-        self.panels(t, [
-            ([("b_prime", dict(label="B' (S-curve output)"))], "B' (–)", "(a) baroreceptor S-curve"),
-            ([("b_b", dict(label="B_b (baroreceptor output)", color="tab:orange"))], "B_b (–)", "(b) baroreceptor"),
-            ([("s", dict(label="S (sympathetic activity)", color="tab:brown"))], "S (–)", "(c) sympathetic activity"),
-        ], "fig_baroreflex_signals.png", "Baroreflex internal signals")
-
-    def fig_controller(self):
-        t = arr(self.f, "/simulation/time_s")
-        alpha = attr(node(self.f, "/simulation"), "alpha")
-        tag = f" (alpha = {alpha:g})" if isinstance(alpha, (int, float)) else ""
-        self.panels(t, [
-            ([("p_ref", dict(color="black", ls="-", label="p_ref (reference)")),
-              ("p_sa", dict(color="tab:red", ls="--", label="p_sa (systemic arteries)"))],
-             "pressure (mmHg)", "(a) reference and arterial pressure"),
-            ([("u", dict(color="tab:blue", label="u (LV actuator pressure)"))], "u (mmHg)", "(b) actuator"),
-        ], "fig_4_12_controller.png", "Overwhelming controller tracking (cf. thesis Fig 4.12)" + tag)
-
-    def fig_closed_loop(self):
-        t = arr(self.f, "/simulation/time_s")
-        specs = [
-            ([("p_ao", dict(color="tab:red", lw=0.6, label="p_ao (aorta)")),
-              ("p_sa", dict(color="tab:orange", lw=0.6, label="p_sa (systemic arteries)"))],
-             "pressure (mmHg)", "(a) arterial pressures"),
-            ([("emax", dict(color="tab:purple", label="Emax"))], "Emax (mmHg/ml)", "(b) LV contractility"),
-            ([("hr", dict(color="tab:green", label="HR"))], "HR (bpm)", "(c) heart rate"),
-        ]
-        for w in ("workload", "w"):
-            if self.has_obs(w):
-                specs.append(([(w, dict(color="tab:gray", label="workload"))], "workload (–)", "(d) workload"))
-                break
-        self.panels(t, specs, "fig_closed_loop.png", "Closed loop (model D) over the protocol",
-                    hook=self.overlay_readings)
-
-    def overlay_readings(self, axs):
-        """Beat-wise sbp_ao/dbp_ao readings as markers on the pressure panel, if stored."""
-        rt = arr(self.f, "/simulation/reading_time_s", required=False)
-        if rt is None:
-            return
-        for n, mk, c in (("sbp_ao", "v", "black"), ("dbp_ao", "^", "dimgray")):
-            y = self.obs(n, required=False)
-            if y is not None:
-                m = min(rt.size, y.size)
-                axs[0].plot(rt[:m], y[:m], mk, color=c, ms=3.5, ls="none", label=f"{n} (beat-wise reading)")
-        axs[0].legend(loc="best", fontsize=8)
-
-    def fig_closed_loop_last(self):
-        t = arr(self.f, "/simulation/time_s")
-        names = ["p_lv", "p_ao", "p_sa", "p_rv", "p_pa"]
-        tw, d = self.window(t, names)
-        if not d:
-            raise Skip("pressures")
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        for n in names:
-            if n in d:
-                ax.plot(tw, d[n], "--" if n in ("p_lv", "p_rv") else "-", lw=1.2,
-                        label=f"{n} ({SITE_LABEL[n[2:]]})")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("pressure (mmHg)")
-        ax.set_title("Closed loop: pressures over the last beats" + self.sim_tag())
-        ax.grid(alpha=0.3)
-        headroom(ax)
-        ax.legend(loc="upper center", ncol=3, fontsize=8)
-        fig.tight_layout()
-        self.save(fig, "fig_closed_loop_last_beats.png")
-
-    def fig_generic_sim(self):
-        t = arr(self.f, "/simulation/time_s")
-        g = node(self.f, "/simulation/observables")
-        if g is None:
-            raise Skip("observables")
-        names = [k for k in sorted(g.keys()) if isinstance(g[k], h5py.Dataset) and g[k].shape == t.shape]
-        if not names:
-            raise Skip("observables")
-        groups = {}
-        for n in names:
-            groups.setdefault(unit(n) or "value", []).append(n)
-        specs = [([(n, {}) for n in ns], f"({u})" if u != "value" else "value", u) for u, ns in groups.items()]
-        self.panels(t, specs[:6], "fig_sim_observables.png",
-                    f"Simulation observables (model {self.sim_model()!r})")
-
+    # ------------------------------------------------------------------ /simulation, /batch
+    # The figures are cvsid.plots' functions of the readers' frames, drawn one by one so that
+    # one bad figure does not cost the others.
     def simulation(self):
-        if node(self.f, "/simulation") is None:
+        g = node(self.f, "/simulation")
+        if g is None or node(self.f, "/simulation/time_s") is None:
             return
-        model = self.sim_model()
-        if model == "open-loop":
-            self.run("fig_3_6", self.fig_3_6)
-            self.run("fig_3_7", self.fig_3_7)
-            self.run("fig_sim_full_run", self.fig_sim_full_run)
-        elif model == "baroreflex":
-            self.run("fig_4_9", self.fig_baroreflex)
-            self.run("fig_baroreflex_signals", self.fig_baroreflex_signals)
-        elif model == "controller":
-            self.run("fig_4_12", self.fig_controller)
-        elif model == "closed-loop":
-            self.run("fig_closed_loop", self.fig_closed_loop)
-            self.run("fig_closed_loop_last_beats", self.fig_closed_loop_last)
-        else:
-            self.run("fig_sim_observables", self.fig_generic_sim)
-        self.run("fig_sim_beatwise_bp", self.fig_beatwise)
+        trajectory = simulation_frame(g)
+        if "model" not in trajectory.attrs and attr(self.f, "model"):
+            trajectory.attrs["model"] = str(attr(self.f, "model"))
+        readings = simulation_readings_frame(g)
+        readings.attrs = dict(trajectory.attrs)
+        figures = plots.SIMULATION_FIGURES.get(plots.simulation_model(trajectory), (plots.observables,))
+        for fn in figures:
+            self.run(fn.__name__, lambda fn=fn: self.draw(fn(trajectory, readings) if fn is plots.closed_loop
+                                                          else fn(trajectory)))
+        self.run("beatwise", lambda: self.draw(plots.beatwise(readings)))
 
-    # ------------------------------------------------------------------ /batch
-    def batch_names(self):
+    def batch_frames(self):
+        """The readings frame (instance ids '#i' where the file has none) and the status table."""
         g = node(self.f, "/batch/observables")
         if g is None:
             raise Skip("/batch/observables")
-        return sorted(k for k in g.keys() if isinstance(g[k], h5py.Dataset))
-
-    def batch_ok_rows(self, n):
-        st = arr(self.f, "/batch/status", required=False)
-        if st is None or st.size != n:
-            return np.ones(n, bool)
-        return st.reshape(-1) == 0
-
-    def fig_batch_traces(self):
-        allnames = self.batch_names()
-        rt = arr(self.f, "/batch/reading_time_s")
-        bp = [n for n in allnames if re.match(r"^(sbp|dbp|map)_", n)]
-        if bp:  # one panel per site, SBP/DBP/MAP in it
-            sites = sorted({n.split("_", 1)[1] for n in bp})
-            panels = [(SITE_LABEL.get(s, s), "pressure (mmHg)", [n for n in bp if n.split("_", 1)[1] == s])
-                      for s in sites]
-        else:  # other observables: one panel each
-            panels = [(n, label(n), [n]) for n in allnames[:6]]
-        if not panels:
+        obs = {k: np.atleast_2d(arr(self.f, f"/batch/observables/{k}")) for k in sorted(g.keys())
+               if isinstance(g[k], h5py.Dataset)}
+        if not obs:
             raise Skip("no observables")
-        fig, axs = plt.subplots(len(panels), 1, figsize=(9, 3.6 * len(panels) + 0.6),
-                                squeeze=False, sharex=True)
-        for ax, (ptitle, ylab, names) in zip(axs[:, 0], panels):
-            for k, n in enumerate(names):
-                y = np.atleast_2d(arr(self.f, f"/batch/observables/{n}"))
-                ok = self.batch_ok_rows(y.shape[0])
-                c = f"C{k}"
-                for i in np.nonzero(ok)[0][:200]:  # at most 200 thin lines
-                    ti = rt.reshape(-1) if rt.ndim == 1 else rt[min(i, rt.shape[0] - 1)]
-                    m = min(ti.size, y.shape[1])
-                    ax.plot(ti[:m], y[i, :m], color=c, lw=0.6, alpha=0.3)
-                if ok.any():
-                    ti = rt.reshape(-1) if rt.ndim == 1 else np.nanmedian(rt, axis=0)
-                    med = np.nanmedian(y[ok], axis=0)
-                    m = min(ti.size, med.size)
-                    ax.plot(ti[:m], med[:m], color=c, lw=2.0,
-                            label=f"{n}: median of {int(ok.sum())} instances")
-            ax.set_ylabel(ylab)
-            ax.set_title(ptitle, fontsize=10)
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=8)
-        axs[-1, 0].set_xlabel("reading time (s)")
-        self.suptitle(fig, "Batch: per-instance beat-wise readings (thin) and median (thick)")
-        fig.tight_layout()
-        self.save(fig, "batch_bp_traces.png")
-
-    def fig_batch_hist(self):
-        names = self.batch_names()
-        if not names:
-            raise Skip("names")
-        names = names[:12]
-        nc = min(3, len(names))
-        nr = math.ceil(len(names) / nc)
-        fig, axs = plt.subplots(nr, nc, figsize=(4 * nc, 3.3 * nr), squeeze=False)
-        for ax in axs.flat[len(names):]:
-            ax.set_visible(False)
-        for ax, n in zip(axs.flat, names):
-            y = np.atleast_2d(arr(self.f, f"/batch/observables/{n}"))
-            ok = self.batch_ok_rows(y.shape[0])
-            v = y[ok, -1]
-            v = v[np.isfinite(v)]
-            ax.hist(v, bins=max(5, min(40, int(np.sqrt(max(v.size, 1))) * 2)), color="tab:blue",
-                    alpha=0.75, edgecolor="white", label=f"n = {v.size}")
-            ax.set_xlabel(label(n))
-            ax.set_ylabel("instances")
-            ax.set_title(f"{n} at the last reading", fontsize=10)
-            ax.legend(loc="best", fontsize=8)
-        self.suptitle(fig, "Batch: distribution over instances")
-        fig.tight_layout()
-        self.save(fig, "batch_hist_final.png")
+        n, r = next(iter(obs.values())).shape
+        ids = strs(self.f, "/batch/instance_id", required=False)
+        ids = ids if ids is not None and len(ids) == n else [f"#{i}" for i in range(n)]
+        rt = arr(self.f, "/batch/reading_time_s").reshape(-1)[:r]
+        obs = {k: v[:, :rt.size] for k, v in obs.items() if v.shape[0] == n}
+        st = arr(self.f, "/batch/status", required=False)
+        table = pd.DataFrame({"instance_id": ids, "status": np.zeros(n) if st is None or st.size != n else st.reshape(-1)})
+        return batch_readings_frame(ids, rt, obs), table
 
     def batch(self):
         if node(self.f, "/batch") is None:
             return
-        self.run("batch_bp_traces", self.fig_batch_traces)
-        self.run("batch_hist_final", self.fig_batch_hist)
+        frames = []
+        self.run("batch", lambda: frames.extend(self.batch_frames()))
+        if frames:
+            self.run("batch_bp_traces", lambda: self.draw(plots.batch_traces(*frames)))
+            self.run("batch_hist_final", lambda: self.draw(plots.batch_hist(*frames)))
 
     # ------------------------------------------------------------------ /fit, /study, /tune
     # The figures are cvsid.plots' functions of the readers' frames. The frames are built here

@@ -3,7 +3,13 @@ frames of cvsid.fit / cvsid.study results): each returns a list of (file name, m
 Figure), one per figure; save them with ``fig.savefig(name)`` or show them in a notebook.
 `cvsid plot` (cvsid.plot) draws files with these functions.
 
+    simulation(trajectory, readings)     every figure of a simulation by its model: ventricular_inputs,
+                                         systemic_pulmonary, full_run (A), baroreflex, baroreflex_signals (B),
+                                         controller (C), closed_loop, closed_loop_last_beats (D),
+                                         observables (other), beatwise (readings)
     trajectories(trajectory, readings)   a simulation's continuous pressures behind its beat-wise readings
+    batch_traces(readings, table)        every instance's readings and their median
+    batch_hist(readings, table)          the distribution over instances at the last reading
     fit_traces(traces, table)            fitted model against measurements per patient (pages of 12)
     fit_estimates(table)                 estimates with 95 % intervals per patient, by status
     fit_vs_age(table)                    each estimate against age, by sex
@@ -15,6 +21,7 @@ Figure), one per figure; save them with ``fig.savefig(name)`` or show them in a 
     tune_metrics(tune, alpha), tune_tracking(run, alpha)   controller tuning
 """
 import math
+import os
 import re
 
 import matplotlib.pyplot as plt
@@ -177,6 +184,369 @@ def _sex_code(s):
 
 
 # ---------------------------------------------------------------------------------- simulation
+# trajectory: cvsid.read_simulation / Simulation.trajectory (indexed by time_s, one column per
+# observable, /simulation's attributes in attrs); readings: read_simulation_readings /
+# Simulation.beat_readings (reading_time_s, sbp_<site>, dbp_<site>, map_<site>).
+
+
+def simulation_model(trajectory):
+    """The model of a simulation: its attribute, else inferred from the observables present."""
+    m = trajectory.attrs.get("model")
+    if m:
+        return str(m)
+    cols = set(trajectory.columns)
+    if "p_ref" in cols or "u" in cols:
+        return "controller"
+    if "p_lv" in cols and ("emax" in cols or "hr" in cols):
+        return "closed-loop"
+    if "p_lv" in cols:
+        return "open-loop"
+    if "emax" in cols or "b_prime" in cols:
+        return "baroreflex"
+    return "unknown"
+
+
+def _sim_tag(attrs):
+    """ — <protocol or inputs>, and the failure of a failed run, for titles."""
+    tag = ""
+    for k in ("protocol", "label", "name", "inputs"):
+        v = attrs.get(k)
+        if v:
+            tag = f" — {os.path.basename(str(v))}"
+            break
+    st = attrs.get("status")
+    if isinstance(st, (int, float, np.integer, np.floating)) and st != 0:
+        tag += f"\n[run failed, status {int(st)}: {attrs.get('message', '')}]"
+    return tag
+
+
+def _col(trajectory, name):
+    return trajectory[name].to_numpy(dtype=float) if name in trajectory.columns else None
+
+
+def last_beats_window(trajectory, nbeats=3):
+    """(t0, t1) spanning the last nbeats beats, found from p_lv onsets (else from HR)."""
+    t = trajectory.index.to_numpy(dtype=float)
+    plv = _col(trajectory, "p_lv")
+    if plv is not None and np.isfinite(plv).any() and np.ptp(plv[np.isfinite(plv)]) > 0:
+        lo, hi = np.nanmin(plv), np.nanmax(plv)
+        thr = lo + 0.03 * (hi - lo)
+        up = np.nonzero((plv[:-1] <= thr) & (plv[1:] > thr))[0]
+        if up.size >= 2:
+            onsets = t[up]
+            period = float(np.median(np.diff(onsets)))
+            k = min(nbeats, up.size)
+            t0 = onsets[-k] - 0.03 * period
+            if t[-1] - onsets[-1] < 0.5 * period and up.size > k:  # last beat cut short
+                t0 = onsets[-k - 1] - 0.03 * period
+            return max(t0, t[0]), t[-1]
+    hr = _col(trajectory, "hr")
+    period = 60.0 / float(hr[-1]) if hr is not None and hr.size and hr[-1] > 0 else 0.75
+    return max(t[0], t[-1] - nbeats * period), t[-1]
+
+
+def _last_beats(trajectory, names, nbeats=3):
+    """The samples of the last nbeats beats: (time, {name: values}) for the names present."""
+    names = [n for n in names if n in trajectory.columns]
+    if not names or trajectory.empty:
+        return None, {}
+    t0, t1 = last_beats_window(trajectory, nbeats)
+    w = trajectory.loc[(trajectory.index >= t0) & (trajectory.index <= t1), names]
+    return w.index.to_numpy(dtype=float), {n: w[n].to_numpy(dtype=float) for n in names}
+
+
+def _pressure_figure(fig, ax, xlabel, title, name, headroom_frac=None, **legend):
+    """Labels, grid and legend of a one-axis pressure figure: [(name, fig)]."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("pressure (mmHg)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if headroom_frac is not None:
+        headroom(ax, headroom_frac)
+    ax.legend(**legend)
+    fig.tight_layout()
+    return [(name, fig)]
+
+
+def ventricular_inputs(trajectory):
+    """Model A: the ventricular pressure inputs p_lv, p_rv over the last beats (thesis Fig 3.6)."""
+    tw, d = _last_beats(trajectory, ["p_lv", "p_rv"])
+    if not d:
+        return []
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    styles = {"p_lv": dict(color="tab:red", label="p_lv (left ventricle)"),
+              "p_rv": dict(color="tab:blue", label="p_rv (right ventricle)")}
+    for n, y in d.items():
+        ax.plot(tw, y, lw=1.4, **styles[n])
+    return _pressure_figure(fig, ax, "time (s)",
+                            "Ventricular pressure inputs, last beats (cf. thesis Fig 3.6)" + _sim_tag(trajectory.attrs),
+                            "fig_3_6_ventricular_inputs.png", 0.2, loc="upper center", ncol=2)
+
+
+def systemic_pulmonary(trajectory):
+    """Model A: systemic and pulmonary pressures over the last beats (thesis Fig 3.7)."""
+    sysn, puln = ["p_lv", "p_ao", "p_sa", "p_sv"], ["p_rv", "p_pa", "p_par", "p_pv"]
+    tw, d = _last_beats(trajectory, sysn + puln)
+    if not d:
+        return []
+    fig, axs = plt.subplots(2, 1, figsize=(8, 8), sharex=True)
+    for ax, names, title in ((axs[0], sysn, "(a) systemic circulation"), (axs[1], puln, "(b) pulmonary circulation")):
+        for n in names:
+            if n in d:
+                site = n[2:]
+                ax.plot(tw, d[n], "--" if site in ("lv", "rv") else "-", lw=1.3,
+                        label=f"{n} ({SITE_LABEL.get(site, site)})")
+        ax.set_ylabel("pressure (mmHg)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        headroom(ax)
+        ax.legend(loc="upper center", ncol=2, fontsize=8)
+    axs[1].set_xlabel("time (s)")
+    fig.suptitle("Systemic and pulmonary pressures, last beats (cf. thesis Fig 3.7)" + _sim_tag(trajectory.attrs),
+                 fontsize=12)
+    fig.tight_layout()
+    return [("fig_3_7_systemic_pulmonary.png", fig)]
+
+
+def full_run(trajectory):
+    """The arterial and venous pressures over the whole sampled run (settling included)."""
+    names = [n for n in ("p_ao", "p_sa", "p_sv", "p_pa") if n in trajectory.columns]
+    if not names:
+        return []
+    t = trajectory.index.to_numpy(dtype=float)
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for n in names:
+        series(ax, t, trajectory[n].to_numpy(dtype=float), lw=0.7, label=f"{n} ({SITE_LABEL[n[2:]]})")
+    return _pressure_figure(fig, ax, "time (s)",
+                            "Pressures over the whole run (settling from the initial state)" + _sim_tag(trajectory.attrs),
+                            "fig_sim_full_run.png", loc="upper right", fontsize=8)
+
+
+def beatwise(readings):
+    """Beat-wise SBP / DBP / MAP of every site, one line (with markers up to 60 readings) each."""
+    names = [n for p in ("sbp_", "dbp_", "map_") for n in sorted(readings.columns) if n.startswith(p)]
+    if not names or readings.empty:
+        return []
+    rt = readings["reading_time_s"].to_numpy(dtype=float)
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    colours = {}
+    for n in names:
+        kind, site = n.split("_", 1)
+        c = colours.setdefault(site, f"C{len(colours)}")
+        ax.plot(rt, readings[n].to_numpy(dtype=float), {"sbp": "-", "dbp": "--", "map": ":"}[kind], color=c,
+                marker="o" if len(rt) <= 60 else None, ms=3, lw=1.2, label=f"{n} ({SITE_LABEL.get(site, site)})")
+    return _pressure_figure(fig, ax, "reading time (s)",
+                            "Beat-wise systolic / diastolic / mean pressure" + _sim_tag(readings.attrs),
+                            "fig_sim_beatwise_bp.png", loc="best", fontsize=8)
+
+
+def _panels(trajectory, specs, fname, title, figsize=None, hook=None):
+    """specs: list of (list of (name, style), ylabel, panel title); panels without data are left out."""
+    specs = [s for s in specs if any(n in trajectory.columns for n, _ in s[0])]
+    if not specs:
+        return []
+    t = trajectory.index.to_numpy(dtype=float)
+    fig, axs = plt.subplots(len(specs), 1, figsize=figsize or (9, 2.8 * len(specs) + 0.8), sharex=True, squeeze=False)
+    for ax, (lines, ylabel, ptitle) in zip(axs[:, 0], specs):
+        for n, kw in lines:
+            if n in trajectory.columns:
+                series(ax, t, trajectory[n].to_numpy(dtype=float), **{"label": n, "lw": 1.2, **kw})
+        ax.set_ylabel(ylabel)
+        ax.set_title(ptitle, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axs[-1, 0].set_xlabel("time (s)")
+    if hook is not None:
+        hook(axs[:, 0])
+    fig.suptitle(title + _sim_tag(trajectory.attrs), fontsize=12)
+    fig.tight_layout()
+    return [(fname, fig)]
+
+
+def _value_range(trajectory, name, fmt):
+    y = _col(trajectory, name)
+    if y is None or not np.isfinite(y).any():
+        return ""
+    return f", range {fmt % np.nanmin(y)}–{fmt % np.nanmax(y)}"
+
+
+def baroreflex(trajectory):
+    """Model B: MAP input, contractility Emax and end-systolic pressure (thesis Figs 4.9-4.11)."""
+    r = lambda n, f: _value_range(trajectory, n, f)  # noqa: E731
+    return _panels(trajectory, [
+        ([("map", dict(color="tab:purple", label="MAP"))], "MAP (mmHg)",
+         "(a) mean arterial pressure (input)" + r("map", "%.1f") + " mmHg"),
+        ([("emax", dict(color="tab:red", label="Emax"))], "Emax (mmHg/ml)",
+         "(b) LV contractility Emax" + r("emax", "%.3f") + " mmHg/ml"),
+        ([("esp", dict(color="tab:green", label="ESP = Emax · 50 ml"))], "ESP (mmHg)",
+         "(c) end-systolic pressure" + r("esp", "%.1f") + " mmHg"),
+    ], "fig_4_9_baroreflex.png", "Forward baroreflex response (cf. thesis Fig 4.9–4.11)")
+
+
+def baroreflex_signals(trajectory):
+    """Model B: the S-curve output B', the baroreceptor B_b and the sympathetic activity S."""
+    return _panels(trajectory, [
+        ([("b_prime", dict(label="B' (S-curve output)"))], "B' (–)", "(a) baroreceptor S-curve"),
+        ([("b_b", dict(label="B_b (baroreceptor output)", color="tab:orange"))], "B_b (–)", "(b) baroreceptor"),
+        ([("s", dict(label="S (sympathetic activity)", color="tab:brown"))], "S (–)", "(c) sympathetic activity"),
+    ], "fig_baroreflex_signals.png", "Baroreflex internal signals")
+
+
+def controller(trajectory):
+    """Model C: the reference, the arterial pressure it tracks and the actuator (thesis Fig 4.12)."""
+    alpha = trajectory.attrs.get("alpha")
+    tag = f" (alpha = {alpha:g})" if isinstance(alpha, (int, float, np.integer, np.floating)) else ""
+    return _panels(trajectory, [
+        ([("p_ref", dict(color="black", ls="-", label="p_ref (reference)")),
+          ("p_sa", dict(color="tab:red", ls="--", label="p_sa (systemic arteries)"))],
+         "pressure (mmHg)", "(a) reference and arterial pressure"),
+        ([("u", dict(color="tab:blue", label="u (LV actuator pressure)"))], "u (mmHg)", "(b) actuator"),
+    ], "fig_4_12_controller.png", "Overwhelming controller tracking (cf. thesis Fig 4.12)" + tag)
+
+
+def closed_loop(trajectory, readings=None):
+    """Model D over its protocol: arterial pressures (with the beat-wise SBP/DBP of the aorta as
+    markers), contractility, heart rate and workload."""
+    specs = [
+        ([("p_ao", dict(color="tab:red", lw=0.6, label="p_ao (aorta)")),
+          ("p_sa", dict(color="tab:orange", lw=0.6, label="p_sa (systemic arteries)"))],
+         "pressure (mmHg)", "(a) arterial pressures"),
+        ([("emax", dict(color="tab:purple", label="Emax"))], "Emax (mmHg/ml)", "(b) LV contractility"),
+        ([("hr", dict(color="tab:green", label="HR"))], "HR (bpm)", "(c) heart rate"),
+    ]
+    for w in ("workload", "w"):
+        if w in trajectory.columns:
+            specs.append(([(w, dict(color="tab:gray", label="workload"))], "workload (–)", "(d) workload"))
+            break
+
+    def overlay(axs):
+        if readings is None or readings.empty:
+            return
+        for n, mk, c in (("sbp_ao", "v", "black"), ("dbp_ao", "^", "dimgray")):
+            if n in readings.columns:
+                axs[0].plot(readings["reading_time_s"], readings[n], mk, color=c, ms=3.5, ls="none",
+                            label=f"{n} (beat-wise reading)")
+        axs[0].legend(loc="best", fontsize=8)
+
+    return _panels(trajectory, specs, "fig_closed_loop.png", "Closed loop (model D) over the protocol", hook=overlay)
+
+
+def closed_loop_last_beats(trajectory):
+    """Model D: the ventricular and arterial pressures over the last beats."""
+    names = ["p_lv", "p_ao", "p_sa", "p_rv", "p_pa"]
+    tw, d = _last_beats(trajectory, names)
+    if not d:
+        return []
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for n in names:
+        if n in d:
+            ax.plot(tw, d[n], "--" if n in ("p_lv", "p_rv") else "-", lw=1.2, label=f"{n} ({SITE_LABEL[n[2:]]})")
+    return _pressure_figure(fig, ax, "time (s)", "Closed loop: pressures over the last beats" + _sim_tag(trajectory.attrs),
+                            "fig_closed_loop_last_beats.png", 0.28, loc="upper center", ncol=3, fontsize=8)
+
+
+def observables(trajectory):
+    """Every observable, one panel per unit (at most 6): a simulation of an unknown model."""
+    groups = {}
+    for n in sorted(trajectory.columns):
+        groups.setdefault(unit(n) or "value", []).append(n)
+    specs = [([(n, {}) for n in ns], f"({u})" if u != "value" else "value", u) for u, ns in groups.items()]
+    return _panels(trajectory, specs[:6], "fig_sim_observables.png",
+                   f"Simulation observables (model {simulation_model(trajectory)!r})")
+
+
+# The figures of each model's simulation (beatwise() is drawn for every model).
+SIMULATION_FIGURES = {
+    "open-loop": (ventricular_inputs, systemic_pulmonary, full_run),
+    "baroreflex": (baroreflex, baroreflex_signals),
+    "controller": (controller,),
+    "closed-loop": (closed_loop, closed_loop_last_beats),
+}
+
+
+def simulation(trajectory, readings=None):
+    """Every figure of a simulation (by its model), as `cvsid plot` draws a /simulation file."""
+    figures = []
+    for fn in SIMULATION_FIGURES.get(simulation_model(trajectory), (observables,)):
+        figures += fn(trajectory, readings) if fn is closed_loop else fn(trajectory)
+    if readings is not None:
+        figures += beatwise(readings)
+    return figures
+
+
+# -------------------------------------------------------------------------------------- /batch
+# readings: cvsid.read_batch_readings / Batch.readings (one row per instance and reading time);
+# table: read_batch / Batch.table (instance_id, status): instances whose status is not 0 are left out.
+
+
+def _batch_ok(readings, table):
+    ids = list(dict.fromkeys(readings["instance_id"]))
+    if table is None or "status" not in table.columns:
+        return ids
+    bad = set(table.loc[table["status"] != 0, "instance_id"])
+    return [i for i in ids if i not in bad]
+
+
+def _batch_names(readings):
+    return [c for c in readings.columns if c not in ("instance_id", "reading_time_s")]
+
+
+def batch_traces(readings, table=None, max_lines=200):
+    """Every instance's beat-wise readings (thin, at most max_lines per name) and their median
+    (thick): one panel per site with SBP / DBP / MAP, else one per observable (at most 6)."""
+    names = _batch_names(readings)
+    bp = [n for n in names if re.match(r"^(sbp|dbp|map)_", n)]
+    if bp:
+        sites = sorted({n.split("_", 1)[1] for n in bp})
+        panels = [(SITE_LABEL.get(s, s), "pressure (mmHg)", [n for n in bp if n.split("_", 1)[1] == s]) for s in sites]
+    else:
+        panels = [(n, label(n), [n]) for n in names[:6]]
+    ok = _batch_ok(readings, table)
+    if not panels or readings.empty:
+        return []
+    rows = readings[readings["instance_id"].isin(ok)]
+    fig, axs = plt.subplots(len(panels), 1, figsize=(9, 3.6 * len(panels) + 0.6), squeeze=False, sharex=True)
+    for ax, (ptitle, ylab, ns) in zip(axs[:, 0], panels):
+        for k, n in enumerate(ns):
+            c = f"C{k}"
+            for _, g in list(rows.groupby("instance_id", sort=False))[:max_lines]:
+                ax.plot(g["reading_time_s"], g[n], color=c, lw=0.6, alpha=0.3)
+            if len(ok):
+                med = rows.groupby("reading_time_s", sort=True)[n].median()
+                ax.plot(med.index, med.to_numpy(), color=c, lw=2.0, label=f"{n}: median of {len(ok)} instances")
+        ax.set_ylabel(ylab)
+        ax.set_title(ptitle, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axs[-1, 0].set_xlabel("reading time (s)")
+    fig.suptitle("Batch: per-instance beat-wise readings (thin) and median (thick)", fontsize=12)
+    fig.tight_layout()
+    return [("batch_bp_traces.png", fig)]
+
+
+def batch_hist(readings, table=None):
+    """The distribution over instances of each observable at the last reading (at most 12)."""
+    names = _batch_names(readings)[:12]
+    if not names or readings.empty:
+        return []
+    last = readings[readings["instance_id"].isin(_batch_ok(readings, table))].groupby("instance_id", sort=False).last()
+    nc = min(3, len(names))
+    nr = math.ceil(len(names) / nc)
+    fig, axs = plt.subplots(nr, nc, figsize=(4 * nc, 3.3 * nr), squeeze=False)
+    for ax in axs.flat[len(names):]:
+        ax.set_visible(False)
+    for ax, n in zip(axs.flat, names):
+        v = last[n].to_numpy(dtype=float) if n in last.columns else np.zeros(0)
+        v = v[np.isfinite(v)]
+        ax.hist(v, bins=max(5, min(40, int(np.sqrt(max(v.size, 1))) * 2)), color="tab:blue", alpha=0.75,
+                edgecolor="white", label=f"n = {v.size}")
+        ax.set_xlabel(label(n))
+        ax.set_ylabel("instances")
+        ax.set_title(f"{n} at the last reading", fontsize=10)
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle("Batch: distribution over instances", fontsize=12)
+    fig.tight_layout()
+    return [("batch_hist_final.png", fig)]
 
 
 def trajectories(trajectory, readings, sites=("ao",), title="Simulation"):

@@ -95,39 +95,47 @@ def read_simulation(path, columns=None, t0=None, t1=None, states=False):
     Attributes of /simulation are in ``frame.attrs`` (model, status, message, steady, beats, ...).
     """
     with _open(path, "/simulation") as f:
-        g = f["/simulation"]
-        t = g["time_s"][()]
-        lo = 0 if t0 is None else int(np.searchsorted(t, t0, side="left"))
-        hi = len(t) if t1 is None else int(np.searchsorted(t, t1, side="right"))
-        obs = g["observables"] if "observables" in g else {}
-        names = [k for k in obs.keys() if obs[k].shape == t.shape] if columns is None else list(columns)
-        data = {}
-        for n in names:
-            if n not in obs:
-                raise SchemaError(f"{path}: /simulation/observables has no {n} (has {', '.join(sorted(obs.keys()))})")
-            data[n] = obs[n][lo:hi]
-        if states and "states" in g:
-            st = g["states"][lo:hi, :]
-            for j, n in enumerate(_strs(g["state_names"])):
-                data[f"state_{n}"] = st[:, j]
-        frame = pd.DataFrame(data, index=pd.Index(t[lo:hi], name="time_s"))
-        frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
-        return frame
+        return simulation_frame(f["/simulation"], columns, t0, t1, states, path)
+
+
+def simulation_frame(g, columns=None, t0=None, t1=None, states=False, path=""):
+    """read_simulation's frame of an open /simulation group g (h5py)."""
+    t = g["time_s"][()]
+    lo = 0 if t0 is None else int(np.searchsorted(t, t0, side="left"))
+    hi = len(t) if t1 is None else int(np.searchsorted(t, t1, side="right"))
+    obs = g["observables"] if "observables" in g else {}
+    names = [k for k in obs.keys() if obs[k].shape == t.shape] if columns is None else list(columns)
+    data = {}
+    for n in names:
+        if n not in obs:
+            raise SchemaError(f"{path}: /simulation/observables has no {n} (has {', '.join(sorted(obs.keys()))})")
+        data[n] = obs[n][lo:hi]
+    if states and "states" in g:
+        st = g["states"][lo:hi, :]
+        for j, n in enumerate(_strs(g["state_names"])):
+            data[f"state_{n}"] = st[:, j]
+    frame = pd.DataFrame(data, index=pd.Index(t[lo:hi], name="time_s"))
+    frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+    return frame
 
 
 def read_simulation_readings(path):
     """The beat-wise readings of /simulation: one row per reading (reading_time_s, sbp_ao, ...)."""
     with _open(path, "/simulation") as f:
-        g = f["/simulation"]
-        rt = g["reading_time_s"][()] if "reading_time_s" in g else np.zeros(0)
-        obs = g["observables"] if "observables" in g else {}
-        data = {"reading_time_s": rt}
-        for n in sorted(obs.keys()):
-            if n.split("_")[0] in ("sbp", "dbp", "map") and obs[n].shape == rt.shape:
-                data[n] = obs[n][()]
-        frame = pd.DataFrame(data)
-        frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
-        return frame
+        return simulation_readings_frame(f["/simulation"])
+
+
+def simulation_readings_frame(g):
+    """read_simulation_readings' frame of an open /simulation group g (h5py)."""
+    rt = g["reading_time_s"][()] if "reading_time_s" in g else np.zeros(0)
+    obs = g["observables"] if "observables" in g else {}
+    data = {"reading_time_s": rt}
+    for n in sorted(obs.keys()):
+        if n.split("_")[0] in ("sbp", "dbp", "map") and obs[n].shape == rt.shape:
+            data[n] = obs[n][()]
+    frame = pd.DataFrame(data)
+    frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+    return frame
 
 
 # ---- /batch

@@ -11,7 +11,7 @@ import pytest  # noqa: E402
 
 import cvsid  # noqa: E402
 from cvsid import plots  # noqa: E402
-from conftest import run_exe  # noqa: E402
+from conftest import SYNTHETIC, run_exe  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +92,93 @@ def test_cvsid_plot_draws_through_the_package(fitted, tmp_path):
                        capture_output=True, text=True, env=dict(os.environ))
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path / "m")) == sorted(os.listdir(out))
+
+
+def lines_by_label(ax):
+    return {line.get_label(): line for line in ax.get_lines()}
+
+
+def test_simulation_figures_of_each_model_from_the_readers(tmp_path):
+    # Each model's figures drawn from the file's frames: the set `cvsid plot` draws, and the
+    # lines hold the frames' columns (points = rows).
+    a, d, c = str(tmp_path / "a.h5"), str(tmp_path / "d.h5"), str(tmp_path / "c.h5")
+    cvsid.simulate("open-loop", beats=10, out=a)
+    cvsid.simulate("closed-loop", protocol="rest", duration=20, out=d)
+    cvsid.simulate("controller", inputs={"time_s": [0.0, 100.0], "p_ref_mmHg": [93.0, 110.0]}, out=c)
+    run_exe("baroreflex", "--bp", os.path.join(SYNTHETIC, "P00100_beat.csv"), "--out", str(tmp_path / "b.h5"))
+    expected = {
+        a: ["fig_3_6_ventricular_inputs.png", "fig_3_7_systemic_pulmonary.png", "fig_sim_full_run.png",
+            "fig_sim_beatwise_bp.png"],
+        d: ["fig_closed_loop.png", "fig_closed_loop_last_beats.png", "fig_sim_beatwise_bp.png"],
+        c: ["fig_4_12_controller.png"],  # no heartbeat: no readings
+        str(tmp_path / "b.h5"): ["fig_4_9_baroreflex.png", "fig_baroreflex_signals.png"],
+    }
+    for path, want in expected.items():
+        assert names(plots.simulation(cvsid.read_simulation(path), cvsid.read_simulation_readings(path))) == want, path
+
+    traj, rd = cvsid.read_simulation(d), cvsid.read_simulation_readings(d)
+    [(_, fig)] = plots.beatwise(rd)
+    got = lines_by_label(fig.axes[0])
+    assert len(got) == 6  # sbp, dbp, map at ao and sa
+    for n in ("sbp_ao", "dbp_sa", "map_ao"):
+        line = [v for k, v in got.items() if k.startswith(n + " ")][0]
+        assert list(line.get_xdata()) == list(rd["reading_time_s"]) and list(line.get_ydata()) == list(rd[n])
+    plt.close(fig)
+    [(_, fig)] = plots.closed_loop(traj, rd)
+    assert [ax.get_title() for ax in fig.axes] == ["(a) arterial pressures", "(b) LV contractility", "(c) heart rate",
+                                                   "(d) workload"]
+    marks = lines_by_label(fig.axes[0])["sbp_ao (beat-wise reading)"]
+    assert list(marks.get_ydata()) == list(rd["sbp_ao"])
+    hr = lines_by_label(fig.axes[2])["HR"]
+    assert len(hr.get_xdata()) == len(traj) and list(hr.get_ydata()) == list(traj["hr"])
+    plt.close(fig)
+
+    # The last-beats figures show the samples of the last three beats (p_lv onsets), no others.
+    traj_a = cvsid.read_simulation(a)
+    [(_, fig)] = plots.ventricular_inputs(traj_a)
+    plv = lines_by_label(fig.axes[0])["p_lv (left ventricle)"]
+    t0, t1 = plots.last_beats_window(traj_a)
+    inside = traj_a[(traj_a.index >= t0) & (traj_a.index <= t1)]
+    assert list(plv.get_xdata()) == list(inside.index) and list(plv.get_ydata()) == list(inside["p_lv"])
+    T = cvsid.params("open-loop").loc["T", "default"]
+    assert t1 == traj_a.index[-1] and abs((t1 - t0) - 3 * T) < 0.1 * T
+    plt.close(fig)
+
+    traj_c = cvsid.read_simulation(c)
+    [(_, fig)] = plots.controller(traj_c)
+    assert list(lines_by_label(fig.axes[0])["p_ref (reference)"].get_ydata()) == list(traj_c["p_ref"])
+    assert "alpha" in fig._suptitle.get_text()
+    plt.close(fig)
+
+
+def test_simulation_figures_from_a_result_and_from_its_file_are_the_same(tmp_path):
+    out = str(tmp_path / "d.h5")
+    s = cvsid.simulate("closed-loop", protocol="rest", duration=20, out=out)
+    assert names(plots.simulation(s.trajectory, s.beat_readings)) == \
+        names(plots.simulation(cvsid.read_simulation(out), cvsid.read_simulation_readings(out)))
+
+
+def test_batch_figures_from_the_readers(tmp_path):
+    out = str(tmp_path / "b.h5")
+    cvsid.simulate_batch("closed-loop", {"K2": [0.3, 0.4, 0.5, 0.6, 0.7]}, protocol="rest", duration=30, out=out)
+    readings, table = cvsid.read_batch_readings(out), cvsid.read_batch(out)
+    assert (table["status"] == 0).all()
+    R = readings["reading_time_s"].nunique()
+    [(name, fig)] = plots.batch_traces(readings, table)
+    assert name == "batch_bp_traces.png" and len(fig.axes) == 2  # one panel per site
+    ao = fig.axes[0].get_lines()
+    # Per name (SBP, DBP, MAP): one thin line per instance with R points, then the median.
+    assert len(ao) == 3 * (5 + 1) and all(len(line.get_xdata()) == R for line in ao)
+    median = lines_by_label(fig.axes[0])["sbp_ao: median of 5 instances"]
+    assert list(median.get_ydata()) == list(readings.groupby("reading_time_s")["sbp_ao"].median())
+    plt.close(fig)
+    # An instance whose status is not 0 is left out of the lines and of the histograms.
+    table.loc[table["instance_id"] == "2", "status"] = 2
+    [(_, fig)] = plots.batch_traces(readings, table)
+    assert len(fig.axes[0].get_lines()) == 3 * (4 + 1)
+    plt.close(fig)
+    [(name, fig)] = plots.batch_hist(readings, table)
+    assert name == "batch_hist_final.png"
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(visible) == 6 and all(sum(p.get_height() for p in ax.patches) == 4 for ax in visible)
+    plt.close(fig)
