@@ -5,13 +5,14 @@
 #include <ceres/ceres.h>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <limits>
 #include <utility>
 #include <nlopt.hpp>
 #include <random>
+#include <span>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 
 namespace cvsid::fitting {
 
@@ -20,12 +21,6 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kChi2_95 = 3.841458820694124;  // chi-square(1) 95% quantile
 constexpr double kZ95 = 1.959963984540054;
-
-std::string num(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.4g", v);
-  return b;
-}
 
 // Everything one patient's fit shares: the problem, the log-space map, the counters and the
 // last evaluations. Trial points (Ceres asks for residuals only) are plain runs, or — with
@@ -216,10 +211,10 @@ void FitOptions::validate(int n_model_params) const {
   if (!lower.empty() && lower.size() != free.size()) throw InputError("lower: must have one bound per free parameter");
   if (!upper.empty() && upper.size() != free.size()) throw InputError("upper: must have one bound per free parameter");
   for (size_t i = 0; i < lower.size(); ++i)
-    if (!(lower[i] > 0)) throw InputError("lower=" + num(lower[i]) + ": must be > 0 (log-space fit)");
+    if (!(lower[i] > 0)) throw InputError("lower=" + significant(lower[i]) + ": must be > 0 (log-space fit)");
   for (size_t i = 0; i < upper.size() && i < lower.size(); ++i)
-    if (!(upper[i] > lower[i])) throw InputError("upper=" + num(upper[i]) + ": must be > lower=" + num(lower[i]));
-  if (!(sigma >= 0)) throw InputError("sigma=" + num(sigma) + ": must be >= 0 mmHg (0 = estimate from residuals)");
+    if (!(upper[i] > lower[i])) throw InputError("upper=" + significant(upper[i]) + ": must be > lower=" + significant(lower[i]));
+  if (!(sigma >= 0)) throw InputError("sigma=" + significant(sigma) + ": must be >= 0 mmHg (0 = estimate from residuals)");
   if (multistart < 1) throw InputError("multistart=" + std::to_string(multistart) + ": must be >= 1");
   if (global_evals < 1) throw InputError("global_evals=" + std::to_string(global_evals) + ": must be >= 1");
   if (profile_points < 1) throw InputError("profile_points=" + std::to_string(profile_points) + ": must be >= 1");
@@ -227,12 +222,12 @@ void FitOptions::validate(int n_model_params) const {
   for (auto [name, v] : {std::pair{"function_tolerance", function_tolerance}, std::pair{"gradient_tolerance", gradient_tolerance},
                          std::pair{"parameter_tolerance", parameter_tolerance}})
     if (!(v > 0 && v < 1) && !(v == 0 && std::string(name) == "function_tolerance"))
-      throw InputError(std::string(name) + "=" + num(v) + ": must be within (0, 1)" +
+      throw InputError(std::string(name) + "=" + significant(v) + ": must be within (0, 1)" +
                        (std::string(name) == "function_tolerance" ? " (or 0: the statistical rule)" : ""));
   if (!(coarse_tol_scale >= 0 && coarse_tol_scale <= 1e4))
-    throw InputError("coarse_tol_scale=" + num(coarse_tol_scale) + ": must be within [0, 1e4] (0 = automatic)");
+    throw InputError("coarse_tol_scale=" + significant(coarse_tol_scale) + ": must be within [0, 1e4] (0 = automatic)");
   if (!(corr_threshold > 0 && corr_threshold < 1))
-    throw InputError("corr_threshold=" + num(corr_threshold) + ": must be within (0, 1)");
+    throw InputError("corr_threshold=" + significant(corr_threshold) + ": must be within (0, 1)");
 }
 
 bool residuals(const Problem& problem, const std::vector<double>& p, const std::vector<int>& free, double sigma,
@@ -273,14 +268,24 @@ bool residuals(const Problem& problem, const std::vector<double>& p, const std::
   return true;
 }
 
-FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sigma_mmHg, const FitOptions& opt,
-                      unsigned long patient_index) {
-  const auto t_start = std::chrono::steady_clock::now();
-  const auto table = problem.params();
-  opt.validate(static_cast<int>(table.size()));
+namespace {
+
+// What every step of one patient's fit shares once the first run has fixed it: the log box and
+// the given start, the weights, the residual count and the resolved stopping rule.
+struct Setup {
+  size_t P = 0;
+  std::vector<double> lo, hi, theta0;  // ln bounds; ln start, clamped into them
+  double sigma = 1;                    // mmHg, the residuals' weight
+  bool known_sigma = false;            // false: s^2 is estimated from the residuals
+  double coarse = 1;                   // integrator tolerance factor of the coarse stage
+  int n = 0;                           // residuals
+  double ftol = 0;                     // Ceres' function tolerance (the statistical rule resolved)
+};
+
+// The result's shape before anything is fitted (every vector sized, NaN / 0): a fit that fails
+// at any later step still returns a row a writer can store as is.
+FitResult empty_result(const Problem& problem, const FitOptions& opt) {
   const size_t P = opt.free.size();
-  const bool known_sigma = std::isfinite(sigma_mmHg) || opt.sigma > 0;
-  const double sigma = std::isfinite(sigma_mmHg) ? sigma_mmHg : (opt.sigma > 0 ? opt.sigma : 1.0);
   FitResult res;
   res.data = problem.data();
   res.estimate.assign(P, kNaN);
@@ -292,146 +297,169 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     res.profile_value.assign(P, std::vector<double>(2 * opt.profile_points + 1, kNaN));
     res.profile_chi2 = res.profile_value;
   }
-  FitSummary& S = res.summary;
-  std::vector<double> lo(P), hi(P), theta0(P);
-  for (size_t i = 0; i < P; ++i) {
+  return res;
+}
+
+// The log box [ln lower, ln upper] of every free parameter and the given start inside it: the
+// fit works on theta = ln p, so bounds and start must be positive (InputError otherwise).
+Setup log_box(std::span<const ParamInfo> table, const std::vector<double>& p0, double sigma_mmHg,
+              const FitOptions& opt, bool derivatives_free) {
+  Setup s;
+  s.P = opt.free.size();
+  s.known_sigma = std::isfinite(sigma_mmHg) || opt.sigma > 0;
+  s.sigma = std::isfinite(sigma_mmHg) ? sigma_mmHg : (opt.sigma > 0 ? opt.sigma : 1.0);
+  s.lo.resize(s.P), s.hi.resize(s.P), s.theta0.resize(s.P);
+  for (size_t i = 0; i < s.P; ++i) {
     const double def = table[opt.free[i]].value;
-    lo[i] = std::log(opt.lower.empty() ? def / kDefaultBoundFactor : opt.lower[i]);
-    hi[i] = std::log(opt.upper.empty() ? def * kDefaultBoundFactor : opt.upper[i]);
+    s.lo[i] = std::log(opt.lower.empty() ? def / kDefaultBoundFactor : opt.lower[i]);
+    s.hi[i] = std::log(opt.upper.empty() ? def * kDefaultBoundFactor : opt.upper[i]);
     if (!(p0[opt.free[i]] > 0)) throw InputError(std::string(table[opt.free[i]].name) + ": start must be > 0 (log-space fit)");
-    theta0[i] = std::clamp(std::log(p0[opt.free[i]]), lo[i], hi[i]);
+    s.theta0[i] = std::clamp(std::log(p0[opt.free[i]]), s.lo[i], s.hi[i]);
   }
-  const bool free_jac = problem.derivatives_free();
-  Ctx c{problem, p0, opt.free, sigma, opt.sens_errcon == SensErrcon::on,
-        free_jac || opt.trial_runs == TrialRuns::with_sensitivities};
-  const double coarse = opt.coarse_tol_scale > 0 ? opt.coarse_tol_scale : (free_jac ? 100.0 : 1.0);
-  c.tol_scale = coarse;
-  auto finish = [&] {
-    S.simulations = c.sims;
-    S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-    return res;
-  };
-  // Residual count from one run at the start (also catches a failing start early); with a
-  // single start it is Ceres' first evaluation, which asks for the Jacobian too.
+  s.coarse = opt.coarse_tol_scale > 0 ? opt.coarse_tol_scale : (derivatives_free ? 100.0 : 1.0);
+  return s;
+}
+
+// One run at the given start before any solver: it fixes the residual count (Ceres needs it up
+// front) and the statistical stopping rule (which scales with the start's cost), and catches a
+// start that cannot be simulated before any start is tried. With a single start it is Ceres'
+// first evaluation too (it asks for the Jacobian, which is kept). False: S says why.
+bool first_run(Ctx& c, const FitOptions& opt, Setup& s, FitSummary& S) {
   std::vector<double> r, J0;
-  if (!(opt.multistart <= 1 ? c.eval(theta0.data(), r, &J0) : c.eval_cost(theta0.data(), r))) {
+  if (!(opt.multistart <= 1 ? c.eval(s.theta0.data(), r, &J0) : c.eval_cost(s.theta0.data(), r))) {
     S.termination = "FAILURE";
     S.message = "simulation at the start failed: " + c.last_failure;
-    return finish();
+    return false;
   }
-  const int n = static_cast<int>(r.size());
-  S.n_residuals = n;
-  if (n < static_cast<int>(P)) {
+  s.n = static_cast<int>(r.size());
+  S.n_residuals = s.n;
+  if (s.n < static_cast<int>(s.P)) {
     S.termination = "FAILURE";
-    S.message = "fewer readings (" + std::to_string(n) + ") than free parameters";
-    return finish();
+    S.message = "fewer readings (" + std::to_string(s.n) + ") than free parameters";
+    return false;
   }
   // Statistical stopping (FitOptions::function_tolerance = 0): |d cost| < 5e-4 s^2, one
   // chi-square unit of 2 cost being s^2 — the noise variance, 1 with a known sigma, else
   // about 2 cost / (n - P) — as a fraction of the cost (Ceres' rule is relative). The start's
   // cost is larger than the optimum's, so the rule is stricter than it needs to be.
-  double ftol = opt.function_tolerance;
-  if (!(ftol > 0)) {
+  s.ftol = opt.function_tolerance;
+  if (!(s.ftol > 0)) {
     double cost0 = 0;
     for (double v : r) cost0 += 0.5 * v * v;
-    ftol = known_sigma ? 5e-4 / std::max(cost0, 1e-300) : 1e-3 / std::max(1, n - static_cast<int>(P));
-    ftol = std::clamp(ftol, 1e-12, 1e-2);
+    s.ftol = s.known_sigma ? 5e-4 / std::max(cost0, 1e-300) : 1e-3 / std::max(1, s.n - static_cast<int>(s.P));
+    s.ftol = std::clamp(s.ftol, 1e-12, 1e-2);
   }
+  return true;
+}
 
-  // Starts: the given point, or Latin-hypercube points in the log box (per-patient stream).
-  std::vector<std::vector<double>> starts;
-  if (opt.multistart <= 1) {
-    starts.push_back(theta0);
-  } else {
-    std::mt19937_64 rng(opt.seed + patient_index);
-    std::uniform_real_distribution<double> U(0.0, 1.0);
-    starts.assign(opt.multistart, std::vector<double>(P));
-    for (size_t i = 0; i < P; ++i) {
-      std::vector<int> perm(opt.multistart);
-      for (int k = 0; k < opt.multistart; ++k) perm[k] = k;
-      std::shuffle(perm.begin(), perm.end(), rng);
-      for (int k = 0; k < opt.multistart; ++k) starts[k][i] = lo[i] + (perm[k] + U(rng)) / opt.multistart * (hi[i] - lo[i]);
-    }
+// The starts of the local solves: the given point, or N Latin-hypercube points in the log box
+// (one stratum per start in every coordinate, so N starts cover each parameter's range evenly).
+// The stream is seeded by the patient's index: a patient's starts do not depend on which thread
+// or rank fits it.
+std::vector<std::vector<double>> multistart_points(const Setup& s, const FitOptions& opt, unsigned long patient_index) {
+  if (opt.multistart <= 1) return {s.theta0};
+  std::mt19937_64 rng(opt.seed + patient_index);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  std::vector<std::vector<double>> starts(opt.multistart, std::vector<double>(s.P));
+  for (size_t i = 0; i < s.P; ++i) {
+    std::vector<int> perm(opt.multistart);
+    for (int k = 0; k < opt.multistart; ++k) perm[k] = k;
+    std::shuffle(perm.begin(), perm.end(), rng);
+    for (int k = 0; k < opt.multistart; ++k)
+      starts[k][i] = s.lo[i] + (perm[k] + U(rng)) / opt.multistart * (s.hi[i] - s.lo[i]);
   }
-  if (opt.global) {  // NLopt DIRECT-L on the cost over the log box; its optimum is one more start
-    nlopt::opt g(nlopt::GN_DIRECT_L, static_cast<unsigned>(P));
-    g.set_lower_bounds(lo);
-    g.set_upper_bounds(hi);
-    g.set_maxeval(opt.global_evals);
-    auto f = [](const std::vector<double>& th, std::vector<double>&, void* data) -> double {
-      auto& cc = *static_cast<Ctx*>(data);
-      std::vector<double> rr;
-      if (!cc.eval_cost(th.data(), rr)) return std::numeric_limits<double>::max();
-      double s = 0;
-      for (double v : rr) s += v * v;
-      return 0.5 * s;
-    };
-    g.set_min_objective(f, &c);
-    std::vector<double> th = theta0;
-    double fmin = 0;
-    try {
-      g.optimize(th, fmin);
-    } catch (const std::exception&) {  // NLopt reports maxeval / roundoff by exception: keep th
-    }
-    starts.push_back(th);
-  }
+  return starts;
+}
 
-  Solve best;
-  bool have = false;
-  for (const auto& st : starts) {
-    c.tol_scale = coarse;
-    Solve s = solve(c, st, n, lo, hi, opt, ftol);
-    int iters = std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
-    if (coarse != 1 && s.summary.IsSolutionUsable()) {  // polish at the given tolerances
-      c.tol_scale = 1;
-      if (!gauss_newton_converged(c, s.theta, lo, hi, ftol, opt.parameter_tolerance, !(opt.function_tolerance > 0))) {
-        Solve f = solve(c, s.theta, n, lo, hi, opt, ftol);
-        iters += std::max(0, static_cast<int>(f.summary.iterations.size()) - 1);
-        s = std::move(f);
-      }
-    }
-    S.iterations += iters;
-    StartRecord& rec = res.starts.emplace_back();
-    for (size_t i = 0; i < P; ++i) {
-      rec.start.push_back(std::exp(std::clamp(st[i], lo[i], hi[i])));
-      rec.end.push_back(std::exp(s.theta[i]));
-    }
-    rec.cost = s.summary.final_cost;
-    rec.iterations = iters;
-    rec.status = s.summary.IsSolutionUsable() ? status_of(s.summary.termination_type) : FitStatus::Failed;
-    if (!s.summary.IsSolutionUsable()) continue;
-    if (!have || s.summary.final_cost < best.summary.final_cost) best = std::move(s), have = true;
+// NLopt DIRECT-L on the cost over the log box, from the given start: a derivative-free search
+// that finds the basin a local solve from a poor start would miss. Its optimum becomes one more
+// start (polished like the others), so the local stage decides the estimate.
+std::vector<double> global_search(Ctx& c, const Setup& s, const FitOptions& opt) {
+  nlopt::opt g(nlopt::GN_DIRECT_L, static_cast<unsigned>(s.P));
+  g.set_lower_bounds(s.lo);
+  g.set_upper_bounds(s.hi);
+  g.set_maxeval(opt.global_evals);
+  auto f = [](const std::vector<double>& th, std::vector<double>&, void* data) -> double {
+    auto& cc = *static_cast<Ctx*>(data);
+    std::vector<double> rr;
+    if (!cc.eval_cost(th.data(), rr)) return std::numeric_limits<double>::max();
+    double sum = 0;
+    for (double v : rr) sum += v * v;
+    return 0.5 * sum;
+  };
+  g.set_min_objective(f, &c);
+  std::vector<double> th = s.theta0;
+  double fmin = 0;
+  try {
+    g.optimize(th, fmin);
+  } catch (const std::exception&) {  // NLopt reports maxeval / roundoff by exception: keep th
   }
-  if (!have) {
-    S.termination = "FAILURE";
-    S.message = "no start gave a usable solution" + (c.last_failure.empty() ? "" : ": " + c.last_failure);
-    return finish();
-  }
-  S.termination = ceres::TerminationTypeToString(best.summary.termination_type);
-  S.status = status_of(best.summary.termination_type);
-  S.usable = true;
-  S.message = best.summary.message;
-  S.cost = best.summary.final_cost;
+  return th;
+}
 
-  // Jacobian and readings at the optimum (one run with sensitivities; served from the last
-  // evaluation when that was the optimum with the error test asked for here).
-  std::vector<double> J;
+// One start's local solve and its record.
+struct LocalSolve {
+  Solve solve;
+  StartRecord record;
+  bool usable = false;
+};
+
+// The local solve of one start in two stages: LM at coarse integrator tolerances (cheap runs
+// while far from the optimum), then the polish at the given tolerances, where the covariance is
+// taken. The polish begins with one Gauss-Newton test at the coarse optimum; when it shows no
+// step worth taking that run is the polish, else LM continues at the given tolerances.
+LocalSolve local_solve(Ctx& c, const std::vector<double>& start, const Setup& s, const FitOptions& opt) {
+  LocalSolve out;
+  c.tol_scale = s.coarse;
+  out.solve = solve(c, start, s.n, s.lo, s.hi, opt, s.ftol);
+  int iters = std::max(0, static_cast<int>(out.solve.summary.iterations.size()) - 1);
+  if (s.coarse != 1 && out.solve.summary.IsSolutionUsable()) {
+    c.tol_scale = 1;
+    if (!gauss_newton_converged(c, out.solve.theta, s.lo, s.hi, s.ftol, opt.parameter_tolerance,
+                                !(opt.function_tolerance > 0))) {
+      Solve f = solve(c, out.solve.theta, s.n, s.lo, s.hi, opt, s.ftol);
+      iters += std::max(0, static_cast<int>(f.summary.iterations.size()) - 1);
+      out.solve = std::move(f);
+    }
+  }
+  out.usable = out.solve.summary.IsSolutionUsable();
+  StartRecord& rec = out.record;
+  for (size_t i = 0; i < s.P; ++i) {
+    rec.start.push_back(std::exp(std::clamp(start[i], s.lo[i], s.hi[i])));
+    rec.end.push_back(std::exp(out.solve.theta[i]));
+  }
+  rec.cost = out.solve.summary.final_cost;
+  rec.iterations = iters;
+  rec.status = out.usable ? status_of(out.solve.summary.termination_type) : FitStatus::Failed;
+  return out;
+}
+
+// Readings, Jacobian and cost at the optimum (one run with the Jacobian, at the given
+// tolerances and with the sensitivity error test asked for the optimum; served from the kept
+// evaluations when the polish ended there), and from them the covariance in log space by the
+// SVD of J (rank-revealing: a ridge shows as a tiny singular value; rank deficient:
+// pseudo-inverse, no standard errors), the natural-unit estimates, intervals, correlations and
+// the interval-based identifiable flags. Returns the SSR (NaN: the run failed, S says why).
+double covariance(Ctx& c, const std::vector<double>& theta, const Setup& s, const FitOptions& opt,
+                  std::span<const ParamInfo> table, FitResult& res) {
+  FitSummary& S = res.summary;
+  const size_t P = s.P;
+  const int n = s.n;
+  std::vector<double> r, J;
   Prediction pr;
-  if (!c.eval_final(best.theta.data(), r, J, pr, opt.sens_errcon != SensErrcon::off)) {
+  if (!c.eval_final(theta.data(), r, J, pr, opt.sens_errcon != SensErrcon::off)) {
     S.status = FitStatus::Failed;
     S.message = "simulation at the optimum failed: " + c.last_failure;
-    return finish();
+    return kNaN;
   }
   res.sbp_model = pr.sbp;
   res.dbp_model = pr.dbp;
   double ssr = 0;
   for (double v : r) ssr += v * v;
   S.cost = 0.5 * ssr;
-  S.rmse_mmHg = std::sqrt(ssr / n) * sigma;
-  S.noise_var = known_sigma ? 1.0 : (n > static_cast<int>(P) ? ssr / (n - static_cast<int>(P)) : kNaN);
+  S.rmse_mmHg = std::sqrt(ssr / n) * s.sigma;
+  S.noise_var = s.known_sigma ? 1.0 : (n > static_cast<int>(P) ? ssr / (n - static_cast<int>(P)) : kNaN);
 
-  // Covariance in log space from the SVD of J (rank-revealing: a ridge shows as a tiny singular
-  // value). Rank deficient: pseudo-inverse, no standard errors.
   Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Jm(J.data(), n, P);
   Eigen::JacobiSVD<Eigen::MatrixXd> svd(Jm, Eigen::ComputeThinV);
   const Eigen::VectorXd sv = svd.singularValues();
@@ -444,18 +472,18 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   }
   const Eigen::MatrixXd Clog = S.noise_var * svd.matrixV() * inv2.asDiagonal() * svd.matrixV().transpose();
   for (size_t i = 0; i < P; ++i) {
-    const double pi = std::exp(best.theta[i]);
+    const double pi = std::exp(theta[i]);
     res.estimate[i] = pi;
     for (size_t j = 0; j < P; ++j) {
-      res.covariance[i * P + j] = pi * std::exp(best.theta[j]) * Clog(i, j);
+      res.covariance[i * P + j] = pi * std::exp(theta[j]) * Clog(i, j);
       res.correlation[i * P + j] = Clog(i, j) / std::sqrt(Clog(i, i) * Clog(j, j));
     }
     const double se = std::sqrt(Clog(i, i));
     if (full_rank && std::isfinite(se)) {
       res.std_error[i] = pi * se;
-      res.ci95_low[i] = std::exp(best.theta[i] - kZ95 * se);
-      res.ci95_high[i] = std::exp(best.theta[i] + kZ95 * se);
-      res.identifiable[i] = (best.theta[i] - kZ95 * se > lo[i] && best.theta[i] + kZ95 * se < hi[i]) ? 1 : 0;
+      res.ci95_low[i] = std::exp(theta[i] - kZ95 * se);
+      res.ci95_high[i] = std::exp(theta[i] + kZ95 * se);
+      res.identifiable[i] = (theta[i] - kZ95 * se > s.lo[i] && theta[i] + kZ95 * se < s.hi[i]) ? 1 : 0;
     }
   }
   std::string pairs;
@@ -463,38 +491,99 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
     for (size_t j = i + 1; j < P; ++j)
       if (std::abs(res.correlation[i * P + j]) > opt.corr_threshold)
         pairs += std::string(pairs.empty() ? "" : ", ") + table[opt.free[i]].name + "-" + table[opt.free[j]].name +
-                 " (corr " + num(res.correlation[i * P + j]) + ")";
+                 " (corr " + significant(res.correlation[i * P + j], 4) + ")";
   if (!pairs.empty()) S.message += "; not separately identifiable: " + pairs;
   if (!full_rank) S.message += "; Jacobian rank deficient: no standard errors";
+  return ssr;
+}
 
-  if (opt.profile) {
-    const int K = opt.profile_points;
-    bool better = false;
-    for (size_t i = 0; i < P; ++i) {
-      res.profile_value[i][K] = res.estimate[i];
-      res.profile_chi2[i][K] = 0.0;
-      int crossed = 0;
-      for (int side : {-1, 1}) {
-        const double D = side > 0 ? hi[i] - best.theta[i] : best.theta[i] - lo[i];
-        std::vector<double> th = best.theta;
-        for (int j = 1; j <= K && D > 0; ++j) {
-          th[i] = std::clamp(best.theta[i] + side * D * std::ldexp(1.0, j - K), lo[i], hi[i]);
-          c.tol_scale = 1;
-          Solve s = solve(c, th, n, lo, hi, opt, ftol, static_cast<int>(i));
-          S.iterations += std::max(0, static_cast<int>(s.summary.iterations.size()) - 1);
-          if (!s.summary.IsSolutionUsable()) break;
-          th = s.theta;  // warm start of the next point
-          const double chi2 = (2 * s.summary.final_cost - ssr) / S.noise_var;
-          res.profile_value[i][K + side * j] = std::exp(th[i]);
-          res.profile_chi2[i][K + side * j] = chi2;
-          if (chi2 < -1e-6 * (1 + ssr / S.noise_var)) better = true;
-          if (chi2 > kChi2_95) { ++crossed; break; }
+// Profile likelihoods: for each parameter, points at log distances D/2^(K-1) ... D from the
+// optimum towards each bound (D the distance to the bound), the others re-optimised, each
+// warm-started from the last; dchi2 = (SSR - SSR_min) / s^2. The quadratic approximation behind
+// the interval flag fails on curved or one-sided likelihoods; the profile is the reference
+// (identifiable: it crosses the 95% threshold on both sides within the bounds).
+void profiles(Ctx& c, const std::vector<double>& theta, double ssr, const Setup& s, const FitOptions& opt,
+              FitResult& res) {
+  FitSummary& S = res.summary;
+  const int K = opt.profile_points;
+  bool better = false;
+  for (size_t i = 0; i < s.P; ++i) {
+    res.profile_value[i][K] = res.estimate[i];
+    res.profile_chi2[i][K] = 0.0;
+    int crossed = 0;
+    for (int side : {-1, 1}) {
+      const double D = side > 0 ? s.hi[i] - theta[i] : theta[i] - s.lo[i];
+      std::vector<double> th = theta;
+      for (int j = 1; j <= K && D > 0; ++j) {
+        th[i] = std::clamp(theta[i] + side * D * std::ldexp(1.0, j - K), s.lo[i], s.hi[i]);
+        c.tol_scale = 1;
+        Solve p = solve(c, th, s.n, s.lo, s.hi, opt, s.ftol, static_cast<int>(i));
+        S.iterations += std::max(0, static_cast<int>(p.summary.iterations.size()) - 1);
+        if (!p.summary.IsSolutionUsable()) break;
+        th = p.theta;  // warm start of the next point
+        const double chi2 = (2 * p.summary.final_cost - ssr) / S.noise_var;
+        res.profile_value[i][K + side * j] = std::exp(th[i]);
+        res.profile_chi2[i][K + side * j] = chi2;
+        if (chi2 < -1e-6 * (1 + ssr / S.noise_var)) better = true;
+        if (chi2 > kChi2_95) {
+          ++crossed;
+          break;
         }
       }
-      res.identifiable[i] = crossed == 2 ? 1 : 0;
     }
-    if (better) S.message += "; a profile found a lower cost than the optimum (local minimum)";
+    res.identifiable[i] = crossed == 2 ? 1 : 0;
   }
+  if (better) S.message += "; a profile found a lower cost than the optimum (local minimum)";
+}
+
+}  // namespace
+
+// The steps in order; each returns early with a status-2 summary when it cannot go on.
+FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sigma_mmHg, const FitOptions& opt,
+                      unsigned long patient_index) {
+  const auto t_start = std::chrono::steady_clock::now();
+  const auto table = problem.params();
+  opt.validate(static_cast<int>(table.size()));
+  FitResult res = empty_result(problem, opt);
+  FitSummary& S = res.summary;
+  const bool free_jac = problem.derivatives_free();
+  Setup s = log_box(table, p0, sigma_mmHg, opt, free_jac);
+  Ctx c{problem, p0, opt.free, s.sigma, opt.sens_errcon == SensErrcon::on,
+        free_jac || opt.trial_runs == TrialRuns::with_sensitivities};
+  c.tol_scale = s.coarse;
+  auto finish = [&] {
+    S.simulations = c.sims;
+    S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    return res;
+  };
+  if (!first_run(c, opt, s, S)) return finish();
+
+  std::vector<std::vector<double>> starts = multistart_points(s, opt, patient_index);
+  if (opt.global) starts.push_back(global_search(c, s, opt));
+
+  Solve best;
+  bool have = false;
+  for (const auto& st : starts) {
+    LocalSolve ls = local_solve(c, st, s, opt);
+    S.iterations += ls.record.iterations;
+    res.starts.push_back(std::move(ls.record));
+    if (!ls.usable) continue;
+    if (!have || ls.solve.summary.final_cost < best.summary.final_cost) best = std::move(ls.solve), have = true;
+  }
+  if (!have) {
+    S.termination = "FAILURE";
+    S.message = "no start gave a usable solution" + (c.last_failure.empty() ? "" : ": " + c.last_failure);
+    return finish();
+  }
+  S.termination = ceres::TerminationTypeToString(best.summary.termination_type);
+  S.status = status_of(best.summary.termination_type);
+  S.usable = true;
+  S.message = best.summary.message;
+  S.cost = best.summary.final_cost;
+
+  const double ssr = covariance(c, best.theta, s, opt, table, res);
+  if (std::isnan(ssr)) return finish();
+  if (opt.profile) profiles(c, best.theta, ssr, s, opt, res);
   return finish();
 }
 
