@@ -34,6 +34,7 @@
 #include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
+#include "fitting/warm_start.hpp"
 #include "cli/fit_row.hpp"
 #include "results/fit_io.hpp"
 #include "results/output_file.hpp"
@@ -176,7 +177,9 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
     cfg << table[fo.free[k]].name << " = [" << shortest(fo.lower[k]) << ", " << shortest(fo.upper[k]) << "]\n";
   cfg << "[params]\n";
   for (size_t i = 0; i < table.size(); ++i) cfg << table[i].name << " = " << shortest(p0[i]) << "  # " << table[i].unit << "\n";
-  const std::string config = cfg.str();
+  std::string config = cfg.str();
+  // Only when set, so a file written without it still resumes (a root key, before the tables).
+  if (a.warm_pilots > 0) config.insert(config.find("[bounds]"), "warm_start = \"" + warm_start_text(a.warm_pilots) + "\"\n");
 
   results::FitLayout layout;
   layout.model = a.model;
@@ -257,9 +260,13 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
     if (status[i] < 0) pending.push_back(i);
   const size_t already = N - pending.size();
 
+  // --warm-start pilot:K: the pilots (patients 0..K-1, from p0) in a first phase, the others from
+  // the pilots' median in a second (fitting/warm_start.hpp); without it, one phase.
+  const std::vector<std::vector<size_t>> phases = fitting::pilot_phases(pending, a.warm_pilots);
+  std::vector<double> p_rest = p0;
   fitting::CohortJob job;
   job.n = N;
-  job.p0 = [&](size_t) { return p0; };
+  job.p0 = [&](size_t i) { return i < a.warm_pilots ? p0 : p_rest; };
   job.sigma = [&](size_t i) { return pts[i].sigma_mmHg; };
   job.make = [&](size_t i) -> std::unique_ptr<fitting::Problem> {
     if (controller) return fitting::make_controller_problem(pts[i], co, a.until);
@@ -279,24 +286,42 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
     status[i] = st;
     progress.done_one();
   };
-  std::unique_ptr<fitting::WorkSource> src;
-#ifdef CVSID_HAVE_MPI
-  if (mpi.size() > 1) src = lead ? fitting::make_mpi_lead(pending, commit, mpi.size()) : fitting::make_mpi_worker();
-#endif
-  if (!src) src = std::make_unique<fitting::LocalSource>(pending, commit);
-
   struct sigaction sa = {}, old_int = {}, old_term = {};
   sa.sa_handler = on_signal;
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, &old_int);
   sigaction(SIGTERM, &sa, &old_term);
   fitting::CohortOutcome outcome;
-  try {
-    outcome = fitting::run_cohort(*src, threads, [&](size_t i) { return fitting::fit_one(job, fo, i); }, &g_stop);
-  } catch (const std::exception&) {
-    // E.g. the disk is full: say where the committed patients are before main reports the error.
-    if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
-    throw;
+  for (size_t phase = 0; phase < phases.size(); ++phase) {
+    if (phase == 1) {  // the pilots are committed (now or by the run --resume continues)
+      if (lead && file) {
+        const auto st = results::read_fit_status(*file, layout);
+        const auto start = fitting::pilot_start(p0, fo.free, file->read_doubles("/fit/estimate").data, st, a.warm_pilots);
+        if (start) p_rest = *start;
+        else std::fprintf(stderr, "cvsid fit: --warm-start: no pilot converged; the others start from the given values\n");
+      }
+#ifdef CVSID_HAVE_MPI
+      if (mpi.size() > 1) fitting::broadcast_from_lead(p_rest);
+#endif
+    }
+    std::unique_ptr<fitting::WorkSource> src;
+#ifdef CVSID_HAVE_MPI
+    if (mpi.size() > 1) src = lead ? fitting::make_mpi_lead(phases[phase], commit, mpi.size()) : fitting::make_mpi_worker();
+#endif
+    if (!src) src = std::make_unique<fitting::LocalSource>(phases[phase], commit);
+    fitting::CohortOutcome o;
+    try {
+      o = fitting::run_cohort(
+          *src, threads, [&](size_t i, fitting::SpareThreads& spare) { return fitting::fit_one(job, fo, i, &spare); },
+          &g_stop);
+    } catch (const std::exception&) {
+      // E.g. the disk is full: say where the committed patients are before main reports the error.
+      if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
+      throw;
+    }
+    outcome.fitted += o.fitted;
+    outcome.interrupted = o.interrupted;
+    if (o.interrupted) break;
   }
   if (outcome.interrupted) {
     // Workers still run on `job` (fitting/cohort_runner.hpp): close the file and end the process here.
@@ -373,6 +398,10 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--parameter-tolerance", a->parameter_tolerance,
                   "Ceres: stop when the log-parameter step is below this fraction (default 1e-4)");
   sub->add_option("--until", a->until, "fit only readings up to T_S seconds");
+  sub->add_option_function<std::string>(
+      "--warm-start", [a](const std::string& v) { a->warm_pilots = parse_warm_start(v, "--warm-start"); },
+      "none (default) or pilot[:N]: fit the first N patients (default " + std::to_string(kDefaultPilots) +
+          ") from the given start first, then start the others from the median of their converged estimates");
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
       ->check(CLI::Range(1, 1024));
   sub->add_option("--out", a->out, "output HDF5 file (written as OUT.part until the fit completes)");

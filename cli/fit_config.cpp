@@ -26,6 +26,20 @@ std::vector<std::string> override_by_name(const std::vector<std::string>& a, con
 }
 }  // namespace
 
+std::size_t parse_warm_start(const std::string& text, const std::string& where) {
+  if (text == "none") return 0;
+  if (text == "pilot") return kDefaultPilots;
+  std::size_t n = 0;
+  const char* b = text.data() + 6;
+  const char* e = text.data() + text.size();
+  if (text.size() > 6 && text.compare(0, 6, "pilot:") == 0) {
+    const auto [p, ec] = std::from_chars(b, e, n);
+    if (ec == std::errc() && p == e && n >= 1) return n;
+  }
+  throw InputError(where + ": " + text + ": must be none, pilot or pilot:N with N >= 1 pilot patients");
+}
+
+std::string warm_start_text(std::size_t pilots) { return pilots == 0 ? "none" : "pilot:" + std::to_string(pilots); }
 
 FitArgs read_fit_config(const std::string& path) {
   const studies::TomlReader rd{path};
@@ -39,7 +53,7 @@ FitArgs read_fit_config(const std::string& path) {
   }
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
-                  "threads", "out", "resume", "params", "bounds"});
+                  "warm_start", "threads", "out", "resume", "params", "bounds"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -77,6 +91,14 @@ FitArgs read_fit_config(const std::string& path) {
     if (!n->is_number()) rd.fail(n, "until", "must be a number");
     a.until = *n->value<double>();
   }
+  if (const toml::node* n = t.get("warm_start")) {
+    const std::string v = rd.string(*n, "warm_start");
+    try {
+      a.warm_pilots = parse_warm_start(v, "warm_start");
+    } catch (const InputError&) {
+      rd.fail(n, "warm_start", "must be \"none\", \"pilot\" or \"pilot:N\" with N >= 1");
+    }
+  }
   a.out = rd.string(t, "out", "out", "");
   if (const toml::table* p = rd.table(t, "params", "params"))
     for (auto&& [k, v] : *p) a.sets.push_back(std::string(k.str()) + "=" + shortest(rd.number(v, "params." + std::string(k.str()))));
@@ -101,6 +123,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--resume", resume) CVSID_FLAG("--integrator", integrator) CVSID_FLAG("--sens-errcon", sens_errcon) CVSID_FLAG("--trial-runs", trial_runs)
   CVSID_FLAG("--sigma", sigma) CVSID_FLAG("--rtol", rtol) CVSID_FLAG("--atol", atol) CVSID_FLAG("--until", until)
   CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
+  CVSID_FLAG("--warm-start", warm_pilots)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

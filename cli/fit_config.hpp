@@ -4,12 +4,13 @@
 //
 // fit.toml keys are the flag names without "--" and with '_' for '-' (cohort, model, free, site,
 // multistart, global, profile, sigma, integrator, rtol, atol, sens_errcon, trial_runs, max_iterations,
-// function_tolerance, parameter_tolerance, until, threads, out, resume), plus the tables
+// function_tolerance, parameter_tolerance, until, warm_start, threads, out, resume), plus the tables
 // [params] NAME = VALUE (= --set NAME=VALUE) and [bounds] NAME = [LOW, HIGH] (= --bounds
 // NAME=LOW:HIGH). `free` is "K2,T1" or ["K2", "T1"]. A flag given on the command line overrides
 // the file's value (--set and --bounds per parameter name).
 #pragma once
 #include <cmath>
+#include <cstddef>
 #include <optional>
 #include <string>
 #include <vector>
@@ -29,7 +30,14 @@ struct FitArgs {
   double sigma = 0, rtol = NAN, atol = NAN, until = INFINITY;
   // 0: the statistical rule (fitting/fit.hpp FitOptions)
   double function_tolerance = 0, parameter_tolerance = 1e-4;
+  std::size_t warm_pilots = 0;  // --warm-start pilot:N (fitting/warm_start.hpp); 0: none
 };
+
+// --warm-start / warm_start: "none" -> 0, "pilot" -> kDefaultPilots, "pilot:N" (N >= 1) -> N.
+// InputError "<where>: <text>: must be ..." otherwise. warm_start_text is its inverse.
+inline constexpr std::size_t kDefaultPilots = 5;
+std::size_t parse_warm_start(const std::string& text, const std::string& where);
+std::string warm_start_text(std::size_t pilots);
 
 // The settings of `path` (fit.toml). InputError "<file>[:<line>]: <key>: <rule>" on a bad key.
 FitArgs read_fit_config(const std::string& path);

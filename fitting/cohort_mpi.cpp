@@ -85,4 +85,8 @@ std::unique_ptr<WorkSource> make_mpi_lead(std::vector<std::size_t> pending,
 
 std::unique_ptr<WorkSource> make_mpi_worker() { return std::make_unique<Worker>(); }
 
+void broadcast_from_lead(std::vector<double>& v) {
+  check(MPI_Bcast(v.data(), static_cast<int>(v.size()), MPI_DOUBLE, 0, MPI_COMM_WORLD), "MPI_Bcast");
+}
+
 }  // namespace cvsid::fitting

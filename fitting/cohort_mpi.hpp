@@ -25,5 +25,8 @@ std::unique_ptr<WorkSource> make_mpi_lead(std::vector<std::size_t> pending,
                                           std::function<void(std::size_t, FitResult&&)> commit, int ranks);
 // For ranks 1..ranks-1.
 std::unique_ptr<WorkSource> make_mpi_worker();
+// Rank 0's v to every rank (all ranks call it, with v of the same size): what the lead alone
+// knows between two phases of a run, e.g. the start from the pilots (fitting/warm_start.hpp).
+void broadcast_from_lead(std::vector<double>& v);
 
 }  // namespace cvsid::fitting

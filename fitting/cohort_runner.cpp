@@ -34,7 +34,8 @@ std::string duration(double s) {
 // State shared by the calling thread and the workers; owned jointly, so detached workers
 // (interruption) never outlive it.
 struct Shared {
-  std::function<FitResult(std::size_t)> fit;
+  std::function<FitResult(std::size_t, SpareThreads&)> fit;
+  SpareThreads spare;
   std::mutex mu;
   std::condition_variable work_cv, done_cv;
   std::deque<std::size_t> work;
@@ -56,7 +57,7 @@ void worker(std::shared_ptr<Shared> s) {
     FitResult r;
     std::exception_ptr e;
     try {
-      r = s->fit(i);
+      r = s->fit(i, s->spare);
     } catch (...) {
       e = std::current_exception();
     }
@@ -87,11 +88,11 @@ FitResult failed_result(const FitOptions& opt, const std::string& message, doubl
   return r;
 }
 
-FitResult fit_one(const CohortJob& job, const FitOptions& opt, std::size_t i) {
+FitResult fit_one(const CohortJob& job, const FitOptions& opt, std::size_t i, SpareThreads* spare) {
   const double t0 = seconds_now();
   try {
     const auto problem = job.make(i);
-    return fit_patient(*problem, job.p0(i), job.sigma(i), opt, static_cast<unsigned long>(i));
+    return fit_patient(*problem, job.p0(i), job.sigma(i), opt, static_cast<unsigned long>(i), spare);
   } catch (const std::exception& e) {
     return failed_result(opt, e.what(), seconds_now() - t0);
   } catch (...) {
@@ -100,6 +101,12 @@ FitResult fit_one(const CohortJob& job, const FitOptions& opt, std::size_t i) {
 }
 
 CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(std::size_t)> fit,
+                         const std::atomic<bool>* stop) {
+  return run_cohort(
+      src, threads, [fit = std::move(fit)](std::size_t i, SpareThreads&) { return fit(i); }, stop);
+}
+
+CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(std::size_t, SpareThreads&)> fit,
                          const std::atomic<bool>* stop) {
   auto s = std::make_shared<Shared>();
   s->fit = std::move(fit);
@@ -130,6 +137,7 @@ CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(s
         const std::optional<std::size_t> i = src.next();
         if (!i) {
           exhausted = true;
+          s->spare.give(T - static_cast<int>(in_flight));  // the workers that will get no patient
           break;
         }
         {
@@ -151,6 +159,7 @@ CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(s
         src.deliver(i, std::move(r));
         --in_flight;
         ++out.fitted;
+        if (exhausted) s->spare.give(1);  // its worker gets no other patient
       }
       ready.clear();
       if (exhausted && in_flight == 0 && !finished) {

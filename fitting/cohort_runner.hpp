@@ -11,6 +11,9 @@
 //
 // Threads: only the calling thread calls the WorkSource (so MPI needs only FUNNELED and the
 // HDF5 writer behind the commit callback is used from one thread). Workers only run fit_one.
+// Once the source has no patient left, the workers without one are lent (SpareThreads) to the
+// patients still in flight, whose starts then run in parallel (fitting/fit.hpp): a cohort's tail,
+// or a cohort smaller than the thread count, keeps every thread busy, never more than `threads`.
 //
 // Interruption: when *stop becomes true (a signal handler), no further patient is handed out
 // and run_cohort returns at once with interrupted = true, without waiting for the patients in
@@ -43,7 +46,8 @@ struct CohortJob {
 // Fits patient i of job; never throws: any exception (a missing or malformed data file, a
 // failing library) becomes a status-2 result whose message is the exception's text, with every
 // vector sized like a fitted result's (NaN / 0) so writers need no special case.
-FitResult fit_one(const CohortJob& job, const FitOptions& opt, std::size_t i);
+// spare: the threads its starts may borrow (run_cohort's).
+FitResult fit_one(const CohortJob& job, const FitOptions& opt, std::size_t i, SpareThreads* spare = nullptr);
 // The status-2 result fit_one gives for a patient that could not be fitted.
 FitResult failed_result(const FitOptions& opt, const std::string& message, double wall_s);
 
@@ -83,7 +87,11 @@ struct CohortOutcome {
   bool interrupted = false;  // *stop was seen (see the header comment)
 };
 
-// Runs fit(i) for every index src hands out, on `threads` (>= 1) worker threads.
+// Runs fit(i, spare) for every index src hands out, on `threads` (>= 1) worker threads; spare
+// holds the workers left idle once src has no more patients (see the header comment).
+CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(std::size_t, SpareThreads&)> fit,
+                         const std::atomic<bool>* stop = nullptr);
+// The same for a fit that does not borrow threads.
 CohortOutcome run_cohort(WorkSource& src, int threads, std::function<FitResult(std::size_t)> fit,
                          const std::atomic<bool>* stop = nullptr);
 

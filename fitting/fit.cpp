@@ -5,11 +5,14 @@
 #include <ceres/ceres.h>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <utility>
 #include <nlopt.hpp>
+#include <optional>
 #include <random>
 #include <span>
+#include <thread>
 
 #include "core/error.hpp"
 #include "core/format.hpp"
@@ -536,11 +539,38 @@ void profiles(Ctx& c, const std::vector<double>& theta, double ssr, const Setup&
   if (better) S.message += "; a profile found a lower cost than the optimum (local minimum)";
 }
 
+// Runs job(k) for k = 0 .. n-1, each exactly once, on the calling thread and as many spare
+// threads as are free (at most n - 1). Each job writes only its own slot, so the outcome does
+// not depend on the thread count or on the order the jobs finish in; an exception of a job is
+// rethrown after all have ended (the lowest k's, as a sequential loop would see it first).
+template <class Job>
+void for_each_start(size_t n, SpareThreads* spare, Job&& job) {
+  const int helpers = spare && n > 1 ? spare->take(static_cast<int>(n - 1)) : 0;
+  std::vector<std::exception_ptr> errors(n);
+  std::atomic<size_t> next{0};
+  auto loop = [&] {
+    for (size_t k; (k = next.fetch_add(1)) < n;) {
+      try {
+        job(k);
+      } catch (...) {
+        errors[k] = std::current_exception();
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int h = 0; h < helpers; ++h) pool.emplace_back(loop);
+  loop();
+  for (auto& t : pool) t.join();
+  if (helpers > 0) spare->give(helpers);
+  for (const auto& e : errors)
+    if (e) std::rethrow_exception(e);
+}
+
 }  // namespace
 
 // The steps in order; each returns early with a status-2 summary when it cannot go on.
 FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sigma_mmHg, const FitOptions& opt,
-                      unsigned long patient_index) {
+                      unsigned long patient_index, SpareThreads* spare) {
   const auto t_start = std::chrono::steady_clock::now();
   const auto table = problem.params();
   opt.validate(static_cast<int>(table.size()));
@@ -549,10 +579,11 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   const bool free_jac = problem.derivatives_free();
   Setup s = log_box(table, p0, sigma_mmHg, opt, free_jac);
   Ctx c{problem, p0, opt.free, s.sigma, opt.sens_errcon == SensErrcon::on,
-        free_jac || opt.trial_runs == TrialRuns::with_sensitivities};
-  c.tol_scale = s.coarse;
+        free_jac || opt.trial_runs == TrialRuns::with_sensitivities, s.coarse, 0, {}, {}};
+  std::vector<Ctx> per_start;  // the starts' contexts (below)
   auto finish = [&] {
     S.simulations = c.sims;
+    for (const Ctx& x : per_start) S.simulations += x.sims;
     S.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     return res;
   };
@@ -561,29 +592,46 @@ FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sig
   std::vector<std::vector<double>> starts = multistart_points(s, opt, patient_index);
   if (opt.global) starts.push_back(global_search(c, s, opt));
 
-  Solve best;
-  bool have = false;
-  for (const auto& st : starts) {
-    LocalSolve ls = local_solve(c, st, s, opt);
-    S.iterations += ls.record.iterations;
-    res.starts.push_back(std::move(ls.record));
-    if (!ls.usable) continue;
-    if (!have || ls.solve.summary.final_cost < best.summary.final_cost) best = std::move(ls.solve), have = true;
+  // Every start solves on its own copy of the context as the first run and the global search
+  // left it (their kept evaluations included: a single start begins with the first run's), so
+  // no start depends on another and they may run in any order, in parallel. The optimum's
+  // covariance and profiles continue on the best start's context.
+  for (size_t k = 0; k < starts.size(); ++k) {
+    per_start.push_back(c);
+    per_start.back().sims = 0;
+    per_start.back().last_failure.clear();
   }
-  if (!have) {
+  std::vector<LocalSolve> solved(starts.size());
+  for_each_start(starts.size(), spare, [&](size_t k) { solved[k] = local_solve(per_start[k], starts[k], s, opt); });
+  std::optional<size_t> best;
+  for (size_t k = 0; k < starts.size(); ++k) {
+    S.iterations += solved[k].record.iterations;
+    res.starts.push_back(solved[k].record);
+    if (solved[k].usable && (!best || solved[k].solve.summary.final_cost < solved[*best].solve.summary.final_cost))
+      best = k;
+  }
+  if (!best) {
+    std::string why = c.last_failure;  // the latest failure, as one sequential pass would see it
+    for (size_t k = starts.size(); k-- > 0;)
+      if (!per_start[k].last_failure.empty()) {
+        why = per_start[k].last_failure;
+        break;
+      }
     S.termination = "FAILURE";
-    S.message = "no start gave a usable solution" + (c.last_failure.empty() ? "" : ": " + c.last_failure);
+    S.message = "no start gave a usable solution" + (why.empty() ? "" : ": " + why);
     return finish();
   }
-  S.termination = ceres::TerminationTypeToString(best.summary.termination_type);
-  S.status = status_of(best.summary.termination_type);
+  const Solve& b = solved[*best].solve;
+  Ctx& bc = per_start[*best];
+  S.termination = ceres::TerminationTypeToString(b.summary.termination_type);
+  S.status = status_of(b.summary.termination_type);
   S.usable = true;
-  S.message = best.summary.message;
-  S.cost = best.summary.final_cost;
+  S.message = b.summary.message;
+  S.cost = b.summary.final_cost;
 
-  const double ssr = covariance(c, best.theta, s, opt, table, res);
+  const double ssr = covariance(bc, b.theta, s, opt, table, res);
   if (std::isnan(ssr)) return finish();
-  if (opt.profile) profiles(c, best.theta, ssr, s, opt, res);
+  if (opt.profile) profiles(bc, b.theta, ssr, s, opt, res);
   return finish();
 }
 

@@ -21,8 +21,11 @@
 //               steps below 1e-4 (FitOptions).
 //   multistart  N > 1: N Latin-hypercube starts in the log bounds (seeded by seed + patient
 //               index, so results do not depend on thread count), each polished by Ceres; the
-//               lowest cost is kept. global: an NLopt (GN_DIRECT_L) search on the cost first,
-//               its optimum polished by Ceres like the other starts.
+//               lowest cost is kept (the first of equal ones). The starts are independent (each
+//               has its own evaluation cache) and run in parallel on spare threads (SpareThreads)
+//               when there are any: the result is the same for any thread count. global: an
+//               NLopt (GN_DIRECT_L) search on the cost first, its optimum polished by Ceres like
+//               the other starts.
 //   uncertainty C_theta = s^2 (J^T J)^-1 at the optimum (s^2 = 1 with a known sigma); natural
 //               units by the delta method, Cov_ij = p_i p_j C_theta_ij; 95% interval
 //               exp(theta +- 1.96 se_theta); correlation from C_theta.
@@ -31,8 +34,11 @@
 //               covariance exists. With profile: the profile likelihood
 //               dchi2(p_i) = (SSR(p_i) - SSR_min) / s^2, the others re-optimised, crosses 3.84
 //               on both sides within the bounds.
-// Thread-safety: fit_patient is reentrant (no shared state); run_cohort runs it in parallel.
+// Thread-safety: fit_patient is reentrant (no shared state but the SpareThreads it borrows from);
+// run_cohort runs it in parallel.
 #pragma once
+#include <algorithm>
+#include <atomic>
 #include <functional>
 #include <string>
 #include <vector>
@@ -105,7 +111,7 @@ struct StartRecord {
 
 struct FitResult {
   FitSummary summary;
-  std::vector<StartRecord> starts;  // every start in order (Latin-hypercube ones, then global)
+  std::vector<StartRecord> starts;  // every start in start order (Latin-hypercube ones, then global)
   std::vector<double> estimate, std_error, ci95_low, ci95_high;  // (P) natural units; NaN if unknown
   std::vector<double> covariance, correlation;                   // (P, P) row-major
   std::vector<int> identifiable;                                 // (P) 1 / 0
@@ -116,11 +122,32 @@ struct FitResult {
   std::vector<double> sbp_model, dbp_model;  // model at the optimum (mmHg)
 };
 
+// Threads a patient's starts may borrow: the cohort runner's workers that have no patient left
+// to fit (the tail of a cohort, or a cohort smaller than the thread count). One count shared by
+// the patients of a run; a fit takes what is free without waiting and gives it back when its
+// starts are done, so busy threads never exceed the runner's.
+class SpareThreads {
+ public:
+  void give(int n) { free_.fetch_add(n); }
+  // Up to `want` threads, 0 when none is free; the caller gives them back.
+  int take(int want) {
+    int have = free_.load();
+    while (have > 0 && want > 0)
+      if (free_.compare_exchange_weak(have, have - std::min(have, want))) return std::min(have, want);
+    return 0;
+  }
+  int free() const { return free_.load(); }
+
+ private:
+  std::atomic<int> free_{0};
+};
+
 // Fits one problem starting at p0 (full parameter vector; fixed ones keep their values).
-// sigma_mmHg: the patient's noise sd, NaN if unknown. Never throws for numerical failures
-// (FitStatus::Failed + message); throws InputError for bad options.
+// sigma_mmHg: the patient's noise sd, NaN if unknown. spare: threads the starts may run on
+// besides the calling one (none: one after the other; the result is the same). Never throws for
+// numerical failures (FitStatus::Failed + message); throws InputError for bad options.
 FitResult fit_patient(const Problem& problem, std::vector<double> p0, double sigma_mmHg, const FitOptions& opt,
-                      unsigned long patient_index = 0);
+                      unsigned long patient_index = 0, SpareThreads* spare = nullptr);
 
 // Builds the residual vector (and optionally the Jacobian d r / d p_free in natural units,
 // row-major n x P) at p — the same assembly fit_patient uses; exposed for gradient tests.

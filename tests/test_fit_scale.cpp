@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <condition_variable>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -299,6 +300,101 @@ TEST(CohortRunner, FailingPatientsGetStatusRowsAndTheOthersFinish) {
   EXPECT_NEAR(std::min(cost[0], cost[1]), f.read_doubles("/fit/cost").data[0], 1e-12 * f.read_doubles("/fit/cost").data[0]);
 }
 
+// ---- parallel starts within a patient --------------------------------------------------------
+
+// A problem that records the threads simulating it. From the third simulation on (the first run
+// and the first start's first run are done by then) a call waits up to 10 s for a second thread
+// to have simulated, so a fit given a spare thread certainly runs starts on two threads.
+class ThreadRecorder final : public fitting::Problem {
+ public:
+  explicit ThreadRecorder(std::unique_ptr<fitting::Problem> p) : p_(std::move(p)) { data_ = p_->data(); }
+  std::span<const ParamInfo> params() const override { return p_->params(); }
+  std::string model_name() const override { return p_->model_name(); }
+  bool derivatives_free() const override { return p_->derivatives_free(); }
+  SimOutcome simulate(std::span<const double> p, const std::vector<int>& sens, fitting::Prediction& out,
+                      const fitting::RunSettings& run) const override {
+    {
+      std::unique_lock lk(mu_);
+      ids_.insert(std::this_thread::get_id());
+      cv_.notify_all();
+      if (++calls_ > 2) cv_.wait_for(lk, std::chrono::seconds(10), [&] { return ids_.size() >= 2; });
+    }
+    return p_->simulate(p, sens, out, run);
+  }
+  size_t threads() const {
+    std::lock_guard lk(mu_);
+    return ids_.size();
+  }
+
+ private:
+  std::unique_ptr<fitting::Problem> p_;
+  mutable std::mutex mu_;
+  mutable std::condition_variable cv_;
+  mutable std::set<std::thread::id> ids_;
+  mutable int calls_ = 0;
+};
+
+// A fit with two spare threads runs its 4 starts on more than one thread and returns the
+// result of the fit without them bit for bit (every field but the wall time), every start in
+// start order; the threads are given back.
+TEST(FitParallelStarts, SpareThreadsGiveTheSequentialResult) {
+  fitting::Readings r = truth_readings();
+  r.dbp.assign(r.time_s.size(), NAN);  // model C has one reading per time (fitting/problem.hpp)
+  fitting::FitOptions fo;
+  fo.free = {C::alpha};
+  fo.multistart = 4;
+  const auto p0 = default_params(C::params());
+  auto seq = fitting::fit_patient(*fitting::make_controller_problem(kRef, r, tight()), p0, NAN, fo, 3);
+  ThreadRecorder rec(fitting::make_controller_problem(kRef, r, tight()));
+  fitting::SpareThreads spare;
+  spare.give(2);
+  auto par = fitting::fit_patient(rec, p0, NAN, fo, 3, &spare);
+  ASSERT_EQ(seq.summary.status, cvsid::FitStatus::Converged) << seq.summary.message;
+  EXPECT_GE(rec.threads(), 2u);
+  EXPECT_EQ(spare.free(), 2);
+  ASSERT_EQ(par.starts.size(), 4u);
+  EXPECT_NEAR(par.estimate[0], 12.0, 12.0 * 1e-4);  // the generator's alpha
+  seq.summary.wall_s = par.summary.wall_s = 0;
+  EXPECT_EQ(fitting::serialize(3, seq), fitting::serialize(3, par));
+}
+
+// The runner lends a worker that has no patient left to the patients still in flight, and only
+// then: the first two of three patients on two threads find no spare thread, the third finds
+// the one freed when another finished; patients plus borrowed threads never exceed the two.
+TEST(FitParallelStarts, RunnerLendsIdleWorkersInTheTailOnly) {
+  std::mutex mu;
+  int busy = 0, most = 0;
+  std::vector<int> borrowed(3, -1);
+  auto enter = [&](int n) {
+    std::lock_guard lk(mu);
+    busy += n;
+    most = std::max(most, busy);
+  };
+  fitting::LocalSource src({0, 1, 2}, [](size_t, fitting::FitResult&&) {});
+  const auto out = fitting::run_cohort(src, 2, [&](size_t i, fitting::SpareThreads& spare) {
+    enter(1);
+    int got = 0;
+    if (i < 2) {
+      got = spare.take(1);
+      std::this_thread::sleep_for(std::chrono::milliseconds(i == 0 ? 50 : 200));
+    } else {  // handed out after patient 0 finished: its worker is spare once the source is empty
+      for (int k = 0; k < 1000 && got == 0; ++k) {
+        got = spare.take(1);
+        if (got == 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+    }
+    enter(got);
+    borrowed[i] = got;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    enter(-1 - got);
+    spare.give(got);
+    return fitting::FitResult{};
+  });
+  EXPECT_EQ(out.fitted, 3u);
+  EXPECT_EQ(borrowed, (std::vector<int>{0, 0, 1}));
+  EXPECT_LE(most, 2);
+}
+
 // ---- `cvsid fit` end to end ------------------------------------------------------------------
 
 const std::vector<std::pair<std::string, std::string>> kFour{{"A", "meas.csv"}, {"B", "meas.csv"}, {"C", "meas.csv"}, {"D", "meas.csv"}};
@@ -372,6 +468,20 @@ TEST(FitResume, KilledRunResumesToTheUninterruptedResult) {
   const CliRun r4 = run_cvsid(joined(args));
   EXPECT_EQ(r4.status, 0) << r4.err;
   EXPECT_NE(r4.err.find("is complete, nothing to do"), std::string::npos) << r4.err;
+}
+
+// One patient with 3 starts: with --threads 2 its starts run on two threads (the second worker
+// has no patient); the file equals the one-thread file, /fit/starts included.
+TEST(FitParallelStarts, OnePatientOneOrTwoThreadsSameFile) {
+  const fs::path manifest = write_cohort("one_patient", {{"A", "meas.csv"}});
+  const std::string one = (out_dir() / "one_patient_1.h5").string(), two = (out_dir() / "one_patient_2.h5").string();
+  const CliRun r1 = run_cvsid("--threads 1 " + joined(fit_args(manifest, one)));
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const CliRun r2 = run_cvsid("--threads 2 " + joined(fit_args(manifest, two)));
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  expect_same_fit(one, two);
+  const auto f = results::File::open(two, results::Mode::ReadOnly);
+  EXPECT_EQ(f.read_ints("/fit/starts/patient_index").data, (std::vector<std::int64_t>{0, 0, 0}));
 }
 
 // A changed data file refuses a resume naming the patient.
