@@ -27,6 +27,7 @@
 #include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
+#include "fitting/warm_start.hpp"
 #include "cli/fit_row.hpp"
 #include "results/fit_io.hpp"
 #include "tests/test_util.hpp"
@@ -395,6 +396,33 @@ TEST(FitParallelStarts, RunnerLendsIdleWorkersInTheTailOnly) {
   EXPECT_LE(most, 2);
 }
 
+// ---- warm starts from pilots (fitting/warm_start.hpp) ----------------------------------------
+
+// Per free parameter the median over the pilots that converged with finite estimates (odd
+// count: the middle value; even: the mean of the two middle ones); rows after the pilots and the
+// fixed parameters are untouched; no converged pilot: none.
+TEST(FitWarmStart, PilotStartIsTheMedianOfTheConvergedPilots) {
+  const std::vector<double> p0{1, 2, 3};
+  const std::vector<int> free{0, 2};
+  // rows of (p0, p2): converged, converged, converged with a NaN, not converged, converged (a 5th patient)
+  const std::vector<double> est{4, 10, 6, 30, 5, NAN, 100, 100, 7, 7};
+  const auto even = fitting::pilot_start(p0, free, est, {0, 0, 0, 1, 0}, 4);
+  ASSERT_TRUE(even);
+  EXPECT_EQ(*even, (std::vector<double>{5, 2, 20}));  // (4 + 6) / 2, (10 + 30) / 2
+  const std::vector<double> est3{4, 10, 8, 30, 6, 20};
+  EXPECT_EQ(*fitting::pilot_start(p0, free, est3, {0, 0, 0}, 3), (std::vector<double>{6, 2, 20}));
+  EXPECT_EQ(*fitting::pilot_start(p0, free, est3, {0, 0, 0}, 1), (std::vector<double>{4, 2, 10}));
+  EXPECT_FALSE(fitting::pilot_start(p0, free, est, {2, 1, 2, 1, 0}, 4));
+}
+
+// Pilots first, then the others, each in manifest order; two phases even when one is empty.
+TEST(FitWarmStart, PhasesArePilotsThenTheOthers) {
+  using V = std::vector<std::vector<size_t>>;
+  EXPECT_EQ(fitting::pilot_phases({1, 3, 4, 6}, 4), (V{{1, 3}, {4, 6}}));
+  EXPECT_EQ(fitting::pilot_phases({3, 4}, 2), (V{{}, {3, 4}}));
+  EXPECT_EQ(fitting::pilot_phases({1, 3, 4, 6}, 0), (V{{1, 3, 4, 6}}));
+}
+
 // ---- `cvsid fit` end to end ------------------------------------------------------------------
 
 const std::vector<std::pair<std::string, std::string>> kFour{{"A", "meas.csv"}, {"B", "meas.csv"}, {"C", "meas.csv"}, {"D", "meas.csv"}};
@@ -484,6 +512,61 @@ TEST(FitParallelStarts, OnePatientOneOrTwoThreadsSameFile) {
   EXPECT_EQ(f.read_ints("/fit/starts/patient_index").data, (std::vector<std::int64_t>{0, 0, 0}));
 }
 
+// --warm-start pilot:2 with one start per patient: patients C and D start from the mean of A's and
+// B's estimates (the median of two), recorded in /fit/starts/start, and need fewer simulations
+// than the pilots, which start at the defaults; 1 and 2 threads give the same file; a bad value
+// is refused naming the flag.
+TEST(FitWarmStart, OthersStartFromThePilotsMedian) {
+  const fs::path manifest = write_cohort("warm", kFour);
+  const std::string one = (out_dir() / "warm_1.h5").string(), two = (out_dir() / "warm_2.h5").string();
+  auto args = fit_args(manifest, one);
+  args[8] = "1";  // one start
+  args.insert(args.end() - 2, {"--warm-start", "pilot:2"});
+  const CliRun r1 = run_cvsid("--threads 1 " + joined(args));
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  args.back() = two;
+  const CliRun r2 = run_cvsid("--threads 2 " + joined(args));
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  expect_same_fit(one, two);
+  const auto f = results::File::open(one, results::Mode::ReadOnly);
+  const auto est = f.read_doubles("/fit/estimate").data, start = f.read_doubles("/fit/starts/start").data;
+  const auto sims = f.read_ints("/fit/n_simulations").data;
+  ASSERT_EQ(start.size(), 4u);
+  const double alpha0 = default_params(C::params())[C::alpha];
+  EXPECT_NEAR(start[0], alpha0, 1e-12 * alpha0);
+  EXPECT_NEAR(start[1], alpha0, 1e-12 * alpha0);
+  for (size_t i : {2, 3}) {
+    EXPECT_NEAR(start[i], 0.5 * (est[0] + est[1]), 1e-12 * est[0]) << i;
+    EXPECT_NEAR(est[i], 12.0, 12.0 * 1e-4) << i;  // the generator's alpha
+    EXPECT_LT(sims[i], std::min(sims[0], sims[1])) << i;
+  }
+  EXPECT_NE(f.read_root_info().config.find("warm_start = \"pilot:2\""), std::string::npos);
+  const CliRun bad = run_cvsid("fit --cohort '" + manifest.string() + "' --model controller --free alpha --warm-start pilot:0 --out '" + two + "'");
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_NE(bad.err.find("--warm-start: pilot:0: must be none, pilot or pilot:N"), std::string::npos) << bad.err;
+}
+
+// Killed after the first pilot's commit and resumed: the file equals an uninterrupted run's (the
+// median comes from the pilots in the file, whichever run fitted them).
+TEST(FitWarmStart, KilledDuringThePilotsResumesToTheUninterruptedResult) {
+  const fs::path manifest = write_cohort("warm_resume", kFour);
+  const std::string ref = (out_dir() / "warm_resume_ref.h5").string(), out = (out_dir() / "warm_resume.h5").string();
+  fs::remove(out), fs::remove(out + ".part");
+  auto args = fit_args(manifest, ref);
+  args.insert(args.end() - 2, {"--warm-start", "pilot:2"});
+  const CliRun r0 = run_cvsid(joined(args));
+  ASSERT_EQ(r0.status, 0) << r0.err;
+  args.back() = out;
+  const fs::path err = out_dir() / "warm_resume_kill.txt";
+  const int w = interrupt_after(args, out + ".part", 1, SIGKILL, err);
+  ASSERT_TRUE(WIFSIGNALED(w)) << slurp(err);
+  EXPECT_LT(committed(out + ".part"), 4u);
+  args.push_back("--resume");
+  const CliRun r1 = run_cvsid("--threads 2 " + joined(args));
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  expect_same_fit(ref, out);
+}
+
 // A changed data file refuses a resume naming the patient.
 TEST(FitResume, ChangedDataFileIsRefused) {
   const fs::path manifest = write_cohort("changed", {{"A", "meas.csv"}, {"B", "meas_b.csv"}});
@@ -541,6 +624,23 @@ TEST(FitMpi, TwoRanksGiveTheSingleProcessFile) {
   ASSERT_TRUE(std::regex_search(r2.err, m, std::regex(R"(fitted (\d) patients on rank 0, (\d) on the other ranks)"))) << r2.err;
   EXPECT_EQ(std::stoi(m[1]) + std::stoi(m[2]), 4);
   EXPECT_GT(std::stoi(m[2]), 0) << "rank 1 fitted no patient: the test did not exercise the hand-out";
+  expect_same_fit(one, two);
+}
+
+// --warm-start on 2 ranks: the pilots first on both ranks, then the others from their median,
+// which rank 0 sends to rank 1; the file equals the single process's.
+TEST(FitMpi, TwoRanksWithWarmStartGiveTheSingleProcessFile) {
+  const fs::path manifest = write_cohort("mpi_warm", kFour);
+  const std::string one = (out_dir() / "mpi_warm_one.h5").string(), two = (out_dir() / "mpi_warm_two.h5").string();
+  auto args = fit_args(manifest, one);
+  args[8] = "1";
+  args.insert(args.end() - 2, {"--warm-start", "pilot:2"});
+  const CliRun r1 = run_cvsid(joined(args));
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  args.back() = two;
+  const CliRun r2 = run_cvsid("--threads 2 " + joined(args),
+                              std::string("'") + CVSID_MPIEXEC + "' --allow-run-as-root --oversubscribe -np 2");
+  ASSERT_EQ(r2.status, 0) << r2.err;
   expect_same_fit(one, two);
 }
 #endif
