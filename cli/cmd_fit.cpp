@@ -172,14 +172,13 @@ void run(const FitArgs& a, ModelKind model, std::span<const ParamInfo> table, co
       << "\natol = " << shortest(atol) << "\nsens_errcon = \"" << a.sens_errcon << "\"\ntrial_runs = \"" << a.trial_runs
       << "\"\nmax_iterations = " << a.max_iterations << "\nfunction_tolerance = " << shortest(fo.function_tolerance)
       << "\nparameter_tolerance = " << shortest(fo.parameter_tolerance)
-      << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf") << "\n[bounds]\n";
+      << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")
+      << "\nwarm_start = \"" << warm_start_text(a.warm_pilots) << "\"\n[bounds]\n";
   for (size_t k = 0; k < fo.free.size(); ++k)
     cfg << table[fo.free[k]].name << " = [" << shortest(fo.lower[k]) << ", " << shortest(fo.upper[k]) << "]\n";
   cfg << "[params]\n";
   for (size_t i = 0; i < table.size(); ++i) cfg << table[i].name << " = " << shortest(p0[i]) << "  # " << table[i].unit << "\n";
-  std::string config = cfg.str();
-  // Only when set, so a file written without it still resumes (a root key, before the tables).
-  if (a.warm_pilots > 0) config.insert(config.find("[bounds]"), "warm_start = \"" + warm_start_text(a.warm_pilots) + "\"\n");
+  const std::string config = cfg.str();
 
   results::FitLayout layout;
   layout.model = a.model;

@@ -510,6 +510,7 @@ TEST(FitParallelStarts, OnePatientOneOrTwoThreadsSameFile) {
   expect_same_fit(one, two);
   const auto f = results::File::open(two, results::Mode::ReadOnly);
   EXPECT_EQ(f.read_ints("/fit/starts/patient_index").data, (std::vector<std::int64_t>{0, 0, 0}));
+  EXPECT_NE(f.read_root_info().config.find("warm_start = \"none\""), std::string::npos);  // every setting recorded
 }
 
 // --warm-start pilot:2 with one start per patient: patients C and D start from the mean of A's and
