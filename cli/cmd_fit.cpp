@@ -29,6 +29,7 @@
 #include "core/error.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit_job.hpp"
+#include "fitting/warm_start.hpp"
 #include "results/fit_io.hpp"
 #include "results/output_file.hpp"
 #ifdef CVSID_HAVE_MPI
@@ -84,12 +85,13 @@ fitting::FitSettings settings(const FitArgs& a, ModelKind model) {
   s.rtol = a.rtol, s.atol = a.atol;
   s.sens_errcon = a.sens_errcon, s.trial_runs = a.trial_runs;
   s.function_tolerance = a.function_tolerance, s.parameter_tolerance = a.parameter_tolerance;
+  s.warm_pilots = a.warm_pilots;
   return s;
 }
 
 void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSession& mpi) {
   const bool lead = mpi.rank() == 0;
-  const fitting::FitJob fit(settings(a, model), {}, fitting::SettingNames::flags);
+  fitting::FitJob fit(settings(a, model), {}, fitting::SettingNames::flags);
   const std::string& config = fit.config();
   const results::FitLayout& layout = fit.layout();
   const auto& pts = fit.cohort().patients;
@@ -162,11 +164,9 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
     status[i] = st;
     progress.done_one();
   };
-  std::unique_ptr<fitting::WorkSource> src;
-#ifdef CVSID_HAVE_MPI
-  if (mpi.size() > 1) src = lead ? fitting::make_mpi_lead(pending, commit, mpi.size()) : fitting::make_mpi_worker();
-#endif
-  if (!src) src = std::make_unique<fitting::LocalSource>(pending, commit);
+  // --warm-start pilot:K: the pilots (patients 0..K-1, from the given start) in a first phase, the
+  // others from the pilots' median in a second (fitting/warm_start.hpp); without it, one phase.
+  const std::vector<std::vector<size_t>> phases = fitting::pilot_phases(pending, a.warm_pilots);
 
   struct sigaction sa = {}, old_int = {}, old_term = {};
   sa.sa_handler = on_signal;
@@ -174,12 +174,37 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
   sigaction(SIGINT, &sa, &old_int);
   sigaction(SIGTERM, &sa, &old_term);
   fitting::CohortOutcome outcome;
-  try {
-    outcome = fit.run(*src, threads, &g_stop);
-  } catch (const std::exception&) {
-    // E.g. the disk is full: say where the committed patients are before main reports the error.
-    if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
-    throw;
+  for (size_t phase = 0; phase < phases.size(); ++phase) {
+    if (phase == 1) {  // the pilots are committed (now or by the run --resume continues)
+      std::vector<double> p_rest = fit.start();
+      if (lead && file) {
+        const auto st = results::read_fit_status(*file, layout);
+        const auto start = fitting::pilot_start(fit.start(), fit.options().free, file->read_doubles("/fit/estimate").data,
+                                                st, a.warm_pilots);
+        if (start) p_rest = *start;
+        else std::fprintf(stderr, "cvsid fit: --warm-start: no pilot converged; the others start from the given values\n");
+      }
+#ifdef CVSID_HAVE_MPI
+      if (mpi.size() > 1) fitting::broadcast_from_lead(p_rest);
+#endif
+      fit.set_start_after_pilots(std::move(p_rest));
+    }
+    std::unique_ptr<fitting::WorkSource> src;
+#ifdef CVSID_HAVE_MPI
+    if (mpi.size() > 1) src = lead ? fitting::make_mpi_lead(phases[phase], commit, mpi.size()) : fitting::make_mpi_worker();
+#endif
+    if (!src) src = std::make_unique<fitting::LocalSource>(phases[phase], commit);
+    fitting::CohortOutcome o;
+    try {
+      o = fit.run(*src, threads, &g_stop);
+    } catch (const std::exception&) {
+      // E.g. the disk is full: say where the committed patients are before main reports the error.
+      if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
+      throw;
+    }
+    outcome.fitted += o.fitted;
+    outcome.interrupted = o.interrupted;
+    if (o.interrupted) break;
   }
   if (outcome.interrupted) {
     // Workers still run on `fit` (fitting/cohort_runner.hpp): close the file and end the process here.
@@ -254,6 +279,10 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--parameter-tolerance", a->parameter_tolerance,
                   "Ceres: stop when the log-parameter step is below this fraction (default 1e-4)");
   sub->add_option("--until", a->until, "fit only readings up to T_S seconds");
+  sub->add_option_function<std::string>(
+      "--warm-start", [a](const std::string& v) { a->warm_pilots = parse_warm_start(v, "--warm-start"); },
+      "none (default) or pilot[:N]: fit the first N patients (default " + std::to_string(kDefaultPilots) +
+          ") from the given start first, then start the others from the median of their converged estimates");
   sub->add_option("--threads", a->threads, "worker threads across patients (default: the global --threads)")
       ->check(CLI::Range(1, 1024));
   sub->add_option("--out", a->out, "output HDF5 file (written as OUT.part until the fit completes)");

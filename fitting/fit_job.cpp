@@ -10,6 +10,7 @@
 #include "core/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
+#include "fitting/warm_start.hpp"
 #include "studies/toml_reader.hpp"
 
 namespace cvsid::fitting {
@@ -163,7 +164,8 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
       << "\"\ntrial_runs = \"" << to_string(s_.trial_runs) << "\"\nmax_iterations = " << s_.max_iterations
       << "\nfunction_tolerance = " << shortest(fo_.function_tolerance)
       << "\nparameter_tolerance = " << shortest(fo_.parameter_tolerance)
-      << "\nuntil = " << (std::isfinite(s_.until) ? shortest(s_.until) : "inf") << "\n[bounds]\n";
+      << "\nuntil = " << (std::isfinite(s_.until) ? shortest(s_.until) : "inf")
+      << "\nwarm_start = \"" << warm_start_text(s_.warm_pilots) << "\"\n[bounds]\n";
   for (size_t k = 0; k < fo_.free.size(); ++k)
     cfg << table_[fo_.free[k]].name << " = [" << shortest(fo_.lower[k]) << ", " << shortest(fo_.upper[k]) << "]\n";
   cfg << "[params]\n";
@@ -186,7 +188,8 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
   layout_.starts = static_cast<size_t>(s_.multistart + (s_.global ? 1 : 0));
 
   job_.n = pts.size();
-  job_.p0 = [this](size_t) { return p0_; };
+  p_rest_ = p0_;
+  job_.p0 = [this](size_t i) { return i < s_.warm_pilots ? p0_ : p_rest_; };
   job_.sigma = [this](size_t i) { return cohort_.patients[i].sigma_mmHg; };
   job_.make = [this, controller](size_t i) -> std::unique_ptr<Problem> {
     const data::Patient& p = cohort_.patients[i];
@@ -225,7 +228,7 @@ void FitJob::commit(results::File& f, std::size_t i, FitResult&& r) const {
 }
 
 CohortOutcome FitJob::run(WorkSource& src, int threads, const std::atomic<bool>* stop) const {
-  return run_cohort(src, threads, [this](size_t i) { return fit(i); }, stop);
+  return run_cohort(src, threads, [this](size_t i, SpareThreads& spare) { return fit(i, &spare); }, stop);
 }
 
 results::FitRow fit_row(FitResult&& r) {

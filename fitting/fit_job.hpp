@@ -66,6 +66,7 @@ struct FitSettings {
   SensErrcon sens_errcon = SensErrcon::on;  // --integrator cvodes only
   TrialRuns trial_runs = TrialRuns::plain;  // --integrator cvodes only
   double function_tolerance = 0, parameter_tolerance = 1e-4;  // 0: the statistical rule (FitOptions)
+  std::size_t warm_pilots = 0;              // --warm-start pilot:N (fitting/warm_start.hpp); 0: none
 };
 
 // A patient given in memory: its manifest row (id, age, sex, site, sigma_mmHg) and its series,
@@ -102,8 +103,12 @@ class FitJob {
   results::File create_output(results::Output& output, const std::string& engine_version,
                               const std::string& command_line) const;
 
-  // Fits patient i (never throws: fitting/cohort_runner.hpp fit_one).
-  FitResult fit(std::size_t i) const { return fit_one(job_, fo_, i); }
+  // Fits patient i (never throws: fitting/cohort_runner.hpp fit_one), its starts on `spare`
+  // threads when some are lent.
+  FitResult fit(std::size_t i, SpareThreads* spare = nullptr) const { return fit_one(job_, fo_, i, spare); }
+  // The start of the patients after the pilots (settings().warm_pilots; fitting/warm_start.hpp).
+  const std::vector<double>& start() const { return p0_; }
+  void set_start_after_pilots(std::vector<double> p) { p_rest_ = std::move(p); }
   // Writes patient i's row to f (results/fit_io.hpp commit_fit_patient).
   void commit(results::File& f, std::size_t i, FitResult&& r) const;
   // Runs the patients src hands out on `threads` worker threads (fitting/cohort_runner.hpp).
@@ -115,7 +120,7 @@ class FitJob {
   FitOptions fo_;
   CvodesOptions co_;
   Integrator integrator_ = Integrator::lanes;
-  std::vector<double> p0_;
+  std::vector<double> p0_, p_rest_;
   data::Cohort cohort_;
   std::vector<std::optional<data::PatientData>> memory_;  // per patient: the series given in memory
   std::string config_;
