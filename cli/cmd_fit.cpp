@@ -24,6 +24,7 @@
 #include <memory>
 #include <sstream>
 
+#include "cli/cmd_fit_population.hpp"
 #include "cli/commands.hpp"
 #include "cli/fit_config.hpp"
 #include "cli/mpi_session.hpp"
@@ -380,11 +381,23 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_flag("--resume", a->resume,
                 "continue an interrupted fit from OUT.part: fit only the patients not committed yet (refused if "
                 "settings, manifest or data files differ)");
+  sub->add_flag("--population", a->population,
+                "population (mixed-effects) fit instead of per-patient fits: --random, --fixed, --covariates, "
+                "--candidates; writes /population (fitting/README.md)");
+  sub->add_option("--random", a->random, "--population: parameters with log-normal random effects, e.g. K2");
+  sub->add_option("--fixed", a->fixed, "--population: parameters shared by every patient (estimated), e.g. k_w,k_v");
+  sub->add_option("--covariates", a->covariates,
+                  "--population: covariate models of the random parameters' log means, e.g. \"K2: age, sex\" (age: "
+                  "age - 40, sex: 1 for women, or a formula over age and sex_female); rules separated by ';'");
+  sub->add_option("--candidates", a->candidates,
+                  "--population: candidate free sets separated by ';', each the --random parameters plus shared ones, "
+                  "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
   sub->callback([a, sub, &common] {
     std::vector<std::string> given;
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) given.push_back(o->get_name());
     const FitArgs m = a->config.empty() ? *a : merge_fit_args(read_fit_config(a->config), *a, given);
+    if (m.population || !m.candidates.empty()) return run_fit_population(m, common);
     for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
                                std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
       if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");

@@ -39,27 +39,37 @@ FitArgs read_fit_config(const std::string& path) {
   }
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
-                  "threads", "out", "resume", "params", "bounds"});
+                  "threads", "out", "resume", "params", "bounds", "population", "random", "fixed", "covariates",
+                  "candidates"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
   a.model = rd.string(t, "model", "model", "", {to_string(ModelKind::ClosedLoop), to_string(ModelKind::Controller)});
-  if (const toml::node* n = t.get("free")) {
-    if (const toml::array* arr = n->as_array()) {
-      for (const toml::node& e : *arr) {
-        if (!a.free.empty()) a.free += ',';
-        a.free += rd.string(e, "free");
+  // "A,B" or ["A", "B"] (candidates: "A,B; A,C" or ["A,B", "A,C"])
+  auto list = [&](const char* key, std::string& out, char sep) {
+    if (const toml::node* n = t.get(key)) {
+      if (const toml::array* arr = n->as_array()) {
+        for (const toml::node& e : *arr) {
+          if (!out.empty()) out += sep;
+          out += rd.string(e, key);
+        }
+      } else {
+        out = rd.string(*n, key);
       }
-    } else {
-      a.free = rd.string(*n, "free");
     }
-  }
+  };
+  list("free", a.free, ',');
+  list("random", a.random, ',');
+  list("fixed", a.fixed, ',');
+  list("candidates", a.candidates, ';');
+  a.covariates = rd.string(t, "covariates", "covariates", "");
   a.site = rd.string(t, "site", "site", "", {"ao", "sa", "manifest"});
   if (a.site == "manifest") a.site.clear();
   a.multistart = static_cast<int>(rd.integer(t, "multistart", "multistart", a.multistart, 1, 100000));
   a.max_iterations = static_cast<int>(rd.integer(t, "max_iterations", "max_iterations", a.max_iterations, 1, 1000000));
   a.threads = static_cast<int>(rd.integer(t, "threads", "threads", a.threads, 1, 1024));
-  for (auto [key, flag] : {std::pair{"global", &a.global}, std::pair{"profile", &a.profile}, std::pair{"resume", &a.resume}})
+  for (auto [key, flag] : {std::pair{"global", &a.global}, std::pair{"profile", &a.profile}, std::pair{"resume", &a.resume},
+                            std::pair{"population", &a.population}})
     if (const toml::node* n = t.get(key)) {
       if (!n->is_boolean()) rd.fail(n, key, "must be true or false");
       *flag = *n->value<bool>();
@@ -101,6 +111,8 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--resume", resume) CVSID_FLAG("--integrator", integrator) CVSID_FLAG("--sens-errcon", sens_errcon) CVSID_FLAG("--trial-runs", trial_runs)
   CVSID_FLAG("--sigma", sigma) CVSID_FLAG("--rtol", rtol) CVSID_FLAG("--atol", atol) CVSID_FLAG("--until", until)
   CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
+  CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)
+  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

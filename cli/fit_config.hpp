@@ -4,7 +4,8 @@
 //
 // fit.toml keys are the flag names without "--" and with '_' for '-' (cohort, model, free, site,
 // multistart, global, profile, sigma, integrator, rtol, atol, sens_errcon, trial_runs, max_iterations,
-// function_tolerance, parameter_tolerance, until, threads, out, resume), plus the tables
+// function_tolerance, parameter_tolerance, until, threads, out, resume; population, random, fixed,
+// covariates, candidates), plus the tables
 // [params] NAME = VALUE (= --set NAME=VALUE) and [bounds] NAME = [LOW, HIGH] (= --bounds
 // NAME=LOW:HIGH). `free` is "K2,T1" or ["K2", "T1"]. A flag given on the command line overrides
 // the file's value (--set and --bounds per parameter name).
@@ -29,6 +30,10 @@ struct FitArgs {
   double sigma = 0, rtol = NAN, atol = NAN, until = INFINITY;
   // 0: the statistical rule (fitting/fit.hpp FitOptions)
   double function_tolerance = 0, parameter_tolerance = 1e-4;
+  // Population fits (cli/cmd_fit_population.cpp, fitting/population.hpp): --population,
+  // --random K2, --fixed k_w,k_v, --covariates "K2: age, sex", --candidates "K2,k_v; K2,k_w".
+  bool population = false;
+  std::string random, fixed, covariates, candidates;
 };
 
 // The settings of `path` (fit.toml). InputError "<file>[:<line>]: <key>: <rule>" on a bad key.

@@ -6,6 +6,7 @@ target_include_directories(cvsid_fitting PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(cvsid_fitting PUBLIC cvsid_core cvsid_data)
 target_link_libraries(cvsid_fitting PRIVATE Ceres::ceres ${NLOPT_LIBRARIES} Eigen3::Eigen Threads::Threads)
 target_sources(cvsid_fitting PRIVATE cohort_runner.cpp)  # threads + on-demand hand-out, commits per patient
+target_sources(cvsid_fitting PRIVATE population.cpp)  # population (mixed-effects) fits, FOCE-I
 if(CVSID_WITH_MPI)  # the MPI work sources of `mpirun cvsid fit` (rank 0 hands out patients, commits results)
   add_library(cvsid_fitting_mpi STATIC cohort_mpi.cpp)
   target_link_libraries(cvsid_fitting_mpi PUBLIC cvsid_fitting PRIVATE MPI::MPI_CXX)

@@ -26,5 +26,6 @@ inline constexpr std::string_view kBatch = "/batch";            // many simulate
 inline constexpr std::string_view kFit = "/fit";                // cvsid fit
 inline constexpr std::string_view kStudy = "/study";            // cvsid study
 inline constexpr std::string_view kTune = "/tune";              // cvsid tune
+inline constexpr std::string_view kPopulation = "/population";  // cvsid fit --population
 
 }  // namespace cvsid::results::schema

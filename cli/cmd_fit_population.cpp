@@ -1,0 +1,417 @@
+// `cvsid fit --population`: wiring only. Settings (flags / fit.toml, cli/fit_config.hpp) are
+// parsed into the random-effect and shared parameters and the covariate design here, the
+// patients' problems are those of `cvsid fit` (fitting/problem.hpp), the estimation is
+// fitting/population.hpp and the file results/population_io.hpp. With --candidates each
+// candidate free set (the --random parameters plus shared ones) is fitted as a population; the
+// one with the lowest AIC is written in full, every candidate in /population/selection.
+#include "cli/cmd_fit_population.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <optional>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "core/format.hpp"
+#include "core/models/closed_loop.hpp"
+#include "core/models/controller.hpp"
+#include "core/params.hpp"
+#include "data/cohort.hpp"
+#include "fitting/fit.hpp"
+#include "fitting/population.hpp"
+#include "results/output_file.hpp"
+#include "results/population_io.hpp"
+#include "results/schema.hpp"
+#include "studies/covariates.hpp"
+#include "studies/toml_reader.hpp"
+
+namespace cvsid::cli {
+
+namespace {
+
+constexpr double kZ95 = 1.959963984540054;
+// Covariates are centred at age 40 (the reference age of docs/model.md's covariate model).
+constexpr double kAgeRef = 40;
+// Individual values are kept within [value/100, value*100] unless --bounds says otherwise: a
+// log-normal population spreads wider than one patient's fit box, and beyond that the model
+// leaves its physiological range.
+constexpr double kPopBoundFactor = 100;
+
+std::string trim(const std::string& s) {
+  const auto b = s.find_first_not_of(" \t"), e = s.find_last_not_of(" \t");
+  return b == std::string::npos ? "" : s.substr(b, e - b + 1);
+}
+
+// Splits at `sep` outside parentheses; trims; drops empty items.
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::string cur;
+  int depth = 0;
+  for (char c : s) {
+    depth += c == '(' ? 1 : c == ')' ? -1 : 0;
+    if (c == sep && depth == 0) {
+      if (!trim(cur).empty()) out.push_back(trim(cur));
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  if (!trim(cur).empty()) out.push_back(trim(cur));
+  return out;
+}
+
+std::vector<int> param_indices(std::span<const ParamInfo> table, const std::vector<std::string>& names,
+                               const std::string& flag, const std::string& model) {
+  std::vector<int> out;
+  for (const auto& n : names) {
+    const int i = find_param(table, n);
+    if (i < 0) throw InputError(flag + ": unknown parameter " + n + " for model " + model + " (known: " + param_names(table) + ")");
+    if (std::find(out.begin(), out.end(), i) != out.end()) throw InputError(flag + ": " + n + " listed twice");
+    out.push_back(i);
+  }
+  return out;
+}
+
+// One covariate term of a random parameter's log mean.
+struct Term {
+  std::string label;  // as given: "age", "sex" or the formula text
+  studies::Formula formula;
+};
+
+// The parsed population model of one candidate.
+struct Spec {
+  std::vector<int> random, shared;                  // table indices
+  std::vector<std::vector<Term>> terms;             // per random parameter
+  std::string name;                                 // "K2 | k_w,k_v" style label
+};
+
+const std::vector<std::string> kVars = {"age", "sex_female"};
+
+// --covariates "K2: age, sex; T1: age": per random parameter its terms; "age" is age - 40,
+// "sex" is 1 for women; anything else is a formula over age and sex_female (studies/covariates.hpp).
+std::vector<std::vector<Term>> parse_covariates(const std::string& text, std::span<const ParamInfo> table,
+                                                const std::vector<int>& random, const std::string& random_flag) {
+  std::vector<std::vector<Term>> terms(random.size());
+  for (const auto& rule : split(text, ';')) {
+    const auto colon = rule.find(':');
+    if (colon == std::string::npos)
+      throw InputError("--covariates " + text + ": \"" + rule + "\": expected PARAM: term, term (e.g. K2: age, sex)");
+    const std::string name = trim(rule.substr(0, colon));
+    const int idx = find_param(table, name);
+    const auto it = std::find(random.begin(), random.end(), idx);
+    if (idx < 0 || it == random.end())
+      throw InputError("--covariates " + text + ": " + name + " is not a random-effect parameter (--random " + random_flag + ")");
+    auto& list = terms[it - random.begin()];
+    for (const auto& t : split(rule.substr(colon + 1), ',')) {
+      const std::string f = t == "age" ? "age - " + shortest(kAgeRef) : t == "sex" ? "sex_female" : t;
+      list.push_back({t, studies::Formula(f, kVars, "--covariates " + name)});
+    }
+  }
+  return terms;
+}
+
+struct Resolved {
+  std::string model;
+  std::span<const ParamInfo> table;
+  std::vector<double> p0;
+  std::vector<std::pair<double, double>> bounds;  // per table parameter (natural units)
+  CvodesOptions co;
+  Integrator integrator = Integrator::lanes;
+  data::Cohort cohort;
+};
+
+fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads) {
+  const auto& pts = rs.cohort.patients;
+  std::vector<int> idx = s.random;
+  idx.insert(idx.end(), s.shared.begin(), s.shared.end());
+  fitting::PopulationOptions o;
+  std::size_t B = 0;
+  for (size_t j = 0; j < s.random.size(); ++j) {
+    const std::string n = rs.table[s.random[j]].name;
+    o.random_names.push_back(n);
+    o.beta_names.push_back(n + ":intercept");
+    o.beta0.push_back(std::log(rs.p0[s.random[j]]));
+    for (const auto& t : s.terms[j]) o.beta_names.push_back(n + ":" + t.label), o.beta0.push_back(0.0);
+    o.omega0.push_back(0.5);
+    o.psi_lo.push_back(std::log(rs.bounds[s.random[j]].first));
+    o.psi_hi.push_back(std::log(rs.bounds[s.random[j]].second));
+  }
+  B = o.beta_names.size();
+  for (int k : s.shared) o.shared_names.push_back(rs.table[k].name), o.phi0.push_back(std::log(rs.p0[k]));
+  o.sigma = a.sigma;
+  o.threads = threads;
+  std::vector<fitting::PopulationPatient> patients;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    // X_i: row j holds 1 and the terms of random parameter j in its block of beta.
+    std::vector<double> X(s.random.size() * B, 0.0);
+    const double vars[] = {pts[i].age, pts[i].sex == 'F' ? 1.0 : 0.0};
+    size_t col = 0;
+    for (size_t j = 0; j < s.random.size(); ++j) {
+      X[j * B + col++] = 1.0;
+      for (const auto& t : s.terms[j]) X[j * B + col++] = t.formula.eval(vars);
+    }
+    auto make = [&rs, &a, &pts, i, idx]() -> std::unique_ptr<fitting::PatientModel> {
+      std::unique_ptr<fitting::Problem> pb;
+      if (rs.model == to_string(ModelKind::Controller)) {
+        pb = fitting::make_controller_problem(pts[i], rs.co, a.until);
+      } else {
+        const data::PatientData d = data::load_patient(pts[i], rs.cohort.source);
+        pb = fitting::make_closed_loop_problem(d, a.site.empty() ? pts[i].site : a.site, rs.co, a.until, rs.integrator);
+      }
+      return fitting::make_problem_model(std::move(pb), rs.p0, idx);
+    };
+    patients.push_back({make, std::move(X)});
+  }
+  return fitting::fit_population(patients, o);
+}
+
+results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec& s, const Resolved& rs,
+                                  const FitArgs& a) {
+  results::PopulationTable t;
+  const auto& pts = rs.cohort.patients;
+  const size_t R = s.random.size(), N = pts.size();
+  t.model = rs.model;
+  t.site = a.site.empty() ? "manifest" : a.site;
+  t.method = "FOCE-I";
+  t.message = r.message;
+  t.converged = r.converged;
+  t.sigma_known = a.sigma > 0;
+  t.outer_iterations = r.outer_iterations;
+  t.n_params = r.n_params;
+  t.n_obs = r.n_obs;
+  t.n_patients_used = r.n_patients_used;
+  t.simulations = r.simulations;
+  t.m2ll = r.m2ll, t.aic = r.aic, t.aicc = r.aicc, t.bic = r.bic, t.wall_s = r.wall_s;
+  auto add_theta = [&](const std::string& name, const std::string& kind, const std::string& param, const std::string& term,
+                       double v, double se) {
+    t.theta_names.push_back(name), t.theta_kind.push_back(kind), t.theta_param.push_back(param), t.theta_term.push_back(term);
+    t.theta.push_back(v), t.theta_se.push_back(se);
+    t.theta_ci95_low.push_back(v - kZ95 * se), t.theta_ci95_high.push_back(v + kZ95 * se);
+  };
+  size_t b = 0;
+  std::vector<std::vector<size_t>> beta_of(R);  // beta indices of each random parameter
+  for (size_t j = 0; j < R; ++j) {
+    const std::string n = rs.table[s.random[j]].name;
+    beta_of[j].push_back(b);
+    add_theta(n + ":intercept", "covariate", n, "intercept", r.beta[b], r.beta_se[b]), ++b;
+    for (const auto& term : s.terms[j]) {
+      beta_of[j].push_back(b);
+      add_theta(n + ":" + term.label, "covariate", n, term.formula.text(), r.beta[b], r.beta_se[b]), ++b;
+    }
+  }
+  for (size_t k = 0; k < s.shared.size(); ++k) {
+    const std::string n = rs.table[s.shared[k]].name;
+    add_theta(n, "shared", n, "log value", r.phi[k], r.phi_se[k]);
+  }
+  t.theta_cov = r.gamma_cov;
+  for (size_t j = 0; j < R; ++j) {
+    t.random_names.push_back(rs.table[s.random[j]].name);
+    t.omega.push_back(r.omega[j]);
+    t.omega_se.push_back(r.omega_se[j]);
+    // on the log scale, as the optimiser sees it: omega exp(+-1.96 se / omega)
+    const double sl = r.omega_se[j] / r.omega[j];
+    t.omega_ci95_low.push_back(r.omega[j] * std::exp(-kZ95 * sl));
+    t.omega_ci95_high.push_back(r.omega[j] * std::exp(kZ95 * sl));
+    t.shrinkage.push_back(r.shrinkage[j]);
+  }
+  t.sigma = r.sigma, t.sigma_se = r.sigma_se;
+  const double ss = r.sigma > 0 ? r.sigma_se / r.sigma : 0;
+  t.sigma_ci95_low = r.sigma * std::exp(-kZ95 * ss), t.sigma_ci95_high = r.sigma * std::exp(kZ95 * ss);
+  t.m2ll_trace = r.m2ll_trace;
+  t.outer_wall_s = r.outer_wall_s;
+  const size_t T = t.theta.size();
+  for (size_t i = 0; i < N; ++i) {
+    const auto& pr = r.patients[i];
+    t.patient_id.push_back(pts[i].id);
+    t.age.push_back(pts[i].age);
+    t.sex.push_back(std::string(1, pts[i].sex));
+    t.status.push_back(static_cast<std::int64_t>(pr.status));
+    t.patient_message.push_back(pr.message);
+    t.n_readings.push_back(pr.n);
+    t.patient_simulations.push_back(pr.simulations);
+    t.rmse_mmHg.push_back(pr.n > 0 ? pr.rmse_mmHg : NAN);
+    const double vars[] = {pts[i].age, pts[i].sex == 'F' ? 1.0 : 0.0};
+    for (size_t j = 0; j < R; ++j) {
+      t.eta.push_back(pr.eta[j]);
+      t.eta_se.push_back(pr.eta_se[j]);
+      t.individual.push_back(std::exp(pr.psi[j]));
+      // typical value of a patient with these covariates, and its 95 % band from Cov(beta)
+      std::vector<double> x(T, 0.0);
+      x[beta_of[j][0]] = 1;
+      for (size_t k = 0; k < s.terms[j].size(); ++k) x[beta_of[j][k + 1]] = s.terms[j][k].formula.eval(vars);
+      double mu = 0, var = 0;
+      for (size_t p = 0; p < T; ++p) {
+        mu += x[p] * t.theta[p];
+        for (size_t q = 0; q < T; ++q) var += x[p] * x[q] * t.theta_cov[p * T + q];
+      }
+      t.population.push_back(std::exp(mu));
+      t.population_ci95_low.push_back(std::exp(mu - kZ95 * std::sqrt(var)));
+      t.population_ci95_high.push_back(std::exp(mu + kZ95 * std::sqrt(var)));
+    }
+    for (int k = 0; k < pr.n; ++k) {
+      const bool known = k < static_cast<int>(pr.reading_data.size());
+      const double obs = known ? pr.reading_data[k] : NAN;  // residuals are prediction - data
+      t.reading_patient.push_back(static_cast<std::int64_t>(i));
+      t.reading_kind.push_back(known ? pr.reading_kind[k] : "");
+      t.reading_time_s.push_back(known ? pr.reading_time_s[k] : NAN);
+      t.observed.push_back(obs);
+      t.ipred.push_back(obs + pr.residual[k]);
+      t.pred.push_back(obs + pr.residual_pop[k]);
+    }
+  }
+  return t;
+}
+
+}  // namespace
+
+void run_fit_population(const FitArgs& a, const Common& common) {
+  for (auto [value, flag] : {std::pair{&a.cohort, "--cohort"}, std::pair{&a.random, "--random"}, std::pair{&a.out, "--out"}})
+    if (value->empty()) throw InputError(std::string(flag) + ": required with --population (on the command line or in --config)");
+  if (!a.population) throw InputError("--candidates: needs --population (the candidates are fitted as populations)");
+  if (!a.free.empty()) throw InputError("--free " + a.free + ": not used with --population (use --random and --fixed)");
+  if (a.resume) throw InputError("--resume: not available with --population (the fit is written whole at its end)");
+  if (a.multistart != 1 || a.global || a.profile)
+    throw InputError("--multistart/--global/--profile: apply to per-patient fits, not to --population");
+  Resolved rs;
+  rs.model = a.model.empty() ? std::string(to_string(ModelKind::ClosedLoop)) : a.model;
+  const ModelKind kind = parse_model_kind(rs.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
+  const bool controller = kind == ModelKind::Controller;
+  rs.table = controller ? models::Controller::params() : models::ClosedLoop::params();
+  rs.p0 = default_params(rs.table);
+  apply_assignments(rs.table, a.sets, rs.p0, rs.model);
+  for (size_t i = 0; i < rs.table.size(); ++i)
+    rs.bounds.push_back({rs.table[i].value / kPopBoundFactor, rs.table[i].value * kPopBoundFactor});
+  for (const auto& b : a.bounds) {
+    const auto eq = b.find('='), colon = b.find(':');
+    if (eq == std::string::npos || colon == std::string::npos || colon < eq)
+      throw InputError("--bounds " + b + ": expected NAME=LOW:HIGH");
+    const int i = find_param(rs.table, b.substr(0, eq));
+    if (i < 0) throw InputError("--bounds " + b + ": unknown parameter (known: " + param_names(rs.table) + ")");
+    double lo = NAN, hi = NAN;
+    try {
+      lo = std::stod(b.substr(eq + 1, colon - eq - 1)), hi = std::stod(b.substr(colon + 1));
+    } catch (const std::exception&) {
+    }
+    if (!(lo > 0 && hi > lo)) throw InputError("--bounds " + b + ": must be 0 < LOW < HIGH");
+    rs.bounds[i] = {lo, hi};
+  }
+  for (size_t i = 0; i < rs.table.size(); ++i)
+    if (!(rs.p0[i] >= rs.bounds[i].first && rs.p0[i] <= rs.bounds[i].second))
+      throw InputError(std::string(rs.table[i].name) + "=" + shortest(rs.p0[i]) + ": start outside its bounds");
+  if (!a.site.empty() && a.site != "ao" && a.site != "sa") throw InputError("--site " + a.site + ": must be ao or sa");
+  if (!(a.until > 0)) throw InputError("--until: must be > 0 s");
+  if (!(a.sigma >= 0)) throw InputError("--sigma " + shortest(a.sigma) + ": must be >= 0 mmHg (0 = estimated)");
+  rs.integrator = a.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
+  if (controller && rs.integrator == Integrator::lanes)
+    throw InputError("--integrator lanes: applies to --model closed-loop only (model C is fitted with cvodes)");
+  const double def_tol = rs.integrator == Integrator::lanes ? 1e-5 : 1e-6;
+  rs.co.rtol = std::isnan(a.rtol) ? def_tol : a.rtol;
+  rs.co.atol = std::isnan(a.atol) ? def_tol : a.atol;
+  rs.co.validate();
+
+  // Candidates: each is the random parameters plus shared ones.
+  const std::vector<int> random = param_indices(rs.table, split(a.random, ','), "--random " + a.random, rs.model);
+  const auto terms = parse_covariates(a.covariates, rs.table, random, a.random);
+  std::vector<std::vector<int>> shared_sets;
+  if (a.candidates.empty()) {
+    shared_sets.push_back(param_indices(rs.table, split(a.fixed, ','), "--fixed " + a.fixed, rs.model));
+  } else {
+    if (!a.fixed.empty()) throw InputError("--fixed " + a.fixed + ": not used with --candidates (each candidate names its set)");
+    for (const auto& c : split(a.candidates, ';')) {
+      const std::vector<int> all = param_indices(rs.table, split(c, ','), "--candidates \"" + c + "\"", rs.model);
+      std::vector<int> shared;
+      for (int i : all)
+        if (std::find(random.begin(), random.end(), i) == random.end()) shared.push_back(i);
+      for (int i : random)
+        if (std::find(all.begin(), all.end(), i) == all.end())
+          throw InputError("--candidates \"" + c + "\": must contain the random-effect parameter(s) " + a.random);
+      shared_sets.push_back(shared);
+    }
+  }
+  std::vector<Spec> specs;
+  for (const auto& sh : shared_sets) {
+    for (int i : sh)
+      if (std::find(random.begin(), random.end(), i) != random.end())
+        throw InputError("--fixed: " + std::string(rs.table[i].name) + " is already a random-effect parameter (--random)");
+    Spec s{random, sh, terms, ""};
+    for (int i : random) s.name += (s.name.empty() ? "" : ",") + std::string(rs.table[i].name);
+    for (int i : sh) s.name += "," + std::string(rs.table[i].name);
+    specs.push_back(std::move(s));
+  }
+  rs.cohort = data::read_cohort(a.cohort);
+  const auto& pts = rs.cohort.patients;
+
+  // The resolved configuration (a fit.toml that reruns this fit).
+  std::ostringstream cfg;
+  cfg << "model = " << studies::toml_quoted(rs.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
+      << "\npopulation = true\nrandom = " << studies::toml_quoted(a.random) << "\nfixed = " << studies::toml_quoted(a.fixed)
+      << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
+      << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
+      << "\nintegrator = \"" << to_string(rs.integrator) << "\"\nrtol = " << shortest(rs.co.rtol)
+      << "\natol = " << shortest(rs.co.atol) << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")
+      << "\n[bounds]\n";
+  for (const Spec& s : specs)
+    for (int i : s.random) cfg << rs.table[i].name << " = [" << shortest(rs.bounds[i].first) << ", " << shortest(rs.bounds[i].second) << "]\n";
+  cfg << "[params]\n";
+  for (size_t i = 0; i < rs.table.size(); ++i) cfg << rs.table[i].name << " = " << shortest(rs.p0[i]) << "  # " << rs.table[i].unit << "\n";
+
+  results::OutputSpec spec;
+  spec.path = a.out;
+  spec.group = std::string(results::schema::kPopulation);
+  spec.force = a.force;
+  spec.inputs = {a.cohort};
+  if (!a.config.empty()) spec.inputs.push_back(a.config);
+  for (const auto& p : pts) spec.inputs.push_back(p.inputs_path.string()), spec.inputs.push_back(p.measurements_path.string());
+  results::Output output(spec);  // locks and checks --out before the (long) fit
+
+  const int threads = a.threads > 0 ? a.threads : common.threads;
+  std::vector<fitting::PopulationResult> fits;
+  for (const Spec& s : specs) {
+    std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, random %s, shared %s, %d thread(s)\n", pts.size(),
+                 rs.model.c_str(), a.random.c_str(), s.name.c_str(), threads);
+    fits.push_back(fit_spec(s, rs, a, threads));
+    std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
+                 fits.back().aic, fits.back().message.c_str());
+  }
+  size_t best = 0;
+  for (size_t c = 1; c < fits.size(); ++c)
+    if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  results::PopulationTable t = to_table(fits[best], specs[best], rs, a);
+  if (!a.candidates.empty()) {
+    t.selection_mode = "population";
+    t.chosen = specs[best].name;
+    for (size_t c = 0; c < fits.size(); ++c) {
+      t.candidate.push_back(specs[c].name);
+      t.candidate_n_params.push_back(fits[c].n_params);
+      t.candidate_n_obs.push_back(fits[c].n_obs);
+      t.candidate_m2ll.push_back(fits[c].m2ll);
+      t.candidate_aic.push_back(fits[c].aic);
+      t.candidate_aicc.push_back(fits[c].aicc);
+      t.candidate_bic.push_back(fits[c].bic);
+      t.candidate_message.push_back(fits[c].message);
+    }
+    // Likelihood-ratio tests of every nested pair (the smaller's shared set inside the larger's).
+    for (size_t p = 0; p < specs.size(); ++p)
+      for (size_t q = 0; q < specs.size(); ++q) {
+        const auto& sp = specs[p].shared;
+        const auto& sq = specs[q].shared;
+        if (p == q || sp.size() >= sq.size()) continue;
+        if (!std::all_of(sp.begin(), sp.end(), [&](int i) { return std::find(sq.begin(), sq.end(), i) != sq.end(); })) continue;
+        const int df = fits[q].n_params - fits[p].n_params;
+        const double stat = fits[p].m2ll - fits[q].m2ll;
+        t.lrt_smaller.push_back(specs[p].name);
+        t.lrt_larger.push_back(specs[q].name);
+        t.lrt_df.push_back(df);
+        t.lrt_statistic.push_back(stat);
+        t.lrt_p_value.push_back(fitting::chi2_survival(std::max(stat, 0.0), df));
+      }
+  }
+  results::File file = output.create({CVSID_VERSION, common.command_line, cfg.str(), {}});
+  results::write_population(file, t);
+  output.commit(file);
+  std::fprintf(stderr, "cvsid fit --population: %lld of %zu patients used -> %s\n",
+               static_cast<long long>(t.n_patients_used), pts.size(), a.out.c_str());
+}
+
+}  // namespace cvsid::cli

@@ -1,0 +1,507 @@
+#include "fitting/population.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <nlopt.hpp>
+
+#include "core/error.hpp"
+#include "fitting/cohort_runner.hpp"
+#include "fitting/fit.hpp"
+
+namespace cvsid::fitting {
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kLn2Pi = 1.8378770664093453;
+// ln omega is searched within [ln 1e-4, ln 10]: below 1e-4 a log-normal effect is nil, above 10
+// (a factor e^10 between patients) no physiological parameter varies.
+constexpr double kLnOmegaLo = -9.210340371976182, kLnOmegaHi = 2.302585092994046;
+
+using Mat = Eigen::MatrixXd;
+using Vec = Eigen::VectorXd;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+std::string num(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4g", v);
+  return b;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Everything one patient carries between outer iterations.
+struct PatientState {
+  std::unique_ptr<PatientModel> model;
+  Mat X;                       // R x B
+  bool used = false;           // false: excluded (failed at the start)
+  std::string message;
+  FitStatus status = FitStatus::Failed;
+  Vec eta, psi;                // current mode (R)
+  std::vector<double> r, J;    // residuals and Jacobian (n x (R+F)) at the mode
+  long sims = 0;
+};
+
+// Population values of one outer iteration.
+struct PopValues {
+  Vec beta, phi, omega;  // (B), (F), (R)
+  double sigma = 1;
+};
+
+std::vector<double> log_params(const Vec& psi, const Vec& phi) {
+  std::vector<double> v(psi.data(), psi.data() + psi.size());
+  v.insert(v.end(), phi.data(), phi.data() + phi.size());
+  return v;
+}
+
+// Step (a) for one patient: LM on eta for  |r|^2/sigma^2 + eta' Omega^-1 eta  from s.eta.
+void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOptions& opt) {
+  const Eigen::Index R = pv.omega.size(), F = pv.phi.size();
+  const Vec mu = s.X * pv.beta;
+  const Vec lo = Eigen::Map<const Vec>(opt.psi_lo.data(), R), hi = Eigen::Map<const Vec>(opt.psi_hi.data(), R);
+  const Vec w2 = pv.omega.array().square().inverse().matrix();  // Omega^-1 diagonal
+  const double s2 = pv.sigma * pv.sigma;
+  auto clamp_eta = [&](Vec eta) { return ((mu + eta).cwiseMax(lo).cwiseMin(hi) - mu).eval(); };
+  struct Point {
+    Vec eta;
+    std::vector<double> r, J;
+    double obj = 0;
+  };
+  auto evaluate = [&](const Vec& eta, Point& p, std::string& msg) {
+    p.eta = eta;
+    ++s.sims;
+    if (!s.model->eval(log_params(mu + eta, pv.phi), p.r, p.J, msg)) return false;
+    double rss = 0;
+    for (double v : p.r) rss += v * v;
+    p.obj = rss / s2 + eta.dot(w2.asDiagonal() * eta);
+    return std::isfinite(p.obj);
+  };
+  Point cur;
+  std::string msg;
+  if (!evaluate(clamp_eta(s.eta), cur, msg)) {
+    // The warm start failed: fall back to the previous mode's individual values.
+    if (!evaluate(clamp_eta(s.psi - mu), cur, msg)) {
+      s.status = FitStatus::Failed;
+      s.message = "model failed at the conditional mode's start: " + msg;
+      return;
+    }
+  }
+  double lambda = 1e-3;
+  s.status = FitStatus::NotConverged;
+  s.message = "conditional mode: iteration limit";
+  for (int it = 0; it < opt.max_inner; ++it) {
+    const Eigen::Index n = static_cast<Eigen::Index>(cur.r.size());
+    const Eigen::Map<const RowMat> J(cur.J.data(), n, R + F);
+    const Eigen::Map<const Vec> r(cur.r.data(), n);
+    const Mat A = J.leftCols(R);
+    const Vec g = A.transpose() * r / s2 + w2.asDiagonal() * cur.eta;
+    const Mat H = A.transpose() * A / s2 + Mat(w2.asDiagonal());
+    bool stepped = false;
+    while (lambda < 1e10) {
+      Mat Hl = H;
+      Hl.diagonal() += lambda * H.diagonal();
+      const Vec d = clamp_eta(cur.eta - Hl.ldlt().solve(g)) - cur.eta;
+      const double predicted = -(2 * g.dot(d) + d.dot(H * d));  // objective units (chi-square)
+      if (!(predicted > 1e-6) || d.cwiseAbs().maxCoeff() < 1e-7) {
+        s.status = FitStatus::Converged;
+        s.message.clear();
+        stepped = false;
+        lambda = 1e10;  // done
+        break;
+      }
+      Point trial;
+      if (evaluate(cur.eta + d, trial, msg) && trial.obj < cur.obj) {
+        cur = std::move(trial);
+        lambda = std::max(lambda / 10, 1e-7);
+        stepped = true;
+        break;
+      }
+      lambda *= 10;
+    }
+    if (!stepped) break;
+  }
+  s.eta = cur.eta;
+  s.psi = mu + cur.eta;
+  s.r = std::move(cur.r);
+  s.J = std::move(cur.J);
+}
+
+// The linearised problem at the current modes (header: w_i, M_i, A_i).
+LinearisedPatient linearise(const PatientState& s, const Vec& phi, Eigen::Index R, Eigen::Index F) {
+  LinearisedPatient L;
+  const Eigen::Index n = static_cast<Eigen::Index>(s.r.size()), B = s.X.cols();
+  L.n = static_cast<int>(n);
+  const Eigen::Map<const RowMat> J(s.J.data(), n, R + F);
+  const Eigen::Map<const Vec> r(s.r.data(), n);
+  const Mat A = J.leftCols(R), Bm = J.rightCols(F);
+  const Vec w = -r + A * s.psi + Bm * phi;
+  RowMat M(n, B + F);
+  M.leftCols(B) = A * s.X;
+  M.rightCols(F) = Bm;
+  RowMat Ar = A;
+  L.w.assign(w.data(), w.data() + n);
+  L.M.assign(M.data(), M.data() + M.size());
+  L.A.assign(Ar.data(), Ar.data() + Ar.size());
+  return L;
+}
+
+}  // namespace
+
+void PopulationOptions::validate() const {
+  const size_t R = random_names.size(), F = shared_names.size(), B = beta_names.size();
+  if (R == 0) throw InputError("random: at least one random-effect parameter is needed");
+  if (beta0.size() != B) throw InputError("beta0: one start value per population parameter (" + std::to_string(B) + ")");
+  if (phi0.size() != F) throw InputError("phi0: one start value per shared parameter (" + std::to_string(F) + ")");
+  if (omega0.size() != R) throw InputError("omega0: one start value per random-effect parameter");
+  for (double w : omega0)
+    if (!(w > 0 && w < 10)) throw InputError("omega0=" + num(w) + ": must be within (0, 10) (log units)");
+  if (psi_lo.size() != R || psi_hi.size() != R) throw InputError("psi_lo/psi_hi: one bound per random-effect parameter");
+  for (size_t j = 0; j < R; ++j)
+    if (!(psi_lo[j] < psi_hi[j])) throw InputError(random_names[j] + ": lower bound must be below the upper one");
+  if (!(sigma >= 0 && std::isfinite(sigma))) throw InputError("sigma=" + num(sigma) + ": must be >= 0 mmHg (0 = estimated)");
+  if (!(sigma0 > 0 && std::isfinite(sigma0))) throw InputError("sigma0=" + num(sigma0) + ": must be > 0 mmHg");
+  if (max_outer < 1) throw InputError("max_outer=" + std::to_string(max_outer) + ": must be >= 1");
+  if (max_inner < 1) throw InputError("max_inner=" + std::to_string(max_inner) + ": must be >= 1");
+  if (!(ll_tolerance > 0)) throw InputError("ll_tolerance=" + num(ll_tolerance) + ": must be > 0");
+  if (!(param_tolerance > 0)) throw InputError("param_tolerance=" + num(param_tolerance) + ": must be > 0");
+  if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
+}
+
+double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
+                       int n_gamma, std::vector<double>* gamma, std::vector<double>* cov) {
+  const Eigen::Index R = static_cast<Eigen::Index>(omega.size()), G = n_gamma;
+  const Vec om2 = Eigen::Map<const Vec>(omega.data(), R).array().square().matrix();
+  const double s2 = sigma * sigma;
+  // Pass 1: GLS normal equations; pass 2 would refactorise V_i, so keep the factors.
+  Mat XtVX = Mat::Zero(G, G);
+  Vec XtVw = Vec::Zero(G);
+  double logdet = 0, nobs = 0;
+  std::vector<Eigen::LLT<Mat>> fac(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const auto& p = pts[i];
+    const Eigen::Map<const RowMat> A(p.A.data(), p.n, R), M(p.M.data(), p.n, G);
+    Mat V = A * om2.asDiagonal() * A.transpose();
+    V.diagonal().array() += s2;
+    fac[i].compute(V);
+    if (fac[i].info() != Eigen::Success) return std::numeric_limits<double>::infinity();
+    const Mat L = fac[i].matrixL();
+    logdet += 2 * L.diagonal().array().log().sum();
+    const Mat ViM = fac[i].solve(Mat(M));
+    XtVX += M.transpose() * ViM;
+    XtVw += ViM.transpose() * Eigen::Map<const Vec>(p.w.data(), p.n);
+    nobs += p.n;
+  }
+  const Eigen::LDLT<Mat> nf(XtVX);
+  const Vec g = G > 0 ? Vec(nf.solve(XtVw)) : Vec();
+  double quad = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const auto& p = pts[i];
+    const Eigen::Map<const RowMat> M(p.M.data(), p.n, G);
+    const Vec e = Eigen::Map<const Vec>(p.w.data(), p.n) - (G > 0 ? Vec(M * g) : Vec::Zero(p.n));
+    quad += e.dot(fac[i].solve(e));
+  }
+  if (gamma) gamma->assign(g.data(), g.data() + g.size());
+  if (cov) {
+    const Mat C = nf.solve(Mat::Identity(G, G));
+    cov->assign(C.data(), C.data() + C.size());  // symmetric: row- and column-major agree
+  }
+  return nobs * kLn2Pi + logdet + quad;
+}
+
+PopulationResult fit_population(const std::vector<PopulationPatient>& patients, const PopulationOptions& opt) {
+  const auto t_start = std::chrono::steady_clock::now();
+  opt.validate();
+  const Eigen::Index R = static_cast<Eigen::Index>(opt.random_names.size());
+  const Eigen::Index F = static_cast<Eigen::Index>(opt.shared_names.size());
+  const Eigen::Index B = static_cast<Eigen::Index>(opt.beta_names.size()), G = B + F;
+  const size_t N = patients.size();
+  const bool sigma_known = opt.sigma > 0;
+  for (size_t i = 0; i < N; ++i)
+    if (patients[i].design.size() != static_cast<size_t>(R * B))
+      throw InputError("patient " + std::to_string(i) + ": design must be " + std::to_string(R) + " x " +
+                       std::to_string(B));
+
+  PopValues pv;
+  pv.beta = Eigen::Map<const Vec>(opt.beta0.data(), B);
+  pv.phi = Eigen::Map<const Vec>(opt.phi0.data(), F);
+  pv.omega = Eigen::Map<const Vec>(opt.omega0.data(), R);
+  pv.sigma = sigma_known ? opt.sigma : opt.sigma0;
+
+  std::vector<PatientState> st(N);
+  for (size_t i = 0; i < N; ++i) {
+    st[i].X = Eigen::Map<const RowMat>(patients[i].design.data(), R, B);
+    st[i].eta = Vec::Zero(R);
+    st[i].psi = st[i].X * pv.beta;
+  }
+
+  PopulationResult res;
+  // Step (a) for every patient on the cohort runner's threads; the first pass builds the models.
+  auto modes = [&](bool first) {
+    std::vector<size_t> todo;
+    for (size_t i = 0; i < N; ++i)
+      if (first || st[i].used) todo.push_back(i);
+    LocalSource src(todo, [](size_t, FitResult&&) {});
+    run_cohort(src, opt.threads, [&](size_t i) {
+      PatientState& s = st[i];
+      try {
+        if (first) {
+          s.model = patients[i].make();
+          s.used = true;
+        }
+        conditional_mode(s, pv, opt);
+      } catch (const std::exception& e) {
+        s.status = FitStatus::Failed;
+        s.message = e.what();
+      }
+      if (first && s.status == FitStatus::Failed) {
+        s.used = false;
+        s.message = "excluded: " + s.message;
+      }
+      return FitResult{};
+    });
+  };
+
+  // Profiled -2LL over x = (ln omega (R), ln sigma if estimated).
+  std::vector<LinearisedPatient> lin;
+  auto m2ll_at = [&](const std::vector<double>& x, std::vector<double>* gamma, std::vector<double>* cov) {
+    std::vector<double> om(x.begin(), x.begin() + R);
+    for (double& v : om) v = std::exp(v);
+    const double sg = sigma_known ? opt.sigma : std::exp(x[R]);
+    return linearised_m2ll(lin, om, sg, static_cast<int>(G), gamma, cov);
+  };
+
+  std::vector<double> x(R + (sigma_known ? 0 : 1));
+  for (Eigen::Index j = 0; j < R; ++j) x[j] = std::log(pv.omega(j));
+  if (!sigma_known) x[R] = std::log(pv.sigma);
+  std::vector<double> se_gamma(G, kNaN), se_x(x.size(), kNaN), gamma, cov;
+  double m2ll_prev = kNaN;
+  bool first = true;
+  for (int outer = 1; outer <= opt.max_outer; ++outer) {
+    const auto t_iter = std::chrono::steady_clock::now();
+    modes(first);
+    first = false;
+    lin.clear();
+    for (auto& s : st)
+      if (s.used && !s.r.empty()) lin.push_back(linearise(s, pv.phi, R, F));
+    if (lin.empty()) {
+      res.message = "no patient could be evaluated";
+      break;
+    }
+    size_t nobs = 0;
+    for (const auto& l : lin) nobs += l.n;
+    if (nobs <= static_cast<size_t>(G + x.size())) {
+      res.message = "too few readings (" + std::to_string(nobs) + ") for the population parameters";
+      break;
+    }
+    // Step (b): the variances by BOBYQA on the profiled -2LL; gamma from its GLS solution.
+    nlopt::opt nl(nlopt::LN_BOBYQA, static_cast<unsigned>(x.size()));
+    std::vector<double> lb(x.size(), kLnOmegaLo), ub(x.size(), kLnOmegaHi);
+    if (!sigma_known) lb[R] = std::log(1e-3), ub[R] = std::log(1e3);  // mmHg
+    for (size_t k = 0; k < x.size(); ++k) x[k] = std::clamp(x[k], lb[k], ub[k]);
+    nl.set_lower_bounds(lb);
+    nl.set_upper_bounds(ub);
+    nl.set_xtol_abs(1e-7);
+    nl.set_maxeval(4000);
+    nl.set_initial_step(0.1);
+    auto f = [](const std::vector<double>& xx, std::vector<double>&, void* data) -> double {
+      const double v = (*static_cast<decltype(m2ll_at)*>(data))(xx, nullptr, nullptr);
+      return std::isfinite(v) ? v : 1e300;
+    };
+    nl.set_min_objective(f, &m2ll_at);
+    double fmin = 0;
+    try {
+      nl.optimize(x, fmin);
+    } catch (const std::exception&) {  // roundoff-limited: x is the best point found
+    }
+    const double m2ll = m2ll_at(x, &gamma, &cov);
+    // Standard errors: GLS for gamma, half the numerical Hessian of the profiled -2LL for x.
+    for (Eigen::Index k = 0; k < G; ++k) se_gamma[k] = std::sqrt(cov[k * G + k]);
+    {
+      const size_t K = x.size();
+      const double h = 1e-3;
+      Mat H(K, K);
+      auto fx = [&](std::vector<double> y) { return m2ll_at(y, nullptr, nullptr); };
+      for (size_t a = 0; a < K; ++a)
+        for (size_t b = a; b < K; ++b) {
+          std::vector<double> pp = x, pm = x, mp = x, mm = x;
+          pp[a] += h, pp[b] += h, pm[a] += h, pm[b] -= h, mp[a] -= h, mp[b] += h, mm[a] -= h, mm[b] -= h;
+          H(a, b) = H(b, a) = (fx(pp) - fx(pm) - fx(mp) + fx(mm)) / (4 * h * h);
+        }
+      const Eigen::LDLT<Mat> hf(H / 2);
+      const Mat C = hf.solve(Mat::Identity(K, K));
+      for (size_t k = 0; k < K; ++k) se_x[k] = (hf.info() == Eigen::Success && C(k, k) > 0) ? std::sqrt(C(k, k)) : kNaN;
+    }
+    // Parameter change relative to the standard errors.
+    double rel = 0;
+    const Vec old_beta = pv.beta, old_phi = pv.phi, old_omega = pv.omega;
+    const double old_sigma = pv.sigma;
+    for (Eigen::Index k = 0; k < B; ++k) pv.beta(k) = gamma[k];
+    for (Eigen::Index k = 0; k < F; ++k) pv.phi(k) = gamma[B + k];
+    for (Eigen::Index j = 0; j < R; ++j) pv.omega(j) = std::exp(x[j]);
+    if (!sigma_known) pv.sigma = std::exp(x[R]);
+    for (Eigen::Index k = 0; k < B; ++k) rel = std::max(rel, std::abs(pv.beta(k) - old_beta(k)) / se_gamma[k]);
+    for (Eigen::Index k = 0; k < F; ++k) rel = std::max(rel, std::abs(pv.phi(k) - old_phi(k)) / se_gamma[B + k]);
+    for (Eigen::Index j = 0; j < R; ++j)
+      if (std::isfinite(se_x[j]) && se_x[j] > 0) rel = std::max(rel, std::abs(std::log(pv.omega(j) / old_omega(j))) / se_x[j]);
+    if (!sigma_known && std::isfinite(se_x[R]) && se_x[R] > 0)
+      rel = std::max(rel, std::abs(std::log(pv.sigma / old_sigma)) / se_x[R]);
+    if (!std::isfinite(rel)) rel = std::numeric_limits<double>::infinity();
+    // Warm start of the next modes: the linearised model's mode at the new values.
+    for (auto& s : st) {
+      if (!s.used || s.r.empty()) continue;
+      const LinearisedPatient L = linearise(s, old_phi, R, F);
+      const Eigen::Map<const RowMat> A(L.A.data(), L.n, R), M(L.M.data(), L.n, G);
+      Vec gm(G);
+      gm << pv.beta, pv.phi;
+      const Vec e = Eigen::Map<const Vec>(L.w.data(), L.n) - M * gm;
+      Mat H = A.transpose() * A / (pv.sigma * pv.sigma);
+      H.diagonal() += pv.omega.array().square().inverse().matrix();
+      s.eta = H.ldlt().solve(A.transpose() * e / (pv.sigma * pv.sigma));
+    }
+    res.m2ll_trace.push_back(m2ll);
+    res.outer_wall_s.push_back(seconds_since(t_iter));
+    res.outer_iterations = outer;
+    std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE, %.1f s\n", outer,
+                 m2ll, rel, res.outer_wall_s.back());
+    const bool settled = std::isfinite(m2ll_prev) && std::abs(m2ll - m2ll_prev) < opt.ll_tolerance && rel < opt.param_tolerance;
+    m2ll_prev = m2ll;
+    if (settled) {
+      res.converged = true;
+      break;
+    }
+  }
+  // Final modes at the estimate: the per-patient outputs and the Laplace objective there.
+  if (!lin.empty()) modes(false);
+  res.beta.assign(pv.beta.data(), pv.beta.data() + B);
+  res.phi.assign(pv.phi.data(), pv.phi.data() + F);
+  res.omega.assign(pv.omega.data(), pv.omega.data() + R);
+  res.sigma = pv.sigma;
+  res.beta_se.assign(se_gamma.begin(), se_gamma.begin() + B);
+  res.phi_se.assign(se_gamma.begin() + B, se_gamma.end());
+  res.omega_se.resize(R);
+  for (Eigen::Index j = 0; j < R; ++j) res.omega_se[j] = pv.omega(j) * se_x[j];
+  res.sigma_se = sigma_known ? 0.0 : pv.sigma * se_x[R];
+  res.gamma_cov = cov;
+  const Vec w2 = pv.omega.array().square().inverse().matrix();
+  const double s2 = pv.sigma * pv.sigma;
+  double laplace = 0;
+  Mat etas(0, R);
+  res.patients.resize(N);
+  for (size_t i = 0; i < N; ++i) {
+    PatientState& s = st[i];
+    PopulationPatientResult& out = res.patients[i];
+    out.status = s.used ? s.status : FitStatus::Failed;
+    out.message = s.message;
+    out.simulations = s.sims;
+    res.simulations += s.sims;
+    out.eta.assign(R, kNaN);
+    out.psi = out.eta_se = out.eta;
+    if (!s.used || s.r.empty()) continue;
+    const Eigen::Index n = static_cast<Eigen::Index>(s.r.size());
+    const Eigen::Map<const RowMat> J(s.J.data(), n, R + F);
+    const Eigen::Map<const Vec> r(s.r.data(), n);
+    const Mat A = J.leftCols(R);
+    Mat H = A.transpose() * A / s2;
+    H.diagonal() += w2;
+    const Mat Hi = H.ldlt().solve(Mat::Identity(R, R));
+    const double rss = r.squaredNorm();
+    laplace += n * (kLn2Pi + std::log(s2)) + rss / s2 + s.eta.dot(w2.asDiagonal() * s.eta) +
+               2 * pv.omega.array().log().sum() + std::log(H.determinant());
+    for (Eigen::Index j = 0; j < R; ++j) {
+      out.eta[j] = s.eta(j);
+      out.psi[j] = s.psi(j);
+      out.eta_se[j] = std::sqrt(Hi(j, j));
+    }
+    out.residual = s.r;
+    s.model->describe(out.reading_kind, out.reading_time_s, out.reading_data);
+    const Vec rp = r - A * s.eta;  // population prediction (eta = 0) on the linearised model
+    out.residual_pop.assign(rp.data(), rp.data() + n);
+    out.rss = rss;
+    out.n = static_cast<int>(n);
+    out.rmse_mmHg = std::sqrt(rss / n);
+    res.n_obs += out.n;
+    ++res.n_patients_used;
+    etas.conservativeResize(etas.rows() + 1, R);
+    etas.row(etas.rows() - 1) = s.eta.transpose();
+  }
+  res.shrinkage.assign(R, kNaN);
+  if (etas.rows() > 1)
+    for (Eigen::Index j = 0; j < R; ++j) {
+      const Vec c = etas.col(j).array() - etas.col(j).mean();
+      res.shrinkage[j] = 1 - std::sqrt(c.squaredNorm() / (etas.rows() - 1)) / pv.omega(j);
+    }
+  res.n_params = static_cast<int>(G + R + (sigma_known ? 0 : 1));
+  res.m2ll = res.n_patients_used > 0 ? laplace : kNaN;
+  const double k = res.n_params, n = res.n_obs;
+  res.aic = res.m2ll + 2 * k;
+  res.aicc = n - k - 1 > 0 ? res.aic + 2 * k * (k + 1) / (n - k - 1) : kNaN;
+  res.bic = res.m2ll + k * std::log(n);
+  if (res.message.empty())
+    res.message = res.converged ? "converged after " + std::to_string(res.outer_iterations) + " outer iterations"
+                                : "not converged: outer iteration limit (" + std::to_string(opt.max_outer) + ")";
+  const size_t excluded = N - static_cast<size_t>(res.n_patients_used);
+  if (excluded > 0) res.message += "; " + std::to_string(excluded) + " patient(s) excluded";
+  res.wall_s = seconds_since(t_start);
+  return res;
+}
+
+double chi2_survival(double x, int df) {
+  if (df < 1) throw InputError("df=" + std::to_string(df) + ": must be >= 1");
+  if (!(x > 0)) return 1.0;
+  const double h = x / 2;
+  double sum = 0, term = 0;
+  if (df % 2 == 0) {  // e^-h sum_{k < df/2} h^k / k!
+    term = 1;
+    for (int k = 0; k < df / 2; ++k) sum += term, term *= h / (k + 1);
+    return std::exp(-h) * sum;
+  }
+  // erfc(sqrt h) + e^-h sum_{k=1}^{(df-1)/2} h^(k-1/2) / Gamma(k+1/2)
+  for (int k = 1; k <= (df - 1) / 2; ++k) sum += std::exp((k - 0.5) * std::log(h) - std::lgamma(k + 0.5));
+  return std::erfc(std::sqrt(h)) + std::exp(-h) * sum;
+}
+
+namespace {
+class ProblemModel final : public PatientModel {
+ public:
+  ProblemModel(std::unique_ptr<Problem> pb, std::vector<double> p, std::vector<int> idx)
+      : pb_(std::move(pb)), p_(std::move(p)), idx_(std::move(idx)) {}
+  bool eval(const std::vector<double>& log_p, std::vector<double>& r, std::vector<double>& jac,
+            std::string& msg) const override {
+    std::vector<double> q = p_;
+    for (size_t k = 0; k < idx_.size(); ++k) q[idx_[k]] = std::exp(log_p[k]);
+    if (!residuals(*pb_, q, idx_, 1.0, r, &jac, &msg)) return false;
+    const size_t P = idx_.size();
+    for (size_t i = 0; i < r.size(); ++i)
+      for (size_t k = 0; k < P; ++k) jac[i * P + k] *= q[idx_[k]];  // d/dln p = p d/dp
+    return true;
+  }
+  void describe(std::vector<std::string>& kind, std::vector<double>& time_s, std::vector<double>& data) const override {
+    kind.clear();
+    time_s.clear();
+    data.clear();
+    const Readings& d = pb_->data();
+    for (size_t k = 0; k < d.time_s.size(); ++k) {  // the order of residuals() (fitting/fit.cpp)
+      if (std::isfinite(d.sbp[k])) kind.push_back("SBP"), time_s.push_back(d.time_s[k]), data.push_back(d.sbp[k]);
+      if (std::isfinite(d.dbp[k])) kind.push_back("DBP"), time_s.push_back(d.time_s[k]), data.push_back(d.dbp[k]);
+    }
+  }
+
+ private:
+  std::unique_ptr<Problem> pb_;
+  std::vector<double> p_;
+  std::vector<int> idx_;
+};
+}  // namespace
+
+std::unique_ptr<PatientModel> make_problem_model(std::unique_ptr<Problem> problem, std::vector<double> p,
+                                                 std::vector<int> params) {
+  return std::make_unique<ProblemModel>(std::move(problem), std::move(p), std::move(params));
+}
+
+}  // namespace cvsid::fitting

@@ -1,0 +1,152 @@
+// Population (nonlinear mixed-effects) fits: log-normal random effects on chosen parameters,
+// fixed effects shared by every patient, covariate models on the population means, estimated by
+// maximum likelihood with the first-order conditional estimation with interaction (FOCE-I,
+// Laplace with the Gauss-Newton Hessian) in the Lindstrom-Bates alternation (fitting/README.md,
+// "Population fits").
+//
+// Model, patient i with n_i readings y_i (mmHg):
+//   psi_i = X_i beta + eta_i      log of the R random-effect parameters; X_i (R x B) the patient's
+//                                 covariate design (rows: one per random parameter), beta (B)
+//   phi                           log of the F shared parameters (fixed effects, the same for all)
+//   eta_i ~ N(0, Omega)           Omega = diag(omega_1^2 .. omega_R^2)
+//   y_i = f_i(exp psi_i, exp phi) + eps_i,   eps_i ~ N(0, sigma^2 I)   (additive, mmHg)
+//
+// Algorithm (alternating until the objective and the parameters settle):
+//   (a) conditional modes: for the current (beta, phi, Omega, sigma) each patient's
+//       empirical-Bayes mode eta_i minimises  |r_i(psi_i, phi)|^2 / sigma^2 + eta_i' Omega^-1 eta_i,
+//       by Levenberg-Marquardt on the model's Jacobian, warm-started from the mode of the
+//       linearised model at the new population values (usually 1-3 runs per patient); patients
+//       in parallel (fitting/cohort_runner.hpp's threads).
+//   (b) population step on the model linearised at the modes,
+//       f_i ~ f_i* + A_i (psi - psi_i*) + B_i (phi - phi*)   (A_i, B_i: Jacobian columns):
+//       w_i = y_i - f_i* + A_i psi_i* + B_i phi* ~ N(M_i gamma, V_i), M_i = [A_i X_i, B_i],
+//       gamma = (beta, phi), V_i = sigma^2 I + A_i Omega A_i'. Its exact -2 log-likelihood
+//         -2LL = sum_i [ n_i ln 2pi + ln|V_i| + (w_i - M_i gamma)' V_i^-1 (w_i - M_i gamma) ]
+//       equals the FOCE-I/Laplace objective
+//         sum_i [ n_i ln(2 pi sigma^2) + RSS_i/sigma^2 + eta_i' Omega^-1 eta_i + ln|Omega|
+//                 + ln|A_i'A_i/sigma^2 + Omega^-1| ]
+//       at the modes; gamma is its generalised-least-squares solution for given variances, so
+//       only ln omega_j and ln sigma are searched (NLopt BOBYQA), without any simulation.
+//   Stopped when -2LL changes by less than ll_tolerance and every parameter by less than
+//   param_tolerance of its standard error.
+// Uncertainty: Cov(gamma) = (sum_i M_i' V_i^-1 M_i)^-1 (GLS, at the ML variances); ln omega and
+// ln sigma from the inverse of half the numerical Hessian of the profiled -2LL.
+//
+// Any patient whose model fails at the start is excluded (status 2 with the reason, counted);
+// one failing later keeps its last mode. The rest of the population is unaffected.
+// Thread-safety: fit_population calls the patient models from `threads` worker threads, each
+// patient from one thread at a time.
+#pragma once
+#include <cstddef>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/vocabulary.hpp"
+#include "fitting/problem.hpp"
+
+namespace cvsid::fitting {
+
+// One patient as the population fit sees it. eval: at the log parameters (the R random ones,
+// then the F shared ones) the residuals r = model - data (mmHg, measured readings only) and
+// their Jacobian d r / d log p, row-major n x (R + F). False (reason in msg) when the model fails.
+class PatientModel {
+ public:
+  virtual ~PatientModel() = default;
+  virtual bool eval(const std::vector<double>& log_p, std::vector<double>& r, std::vector<double>& jac,
+                    std::string& msg) const = 0;
+  // What each residual is ("SBP"/"DBP"), its time (s) and the measured value (mmHg), in
+  // residual order; empty if unknown.
+  virtual void describe(std::vector<std::string>& kind, std::vector<double>& time_s, std::vector<double>& data) const {
+    kind.clear();
+    time_s.clear();
+    data.clear();
+  }
+};
+
+struct PopulationOptions {
+  std::vector<std::string> random_names;  // (R) >= 1, for messages and outputs
+  std::vector<std::string> shared_names;  // (F) >= 0
+  std::vector<std::string> beta_names;    // (B) e.g. "K2:intercept", "K2:age"
+  std::vector<double> beta0;              // (B) start of beta (log units)
+  std::vector<double> phi0;               // (F) start of phi (log of the shared values)
+  std::vector<double> omega0;             // (R) start of the random-effect sds (log units); > 0
+  double sigma = 0;                       // > 0: known residual sd (mmHg); 0: estimated
+  double sigma0 = 5;                      // start of the estimated residual sd (mmHg)
+  // Individual log parameters are kept within psi_lo..psi_hi (R each; the model's range).
+  std::vector<double> psi_lo, psi_hi;
+  int max_outer = 40;                     // outer iterations (a)+(b)
+  int max_inner = 20;                     // LM iterations per patient and outer iteration
+  double ll_tolerance = 0.01;             // |change of -2LL| to stop
+  double param_tolerance = 1e-2;          // |change| / standard error of every parameter to stop
+  int threads = 1;
+  // Throws InputError naming the field, its value and the rule.
+  void validate() const;
+};
+
+// One patient's input: its model and its design X_i (R x B, row-major).
+struct PopulationPatient {
+  std::function<std::unique_ptr<PatientModel>()> make;  // may throw: the patient is excluded
+  std::vector<double> design;
+};
+
+struct PopulationPatientResult {
+  FitStatus status = FitStatus::Failed;   // Converged (mode found), NotConverged (LM limit), Failed (excluded)
+  std::string message;                    // why, for excluded or unconverged patients
+  std::vector<double> eta, psi;           // (R) mode and individual log values; NaN if excluded
+  std::vector<double> eta_se;             // (R) conditional sd of eta: diag (A'A/sigma^2 + Omega^-1)^-1
+  std::vector<double> residual;           // (n) r = individual prediction - data, mmHg
+  std::vector<double> residual_pop;       // (n) population prediction (eta = 0, linearised) - data
+  std::vector<std::string> reading_kind;  // (n) PatientModel::describe
+  std::vector<double> reading_time_s;     // (n)
+  std::vector<double> reading_data;       // (n) mmHg
+  double rss = 0, rmse_mmHg = 0;
+  int n = 0;
+  long simulations = 0;
+};
+
+struct PopulationResult {
+  bool converged = false;
+  int outer_iterations = 0;
+  std::string message;
+  std::vector<double> beta, beta_se;                   // (B)
+  std::vector<double> phi, phi_se;                     // (F) log shared values
+  std::vector<double> omega, omega_se;                 // (R) random-effect sds (log units) and their se
+  double sigma = 0, sigma_se = 0;                      // residual sd (mmHg); se 0 when known
+  std::vector<double> gamma_cov;                       // (B+F, B+F) covariance of (beta, phi)
+  double m2ll = 0, aic = 0, aicc = 0, bic = 0;         // at the estimate
+  int n_params = 0, n_obs = 0, n_patients_used = 0;
+  std::vector<double> shrinkage;                       // (R) 1 - sd(eta_hat) / omega
+  std::vector<double> m2ll_trace;                      // -2LL after each outer iteration
+  std::vector<double> outer_wall_s;                    // wall time of each outer iteration, s
+  std::vector<PopulationPatientResult> patients;       // (N) in input order
+  long simulations = 0;
+  double wall_s = 0;
+};
+
+// The linearised population problem of step (b) for fixed modes (exposed for tests): per
+// patient w_i, M_i = [A_i X_i, B_i] (n_i x (B+F), row-major) and A_i (n_i x R, row-major).
+struct LinearisedPatient {
+  std::vector<double> w, M, A;
+  int n = 0;
+};
+// -2LL of the linearised model (header comment) at the variances omega (R sds) and sigma,
+// with gamma at its GLS solution (written to *gamma, its covariance to *cov when non-null).
+double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
+                       int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr);
+
+// A Problem (fitting/problem.hpp) as a PatientModel: log_p are the values of the model
+// parameters `params` (random ones first, then shared), the others are those of p (the full
+// vector); residuals and Jacobian as fitting/fit.hpp residuals() with sigma 1 (mmHg).
+std::unique_ptr<PatientModel> make_problem_model(std::unique_ptr<Problem> problem, std::vector<double> p,
+                                                 std::vector<int> params);
+
+// P(X > x) for X ~ chi-square with df >= 1 degrees of freedom (closed forms for integer df): the
+// p-value of a likelihood-ratio test of nested models.
+double chi2_survival(double x, int df);
+
+// Fits the population. Throws InputError for bad options; patient failures are statuses.
+PopulationResult fit_population(const std::vector<PopulationPatient>& patients, const PopulationOptions& opt);
+
+}  // namespace cvsid::fitting

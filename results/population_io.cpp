@@ -1,0 +1,125 @@
+#include "results/population_io.hpp"
+
+#include <stdexcept>
+
+namespace cvsid::results {
+
+namespace {
+const std::string kG = "/population";
+
+void need(std::size_t got, std::size_t want, const char* what) {
+  if (got != want)
+    throw std::invalid_argument(std::string("write_population: ") + what + " has " + std::to_string(got) +
+                                " values, expected " + std::to_string(want));
+}
+}  // namespace
+
+void write_population(File& f, const PopulationTable& t) {
+  const std::size_t T = t.theta_names.size(), R = t.random_names.size(), N = t.patient_id.size(),
+                    M = t.reading_patient.size(), C = t.candidate.size(), L = t.lrt_smaller.size();
+  for (const auto* v : {&t.theta, &t.theta_se, &t.theta_ci95_low, &t.theta_ci95_high}) need(v->size(), T, "theta");
+  for (const auto* v : {&t.theta_kind, &t.theta_param, &t.theta_term}) need(v->size(), T, "theta labels");
+  need(t.theta_cov.size(), T * T, "theta_cov");
+  for (const auto* v : {&t.omega, &t.omega_se, &t.omega_ci95_low, &t.omega_ci95_high, &t.shrinkage}) need(v->size(), R, "omega");
+  for (const auto* v : {&t.age, &t.rmse_mmHg}) need(v->size(), N, "patients");
+  for (const auto* v : {&t.status, &t.n_readings, &t.patient_simulations}) need(v->size(), N, "patients");
+  need(t.sex.size(), N, "sex");
+  need(t.patient_message.size(), N, "message");
+  for (const auto* v : {&t.eta, &t.eta_se, &t.individual, &t.population, &t.population_ci95_low, &t.population_ci95_high})
+    need(v->size(), N * R, "per-patient estimates");
+  for (const auto* v : {&t.reading_time_s, &t.observed, &t.ipred, &t.pred}) need(v->size(), M, "readings");
+  need(t.reading_kind.size(), M, "reading_kind");
+  for (const auto* v : {&t.candidate_m2ll, &t.candidate_aic, &t.candidate_aicc, &t.candidate_bic}) need(v->size(), C, "candidates");
+  for (const auto* v : {&t.candidate_n_params, &t.candidate_n_obs}) need(v->size(), C, "candidates");
+  need(t.candidate_message.size(), C, "candidate_message");
+  need(t.lrt_larger.size(), L, "lrt");
+  need(t.lrt_df.size(), L, "lrt");
+  need(t.lrt_statistic.size(), L, "lrt");
+  need(t.lrt_p_value.size(), L, "lrt");
+
+  f.create_group(kG);
+  f.write_attr_int(kG, "population_version", kPopulationVersion);
+  f.write_attr_string(kG, "model", t.model);
+  f.write_attr_string(kG, "site", t.site);
+  f.write_attr_string(kG, "method", t.method);
+  f.write_attr_string(kG, "message", t.message);
+  f.write_attr_int(kG, "converged", t.converged ? 1 : 0);
+  f.write_attr_int(kG, "sigma_known", t.sigma_known ? 1 : 0);
+  f.write_attr_int(kG, "outer_iterations", t.outer_iterations);
+  f.write_attr_int(kG, "n_params", t.n_params);
+  f.write_attr_int(kG, "n_obs", t.n_obs);
+  f.write_attr_int(kG, "n_patients", static_cast<std::int64_t>(N));
+  f.write_attr_int(kG, "n_patients_used", t.n_patients_used);
+  f.write_attr_int(kG, "n_simulations", t.simulations);
+  f.write_attr_double(kG, "m2ll", t.m2ll);
+  f.write_attr_double(kG, "aic", t.aic);
+  f.write_attr_double(kG, "aicc", t.aicc);
+  f.write_attr_double(kG, "bic", t.bic);
+  f.write_attr_double(kG, "wall_s", t.wall_s);
+
+  f.write_strings(kG + "/theta_names", t.theta_names);
+  f.write_strings(kG + "/theta_kind", t.theta_kind);
+  f.write_strings(kG + "/theta_param", t.theta_param);
+  f.write_strings(kG + "/theta_term", t.theta_term);
+  f.write_doubles(kG + "/theta", t.theta);
+  f.write_doubles(kG + "/theta_se", t.theta_se);
+  f.write_doubles(kG + "/theta_ci95_low", t.theta_ci95_low);
+  f.write_doubles(kG + "/theta_ci95_high", t.theta_ci95_high);
+  f.write_doubles(kG + "/theta_cov", t.theta_cov, {T, T});
+  f.write_strings(kG + "/random_names", t.random_names);
+  f.write_doubles(kG + "/omega", t.omega);
+  f.write_doubles(kG + "/omega_se", t.omega_se);
+  f.write_doubles(kG + "/omega_ci95_low", t.omega_ci95_low);
+  f.write_doubles(kG + "/omega_ci95_high", t.omega_ci95_high);
+  f.write_doubles(kG + "/shrinkage", t.shrinkage);
+  f.write_doubles(kG + "/sigma_mmHg", {t.sigma, t.sigma_se, t.sigma_ci95_low, t.sigma_ci95_high});
+  f.write_doubles(kG + "/m2ll_trace", t.m2ll_trace);
+  f.write_doubles(kG + "/outer_wall_s", t.outer_wall_s);
+
+  const std::string pg = kG + "/patients";
+  f.write_strings(pg + "/patient_id", t.patient_id);
+  f.write_doubles(pg + "/age", t.age);
+  f.write_strings(pg + "/sex", t.sex);
+  f.write_ints(pg + "/status", t.status);
+  f.write_strings(pg + "/message", t.patient_message);
+  f.write_ints(pg + "/n_readings", t.n_readings);
+  f.write_ints(pg + "/n_simulations", t.patient_simulations);
+  f.write_doubles(pg + "/rmse_mmHg", t.rmse_mmHg);
+  for (auto [name, v] : {std::pair{"eta", &t.eta}, std::pair{"eta_se", &t.eta_se}, std::pair{"individual", &t.individual},
+                         std::pair{"population", &t.population}, std::pair{"population_ci95_low", &t.population_ci95_low},
+                         std::pair{"population_ci95_high", &t.population_ci95_high}})
+    f.write_doubles(pg + "/" + name, *v, {N, R});
+
+  const std::string rg = kG + "/readings";
+  f.write_ints(rg + "/patient_index", t.reading_patient);
+  f.write_strings(rg + "/kind", t.reading_kind);
+  f.write_doubles(rg + "/time_s", t.reading_time_s);
+  f.write_doubles(rg + "/observed", t.observed);
+  f.write_doubles(rg + "/ipred", t.ipred);
+  f.write_doubles(rg + "/pred", t.pred);
+
+  if (C > 0) {
+    const std::string cg = kG + "/selection";
+    f.create_group(cg);
+    f.write_attr_string(cg, "mode", t.selection_mode);
+    f.write_attr_string(cg, "chosen", t.chosen);
+    f.write_strings(cg + "/candidate", t.candidate);
+    f.write_ints(cg + "/n_params", t.candidate_n_params);
+    f.write_ints(cg + "/n_obs", t.candidate_n_obs);
+    f.write_doubles(cg + "/m2ll", t.candidate_m2ll);
+    f.write_doubles(cg + "/aic", t.candidate_aic);
+    f.write_doubles(cg + "/aicc", t.candidate_aicc);
+    f.write_doubles(cg + "/bic", t.candidate_bic);
+    f.write_strings(cg + "/message", t.candidate_message);
+    if (L > 0) {
+      f.write_strings(cg + "/lrt_smaller", t.lrt_smaller);
+      f.write_strings(cg + "/lrt_larger", t.lrt_larger);
+      f.write_ints(cg + "/lrt_df", t.lrt_df);
+      f.write_doubles(cg + "/lrt_statistic", t.lrt_statistic);
+      f.write_doubles(cg + "/lrt_p_value", t.lrt_p_value);
+    }
+  }
+  f.flush();
+}
+
+}  // namespace cvsid::results

@@ -1,0 +1,60 @@
+// The /population group of docs/schema.md (cvsid fit --population): population parameters with
+// standard errors and intervals, random-effect sds, residual error, likelihood and information
+// criteria, per-patient empirical-Bayes estimates with shrinkage and status, the readings with
+// their population and individual predictions, and the free-set selection table. Plain tables
+// in (cli/cmd_fit_population.cpp fills them from fitting/population.hpp); written whole once
+// the fit is done. Group attribute `population_version` (kPopulationVersion) versions the
+// layout; not thread-safe (results::File).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "results/h5file.hpp"
+
+namespace cvsid::results {
+
+inline constexpr std::int64_t kPopulationVersion = 1;
+
+struct PopulationTable {
+  // attributes
+  std::string model, site, method, message;
+  bool converged = false, sigma_known = false;
+  std::int64_t outer_iterations = 0, n_params = 0, n_obs = 0, n_patients_used = 0, simulations = 0;
+  double m2ll = 0, aic = 0, aicc = 0, bic = 0, wall_s = 0;
+  // population parameters (T = B + F): covariate coefficients of the log means, then the shared
+  // parameters' logs
+  std::vector<std::string> theta_names, theta_kind, theta_param, theta_term;  // (T)
+  std::vector<double> theta, theta_se, theta_ci95_low, theta_ci95_high;       // (T) log units
+  std::vector<double> theta_cov;                                              // (T, T)
+  std::vector<std::string> random_names;                                      // (R)
+  std::vector<double> omega, omega_se, omega_ci95_low, omega_ci95_high, shrinkage;  // (R)
+  double sigma = 0, sigma_se = 0, sigma_ci95_low = 0, sigma_ci95_high = 0;    // mmHg
+  std::vector<double> m2ll_trace, outer_wall_s;                               // (iterations)
+  // patients (N)
+  std::vector<std::string> patient_id, sex, patient_message;
+  std::vector<double> age, rmse_mmHg;
+  std::vector<std::int64_t> status, n_readings, patient_simulations;
+  std::vector<double> eta, eta_se, individual, population, population_ci95_low, population_ci95_high;  // (N, R)
+  // readings (M): patient index, kind (SBP/DBP), time, observed, individual and population predictions
+  std::vector<std::int64_t> reading_patient;
+  std::vector<std::string> reading_kind;
+  std::vector<double> reading_time_s, observed, ipred, pred;
+  // free-set selection (C candidates; L likelihood-ratio tests), empty without --candidates
+  std::string selection_mode;  // "population" | "per-patient"
+  std::vector<std::string> candidate;                                       // (C)
+  std::vector<std::int64_t> candidate_n_params, candidate_n_obs;            // (C)
+  std::vector<double> candidate_m2ll, candidate_aic, candidate_aicc, candidate_bic;  // (C)
+  std::vector<std::string> candidate_message;                               // (C)
+  std::string chosen;
+  std::vector<std::string> lrt_smaller, lrt_larger;                         // (L)
+  std::vector<std::int64_t> lrt_df;
+  std::vector<double> lrt_statistic, lrt_p_value;
+};
+
+// Writes /population (replacing nothing: the group must not exist) and flushes.
+// std::invalid_argument when the table's shapes disagree.
+void write_population(File& f, const PopulationTable& t);
+
+}  // namespace cvsid::results

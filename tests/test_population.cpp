@@ -1,0 +1,301 @@
+// Population (mixed-effects) fits, fitting/population.hpp:
+//   - a linear random-intercept model with a shared slope, balanced design: the fit equals the
+//     closed-form maximum-likelihood estimates (derived in the test: between/within sums of
+//     squares) and their -2LL; the intercept's standard error is sqrt((sigma^2 + n tau^2)/(N n));
+//   - a nonlinear model: the Laplace objective at the final modes equals the linearised -2LL of
+//     the last population step (the FOCE-I identity at the modes);
+//   - option validation names the field;
+//   - recovery on a small synthetic population simulated with the engine (model D, two cuff
+//     readings per patient, ln K2 = theta0 + theta_age (age - 40) + theta_sex female + eta,
+//     omega 0.3, noise sd 5 mmHg): theta_age and theta_sex within their 95 % intervals, omega
+//     within the band stated there.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "core/models/closed_loop.hpp"
+#include "fitting/fit.hpp"
+#include "fitting/population.hpp"
+#include "test_util.hpp"
+
+using namespace cvsid;
+using namespace cvsid::fitting;
+
+namespace {
+
+// y_j = psi + c t_j: psi the random intercept, c shared (not exponentiated: the fit is generic
+// in what the model does with its "log" parameters).
+class LinearModel final : public PatientModel {
+ public:
+  LinearModel(std::vector<double> t, std::vector<double> y) : t_(std::move(t)), y_(std::move(y)) {}
+  bool eval(const std::vector<double>& p, std::vector<double>& r, std::vector<double>& jac, std::string&) const override {
+    r.clear();
+    jac.clear();
+    for (size_t j = 0; j < t_.size(); ++j) {
+      r.push_back(p[0] + p[1] * t_[j] - y_[j]);
+      jac.push_back(1.0);
+      jac.push_back(t_[j]);
+    }
+    return true;
+  }
+
+ private:
+  std::vector<double> t_, y_;
+};
+
+PopulationOptions linear_options() {
+  PopulationOptions o;
+  o.random_names = {"a"};
+  o.shared_names = {"c"};
+  o.beta_names = {"a:intercept"};
+  o.beta0 = {0.0};
+  o.phi0 = {0.0};
+  o.omega0 = {1.0};
+  o.sigma0 = 1.0;
+  o.psi_lo = {-100};
+  o.psi_hi = {100};
+  o.param_tolerance = 1e-4;
+  o.ll_tolerance = 1e-8;
+  return o;
+}
+
+}  // namespace
+
+TEST(Population, LinearRandomInterceptEqualsClosedFormML) {
+  const int N = 30, n = 4;
+  const std::vector<double> t = {-1.5, -0.5, 0.5, 1.5};  // centred: c is orthogonal to the intercepts
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<std::vector<double>> y(N);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < N; ++i) {
+    const double b = 2.0 + 0.8 * z(rng);
+    for (int j = 0; j < n; ++j) y[i].push_back(b + 0.7 * t[j] + 0.5 * z(rng));
+    pts.push_back({[t, yi = y[i]] { return std::make_unique<LinearModel>(t, yi); }, {1.0}});
+  }
+  // Closed form (balanced one-way random effects with a within-group covariate, ML):
+  // c = sum t_j y_ij / (N sum t_j^2); mu = grand mean; sigma^2 = SSW / (N (n - 1)) with SSW the
+  // within sum of squares after c; n tau^2 + sigma^2 = SSB / N, SSB = n sum (ybar_i - mu)^2.
+  double stt = 0, sty = 0, mu = 0;
+  for (double v : t) stt += v * v;
+  std::vector<double> ybar(N, 0.0);
+  for (int i = 0; i < N; ++i) {
+    for (int j = 0; j < n; ++j) sty += t[j] * y[i][j], ybar[i] += y[i][j] / n;
+    mu += ybar[i] / N;
+  }
+  const double c = sty / (N * stt);
+  double ssw = 0, ssb = 0;
+  for (int i = 0; i < N; ++i) {
+    for (int j = 0; j < n; ++j) ssw += std::pow(y[i][j] - ybar[i] - c * t[j], 2);
+    ssb += n * std::pow(ybar[i] - mu, 2);
+  }
+  const double s2 = ssw / (N * (n - 1)), tau2 = (ssb / N - s2) / n;
+  ASSERT_GT(tau2, 0);
+  const double m2ll = N * (n - 1) * std::log(s2) + N * std::log(s2 + n * tau2) + N * n * std::log(2 * M_PI) + N * n;
+
+  const PopulationResult r = fit_population(pts, linear_options());
+  ASSERT_TRUE(r.converged) << r.message;
+  EXPECT_NEAR(r.beta[0], mu, 1e-6);
+  EXPECT_NEAR(r.phi[0], c, 1e-6);
+  EXPECT_NEAR(r.sigma, std::sqrt(s2), 1e-5);
+  EXPECT_NEAR(r.omega[0], std::sqrt(tau2), 1e-5);
+  EXPECT_NEAR(r.m2ll, m2ll, 1e-6);
+  EXPECT_NEAR(r.beta_se[0], std::sqrt((s2 + n * tau2) / (N * n)), 1e-6);
+  EXPECT_NEAR(r.phi_se[0], std::sqrt(s2 / (N * stt)), 1e-6);
+  EXPECT_EQ(r.n_params, 4);
+  EXPECT_EQ(r.n_obs, N * n);
+  EXPECT_NEAR(r.aic, m2ll + 8, 1e-6);
+  EXPECT_NEAR(r.bic, m2ll + 4 * std::log(N * n), 1e-6);
+  // The modes are the BLUPs: tau^2 / (tau^2 + sigma^2 / n) (ybar_i - c tbar - mu), tbar = 0.
+  for (int i = 0; i < N; ++i) EXPECT_NEAR(r.patients[i].eta[0], tau2 / (tau2 + s2 / n) * (ybar[i] - mu), 1e-6);
+}
+
+namespace {
+// y_j = exp(psi) t_j / (1 + exp(psi) t_j) + c: saturating, nonlinear in psi.
+class SaturatingModel final : public PatientModel {
+ public:
+  explicit SaturatingModel(std::vector<double> y) : y_(std::move(y)) {}
+  bool eval(const std::vector<double>& p, std::vector<double>& r, std::vector<double>& jac, std::string&) const override {
+    r.clear();
+    jac.clear();
+    const double k = std::exp(p[0]);
+    for (size_t j = 0; j < y_.size(); ++j) {
+      const double t = 0.5 * (j + 1), f = k * t / (1 + k * t);
+      r.push_back(f + p[1] - y_[j]);
+      jac.push_back(f * (1 - f));  // d f / d ln k
+      jac.push_back(1.0);
+    }
+    return true;
+  }
+
+ private:
+  std::vector<double> y_;
+};
+}  // namespace
+
+TEST(Population, LaplaceAtTheModesEqualsTheLinearisedObjective) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 40; ++i) {
+    const double k = std::exp(0.3 + 0.4 * z(rng));
+    std::vector<double> y;
+    for (int j = 0; j < 5; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.02 * z(rng));
+    pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
+  }
+  PopulationOptions o = linear_options();
+  o.omega0 = {0.2};
+  o.sigma0 = 0.05;
+  o.ll_tolerance = 1e-6;
+  const PopulationResult r = fit_population(pts, o);
+  ASSERT_TRUE(r.converged) << r.message;
+  // At converged modes the nonlinear Laplace objective and the linear-Gaussian -2LL of the last
+  // step agree to the stopping rule's precision.
+  EXPECT_NEAR(r.m2ll, r.m2ll_trace.back(), 1e-3);
+  EXPECT_NEAR(r.beta[0], 0.3, 3 * r.beta_se[0]);
+  EXPECT_NEAR(r.phi[0], 0.2, 3 * r.phi_se[0]);
+}
+
+TEST(Population, OptionsAreValidatedNamingTheField) {
+  PopulationOptions o = linear_options();
+  o.omega0 = {0.0};
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("omega0=0: must be within (0, 10)"), std::string::npos);
+  o = linear_options();
+  o.sigma = -1;
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("sigma=-1: must be >= 0"), std::string::npos);
+  o = linear_options();
+  o.random_names.clear();
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("random: at least one"), std::string::npos);
+  o = linear_options();
+  o.beta0 = {0.0, 1.0};
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("beta0: one start value per population parameter (1)"),
+            std::string::npos);
+}
+
+TEST(Population, FailingPatientIsExcludedWithItsReason) {
+  class Failing final : public PatientModel {
+   public:
+    bool eval(const std::vector<double>&, std::vector<double>&, std::vector<double>&, std::string& msg) const override {
+      msg = "integrator failure at t = 3 s";
+      return false;
+    }
+  };
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 20; ++i) {
+    std::vector<double> y;
+    const double b = 1 + z(rng);
+    for (int j = 0; j < 3; ++j) y.push_back(b + 0.3 * z(rng));
+    pts.push_back({[y] { return std::make_unique<LinearModel>(std::vector<double>{-1, 0, 1}, y); }, {1.0}});
+  }
+  pts.push_back({[] { return std::make_unique<Failing>(); }, {1.0}});
+  pts.push_back({[]() -> std::unique_ptr<PatientModel> { throw InputError("P9.csv: no such file"); }, {1.0}});
+  const PopulationResult r = fit_population(pts, linear_options());
+  EXPECT_TRUE(r.converged) << r.message;
+  EXPECT_EQ(r.n_patients_used, 20);
+  EXPECT_EQ(r.patients[20].status, FitStatus::Failed);
+  EXPECT_NE(r.patients[20].message.find("excluded: model failed at the conditional mode's start: integrator failure"),
+            std::string::npos)
+      << r.patients[20].message;
+  EXPECT_NE(r.patients[21].message.find("excluded: P9.csv: no such file"), std::string::npos);
+  EXPECT_NE(r.message.find("2 patient(s) excluded"), std::string::npos);
+}
+
+namespace {
+
+// A UCI-like exercise test shortened for CI: rest to 30 s (cuff reading at 20 s), then HR and
+// workload ramp linearly to the peak at 90 s (cuff reading at 90 s); HR from the patient's
+// resting HR to 85 % of 220 - age.
+struct SynthPatient {
+  InputSignals in;
+  Readings r;
+  double age = 0, female = 0, ln_k2 = 0;
+};
+
+InputSignals protocol(double hr_rest, double hr_peak) {
+  InputSignals s;
+  const std::vector<double> t = {0, 30, 90};
+  s.channels = {PiecewiseLinear{t, {hr_rest, hr_rest, hr_peak}}, PiecewiseLinear{t, {0, 0, 1}}};
+  return s;
+}
+
+CvodesOptions kernel_tol() {
+  CvodesOptions o;
+  o.rtol = o.atol = 1e-5;
+  return o;
+}
+
+// Readings of model D at the truth plus N(0, 5^2) noise: the engine's own reading definition
+// (fitting/problem.hpp), so the data are what the fitted model would read.
+std::vector<SynthPatient> synthetic_population(int N, double theta0, double theta_age, double theta_sex, double omega,
+                                               double noise, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<SynthPatient> out;
+  const auto table = models::ClosedLoop::params();
+  for (int i = 0; i < N; ++i) {
+    SynthPatient s;
+    s.age = 25 + 50 * (i + U(rng)) / N;  // ages spread evenly over 25-75
+    s.female = i % 2;
+    s.ln_k2 = theta0 + theta_age * (s.age - 40) + theta_sex * s.female + omega * z(rng);
+    s.in = protocol(60 + 20 * U(rng), 0.85 * (220 - s.age));
+    Readings r{{20.0, 90.0}, {100, 100}, {70, 70}};
+    auto pb = make_closed_loop_problem(s.in, 0.0, r, "ao", kernel_tol(), FitIntegrator::lanes);
+    std::vector<double> p;
+    for (const auto& q : table) p.push_back(q.value);
+    p[models::ClosedLoop::K2] = std::exp(s.ln_k2);
+    Prediction pred;
+    const auto o = pb->simulate(p, {}, pred);
+    EXPECT_TRUE(o.ok()) << o.message;
+    for (int k = 0; k < 2; ++k) r.sbp[k] = pred.sbp[k] + noise * z(rng), r.dbp[k] = pred.dbp[k] + noise * z(rng);
+    s.r = r;
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(Population, SyntheticModelDPopulationRecoversAgeAndSexEffects) {
+  const double theta0 = std::log(0.48), theta_age = -0.02, theta_sex = -0.3, omega = 0.3;
+  const auto pop = synthetic_population(32, theta0, theta_age, theta_sex, omega, 5.0, 20261217);
+  const auto table = models::ClosedLoop::params();
+  std::vector<double> p;
+  for (const auto& q : table) p.push_back(q.value);
+  std::vector<PopulationPatient> pts;
+  for (const auto& s : pop)
+    pts.push_back({[&s, p] {
+                     return make_problem_model(make_closed_loop_problem(s.in, 0.0, s.r, "ao", kernel_tol(), FitIntegrator::lanes),
+                                               p, {models::ClosedLoop::K2});
+                   },
+                   {1.0, s.age - 40, s.female}});
+  PopulationOptions o;
+  o.random_names = {"K2"};
+  o.beta_names = {"K2:intercept", "K2:age", "K2:sex"};
+  o.beta0 = {std::log(0.48), 0, 0};
+  o.omega0 = {0.5};
+  o.psi_lo = {std::log(0.48 / 100)};
+  o.psi_hi = {std::log(0.48 * 100)};
+  o.threads = 2;
+  const PopulationResult r = fit_population(pts, o);
+  ASSERT_TRUE(r.converged) << r.message;
+  EXPECT_EQ(r.n_patients_used, 32);
+  EXPECT_NEAR(r.beta[1], theta_age, 1.96 * r.beta_se[1]);
+  EXPECT_NEAR(r.beta[2], theta_sex, 1.96 * r.beta_se[2]);
+  EXPECT_NEAR(r.sigma, 5.0, 1.96 * r.sigma_se);
+  EXPECT_NEAR(r.omega[0], omega, 1.96 * r.omega_se[0]);
+}
+
+TEST(Population, ChiSquareSurvivalAtTabulatedQuantiles) {
+  // 95 % and 99 % quantiles of chi-square with 1-4 degrees of freedom (NIST/SEMATECH table).
+  EXPECT_NEAR(chi2_survival(3.841458820694124, 1), 0.05, 1e-12);
+  EXPECT_NEAR(chi2_survival(5.991464547107979, 2), 0.05, 1e-12);
+  EXPECT_NEAR(chi2_survival(7.814727903251178, 3), 0.05, 1e-12);
+  EXPECT_NEAR(chi2_survival(9.487729036781154, 4), 0.05, 1e-12);
+  EXPECT_NEAR(chi2_survival(6.634896601021214, 1), 0.01, 1e-12);
+  EXPECT_NEAR(chi2_survival(11.34486673014437, 3), 0.01, 1e-12);
+  EXPECT_EQ(chi2_survival(0.0, 2), 1.0);
+}
