@@ -141,6 +141,10 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   for (int k : s.shared) o.shared_names.push_back(rs.table[k].name), o.phi0.push_back(std::log(rs.p0[k]));
   o.sigma = a.sigma;
   o.threads = threads;
+  o.on_iteration = [](int it, double m2ll, double change, double wall) {
+    std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE, %.1f s\n", it, m2ll,
+                 change, wall);
+  };
   std::vector<fitting::PopulationPatient> patients;
   for (size_t i = 0; i < pts.size(); ++i) {
     // X_i: row j holds 1 and the terms of random parameter j in its block of beta.

@@ -367,8 +367,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     res.m2ll_trace.push_back(m2ll);
     res.outer_wall_s.push_back(seconds_since(t_iter));
     res.outer_iterations = outer;
-    std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE, %.1f s\n", outer,
-                 m2ll, rel, res.outer_wall_s.back());
+    if (opt.on_iteration) opt.on_iteration(outer, m2ll, rel, res.outer_wall_s.back());
     const bool settled = std::isfinite(m2ll_prev) && std::abs(m2ll - m2ll_prev) < opt.ll_tolerance && rel < opt.param_tolerance;
     m2ll_prev = m2ll;
     if (settled) {

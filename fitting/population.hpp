@@ -81,6 +81,9 @@ struct PopulationOptions {
   double ll_tolerance = 0.01;             // |change of -2LL| to stop
   double param_tolerance = 1e-2;          // |change| / standard error of every parameter to stop
   int threads = 1;
+  // Called after every outer iteration (e.g. a progress line): iteration (1-based), -2LL, the
+  // largest parameter change in standard errors, the iteration's wall time (s).
+  std::function<void(int, double, double, double)> on_iteration;
   // Throws InputError naming the field, its value and the rule.
   void validate() const;
 };

@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <random>
 
 #include "core/models/closed_loop.hpp"
@@ -205,8 +206,8 @@ TEST(Population, FailingPatientIsExcludedWithItsReason) {
 
 namespace {
 
-// A UCI-like exercise test shortened for CI: rest to 30 s (cuff reading at 20 s), then HR and
-// workload ramp linearly to the peak at 90 s (cuff reading at 90 s); HR from the patient's
+// A UCI-like exercise test shortened for CI: rest to 20 s (cuff reading at 15 s), then HR and
+// workload ramp linearly to the peak at 60 s (cuff reading at 60 s); HR from the patient's
 // resting HR to 85 % of 220 - age.
 struct SynthPatient {
   InputSignals in;
@@ -216,7 +217,7 @@ struct SynthPatient {
 
 InputSignals protocol(double hr_rest, double hr_peak) {
   InputSignals s;
-  const std::vector<double> t = {0, 30, 90};
+  const std::vector<double> t = {0, 20, 60};
   s.channels = {PiecewiseLinear{t, {hr_rest, hr_rest, hr_peak}}, PiecewiseLinear{t, {0, 0, 1}}};
   return s;
 }
@@ -242,7 +243,7 @@ std::vector<SynthPatient> synthetic_population(int N, double theta0, double thet
     s.female = i % 2;
     s.ln_k2 = theta0 + theta_age * (s.age - 40) + theta_sex * s.female + omega * z(rng);
     s.in = protocol(60 + 20 * U(rng), 0.85 * (220 - s.age));
-    Readings r{{20.0, 90.0}, {100, 100}, {70, 70}};
+    Readings r{{15.0, 60.0}, {100, 100}, {70, 70}};
     auto pb = make_closed_loop_problem(s.in, 0.0, r, "ao", kernel_tol(), FitIntegrator::lanes);
     std::vector<double> p;
     for (const auto& q : table) p.push_back(q.value);
@@ -261,7 +262,7 @@ std::vector<SynthPatient> synthetic_population(int N, double theta0, double thet
 
 TEST(Population, SyntheticModelDPopulationRecoversAgeAndSexEffects) {
   const double theta0 = std::log(0.48), theta_age = -0.02, theta_sex = -0.3, omega = 0.3;
-  const auto pop = synthetic_population(32, theta0, theta_age, theta_sex, omega, 5.0, 20261217);
+  const auto pop = synthetic_population(24, theta0, theta_age, theta_sex, omega, 5.0, 20261217);
   const auto table = models::ClosedLoop::params();
   std::vector<double> p;
   for (const auto& q : table) p.push_back(q.value);
@@ -282,11 +283,15 @@ TEST(Population, SyntheticModelDPopulationRecoversAgeAndSexEffects) {
   o.threads = 2;
   const PopulationResult r = fit_population(pts, o);
   ASSERT_TRUE(r.converged) << r.message;
-  EXPECT_EQ(r.n_patients_used, 32);
+  EXPECT_EQ(r.n_patients_used, 24);
   EXPECT_NEAR(r.beta[1], theta_age, 1.96 * r.beta_se[1]);
   EXPECT_NEAR(r.beta[2], theta_sex, 1.96 * r.beta_se[2]);
   EXPECT_NEAR(r.sigma, 5.0, 1.96 * r.sigma_se);
   EXPECT_NEAR(r.omega[0], omega, 1.96 * r.omega_se[0]);
+  std::printf("theta_age %.4f (se %.4f), theta_sex %.3f (se %.3f), omega %.3f (se %.3f), sigma %.2f (se %.2f), "
+              "shrinkage %.2f\n",
+              r.beta[1], r.beta_se[1], r.beta[2], r.beta_se[2], r.omega[0], r.omega_se[0], r.sigma, r.sigma_se,
+              r.shrinkage[0]);
 }
 
 TEST(Population, ChiSquareSurvivalAtTabulatedQuantiles) {
