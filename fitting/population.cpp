@@ -22,6 +22,8 @@ constexpr double kLn2Pi = 1.8378770664093453;
 // (a factor e^10 between patients) no physiological parameter varies.
 constexpr double kLnOmegaLo = -9.210340371976182, kLnOmegaHi = 2.302585092994046;
 
+constexpr double kModeTolerance = 5e-4;
+
 using Mat = Eigen::MatrixXd;
 using Vec = Eigen::VectorXd;
 using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -107,8 +109,11 @@ void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOpti
       Mat Hl = H;
       Hl.diagonal() += lambda * H.diagonal();
       const Vec d = clamp_eta(cur.eta - Hl.ldlt().solve(g)) - cur.eta;
-      const double predicted = -(2 * g.dot(d) + d.dot(H * d));  // objective units (chi-square)
-      if (!(predicted > 1e-6) || d.cwiseAbs().maxCoeff() < 1e-7) {
+      // Stop when the Gauss-Newton step would lower the objective (chi-square units) by less
+      // than kModeTolerance: the per-patient fit's statistical rule (fitting/fit.hpp), a step of
+      // at most sqrt(2 x) = 0.03 conditional standard errors.
+      const double predicted = -(2 * g.dot(d) + d.dot(H * d));
+      if (!(predicted > kModeTolerance) || d.cwiseAbs().maxCoeff() < 1e-7) {
         s.status = FitStatus::Converged;
         s.message.clear();
         stepped = false;
@@ -384,7 +389,14 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   res.beta_se.assign(se_gamma.begin(), se_gamma.begin() + B);
   res.phi_se.assign(se_gamma.begin() + B, se_gamma.end());
   res.omega_se.resize(R);
-  for (Eigen::Index j = 0; j < R; ++j) res.omega_se[j] = pv.omega(j) * se_x[j];
+  for (Eigen::Index j = 0; j < R; ++j) {
+    res.omega_se[j] = pv.omega(j) * se_x[j];
+    if (std::log(pv.omega(j)) < kLnOmegaLo + 1e-3) {  // on the boundary: no curvature to read a SE from
+      res.omega_se[j] = kNaN;
+      res.message += (res.message.empty() ? "" : "; ") + opt.random_names[j] +
+                     ": random-effect sd at its lower limit 1e-4 (no between-patient variation found)";
+    }
+  }
   res.sigma_se = sigma_known ? 0.0 : pv.sigma * se_x[R];
   res.gamma_cov = cov;
   const Vec w2 = pv.omega.array().square().inverse().matrix();
@@ -441,9 +453,11 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   res.aic = res.m2ll + 2 * k;
   res.aicc = n - k - 1 > 0 ? res.aic + 2 * k * (k + 1) / (n - k - 1) : kNaN;
   res.bic = res.m2ll + k * std::log(n);
-  if (res.message.empty())
+  const std::string notes = res.message;
+  if (res.message.empty() || res.n_patients_used > 0)
     res.message = res.converged ? "converged after " + std::to_string(res.outer_iterations) + " outer iterations"
                                 : "not converged: outer iteration limit (" + std::to_string(opt.max_outer) + ")";
+  if (!notes.empty() && res.n_patients_used > 0) res.message += "; " + notes;
   const size_t excluded = N - static_cast<size_t>(res.n_patients_used);
   if (excluded > 0) res.message += "; " + std::to_string(excluded) + " patient(s) excluded";
   res.wall_s = seconds_since(t_start);

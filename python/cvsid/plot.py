@@ -673,6 +673,13 @@ class Plotter:
         self.run("fit_starts", self.fig_fit_starts)
         self.run("fit_correlation", self.fig_fit_correlation)
 
+    # ------------------------------------------------------------------ /population
+    def population(self):
+        if node(self.f, "/population") is None:
+            return
+        from . import population, readers
+        self.run("population", lambda: self.draw(population.figures(readers.read_population(self.src))))
+
     # ------------------------------------------------------------------ /study
     def study_indices(self, group, keys):
         pn, on = strs(self.f, "/study/param_names"), strs(self.f, "/study/output_names")
@@ -819,13 +826,14 @@ def main(argv=None):
         p.simulation()
         p.batch()
         p.fit()
+        p.population()
         p.study()
         p.tune()
     if p.failed:
         sys.stderr.write(f"plot.py: {a.file}: {len(p.failed)} figure(s) failed: {', '.join(p.failed)}\n")
         return 1
     if not p.written:
-        sys.stderr.write(f"plot.py: {a.file}: nothing to plot (no /simulation, /batch, /fit, /study or /tune data)\n")
+        sys.stderr.write(f"plot.py: {a.file}: nothing to plot (no /simulation, /batch, /fit, /population, /study or /tune data)\n")
     return 0
 
 

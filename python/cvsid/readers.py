@@ -456,3 +456,50 @@ def read_tune_optimum(path):
         if "time_s" in o:
             out["run"] = pd.DataFrame({k: o[k][()] for k in ("time_s", "p_ref", "p_sa", "u") if k in o})
         return out
+
+
+def read_population(path):
+    """/population (cvsid fit --population): a dict of DataFrames — "theta" (population
+    parameters: name, kind, param, term, estimate, se, ci95_low, ci95_high; log units), "random"
+    (param, omega, omega_se, omega_ci95_low, omega_ci95_high, shrinkage), "patients" (one row
+    per patient: patient_id, age, sex, status, message, rmse_mmHg, n_readings and per random
+    parameter P: P (individual estimate), P_eta, P_eta_se, P_pop, P_pop_lo, P_pop_hi),
+    "readings" (patient_index, kind, time_s, observed, pred, ipred), "selection" and "lrt"
+    (empty without --candidates) — and "attrs" (the group's attributes, sigma_mmHg)."""
+    with _open(path, "/population") as f:
+        g = f["/population"]
+        theta = pd.DataFrame({"name": _strs(g["theta_names"]), "kind": _strs(g["theta_kind"]),
+                              "param": _strs(g["theta_param"]), "term": _strs(g["theta_term"]),
+                              "estimate": g["theta"][()], "se": g["theta_se"][()],
+                              "ci95_low": g["theta_ci95_low"][()], "ci95_high": g["theta_ci95_high"][()]})
+        rn = _strs(g["random_names"])
+        random = pd.DataFrame({"param": rn, **{k: g[k][()] for k in ("omega", "omega_se", "omega_ci95_low",
+                                                                       "omega_ci95_high", "shrinkage")}})
+        p = g["patients"]
+        patients = pd.DataFrame({"patient_id": _strs(p["patient_id"]), "age": p["age"][()], "sex": _strs(p["sex"]),
+                                 "status": p["status"][()], "message": _strs(p["message"]),
+                                 "rmse_mmHg": p["rmse_mmHg"][()], "n_readings": p["n_readings"][()]})
+        for j, name in enumerate(rn):
+            for col, ds in ((name, "individual"), (f"{name}_eta", "eta"), (f"{name}_eta_se", "eta_se"),
+                            (f"{name}_pop", "population"), (f"{name}_pop_lo", "population_ci95_low"),
+                            (f"{name}_pop_hi", "population_ci95_high")):
+                patients[col] = np.atleast_2d(p[ds][()])[:, j] if len(patients) else []
+        r = g["readings"]
+        readings = pd.DataFrame({"patient_index": r["patient_index"][()], "kind": _strs(r["kind"]),
+                                 "time_s": r["time_s"][()], "observed": r["observed"][()], "pred": r["pred"][()],
+                                 "ipred": r["ipred"][()]})
+        selection, lrt = pd.DataFrame(), pd.DataFrame()
+        if "selection" in g:
+            s = g["selection"]
+            selection = pd.DataFrame({"candidate": _strs(s["candidate"]), "n_params": s["n_params"][()],
+                                      "m2ll": s["m2ll"][()], "aic": s["aic"][()], "aicc": s["aicc"][()],
+                                      "bic": s["bic"][()], "message": _strs(s["message"])})
+            selection.attrs.update({k: _attr(s, k) for k in s.attrs.keys()})
+            if "lrt_smaller" in s:
+                lrt = pd.DataFrame({"smaller": _strs(s["lrt_smaller"]), "larger": _strs(s["lrt_larger"]),
+                                    "df": s["lrt_df"][()], "statistic": s["lrt_statistic"][()],
+                                    "p_value": s["lrt_p_value"][()]})
+        attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+        attrs["sigma_mmHg"], attrs["sigma_se"] = (float(v) for v in g["sigma_mmHg"][()][:2])
+        return {"theta": theta, "random": random, "patients": patients, "readings": readings, "selection": selection,
+                "lrt": lrt, "attrs": attrs}
