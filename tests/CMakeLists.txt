@@ -28,7 +28,7 @@ cvsid_test(test_data_uci cvsid_data)
 # --- fitting
 cvsid_test(test_fitting cvsid_fitting cvsid_results)
 cvsid_test(test_fit_kernel cvsid_fitting cvsid_data)
-cvsid_test(test_population cvsid_fitting cvsid_data)
+cvsid_test(test_population cvsid_fitting cvsid_data cvsid_results)
 # --- studies
 cvsid_test(test_tuning cvsid_studies cvsid_results)
 cvsid_test(test_studies cvsid_studies cvsid_results)

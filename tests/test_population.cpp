@@ -11,6 +11,7 @@
 //     within the band stated there.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -18,6 +19,7 @@
 #include "core/models/closed_loop.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/population.hpp"
+#include "results/h5file.hpp"
 #include "test_util.hpp"
 
 using namespace cvsid;
@@ -303,4 +305,69 @@ TEST(Population, ChiSquareSurvivalAtTabulatedQuantiles) {
   EXPECT_NEAR(chi2_survival(6.634896601021214, 1), 0.01, 1e-12);
   EXPECT_NEAR(chi2_survival(11.34486673014437, 3), 0.01, 1e-12);
   EXPECT_EQ(chi2_survival(0.0, 2), 1.0);
+}
+
+TEST(PopulationCli, BadSettingsAreRefusedNamingTheFlag) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_cli";
+  const std::string cohort = std::string(" --cohort '") + CVSID_SOURCE_DIR + "/data/sets/synthetic/patients.csv'";
+  const std::string out = " --out '" + (dir / "p.h5").string() + "'";
+  struct Case {
+    std::string args, message;
+  } cases[] = {
+      {"--random K9", "cvsid: error: --random K9: unknown parameter K9 for model closed-loop (known: "},
+      {"--random K2 --covariates 'T1: age'", "cvsid: error: --covariates T1: age: T1 is not a random-effect parameter (--random K2)"},
+      {"--random K2 --covariates 'K2 age'", "cvsid: error: --covariates K2 age: \"K2 age\": expected PARAM: term, term"},
+      {"--random K2 --covariates 'K2: agee'", "cvsid: error: --covariates K2: \"agee\""},
+      {"--random K2 --candidates 'k_w,k_v'", "must contain the random-effect parameter(s) K2"},
+      {"--random K2 --fixed K2", "cvsid: error: --fixed: K2 is already a random-effect parameter (--random)"},
+      {"--random K2 --free K2", "cvsid: error: --free K2: not used with --population (use --random and --fixed)"},
+      {"--random K2 --sigma -1", "cvsid: error: --sigma -1: must be >= 0 mmHg"},
+  };
+  for (const auto& c : cases) {
+    const auto r = test_util::run_cvsid("fit --population" + cohort + out + " " + c.args, dir);
+    EXPECT_EQ(r.status, 2) << c.args << ": " << r.err;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.args << ": " << r.err;
+  }
+  const auto r = test_util::run_cvsid("fit" + cohort + out + " --random K2 --candidates 'K2; K2,k_w'", dir);
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("--candidates: needs --population"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "p.h5"));
+}
+
+TEST(PopulationCli, CandidatesWriteTheSelectionTableAndTheChosenFit) {
+  // The bundled synthetic cohort (6 patients), beat readings of the first 20 s: two candidates,
+  // K2 random alone and with k_w shared; nested, so one likelihood-ratio test.
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_cli2";
+  std::filesystem::remove_all(dir);
+  const std::string out = (dir / "p.h5").string();
+  const auto r = test_util::run_cvsid(std::string("--threads 2 fit --population --cohort '") + CVSID_SOURCE_DIR +
+                                          "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' "
+                                          "--candidates 'K2; K2,k_w' --out '" + out + "'",
+                                      dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto f = results::File::open(out, results::Mode::ReadOnly);
+  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 1);
+  EXPECT_EQ(f.read_attr_int("/population", "n_patients"), 6);
+  EXPECT_EQ(f.read_strings("/population/selection/candidate"), (std::vector<std::string>{"K2", "K2,k_w"}));
+  const auto m2ll = f.read_doubles("/population/selection/m2ll").data;
+  const auto k = f.read_ints("/population/selection/n_params").data;
+  EXPECT_EQ(k, (std::vector<std::int64_t>{4, 5}));  // intercept, age, omega, sigma (+ k_w)
+  const auto aic = f.read_doubles("/population/selection/aic").data;
+  for (size_t c = 0; c < 2; ++c) EXPECT_NEAR(aic[c], m2ll[c] + 2 * k[c], 1e-9);
+  EXPECT_EQ(f.read_strings("/population/selection/lrt_smaller"), (std::vector<std::string>{"K2"}));
+  const double stat = f.read_doubles("/population/selection/lrt_statistic").data.at(0);
+  EXPECT_NEAR(stat, m2ll[0] - m2ll[1], 1e-9);
+  EXPECT_NEAR(f.read_doubles("/population/selection/lrt_p_value").data.at(0), chi2_survival(std::max(stat, 0.0), 1), 1e-12);
+  const std::string chosen = f.read_attr_string("/population/selection", "chosen");
+  EXPECT_EQ(chosen, aic[0] <= aic[1] ? "K2" : "K2,k_w");
+  EXPECT_NEAR(f.read_attr_double("/population", "aic"), std::min(aic[0], aic[1]), 1e-9);
+  EXPECT_EQ(f.shape("/population/patients/individual"), (std::vector<std::size_t>{6, 1}));
+  // readings: observed = the measured values, ipred - observed = the residuals (rmse per patient)
+  const auto idx = f.read_ints("/population/readings/patient_index").data;
+  const auto obs = f.read_doubles("/population/readings/observed").data;
+  const auto ipred = f.read_doubles("/population/readings/ipred").data;
+  const auto rmse = f.read_doubles("/population/patients/rmse_mmHg").data;
+  std::vector<double> ss(6, 0.0), n(6, 0.0);
+  for (size_t m = 0; m < idx.size(); ++m) ss[idx[m]] += std::pow(ipred[m] - obs[m], 2), n[idx[m]] += 1;
+  for (size_t i = 0; i < 6; ++i) EXPECT_NEAR(rmse[i], std::sqrt(ss[i] / n[i]), 1e-9);
 }
