@@ -3,7 +3,11 @@
 (data/sets/population/generate.py): recovery of the age slope and sex effect of ln K2 and of the
 random-effect sd. Prints one table (docs/benchmarks.md, "Population fits").
 
-    /usr/bin/python3 bench/population_synthetic.py build 200 pop200     # N patients in DIR
+    /usr/bin/python3 bench/population_synthetic.py build 200 pop200 [K2,k_v [k_v]]
+
+N patients in DIR (generated there if missing). Per-patient fits free the first set (default
+K2,k_v, the free set of today's UCI fits: two parameters from four readings); the population fit
+has K2 random with the age and sex terms and the second set shared (default k_v; "" for none).
 """
 import csv
 import math
@@ -26,6 +30,8 @@ def run(cmd):
 
 def main():
     build, n, work = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+    pp_free = sys.argv[4] if len(sys.argv) > 4 else "K2,k_v"
+    pop_fixed = sys.argv[5] if len(sys.argv) > 5 else "k_v"
     cvsid = os.path.join(build, "cli", "cvsid")
     here = os.path.dirname(os.path.abspath(__file__))
     if not os.path.exists(os.path.join(work, "patients.csv")):
@@ -40,9 +46,10 @@ def main():
     pop = os.path.join(work, "pop.h5")
     pp = os.path.join(work, "per_patient.h5")
     wall_pop = run([cvsid, "--threads", "2", "fit", "--population", "--cohort", os.path.join(work, "patients.csv"),
-                    "--random", "K2", "--covariates", "K2: age, sex", "--out", pop, "--force"])
+                    "--random", "K2", "--covariates", "K2: age, sex", "--out", pop, "--force"] +
+                   (["--fixed", pop_fixed] if pop_fixed else []))
     wall_pp = run([cvsid, "--threads", "2", "fit", "--cohort", os.path.join(work, "patients.csv"), "--model",
-                   "closed-loop", "--free", "K2", "--out", pp, "--force"])
+                   "closed-loop", "--free", pp_free, "--out", pp, "--force"])
     with h5py.File(pop) as f:
         g = f["population"]
         names = [s.decode() for s in g["theta_names"][()]]
@@ -58,7 +65,9 @@ def main():
         age = f["fit/age"][()]
         sex = np.array([s.decode() for s in f["fit/sex"][()]])
         st = f["fit/status"][()]
-        at_bound = int(np.sum((k2 <= 0.048 * 1.001) | (k2 >= 4.8 * 0.999)))
+        est = f["fit/estimate"][()]
+        at_bound = int(np.sum(np.any((est <= 0.1001 * np.array([0.48, 1.0])[:est.shape[1]]) |
+                                     (est >= 9.99 * np.array([0.48, 1.0])[:est.shape[1]]), axis=1)))
         pp_sims = int(f["fit/n_simulations"][()].sum())
     ok = st < 2
     X = np.column_stack([np.ones(ok.sum()), age[ok] - 40, (sex[ok] == "F").astype(float)])
@@ -80,8 +89,10 @@ def main():
     print("| sigma (mmHg) | %.3g | %.3g | |" % (truth["sigma"], sigma[0]))
     print("\npopulation: %d outer iterations, %d simulations, %.0f s wall (%s s per iteration), shrinkage %.2f" % (
         iters, sims, wall_pop, ", ".join("%.0f" % w for w in it_wall), shrink))
-    print("per-patient: %d simulations, %.0f s wall, %d of %d at a bound, %d usable" % (
-        pp_sims, wall_pp, at_bound, len(k2), ok.sum()))
+    print("per-patient (--free %s): %d simulations, %.0f s wall, %d of %d with an estimate at a bound, %d usable" % (
+        pp_free, pp_sims, wall_pp, at_bound, len(k2), ok.sum()))
+    print("population (--random K2 --fixed %s): %s" % (pop_fixed or "none", ", ".join(
+        "%s %.4g +- %.2g" % (nm, th[i], se[i]) for i, nm in enumerate(names) if not nm.startswith("K2:"))))
 
 
 if __name__ == "__main__":
