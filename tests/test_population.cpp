@@ -14,6 +14,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <random>
 
 #include "core/models/closed_loop.hpp"
@@ -331,6 +333,11 @@ TEST(PopulationCli, BadSettingsAreRefusedNamingTheFlag) {
   const auto r = test_util::run_cvsid("fit" + cohort + out + " --random K2 --candidates 'K2; K2,k_w'", dir);
   EXPECT_EQ(r.status, 2);
   EXPECT_NE(r.err.find("--candidates: needs --population"), std::string::npos) << r.err;
+  // The same settings from a fit.toml (keys: the flag names): read, then refused alike.
+  std::ofstream(dir / "pop.toml") << "population = true\nrandom = [\"K9\"]\ncovariates = \"K2: age, sex\"\n";
+  const auto t = test_util::run_cvsid("fit --config '" + (dir / "pop.toml").string() + "'" + cohort + out, dir);
+  EXPECT_EQ(t.status, 2);
+  EXPECT_NE(t.err.find("cvsid: error: --random K9: unknown parameter K9"), std::string::npos) << t.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "p.h5"));
 }
 
