@@ -104,32 +104,33 @@ void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOpti
     const Mat A = J.leftCols(R);
     const Vec g = A.transpose() * r / s2 + w2.asDiagonal() * cur.eta;
     const Mat H = A.transpose() * A / s2 + Mat(w2.asDiagonal());
-    bool stepped = false;
-    while (lambda < 1e10) {
+    // Stop when the undamped Gauss-Newton step would lower the objective (chi-square units) by
+    // less than kModeTolerance: the per-patient fit's statistical rule (fitting/fit.hpp), a step
+    // of at most sqrt(2 x) = 0.03 conditional standard errors.
+    auto step = [&](double lam) {
       Mat Hl = H;
-      Hl.diagonal() += lambda * H.diagonal();
-      const Vec d = clamp_eta(cur.eta - Hl.ldlt().solve(g)) - cur.eta;
-      // Stop when the Gauss-Newton step would lower the objective (chi-square units) by less
-      // than kModeTolerance: the per-patient fit's statistical rule (fitting/fit.hpp), a step of
-      // at most sqrt(2 x) = 0.03 conditional standard errors.
-      const double predicted = -(2 * g.dot(d) + d.dot(H * d));
-      if (!(predicted > kModeTolerance) || d.cwiseAbs().maxCoeff() < 1e-7) {
-        s.status = FitStatus::Converged;
-        s.message.clear();
-        stepped = false;
-        lambda = 1e10;  // done
-        break;
-      }
-      Point trial;
-      if (evaluate(cur.eta + d, trial, msg) && trial.obj < cur.obj) {
-        cur = std::move(trial);
-        lambda = std::max(lambda / 10, 1e-7);
-        stepped = true;
-        break;
-      }
-      lambda *= 10;
+      Hl.diagonal() += lam * H.diagonal();
+      return (clamp_eta(cur.eta - Hl.ldlt().solve(g)) - cur.eta).eval();
+    };
+    const Vec d0 = step(0.0);
+    if (!(-(2 * g.dot(d0) + d0.dot(H * d0)) > kModeTolerance) || d0.cwiseAbs().maxCoeff() < 1e-7) {
+      s.status = FitStatus::Converged;
+      s.message.clear();
+      break;
     }
-    if (!stepped) break;
+    bool accepted = false;
+    for (; lambda < 1e10 && !accepted; lambda *= 10) {
+      Point trial;
+      if (evaluate(cur.eta + step(lambda), trial, msg) && trial.obj < cur.obj) {
+        cur = std::move(trial);
+        accepted = true;
+      }
+    }
+    if (!accepted) {
+      s.message = "conditional mode: no step lowered the objective" + (msg.empty() ? "" : " (" + msg + ")");
+      break;
+    }
+    lambda = std::max(lambda / 100, 1e-7);  // the loop's last *10, then one decade less
   }
   s.eta = cur.eta;
   s.psi = mu + cur.eta;
