@@ -300,9 +300,6 @@ void run_fit_population(const FitArgs& a, const Common& common) {
     if (!(lo > 0 && hi > lo)) throw InputError("--bounds " + b + ": must be 0 < LOW < HIGH");
     rs.bounds[i] = {lo, hi};
   }
-  for (size_t i = 0; i < rs.table.size(); ++i)
-    if (!(rs.p0[i] >= rs.bounds[i].first && rs.p0[i] <= rs.bounds[i].second))
-      throw InputError(std::string(rs.table[i].name) + "=" + shortest(rs.p0[i]) + ": start outside its bounds");
   if (!a.site.empty() && a.site != "ao" && a.site != "sa") throw InputError("--site " + a.site + ": must be ao or sa");
   if (!(a.until > 0)) throw InputError("--until: must be > 0 s");
   if (!(a.sigma >= 0)) throw InputError("--sigma " + shortest(a.sigma) + ": must be >= 0 mmHg (0 = estimated)");
@@ -333,6 +330,9 @@ void run_fit_population(const FitArgs& a, const Common& common) {
       shared_sets.push_back(shared);
     }
   }
+  for (int i : random)
+    if (!(rs.p0[i] >= rs.bounds[i].first && rs.p0[i] <= rs.bounds[i].second))
+      throw InputError(std::string(rs.table[i].name) + "=" + shortest(rs.p0[i]) + ": start outside its bounds");
   std::vector<Spec> specs;
   for (const auto& sh : shared_sets) {
     for (int i : sh)
@@ -372,8 +372,8 @@ void run_fit_population(const FitArgs& a, const Common& common) {
   const int threads = a.threads > 0 ? a.threads : common.threads;
   std::vector<fitting::PopulationResult> fits;
   for (const Spec& s : specs) {
-    std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, random %s, shared %s, %d thread(s)\n", pts.size(),
-                 rs.model.c_str(), a.random.c_str(), s.name.c_str(), threads);
+    std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, free %s (random %s), %d thread(s)\n",
+                 pts.size(), rs.model.c_str(), s.name.c_str(), a.random.c_str(), threads);
     fits.push_back(fit_spec(s, rs, a, threads));
     std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
                  fits.back().aic, fits.back().message.c_str());
