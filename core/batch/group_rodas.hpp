@@ -133,9 +133,12 @@ class GroupRodas {
   }
   void find_pattern();
   void attempt();
-  // Zero of lane l's event c on its last step, as a fraction of the step in (0, s_max]; NaN if
-  // none is bracketed there. g0: the value at the step start.
-  double locate(int l, int c, double g0, double s_max) const;
+  // Zeros of event c on the lanes' last steps, as fractions of each lane's step in
+  // (0, s_max[l]], for the lanes in `want`; NaN where none is bracketed there (the value at the
+  // step start is g_[l][c]). All lanes iterate together, one pack evaluation of the dense
+  // output and the event functions per iteration: locating lane by lane was a seventh of the
+  // kernel's time.
+  std::array<double, L> locate(int c, const std::array<bool, L>& want, const std::array<double, L>& s_max) const;
   double next_knot(double t) const;
   static std::string num(double v) {
     char b[32];
@@ -153,6 +156,8 @@ class GroupRodas {
   std::array<std::array<double, NH>, L> held_{};
   std::array<std::array<double, NE>, L> g_{};  // event functions at the lane's t
   std::array<double, L> t_{}, h_lane_{};
+  // The inputs' linear piece of the last attempt (every lane's step lies in it): y_a + slope (t - t_a).
+  std::array<double, NU> in_ya_{}, in_ta_{}, in_slope_{};
   double t_ref_ = 0;  // time of a lane that is not waiting at a breakpoint (attempt's input piece)
   // Jacobian colouring: colour_of_[j], and for each (row i, colour k) the column it belongs to.
   bool have_pattern_ = false;
@@ -356,36 +361,53 @@ double GroupRodas<M, Pack>::next_knot(double t) const {
 }
 
 template <HeldModeModel M, class Pack>
-double GroupRodas<M, Pack>::locate(int l, int c, double g0, double s_max) const {
-  std::array<double, NX> x;
-  std::array<double, NE> g;
-  const double t0 = t_[l], h = h_lane_[l];
-  auto g_at = [&](double s) {
-    dense(l, s, x.data());
-    lane_events(l, t0 + s * h, x.data(), g.data());
+std::array<double, GroupRodas<M, Pack>::L> GroupRodas<M, Pack>::locate(int c, const std::array<bool, L>& want,
+                                                                      const std::array<double, L>& s_max) const {
+  auto g_at = [&](const Pack& s) {
+    std::array<Pack, NX> x;
+    for (int i = 0; i < NX; ++i) {
+      const Pack y0 = Pack::load_aligned(y0_[i]), y1 = Pack::load_aligned(y1_[i]);
+      const Pack c3 = Pack::load_aligned(c3_[i]), c4 = Pack::load_aligned(c4_[i]);
+      x[i] = y0 * (Pack(1.0) - s) + s * (y1 + (Pack(1.0) - s) * (c3 + s * c4));
+    }
+    const Pack t = tp_ + s * hp_;
+    std::array<Pack, NU> u{};
+    if constexpr (M::NU > 0)
+      for (int k = 0; k < NU; ++k) u[k] = Pack(in_ya_[k]) + Pack(in_slope_[k]) * (t - Pack(in_ta_[k]));
+    std::array<Pack, NE> g;
+    model_.template events<Pack>(t, x.data(), p_.data(), u.data(), hm_.data(), g.data());
     return g[c];
   };
-  double a = 0, ga = g0, b = s_max, gb = g_at(s_max);
-  if (!(ga > 0) || !(gb < 0)) return std::numeric_limits<double>::quiet_NaN();
-  const double stol = 100 * uround * std::max(std::abs(t0), std::abs(h)) / h;
-  int side = 0;
-  for (int it = 0; it < 100 && b - a > stol; ++it) {  // Illinois: b always on the event side
-    double sm = b - gb * (b - a) / (gb - ga);
-    sm = std::min(std::max(sm, a + 0.5 * stol), b - 0.5 * stol);
-    const double gm = g_at(sm);
-    if (gm < 0) {
-      b = sm;
-      gb = gm;
-      if (side == -1) ga *= 0.5;
-      side = -1;
-    } else {
-      a = sm;
-      ga = gm;
-      if (side == 1) gb *= 0.5;
-      side = 1;
-    }
+  alignas(64) double buf[3][L];
+  for (int l = 0; l < L; ++l) {
+    buf[0][l] = g_[l][c];
+    buf[1][l] = s_max[l];
+    buf[2][l] = want[l] ? 1.0 : 0.0;
   }
-  return b;
+  Pack a(0.0), ga = Pack::load_aligned(buf[0]), b = Pack::load_aligned(buf[1]);
+  Pack gb = g_at(b);
+  const mask found = (Pack::load_aligned(buf[2]) != Pack(0.0)) & (ga > Pack(0.0)) & (gb < Pack(0.0));
+  const Pack stol = Pack(100 * uround) * xsimd::max(xsimd::abs(tp_), xsimd::abs(hp_)) / hp_;
+  Pack side(0.0);  // Illinois: b always on the event side; -1 / +1: the side moved last
+  mask active = found;
+  for (int it = 0; it < 100; ++it) {
+    active = active & (b - a > stol);
+    if (!xsimd::any(active)) break;
+    Pack sm = b - gb * (b - a) / (gb - ga);
+    sm = xsimd::min(xsimd::max(sm, a + Pack(0.5) * stol), b - Pack(0.5) * stol);
+    const Pack gm = g_at(sm);
+    const mask neg = active & (gm < Pack(0.0)), pos = active & !(gm < Pack(0.0));
+    const mask halve_a = neg & (side == Pack(-1.0)), halve_b = pos & (side == Pack(1.0));
+    b = xsimd::select(neg, sm, b);
+    gb = xsimd::select(neg, gm, xsimd::select(halve_b, gb * Pack(0.5), gb));
+    a = xsimd::select(pos, sm, a);
+    ga = xsimd::select(pos, gm, xsimd::select(halve_a, ga * Pack(0.5), ga));
+    side = xsimd::select(neg, Pack(-1.0), xsimd::select(pos, Pack(1.0), side));
+  }
+  xsimd::select(found, b, Pack(std::numeric_limits<double>::quiet_NaN())).store_aligned(buf[0]);
+  std::array<double, L> s;
+  for (int l = 0; l < L; ++l) s[l] = buf[0][l];
+  return s;
 }
 
 // One RODAS4 attempt of every lane from t_[l] over h_lane_[l] with the held modes; fills
@@ -420,6 +442,9 @@ void GroupRodas<M, Pack>::attempt() {
       ta[c] = ch.t[i];
       slope[c] = (ch.y[i + 1] - ch.y[i]) / (ch.t[i + 1] - ch.t[i]);
     }
+  in_ya_ = ya;
+  in_ta_ = ta;
+  in_slope_ = slope;
   auto inputs_at = [&](int slot, const Pack& t) {
     if constexpr (M::NU > 0)
       for (int c = 0; c < NU; ++c) u_[slot][c] = Pack(ya[c]) + Pack(slope[c]) * (t - Pack(ta[c]));
@@ -540,6 +565,8 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   // but discarded, until every lane has: no lane crosses a knot, so the inputs are one linear
   // piece per attempt for every lane (attempt()).
   std::array<bool, L> waiting{}, lands{};
+  std::array<double, L> ones;
+  ones.fill(1.0);
   auto ref_lane = [&] {
     for (int l = 0; l < L; ++l)
       if (!waiting[l]) return l;
@@ -625,22 +652,26 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     }
     if (event_c < 0) {
       // Earliest event over the lanes that hold an instance (fraction of the step).
+      std::array<std::array<double, L>, NE> s_cross;
       int c_best = -1;
       double s_best = 2;
-      for (int l = 0; l < n_lanes_; ++l)
-        for (int c = 0; c < NE && !waiting[l]; ++c)
-          if (g1[l][c] < 0 && g_[l][c] > 0) {
-            const double s = locate(l, c, g_[l][c], 1.0);
-            if (std::isfinite(s) && s < s_best) s_best = s, c_best = c;
-          }
+      for (int c = 0; c < NE; ++c) {
+        std::array<bool, L> crossed{};
+        bool any = false;
+        for (int l = 0; l < n_lanes_; ++l) any |= crossed[l] = !waiting[l] && g1[l][c] < 0 && g_[l][c] > 0;
+        s_cross[c].fill(std::numeric_limits<double>::quiet_NaN());
+        if (!any) continue;
+        s_cross[c] = locate(c, crossed, ones);
+        for (int l = 0; l < n_lanes_; ++l)
+          if (std::isfinite(s_cross[c][l]) && s_cross[c][l] < s_best) s_best = s_cross[c][l], c_best = c;
+      }
       const double stol = 100 * uround * std::max(std::abs(t_ref_), std::abs(h_used)) / h_used;
       if (c_best >= 0 && s_best <= stol) {
         // A zero at the step start (to rounding: an event on an input knot, e.g. a beat that
         // starts on a whole second of a 1 s input grid): switch it there and redo the attempt.
         // Accepting the step and switching at its end would start that systole a whole step late.
         for (int l = 0; l < n_lanes_; ++l) {
-          if (waiting[l] || !(g1[l][c_best] < 0 && g_[l][c_best] > 0) || !(locate(l, c_best, g_[l][c_best], 1.0) <= stol))
-            continue;
+          if (!(s_cross[c_best][l] <= stol)) continue;
           M::switch_held(c_best, held_[l].data());
           jac_current_ = false;
           for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
@@ -656,10 +687,15 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
         // Every lane ends the redone step on its own zero of c_best (ghosts, copies of lane 0,
         // on lane 0's). A lane without one nearby (far from the others) ends at the group's
         // fraction and switches only if its own event function says so.
+        std::array<bool, L> want{};
+        std::array<double, L> s_max{};
         for (int l = 0; l < L; ++l) {
-          double s = std::numeric_limits<double>::quiet_NaN();
-          if (!waiting[l] && g_[l][c_best] > 0)
-            s = g1[l][c_best] < 0 ? locate(l, c_best, g_[l][c_best], 1.0) : locate(l, c_best, g_[l][c_best], 1.25);
+          want[l] = !waiting[l] && g_[l][c_best] > 0;
+          s_max[l] = g1[l][c_best] < 0 ? 1.0 : 1.25;
+        }
+        std::array<double, L> s_own = locate(c_best, want, s_max);
+        for (int l = 0; l < L; ++l) {
+          double s = s_own[l];
           // A zero found past the lane's breakpoint is not this step's: the lane stops there first.
           if (std::isfinite(s) && t_[l] + s * h_lane_[l] > stop) s = std::numeric_limits<double>::quiet_NaN();
           located[l] = std::isfinite(s);
