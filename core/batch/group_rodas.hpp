@@ -48,10 +48,12 @@
 #include <limits>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/batch/rosenbrock.hpp"
 #include "core/batch/simd.hpp"
+#include "core/batch/sparse_lu_plan.hpp"
 #include "core/dual.hpp"
 #include "core/error.hpp"
 #include "core/inputs.hpp"
@@ -168,22 +170,25 @@ class GroupRodas {
   // Sparse LU of W = I / (gamma h) - J without pivoting, in a minimum-degree order: W is
   // dominated by its diagonal at the step sizes the error control allows (a passive network's
   // Jacobian plus a weak, slow reflex loop), so no pivot is needed; a lane whose pivot vanishes
-  // is reported singular and its step halved. perm_[r] is the state of row/column r; the lists
-  // hold the entries of the filled pattern, row-major [r * NX + c].
-  std::array<int, NX> perm_{};
+  // is reported singular and its step halved. plan_ holds the order (plan_.perm[r] is the
+  // state of row/column r), the filled pattern and the substitutions; the lists hold the entries
+  // of the filled pattern, row-major [r * NX + c].
   std::vector<int> jac_pos_;     // for each state entry (i, j) of J's pattern: its position (r, c), packed
   std::vector<int> jac_src_;     // ... and the (colour k, row i) it is read from: k * NX + i
   std::vector<int> lu_nz_;       // every filled (r, c), r * NX + c (zeroed before each assembly)
   std::array<std::vector<int>, NX> below_, right_;  // per pivot k: rows r > k, columns c > k
-  // The substitutions as flat lists, v[r] -= w_[w] v[k] (forward in k order; backward in
-  // descending k, each pivot's after v[k] is divided by the pivot): one
-  // pass over contiguous entries instead of a list per pivot, which the solve (six per step)
-  // was spending most of its time walking.
-  struct SubstOp {
-    std::uint8_t r, k;
-    std::uint16_t w;
-  };
-  std::vector<SubstOp> fwd_ops_, back_ops_;
+  LuPlan<NX> plan_{};
+  // A model that declares its Jacobian pattern (bit j of kJacobianRows[i]: dx_i depends on x_j)
+  // has its plan compiled in and the solve unrolled (core/batch/sparse_lu_plan.hpp).
+  static constexpr bool kStaticPattern = requires { M::kJacobianRows; };
+  static constexpr LuPlan<NX> static_plan() {
+    if constexpr (kStaticPattern) return plan_lu<NX>(pattern_of_rows<NX>(M::kJacobianRows));
+    else return LuPlan<NX>{};
+  }
+  static constexpr LuPlan<NX> kPlan = static_plan();
+  template <std::size_t... R, std::size_t... F, std::size_t... B>
+  [[gnu::always_inline]] inline void solve_unrolled(Pack* b, std::index_sequence<R...>, std::index_sequence<F...>,
+                                                    std::index_sequence<B...>) const;
   alignas(64) std::array<Pack, NX * NX> w_{};
   std::array<Pack, NX> w_inv_{};
   void factor_w();
@@ -215,7 +220,7 @@ class GroupRodas {
 // of the columns (two columns share a colour when no row has both).
 template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::find_pattern() {
-  std::array<std::array<bool, NX>, NX> nz{};
+  Pattern<NX> nz{};
   const std::vector<double>& p = params_[0];
   std::array<double, NX> x0{};
   model_.template initial_state<double>(p.data(), x0.data());
@@ -258,38 +263,17 @@ void GroupRodas<M, Pack>::find_pattern() {
     for (int i = 0; i < NX; ++i)
       if (nz[i][j]) col_of_[k][i] = j;
   }
-  // Minimum-degree order on the symmetrised pattern of W (diagonal always present).
-  std::array<std::array<bool, NX>, NX> g{};
-  for (int i = 0; i < NX; ++i)
-    for (int j = 0; j < NX; ++j) g[i][j] = i != j && (nz[i][j] || nz[j][i]);
-  std::array<bool, NX> done{};
-  for (int r = 0; r < NX; ++r) {
-    int best = -1, best_deg = NX + 1;
-    for (int v = 0; v < NX; ++v) {
-      if (done[v]) continue;
-      int deg = 0;
-      for (int w = 0; w < NX; ++w) deg += !done[w] && g[v][w];
-      if (deg < best_deg) best = v, best_deg = deg;
-    }
-    perm_[r] = best;
-    done[best] = true;
-    for (int a = 0; a < NX; ++a)  // eliminating `best` joins its remaining neighbours
-      for (int b = 0; b < NX; ++b)
-        if (a != b && !done[a] && !done[b] && g[best][a] && g[best][b]) g[a][b] = true;
+  plan_ = plan_lu<NX>(nz);
+  if constexpr (kStaticPattern) {
+    // The model's declared pattern is used only where it is the probed one: then the compiled
+    // plan is this plan and the unrolled solve gives the same numbers as the lists would.
+    static_assert(kPlan.n_fwd > 0);
+    if (nz != pattern_of_rows<NX>(M::kJacobianRows))
+      throw LibraryError(std::string("fit kernel: model ") + std::string(M::name) +
+                         "'s declared Jacobian pattern (kJacobianRows) differs from its right-hand side's");
   }
-  std::array<int, NX> pos{};
-  for (int r = 0; r < NX; ++r) pos[perm_[r]] = r;
-  std::array<std::array<bool, NX>, NX> f{};
-  for (int i = 0; i < NX; ++i) {
-    f[pos[i]][pos[i]] = true;
-    for (int j = 0; j < NX; ++j)
-      if (nz[i][j]) f[pos[i]][pos[j]] = true;
-  }
-  for (int k = 0; k < NX; ++k)  // symbolic elimination: the fill
-    for (int r = k + 1; r < NX; ++r)
-      if (f[r][k])
-        for (int c = k + 1; c < NX; ++c)
-          if (f[k][c]) f[r][c] = true;
+  const std::array<int, NX>& pos = plan_.pos;
+  const Pattern<NX>& f = plan_.filled;
   jac_pos_.clear();
   jac_src_.clear();
   lu_nz_.clear();
@@ -299,25 +283,15 @@ void GroupRodas<M, Pack>::find_pattern() {
         jac_pos_.push_back(pos[i] * NX + pos[j]);
         jac_src_.push_back(colour_of_[j] * NX + i);
       }
-  static_assert(NX < 256 && NX * NX < 65536, "SubstOp indices");
-  fwd_ops_.clear();
-  back_ops_.clear();
   for (int k = 0; k < NX; ++k) {
     below_[k].clear();
     right_[k].clear();
-    for (int r = 0; r < NX; ++r) {
-      if (f[r][k] && r > k) {
-        below_[k].push_back(r);
-        fwd_ops_.push_back({std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)});
-      }
-      if (f[k][r] && r > k) right_[k].push_back(r);
+    for (int r = k + 1; r < NX; ++r) {
+      if (f[r][k]) below_[k].push_back(r);
+      if (f[k][r]) right_[k].push_back(r);
     }
     for (int c = 0; c < NX; ++c)
       if (f[k][c]) lu_nz_.push_back(k * NX + c);
-  }
-  for (int k = NX - 1; k >= 0; --k) {
-    for (int r = 0; r < k; ++r)
-      if (f[r][k]) back_ops_.push_back({std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)});
   }
   have_pattern_ = true;
 }
@@ -337,16 +311,36 @@ void GroupRodas<M, Pack>::factor_w() {
 
 template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::solve_w(Pack* b) const {
-  std::array<Pack, NX> v;
-  for (int r = 0; r < NX; ++r) v[r] = b[perm_[r]];
-  for (const SubstOp& o : fwd_ops_) v[o.r] = v[o.r] - w_[o.w] * v[o.k];
-  const SubstOp* op = back_ops_.data();
-  const SubstOp* const end = op + back_ops_.size();
-  for (int k = NX - 1; k >= 0; --k) {
-    v[k] = v[k] * w_inv_[k];
-    for (; op != end && op->k == k; ++op) v[op->r] = v[op->r] - w_[op->w] * v[k];
+  if constexpr (kStaticPattern) {
+    solve_unrolled(b, std::make_index_sequence<NX>{}, std::make_index_sequence<kPlan.n_fwd>{},
+                   std::make_index_sequence<kPlan.n_back>{});
+    return;
   }
-  for (int r = 0; r < NX; ++r) b[perm_[r]] = v[r];
+  std::array<Pack, NX> v;
+  for (int r = 0; r < NX; ++r) v[r] = b[plan_.perm[r]];
+  for (int i = 0; i < plan_.n_fwd; ++i) {
+    const SubstOp o = plan_.fwd[i];
+    v[o.r] = v[o.r] - w_[o.w] * v[o.k];
+  }
+  for (int i = 0; i < plan_.n_back; ++i) {
+    const SubstOp o = plan_.back[i];
+    v[o.r] = o.r == o.k ? v[o.k] * w_inv_[o.k] : v[o.r] - w_[o.w] * v[o.k];
+  }
+  for (int r = 0; r < NX; ++r) b[plan_.perm[r]] = v[r];
+}
+
+template <HeldModeModel M, class Pack>
+template <std::size_t... R, std::size_t... F, std::size_t... B>
+void GroupRodas<M, Pack>::solve_unrolled(Pack* b, std::index_sequence<R...>, std::index_sequence<F...>,
+                                         std::index_sequence<B...>) const {
+  std::array<Pack, NX> v;
+  ((v[R] = b[kPlan.perm[R]]), ...);
+  ((v[kPlan.fwd[F].r] = v[kPlan.fwd[F].r] - w_[kPlan.fwd[F].w] * v[kPlan.fwd[F].k]), ...);
+  ((v[kPlan.back[B].r] = kPlan.back[B].r == kPlan.back[B].k
+                             ? v[kPlan.back[B].k] * w_inv_[kPlan.back[B].k]
+                             : v[kPlan.back[B].r] - w_[kPlan.back[B].w] * v[kPlan.back[B].k]),
+   ...);
+  ((b[kPlan.perm[R]] = v[R]), ...);
 }
 
 template <HeldModeModel M, class Pack>

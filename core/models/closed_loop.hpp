@@ -12,6 +12,8 @@
 #pragma once
 #include <array>
 #include <cmath>
+#include <cstdint>
+#include <initializer_list>
 #include <limits>
 #include <span>
 #include <string_view>
@@ -196,6 +198,41 @@ struct ClosedLoop {
     else if (c == kSystole) held[kSystole] = 0;
     else { held[kBeat] += 1; held[kSystole] = 1; }
   }
+  // Pattern of the held-mode Jacobian d(dx)/dx, row i: the states dx_i depends on (through the
+  // ventricles, whose elastance depends on V, S (Emax) and phi, the valve flows tie V_lv and V_rv
+  // to their neighbours; S also sets the systemic arterial resistance). The fit kernel compiles
+  // its elimination order and substitutions from it, and checks it on first use against
+  // dual-number probes of rhs_held (core/batch/group_rodas.hpp).
+  static constexpr std::array<std::uint32_t, NX> kJacobianRows = [] {
+    auto row = [](std::initializer_list<int> deps) {
+      std::uint32_t m = 0;
+      for (int j : deps) m |= 1u << j;
+      return m;
+    };
+    using enum A::X;
+    return std::array<std::uint32_t, X::NX>{
+        row({V_ao, Q_ao, V_lv, S, phi}),         // dV_ao
+        row({Q_ao, Q_sa}),                       // dV_sa
+        row({Q_sa, Q_sv}),                       // dV_sv
+        row({V_ra, Q_sv, V_rv, phi}),            // dV_ra
+        row({V_pa, Q_pa, V_rv, phi}),            // dV_pa
+        row({Q_pa, Q_par}),                      // dV_par
+        row({Q_par, Q_pv}),                      // dV_pv
+        row({V_la, Q_pv, V_lv, S, phi}),         // dV_la
+        row({V_ao, V_sa, Q_ao}),                 // dQ_ao
+        row({V_sa, V_sv, Q_sa, S}),              // dQ_sa
+        row({V_sv, V_ra, Q_sv}),                 // dQ_sv
+        row({V_pa, V_par, Q_pa}),                // dQ_pa
+        row({V_par, V_pv, Q_par}),               // dQ_par
+        row({V_pv, V_la, Q_pv}),                 // dQ_pv
+        row({V_ao, V_la, V_lv, S, phi}),         // dV_lv
+        row({V_ra, V_pa, V_rv, phi}),            // dV_rv
+        row({V_sa, Pbar}),                       // dPbar
+        row({Pbar, x1}),                         // dx1
+        row({Pbar, x1, S}),                      // dS
+        row({}),                                 // dphi: HR is an input
+    };
+  }();
   template <class T_, class V>
   void rhs_held(const V& t, const T_* x, const T_* p, const V* u, const V* held, T_* dx) const {
     derivatives(aux(t, x, p, u, held), x, p, u, dx);
