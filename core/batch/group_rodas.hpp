@@ -189,6 +189,8 @@ class GroupRodas {
   template <std::size_t... R, std::size_t... F, std::size_t... B>
   [[gnu::always_inline]] inline void solve_unrolled(Pack* b, std::index_sequence<R...>, std::index_sequence<F...>,
                                                     std::index_sequence<B...>) const;
+  template <std::size_t... I>
+  [[gnu::always_inline]] inline void factor_unrolled(std::index_sequence<I...>);
   alignas(64) std::array<Pack, NX * NX> w_{};
   std::array<Pack, NX> w_inv_{};
   void factor_w();
@@ -297,7 +299,23 @@ void GroupRodas<M, Pack>::find_pattern() {
 }
 
 template <HeldModeModel M, class Pack>
+template <std::size_t... I>
+void GroupRodas<M, Pack>::factor_unrolled(std::index_sequence<I...>) {
+  auto op = [this]<std::size_t J>(std::integral_constant<std::size_t, J>) {
+    constexpr FactorOp o = kPlan.factor[J];
+    if constexpr (o.kind == FactorOp::kInverse) w_inv_[o.k] = Pack(1.0) / w_[o.a];
+    else if constexpr (o.kind == FactorOp::kScale) w_[o.a] = w_[o.a] * w_inv_[o.k];
+    else w_[o.a] = w_[o.a] - w_[o.b] * w_[o.c];
+  };
+  (op(std::integral_constant<std::size_t, I>{}), ...);
+}
+
+template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::factor_w() {
+  if constexpr (kStaticPattern) {
+    factor_unrolled(std::make_index_sequence<kPlan.n_factor>{});
+    return;
+  }
   for (int k = 0; k < NX; ++k) {
     const Pack inv = Pack(1.0) / w_[k * NX + k];
     w_inv_[k] = inv;
@@ -722,6 +740,16 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     last_rejected = false;
     n_singular = 0;
     h = h_new;
+    // The plausible band in every lane at once; only a lane outside it is examined alone for
+    // the message (per lane, the check cost a tenth of a run).
+    std::array<bool, L> in_band;
+    in_band.fill(true);
+    if constexpr (requires { model_.in_plausible_band(ynew_.data(), p_.data(), u_[4].data()); }) {
+      alignas(64) double ok[L];
+      xsimd::select(model_.in_plausible_band(ynew_.data(), p_.data(), u_[4].data()), Pack(1.0), Pack(0.0))
+          .store_aligned(ok);
+      for (int l = 0; l < L; ++l) in_band[l] = ok[l] != 0;
+    }
     for (int l = 0; l < L; ++l) {
       if (waiting[l]) continue;
       const double t_old = t_[l];
@@ -746,7 +774,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       }
       g_[l] = g1[l];
       if constexpr (requires { model_.implausible(x_[0], x_[0], x_[0]); })
-        if (l < n_lanes_) {
+        if (l < n_lanes_ && !in_band[l]) {
           std::array<double, NX> x;
           for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
           double u[NU] = {};

@@ -23,6 +23,15 @@ struct SubstOp {
   std::uint16_t w;
 };
 
+// One operation of the factorisation in place: the pivot's inverse (kInverse: inv[k] = 1 / w[a]),
+// a multiplier (kScale: w[a] *= inv[k]) or an update of a filled entry (kUpdate: w[a] -= w[b] * w[c]).
+struct FactorOp {
+  enum Kind : std::uint8_t { kInverse, kScale, kUpdate };
+  Kind kind;
+  std::uint8_t k;
+  std::uint16_t a, b, c;
+};
+
 template <int NX>
 struct LuPlan {
   static_assert(NX < 256 && NX * NX < 65536, "SubstOp indices");
@@ -33,6 +42,9 @@ struct LuPlan {
   // division (r == k) before the rows above it use v[k].
   std::array<SubstOp, NX * NX> fwd{}, back{};
   int n_fwd = 0, n_back = 0;
+  // The factorisation, pivot by pivot: its inverse, then each row below: multiplier, updates.
+  std::array<FactorOp, NX * NX * NX / 2> factor{};
+  int n_factor = 0;
 };
 
 // Pattern from row bit masks (bit j of rows[i]: dx_i depends on x_j).
@@ -79,6 +91,17 @@ constexpr LuPlan<NX> plan_lu(const Pattern<NX>& nz) {
       if (f[r][k])
         for (int c = k + 1; c < NX; ++c)
           if (f[k][c]) f[r][c] = true;
+  for (int k = 0; k < NX; ++k) {
+    p.factor[p.n_factor++] = {FactorOp::kInverse, std::uint8_t(k), std::uint16_t(k * NX + k), 0, 0};
+    for (int r = k + 1; r < NX; ++r) {
+      if (!f[r][k]) continue;
+      p.factor[p.n_factor++] = {FactorOp::kScale, std::uint8_t(k), std::uint16_t(r * NX + k), 0, 0};
+      for (int c = k + 1; c < NX; ++c)
+        if (f[k][c])
+          p.factor[p.n_factor++] = {FactorOp::kUpdate, std::uint8_t(k), std::uint16_t(r * NX + c),
+                                    std::uint16_t(r * NX + k), std::uint16_t(k * NX + c)};
+    }
+  }
   for (int k = 0; k < NX; ++k)
     for (int r = k + 1; r < NX; ++r)
       if (f[r][k]) p.fwd[p.n_fwd++] = {std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)};

@@ -182,6 +182,18 @@ struct ClosedLoop {
   static constexpr double kPlausibleLow = -50, kPlausibleHigh = 400;
   // nullptr when every compartment pressure at (t, x) lies in the band, else the first
   // offending name (the ventricles' follow through the valves).
+  // Every compartment pressure at (x, u) inside the band: V double (a bool) or a SIMD pack (a
+  // mask of the lanes, NaN outside), so the fit kernel checks all lanes at once per step.
+  template <class V>
+  auto in_plausible_band(const V* x, const V* p, const V* u) const {
+    Aux<V> a;
+    A::compartment_pressures(x, p, p[K_Svn] * (1.0 + p[k_v] * u[1]), a.c);
+    const V lo(kPlausibleLow * units::mmHg), hi(kPlausibleHigh * units::mmHg);
+    auto ok = (a.c.P_ao >= lo) & (a.c.P_ao <= hi);
+    for (const V* P : {&a.c.P_sa, &a.c.P_sv, &a.c.P_ra, &a.c.P_pa, &a.c.P_par, &a.c.P_pv, &a.c.P_la})
+      ok = ok & (*P >= lo) & (*P <= hi);
+    return ok;
+  }
   const char* implausible(const double* x, const double* p, const double* u) const {
     Aux<double> a;
     A::compartment_pressures(x, p, p[K_Svn] * (1.0 + p[k_v] * u[1]), a.c);
