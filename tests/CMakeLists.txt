@@ -27,7 +27,7 @@ cvsid_test(test_data_wfdb cvsid_data PkgConfig::FLAC)
 cvsid_test(test_data_uci cvsid_data)
 # --- fitting
 cvsid_test(test_fitting cvsid_fitting cvsid_results)
-cvsid_test(test_fit_kernel cvsid_fitting cvsid_data)
+cvsid_test(test_fit_kernel cvsid_fitting cvsid_data OpenMP::OpenMP_CXX)
 # --- studies
 cvsid_test(test_tuning cvsid_studies cvsid_results)
 cvsid_test(test_studies cvsid_studies cvsid_results)

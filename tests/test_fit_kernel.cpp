@@ -20,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/batch/group_rodas.hpp"
+#include "core/batch/run_batch.hpp"
 #include "core/cvodes.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/readings.hpp"
@@ -333,3 +334,137 @@ TEST(FitKernel, AnEventStepLongerThanItsDetectingAttemptIsNotRetriedForever) {
 }
 
 }  // namespace
+
+namespace {
+// Jobs of eight model-D instances spread tens of percent around the defaults (a study's spread,
+// far more than a fit's perturbations), sharing the patient's inputs, each with beat readings.
+struct PackedJobs {
+  Patient pt = patient(2);
+  InputSignals in = inputs(pt.d);
+  std::vector<double> times = times_until(pt.d, 40);
+  std::vector<std::vector<double>> params;
+  std::vector<std::unique_ptr<BeatReadings<M>>> readings;
+  std::vector<std::vector<Observer*>> observers;
+  std::vector<batch::BatchJob> jobs;
+  explicit PackedJobs(int n) {
+    M model;
+    const char* names[] = {"K2", "T1", "T2", "K1", "k_w", "R_Sar"};
+    for (int i = 0; i < n; ++i) {
+      auto p = default_params(M::params());
+      for (int k = 0; k < 6; ++k) p[find_param(M::params(), names[k])] *= 1.0 + 0.3 * std::sin(1.3 * i + 0.7 * k);
+      params.push_back(p);
+    }
+    for (int i = 0; i < n; ++i) {
+      readings.push_back(std::make_unique<BeatReadings<M>>(model, params[i], &in, times,
+                                                           std::vector<std::string>{pt.site}, t0(), 1e-3, false,
+                                                           BeatReadings<M>::Extrema::Exact));
+      observers.push_back({readings.back().get()});
+    }
+    for (int i = 0; i < n; ++i) jobs.push_back(batch::BatchJob{params[i], &in, t0(), times.back(), {}, observers[i]});
+  }
+  double t0() const { return pt.d.inputs.time_s.front(); }
+};
+}  // namespace
+
+TEST(FitKernel, InstancesPackedIntoLanesEachMatchTheirOwnCvodesRun) {
+  // run_lanes puts consecutive jobs with the same inputs into one pack: eight instances share
+  // one step sequence and each locates its own events. Reference: each instance's CVODES run
+  // at rtol 1e-10, within 0.05 mmHg (the kernel's accuracy bound above).
+  PackedJobs pj(8);
+  M model;
+  batch::BatchOptions bo;
+  bo.rtol = bo.atol = 1e-6;
+  const auto out = batch::run_lanes(model, std::span<const batch::BatchJob>(pj.jobs), bo, 1);
+  for (size_t i = 0; i < out.size(); ++i) {
+    ASSERT_TRUE(out[i].ok()) << "instance " << i << ": " << out[i].message;
+    ASSERT_TRUE(pj.readings[i]->complete()) << "instance " << i;
+    const ReadingSeries ref = cvodes_readings(pj.pt, pj.params[i], 40, 1e-10);
+    for (size_t k = 0; k < pj.times.size(); ++k) {
+      EXPECT_NEAR(pj.readings[i]->series()[0].sbp[k], ref.sbp[k], 0.05) << "instance " << i << " reading " << k;
+      EXPECT_NEAR(pj.readings[i]->series()[0].dbp[k], ref.dbp[k], 0.05) << "instance " << i << " reading " << k;
+    }
+  }
+}
+
+TEST(FitKernel, AFailingInstanceRetiresFromItsPackAndTheOthersFinish) {
+  // Instance 3 of a pack has L1 = 100 mmHg/ml against 1000 times the systemic resistance (its
+  // pressures leave the plausible band, as in PressuresOutsideThePlausibleBandFailTheRun) and
+  // instance 5 a non-finite Emax_rv: both fail with their own status and message, and the other
+  // six finish with the readings they have without them (equal to a pack of those six alone up
+  // to the integration tolerance: 0.05 mmHg, the bound against CVODES above).
+  PackedJobs pj(8), alone(8);
+  pj.params[3][find_param(M::params(), "L1")] = 100;
+  pj.params[3][find_param(M::params(), "R_Sar")] *= 1000;
+  pj.params[5][find_param(M::params(), "Emax_rv")] = std::numeric_limits<double>::quiet_NaN();
+  M model;
+  batch::BatchOptions bo;
+  bo.rtol = bo.atol = 1e-6;
+  const auto out = batch::run_lanes(model, std::span<const batch::BatchJob>(pj.jobs), bo, 1);
+  EXPECT_EQ(out[3].status, SimStatus::NonFinite);
+  EXPECT_NE(out[3].message.find("left the plausible band"), std::string::npos) << out[3].message;
+  EXPECT_EQ(out[5].status, SimStatus::NonFinite);
+  EXPECT_NE(out[5].message.find("non-finite"), std::string::npos) << out[5].message;
+  std::vector<batch::BatchJob> six;
+  for (int i : {0, 1, 2, 4, 6, 7}) six.push_back(alone.jobs[i]);
+  const auto ref = batch::run_lanes(model, std::span<const batch::BatchJob>(six), bo, 1);
+  int r = 0;
+  for (int i : {0, 1, 2, 4, 6, 7}) {
+    ASSERT_TRUE(out[i].ok()) << "instance " << i << ": " << out[i].message;
+    ASSERT_TRUE(ref[r].ok()) << ref[r].message;
+    for (size_t k = 0; k < pj.times.size(); ++k)
+      EXPECT_NEAR(pj.readings[i]->series()[0].sbp[k], alone.readings[i]->series()[0].sbp[k], 0.05)
+          << "instance " << i << " reading " << k;
+    ++r;
+  }
+}
+
+TEST(FitKernel, PackedResultsAreTheSameForAnyThreadCount) {
+  // Packs are cut in job order (11 jobs: full packs of the build's lane count and a partial
+  // one), never by thread, so 1 and 2 threads give bitwise the same readings.
+  PackedJobs a(11), b(11);
+  M model;
+  batch::BatchOptions bo;
+  bo.rtol = bo.atol = 1e-5;
+  const auto oa = batch::run_lanes(model, std::span<const batch::BatchJob>(a.jobs), bo, 1);
+  const auto ob = batch::run_lanes(model, std::span<const batch::BatchJob>(b.jobs), bo, 2);
+  for (size_t i = 0; i < oa.size(); ++i) {
+    ASSERT_TRUE(oa[i].ok() && ob[i].ok()) << i;
+    EXPECT_EQ(oa[i].steps, ob[i].steps) << i;
+    EXPECT_EQ(a.readings[i]->series()[0].sbp, b.readings[i]->series()[0].sbp) << i;
+    EXPECT_EQ(a.readings[i]->series()[0].dbp, b.readings[i]->series()[0].dbp) << i;
+  }
+}
+
+TEST(FitKernel, DeclaredJacobianPatternIsTheProbedOne) {
+  // The kernel compiles its elimination plan from ClosedLoop::kJacobianRows. Reference: dual-
+  // number derivatives of rhs_held at the initial state perturbed, in systole, with the valves
+  // open and closed in turn; an entry is non-zero in some probe exactly where it is declared.
+  M model;
+  const auto p = default_params(M::params());
+  std::array<double, M::NX> x0{};
+  model.initial_state<double>(p.data(), x0.data());
+  const double u[2] = {75, 0.3};
+  std::array<std::uint32_t, M::NX> probed{};
+  for (int probe = 0; probe < 4; ++probe) {
+    std::array<Dual<double>, M::NP> pd;
+    for (int k = 0; k < M::NP; ++k) pd[k] = Dual<double>(p[k]);
+    std::array<double, M::NH> held{};
+    for (int k = 0; k < M::NH; ++k) held[k] = (probe + k) % 2;
+    held[M::kSystole] = 1;
+    held[M::kBeat] = 0;
+    std::array<double, M::NX> xs = x0;
+    for (int i = 0; i < M::NX; ++i) {
+      const double f = 1.0 + 0.1 * std::sin(1.7 * i + 2.3 * probe);
+      xs[i] = x0[i] != 0 ? x0[i] * f : f * 1e-5 * M::state_scale(i);
+    }
+    xs[M::phi] = 0.1 + 0.05 * probe;
+    for (int j = 0; j < M::NX; ++j) {
+      std::array<Dual<double>, M::NX> xd, dxd;
+      for (int i = 0; i < M::NX; ++i) xd[i] = Dual<double>(xs[i], i == j ? 1.0 : 0.0);
+      model.rhs_held<Dual<double>, double>(0.0, xd.data(), pd.data(), u, held.data(), dxd.data());
+      for (int i = 0; i < M::NX; ++i)
+        if (dxd[i].d != 0) probed[i] |= 1u << j;
+    }
+  }
+  for (int i = 0; i < M::NX; ++i) EXPECT_EQ(probed[i], M::kJacobianRows[i]) << "row " << M::state_names()[i];
+}

@@ -97,6 +97,15 @@ class GroupRodas {
                  double t_end, std::span<const std::vector<Observer*>> observers,
                  std::span<const std::vector<double>> x0 = {});
 
+  // With isolation on (batches of independent instances: run_lanes in core/batch/run_batch.hpp),
+  // an instance whose integration fails (non-finite values, the plausible band, a singular
+  // iteration matrix, a step it drives below h_min, its observer throwing) retires from the
+  // group with its own outcome, its lane turns into a copy of a live one, and the others go on.
+  // Off (fits: the lanes are one instance and its perturbations), any lane's failure ends the run.
+  void isolate_failures(bool on) { isolate_ = on; }
+  // Per lane holding an instance: its outcome of the last run (its own status, t_reached, x_end).
+  const std::vector<SimOutcome>& lane_outcomes() const { return lane_out_; }
+
   const GroupStats& stats() const { return stats_; }
   // Structure found on the first run: Jacobian colours (dual evaluations per step), non-zeros
   // of J and of the filled LU factors (of NX * NX).
@@ -154,6 +163,9 @@ class GroupRodas {
   GroupStats stats_{};
   const InputSignals* inputs_ = nullptr;
   int n_lanes_ = 0;  // lanes holding an instance
+  bool isolate_ = false;
+  std::array<bool, L> live_{};  // holds an instance that has not failed (run())
+  std::vector<SimOutcome> lane_out_;
   std::array<std::vector<double>, L> params_;
   std::array<std::array<double, NH>, L> held_{};
   std::array<std::array<double, NE>, L> g_{};  // event functions at the lane's t
@@ -223,6 +235,7 @@ class GroupRodas {
 template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::find_pattern() {
   Pattern<NX> nz{};
+  bool finite_probe = true;
   const std::vector<double>& p = params_[0];
   std::array<double, NX> x0{};
   model_.template initial_state<double>(p.data(), x0.data());
@@ -247,9 +260,23 @@ void GroupRodas<M, Pack>::find_pattern() {
     for (int j = 0; j < NX; ++j) {
       for (int i = 0; i < NX; ++i) xd[i] = Dual<double>(xs[i], i == j ? 1.0 : 0.0);
       model_.template rhs_held<Dual<double>, double>(t_[0], xd.data(), pd.data(), u, held.data(), dxd.data());
-      for (int i = 0; i < NX; ++i)
+      for (int i = 0; i < NX; ++i) {
         if (dxd[i].d != 0 || !std::isfinite(dxd[i].d)) nz[i][j] = true;
+        finite_probe = finite_probe && std::isfinite(dxd[i].d);
+      }
     }
+  }
+  if constexpr (kStaticPattern) {
+    // The declared pattern is the one used (its plan is compiled in); a probe that finds an
+    // entry outside it means the declaration is wrong. A probe at non-finite parameters says
+    // nothing (every entry looks non-zero) and the run fails on its own.
+    const Pattern<NX> declared = pattern_of_rows<NX>(M::kJacobianRows);
+    for (int i = 0; i < NX && finite_probe; ++i)
+      for (int j = 0; j < NX; ++j)
+        if (nz[i][j] && !declared[i][j])
+          throw LibraryError(std::string("fit kernel: model ") + std::string(M::name) + "'s dx" + std::to_string(i) +
+                             "/dx" + std::to_string(j) + " is non-zero but not in its declared Jacobian pattern");
+    nz = declared;
   }
   n_colours_ = 0;
   for (auto& row : col_of_) row.fill(-1);
@@ -265,15 +292,7 @@ void GroupRodas<M, Pack>::find_pattern() {
     for (int i = 0; i < NX; ++i)
       if (nz[i][j]) col_of_[k][i] = j;
   }
-  plan_ = plan_lu<NX>(nz);
-  if constexpr (kStaticPattern) {
-    // The model's declared pattern is used only where it is the probed one: then the compiled
-    // plan is this plan and the unrolled solve gives the same numbers as the lists would.
-    static_assert(kPlan.n_fwd > 0);
-    if (nz != pattern_of_rows<NX>(M::kJacobianRows))
-      throw LibraryError(std::string("fit kernel: model ") + std::string(M::name) +
-                         "'s declared Jacobian pattern (kJacobianRows) differs from its right-hand side's");
-  }
+  plan_ = plan_lu<NX>(nz);  // with a declared pattern: kPlan, the plan the unrolled code uses
   const std::array<int, NX>& pos = plan_.pos;
   const Pattern<NX>& f = plan_.filled;
   jac_pos_.clear();
@@ -550,13 +569,25 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
     lane_events(l, t0, x.data(), g_[l].data());
   }
-  for (int k = 0; k < NP; ++k) {
-    p_[k] = Pack::load_aligned(p_soa_[k]);
-    pd_[k] = Dual<Pack>(p_[k]);
-  }
+  auto load_params = [&] {
+    for (int k = 0; k < NP; ++k) {
+      p_[k] = Pack::load_aligned(p_soa_[k]);
+      pd_[k] = Dual<Pack>(p_[k]);
+    }
+  };
+  load_params();
   if (!have_pattern_) find_pattern();
+  for (int l = 0; l < L; ++l) live_[l] = l < n_lanes_;
+  lane_out_.assign(static_cast<size_t>(n_lanes_), SimOutcome{});
 
   auto fail = [&](SimStatus st, std::string msg) {
+    for (int l = 0; l < n_lanes_; ++l)
+      if (live_[l]) {
+        lane_out_[l].status = st;
+        lane_out_[l].message = msg;
+        lane_out_[l].steps = out.steps;
+        lane_out_[l].t_reached = t_[l];
+      }
     out.status = st;
     out.message = std::move(msg);
     out.t_reached = t_[0];
@@ -581,8 +612,50 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   ones.fill(1.0);
   auto ref_lane = [&] {
     for (int l = 0; l < L; ++l)
-      if (!waiting[l]) return l;
+      if (live_[l] && !waiting[l]) return l;
     return 0;
+  };
+  // Lane l's instance fails alone (isolate_): its outcome is kept, and every lane without a live
+  // instance becomes a copy of the first live one, so no lane steps on a failed state. False when
+  // no instance is left.
+  auto retire = [&](int l, SimStatus st, std::string msg) {
+    lane_out_[l].status = st;
+    lane_out_[l].message = std::move(msg);
+    lane_out_[l].steps = out.steps;
+    lane_out_[l].t_reached = t_[l];
+    live_[l] = false;
+    int d = -1;
+    for (int k = 0; k < n_lanes_ && d < 0; ++k)
+      if (live_[k]) d = k;
+    if (d < 0) return false;
+    for (int k = 0; k < L; ++k) {
+      if (live_[k]) continue;
+      params_[k] = params_[d];
+      for (int i = 0; i < NP; ++i) p_soa_[i][k] = p_soa_[i][d];
+      for (int i = 0; i < NX; ++i) x_[i][k] = x_[i][d];
+      held_[k] = held_[d];
+      for (int i = 0; i < NH; ++i) hd_soa_[i][k] = hd_soa_[i][d];
+      g_[k] = g_[d];
+      t_[k] = t_[d];
+      waiting[k] = waiting[d];
+    }
+    load_params();
+    jac_current_ = false;
+    event_c = -1;
+    redos = 0;
+    return true;
+  };
+  // The live lane with the largest error of the last attempt (non-finite first): the one a
+  // collapsing step sequence is blamed on.
+  auto worst_lane = [&] {
+    int w = -1;
+    double e_w = -1;
+    for (int l = 0; l < n_lanes_; ++l) {
+      if (!live_[l] || waiting[l]) continue;
+      const double e = tmp_[6][l] == 0 || !std::isfinite(tmp_[3][l]) ? std::numeric_limits<double>::infinity() : tmp_[3][l];
+      if (w < 0 || e > e_w) w = l, e_w = e;
+    }
+    return w < 0 ? ref_lane() : w;
   };
   for (;;) {
     // Step sizes of this attempt: common h, each lane landing exactly on the breakpoint or on
@@ -613,9 +686,13 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     // Rejections shrink h geometrically down to h_min, and an event is redone at most 4 times
     // per step, so a few hundred attempts without an accepted step means the step sequence is
     // cycling: a failed instance, not an endless run.
-    if (++unaccepted > kMaxUnaccepted)
-      return fail(SimStatus::StepCollapse, "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" +
-                                               num(t_ref_) + " s");
+    if (++unaccepted > kMaxUnaccepted) {
+      std::string why = "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" + num(t_ref_) + " s";
+      if (!isolate_ || stats_.attempts == 0 || !retire(worst_lane(), SimStatus::StepCollapse, why))
+        return fail(SimStatus::StepCollapse, why);
+      unaccepted = 0;
+      continue;
+    }
     attempt();
     err_.store_aligned(tmp_[3]);
     xsimd::select(bad_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[4]);
@@ -624,19 +701,33 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     double err = 0;
     bool bad = false, singular = false, finite = true;
     for (int l = 0; l < n_lanes_; ++l) {
-      if (waiting[l]) continue;
+      if (!live_[l] || waiting[l]) continue;
       err = std::max(err, std::isfinite(tmp_[3][l]) ? tmp_[3][l] : std::numeric_limits<double>::infinity());
       bad = bad || tmp_[4][l] != 0;
       singular = singular || tmp_[5][l] != 0;
       finite = finite && tmp_[6][l] != 0;
     }
-    if (bad) return fail(SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + num(t_ref_) + " s");
+    if (bad) {
+      const std::string why = "right-hand side or Jacobian non-finite at t=" + num(t_ref_) + " s";
+      if (!isolate_) return fail(SimStatus::NonFinite, why);
+      for (int l = 0; l < n_lanes_; ++l)
+        if (live_[l] && !waiting[l] && tmp_[4][l] != 0 && !retire(l, SimStatus::NonFinite, why))
+          return fail(SimStatus::NonFinite, why);
+      continue;
+    }
     const double h_used = h_lane_[r0];
     if (singular || !finite || !(err <= 1.0)) {
       ++stats_.rejected;
       last_rejected = true;
-      if (singular && ++n_singular >= 5)
-        return fail(SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s");
+      if (singular && ++n_singular >= 5) {
+        const std::string why = "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s";
+        if (!isolate_) return fail(SimStatus::StepCollapse, why);
+        for (int l = 0; l < n_lanes_; ++l)
+          if (live_[l] && !waiting[l] && tmp_[5][l] != 0 && !retire(l, SimStatus::StepCollapse, why))
+            return fail(SimStatus::StepCollapse, why);
+        n_singular = 0;
+        continue;
+      }
       // An event step can be longer than the attempt that detected the event (a lane's zero
       // extrapolated up to 1.25 h): the new h stays below that attempt's, or the same detection
       // and the same rejected redo would repeat forever.
@@ -645,9 +736,16 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
                                                        : base / std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
       event_c = -1;  // re-detect from the shorter step
       redos = 0;
-      if (h < opt_.h_min || 0.1 * h <= std::abs(t_ref_) * uround)
-        return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse,
-                    "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s");
+      if (h < opt_.h_min || 0.1 * h <= std::abs(t_ref_) * uround) {
+        const int w = worst_lane();
+        const SimStatus st = tmp_[6][w] == 0 ? SimStatus::NonFinite : SimStatus::StepCollapse;
+        const std::string why =
+            "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s";
+        if (!isolate_) return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse, why);
+        if (!retire(w, st, why)) return fail(st, why);
+        h = h_acc > 0 ? h_acc : opt_.h_init;
+        continue;
+      }
       continue;
     }
     // Event functions at each lane's step end, all lanes in one pack evaluation (the inputs at
@@ -670,12 +768,12 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       for (int c = 0; c < NE; ++c) {
         std::array<bool, L> crossed{};
         bool any = false;
-        for (int l = 0; l < n_lanes_; ++l) any |= crossed[l] = !waiting[l] && g1[l][c] < 0 && g_[l][c] > 0;
+        for (int l = 0; l < n_lanes_; ++l) any |= crossed[l] = live_[l] && !waiting[l] && g1[l][c] < 0 && g_[l][c] > 0;
         s_cross[c].fill(std::numeric_limits<double>::quiet_NaN());
         if (!any) continue;
         s_cross[c] = locate(c, crossed, ones);
         for (int l = 0; l < n_lanes_; ++l)
-          if (std::isfinite(s_cross[c][l]) && s_cross[c][l] < s_best) s_best = s_cross[c][l], c_best = c;
+          if (live_[l] && std::isfinite(s_cross[c][l]) && s_cross[c][l] < s_best) s_best = s_cross[c][l], c_best = c;
       }
       const double stol = 100 * uround * std::max(std::abs(t_ref_), std::abs(h_used)) / h_used;
       if (c_best >= 0 && s_best <= stol) {
@@ -744,6 +842,12 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     // the message (per lane, the check cost a tenth of a run).
     std::array<bool, L> in_band;
     in_band.fill(true);
+    struct LaneFailure {
+      int lane;
+      SimStatus status;
+      std::string message;
+    };
+    std::vector<LaneFailure> failed;
     if constexpr (requires { model_.in_plausible_band(ynew_.data(), p_.data(), u_[4].data()); }) {
       alignas(64) double ok[L];
       xsimd::select(model_.in_plausible_band(ynew_.data(), p_.data(), u_[4].data()), Pack(1.0), Pack(0.0))
@@ -774,30 +878,36 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       }
       g_[l] = g1[l];
       if constexpr (requires { model_.implausible(x_[0], x_[0], x_[0]); })
-        if (l < n_lanes_ && !in_band[l]) {
+        if (live_[l] && !in_band[l]) {
           std::array<double, NX> x;
           for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
           double u[NU] = {};
           if constexpr (M::NU > 0) inputs_->eval(t_[l], u);
-          if (const char* what = model_.implausible(x.data(), params_[l].data(), u))
-            return fail(SimStatus::NonFinite, std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) +
-                                                  ", " + num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) +
-                                                  " s (lane " + std::to_string(l) + ")");
+          if (const char* what = model_.implausible(x.data(), params_[l].data(), u)) {
+            failed.push_back({l, SimStatus::NonFinite,
+                              std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) + ", " +
+                                  num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) + " s (lane " +
+                                  std::to_string(l) + ")"});
+            continue;
+          }
         }
-      if (l < static_cast<int>(observers.size()) && !observers[l].empty()) {
+      if (live_[l] && l < static_cast<int>(observers.size()) && !observers[l].empty()) {
         const LaneView view(*this, l, t_old, h_lane_[l]);
         try {
           for (Observer* o : observers[l]) o->on_step(t_old, t_[l], t_[l], view);
         } catch (const std::exception& e) {
-          return fail(SimStatus::SolverError, std::string("observer failed at t=") + num(t_[l]) + " s: " + e.what());
+          failed.push_back(
+              {l, SimStatus::SolverError, std::string("observer failed at t=") + num(t_[l]) + " s: " + e.what()});
         }
       }
     }
+    for (LaneFailure& f : failed)
+      if (!isolate_ || !retire(f.lane, f.status, f.message)) return fail(f.status, std::move(f.message));
     if (was_event) ++stats_.events;
     event_c = -1;
     redos = 0;
     bool all_there = true;
-    for (int l = 0; l < n_lanes_; ++l) all_there = all_there && waiting[l];
+    for (int l = 0; l < n_lanes_; ++l) all_there = all_there && (!live_[l] || waiting[l]);
     if (all_there) {
       if (stop >= t_end) break;
       stop = std::min(next_knot(stop), t_end);
@@ -810,6 +920,15 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   out.t_reached = t_[0];
   out.x_end.resize(NX);
   for (int i = 0; i < NX; ++i) out.x_end[i] = x_[i][0];
+  for (int l = 0; l < n_lanes_; ++l)
+    if (live_[l]) {
+      SimOutcome& o = lane_out_[l];
+      o.steps = out.steps;
+      o.restarts = out.restarts;
+      o.t_reached = t_[l];
+      o.x_end.resize(NX);
+      for (int i = 0; i < NX; ++i) o.x_end[i] = x_[i][l];
+    }
   return out;
 }
 

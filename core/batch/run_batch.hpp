@@ -2,6 +2,8 @@
 //   run_batch  — RODAS4 on SIMD lanes; each thread owns one RosenbrockBatch and pulls the next
 //                job from a shared counter whenever one of its lanes frees up.
 //   run_cvodes — the per-instance CVODES reference (core/cvodes.hpp), one job at a time per thread.
+//   run_lanes  — the fit kernel (models with held modes: model D), consecutive jobs with the same
+//                inputs and span packed into the lanes of one group (see below).
 // Both return one SimOutcome per job (index-aligned) and never throw for a failing instance; the
 // jobs' observers are called only from the thread running that job. Results are bitwise the same
 // for any thread count (lane arithmetic is lane-wise; CVODES instances are independent).
@@ -17,8 +19,10 @@
 #include <stdexcept>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "core/batch/group_rodas.hpp"
 #include "core/batch/rosenbrock.hpp"
 #include "core/cvodes.hpp"
 #include "core/tolerances.hpp"
@@ -113,11 +117,77 @@ std::vector<SimOutcome> run_cvodes(const M& model, std::span<const BatchJob> job
   return out;
 }
 
-// The integrator chosen at the edge (cvodes | batch) over `jobs` at one set of tolerances.
+// The fit kernel (core/batch/group_rodas.hpp) over many instances of a model with held modes
+// (model D): consecutive jobs with the same inputs and span share one pack of lanes and one step
+// and event sequence — each lane still ends an event step on its own zero, so the step count
+// hardly grows with the pack (docs/benchmarks.md: 8 model-D instances in one pack cost 1.1 solo
+// runs, a fifth of the batch integrator's time). A failing instance retires from its pack with
+// its own status and the others go on. Packs are cut in job order, never by thread, so results
+// are bitwise the same for any thread count.
+template <HeldModeModel M>
+std::vector<SimOutcome> run_lanes(const M& model, std::span<const BatchJob> jobs, const BatchOptions& opt,
+                                  int threads = 1) {
+  opt.validate();
+  validate_jobs<M>(jobs);
+  if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
+  constexpr std::size_t L = GroupRodas<M>::L;
+  std::vector<std::pair<std::size_t, std::size_t>> packs;  // [begin, end) of jobs
+  for (std::size_t b = 0; b < jobs.size();) {
+    std::size_t e = b + 1;
+    while (e < jobs.size() && e - b < L && jobs[e].inputs == jobs[b].inputs && jobs[e].t0 == jobs[b].t0 &&
+           jobs[e].t_end == jobs[b].t_end)
+      ++e;
+    packs.emplace_back(b, e);
+    b = e;
+  }
+  std::vector<SimOutcome> out(jobs.size());
+  const long n = static_cast<long>(packs.size());
+  CVSID_OMP(omp parallel num_threads(threads))
+  {
+    std::unique_ptr<GroupRodas<M>> kernel;
+    CVSID_OMP(omp for schedule(dynamic, 1))
+    for (long k = 0; k < n; ++k) {
+      const auto [b, e] = packs[static_cast<std::size_t>(k)];
+      try {
+        if (!kernel) {
+          kernel = std::make_unique<GroupRodas<M>>(model, opt);  // large: keep it off the stack
+          kernel->isolate_failures(true);
+        }
+        std::vector<std::vector<double>> params, starts;
+        std::vector<std::vector<Observer*>> observers;
+        bool any_start = false;
+        for (std::size_t j = b; j < e; ++j) any_start = any_start || !jobs[j].x0.empty();
+        for (std::size_t j = b; j < e; ++j) {
+          params.emplace_back(jobs[j].params.begin(), jobs[j].params.end());
+          observers.emplace_back(jobs[j].observers.begin(), jobs[j].observers.end());
+          if (!any_start) continue;
+          std::vector<double> x(M::NX);
+          if (jobs[j].x0.empty()) model.template initial_state<double>(params.back().data(), x.data());
+          else x.assign(jobs[j].x0.begin(), jobs[j].x0.end());
+          starts.push_back(std::move(x));
+        }
+        kernel->run(params, jobs[b].inputs, jobs[b].t0, jobs[b].t_end, observers, starts);
+        for (std::size_t j = b; j < e; ++j) out[j] = kernel->lane_outcomes()[j - b];
+      } catch (const std::exception& e2) {  // exceptions never leave the parallel region
+        for (std::size_t j = b; j < e; ++j) {
+          out[j].status = SimStatus::SolverError;
+          out[j].message = std::string("not integrated: ") + e2.what();
+        }
+      }
+    }
+  }
+  return out;
+}
+
+// The integrator chosen at the edge over `jobs` at one set of tolerances; lanes only for models
+// with held modes (InputError otherwise).
 template <class M>
 std::vector<SimOutcome> run_jobs(const M& model, std::span<const BatchJob> jobs, Integrator integrator, const Tolerances& tol,
                                  int threads = 1) {
-  if (integrator == Integrator::lanes) throw std::invalid_argument("run_jobs: the lanes kernel integrates fits only");
+  if (integrator == Integrator::lanes) {
+    if constexpr (HeldModeModel<M>) return run_lanes(model, jobs, BatchOptions{tol}, threads);
+    else throw InputError("integrator=lanes: model " + std::string(M::name) + " has no held-mode form (closed-loop only)");
+  }
   return integrator == Integrator::cvodes ? run_cvodes(model, jobs, CvodesOptions{tol}, threads)
                                           : run_batch(model, jobs, BatchOptions{tol}, threads);
 }
