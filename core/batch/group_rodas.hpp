@@ -48,10 +48,12 @@
 #include <limits>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/batch/rosenbrock.hpp"
 #include "core/batch/simd.hpp"
+#include "core/batch/sparse_lu_plan.hpp"
 #include "core/dual.hpp"
 #include "core/error.hpp"
 #include "core/inputs.hpp"
@@ -95,6 +97,15 @@ class GroupRodas {
                  double t_end, std::span<const std::vector<Observer*>> observers,
                  std::span<const std::vector<double>> x0 = {});
 
+  // With isolation on (batches of independent instances: run_lanes in core/batch/run_batch.hpp),
+  // an instance whose integration fails (non-finite values, the plausible band, a singular
+  // iteration matrix, a step it drives below h_min, its observer throwing) retires from the
+  // group with its own outcome, its lane turns into a copy of a live one, and the others go on.
+  // Off (fits: the lanes are one instance and its perturbations), any lane's failure ends the run.
+  void isolate_failures(bool on) { isolate_ = on; }
+  // Per lane holding an instance: its outcome of the last run (its own status, t_reached, x_end).
+  const std::vector<SimOutcome>& lane_outcomes() const { return lane_out_; }
+
   const GroupStats& stats() const { return stats_; }
   // Structure found on the first run: Jacobian colours (dual evaluations per step), non-zeros
   // of J and of the filled LU factors (of NX * NX).
@@ -133,9 +144,12 @@ class GroupRodas {
   }
   void find_pattern();
   void attempt();
-  // Zero of lane l's event c on its last step, as a fraction of the step in (0, s_max]; NaN if
-  // none is bracketed there. g0: the value at the step start.
-  double locate(int l, int c, double g0, double s_max) const;
+  // Zeros of event c on the lanes' last steps, as fractions of each lane's step in
+  // (0, s_max[l]], for the lanes in `want`; NaN where none is bracketed there (the value at the
+  // step start is g_[l][c]). All lanes iterate together, one pack evaluation of the dense
+  // output and the event functions per iteration: locating lane by lane was a seventh of the
+  // kernel's time.
+  std::array<double, L> locate(int c, const std::array<bool, L>& want, const std::array<double, L>& s_max) const;
   double next_knot(double t) const;
   static std::string num(double v) {
     char b[32];
@@ -149,10 +163,15 @@ class GroupRodas {
   GroupStats stats_{};
   const InputSignals* inputs_ = nullptr;
   int n_lanes_ = 0;  // lanes holding an instance
+  bool isolate_ = false;
+  std::array<bool, L> live_{};  // holds an instance that has not failed (run())
+  std::vector<SimOutcome> lane_out_;
   std::array<std::vector<double>, L> params_;
   std::array<std::array<double, NH>, L> held_{};
   std::array<std::array<double, NE>, L> g_{};  // event functions at the lane's t
   std::array<double, L> t_{}, h_lane_{};
+  // The inputs' linear piece of the last attempt (every lane's step lies in it): y_a + slope (t - t_a).
+  std::array<double, NU> in_ya_{}, in_ta_{}, in_slope_{};
   double t_ref_ = 0;  // time of a lane that is not waiting at a breakpoint (attempt's input piece)
   // Jacobian colouring: colour_of_[j], and for each (row i, colour k) the column it belongs to.
   bool have_pattern_ = false;
@@ -163,22 +182,27 @@ class GroupRodas {
   // Sparse LU of W = I / (gamma h) - J without pivoting, in a minimum-degree order: W is
   // dominated by its diagonal at the step sizes the error control allows (a passive network's
   // Jacobian plus a weak, slow reflex loop), so no pivot is needed; a lane whose pivot vanishes
-  // is reported singular and its step halved. perm_[r] is the state of row/column r; the lists
-  // hold the entries of the filled pattern, row-major [r * NX + c].
-  std::array<int, NX> perm_{};
+  // is reported singular and its step halved. plan_ holds the order (plan_.perm[r] is the
+  // state of row/column r), the filled pattern and the substitutions; the lists hold the entries
+  // of the filled pattern, row-major [r * NX + c].
   std::vector<int> jac_pos_;     // for each state entry (i, j) of J's pattern: its position (r, c), packed
   std::vector<int> jac_src_;     // ... and the (colour k, row i) it is read from: k * NX + i
   std::vector<int> lu_nz_;       // every filled (r, c), r * NX + c (zeroed before each assembly)
   std::array<std::vector<int>, NX> below_, right_;  // per pivot k: rows r > k, columns c > k
-  // The substitutions as flat lists, v[r] -= w_[w] v[k] (forward in k order; backward in
-  // descending k, each pivot's after v[k] is divided by the pivot): one
-  // pass over contiguous entries instead of a list per pivot, which the solve (six per step)
-  // was spending most of its time walking.
-  struct SubstOp {
-    std::uint8_t r, k;
-    std::uint16_t w;
-  };
-  std::vector<SubstOp> fwd_ops_, back_ops_;
+  LuPlan<NX> plan_{};
+  // A model that declares its Jacobian pattern (bit j of kJacobianRows[i]: dx_i depends on x_j)
+  // has its plan compiled in and the solve unrolled (core/batch/sparse_lu_plan.hpp).
+  static constexpr bool kStaticPattern = requires { M::kJacobianRows; };
+  static constexpr LuPlan<NX> static_plan() {
+    if constexpr (kStaticPattern) return plan_lu<NX>(pattern_of_rows<NX>(M::kJacobianRows));
+    else return LuPlan<NX>{};
+  }
+  static constexpr LuPlan<NX> kPlan = static_plan();
+  template <std::size_t... R, std::size_t... F, std::size_t... B>
+  [[gnu::always_inline]] inline void solve_unrolled(Pack* b, std::index_sequence<R...>, std::index_sequence<F...>,
+                                                    std::index_sequence<B...>) const;
+  template <std::size_t... I>
+  [[gnu::always_inline]] inline void factor_unrolled(std::index_sequence<I...>);
   alignas(64) std::array<Pack, NX * NX> w_{};
   std::array<Pack, NX> w_inv_{};
   void factor_w();
@@ -210,7 +234,8 @@ class GroupRodas {
 // of the columns (two columns share a colour when no row has both).
 template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::find_pattern() {
-  std::array<std::array<bool, NX>, NX> nz{};
+  Pattern<NX> nz{};
+  bool finite_probe = true;
   const std::vector<double>& p = params_[0];
   std::array<double, NX> x0{};
   model_.template initial_state<double>(p.data(), x0.data());
@@ -235,9 +260,23 @@ void GroupRodas<M, Pack>::find_pattern() {
     for (int j = 0; j < NX; ++j) {
       for (int i = 0; i < NX; ++i) xd[i] = Dual<double>(xs[i], i == j ? 1.0 : 0.0);
       model_.template rhs_held<Dual<double>, double>(t_[0], xd.data(), pd.data(), u, held.data(), dxd.data());
-      for (int i = 0; i < NX; ++i)
+      for (int i = 0; i < NX; ++i) {
         if (dxd[i].d != 0 || !std::isfinite(dxd[i].d)) nz[i][j] = true;
+        finite_probe = finite_probe && std::isfinite(dxd[i].d);
+      }
     }
+  }
+  if constexpr (kStaticPattern) {
+    // The declared pattern is the one used (its plan is compiled in); a probe that finds an
+    // entry outside it means the declaration is wrong. A probe at non-finite parameters says
+    // nothing (every entry looks non-zero) and the run fails on its own.
+    const Pattern<NX> declared = pattern_of_rows<NX>(M::kJacobianRows);
+    for (int i = 0; i < NX && finite_probe; ++i)
+      for (int j = 0; j < NX; ++j)
+        if (nz[i][j] && !declared[i][j])
+          throw LibraryError(std::string("fit kernel: model ") + std::string(M::name) + "'s dx" + std::to_string(i) +
+                             "/dx" + std::to_string(j) + " is non-zero but not in its declared Jacobian pattern");
+    nz = declared;
   }
   n_colours_ = 0;
   for (auto& row : col_of_) row.fill(-1);
@@ -253,38 +292,9 @@ void GroupRodas<M, Pack>::find_pattern() {
     for (int i = 0; i < NX; ++i)
       if (nz[i][j]) col_of_[k][i] = j;
   }
-  // Minimum-degree order on the symmetrised pattern of W (diagonal always present).
-  std::array<std::array<bool, NX>, NX> g{};
-  for (int i = 0; i < NX; ++i)
-    for (int j = 0; j < NX; ++j) g[i][j] = i != j && (nz[i][j] || nz[j][i]);
-  std::array<bool, NX> done{};
-  for (int r = 0; r < NX; ++r) {
-    int best = -1, best_deg = NX + 1;
-    for (int v = 0; v < NX; ++v) {
-      if (done[v]) continue;
-      int deg = 0;
-      for (int w = 0; w < NX; ++w) deg += !done[w] && g[v][w];
-      if (deg < best_deg) best = v, best_deg = deg;
-    }
-    perm_[r] = best;
-    done[best] = true;
-    for (int a = 0; a < NX; ++a)  // eliminating `best` joins its remaining neighbours
-      for (int b = 0; b < NX; ++b)
-        if (a != b && !done[a] && !done[b] && g[best][a] && g[best][b]) g[a][b] = true;
-  }
-  std::array<int, NX> pos{};
-  for (int r = 0; r < NX; ++r) pos[perm_[r]] = r;
-  std::array<std::array<bool, NX>, NX> f{};
-  for (int i = 0; i < NX; ++i) {
-    f[pos[i]][pos[i]] = true;
-    for (int j = 0; j < NX; ++j)
-      if (nz[i][j]) f[pos[i]][pos[j]] = true;
-  }
-  for (int k = 0; k < NX; ++k)  // symbolic elimination: the fill
-    for (int r = k + 1; r < NX; ++r)
-      if (f[r][k])
-        for (int c = k + 1; c < NX; ++c)
-          if (f[k][c]) f[r][c] = true;
+  plan_ = plan_lu<NX>(nz);  // with a declared pattern: kPlan, the plan the unrolled code uses
+  const std::array<int, NX>& pos = plan_.pos;
+  const Pattern<NX>& f = plan_.filled;
   jac_pos_.clear();
   jac_src_.clear();
   lu_nz_.clear();
@@ -294,31 +304,37 @@ void GroupRodas<M, Pack>::find_pattern() {
         jac_pos_.push_back(pos[i] * NX + pos[j]);
         jac_src_.push_back(colour_of_[j] * NX + i);
       }
-  static_assert(NX < 256 && NX * NX < 65536, "SubstOp indices");
-  fwd_ops_.clear();
-  back_ops_.clear();
   for (int k = 0; k < NX; ++k) {
     below_[k].clear();
     right_[k].clear();
-    for (int r = 0; r < NX; ++r) {
-      if (f[r][k] && r > k) {
-        below_[k].push_back(r);
-        fwd_ops_.push_back({std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)});
-      }
-      if (f[k][r] && r > k) right_[k].push_back(r);
+    for (int r = k + 1; r < NX; ++r) {
+      if (f[r][k]) below_[k].push_back(r);
+      if (f[k][r]) right_[k].push_back(r);
     }
     for (int c = 0; c < NX; ++c)
       if (f[k][c]) lu_nz_.push_back(k * NX + c);
-  }
-  for (int k = NX - 1; k >= 0; --k) {
-    for (int r = 0; r < k; ++r)
-      if (f[r][k]) back_ops_.push_back({std::uint8_t(r), std::uint8_t(k), std::uint16_t(r * NX + k)});
   }
   have_pattern_ = true;
 }
 
 template <HeldModeModel M, class Pack>
+template <std::size_t... I>
+void GroupRodas<M, Pack>::factor_unrolled(std::index_sequence<I...>) {
+  auto op = [this]<std::size_t J>(std::integral_constant<std::size_t, J>) {
+    constexpr FactorOp o = kPlan.factor[J];
+    if constexpr (o.kind == FactorOp::kInverse) w_inv_[o.k] = Pack(1.0) / w_[o.a];
+    else if constexpr (o.kind == FactorOp::kScale) w_[o.a] = w_[o.a] * w_inv_[o.k];
+    else w_[o.a] = w_[o.a] - w_[o.b] * w_[o.c];
+  };
+  (op(std::integral_constant<std::size_t, I>{}), ...);
+}
+
+template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::factor_w() {
+  if constexpr (kStaticPattern) {
+    factor_unrolled(std::make_index_sequence<kPlan.n_factor>{});
+    return;
+  }
   for (int k = 0; k < NX; ++k) {
     const Pack inv = Pack(1.0) / w_[k * NX + k];
     w_inv_[k] = inv;
@@ -332,16 +348,36 @@ void GroupRodas<M, Pack>::factor_w() {
 
 template <HeldModeModel M, class Pack>
 void GroupRodas<M, Pack>::solve_w(Pack* b) const {
-  std::array<Pack, NX> v;
-  for (int r = 0; r < NX; ++r) v[r] = b[perm_[r]];
-  for (const SubstOp& o : fwd_ops_) v[o.r] = v[o.r] - w_[o.w] * v[o.k];
-  const SubstOp* op = back_ops_.data();
-  const SubstOp* const end = op + back_ops_.size();
-  for (int k = NX - 1; k >= 0; --k) {
-    v[k] = v[k] * w_inv_[k];
-    for (; op != end && op->k == k; ++op) v[op->r] = v[op->r] - w_[op->w] * v[k];
+  if constexpr (kStaticPattern) {
+    solve_unrolled(b, std::make_index_sequence<NX>{}, std::make_index_sequence<kPlan.n_fwd>{},
+                   std::make_index_sequence<kPlan.n_back>{});
+    return;
   }
-  for (int r = 0; r < NX; ++r) b[perm_[r]] = v[r];
+  std::array<Pack, NX> v;
+  for (int r = 0; r < NX; ++r) v[r] = b[plan_.perm[r]];
+  for (int i = 0; i < plan_.n_fwd; ++i) {
+    const SubstOp o = plan_.fwd[i];
+    v[o.r] = v[o.r] - w_[o.w] * v[o.k];
+  }
+  for (int i = 0; i < plan_.n_back; ++i) {
+    const SubstOp o = plan_.back[i];
+    v[o.r] = o.r == o.k ? v[o.k] * w_inv_[o.k] : v[o.r] - w_[o.w] * v[o.k];
+  }
+  for (int r = 0; r < NX; ++r) b[plan_.perm[r]] = v[r];
+}
+
+template <HeldModeModel M, class Pack>
+template <std::size_t... R, std::size_t... F, std::size_t... B>
+void GroupRodas<M, Pack>::solve_unrolled(Pack* b, std::index_sequence<R...>, std::index_sequence<F...>,
+                                         std::index_sequence<B...>) const {
+  std::array<Pack, NX> v;
+  ((v[R] = b[kPlan.perm[R]]), ...);
+  ((v[kPlan.fwd[F].r] = v[kPlan.fwd[F].r] - w_[kPlan.fwd[F].w] * v[kPlan.fwd[F].k]), ...);
+  ((v[kPlan.back[B].r] = kPlan.back[B].r == kPlan.back[B].k
+                             ? v[kPlan.back[B].k] * w_inv_[kPlan.back[B].k]
+                             : v[kPlan.back[B].r] - w_[kPlan.back[B].w] * v[kPlan.back[B].k]),
+   ...);
+  ((b[kPlan.perm[R]] = v[R]), ...);
 }
 
 template <HeldModeModel M, class Pack>
@@ -356,36 +392,53 @@ double GroupRodas<M, Pack>::next_knot(double t) const {
 }
 
 template <HeldModeModel M, class Pack>
-double GroupRodas<M, Pack>::locate(int l, int c, double g0, double s_max) const {
-  std::array<double, NX> x;
-  std::array<double, NE> g;
-  const double t0 = t_[l], h = h_lane_[l];
-  auto g_at = [&](double s) {
-    dense(l, s, x.data());
-    lane_events(l, t0 + s * h, x.data(), g.data());
+std::array<double, GroupRodas<M, Pack>::L> GroupRodas<M, Pack>::locate(int c, const std::array<bool, L>& want,
+                                                                      const std::array<double, L>& s_max) const {
+  auto g_at = [&](const Pack& s) {
+    std::array<Pack, NX> x;
+    for (int i = 0; i < NX; ++i) {
+      const Pack y0 = Pack::load_aligned(y0_[i]), y1 = Pack::load_aligned(y1_[i]);
+      const Pack c3 = Pack::load_aligned(c3_[i]), c4 = Pack::load_aligned(c4_[i]);
+      x[i] = y0 * (Pack(1.0) - s) + s * (y1 + (Pack(1.0) - s) * (c3 + s * c4));
+    }
+    const Pack t = tp_ + s * hp_;
+    std::array<Pack, NU> u{};
+    if constexpr (M::NU > 0)
+      for (int k = 0; k < NU; ++k) u[k] = Pack(in_ya_[k]) + Pack(in_slope_[k]) * (t - Pack(in_ta_[k]));
+    std::array<Pack, NE> g;
+    model_.template events<Pack>(t, x.data(), p_.data(), u.data(), hm_.data(), g.data());
     return g[c];
   };
-  double a = 0, ga = g0, b = s_max, gb = g_at(s_max);
-  if (!(ga > 0) || !(gb < 0)) return std::numeric_limits<double>::quiet_NaN();
-  const double stol = 100 * uround * std::max(std::abs(t0), std::abs(h)) / h;
-  int side = 0;
-  for (int it = 0; it < 100 && b - a > stol; ++it) {  // Illinois: b always on the event side
-    double sm = b - gb * (b - a) / (gb - ga);
-    sm = std::min(std::max(sm, a + 0.5 * stol), b - 0.5 * stol);
-    const double gm = g_at(sm);
-    if (gm < 0) {
-      b = sm;
-      gb = gm;
-      if (side == -1) ga *= 0.5;
-      side = -1;
-    } else {
-      a = sm;
-      ga = gm;
-      if (side == 1) gb *= 0.5;
-      side = 1;
-    }
+  alignas(64) double buf[3][L];
+  for (int l = 0; l < L; ++l) {
+    buf[0][l] = g_[l][c];
+    buf[1][l] = s_max[l];
+    buf[2][l] = want[l] ? 1.0 : 0.0;
   }
-  return b;
+  Pack a(0.0), ga = Pack::load_aligned(buf[0]), b = Pack::load_aligned(buf[1]);
+  Pack gb = g_at(b);
+  const mask found = (Pack::load_aligned(buf[2]) != Pack(0.0)) & (ga > Pack(0.0)) & (gb < Pack(0.0));
+  const Pack stol = Pack(100 * uround) * xsimd::max(xsimd::abs(tp_), xsimd::abs(hp_)) / hp_;
+  Pack side(0.0);  // Illinois: b always on the event side; -1 / +1: the side moved last
+  mask active = found;
+  for (int it = 0; it < 100; ++it) {
+    active = active & (b - a > stol);
+    if (!xsimd::any(active)) break;
+    Pack sm = b - gb * (b - a) / (gb - ga);
+    sm = xsimd::min(xsimd::max(sm, a + Pack(0.5) * stol), b - Pack(0.5) * stol);
+    const Pack gm = g_at(sm);
+    const mask neg = active & (gm < Pack(0.0)), pos = active & !(gm < Pack(0.0));
+    const mask halve_a = neg & (side == Pack(-1.0)), halve_b = pos & (side == Pack(1.0));
+    b = xsimd::select(neg, sm, b);
+    gb = xsimd::select(neg, gm, xsimd::select(halve_b, gb * Pack(0.5), gb));
+    a = xsimd::select(pos, sm, a);
+    ga = xsimd::select(pos, gm, xsimd::select(halve_a, ga * Pack(0.5), ga));
+    side = xsimd::select(neg, Pack(-1.0), xsimd::select(pos, Pack(1.0), side));
+  }
+  xsimd::select(found, b, Pack(std::numeric_limits<double>::quiet_NaN())).store_aligned(buf[0]);
+  std::array<double, L> s;
+  for (int l = 0; l < L; ++l) s[l] = buf[0][l];
+  return s;
 }
 
 // One RODAS4 attempt of every lane from t_[l] over h_lane_[l] with the held modes; fills
@@ -420,6 +473,9 @@ void GroupRodas<M, Pack>::attempt() {
       ta[c] = ch.t[i];
       slope[c] = (ch.y[i + 1] - ch.y[i]) / (ch.t[i + 1] - ch.t[i]);
     }
+  in_ya_ = ya;
+  in_ta_ = ta;
+  in_slope_ = slope;
   auto inputs_at = [&](int slot, const Pack& t) {
     if constexpr (M::NU > 0)
       for (int c = 0; c < NU; ++c) u_[slot][c] = Pack(ya[c]) + Pack(slope[c]) * (t - Pack(ta[c]));
@@ -513,13 +569,25 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
     lane_events(l, t0, x.data(), g_[l].data());
   }
-  for (int k = 0; k < NP; ++k) {
-    p_[k] = Pack::load_aligned(p_soa_[k]);
-    pd_[k] = Dual<Pack>(p_[k]);
-  }
+  auto load_params = [&] {
+    for (int k = 0; k < NP; ++k) {
+      p_[k] = Pack::load_aligned(p_soa_[k]);
+      pd_[k] = Dual<Pack>(p_[k]);
+    }
+  };
+  load_params();
   if (!have_pattern_) find_pattern();
+  for (int l = 0; l < L; ++l) live_[l] = l < n_lanes_;
+  lane_out_.assign(static_cast<size_t>(n_lanes_), SimOutcome{});
 
   auto fail = [&](SimStatus st, std::string msg) {
+    for (int l = 0; l < n_lanes_; ++l)
+      if (live_[l]) {
+        lane_out_[l].status = st;
+        lane_out_[l].message = msg;
+        lane_out_[l].steps = out.steps;
+        lane_out_[l].t_reached = t_[l];
+      }
     out.status = st;
     out.message = std::move(msg);
     out.t_reached = t_[0];
@@ -540,10 +608,54 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   // but discarded, until every lane has: no lane crosses a knot, so the inputs are one linear
   // piece per attempt for every lane (attempt()).
   std::array<bool, L> waiting{}, lands{};
+  std::array<double, L> ones;
+  ones.fill(1.0);
   auto ref_lane = [&] {
     for (int l = 0; l < L; ++l)
-      if (!waiting[l]) return l;
+      if (live_[l] && !waiting[l]) return l;
     return 0;
+  };
+  // Lane l's instance fails alone (isolate_): its outcome is kept, and every lane without a live
+  // instance becomes a copy of the first live one, so no lane steps on a failed state. False when
+  // no instance is left.
+  auto retire = [&](int l, SimStatus st, std::string msg) {
+    lane_out_[l].status = st;
+    lane_out_[l].message = std::move(msg);
+    lane_out_[l].steps = out.steps;
+    lane_out_[l].t_reached = t_[l];
+    live_[l] = false;
+    int d = -1;
+    for (int k = 0; k < n_lanes_ && d < 0; ++k)
+      if (live_[k]) d = k;
+    if (d < 0) return false;
+    for (int k = 0; k < L; ++k) {
+      if (live_[k]) continue;
+      params_[k] = params_[d];
+      for (int i = 0; i < NP; ++i) p_soa_[i][k] = p_soa_[i][d];
+      for (int i = 0; i < NX; ++i) x_[i][k] = x_[i][d];
+      held_[k] = held_[d];
+      for (int i = 0; i < NH; ++i) hd_soa_[i][k] = hd_soa_[i][d];
+      g_[k] = g_[d];
+      t_[k] = t_[d];
+      waiting[k] = waiting[d];
+    }
+    load_params();
+    jac_current_ = false;
+    event_c = -1;
+    redos = 0;
+    return true;
+  };
+  // The live lane with the largest error of the last attempt (non-finite first): the one a
+  // collapsing step sequence is blamed on.
+  auto worst_lane = [&] {
+    int w = -1;
+    double e_w = -1;
+    for (int l = 0; l < n_lanes_; ++l) {
+      if (!live_[l] || waiting[l]) continue;
+      const double e = tmp_[6][l] == 0 || !std::isfinite(tmp_[3][l]) ? std::numeric_limits<double>::infinity() : tmp_[3][l];
+      if (w < 0 || e > e_w) w = l, e_w = e;
+    }
+    return w < 0 ? ref_lane() : w;
   };
   for (;;) {
     // Step sizes of this attempt: common h, each lane landing exactly on the breakpoint or on
@@ -574,9 +686,13 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     // Rejections shrink h geometrically down to h_min, and an event is redone at most 4 times
     // per step, so a few hundred attempts without an accepted step means the step sequence is
     // cycling: a failed instance, not an endless run.
-    if (++unaccepted > kMaxUnaccepted)
-      return fail(SimStatus::StepCollapse, "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" +
-                                               num(t_ref_) + " s");
+    if (++unaccepted > kMaxUnaccepted) {
+      std::string why = "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" + num(t_ref_) + " s";
+      if (!isolate_ || stats_.attempts == 0 || !retire(worst_lane(), SimStatus::StepCollapse, why))
+        return fail(SimStatus::StepCollapse, why);
+      unaccepted = 0;
+      continue;
+    }
     attempt();
     err_.store_aligned(tmp_[3]);
     xsimd::select(bad_, Pack(1.0), Pack(0.0)).store_aligned(tmp_[4]);
@@ -585,19 +701,33 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     double err = 0;
     bool bad = false, singular = false, finite = true;
     for (int l = 0; l < n_lanes_; ++l) {
-      if (waiting[l]) continue;
+      if (!live_[l] || waiting[l]) continue;
       err = std::max(err, std::isfinite(tmp_[3][l]) ? tmp_[3][l] : std::numeric_limits<double>::infinity());
       bad = bad || tmp_[4][l] != 0;
       singular = singular || tmp_[5][l] != 0;
       finite = finite && tmp_[6][l] != 0;
     }
-    if (bad) return fail(SimStatus::NonFinite, "right-hand side or Jacobian non-finite at t=" + num(t_ref_) + " s");
+    if (bad) {
+      const std::string why = "right-hand side or Jacobian non-finite at t=" + num(t_ref_) + " s";
+      if (!isolate_) return fail(SimStatus::NonFinite, why);
+      for (int l = 0; l < n_lanes_; ++l)
+        if (live_[l] && !waiting[l] && tmp_[4][l] != 0 && !retire(l, SimStatus::NonFinite, why))
+          return fail(SimStatus::NonFinite, why);
+      continue;
+    }
     const double h_used = h_lane_[r0];
     if (singular || !finite || !(err <= 1.0)) {
       ++stats_.rejected;
       last_rejected = true;
-      if (singular && ++n_singular >= 5)
-        return fail(SimStatus::StepCollapse, "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s");
+      if (singular && ++n_singular >= 5) {
+        const std::string why = "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s";
+        if (!isolate_) return fail(SimStatus::StepCollapse, why);
+        for (int l = 0; l < n_lanes_; ++l)
+          if (live_[l] && !waiting[l] && tmp_[5][l] != 0 && !retire(l, SimStatus::StepCollapse, why))
+            return fail(SimStatus::StepCollapse, why);
+        n_singular = 0;
+        continue;
+      }
       // An event step can be longer than the attempt that detected the event (a lane's zero
       // extrapolated up to 1.25 h): the new h stays below that attempt's, or the same detection
       // and the same rejected redo would repeat forever.
@@ -606,9 +736,16 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
                                                        : base / std::max(fac_min, std::min(fac_max, std::sqrt(std::sqrt(err)) / safe));
       event_c = -1;  // re-detect from the shorter step
       redos = 0;
-      if (h < opt_.h_min || 0.1 * h <= std::abs(t_ref_) * uround)
-        return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse,
-                    "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s");
+      if (h < opt_.h_min || 0.1 * h <= std::abs(t_ref_) * uround) {
+        const int w = worst_lane();
+        const SimStatus st = tmp_[6][w] == 0 ? SimStatus::NonFinite : SimStatus::StepCollapse;
+        const std::string why =
+            "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s";
+        if (!isolate_) return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse, why);
+        if (!retire(w, st, why)) return fail(st, why);
+        h = h_acc > 0 ? h_acc : opt_.h_init;
+        continue;
+      }
       continue;
     }
     // Event functions at each lane's step end, all lanes in one pack evaluation (the inputs at
@@ -625,22 +762,26 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     }
     if (event_c < 0) {
       // Earliest event over the lanes that hold an instance (fraction of the step).
+      std::array<std::array<double, L>, NE> s_cross;
       int c_best = -1;
       double s_best = 2;
-      for (int l = 0; l < n_lanes_; ++l)
-        for (int c = 0; c < NE && !waiting[l]; ++c)
-          if (g1[l][c] < 0 && g_[l][c] > 0) {
-            const double s = locate(l, c, g_[l][c], 1.0);
-            if (std::isfinite(s) && s < s_best) s_best = s, c_best = c;
-          }
+      for (int c = 0; c < NE; ++c) {
+        std::array<bool, L> crossed{};
+        bool any = false;
+        for (int l = 0; l < n_lanes_; ++l) any |= crossed[l] = live_[l] && !waiting[l] && g1[l][c] < 0 && g_[l][c] > 0;
+        s_cross[c].fill(std::numeric_limits<double>::quiet_NaN());
+        if (!any) continue;
+        s_cross[c] = locate(c, crossed, ones);
+        for (int l = 0; l < n_lanes_; ++l)
+          if (live_[l] && std::isfinite(s_cross[c][l]) && s_cross[c][l] < s_best) s_best = s_cross[c][l], c_best = c;
+      }
       const double stol = 100 * uround * std::max(std::abs(t_ref_), std::abs(h_used)) / h_used;
       if (c_best >= 0 && s_best <= stol) {
         // A zero at the step start (to rounding: an event on an input knot, e.g. a beat that
         // starts on a whole second of a 1 s input grid): switch it there and redo the attempt.
         // Accepting the step and switching at its end would start that systole a whole step late.
         for (int l = 0; l < n_lanes_; ++l) {
-          if (waiting[l] || !(g1[l][c_best] < 0 && g_[l][c_best] > 0) || !(locate(l, c_best, g_[l][c_best], 1.0) <= stol))
-            continue;
+          if (!(s_cross[c_best][l] <= stol)) continue;
           M::switch_held(c_best, held_[l].data());
           jac_current_ = false;
           for (int k = 0; k < NH; ++k) hd_soa_[k][l] = held_[l][k];
@@ -656,10 +797,15 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
         // Every lane ends the redone step on its own zero of c_best (ghosts, copies of lane 0,
         // on lane 0's). A lane without one nearby (far from the others) ends at the group's
         // fraction and switches only if its own event function says so.
+        std::array<bool, L> want{};
+        std::array<double, L> s_max{};
         for (int l = 0; l < L; ++l) {
-          double s = std::numeric_limits<double>::quiet_NaN();
-          if (!waiting[l] && g_[l][c_best] > 0)
-            s = g1[l][c_best] < 0 ? locate(l, c_best, g_[l][c_best], 1.0) : locate(l, c_best, g_[l][c_best], 1.25);
+          want[l] = !waiting[l] && g_[l][c_best] > 0;
+          s_max[l] = g1[l][c_best] < 0 ? 1.0 : 1.25;
+        }
+        std::array<double, L> s_own = locate(c_best, want, s_max);
+        for (int l = 0; l < L; ++l) {
+          double s = s_own[l];
           // A zero found past the lane's breakpoint is not this step's: the lane stops there first.
           if (std::isfinite(s) && t_[l] + s * h_lane_[l] > stop) s = std::numeric_limits<double>::quiet_NaN();
           located[l] = std::isfinite(s);
@@ -692,6 +838,22 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     last_rejected = false;
     n_singular = 0;
     h = h_new;
+    // The plausible band in every lane at once; only a lane outside it is examined alone for
+    // the message (per lane, the check cost a tenth of a run).
+    std::array<bool, L> in_band;
+    in_band.fill(true);
+    struct LaneFailure {
+      int lane;
+      SimStatus status;
+      std::string message;
+    };
+    std::vector<LaneFailure> failed;
+    if constexpr (requires { model_.in_plausible_band(ynew_.data(), p_.data(), u_[4].data()); }) {
+      alignas(64) double ok[L];
+      xsimd::select(model_.in_plausible_band(ynew_.data(), p_.data(), u_[4].data()), Pack(1.0), Pack(0.0))
+          .store_aligned(ok);
+      for (int l = 0; l < L; ++l) in_band[l] = ok[l] != 0;
+    }
     for (int l = 0; l < L; ++l) {
       if (waiting[l]) continue;
       const double t_old = t_[l];
@@ -716,30 +878,36 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       }
       g_[l] = g1[l];
       if constexpr (requires { model_.implausible(x_[0], x_[0], x_[0]); })
-        if (l < n_lanes_) {
+        if (live_[l] && !in_band[l]) {
           std::array<double, NX> x;
           for (int i = 0; i < NX; ++i) x[i] = x_[i][l];
           double u[NU] = {};
           if constexpr (M::NU > 0) inputs_->eval(t_[l], u);
-          if (const char* what = model_.implausible(x.data(), params_[l].data(), u))
-            return fail(SimStatus::NonFinite, std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) +
-                                                  ", " + num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) +
-                                                  " s (lane " + std::to_string(l) + ")");
+          if (const char* what = model_.implausible(x.data(), params_[l].data(), u)) {
+            failed.push_back({l, SimStatus::NonFinite,
+                              std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) + ", " +
+                                  num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) + " s (lane " +
+                                  std::to_string(l) + ")"});
+            continue;
+          }
         }
-      if (l < static_cast<int>(observers.size()) && !observers[l].empty()) {
+      if (live_[l] && l < static_cast<int>(observers.size()) && !observers[l].empty()) {
         const LaneView view(*this, l, t_old, h_lane_[l]);
         try {
           for (Observer* o : observers[l]) o->on_step(t_old, t_[l], t_[l], view);
         } catch (const std::exception& e) {
-          return fail(SimStatus::SolverError, std::string("observer failed at t=") + num(t_[l]) + " s: " + e.what());
+          failed.push_back(
+              {l, SimStatus::SolverError, std::string("observer failed at t=") + num(t_[l]) + " s: " + e.what()});
         }
       }
     }
+    for (LaneFailure& f : failed)
+      if (!isolate_ || !retire(f.lane, f.status, f.message)) return fail(f.status, std::move(f.message));
     if (was_event) ++stats_.events;
     event_c = -1;
     redos = 0;
     bool all_there = true;
-    for (int l = 0; l < n_lanes_; ++l) all_there = all_there && waiting[l];
+    for (int l = 0; l < n_lanes_; ++l) all_there = all_there && (!live_[l] || waiting[l]);
     if (all_there) {
       if (stop >= t_end) break;
       stop = std::min(next_knot(stop), t_end);
@@ -752,6 +920,15 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
   out.t_reached = t_[0];
   out.x_end.resize(NX);
   for (int i = 0; i < NX; ++i) out.x_end[i] = x_[i][0];
+  for (int l = 0; l < n_lanes_; ++l)
+    if (live_[l]) {
+      SimOutcome& o = lane_out_[l];
+      o.steps = out.steps;
+      o.restarts = out.restarts;
+      o.t_reached = t_[l];
+      o.x_end.resize(NX);
+      for (int i = 0; i < NX; ++i) o.x_end[i] = x_[i][l];
+    }
   return out;
 }
 
