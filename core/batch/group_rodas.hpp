@@ -56,6 +56,7 @@
 #include "core/batch/sparse_lu_plan.hpp"
 #include "core/dual.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/inputs.hpp"
 #include "core/observer.hpp"
 #include "core/status.hpp"
@@ -151,11 +152,6 @@ class GroupRodas {
   // kernel's time.
   std::array<double, L> locate(int c, const std::array<bool, L>& want, const std::array<double, L>& s_max) const;
   double next_knot(double t) const;
-  static std::string num(double v) {
-    char b[32];
-    std::snprintf(b, sizeof b, "%.9g", v);
-    return b;
-  }
 
   M model_;
   BatchOptions opt_;
@@ -687,7 +683,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     // per step, so a few hundred attempts without an accepted step means the step sequence is
     // cycling: a failed instance, not an endless run.
     if (++unaccepted > kMaxUnaccepted) {
-      std::string why = "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" + num(t_ref_) + " s";
+      std::string why = "no step accepted in " + std::to_string(kMaxUnaccepted) + " attempts at t=" + significant(t_ref_, 9) + " s";
       if (!isolate_ || stats_.attempts == 0 || !retire(worst_lane(), SimStatus::StepCollapse, why))
         return fail(SimStatus::StepCollapse, why);
       unaccepted = 0;
@@ -708,7 +704,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       finite = finite && tmp_[6][l] != 0;
     }
     if (bad) {
-      const std::string why = "right-hand side or Jacobian non-finite at t=" + num(t_ref_) + " s";
+      const std::string why = "right-hand side or Jacobian non-finite at t=" + significant(t_ref_, 9) + " s";
       if (!isolate_) return fail(SimStatus::NonFinite, why);
       for (int l = 0; l < n_lanes_; ++l)
         if (live_[l] && !waiting[l] && tmp_[4][l] != 0 && !retire(l, SimStatus::NonFinite, why))
@@ -720,7 +716,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       ++stats_.rejected;
       last_rejected = true;
       if (singular && ++n_singular >= 5) {
-        const std::string why = "iteration matrix repeatedly singular at t=" + num(t_ref_) + " s";
+        const std::string why = "iteration matrix repeatedly singular at t=" + significant(t_ref_, 9) + " s";
         if (!isolate_) return fail(SimStatus::StepCollapse, why);
         for (int l = 0; l < n_lanes_; ++l)
           if (live_[l] && !waiting[l] && tmp_[5][l] != 0 && !retire(l, SimStatus::StepCollapse, why))
@@ -740,7 +736,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
         const int w = worst_lane();
         const SimStatus st = tmp_[6][w] == 0 ? SimStatus::NonFinite : SimStatus::StepCollapse;
         const std::string why =
-            "step size " + num(h) + " s fell below h_min=" + num(opt_.h_min) + " s at t=" + num(t_ref_) + " s";
+            "step size " + significant(h, 9) + " s fell below h_min=" + significant(opt_.h_min, 9) + " s at t=" + significant(t_ref_, 9) + " s";
         if (!isolate_) return fail(!finite ? SimStatus::NonFinite : SimStatus::StepCollapse, why);
         if (!retire(w, st, why)) return fail(st, why);
         h = h_acc > 0 ? h_acc : opt_.h_init;
@@ -885,8 +881,8 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
           if constexpr (M::NU > 0) inputs_->eval(t_[l], u);
           if (const char* what = model_.implausible(x.data(), params_[l].data(), u)) {
             failed.push_back({l, SimStatus::NonFinite,
-                              std::string(what) + " left the plausible band [" + num(M::kPlausibleLow) + ", " +
-                                  num(M::kPlausibleHigh) + "] mmHg at t=" + num(t_[l]) + " s (lane " +
+                              std::string(what) + " left the plausible band [" + significant(M::kPlausibleLow, 9) + ", " +
+                                  significant(M::kPlausibleHigh, 9) + "] mmHg at t=" + significant(t_[l], 9) + " s (lane " +
                                   std::to_string(l) + ")"});
             continue;
           }
@@ -897,7 +893,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
           for (Observer* o : observers[l]) o->on_step(t_old, t_[l], t_[l], view);
         } catch (const std::exception& e) {
           failed.push_back(
-              {l, SimStatus::SolverError, std::string("observer failed at t=") + num(t_[l]) + " s: " + e.what()});
+              {l, SimStatus::SolverError, std::string("observer failed at t=") + significant(t_[l], 9) + " s: " + e.what()});
         }
       }
     }
@@ -915,7 +911,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     }
     if (out.steps >= opt_.max_steps)
       return fail(SimStatus::TooManySteps,
-                  "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + num(t_ref_) + " s");
+                  "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + significant(t_ref_, 9) + " s");
   }
   out.t_reached = t_[0];
   out.x_end.resize(NX);
