@@ -241,9 +241,10 @@ void add_simulate(CLI::App& app, Common& common) {
                   "SBP/DBP/MAP at ao and sa every --sample-every s (default: every beat)");
   a->o_integrator = add_choice(sub, "--integrator", a->integrator,
                                 "lanes (the fit kernel: RODAS4 with the valves and cardiac phase held between located "
-                                "events; default for one closed-loop instance, closed-loop only), cvodes (BDF, default "
-                                "for one open-loop or controller instance) or batch (RODAS4 on SIMD lanes, default with "
-                                "--batch); with --batch cvodes and batch run in parallel over --threads",
+                                "events; closed-loop only and its default), cvodes (BDF, default for one open-loop or "
+                                "controller instance) or batch (RODAS4 on SIMD lanes, default with --batch for open-loop "
+                                "and controller); with --batch each runs in parallel over --threads (lanes: consecutive closed-loop "
+                                "instances share one pack of SIMD lanes and one step sequence)",
                                 {Integrator::lanes, Integrator::cvodes, Integrator::batch});
   sub->callback([a, &common, o_sample] {
     const std::optional<ModelKind> kind =
@@ -251,8 +252,8 @@ void add_simulate(CLI::App& app, Common& common) {
     if (!kind)
       throw InputError("--model " + a->model + ": unknown model (known: " +
                        names_list<ModelKind>({ModelKind::OpenLoop, ModelKind::Controller, ModelKind::ClosedLoop}) + ")");
-    if (a->integrator == Integrator::lanes && (*kind != ModelKind::ClosedLoop || !a->batch.empty()))
-      throw InputError("--integrator lanes: one --model closed-loop instance only (use cvodes or batch here)");
+    if (a->integrator == Integrator::lanes && *kind != ModelKind::ClosedLoop)
+      throw InputError("--integrator lanes: --model closed-loop only (use cvodes or batch here)");
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
       if (a->o_steady->count() > 0 && *kind != ModelKind::OpenLoop)
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");
@@ -260,7 +261,10 @@ void add_simulate(CLI::App& app, Common& common) {
       if (a->o_beats->count() > 0 && a->beats < 1) throw InputError("--beats=" + std::to_string(a->beats) + ": must be >= 1");
       if (o_sample->count() > 0 && !(a->sample_every > 0))
         throw InputError("--sample-every=" + std::to_string(a->sample_every) + ": must be > 0 s");
-      simulate_batch({*kind, a->valves, a->batch, a->o_integrator->count() > 0 ? a->integrator : Integrator::batch, a->inputs,
+      const Integrator integrator = a->o_integrator->count() > 0      ? a->integrator
+                                    : *kind == ModelKind::ClosedLoop ? Integrator::lanes
+                                                                     : Integrator::batch;
+      simulate_batch({*kind, a->valves, a->batch, integrator, a->inputs,
                       a->protocol, a->o_beats->count() > 0 ? a->beats : 0, a->o_duration->count() > 0 ? a->duration : 0.0,
                       o_sample->count() > 0 ? a->sample_every : 0.0, a->tol, a->sets, a->out, a->force, a->max_output_gb,
                       steady_tol(*a), a->max_beats},

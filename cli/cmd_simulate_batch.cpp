@@ -191,8 +191,8 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
 }  // namespace
 
 void simulate_batch(const SimulateBatchArgs& a, const Common& common) {
-  if (a.integrator != Integrator::batch && a.integrator != Integrator::cvodes)
-    throw InputError("--integrator " + std::string(to_string(a.integrator)) + ": must be batch or cvodes");
+  if (a.integrator == Integrator::lanes && a.model != ModelKind::ClosedLoop)
+    throw InputError("--integrator lanes: --model closed-loop only (use cvodes or batch here)");
   if (a.model == ModelKind::OpenLoop) {
     models::OpenLoop m;
     m.valves = a.valves;

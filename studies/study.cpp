@@ -203,6 +203,7 @@ void evaluate_model(const M& model, const StudyConfig& c, const Design& d, std::
     j.t0 = 0;
     j.t_end = c.t_end;
     j.observers = s.observers;
+    j.pack_key = rows[k] / sample_unit(c);
     jobs.push_back(j);
     job_of.push_back(k);
   }
@@ -243,6 +244,17 @@ SampleParams sample_params(const StudyConfig& c, const Design& d, std::size_t ro
       s.invalid = e.what();
     }
   return s;
+}
+
+std::size_t sample_unit(const StudyConfig& c) {
+  return c.solver.integrator == Integrator::lanes ? batch::lanes_pack_width<models::ClosedLoop>() : 1;
+}
+
+std::size_t batch_end(const StudyConfig& c, std::span<const std::size_t> pending, std::size_t b, std::size_t B) {
+  const std::size_t unit = sample_unit(c);
+  std::size_t e = std::min(b + std::max<std::size_t>(B, 1), pending.size());
+  while (e < pending.size() && pending[e] / unit == pending[e - 1] / unit) ++e;
+  return e;
 }
 
 std::size_t default_batch_size(const StudyConfig& c, int threads, std::size_t pending) {

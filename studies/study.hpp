@@ -23,7 +23,9 @@
 //                end_s = S        optional: stop the simulation there
 //                Phases: rest -> "rest"; walk/run -> "exercise"; bruce -> "rest", "stage1".."stageN",
 //                "recovery" (exercise = the stages); file -> "stage1".."stageK".
-//   [solver]     integrator = "batch" (RODAS4 on SIMD lanes) | "cvodes"; rtol = 1e-6, atol = 1e-6
+//   [solver]     integrator = "lanes" (the fit kernel, closed-loop only and its default: samples share a
+//                pack's step sequence) | "batch" (RODAS4 on SIMD lanes, open-loop default) | "cvodes";
+//                rtol = 1e-6, atol = 1e-6
 //                (ml, ml/s), h_max = 0 (s, 0 = none), max_steps = 5000000
 //   [parameters] NAME = { dist = "uniform"|"log-uniform", min, max [, levels] }
 //                     | { dist = "normal", mean, sd } | { dist = "lognormal", median, sigma_log }
@@ -97,7 +99,7 @@ struct OutputSpec {
 };
 
 struct SolverSpec {
-  Integrator integrator = Integrator::batch;  // batch | cvodes
+  Integrator integrator = Integrator::batch;  // batch | cvodes | lanes (default for closed-loop: study_config.cpp)
   Tolerances tol;
 };
 
@@ -151,6 +153,17 @@ struct SampleParams {
   std::string invalid;    // non-empty: the rule a value breaks
 };
 SampleParams sample_params(const StudyConfig& c, const Design& d, std::size_t row);
+
+// Samples that run as one unit: with the lanes integrator sample i shares its pack of SIMD lanes
+// with the other samples of unit i / sample_unit(c) (the kernel's numbers depend, within the
+// tolerance, on pack-mates), so ranks own whole units and batches end on unit boundaries — the
+// same sample gives bitwise the same numbers for any rank count, batch size or resume point.
+// 1 for the other integrators.
+std::size_t sample_unit(const StudyConfig& c);
+
+// End (exclusive index into `pending`, the samples still to run in ascending order) of the batch
+// that starts at pending[b]: about `B` samples, extended so the batch ends on a unit boundary.
+std::size_t batch_end(const StudyConfig& c, std::span<const std::size_t> pending, std::size_t b, std::size_t B);
 
 // Samples per committed batch for `pending` samples still to run: a tenth of them (so a small study
 // still reports progress), within [lanes x threads, 16 x lanes x threads] — at the upper end

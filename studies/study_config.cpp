@@ -170,10 +170,15 @@ struct Builder {
   void solver(const toml::table* t) {
     const std::string k = "solver";
     SolverSpec& s = c.solver;
+    // Model D runs on the fit kernel unless the study asks otherwise (docs/benchmarks.md: a fifth of
+    // the batch integrator's time for the same readings).
+    s.integrator = c.model == ModelKind::ClosedLoop ? Integrator::lanes : Integrator::batch;
     if (t) {
       const Reader::Section sec = rd.section(*t, k);
       sec.only({"integrator", "rtol", "atol", "h_max", "max_steps"});
-      s.integrator = sec.choice("integrator", s.integrator, {Integrator::batch, Integrator::cvodes});
+      s.integrator = sec.choice("integrator", s.integrator, {Integrator::batch, Integrator::cvodes, Integrator::lanes});
+      if (s.integrator == Integrator::lanes && c.model != ModelKind::ClosedLoop)
+        rd.fail(t->get("integrator"), k + ".integrator", "lanes (the fit kernel) needs model = \"closed-loop\"");
       auto any = [](double) { return true; };
       sec.number("rtol", s.tol.rtol, any, "");
       sec.number("atol", s.tol.atol, any, "");

@@ -71,6 +71,10 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
   const std::size_t M = design.M, Q = layout.output_names.size();
   const int rank = ranks.rank(), size = ranks.size();
   const bool lead = rank == 0;
+  // Ranks own whole units of samples in turn (sample_unit: the lanes kernel's packs), so a
+  // sample's pack-mates do not depend on the rank count.
+  const std::size_t unit = sample_unit(cfg);
+  auto owner = [&](std::size_t i) { return static_cast<int>((i / unit) % static_cast<std::size_t>(size)); };
   auto report = [&](const std::string& line) {
     if (lead && a.progress) a.progress(line);
   };
@@ -110,8 +114,8 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
     std::vector<std::size_t> rows;
     std::vector<double> o;
     std::vector<RowStatus> s;
-    for (std::size_t i = static_cast<std::size_t>(rank); i < M; i += static_cast<std::size_t>(size))
-      if (computed(old.status[i])) {
+    for (std::size_t i = 0; i < M; ++i)
+      if (owner(i) == rank && computed(old.status[i])) {
         rows.push_back(i);
         s.push_back(old.status[i]);
         o.insert(o.end(), &old.outputs[i * Q], &old.outputs[i * Q] + Q);
@@ -121,9 +125,12 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
     results::write_study_rows(f, rows, o, s, Q);
   }
   std::vector<std::size_t> pending;
-  for (std::size_t i = static_cast<std::size_t>(rank); i < M; i += static_cast<std::size_t>(size))
-    if (!computed(prog.status[i])) pending.push_back(i);
-  const std::size_t mine = (M + static_cast<std::size_t>(size - rank) - 1) / static_cast<std::size_t>(size);
+  std::size_t mine = 0;
+  for (std::size_t i = 0; i < M; ++i)
+    if (owner(i) == rank) {
+      ++mine;
+      if (!computed(prog.status[i])) pending.push_back(i);
+    }
   sum.resumed = mine - pending.size();
   report(layout.design + " design, " + std::to_string(M) + " samples x " + std::to_string(Q) + " outputs" +
          (size > 1 ? ", " + std::to_string(size) + " MPI ranks" : "") + ", " + std::to_string(a.threads) + " thread(s)" +
@@ -134,8 +141,9 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
   auto last_print = start - std::chrono::hours(1);
   std::vector<double> out;
   std::vector<RowStatus> st;
-  for (std::size_t b = 0; b < pending.size(); b += B) {
-    const std::span<const std::size_t> rows(pending.data() + b, std::min(B, pending.size() - b));
+  for (std::size_t b = 0, e = 0; b < pending.size(); b = e) {
+    e = batch_end(cfg, pending, b, B);
+    const std::span<const std::size_t> rows(pending.data() + b, e - b);
     out.assign(rows.size() * Q, NAN);
     st.assign(rows.size(), RowStatus::NotRun);
     evaluate_samples(cfg, design, rows, a.threads, out, st);
@@ -169,7 +177,8 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
       for (int k = 0; k < size; ++k) {
         const results::StudyProgress p =
             results::read_study_progress(results::File::open(rank_path(a.out, k), results::Mode::ReadOnly), layout);
-        for (std::size_t i = static_cast<std::size_t>(k); i < M; i += static_cast<std::size_t>(size)) {
+        for (std::size_t i = 0; i < M; ++i) {
+          if (owner(i) != k) continue;
           std::copy_n(&p.outputs[i * Q], Q, &all.outputs[i * Q]);
           all.status[i] = p.status[i];
         }

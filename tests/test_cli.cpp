@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <cmath>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -194,6 +195,38 @@ TEST(Cli, ClosedLoopRunsOnTheFitKernelByDefaultAndMatchesTightCvodes) {
     for (size_t i = 0; i < va.size(); ++i) EXPECT_NEAR(va[i], vb[i], 0.02) << k << " reading " << i;
   }
   expect_input_error("simulate --model open-loop --integrator lanes --out '" + h5("bad.h5") + "'",
+                     {"--integrator lanes", "closed-loop"});
+}
+
+TEST(Cli, ClosedLoopBatchRunsOnTheLanesKernelByDefaultAndMatchesTightCvodesPerInstance) {
+  // A closed-loop --batch packs consecutive instances into the lanes kernel unless --integrator
+  // says otherwise (one step sequence, each lane on its own events). Source: each instance's CVODES run at rtol =
+  // atol = 1e-9 in the same /batch layout; bound 0.05 mmHg (the kernel's accuracy bound,
+  // tests/test_fit_kernel.cpp). Nine instances make one full pack and a partial one on AVX-512.
+  const std::string csv = h5("lanes_batch.csv");
+  {
+    std::ofstream f(csv);
+    f << "instance_id,K2,T1,R_Sar\n";
+    for (int i = 0; i < 9; ++i)
+      f << "i" << i << "," << 0.4325 * (1 + 0.2 * std::sin(1.3 * i)) << "," << 1.5 * (1 + 0.2 * std::cos(0.7 * i)) << ","
+        << 1.0 + 0.1 * std::sin(2.1 * i) << "\n";
+  }
+  const std::string base = "simulate --model closed-loop --protocol bruce --duration 60 --batch '" + csv + "' ";
+  const std::string a = h5("lanes_batch.h5"), b = h5("lanes_batch_cvodes.h5");
+  ASSERT_EQ(cvsid(base + "--out '" + a + "' --force").status, 0);
+  ASSERT_EQ(cvsid(base + "--integrator cvodes --rtol 1e-9 --atol 1e-9 --out '" + b + "' --force").status, 0);
+  const auto fa = cvsid::results::File::open(a, cvsid::results::Mode::ReadOnly);
+  const auto fb = cvsid::results::File::open(b, cvsid::results::Mode::ReadOnly);
+  EXPECT_EQ(fa.read_attr_string("/batch", "integrator"), "lanes");
+  for (long s : fa.read_ints("/batch/status").data) EXPECT_EQ(s, 0);
+  for (const char* k : {"sbp_ao", "dbp_ao", "sbp_sa", "dbp_sa"}) {
+    const auto va = fa.read_doubles(std::string("/batch/observables/") + k).data;
+    const auto vb = fb.read_doubles(std::string("/batch/observables/") + k).data;
+    ASSERT_EQ(va.size(), vb.size());
+    ASSERT_GE(va.size(), 9u * 11u);
+    for (size_t i = 0; i < va.size(); ++i) EXPECT_NEAR(va[i], vb[i], 0.05) << k << " entry " << i;
+  }
+  expect_input_error("simulate --model open-loop --batch '" + csv + "' --integrator lanes --out '" + h5("bad.h5") + "'",
                      {"--integrator lanes", "closed-loop"});
 }
 

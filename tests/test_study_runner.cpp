@@ -1,7 +1,8 @@
 // The study runner (studies/study_runner.hpp) through its library interface: resume continues
 // from the rows already committed (and keeps them as they are on disk), a finished file only gets
 // its analysis again, two ranks give the single-process file bit for bit, and a study whose every
-// sample fails still writes its statuses and throws. Small model-A studies (2 s each).
+// sample fails still writes its statuses and throws. Small model-A studies (2 s each), and a
+// model-D study on the lanes kernel whose numbers do not depend on the rank count or batch size.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -137,6 +138,53 @@ TEST(StudyRunner, TwoRanksGiveTheSingleProcessFile) {
   EXPECT_FALSE(fs::exists(two + ".rank0"));
   EXPECT_FALSE(fs::exists(two + ".rank1"));
   expect_same_study(one, two);
+}
+
+TEST(StudyRunner, LanesStudyGivesTheSameNumbersForAnyRankCountOrBatchSize) {
+  // Model D on its default integrator, the lanes kernel: a sample's numbers depend (within the
+  // tolerance) on its pack-mates, so ranks own whole units of sample_unit samples and batches end
+  // on unit boundaries. Source: the single-process run with the default batch size; three ranks
+  // with batches of 3 must give it bit for bit. 21 samples: several units, the last one partial.
+  const fs::path cfg = write("runner_lanes.toml", R"(model = "closed-loop"
+[protocol]
+builtin = "rest"
+duration_s = 8
+[parameters]
+K2 = [0.3, 0.6]
+T1 = [1.0, 2.0]
+[design]
+type = "lhs"
+N = 21
+[[outputs]]
+kind = "sbp"
+at_s = [8]
+[[outputs]]
+kind = "mean"
+observable = "p_ao"
+)");
+  const st::StudyConfig c = st::read_study_config(cfg);
+  ASSERT_EQ(c.solver.integrator, cvsid::Integrator::lanes);  // study.hpp: the closed-loop default
+  const std::size_t unit = st::sample_unit(c);
+  EXPECT_GT(unit, 1u);
+  const std::string one = (out_dir() / "runner_lanes_one.h5").string(), three = (out_dir() / "runner_lanes_three.h5").string();
+  fs::remove(one), fs::remove(three);
+  st::StudyRun r = run_of(cfg, one);
+  r.batch = 0;
+  st::run_study(r);
+  r.out = three;
+  r.batch = 3;
+  std::size_t computed = 0;
+  for (int k : {2, 1, 0}) {  // rank 0 last: it merges
+    const st::StudySummary s = st::run_study(r, SequentialRank(k, 3));
+    std::size_t owned = 0;
+    for (std::size_t i = 0; i < 21; ++i) owned += (i / unit) % 3 == static_cast<std::size_t>(k);
+    EXPECT_EQ(s.computed, owned) << "rank " << k;
+    computed += s.computed;
+  }
+  EXPECT_EQ(computed, 21u);
+  expect_same_study(one, three);
+  for (auto v : File::open(one, Mode::ReadOnly).read_ints("/study/status").data)
+    EXPECT_EQ(v, static_cast<std::int64_t>(RowStatus::Ok));
 }
 
 TEST(StudyRunner, EveryFailedSampleStillWritesTheStatusesAndThrows) {

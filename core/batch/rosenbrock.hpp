@@ -90,6 +90,10 @@ struct BatchJob {
   double t_end = 0.0;                     // s, > t0
   std::span<const double> x0;             // initial state (SI); empty: model.initial_state(params)
   std::span<Observer* const> observers;   // called after each accepted step of this instance
+  // run_lanes only: jobs share a pack only when their keys are equal (and they are consecutive),
+  // so a caller that cuts its work differently (MPI ranks, resumed batches) can still give every
+  // instance the same pack-mates: key = global index / lanes_pack_width.
+  std::size_t pack_key = 0;
 };
 
 // Work counters of one integrator (summed over runs). Utilisation = attempts / lane_slots.

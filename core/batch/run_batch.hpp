@@ -118,7 +118,7 @@ std::vector<SimOutcome> run_cvodes(const M& model, std::span<const BatchJob> job
 }
 
 // The fit kernel (core/batch/group_rodas.hpp) over many instances of a model with held modes
-// (model D): consecutive jobs with the same inputs and span share one pack of lanes and one step
+// (model D): consecutive jobs with the same inputs, span and pack_key share one pack of lanes and one step
 // and event sequence — each lane still ends an event step on its own zero, so the step count
 // hardly grows with the pack (docs/benchmarks.md: 8 model-D instances in one pack cost 1.1 solo
 // runs, a fifth of the batch integrator's time). A failing instance retires from its pack with
@@ -134,8 +134,8 @@ std::vector<SimOutcome> run_lanes(const M& model, std::span<const BatchJob> jobs
   std::vector<std::pair<std::size_t, std::size_t>> packs;  // [begin, end) of jobs
   for (std::size_t b = 0; b < jobs.size();) {
     std::size_t e = b + 1;
-    while (e < jobs.size() && e - b < L && jobs[e].inputs == jobs[b].inputs && jobs[e].t0 == jobs[b].t0 &&
-           jobs[e].t_end == jobs[b].t_end)
+    while (e < jobs.size() && e - b < L && jobs[e].pack_key == jobs[b].pack_key && jobs[e].inputs == jobs[b].inputs &&
+           jobs[e].t0 == jobs[b].t0 && jobs[e].t_end == jobs[b].t_end)
       ++e;
     packs.emplace_back(b, e);
     b = e;
@@ -179,6 +179,12 @@ std::vector<SimOutcome> run_lanes(const M& model, std::span<const BatchJob> jobs
   return out;
 }
 
+// Instances per pack of run_lanes for model M (the SIMD width this build compiled for).
+template <HeldModeModel M>
+constexpr std::size_t lanes_pack_width() {
+  return static_cast<std::size_t>(GroupRodas<M>::L);
+}
+
 // The integrator chosen at the edge over `jobs` at one set of tolerances; lanes only for models
 // with held modes (InputError otherwise).
 template <class M>
@@ -196,6 +202,9 @@ std::vector<SimOutcome> run_jobs(const M& model, std::span<const BatchJob> jobs,
 inline void check_tolerances(Integrator integrator, const Tolerances& tol) {
   if (integrator == Integrator::cvodes) CvodesOptions{tol}.validate();
   else BatchOptions{tol}.validate();
+  // Looser lanes steps miss valve events (1 % at rtol 1e-2, readings 1.3 mmHg off: docs/benchmarks.md).
+  if (integrator == Integrator::lanes && tol.rtol > 1e-3)
+    throw InputError("rtol=" + std::to_string(tol.rtol) + ": the lanes kernel needs rtol <= 1e-3");
 }
 
 }  // namespace cvsid::batch

@@ -180,13 +180,14 @@ class Batch:
 
 
 def simulate_batch(model, params_table, *, params=None, protocol=None, inputs=None, valves=None, beats=None,
-                   duration=None, sample_every=None, rtol=1e-6, atol=1e-6, integrator="batch", threads=1, out=None,
+                   duration=None, sample_every=None, rtol=1e-6, atol=1e-6, integrator=None, threads=1, out=None,
                    force=False):
     """Many instances at once, as ``cvsid simulate --batch``: one row of ``params_table`` (a
     DataFrame or dict of columns) per instance, with an optional column instance_id (default the
     1-based row number) and any docs/model.md parameter names; absent parameters keep the base
-    values (defaults and ``params``). integrator "batch" (RODAS4 on SIMD lanes, default) or
-    "cvodes", on ``threads`` threads; readings every ``sample_every`` s (default every base beat;
+    values (defaults and ``params``). integrator "lanes" (the fit kernel, closed-loop only and its
+    default: consecutive rows share a pack of SIMD lanes), "batch" (RODAS4 on SIMD lanes, the
+    open-loop default) or "cvodes", on ``threads`` threads; readings every ``sample_every`` s (default every base beat;
     closed-loop 5 s). Returns a :class:`Batch`; out: also write /batch."""
     frame = pd.DataFrame(params_table) if isinstance(params_table, dict) else params_table
     if not isinstance(frame, pd.DataFrame):
@@ -200,7 +201,7 @@ def simulate_batch(model, params_table, *, params=None, protocol=None, inputs=No
     values = frame[cols].to_numpy(dtype=float).reshape(-1).tolist() if cols else []
     t, hr, w = _inputs(inputs)
     d = _cvsid.simulate_batch(model, ids, [str(c) for c in cols], values, _params(params), t, hr, w, protocol or "",
-                              valves or "", beats, duration, sample_every, float(rtol), float(atol), integrator,
+                              valves or "", beats, duration, sample_every, float(rtol), float(atol), integrator or "",
                               int(threads), os.fspath(out) if out else "", bool(force),
                               _command("simulate_batch", model=model, protocol=protocol, integrator=integrator))
     table = readers.batch_frame(d["instance_id"], d["status"], d["message"], d["steps"], d["param_names"], d["params"])

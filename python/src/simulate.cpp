@@ -67,10 +67,10 @@ void check_integrator(const std::string& integrator) {
     throw InputError("integrator=" + integrator + ": must be cvodes or batch");
 }
 
-// simulate(): "" is the executable's default (lanes for model D, else cvodes); lanes is for
-// model D only, as `cvsid simulate --integrator lanes`.
-std::string simulate_integrator(const std::string& integrator, const std::string& model) {
-  if (integrator.empty()) return model == "closed-loop" ? "lanes" : "cvodes";
+// "" is the executable's default: lanes for model D, else cvodes for one instance (`many`: batch);
+// lanes is for model D only, as `cvsid simulate --integrator lanes`.
+std::string simulate_integrator(const std::string& integrator, const std::string& model, bool many = false) {
+  if (integrator.empty()) return model == "closed-loop" ? "lanes" : many ? "batch" : "cvodes";
   if (integrator == "lanes") {
     if (model != "closed-loop") throw InputError("integrator=lanes: model closed-loop only (use cvodes or batch)");
     return integrator;
@@ -336,7 +336,7 @@ struct BatchArgs {
   std::vector<double> values;  // (N, columns) row-major
   pb::dict params;             // the base every row starts from
   InputsArg inputs;
-  std::string protocol, valves, integrator = "batch", out, command;
+  std::string protocol, valves, integrator, out, command;  // integrator "": the default
   OptI beats;
   OptD duration, sample_every;
   double rtol = 1e-6, atol = 1e-6;
@@ -358,11 +358,9 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
   std::vector<double> times;
   for (long k = 1; k * every <= t_end * (1 + 1e-12); ++k) times.push_back(k * every);
   const size_t R = times.size();
-  batch::BatchOptions bopt{a.rtol, a.atol};
-  CvodesOptions copt;
-  copt.rtol = a.rtol;
-  copt.atol = a.atol;
-  if (a.integrator == "batch") bopt.validate(); else copt.validate();
+  const Integrator integrator = *from_string<Integrator>(a.integrator, {Integrator::lanes, Integrator::batch, Integrator::cvodes});
+  const Tolerances tol{a.rtol, a.atol};
+  batch::check_tolerances(integrator, tol);
   if (a.threads < 1) throw InputError("threads=" + std::to_string(a.threads) + ": must be >= 1");
   std::optional<results::Output> output;
   std::optional<results::File> file;
@@ -392,12 +390,11 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
   Interrupt stop;
   {
     pb::gil_scoped_release nogil;
-    out = a.integrator == "batch" ? batch::run_batch(model, std::span<const batch::BatchJob>(jobs), bopt, a.threads)
-                                  : batch::run_cvodes(model, std::span<const batch::BatchJob>(jobs), copt, a.threads);
+    out = batch::run_jobs(model, std::span<const batch::BatchJob>(jobs), integrator, tol, a.threads);
   }
   stop.raise_if_requested("cvsid.simulate_batch interrupted (nothing written)");
   const results::BatchTable tab =
-      results::batch_table(a.model, a.integrator == "batch" ? Integrator::batch : Integrator::cvodes, {a.rtol, a.atol},
+      results::batch_table(a.model, integrator, {a.rtol, a.atol},
                            a.ids, table, params, out, times, sites,
                            [&](size_t i) -> const std::vector<ReadingSeries>& { return readings[i]->series(); });
   if (file) {
@@ -419,8 +416,8 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
   return d;
 }
 
-pb::dict simulate_batch_py(const BatchArgs& a) {
-  check_integrator(a.integrator);
+pb::dict simulate_batch_py(BatchArgs a) {
+  a.integrator = simulate_integrator(a.integrator, a.model, true);
   check_positive(a.duration, "duration", "s");
   check_positive(a.sample_every, "sample_every", "s");
   const std::vector<std::string> sets = assignments(a.params);

@@ -50,11 +50,12 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   std::vector<double> outputs(M * Q, NAN);
   std::vector<RowStatus> status(M, RowStatus::NotRun);
   const size_t B = batch > 0 ? static_cast<size_t>(batch) : studies::default_batch_size(cfg, threads, M);
-  std::vector<size_t> rows;
+  std::vector<size_t> all(M), rows;
+  for (size_t i = 0; i < M; ++i) all[i] = i;
   Interrupt stop;
-  for (size_t b = 0; b < M; b += B) {
-    rows.clear();
-    for (size_t i = b; i < std::min(M, b + B); ++i) rows.push_back(i);
+  for (size_t b = 0, e = 0; b < M; b = e) {
+    e = studies::batch_end(cfg, all, b, B);
+    rows.assign(all.begin() + static_cast<std::ptrdiff_t>(b), all.begin() + static_cast<std::ptrdiff_t>(e));
     {
       pb::gil_scoped_release nogil;
       studies::evaluate_samples(cfg, design, rows, threads, std::span<double>(outputs).subspan(b * Q, rows.size() * Q),

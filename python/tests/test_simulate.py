@@ -73,15 +73,21 @@ def test_batch_same_as_executable(tmp_path):
     pd.testing.assert_frame_equal(r.readings, cvsid.read_batch_readings(b))
 
 
-def test_batch_closed_loop_cvodes_same_as_executable(tmp_path):
+@pytest.mark.parametrize("integrator", [None, "cvodes"])
+def test_batch_closed_loop_same_as_executable(tmp_path, integrator):
+    # None: both sides' default for model D (the lanes kernel, attribute integrator = "lanes").
     table = pd.DataFrame({"K2": [0.3, 0.5]})
     csv = tmp_path / "batch.csv"
     table.to_csv(csv, index=False)
     a, b = str(tmp_path / "exe.h5"), str(tmp_path / "py.h5")
+    choice = ["--integrator", integrator] if integrator else []
     run_exe("simulate", "--model", "closed-loop", "--protocol", "rest", "--duration", "20", "--batch", str(csv),
-            "--integrator", "cvodes", "--out", a)
-    cvsid.simulate_batch("closed-loop", table, protocol="rest", duration=20, integrator="cvodes", out=b)
+            *choice, "--out", a)
+    cvsid.simulate_batch("closed-loop", table, protocol="rest", duration=20, integrator=integrator, out=b)
     assert_same_group(a, b, "/batch")
+    with h5py.File(b, "r") as f:
+        name = f["batch"].attrs["integrator"]
+        assert (name.decode() if isinstance(name, bytes) else name) == (integrator or "lanes")
 
 
 def exe_message(*args):

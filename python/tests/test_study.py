@@ -133,7 +133,7 @@ INTERRUPTED = """model = "closed-loop"
 seed = 5
 [protocol]
 builtin = "rest"
-duration_s = 20
+duration_s = 120
 [parameters]
 K2 = [0.2, 0.8]
 [design]
@@ -147,8 +147,9 @@ window = "all"
 
 
 def test_keyboard_interrupt_keeps_committed_rows_and_the_executable_resumes(tmp_path):
-    # One sample per batch: SIGINT after 0.3 s stops the study between two batches with the rows
-    # so far committed in OUT.part; `cvsid study --resume` completes that file, and the result is
+    # batch=1: the smallest batch, one pack of the lanes kernel (studies/study.hpp sample_unit; 4 on this
+    # 32-sample study with 8 lanes, each a few tenths of a second). SIGINT after 0.3 s stops the
+    # study between two batches with the rows so far committed in OUT.part; `cvsid study --resume` completes that file, and the result is
     # the uninterrupted study's.
     import os
     import signal
