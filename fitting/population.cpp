@@ -4,11 +4,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <limits>
 #include <nlopt.hpp>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
 
@@ -27,12 +27,6 @@ constexpr double kModeTolerance = 5e-4;
 using Mat = Eigen::MatrixXd;
 using Vec = Eigen::VectorXd;
 using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-
-std::string num(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.4g", v);
-  return b;
-}
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -166,16 +160,16 @@ void PopulationOptions::validate() const {
   if (phi0.size() != F) throw InputError("phi0: one start value per shared parameter (" + std::to_string(F) + ")");
   if (omega0.size() != R) throw InputError("omega0: one start value per random-effect parameter");
   for (double w : omega0)
-    if (!(w > 0 && w < 10)) throw InputError("omega0=" + num(w) + ": must be within (0, 10) (log units)");
+    if (!(w > 0 && w < 10)) throw InputError("omega0=" + significant(w, 4) + ": must be within (0, 10) (log units)");
   if (psi_lo.size() != R || psi_hi.size() != R) throw InputError("psi_lo/psi_hi: one bound per random-effect parameter");
   for (size_t j = 0; j < R; ++j)
     if (!(psi_lo[j] < psi_hi[j])) throw InputError(random_names[j] + ": lower bound must be below the upper one");
-  if (!(sigma >= 0 && std::isfinite(sigma))) throw InputError("sigma=" + num(sigma) + ": must be >= 0 mmHg (0 = estimated)");
-  if (!(sigma0 > 0 && std::isfinite(sigma0))) throw InputError("sigma0=" + num(sigma0) + ": must be > 0 mmHg");
+  if (!(sigma >= 0 && std::isfinite(sigma))) throw InputError("sigma=" + significant(sigma, 4) + ": must be >= 0 mmHg (0 = estimated)");
+  if (!(sigma0 > 0 && std::isfinite(sigma0))) throw InputError("sigma0=" + significant(sigma0, 4) + ": must be > 0 mmHg");
   if (max_outer < 1) throw InputError("max_outer=" + std::to_string(max_outer) + ": must be >= 1");
   if (max_inner < 1) throw InputError("max_inner=" + std::to_string(max_inner) + ": must be >= 1");
-  if (!(ll_tolerance > 0)) throw InputError("ll_tolerance=" + num(ll_tolerance) + ": must be > 0");
-  if (!(param_tolerance > 0)) throw InputError("param_tolerance=" + num(param_tolerance) + ": must be > 0");
+  if (!(ll_tolerance > 0)) throw InputError("ll_tolerance=" + significant(ll_tolerance, 4) + ": must be > 0");
+  if (!(param_tolerance > 0)) throw InputError("param_tolerance=" + significant(param_tolerance, 4) + ": must be > 0");
   if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
 }
 
