@@ -3,4 +3,6 @@ cmake_minimum_required(VERSION 3.25)
 project(cvsid_consumer LANGUAGES C CXX)
 find_package(cvsid 0.1 CONFIG REQUIRED)
 add_executable(consumer main.cpp)
-target_link_libraries(consumer PRIVATE cvsid::core)
+# cvsid::fit_job pulls in every other exported library (fitting, results, data, core) and their
+# Debian dependencies: the package must resolve them all.
+target_link_libraries(consumer PRIVATE cvsid::core cvsid::fit_job)
