@@ -258,7 +258,9 @@ std::size_t batch_end(const StudyConfig& c, std::span<const std::size_t> pending
 }
 
 std::size_t default_batch_size(const StudyConfig& c, int threads, std::size_t pending) {
-  const std::size_t lanes = c.solver.integrator == Integrator::cvodes ? 1 : batch::RosenbrockBatch<models::ClosedLoop>::L;
+  const std::size_t lanes = c.solver.integrator == Integrator::cvodes  ? 1
+                            : c.solver.integrator == Integrator::lanes ? sample_unit(c)
+                                                                       : batch::RosenbrockBatch<models::ClosedLoop>::L;
   const std::size_t busy = lanes * static_cast<std::size_t>(std::max(threads, 1));
   return std::clamp((pending + 9) / 10, busy, 16 * busy);
 }

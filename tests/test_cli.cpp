@@ -202,7 +202,7 @@ TEST(Cli, ClosedLoopBatchRunsOnTheLanesKernelByDefaultAndMatchesTightCvodesPerIn
   // A closed-loop --batch packs consecutive instances into the lanes kernel unless --integrator
   // says otherwise (one step sequence, each lane on its own events). Source: each instance's CVODES run at rtol =
   // atol = 1e-9 in the same /batch layout; bound 0.05 mmHg (the kernel's accuracy bound,
-  // tests/test_fit_kernel.cpp). Nine instances make one full pack and a partial one on AVX-512.
+  // tests/test_fit_kernel.cpp). Nine instances: full packs and a partial one at any SIMD width.
   const std::string csv = h5("lanes_batch.csv");
   {
     std::ofstream f(csv);

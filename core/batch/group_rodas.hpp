@@ -79,7 +79,7 @@ struct GroupStats {
   long attempts = 0, accepted = 0, rejected = 0, redone = 0, events = 0, jac_evals = 0;
 };
 
-template <HeldModeModel M, class Pack = xsimd::batch<double>>
+template <HeldModeModel M, class Pack = KernelPack>
 class GroupRodas {
  public:
   static constexpr int L = static_cast<int>(Pack::size);

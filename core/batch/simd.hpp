@@ -15,3 +15,22 @@
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic pop
 #endif
+
+namespace cvsid::batch {
+
+// The fit kernel's pack (core/batch/group_rodas.hpp): at most 256 bits (4 doubles) even where
+// AVX-512 is available. The kernel's step is latency-bound (its sparse elimination is one long
+// dependency chain per lane pack), and the AMD EPYC (Zen 4) cores cvsid is measured on execute a
+// 512-bit operation as two 256-bit halves: there one patient's fit (K2, T1, T2, full protocol,
+// forward differences in 4 lanes) takes 0.65x the CPU time of 8 lanes with central differences,
+// at the same iterations and estimates within 0.01 standard errors (docs/benchmarks.md). The
+// RODAS4 batch integrator, throughput-bound, keeps the widest pack.
+#if XSIMD_WITH_FMA3_AVX2
+using KernelPack = xsimd::batch<double, xsimd::fma3<xsimd::avx2>>;
+#elif XSIMD_WITH_AVX2
+using KernelPack = xsimd::batch<double, xsimd::avx2>;
+#else
+using KernelPack = xsimd::batch<double>;
+#endif
+
+}  // namespace cvsid::batch
