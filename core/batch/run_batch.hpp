@@ -124,13 +124,19 @@ std::vector<SimOutcome> run_cvodes(const M& model, std::span<const BatchJob> job
 // runs, a fifth of the batch integrator's time). A failing instance retires from its pack with
 // its own status and the others go on. Packs are cut in job order, never by thread, so results
 // are bitwise the same for any thread count.
+// Packs here are of the widest SIMD width (LanesPack), not the fit kernel's 256-bit one: with every
+// lane an instance of its own the step is throughput-bound (docs/benchmarks.md: 32 instances of
+// model D 16x faster than CVODES on 8 lanes against 11x on 4).
+using LanesPack = xsimd::batch<double>;
+
 template <HeldModeModel M>
 std::vector<SimOutcome> run_lanes(const M& model, std::span<const BatchJob> jobs, const BatchOptions& opt,
                                   int threads = 1) {
   opt.validate();
   validate_jobs<M>(jobs);
   if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
-  constexpr std::size_t L = GroupRodas<M>::L;
+  using Kernel = GroupRodas<M, LanesPack>;
+  constexpr std::size_t L = Kernel::L;
   std::vector<std::pair<std::size_t, std::size_t>> packs;  // [begin, end) of jobs
   for (std::size_t b = 0; b < jobs.size();) {
     std::size_t e = b + 1;
@@ -144,13 +150,13 @@ std::vector<SimOutcome> run_lanes(const M& model, std::span<const BatchJob> jobs
   const long n = static_cast<long>(packs.size());
   CVSID_OMP(omp parallel num_threads(threads))
   {
-    std::unique_ptr<GroupRodas<M>> kernel;
+    std::unique_ptr<Kernel> kernel;
     CVSID_OMP(omp for schedule(dynamic, 1))
     for (long k = 0; k < n; ++k) {
       const auto [b, e] = packs[static_cast<std::size_t>(k)];
       try {
         if (!kernel) {
-          kernel = std::make_unique<GroupRodas<M>>(model, opt);  // large: keep it off the stack
+          kernel = std::make_unique<Kernel>(model, opt);  // large: keep it off the stack
           kernel->isolate_failures(true);
         }
         std::vector<std::vector<double>> params, starts;
@@ -182,7 +188,7 @@ std::vector<SimOutcome> run_lanes(const M& model, std::span<const BatchJob> jobs
 // Instances per pack of run_lanes for model M (the SIMD width this build compiled for).
 template <HeldModeModel M>
 constexpr std::size_t lanes_pack_width() {
-  return static_cast<std::size_t>(GroupRodas<M>::L);
+  return static_cast<std::size_t>(GroupRodas<M, LanesPack>::L);
 }
 
 // The integrator chosen at the edge over `jobs` at one set of tolerances; lanes only for models

@@ -24,7 +24,8 @@ namespace cvsid::batch {
 // 512-bit operation as two 256-bit halves: there one patient's fit (K2, T1, T2, full protocol,
 // forward differences in 4 lanes) takes 0.65x the CPU time of 8 lanes with central differences,
 // at the same iterations and estimates within 0.01 standard errors (docs/benchmarks.md). The
-// RODAS4 batch integrator, throughput-bound, keeps the widest pack.
+// RODAS4 batch integrator and run_lanes (many instances, one per lane: throughput-bound) keep the
+// widest pack.
 #if XSIMD_WITH_FMA3_AVX2
 using KernelPack = xsimd::batch<double, xsimd::fma3<xsimd::avx2>>;
 #elif XSIMD_WITH_AVX2
