@@ -1,6 +1,15 @@
+// GCC 12 reports -W(maybe-)uninitialized inside its own AVX-512 intrinsics when Eigen's packet
+// code (here the array log of the Laplace objective) is inlined with -march=native: a false
+// positive (GCC PR 105593), silenced for Eigen only, as in core/models/controller.cpp. Included
+// first: the intrinsics headers must be first seen inside the push/pop.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#include <Eigen/Dense>
+#pragma GCC diagnostic pop
+
 #include "fitting/population.hpp"
 
-#include <Eigen/Dense>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
