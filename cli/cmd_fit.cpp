@@ -307,14 +307,20 @@ void add_fit(CLI::App& app, Common& common) {
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) given.push_back(o->get_name());
     const FitArgs m = a->config.empty() ? *a : merge_fit_args(read_fit_config(a->config), *a, given);
-    if (m.population || !m.candidates.empty()) return run_fit_population(m, common);
-    for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
-                               std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
-      if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");
-    const ModelKind model = parse_model_kind(m.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
+    const bool population = m.population || !m.candidates.empty();
+    if (!population) {
+      for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
+                                 std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
+        if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");
+    }
+    const ModelKind model =
+        population ? ModelKind::ClosedLoop : parse_model_kind(m.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
     MpiSession mpi;
     try {
-      run(m, model, common, mpi);
+      if (population)
+        run_fit_population(m, common, mpi);
+      else
+        run(m, model, common, mpi);
     } catch (const std::exception& e) {
       if (mpi.size() <= 1) throw;  // main prints it and sets the exit code
       std::fprintf(stderr, "cvsid: error: rank %d: %s\n", mpi.rank(), e.what());

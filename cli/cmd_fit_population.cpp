@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <memory>
 #include <optional>
 #include <sstream>
 
@@ -21,6 +22,9 @@
 #include "fitting/fit.hpp"
 #include "fitting/population.hpp"
 #include "results/output_file.hpp"
+#ifdef CVSID_HAVE_MPI
+#include "fitting/cohort_mpi.hpp"
+#endif
 #include "results/population_io.hpp"
 #include "results/schema.hpp"
 #include "studies/covariates.hpp"
@@ -121,7 +125,8 @@ struct Resolved {
   data::Cohort cohort;
 };
 
-fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads) {
+fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads, bool lead,
+                                   fitting::PopulationComm* comm) {
   const auto& pts = rs.cohort.patients;
   std::vector<int> idx = s.random;
   idx.insert(idx.end(), s.shared.begin(), s.shared.end());
@@ -141,10 +146,12 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   for (int k : s.shared) o.shared_names.push_back(rs.table[k].name), o.phi0.push_back(std::log(rs.p0[k]));
   o.sigma = a.sigma;
   o.threads = threads;
-  o.on_iteration = [](int it, double m2ll, double change, double wall) {
-    std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE, %.1f s\n", it, m2ll,
-                 change, wall);
-  };
+  o.comm = comm;
+  if (lead)
+    o.on_iteration = [](int it, double m2ll, double change, int halvings, double wall) {
+      std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE%s, %.1f s\n", it,
+                   m2ll, change, halvings > 0 ? (", step halved " + std::to_string(halvings) + "x").c_str() : "", wall);
+    };
   std::vector<fitting::PopulationPatient> patients;
   for (size_t i = 0; i < pts.size(); ++i) {
     // X_i: row j holds 1 and the terms of random parameter j in its block of beta.
@@ -223,6 +230,7 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
   const double ss = r.sigma > 0 ? r.sigma_se / r.sigma : 0;
   t.sigma_ci95_low = r.sigma * std::exp(-kZ95 * ss), t.sigma_ci95_high = r.sigma * std::exp(kZ95 * ss);
   t.m2ll_trace = r.m2ll_trace;
+  t.step_halvings.assign(r.step_halvings.begin(), r.step_halvings.end());
   t.outer_wall_s = r.outer_wall_s;
   const size_t T = t.theta.size();
   for (size_t i = 0; i < N; ++i) {
@@ -269,7 +277,8 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
 
 }  // namespace
 
-void run_fit_population(const FitArgs& a, const Common& common) {
+void run_fit_population(const FitArgs& a, const Common& common, const MpiSession& mpi) {
+  const bool lead = mpi.rank() == 0;
   for (auto [value, flag] : {std::pair{&a.cohort, "--cohort"}, std::pair{&a.random, "--random"}, std::pair{&a.out, "--out"}})
     if (value->empty()) throw InputError(std::string(flag) + ": required with --population (on the command line or in --config)");
   if (!a.population) throw InputError("--candidates: needs --population (the candidates are fitted as populations)");
@@ -367,17 +376,27 @@ void run_fit_population(const FitArgs& a, const Common& common) {
   spec.inputs = {a.cohort};
   if (!a.config.empty()) spec.inputs.push_back(a.config);
   for (const auto& p : pts) spec.inputs.push_back(p.inputs_path.string()), spec.inputs.push_back(p.measurements_path.string());
-  results::Output output(spec);  // locks and checks --out before the (long) fit
+  std::optional<results::Output> output;
+  if (lead) output.emplace(spec);  // locks and checks --out before the (long) fit
+  mpi.barrier();                   // the other ranks start only once the output is known to be writable
 
   const int threads = a.threads > 0 ? a.threads : common.threads;
+  std::unique_ptr<fitting::PopulationComm> comm;
+#ifdef CVSID_HAVE_MPI
+  if (mpi.size() > 1) comm = fitting::make_mpi_population_comm();
+#endif
   std::vector<fitting::PopulationResult> fits;
   for (const Spec& s : specs) {
-    std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, free %s (random %s), %d thread(s)\n",
-                 pts.size(), rs.model.c_str(), s.name.c_str(), a.random.c_str(), threads);
-    fits.push_back(fit_spec(s, rs, a, threads));
-    std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
-                 fits.back().aic, fits.back().message.c_str());
+    if (lead)
+      std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, free %s (random %s), %d thread(s)%s\n",
+                   pts.size(), rs.model.c_str(), s.name.c_str(), a.random.c_str(), threads,
+                   mpi.size() > 1 ? (" x " + std::to_string(mpi.size()) + " MPI ranks").c_str() : "");
+    fits.push_back(fit_spec(s, rs, a, threads, lead, comm.get()));
+    if (lead)
+      std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
+                   fits.back().aic, fits.back().message.c_str());
   }
+  if (!lead) return;  // every rank holds the same result; rank 0 writes it
   size_t best = 0;
   for (size_t c = 1; c < fits.size(); ++c)
     if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
@@ -411,9 +430,9 @@ void run_fit_population(const FitArgs& a, const Common& common) {
         t.lrt_p_value.push_back(fitting::chi2_survival(std::max(stat, 0.0), df));
       }
   }
-  results::File file = output.create({CVSID_VERSION, common.command_line, cfg.str(), {}});
+  results::File file = output->create({CVSID_VERSION, common.command_line, cfg.str(), {}});
   results::write_population(file, t);
-  output.commit(file);
+  output->commit(file);
   std::fprintf(stderr, "cvsid fit --population: %lld of %zu patients used -> %s\n",
                static_cast<long long>(t.n_patients_used), pts.size(), a.out.c_str());
 }

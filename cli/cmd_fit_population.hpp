@@ -4,10 +4,13 @@
 #pragma once
 #include "cli/commands.hpp"
 #include "cli/fit_config.hpp"
+#include "cli/mpi_session.hpp"
 
 namespace cvsid::cli {
 
-// Runs the population fit of the resolved settings `a` (a.population or a.candidates set).
-void run_fit_population(const FitArgs& a, const Common& common);
+// Runs the population fit of the resolved settings `a` (a.population or a.candidates set). With
+// MPI ranks every rank runs it, each evaluating its share of the patients (fitting/population.hpp);
+// rank 0 alone prints progress and writes the file.
+void run_fit_population(const FitArgs& a, const Common& common, const MpiSession& mpi);
 
 }  // namespace cvsid::cli

@@ -5,6 +5,8 @@
 #include <cstdint>
 #include <string>
 
+#include "fitting/bytes.hpp"
+
 #include "core/error.hpp"
 
 namespace cvsid::fitting {
@@ -88,5 +90,53 @@ std::unique_ptr<WorkSource> make_mpi_worker() { return std::make_unique<Worker>(
 void broadcast_from_lead(std::vector<double>& v) {
   check(MPI_Bcast(v.data(), static_cast<int>(v.size()), MPI_DOUBLE, 0, MPI_COMM_WORLD), "MPI_Bcast");
 }
+
+namespace {
+// Every rank's records to every rank: each rank's (index, record) pairs in one buffer, the
+// buffers' sizes by MPI_Allgather, the buffers by MPI_Allgatherv. Collective: every rank calls
+// share() at the same point of the fit (after each pass (a)).
+class PopulationMpi final : public PopulationComm {
+ public:
+  PopulationMpi() {
+    check(MPI_Comm_rank(MPI_COMM_WORLD, &rank_), "MPI_Comm_rank");
+    check(MPI_Comm_size(MPI_COMM_WORLD, &size_), "MPI_Comm_size");
+  }
+  int rank() const override { return rank_; }
+  int size() const override { return size_; }
+  void share(std::vector<std::vector<char>>& records) override {
+    ByteWriter w;
+    for (std::size_t i = 0; i < records.size(); ++i) {
+      if (records[i].empty()) continue;
+      w.pod<std::uint64_t>(i);
+      w.pod<std::uint64_t>(records[i].size());
+      w.b.insert(w.b.end(), records[i].begin(), records[i].end());
+    }
+    if (w.b.size() > static_cast<std::size_t>(INT32_MAX)) throw LibraryError("population: a rank's records exceed 2 GB");
+    const int mine = static_cast<int>(w.b.size());
+    std::vector<int> counts(static_cast<std::size_t>(size_)), displs(counts.size(), 0);
+    check(MPI_Allgather(&mine, 1, MPI_INT, counts.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
+    long long total = 0;
+    for (std::size_t r = 0; r < counts.size(); ++r) displs[r] = static_cast<int>(total), total += counts[r];
+    if (total > INT32_MAX) throw LibraryError("population: the patients' records exceed 2 GB");
+    std::vector<char> all(static_cast<std::size_t>(total));
+    check(MPI_Allgatherv(w.b.data(), mine, MPI_BYTE, all.data(), counts.data(), displs.data(), MPI_BYTE, MPI_COMM_WORLD),
+          "MPI_Allgatherv");
+    ByteReader rd{all.data(), all.size(), "population: records from the other ranks"};
+    while (rd.left > 0) {
+      const auto i = rd.pod<std::uint64_t>();
+      const auto n = rd.pod<std::uint64_t>();
+      rd.need(n);
+      if (i >= records.size()) throw std::runtime_error("population: record of an unknown patient " + std::to_string(i));
+      records[i].assign(rd.p, rd.p + n);
+      rd.p += n, rd.left -= n;
+    }
+  }
+
+ private:
+  int rank_ = 0, size_ = 1;
+};
+}  // namespace
+
+std::unique_ptr<PopulationComm> make_mpi_population_comm() { return std::make_unique<PopulationMpi>(); }
 
 }  // namespace cvsid::fitting

@@ -1,4 +1,4 @@
-// MPI work sources for fitting/cohort_runner.hpp (target cvsid_fitting_mpi, built with
+// MPI work sources for fitting/cohort_runner.hpp and the rank exchange of population fits (target cvsid_fitting_mpi, built with
 // CVSID_WITH_MPI; the other libraries stay MPI-free).
 //
 // Rank 0 (the lead) owns the list of pending patients and the only output file: it fits
@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "fitting/cohort_runner.hpp"
+#include "fitting/population.hpp"
 
 namespace cvsid::fitting {
 
@@ -28,5 +29,8 @@ std::unique_ptr<WorkSource> make_mpi_worker();
 // Rank 0's v to every rank (all ranks call it, with v of the same size): what the lead alone
 // knows between two phases of a run, e.g. the start from the pilots (fitting/warm_start.hpp).
 void broadcast_from_lead(std::vector<double>& v);
+// The processes of MPI_COMM_WORLD for a population fit (fitting/population.hpp): each rank
+// evaluates its share of the patients, every rank gets every patient's state.
+std::unique_ptr<PopulationComm> make_mpi_population_comm();
 
 }  // namespace cvsid::fitting

@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "core/format.hpp"
+#include "fitting/bytes.hpp"
 
 namespace cvsid::fitting {
 
@@ -187,59 +188,9 @@ void Progress::done_one() {
 
 // ---- serialization: a flat little-endian record of the fields in declaration order
 
-namespace {
-struct Writer {
-  std::vector<char> b;
-  template <class T>
-  void pod(T v) {
-    const char* p = reinterpret_cast<const char*>(&v);
-    b.insert(b.end(), p, p + sizeof v);
-  }
-  void str(const std::string& s) {
-    pod<std::uint64_t>(s.size());
-    b.insert(b.end(), s.begin(), s.end());
-  }
-  void vec(const std::vector<double>& v) {
-    pod<std::uint64_t>(v.size());
-    const char* p = reinterpret_cast<const char*>(v.data());
-    b.insert(b.end(), p, p + v.size() * sizeof(double));
-  }
-};
-
-struct Reader {
-  const char* p;
-  std::size_t left;
-  void need(std::size_t n) {
-    if (n > left) throw std::runtime_error("deserialize: truncated fit result");
-  }
-  template <class T>
-  T pod() {
-    need(sizeof(T));
-    T v;
-    std::memcpy(&v, p, sizeof v);
-    p += sizeof v, left -= sizeof v;
-    return v;
-  }
-  std::string str() {
-    const auto n = pod<std::uint64_t>();
-    need(n);
-    std::string s(p, n);
-    p += n, left -= n;
-    return s;
-  }
-  std::vector<double> vec() {
-    const auto n = pod<std::uint64_t>();
-    if (n > left / sizeof(double)) throw std::runtime_error("deserialize: truncated fit result");
-    std::vector<double> v(n);
-    std::memcpy(v.data(), p, n * sizeof(double));
-    p += n * sizeof(double), left -= n * sizeof(double);
-    return v;
-  }
-};
-}  // namespace
 
 std::vector<char> serialize(std::size_t index, const FitResult& r) {
-  Writer w;
+  ByteWriter w;
   w.pod<std::uint64_t>(index);
   const FitSummary& S = r.summary;
   w.pod<std::int32_t>(static_cast<std::int32_t>(S.status));
@@ -267,7 +218,7 @@ std::vector<char> serialize(std::size_t index, const FitResult& r) {
 }
 
 FitResult deserialize(const char* data, std::size_t size, std::size_t& index) {
-  Reader rd{data, size};
+  ByteReader rd{data, size, "deserialize: fit result"};
   FitResult r;
   index = rd.pod<std::uint64_t>();
   FitSummary& S = r.summary;
@@ -280,7 +231,7 @@ FitResult deserialize(const char* data, std::size_t size, std::size_t& index) {
   S.wall_s = rd.pod<double>(), S.cost = rd.pod<double>(), S.rmse_mmHg = rd.pod<double>(), S.noise_var = rd.pod<double>();
   S.n_residuals = rd.pod<std::int32_t>();
   const auto ns = rd.pod<std::uint64_t>();
-  if (ns > rd.left) throw std::runtime_error("deserialize: truncated fit result");
+  if (ns > rd.left) rd.truncated();
   for (std::uint64_t k = 0; k < ns; ++k) {
     StartRecord& st = r.starts.emplace_back();
     st.start = rd.vec(), st.end = rd.vec(), st.cost = rd.pod<double>();
@@ -288,11 +239,11 @@ FitResult deserialize(const char* data, std::size_t size, std::size_t& index) {
   }
   for (auto* v : {&r.estimate, &r.std_error, &r.ci95_low, &r.ci95_high, &r.covariance, &r.correlation}) *v = rd.vec();
   const auto ni = rd.pod<std::uint64_t>();
-  if (ni > rd.left) throw std::runtime_error("deserialize: truncated fit result");
+  if (ni > rd.left) rd.truncated();
   for (std::uint64_t k = 0; k < ni; ++k) r.identifiable.push_back(rd.pod<std::int32_t>());
   for (auto* pv : {&r.profile_value, &r.profile_chi2}) {
     const auto n = rd.pod<std::uint64_t>();
-    if (n > rd.left) throw std::runtime_error("deserialize: truncated fit result");
+    if (n > rd.left) rd.truncated();
     for (std::uint64_t k = 0; k < n; ++k) pv->push_back(rd.vec());
   }
   for (auto* v : {&r.data.time_s, &r.data.sbp, &r.data.dbp, &r.sbp_model, &r.dbp_model}) *v = rd.vec();

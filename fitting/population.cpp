@@ -13,11 +13,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <nlopt.hpp>
 
 #include "core/error.hpp"
 #include "core/format.hpp"
+#include "fitting/bytes.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"
 
@@ -51,7 +53,48 @@ struct PatientState {
   Vec eta, psi;                // current mode (R)
   std::vector<double> r, J;    // residuals and Jacobian (n x (R+F)) at the mode
   long sims = 0;
+  std::vector<std::string> kind;       // PatientModel::describe, once
+  std::vector<double> time_s, data;
 };
+
+// A patient's state without its model, as bytes: what other processes need after a pass (a),
+// and the copy step (c) returns to.
+std::vector<char> pack(const PatientState& s) {
+  ByteWriter w;
+  w.pod<std::uint8_t>(s.used);
+  w.pod<std::int32_t>(static_cast<std::int32_t>(s.status));
+  w.str(s.message);
+  w.doubles(s.eta.data(), static_cast<size_t>(s.eta.size()));
+  w.doubles(s.psi.data(), static_cast<size_t>(s.psi.size()));
+  w.vec(s.r);
+  w.vec(s.J);
+  w.pod<std::int64_t>(s.sims);
+  w.pod<std::uint64_t>(s.kind.size());
+  for (const auto& k : s.kind) w.str(k);
+  w.vec(s.time_s);
+  w.vec(s.data);
+  return std::move(w.b);
+}
+
+void unpack(const std::vector<char>& b, PatientState& s) {
+  ByteReader rd{b.data(), b.size(), "population: patient state"};
+  s.used = rd.pod<std::uint8_t>() != 0;
+  s.status = static_cast<FitStatus>(rd.pod<std::int32_t>());
+  s.message = rd.str();
+  const std::vector<double> eta = rd.vec(), psi = rd.vec();
+  s.eta = Eigen::Map<const Vec>(eta.data(), static_cast<Eigen::Index>(eta.size()));
+  s.psi = Eigen::Map<const Vec>(psi.data(), static_cast<Eigen::Index>(psi.size()));
+  s.r = rd.vec();
+  s.J = rd.vec();
+  s.sims = static_cast<long>(rd.pod<std::int64_t>());
+  const auto nk = rd.pod<std::uint64_t>();
+  if (nk > rd.left) rd.truncated();
+  s.kind.clear();
+  for (std::uint64_t k = 0; k < nk; ++k) s.kind.push_back(rd.str());
+  s.time_s = rd.vec();
+  s.data = rd.vec();
+  if (rd.left != 0) throw std::runtime_error("population: patient state: trailing bytes");
+}
 
 // Population values of one outer iteration.
 struct PopValues {
@@ -160,6 +203,51 @@ LinearisedPatient linearise(const PatientState& s, const Vec& phi, Eigen::Index 
   return L;
 }
 
+// The FOCE-I/Laplace -2LL (header) over the patients used, at their current modes.
+double laplace_m2ll(const std::vector<PatientState>& st, const PopValues& pv) {
+  const Eigen::Index R = pv.omega.size(), F = pv.phi.size();
+  const Vec w2 = pv.omega.array().square().inverse().matrix();
+  const double s2 = pv.sigma * pv.sigma, ln_det_omega = 2 * pv.omega.array().log().sum();
+  double sum = 0;
+  for (const auto& s : st) {
+    if (!s.used || s.r.empty()) continue;
+    const Eigen::Index n = static_cast<Eigen::Index>(s.r.size());
+    const Eigen::Map<const RowMat> J(s.J.data(), n, R + F);
+    const Eigen::Map<const Vec> r(s.r.data(), n);
+    const Mat A = J.leftCols(R);
+    Mat H = A.transpose() * A / s2;
+    H.diagonal() += w2;
+    sum += n * (kLn2Pi + std::log(s2)) + r.squaredNorm() / s2 + s.eta.dot(w2.asDiagonal() * s.eta) + ln_det_omega +
+           std::log(H.determinant());
+  }
+  return sum;
+}
+
+// The start of the next pass (a) at the values pv: the mode of the model linearised at the
+// patient's current mode (taken with the shared values phi_lin).
+void warm_start(PatientState& s, const Vec& phi_lin, const PopValues& pv) {
+  if (!s.used || s.r.empty()) return;
+  const Eigen::Index R = pv.omega.size(), F = pv.phi.size(), G = pv.beta.size() + F;
+  const LinearisedPatient L = linearise(s, phi_lin, R, F);
+  const Eigen::Map<const RowMat> A(L.A.data(), L.n, R), M(L.M.data(), L.n, G);
+  Vec gm(G);
+  gm << pv.beta, pv.phi;
+  const Vec e = Eigen::Map<const Vec>(L.w.data(), L.n) - M * gm;
+  Mat H = A.transpose() * A / (pv.sigma * pv.sigma);
+  H.diagonal() += pv.omega.array().square().inverse().matrix();
+  s.eta = H.ldlt().solve(A.transpose() * e / (pv.sigma * pv.sigma));
+}
+
+// Halfway from a to b: beta and phi linearly, the sds on the log scale (as they are searched).
+PopValues halfway(const PopValues& a, const PopValues& b) {
+  PopValues h;
+  h.beta = (a.beta + b.beta) / 2;
+  h.phi = (a.phi + b.phi) / 2;
+  h.omega = (a.omega.array() * b.omega.array()).sqrt().matrix();
+  h.sigma = std::sqrt(a.sigma * b.sigma);
+  return h;
+}
+
 }  // namespace
 
 void PopulationOptions::validate() const {
@@ -177,6 +265,7 @@ void PopulationOptions::validate() const {
   if (!(sigma0 > 0 && std::isfinite(sigma0))) throw InputError("sigma0=" + significant(sigma0, 4) + ": must be > 0 mmHg");
   if (max_outer < 1) throw InputError("max_outer=" + std::to_string(max_outer) + ": must be >= 1");
   if (max_inner < 1) throw InputError("max_inner=" + std::to_string(max_inner) + ": must be >= 1");
+  if (max_halvings < 0) throw InputError("max_halvings=" + std::to_string(max_halvings) + ": must be >= 0");
   if (!(ll_tolerance > 0)) throw InputError("ll_tolerance=" + significant(ll_tolerance, 4) + ": must be > 0");
   if (!(param_tolerance > 0)) throw InputError("param_tolerance=" + significant(param_tolerance, 4) + ": must be > 0");
   if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
@@ -231,6 +320,8 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   const Eigen::Index B = static_cast<Eigen::Index>(opt.beta_names.size()), G = B + F;
   const size_t N = patients.size();
   const bool sigma_known = opt.sigma > 0;
+  const size_t rank = opt.comm ? static_cast<size_t>(opt.comm->rank()) : 0;
+  const size_t ranks = opt.comm ? static_cast<size_t>(opt.comm->size()) : 1;
   for (size_t i = 0; i < N; ++i)
     if (patients[i].design.size() != static_cast<size_t>(R * B))
       throw InputError("patient " + std::to_string(i) + ": design must be " + std::to_string(R) + " x " +
@@ -250,10 +341,11 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   }
 
   PopulationResult res;
-  // Step (a) for every patient on the cohort runner's threads; the first pass builds the models.
+  // Step (a) for this process's patients on the cohort runner's threads, then every patient's
+  // state to every process; the first pass builds the models.
   auto modes = [&](bool first) {
     std::vector<size_t> todo;
-    for (size_t i = 0; i < N; ++i)
+    for (size_t i = rank; i < N; i += ranks)
       if (first || st[i].used) todo.push_back(i);
     LocalSource src(todo, [](size_t, FitResult&&) {});
     run_cohort(src, opt.threads, [&](size_t i) {
@@ -261,6 +353,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       try {
         if (first) {
           s.model = patients[i].make();
+          s.model->describe(s.kind, s.time_s, s.data);
           s.used = true;
         }
         conditional_mode(s, pv, opt);
@@ -274,37 +367,95 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       }
       return FitResult{};
     });
+    if (!opt.comm) return;
+    std::vector<std::vector<char>> rec(N);
+    for (size_t i = rank; i < N; i += ranks) rec[i] = pack(st[i]);
+    opt.comm->share(rec);
+    for (size_t i = 0; i < N; ++i)
+      if (i % ranks != rank) unpack(rec[i], st[i]);
+  };
+  // The accepted values' states (step (c) returns to them); simulation counts keep running.
+  std::vector<std::vector<char>> accepted(N);
+  auto snapshot = [&] {
+    for (size_t i = 0; i < N; ++i) accepted[i] = pack(st[i]);
+  };
+  auto restore = [&] {
+    for (size_t i = 0; i < N; ++i) {
+      const long sims = st[i].sims;
+      unpack(accepted[i], st[i]);
+      st[i].sims = sims;
+    }
   };
 
-  // Profiled -2LL over x = (ln omega (R), ln sigma if estimated).
+  // Profiled linearised -2LL over x = (ln omega (R), ln sigma if estimated).
   std::vector<LinearisedPatient> lin;
+  auto relinearise = [&] {
+    lin.clear();
+    for (auto& s : st)
+      if (s.used && !s.r.empty()) lin.push_back(linearise(s, pv.phi, R, F));
+  };
   auto m2ll_at = [&](const std::vector<double>& x, std::vector<double>* gamma, std::vector<double>* cov) {
     std::vector<double> om(x.begin(), x.begin() + R);
     for (double& v : om) v = std::exp(v);
     const double sg = sigma_known ? opt.sigma : std::exp(x[R]);
     return linearised_m2ll(lin, om, sg, static_cast<int>(G), gamma, cov);
   };
+  auto x_of = [&](const PopValues& v) {
+    std::vector<double> x(R + (sigma_known ? 0 : 1));
+    for (Eigen::Index j = 0; j < R; ++j) x[j] = std::log(v.omega(j));
+    if (!sigma_known) x[R] = std::log(v.sigma);
+    return x;
+  };
+  std::vector<double> se_gamma(G, kNaN), se_x(x_of(pv).size(), kNaN), gamma, cov;
+  // Standard errors at x on the current linearisation: GLS for gamma, half the numerical
+  // Hessian of the profiled -2LL for x. Returns the linearised -2LL at x.
+  auto standard_errors = [&](const std::vector<double>& x) {
+    const double m2ll = m2ll_at(x, &gamma, &cov);
+    for (Eigen::Index k = 0; k < G; ++k) se_gamma[k] = std::sqrt(cov[k * G + k]);
+    const size_t K = x.size();
+    const double h = 1e-3;
+    Mat H(K, K);
+    auto fx = [&](std::vector<double> y) { return m2ll_at(y, nullptr, nullptr); };
+    for (size_t a = 0; a < K; ++a)
+      for (size_t b = a; b < K; ++b) {
+        std::vector<double> pp = x, pm = x, mp = x, mm = x;
+        pp[a] += h, pp[b] += h, pm[a] += h, pm[b] -= h, mp[a] -= h, mp[b] += h, mm[a] -= h, mm[b] -= h;
+        H(a, b) = H(b, a) = (fx(pp) - fx(pm) - fx(mp) + fx(mm)) / (4 * h * h);
+      }
+    const Eigen::LDLT<Mat> hf(H / 2);
+    const Mat C = hf.solve(Mat::Identity(K, K));
+    for (size_t k = 0; k < K; ++k) se_x[k] = (hf.info() == Eigen::Success && C(k, k) > 0) ? std::sqrt(C(k, k)) : kNaN;
+    return m2ll;
+  };
+  // The largest parameter change from a to b in standard errors.
+  auto change = [&](const PopValues& a, const PopValues& b) {
+    double rel = 0;
+    for (Eigen::Index k = 0; k < B; ++k) rel = std::max(rel, std::abs(b.beta(k) - a.beta(k)) / se_gamma[k]);
+    for (Eigen::Index k = 0; k < F; ++k) rel = std::max(rel, std::abs(b.phi(k) - a.phi(k)) / se_gamma[B + k]);
+    for (Eigen::Index j = 0; j < R; ++j)
+      if (std::isfinite(se_x[j]) && se_x[j] > 0) rel = std::max(rel, std::abs(std::log(b.omega(j) / a.omega(j))) / se_x[j]);
+    if (!sigma_known && std::isfinite(se_x[R]) && se_x[R] > 0)
+      rel = std::max(rel, std::abs(std::log(b.sigma / a.sigma)) / se_x[R]);
+    return std::isfinite(rel) ? rel : std::numeric_limits<double>::infinity();
+  };
 
-  std::vector<double> x(R + (sigma_known ? 0 : 1));
-  for (Eigen::Index j = 0; j < R; ++j) x[j] = std::log(pv.omega(j));
-  if (!sigma_known) x[R] = std::log(pv.sigma);
-  std::vector<double> se_gamma(G, kNaN), se_x(x.size(), kNaN), gamma, cov;
-  double m2ll_prev = kNaN;
-  bool first = true;
-  for (int outer = 1; outer <= opt.max_outer; ++outer) {
+  modes(true);
+  size_t used = 0;
+  for (const auto& s : st) used += s.used && !s.r.empty();
+  double L_acc = laplace_m2ll(st, pv);
+  PopValues acc_pv = pv;
+  snapshot();
+  // A rise of the Laplace -2LL within the modes' own precision (each mode's objective is
+  // within kModeTolerance of its minimum) is noise, not a failed step.
+  const double slack = opt.ll_tolerance + kModeTolerance * static_cast<double>(used);
+  if (used == 0) res.message = "no patient could be evaluated";
+  for (int outer = 1; outer <= opt.max_outer && used > 0; ++outer) {
     const auto t_iter = std::chrono::steady_clock::now();
-    modes(first);
-    first = false;
-    lin.clear();
-    for (auto& s : st)
-      if (s.used && !s.r.empty()) lin.push_back(linearise(s, pv.phi, R, F));
-    if (lin.empty()) {
-      res.message = "no patient could be evaluated";
-      break;
-    }
+    relinearise();
     size_t nobs = 0;
     for (const auto& l : lin) nobs += l.n;
-    if (nobs <= static_cast<size_t>(G + x.size())) {
+    std::vector<double> x = x_of(pv);
+    if (nobs <= static_cast<size_t>(G) + x.size()) {
       res.message = "too few readings (" + std::to_string(nobs) + ") for the population parameters";
       break;
     }
@@ -328,64 +479,51 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       nl.optimize(x, fmin);
     } catch (const std::exception&) {  // roundoff-limited: x is the best point found
     }
-    const double m2ll = m2ll_at(x, &gamma, &cov);
-    // Standard errors: GLS for gamma, half the numerical Hessian of the profiled -2LL for x.
-    for (Eigen::Index k = 0; k < G; ++k) se_gamma[k] = std::sqrt(cov[k * G + k]);
-    {
-      const size_t K = x.size();
-      const double h = 1e-3;
-      Mat H(K, K);
-      auto fx = [&](std::vector<double> y) { return m2ll_at(y, nullptr, nullptr); };
-      for (size_t a = 0; a < K; ++a)
-        for (size_t b = a; b < K; ++b) {
-          std::vector<double> pp = x, pm = x, mp = x, mm = x;
-          pp[a] += h, pp[b] += h, pm[a] += h, pm[b] -= h, mp[a] -= h, mp[b] += h, mm[a] -= h, mm[b] -= h;
-          H(a, b) = H(b, a) = (fx(pp) - fx(pm) - fx(mp) + fx(mm)) / (4 * h * h);
-        }
-      const Eigen::LDLT<Mat> hf(H / 2);
-      const Mat C = hf.solve(Mat::Identity(K, K));
-      for (size_t k = 0; k < K; ++k) se_x[k] = (hf.info() == Eigen::Success && C(k, k) > 0) ? std::sqrt(C(k, k)) : kNaN;
+    standard_errors(x);
+    PopValues next;
+    next.beta = Eigen::Map<const Vec>(gamma.data(), B);
+    next.phi = Eigen::Map<const Vec>(gamma.data() + B, F);
+    next.omega = Eigen::Map<const Vec>(x.data(), R).array().exp().matrix();
+    next.sigma = sigma_known ? opt.sigma : std::exp(x[R]);
+    // (a) at the new values, warm-started at the linearised model's modes there; then (c).
+    for (auto& s : st) warm_start(s, acc_pv.phi, next);
+    pv = next;
+    modes(false);
+    double L = laplace_m2ll(st, pv);
+    int halvings = 0;
+    for (; !(L <= L_acc + slack) && halvings < opt.max_halvings; ++halvings) {
+      pv = halfway(acc_pv, pv);
+      restore();
+      for (auto& s : st) warm_start(s, acc_pv.phi, pv);
+      modes(false);
+      L = laplace_m2ll(st, pv);
     }
-    // Parameter change relative to the standard errors.
-    double rel = 0;
-    const Vec old_beta = pv.beta, old_phi = pv.phi, old_omega = pv.omega;
-    const double old_sigma = pv.sigma;
-    for (Eigen::Index k = 0; k < B; ++k) pv.beta(k) = gamma[k];
-    for (Eigen::Index k = 0; k < F; ++k) pv.phi(k) = gamma[B + k];
-    for (Eigen::Index j = 0; j < R; ++j) pv.omega(j) = std::exp(x[j]);
-    if (!sigma_known) pv.sigma = std::exp(x[R]);
-    for (Eigen::Index k = 0; k < B; ++k) rel = std::max(rel, std::abs(pv.beta(k) - old_beta(k)) / se_gamma[k]);
-    for (Eigen::Index k = 0; k < F; ++k) rel = std::max(rel, std::abs(pv.phi(k) - old_phi(k)) / se_gamma[B + k]);
-    for (Eigen::Index j = 0; j < R; ++j)
-      if (std::isfinite(se_x[j]) && se_x[j] > 0) rel = std::max(rel, std::abs(std::log(pv.omega(j) / old_omega(j))) / se_x[j]);
-    if (!sigma_known && std::isfinite(se_x[R]) && se_x[R] > 0)
-      rel = std::max(rel, std::abs(std::log(pv.sigma / old_sigma)) / se_x[R]);
-    if (!std::isfinite(rel)) rel = std::numeric_limits<double>::infinity();
-    // Warm start of the next modes: the linearised model's mode at the new values.
-    for (auto& s : st) {
-      if (!s.used || s.r.empty()) continue;
-      const LinearisedPatient L = linearise(s, old_phi, R, F);
-      const Eigen::Map<const RowMat> A(L.A.data(), L.n, R), M(L.M.data(), L.n, G);
-      Vec gm(G);
-      gm << pv.beta, pv.phi;
-      const Vec e = Eigen::Map<const Vec>(L.w.data(), L.n) - M * gm;
-      Mat H = A.transpose() * A / (pv.sigma * pv.sigma);
-      H.diagonal() += pv.omega.array().square().inverse().matrix();
-      s.eta = H.ldlt().solve(A.transpose() * e / (pv.sigma * pv.sigma));
+    if (!(L <= L_acc + slack) && opt.max_halvings > 0) {
+      res.message = "not converged: the population step raised the Laplace -2LL (to " + significant(L, 8) + " from " +
+                    significant(L_acc, 8) + ") even when halved " + std::to_string(halvings) +
+                    " times; the last accepted values are reported";
+      pv = acc_pv;
+      restore();
+      break;
     }
-    res.m2ll_trace.push_back(m2ll);
+    const double rel = change(acc_pv, pv);
+    res.m2ll_trace.push_back(L);
+    res.step_halvings.push_back(halvings);
     res.outer_wall_s.push_back(seconds_since(t_iter));
     res.outer_iterations = outer;
-    if (opt.on_iteration) opt.on_iteration(outer, m2ll, rel, res.outer_wall_s.back());
-    const bool settled = std::isfinite(m2ll_prev) && std::abs(m2ll - m2ll_prev) < opt.ll_tolerance && rel < opt.param_tolerance;
-    m2ll_prev = m2ll;
+    if (opt.on_iteration) opt.on_iteration(outer, L, rel, halvings, res.outer_wall_s.back());
+    const bool settled = std::abs(L - L_acc) < opt.ll_tolerance && rel < opt.param_tolerance;
+    L_acc = L;
+    acc_pv = pv;
+    snapshot();
     if (settled) {
       res.converged = true;
       break;
     }
   }
-  // Final modes at the estimate: the per-patient outputs and the Laplace objective there.
-  if (!lin.empty()) modes(false);
+  // Standard errors at the reported values and modes.
+  relinearise();
+  if (!lin.empty()) res.m2ll_linearised = standard_errors(x_of(pv));
   res.beta.assign(pv.beta.data(), pv.beta.data() + B);
   res.phi.assign(pv.phi.data(), pv.phi.data() + F);
   res.omega.assign(pv.omega.data(), pv.omega.data() + R);
@@ -405,7 +543,6 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   res.gamma_cov = cov;
   const Vec w2 = pv.omega.array().square().inverse().matrix();
   const double s2 = pv.sigma * pv.sigma;
-  double laplace = 0;
   Mat etas(0, R);
   res.patients.resize(N);
   for (size_t i = 0; i < N; ++i) {
@@ -425,21 +562,18 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     Mat H = A.transpose() * A / s2;
     H.diagonal() += w2;
     const Mat Hi = H.ldlt().solve(Mat::Identity(R, R));
-    const double rss = r.squaredNorm();
-    laplace += n * (kLn2Pi + std::log(s2)) + rss / s2 + s.eta.dot(w2.asDiagonal() * s.eta) +
-               2 * pv.omega.array().log().sum() + std::log(H.determinant());
     for (Eigen::Index j = 0; j < R; ++j) {
       out.eta[j] = s.eta(j);
       out.psi[j] = s.psi(j);
       out.eta_se[j] = std::sqrt(Hi(j, j));
     }
     out.residual = s.r;
-    s.model->describe(out.reading_kind, out.reading_time_s, out.reading_data);
+    out.reading_kind = s.kind, out.reading_time_s = s.time_s, out.reading_data = s.data;
     const Vec rp = r - A * s.eta;  // population prediction (eta = 0) on the linearised model
     out.residual_pop.assign(rp.data(), rp.data() + n);
-    out.rss = rss;
+    out.rss = r.squaredNorm();
     out.n = static_cast<int>(n);
-    out.rmse_mmHg = std::sqrt(rss / n);
+    out.rmse_mmHg = std::sqrt(out.rss / n);
     res.n_obs += out.n;
     ++res.n_patients_used;
     etas.conservativeResize(etas.rows() + 1, R);
@@ -452,16 +586,21 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       res.shrinkage[j] = 1 - std::sqrt(c.squaredNorm() / (etas.rows() - 1)) / pv.omega(j);
     }
   res.n_params = static_cast<int>(G + R + (sigma_known ? 0 : 1));
-  res.m2ll = res.n_patients_used > 0 ? laplace : kNaN;
+  res.m2ll = res.n_patients_used > 0 ? laplace_m2ll(st, pv) : kNaN;
   const double k = res.n_params, n = res.n_obs;
   res.aic = res.m2ll + 2 * k;
   res.aicc = n - k - 1 > 0 ? res.aic + 2 * k * (k + 1) / (n - k - 1) : kNaN;
   res.bic = res.m2ll + k * std::log(n);
   const std::string notes = res.message;
-  if (res.message.empty() || res.n_patients_used > 0)
-    res.message = res.converged ? "converged after " + std::to_string(res.outer_iterations) + " outer iterations"
-                                : "not converged: outer iteration limit (" + std::to_string(opt.max_outer) + ")";
-  if (!notes.empty() && res.n_patients_used > 0) res.message += "; " + notes;
+  if (res.n_patients_used > 0) {
+    if (res.converged)
+      res.message = "converged after " + std::to_string(res.outer_iterations) + " outer iterations";
+    else if (notes.rfind("not converged", 0) != 0 && notes.rfind("too few", 0) != 0)
+      res.message = "not converged: outer iteration limit (" + std::to_string(opt.max_outer) + ")";
+    else
+      res.message.clear();
+    if (!notes.empty()) res.message += (res.message.empty() ? "" : "; ") + notes;
+  }
   const size_t excluded = N - static_cast<size_t>(res.n_patients_used);
   if (excluded > 0) res.message += "; " + std::to_string(excluded) + " patient(s) excluded";
   res.wall_s = seconds_since(t_start);

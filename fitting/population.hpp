@@ -27,10 +27,23 @@
 //                 + ln|A_i'A_i/sigma^2 + Omega^-1| ]
 //       at the modes; gamma is its generalised-least-squares solution for given variances, so
 //       only ln omega_j and ln sigma are searched (NLopt BOBYQA), without any simulation.
-//   Stopped when -2LL changes by less than ll_tolerance and every parameter by less than
-//   param_tolerance of its standard error.
+//   (c) safeguard: the modes are recomputed at the new values and the Laplace objective there
+//       (above) is compared with that of the last accepted values; while it is higher (beyond
+//       the modes' own precision), the step is halved toward the accepted values (beta, phi
+//       linearly, ln omega and ln sigma on the log scale), at most max_halvings times; if no
+//       halving lowers it, the fit stops at the accepted values (not converged). The linearised
+//       step can overshoot when the model is far from linear over the patients' spread.
+//   Stopped when the Laplace -2LL changes by less than ll_tolerance and every parameter by less
+//   than param_tolerance of its standard error. The reported values, modes and -2LL are those
+//   of the last accepted outer iteration; the standard errors are computed at its modes.
 // Uncertainty: Cov(gamma) = (sum_i M_i' V_i^-1 M_i)^-1 (GLS, at the ML variances); ln omega and
 // ln sigma from the inverse of half the numerical Hessian of the profiled -2LL.
+//
+// Processes (MPI ranks): with PopulationOptions::comm every process runs fit_population on the
+// same patients and options; each evaluates the modes of the patients it owns (index % size ==
+// rank, models built only there), and after every pass (a) all processes receive every
+// patient's mode, residuals and Jacobian (bit-exact), so they take the same steps (b) and (c)
+// and return the same result as one process.
 //
 // Any patient whose model fails at the start is excluded (status 2 with the reason, counted);
 // one failing later keeps its last mode. The rest of the population is unaffected.
@@ -65,6 +78,18 @@ class PatientModel {
   }
 };
 
+// Spreads the patients of a population fit over processes (fitting/cohort_mpi.hpp has the MPI
+// one); see the header comment.
+class PopulationComm {
+ public:
+  virtual ~PopulationComm() = default;
+  virtual int rank() const = 0;
+  virtual int size() const = 0;
+  // On entry records[i] holds patient i's record for the patients this process owns (i % size
+  // == rank) and is empty for the others; on return every process holds every record.
+  virtual void share(std::vector<std::vector<char>>& records) = 0;
+};
+
 struct PopulationOptions {
   std::vector<std::string> random_names;  // (R) >= 1, for messages and outputs
   std::vector<std::string> shared_names;  // (F) >= 0
@@ -80,10 +105,13 @@ struct PopulationOptions {
   int max_inner = 20;                     // LM iterations per patient and outer iteration
   double ll_tolerance = 0.01;             // |change of -2LL| to stop
   double param_tolerance = 1e-2;          // |change| / standard error of every parameter to stop
-  int threads = 1;
-  // Called after every outer iteration (e.g. a progress line): iteration (1-based), -2LL, the
-  // largest parameter change in standard errors, the iteration's wall time (s).
-  std::function<void(int, double, double, double)> on_iteration;
+  int max_halvings = 5;                   // step (c); 0: every population step is taken whole
+  int threads = 1;                        // worker threads of this process
+  PopulationComm* comm = nullptr;         // null: one process
+  // Called after every outer iteration (e.g. a progress line): iteration (1-based), the Laplace
+  // -2LL at the accepted values, the largest parameter change in standard errors, the halvings
+  // step (c) took, the iteration's wall time (s). On every process.
+  std::function<void(int, double, double, int, double)> on_iteration;
   // Throws InputError naming the field, its value and the rule.
   void validate() const;
 };
@@ -121,7 +149,9 @@ struct PopulationResult {
   double m2ll = 0, aic = 0, aicc = 0, bic = 0;         // at the estimate
   int n_params = 0, n_obs = 0, n_patients_used = 0;
   std::vector<double> shrinkage;                       // (R) 1 - sd(eta_hat) / omega
-  std::vector<double> m2ll_trace;                      // -2LL after each outer iteration
+  double m2ll_linearised = 0;                          // linearised -2LL (step b) at the final modes
+  std::vector<double> m2ll_trace;                      // Laplace -2LL after each outer iteration
+  std::vector<int> step_halvings;                      // halvings of each outer iteration's step (c)
   std::vector<double> outer_wall_s;                    // wall time of each outer iteration, s
   std::vector<PopulationPatientResult> patients;       // (N) in input order
   long simulations = 0;

@@ -29,6 +29,8 @@ void write_population(File& f, const PopulationTable& t) {
     need(v->size(), N * R, "per-patient estimates");
   for (const auto* v : {&t.reading_time_s, &t.observed, &t.ipred, &t.pred}) need(v->size(), M, "readings");
   need(t.reading_kind.size(), M, "reading_kind");
+  need(t.outer_wall_s.size(), t.m2ll_trace.size(), "outer_wall_s");
+  need(t.step_halvings.size(), t.m2ll_trace.size(), "step_halvings");
   for (const auto* v : {&t.candidate_m2ll, &t.candidate_aic, &t.candidate_aicc, &t.candidate_bic}) need(v->size(), C, "candidates");
   for (const auto* v : {&t.candidate_n_params, &t.candidate_n_obs}) need(v->size(), C, "candidates");
   need(t.candidate_message.size(), C, "candidate_message");
@@ -75,6 +77,7 @@ void write_population(File& f, const PopulationTable& t) {
   f.write_doubles(kG + "/sigma_mmHg", {t.sigma, t.sigma_se, t.sigma_ci95_low, t.sigma_ci95_high});
   f.write_doubles(kG + "/m2ll_trace", t.m2ll_trace);
   f.write_doubles(kG + "/outer_wall_s", t.outer_wall_s);
+  f.write_ints(kG + "/step_halvings", t.step_halvings);
 
   const std::string pg = kG + "/patients";
   f.write_strings(pg + "/patient_id", t.patient_id);

@@ -15,7 +15,9 @@
 
 namespace cvsid::results {
 
-inline constexpr std::int64_t kPopulationVersion = 1;
+// 2: m2ll_trace holds the Laplace objective at each accepted outer iteration (1: the linearised
+// step's), step_halvings added.
+inline constexpr std::int64_t kPopulationVersion = 2;
 
 struct PopulationTable {
   // attributes
@@ -32,6 +34,7 @@ struct PopulationTable {
   std::vector<double> omega, omega_se, omega_ci95_low, omega_ci95_high, shrinkage;  // (R)
   double sigma = 0, sigma_se = 0, sigma_ci95_low = 0, sigma_ci95_high = 0;    // mmHg
   std::vector<double> m2ll_trace, outer_wall_s;                               // (iterations)
+  std::vector<std::int64_t> step_halvings;                                    // (iterations)
   // patients (N)
   std::vector<std::string> patient_id, sex, patient_message;
   std::vector<double> age, rmse_mmHg;

@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 
 #include "core/models/closed_loop.hpp"
 #include "fitting/fit.hpp"
@@ -155,11 +156,72 @@ TEST(Population, LaplaceAtTheModesEqualsTheLinearisedObjective) {
   o.ll_tolerance = 1e-6;
   const PopulationResult r = fit_population(pts, o);
   ASSERT_TRUE(r.converged) << r.message;
-  // At converged modes the nonlinear Laplace objective and the linear-Gaussian -2LL of the last
-  // step agree to the stopping rule's precision.
-  EXPECT_NEAR(r.m2ll, r.m2ll_trace.back(), 1e-3);
+  // At converged modes the nonlinear Laplace objective and the linear-Gaussian -2LL of the
+  // model linearised there agree to the stopping rule's precision.
+  EXPECT_NEAR(r.m2ll, r.m2ll_linearised, 1e-3);
+  EXPECT_EQ(r.m2ll, r.m2ll_trace.back());  // the trace ends at the reported values
+  for (size_t k = 1; k < r.m2ll_trace.size(); ++k) EXPECT_LE(r.m2ll_trace[k], r.m2ll_trace[k - 1] + 0.05) << k;
   EXPECT_NEAR(r.beta[0], 0.3, 3 * r.beta_se[0]);
   EXPECT_NEAR(r.phi[0], 0.2, 3 * r.phi_se[0]);
+}
+
+namespace {
+// y_j = exp(psi) t_j + exp(c): the shared shift exp(c) makes the population step's Gauss-Newton
+// update of c overshoot from below (from c0 = c* - 3 it proposes c0 + e^3 - 1 = c* + 16).
+class ShiftModel final : public PatientModel {
+ public:
+  explicit ShiftModel(std::vector<double> y) : y_(std::move(y)) {}
+  bool eval(const std::vector<double>& p, std::vector<double>& r, std::vector<double>& jac, std::string&) const override {
+    r.clear();
+    jac.clear();
+    const double k = std::exp(p[0]), s = std::exp(p[1]);
+    for (size_t j = 0; j < y_.size(); ++j) {
+      const double t = 1.0 + j;
+      r.push_back(k * t + s - y_[j]);
+      jac.push_back(k * t);
+      jac.push_back(s);
+    }
+    return true;
+  }
+
+ private:
+  std::vector<double> y_;
+};
+}  // namespace
+
+TEST(Population, OvershootingStepIsHalvedUntilTheLaplaceObjectiveFalls) {
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> z(0.0, 1.0);
+  const double c_true = std::log(2.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 30; ++i) {
+    const double k = std::exp(0.3 * z(rng));
+    std::vector<double> y;
+    for (int j = 0; j < 4; ++j) y.push_back(k * (1.0 + j) + 2.0 + 0.05 * z(rng));
+    pts.push_back({[y] { return std::make_unique<ShiftModel>(y); }, {1.0}});
+  }
+  PopulationOptions o = linear_options();
+  o.phi0 = {c_true - 3};
+  o.omega0 = {0.3};
+  o.sigma0 = 0.5;
+  o.max_outer = 30;
+  o.param_tolerance = 1e-3;
+  o.ll_tolerance = 1e-6;
+  const PopulationResult r = fit_population(pts, o);
+  ASSERT_TRUE(r.converged) << r.message;
+  EXPECT_GE(r.step_halvings.at(0), 3);  // e^3 - 1 = 19 is cut to below 19/8 before -2LL falls
+  // Non-increasing up to the accepted slack: ll_tolerance + 5e-4 per patient (the modes' precision).
+  for (size_t k = 1; k < r.m2ll_trace.size(); ++k) EXPECT_LE(r.m2ll_trace[k], r.m2ll_trace[k - 1] + 1e-6 + 30 * 5e-4) << k;
+  EXPECT_NEAR(r.phi[0], c_true, 3 * r.phi_se[0]);
+  EXPECT_NEAR(r.sigma, 0.05, 0.02);
+  // The same fit taking every step whole: the first step throws c far above its value, and the
+  // fit is not back within the same number of iterations.
+  o.max_halvings = 0;
+  o.max_outer = r.outer_iterations;
+  const PopulationResult u = fit_population(pts, o);
+  ASSERT_FALSE(u.m2ll_trace.empty());
+  EXPECT_GT(u.m2ll_trace.front(), r.m2ll_trace.front() + 100) << "the whole first step did not overshoot";
+  EXPECT_GT(u.m2ll, r.m2ll + 1);
 }
 
 TEST(Population, OptionsAreValidatedNamingTheField) {
@@ -172,6 +234,9 @@ TEST(Population, OptionsAreValidatedNamingTheField) {
   o = linear_options();
   o.random_names.clear();
   EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("random: at least one"), std::string::npos);
+  o = linear_options();
+  o.max_halvings = -1;
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("max_halvings=-1: must be >= 0"), std::string::npos);
   o = linear_options();
   o.beta0 = {0.0, 1.0};
   EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("beta0: one start value per population parameter (1)"),
@@ -353,7 +418,7 @@ TEST(PopulationCli, CandidatesWriteTheSelectionTableAndTheChosenFit) {
                                       dir);
   ASSERT_EQ(r.status, 0) << r.err;
   const auto f = results::File::open(out, results::Mode::ReadOnly);
-  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 1);
+  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 2);  // docs/schema.md
   EXPECT_EQ(f.read_attr_int("/population", "n_patients"), 6);
   EXPECT_EQ(f.read_strings("/population/selection/candidate"), (std::vector<std::string>{"K2", "K2,k_w"}));
   const auto m2ll = f.read_doubles("/population/selection/m2ll").data;
@@ -378,3 +443,48 @@ TEST(PopulationCli, CandidatesWriteTheSelectionTableAndTheChosenFit) {
   for (size_t m = 0; m < idx.size(); ++m) ss[idx[m]] += std::pow(ipred[m] - obs[m], 2), n[idx[m]] += 1;
   for (size_t i = 0; i < 6; ++i) EXPECT_NEAR(rmse[i], std::sqrt(ss[i] / n[i]), 1e-9);
 }
+
+#ifdef CVSID_MPIEXEC
+// `mpirun -np 2`: each rank evaluates every other patient's modes and both take the same
+// population steps, so rank 0 writes the file of a single process (every dataset and attribute
+// but the wall times, bit for bit).
+TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_mpi";
+  std::filesystem::remove_all(dir);
+  const std::string one = (dir / "one.h5").string(), two = (dir / "two.h5").string();
+  const std::string args = std::string("fit --population --cohort '") + CVSID_SOURCE_DIR +
+                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed k_w --out ";
+  const auto r1 = test_util::run_cvsid("--threads 2 " + args + "'" + one + "'", dir);
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const auto r2 = test_util::run_cvsid("--threads 1 " + args + "'" + two + "'", dir,
+                                       std::string("'") + CVSID_MPIEXEC + "' --allow-run-as-root --oversubscribe -np 2");
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  EXPECT_NE(r2.err.find("1 thread(s) x 2 MPI ranks"), std::string::npos) << r2.err;
+  const auto a = results::File::open(one, results::Mode::ReadOnly), b = results::File::open(two, results::Mode::ReadOnly);
+  const std::set<std::string> strings{"theta_names", "theta_kind", "theta_param", "theta_term", "random_names",
+                                      "patient_id", "sex", "message", "kind"},
+      ints{"step_halvings", "status", "n_readings", "n_simulations", "patient_index"};
+  size_t compared = 0;
+  for (const std::string g : {"/population", "/population/patients", "/population/readings"}) {
+    const auto names = a.list(g);
+    ASSERT_EQ(names, b.list(g)) << g;
+    for (const auto& n : names) {
+      const std::string p = g + "/" + n;
+      if (n == "patients" || n == "readings" || n == "outer_wall_s") continue;
+      ++compared;
+      if (strings.count(n))
+        EXPECT_EQ(a.read_strings(p), b.read_strings(p)) << p;
+      else if (ints.count(n))
+        EXPECT_EQ(a.read_ints(p).data, b.read_ints(p).data) << p;
+      else
+        EXPECT_EQ(a.read_doubles(p).data, b.read_doubles(p).data) << p;
+    }
+  }
+  EXPECT_GE(compared, 35u);
+  for (const char* at : {"m2ll", "aic", "bic"})
+    EXPECT_EQ(a.read_attr_double("/population", at), b.read_attr_double("/population", at)) << at;
+  for (const char* at : {"outer_iterations", "n_simulations", "n_patients_used", "converged"})
+    EXPECT_EQ(a.read_attr_int("/population", at), b.read_attr_int("/population", at)) << at;
+  EXPECT_EQ(a.read_attr_string("/population", "message"), b.read_attr_string("/population", "message"));
+}
+#endif
