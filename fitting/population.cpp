@@ -203,22 +203,30 @@ LinearisedPatient linearise(const PatientState& s, const Vec& phi, Eigen::Index 
   return L;
 }
 
+// A patient at its mode: A, the random parameters' columns of the Jacobian (n x R), and
+// H = A'A/sigma^2 + Omega^-1, the Gauss-Newton Hessian (halved) of its conditional objective.
+struct AtMode {
+  Mat A, H;
+};
+AtMode at_mode(const PatientState& s, const PopValues& pv) {
+  const Eigen::Index R = pv.omega.size(), F = pv.phi.size(), n = static_cast<Eigen::Index>(s.r.size());
+  AtMode m;
+  m.A = Eigen::Map<const RowMat>(s.J.data(), n, R + F).leftCols(R);
+  m.H = m.A.transpose() * m.A / (pv.sigma * pv.sigma);
+  m.H.diagonal() += pv.omega.array().square().inverse().matrix();
+  return m;
+}
+
 // The FOCE-I/Laplace -2LL (header) over the patients used, at their current modes.
 double laplace_m2ll(const std::vector<PatientState>& st, const PopValues& pv) {
-  const Eigen::Index R = pv.omega.size(), F = pv.phi.size();
   const Vec w2 = pv.omega.array().square().inverse().matrix();
   const double s2 = pv.sigma * pv.sigma, ln_det_omega = 2 * pv.omega.array().log().sum();
   double sum = 0;
   for (const auto& s : st) {
     if (!s.used || s.r.empty()) continue;
-    const Eigen::Index n = static_cast<Eigen::Index>(s.r.size());
-    const Eigen::Map<const RowMat> J(s.J.data(), n, R + F);
-    const Eigen::Map<const Vec> r(s.r.data(), n);
-    const Mat A = J.leftCols(R);
-    Mat H = A.transpose() * A / s2;
-    H.diagonal() += w2;
-    sum += n * (kLn2Pi + std::log(s2)) + r.squaredNorm() / s2 + s.eta.dot(w2.asDiagonal() * s.eta) + ln_det_omega +
-           std::log(H.determinant());
+    const Eigen::Map<const Vec> r(s.r.data(), static_cast<Eigen::Index>(s.r.size()));
+    sum += static_cast<double>(r.size()) * (kLn2Pi + std::log(s2)) + r.squaredNorm() / s2 +
+           s.eta.dot(w2.asDiagonal() * s.eta) + ln_det_omega + std::log(at_mode(s, pv).H.determinant());
   }
   return sum;
 }
@@ -229,12 +237,11 @@ void warm_start(PatientState& s, const Vec& phi_lin, const PopValues& pv) {
   if (!s.used || s.r.empty()) return;
   const Eigen::Index R = pv.omega.size(), F = pv.phi.size(), G = pv.beta.size() + F;
   const LinearisedPatient L = linearise(s, phi_lin, R, F);
-  const Eigen::Map<const RowMat> A(L.A.data(), L.n, R), M(L.M.data(), L.n, G);
+  const Eigen::Map<const RowMat> M(L.M.data(), L.n, G);
   Vec gm(G);
   gm << pv.beta, pv.phi;
   const Vec e = Eigen::Map<const Vec>(L.w.data(), L.n) - M * gm;
-  Mat H = A.transpose() * A / (pv.sigma * pv.sigma);
-  H.diagonal() += pv.omega.array().square().inverse().matrix();
+  const auto [A, H] = at_mode(s, pv);
   s.eta = H.ldlt().solve(A.transpose() * e / (pv.sigma * pv.sigma));
 }
 
@@ -541,8 +548,6 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   }
   res.sigma_se = sigma_known ? 0.0 : pv.sigma * se_x[R];
   res.gamma_cov = cov;
-  const Vec w2 = pv.omega.array().square().inverse().matrix();
-  const double s2 = pv.sigma * pv.sigma;
   Mat etas(0, R);
   res.patients.resize(N);
   for (size_t i = 0; i < N; ++i) {
@@ -556,11 +561,8 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     out.psi = out.eta_se = out.eta;
     if (!s.used || s.r.empty()) continue;
     const Eigen::Index n = static_cast<Eigen::Index>(s.r.size());
-    const Eigen::Map<const RowMat> J(s.J.data(), n, R + F);
     const Eigen::Map<const Vec> r(s.r.data(), n);
-    const Mat A = J.leftCols(R);
-    Mat H = A.transpose() * A / s2;
-    H.diagonal() += w2;
+    const auto [A, H] = at_mode(s, pv);
     const Mat Hi = H.ldlt().solve(Mat::Identity(R, R));
     for (Eigen::Index j = 0; j < R; ++j) {
       out.eta[j] = s.eta(j);
