@@ -9,6 +9,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <sstream>
@@ -19,7 +21,9 @@
 #include "core/models/controller.hpp"
 #include "core/params.hpp"
 #include "data/cohort.hpp"
+#include "cli/fit_config.hpp"
 #include "fitting/fit.hpp"
+#include "fitting/fit_job.hpp"
 #include "fitting/population.hpp"
 #include "results/output_file.hpp"
 #ifdef CVSID_HAVE_MPI
@@ -125,8 +129,29 @@ struct Resolved {
   data::Cohort cohort;
 };
 
+// The checkpoint in the file's terms and back (results/ knows no fitting types).
+results::PopulationCheckpointTable to_table(const fitting::PopulationCheckpoint& c, std::size_t n_patients) {
+  results::PopulationCheckpointTable t;
+  t.outer_iterations = c.outer_iterations;
+  t.beta = c.beta, t.phi = c.phi, t.omega = c.omega, t.sigma = c.sigma, t.eta = c.eta, t.n_patients = n_patients;
+  t.m2ll_trace = c.m2ll_trace, t.outer_wall_s = c.outer_wall_s;
+  t.step_halvings.assign(c.step_halvings.begin(), c.step_halvings.end());
+  t.finished = c.finished, t.converged = c.converged, t.message = c.message;
+  return t;
+}
+fitting::PopulationCheckpoint from_table(const results::PopulationCheckpointTable& t) {
+  fitting::PopulationCheckpoint c;
+  c.outer_iterations = static_cast<int>(t.outer_iterations);
+  c.beta = t.beta, c.phi = t.phi, c.omega = t.omega, c.sigma = t.sigma, c.eta = t.eta;
+  c.m2ll_trace = t.m2ll_trace, c.outer_wall_s = t.outer_wall_s;
+  c.step_halvings.assign(t.step_halvings.begin(), t.step_halvings.end());
+  c.finished = t.finished, c.converged = t.converged, c.message = t.message;
+  return c;
+}
+
 fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads, bool lead,
-                                   fitting::PopulationComm* comm) {
+                                   fitting::PopulationComm* comm, const fitting::PopulationCheckpoint* resume,
+                                   std::function<void(const fitting::PopulationCheckpoint&)> on_checkpoint) {
   const auto& pts = rs.cohort.patients;
   std::vector<int> idx = s.random;
   idx.insert(idx.end(), s.shared.begin(), s.shared.end());
@@ -147,6 +172,8 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   o.sigma = a.sigma;
   o.threads = threads;
   o.comm = comm;
+  o.resume = resume;
+  o.on_checkpoint = std::move(on_checkpoint);
   if (lead)
     o.on_iteration = [](int it, double m2ll, double change, int halvings, double wall) {
       std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE%s, %.1f s\n", it,
@@ -283,7 +310,6 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     if (value->empty()) throw InputError(std::string(flag) + ": required with --population (on the command line or in --config)");
   if (!a.population) throw InputError("--candidates: needs --population (the candidates are fitted as populations)");
   if (!a.free.empty()) throw InputError("--free " + a.free + ": not used with --population (use --random and --fixed)");
-  if (a.resume) throw InputError("--resume: not available with --population (the fit is written whole at its end)");
   if (a.multistart != 1 || a.global || a.profile)
     throw InputError("--multistart/--global/--profile: apply to per-patient fits, not to --population");
   Resolved rs;
@@ -376,9 +402,54 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   spec.inputs = {a.cohort};
   if (!a.config.empty()) spec.inputs.push_back(a.config);
   for (const auto& p : pts) spec.inputs.push_back(p.inputs_path.string()), spec.inputs.push_back(p.measurements_path.string());
+  spec.kind = results::OutputSpec::Kind::Incremental;  // OUT.part keeps the checkpoints a --resume continues from
+  // What a checkpoint belongs to: the resolved settings and every input file's bytes.
+  std::string hashed = cfg.str() + "\nmanifest " + fitting::content_hash(a.cohort);
+  for (const auto& p : pts)
+    hashed += "\n" + p.id + " " + fitting::content_hash(p.inputs_path) + " " + fitting::content_hash(p.measurements_path);
+  const std::string settings_hash = fitting::text_hash(hashed);
+
+  // The output (rank 0 only): a fresh OUT.part, or the one --resume continues.
   std::optional<results::Output> output;
-  if (lead) output.emplace(spec);  // locks and checks --out before the (long) fit
-  mpi.barrier();                   // the other ranks start only once the output is known to be writable
+  std::optional<results::File> file;
+  bool complete = false;  // --resume found OUT finished
+  if (lead) {
+    output.emplace(spec);  // locks and checks --out before the (long) fit
+    auto refuse_if_other = [&](const results::File& f) {
+      if (results::population_progress_hash(f) == settings_hash) return;
+      const std::string diff = config_differences(f.read_root_info().config, cfg.str());
+      throw InputError(f.path() + ": --resume: " + (diff.empty() ? "the cohort's files changed" : "settings differ: " + diff) +
+                       " since the file was written (rerun without --resume to start over)");
+    };
+    if (a.resume && output->has_part()) {
+      file.emplace(output->resume());
+      refuse_if_other(*file);
+    } else if (a.resume && std::filesystem::exists(output->target())) {
+      refuse_if_other(results::File::open(output->target(), results::Mode::ReadOnly));
+      std::fprintf(stderr, "cvsid fit --population: --resume: %s is complete, nothing to do\n", a.out.c_str());
+      complete = true;
+    } else {
+      if (a.resume) std::fprintf(stderr, "cvsid fit --population: --resume: no %s yet, starting the fit\n", output->temp().c_str());
+      else if (output->has_part())
+        std::fprintf(stderr, "cvsid fit --population: replacing %s of an earlier run (--resume would continue it)\n",
+                     output->temp().c_str());
+      file.emplace(output->create({CVSID_VERSION, common.command_line, cfg.str(), {}}));
+    }
+  }
+#ifdef CVSID_HAVE_MPI
+  if (mpi.size() > 1) {  // the other ranks learn whether there is anything to do
+    std::vector<double> flag{complete ? 1.0 : 0.0};
+    fitting::broadcast_from_lead(flag);
+    complete = flag[0] != 0;
+  }
+#endif
+  if (complete) return;
+  if (lead && file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
+    output->commit(*file);
+    std::fprintf(stderr, "cvsid fit --population: --resume: the fit in %s was finished -> %s\n", output->temp().c_str(),
+                 a.out.c_str());
+    return;
+  }
 
   const int threads = a.threads > 0 ? a.threads : common.threads;
   std::unique_ptr<fitting::PopulationComm> comm;
@@ -386,12 +457,24 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   if (mpi.size() > 1) comm = fitting::make_mpi_population_comm();
 #endif
   std::vector<fitting::PopulationResult> fits;
-  for (const Spec& s : specs) {
-    if (lead)
+  for (size_t c = 0; c < specs.size(); ++c) {
+    const Spec& s = specs[c];
+    std::optional<fitting::PopulationCheckpoint> resume;
+    std::function<void(const fitting::PopulationCheckpoint&)> save;
+    if (lead) {
       std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, free %s (random %s), %d thread(s)%s\n",
                    pts.size(), rs.model.c_str(), s.name.c_str(), a.random.c_str(), threads,
                    mpi.size() > 1 ? (" x " + std::to_string(mpi.size()) + " MPI ranks").c_str() : "");
-    fits.push_back(fit_spec(s, rs, a, threads, lead, comm.get()));
+      if (const auto t = results::read_population_checkpoint(*file, static_cast<std::int64_t>(c))) {
+        resume = from_table(*t);
+        std::fprintf(stderr, "cvsid fit --population: --resume: %s continues from outer iteration %d%s\n", s.name.c_str(),
+                     resume->outer_iterations, resume->finished ? " (finished: outputs only)" : "");
+      }
+      save = [&file, &settings_hash, c, n = pts.size()](const fitting::PopulationCheckpoint& ck) {
+        results::write_population_checkpoint(*file, settings_hash, static_cast<std::int64_t>(c), to_table(ck, n));
+      };
+    }
+    fits.push_back(fit_spec(s, rs, a, threads, lead, comm.get(), resume ? &*resume : nullptr, save));
     if (lead)
       std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
                    fits.back().aic, fits.back().message.c_str());
@@ -430,9 +513,8 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
         t.lrt_p_value.push_back(fitting::chi2_survival(std::max(stat, 0.0), df));
       }
   }
-  results::File file = output->create({CVSID_VERSION, common.command_line, cfg.str(), {}});
-  results::write_population(file, t);
-  output->commit(file);
+  results::write_population(*file, t);
+  output->commit(*file);
   std::fprintf(stderr, "cvsid fit --population: %lld of %zu patients used -> %s\n",
                static_cast<long long>(t.n_patients_used), pts.size(), a.out.c_str());
 }

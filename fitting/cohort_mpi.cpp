@@ -131,6 +131,13 @@ class PopulationMpi final : public PopulationComm {
       rd.p += n, rd.left -= n;
     }
   }
+  void broadcast(std::vector<char>& bytes) override {
+    std::uint64_t n = bytes.size();
+    check(MPI_Bcast(&n, 1, MPI_UINT64_T, 0, MPI_COMM_WORLD), "MPI_Bcast");
+    if (n > static_cast<std::uint64_t>(INT32_MAX)) throw LibraryError("population: a broadcast exceeds 2 GB");
+    bytes.resize(n);
+    if (n > 0) check(MPI_Bcast(bytes.data(), static_cast<int>(n), MPI_BYTE, 0, MPI_COMM_WORLD), "MPI_Bcast");
+  }
 
  private:
   int rank_ = 0, size_ = 1;

@@ -245,6 +245,37 @@ void warm_start(PatientState& s, const Vec& phi_lin, const PopValues& pv) {
   s.eta = H.ldlt().solve(A.transpose() * e / (pv.sigma * pv.sigma));
 }
 
+// A checkpoint as bytes (PopulationComm::broadcast) and back.
+std::vector<char> pack(const PopulationCheckpoint& c) {
+  ByteWriter w;
+  w.pod<std::int32_t>(c.outer_iterations);
+  for (const auto* v : {&c.beta, &c.phi, &c.omega}) w.vec(*v);
+  w.pod(c.sigma);
+  for (const auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s}) w.vec(*v);
+  w.pod<std::uint64_t>(c.step_halvings.size());
+  for (int h : c.step_halvings) w.pod<std::int32_t>(h);
+  w.pod<std::uint8_t>(c.finished);
+  w.pod<std::uint8_t>(c.converged);
+  w.str(c.message);
+  return std::move(w.b);
+}
+
+PopulationCheckpoint unpack_checkpoint(const std::vector<char>& b) {
+  ByteReader rd{b.data(), b.size(), "population: checkpoint"};
+  PopulationCheckpoint c;
+  c.outer_iterations = rd.pod<std::int32_t>();
+  for (auto* v : {&c.beta, &c.phi, &c.omega}) *v = rd.vec();
+  c.sigma = rd.pod<double>();
+  for (auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s}) *v = rd.vec();
+  const auto nh = rd.pod<std::uint64_t>();
+  if (nh > rd.left) rd.truncated();
+  for (std::uint64_t k = 0; k < nh; ++k) c.step_halvings.push_back(rd.pod<std::int32_t>());
+  c.finished = rd.pod<std::uint8_t>() != 0;
+  c.converged = rd.pod<std::uint8_t>() != 0;
+  c.message = rd.str();
+  return c;
+}
+
 // Halfway from a to b: beta and phi linearly, the sds on the log scale (as they are searched).
 PopValues halfway(const PopValues& a, const PopValues& b) {
   PopValues h;
@@ -279,7 +310,7 @@ void PopulationOptions::validate() const {
 }
 
 double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
-                       int n_gamma, std::vector<double>* gamma, std::vector<double>* cov) {
+                       int n_gamma, std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold) {
   const Eigen::Index R = static_cast<Eigen::Index>(omega.size()), G = n_gamma;
   const Vec om2 = Eigen::Map<const Vec>(omega.data(), R).array().square().matrix();
   const double s2 = sigma * sigma;
@@ -302,6 +333,21 @@ double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vec
     XtVw += ViM.transpose() * Eigen::Map<const Vec>(p.w.data(), p.n);
     nobs += p.n;
   }
+  // A coefficient the readings carry no information on (its column of every M_i ~ 0, e.g. an
+  // exercise parameter fitted on readings at rest) is held at `hold` (or 0) and gets no
+  // standard error, instead of an arbitrary value from a singular system.
+  const double scale = G > 0 ? std::max(XtVX.diagonal().cwiseAbs().maxCoeff(), 1e-300) : 1.0;
+  std::vector<bool> none(G, false);
+  for (Eigen::Index k = 0; k < G; ++k) {
+    if (XtVX(k, k) > 1e-12 * scale) continue;
+    none[k] = true;
+    const double h = hold ? (*hold)[k] : 0.0;
+    XtVw -= XtVX.col(k) * h;
+    XtVX.row(k).setZero();
+    XtVX.col(k).setZero();
+    XtVX(k, k) = 1;
+    XtVw(k) = h;
+  }
   const Eigen::LDLT<Mat> nf(XtVX);
   const Vec g = G > 0 ? Vec(nf.solve(XtVw)) : Vec();
   double quad = 0;
@@ -313,7 +359,9 @@ double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vec
   }
   if (gamma) gamma->assign(g.data(), g.data() + g.size());
   if (cov) {
-    const Mat C = nf.solve(Mat::Identity(G, G));
+    Mat C = nf.solve(Mat::Identity(G, G));
+    for (Eigen::Index k = 0; k < G; ++k)
+      if (none[k]) C.row(k).setConstant(kNaN), C.col(k).setConstant(kNaN);
     cov->assign(C.data(), C.data() + C.size());  // symmetric: row- and column-major agree
   }
   return nobs * kLn2Pi + logdet + quad;
@@ -334,20 +382,68 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       throw InputError("patient " + std::to_string(i) + ": design must be " + std::to_string(R) + " x " +
                        std::to_string(B));
 
+  // The checkpoint to continue from: rank 0's, on every rank.
+  const PopulationCheckpoint* ck = opt.resume;
+  PopulationCheckpoint received;
+  if (opt.comm) {
+    std::vector<char> bytes = (rank == 0 && ck) ? pack(*ck) : std::vector<char>{};
+    opt.comm->broadcast(bytes);
+    ck = bytes.empty() ? nullptr : &(received = unpack_checkpoint(bytes));
+  }
+  if (ck && (ck->beta.size() != static_cast<size_t>(B) || ck->phi.size() != static_cast<size_t>(F) ||
+             ck->omega.size() != static_cast<size_t>(R) || ck->eta.size() != N * static_cast<size_t>(R)))
+    throw InputError("resume: the checkpoint holds " + std::to_string(ck->beta.size()) + " coefficients, " +
+                     std::to_string(ck->phi.size()) + " shared and " + std::to_string(ck->omega.size()) +
+                     " random parameters for " + std::to_string(ck->eta.size() / std::max<size_t>(ck->omega.size(), 1)) +
+                     " patients; the fit has " + std::to_string(B) + ", " + std::to_string(F) + ", " + std::to_string(R) +
+                     " and " + std::to_string(N));
+
   PopValues pv;
-  pv.beta = Eigen::Map<const Vec>(opt.beta0.data(), B);
-  pv.phi = Eigen::Map<const Vec>(opt.phi0.data(), F);
-  pv.omega = Eigen::Map<const Vec>(opt.omega0.data(), R);
-  pv.sigma = sigma_known ? opt.sigma : opt.sigma0;
+  pv.beta = Eigen::Map<const Vec>(ck ? ck->beta.data() : opt.beta0.data(), B);
+  pv.phi = Eigen::Map<const Vec>(ck ? ck->phi.data() : opt.phi0.data(), F);
+  pv.omega = Eigen::Map<const Vec>(ck ? ck->omega.data() : opt.omega0.data(), R);
+  pv.sigma = sigma_known ? opt.sigma : ck ? ck->sigma : opt.sigma0;
 
   std::vector<PatientState> st(N);
   for (size_t i = 0; i < N; ++i) {
     st[i].X = Eigen::Map<const RowMat>(patients[i].design.data(), R, B);
     st[i].eta = Vec::Zero(R);
-    st[i].psi = st[i].X * pv.beta;
+    if (ck)
+      for (Eigen::Index j = 0; j < R; ++j)
+        if (std::isfinite(ck->eta[i * R + j])) st[i].eta(j) = ck->eta[i * R + j];
+    st[i].psi = st[i].X * pv.beta + st[i].eta;
   }
 
   PopulationResult res;
+  if (ck) {
+    res.outer_iterations = ck->outer_iterations;
+    res.m2ll_trace = ck->m2ll_trace;
+    res.outer_wall_s = ck->outer_wall_s;
+    res.step_halvings = ck->step_halvings;
+    res.converged = ck->converged;
+    if (ck->finished) res.message = ck->message;
+  }
+  // The state to continue from after an accepted iteration (res.message: the loop's notes).
+  auto checkpoint = [&](bool finished) {
+    if (!opt.on_checkpoint) return;
+    PopulationCheckpoint c;
+    c.outer_iterations = res.outer_iterations;
+    c.beta.assign(pv.beta.data(), pv.beta.data() + B);
+    c.phi.assign(pv.phi.data(), pv.phi.data() + F);
+    c.omega.assign(pv.omega.data(), pv.omega.data() + R);
+    c.sigma = pv.sigma;
+    c.eta.assign(N * static_cast<size_t>(R), kNaN);
+    for (size_t i = 0; i < N; ++i)
+      if (st[i].used)
+        for (Eigen::Index j = 0; j < R; ++j) c.eta[i * R + j] = st[i].eta(j);
+    c.m2ll_trace = res.m2ll_trace;
+    c.outer_wall_s = res.outer_wall_s;
+    c.step_halvings = res.step_halvings;
+    c.finished = finished;
+    c.converged = res.converged;
+    c.message = res.message;
+    opt.on_checkpoint(c);
+  };
   // Step (a) for this process's patients on the cohort runner's threads, then every patient's
   // state to every process; the first pass builds the models.
   auto modes = [&](bool first) {
@@ -396,7 +492,10 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
 
   // Profiled linearised -2LL over x = (ln omega (R), ln sigma if estimated).
   std::vector<LinearisedPatient> lin;
+  std::vector<double> hold;  // (beta, phi) of the linearisation: where uninformed coefficients stay
   auto relinearise = [&] {
+    hold.assign(pv.beta.data(), pv.beta.data() + B);
+    hold.insert(hold.end(), pv.phi.data(), pv.phi.data() + F);
     lin.clear();
     for (auto& s : st)
       if (s.used && !s.r.empty()) lin.push_back(linearise(s, pv.phi, R, F));
@@ -405,7 +504,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     std::vector<double> om(x.begin(), x.begin() + R);
     for (double& v : om) v = std::exp(v);
     const double sg = sigma_known ? opt.sigma : std::exp(x[R]);
-    return linearised_m2ll(lin, om, sg, static_cast<int>(G), gamma, cov);
+    return linearised_m2ll(lin, om, sg, static_cast<int>(G), gamma, cov, &hold);
   };
   auto x_of = [&](const PopValues& v) {
     std::vector<double> x(R + (sigma_known ? 0 : 1));
@@ -456,7 +555,8 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   // within kModeTolerance of its minimum) is noise, not a failed step.
   const double slack = opt.ll_tolerance + kModeTolerance * static_cast<double>(used);
   if (used == 0) res.message = "no patient could be evaluated";
-  for (int outer = 1; outer <= opt.max_outer && used > 0; ++outer) {
+  const bool finished_before = ck && ck->finished;
+  for (int outer = res.outer_iterations + 1; outer <= opt.max_outer && used > 0 && !finished_before; ++outer) {
     const auto t_iter = std::chrono::steady_clock::now();
     relinearise();
     size_t nobs = 0;
@@ -519,7 +619,8 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     res.outer_wall_s.push_back(seconds_since(t_iter));
     res.outer_iterations = outer;
     if (opt.on_iteration) opt.on_iteration(outer, L, rel, halvings, res.outer_wall_s.back());
-    const bool settled = std::abs(L - L_acc) < opt.ll_tolerance && rel < opt.param_tolerance;
+    // Changes of -2LL below the slack are below the resolution of the modes (see above).
+    const bool settled = std::abs(L - L_acc) < slack && rel < opt.param_tolerance;
     L_acc = L;
     acc_pv = pv;
     snapshot();
@@ -527,7 +628,9 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       res.converged = true;
       break;
     }
+    checkpoint(false);
   }
+  checkpoint(true);  // the loop's end: a resume only recomputes the outputs
   // Standard errors at the reported values and modes.
   relinearise();
   if (!lin.empty()) res.m2ll_linearised = standard_errors(x_of(pv));
@@ -546,6 +649,10 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
                      ": random-effect sd at its lower limit 1e-4 (no between-patient variation found)";
     }
   }
+  for (Eigen::Index k = 0; k < G; ++k)
+    if (!lin.empty() && std::isnan(se_gamma[k]))
+      res.message += (res.message.empty() ? "" : "; ") + (k < B ? opt.beta_names[k] : opt.shared_names[k - B]) +
+                     ": no information in the readings (held at its start, no standard error)";
   res.sigma_se = sigma_known ? 0.0 : pv.sigma * se_x[R];
   res.gamma_cov = cov;
   Mat etas(0, R);

@@ -33,8 +33,9 @@
 //       linearly, ln omega and ln sigma on the log scale), at most max_halvings times; if no
 //       halving lowers it, the fit stops at the accepted values (not converged). The linearised
 //       step can overshoot when the model is far from linear over the patients' spread.
-//   Stopped when the Laplace -2LL changes by less than ll_tolerance and every parameter by less
-//   than param_tolerance of its standard error. The reported values, modes and -2LL are those
+//   Stopped when the Laplace -2LL changes by less than ll_tolerance plus the modes' precision
+//   (kModeTolerance per patient) and every parameter by less than param_tolerance of its
+//   standard error. The reported values, modes and -2LL are those
 //   of the last accepted outer iteration; the standard errors are computed at its modes.
 // Uncertainty: Cov(gamma) = (sum_i M_i' V_i^-1 M_i)^-1 (GLS, at the ML variances); ln omega and
 // ln sigma from the inverse of half the numerical Hessian of the profiled -2LL.
@@ -88,6 +89,22 @@ class PopulationComm {
   // On entry records[i] holds patient i's record for the patients this process owns (i % size
   // == rank) and is empty for the others; on return every process holds every record.
   virtual void share(std::vector<std::vector<char>>& records) = 0;
+  // Rank 0's bytes to every process.
+  virtual void broadcast(std::vector<char>& bytes) = 0;
+};
+
+// Where an interrupted population fit continues (`cvsid fit --population --resume`): the values
+// accepted by its last outer iteration, every patient's mode there and the history so far.
+struct PopulationCheckpoint {
+  int outer_iterations = 0;
+  std::vector<double> beta, phi, omega;  // (B), (F), (R): omega the sds
+  double sigma = 0;                      // mmHg
+  std::vector<double> eta;               // (N x R) row-major; NaN for excluded patients
+  std::vector<double> m2ll_trace, outer_wall_s;
+  std::vector<int> step_halvings;
+  bool finished = false;                 // the fit had ended (converged or not): only its outputs remain
+  bool converged = false;
+  std::string message;                   // the ended fit's notes (limits, a stalled step)
 };
 
 struct PopulationOptions {
@@ -108,6 +125,14 @@ struct PopulationOptions {
   int max_halvings = 5;                   // step (c); 0: every population step is taken whole
   int threads = 1;                        // worker threads of this process
   PopulationComm* comm = nullptr;         // null: one process
+  // Continue from this checkpoint instead of beta0/phi0/omega0/sigma0 and the zero modes (with
+  // comm: rank 0's, the others pass null). The modes are recomputed from its etas (usually at
+  // once: they were converged there), so the result equals the uninterrupted fit's to the
+  // modes' precision.
+  const PopulationCheckpoint* resume = nullptr;
+  // Called after every accepted outer iteration, and once at the end (finished), with the state
+  // to continue from. On every process.
+  std::function<void(const PopulationCheckpoint&)> on_checkpoint;
   // Called after every outer iteration (e.g. a progress line): iteration (1-based), the Laplace
   // -2LL at the accepted values, the largest parameter change in standard errors, the halvings
   // step (c) took, the iteration's wall time (s). On every process.
@@ -165,9 +190,12 @@ struct LinearisedPatient {
   int n = 0;
 };
 // -2LL of the linearised model (header comment) at the variances omega (R sds) and sigma,
-// with gamma at its GLS solution (written to *gamma, its covariance to *cov when non-null).
+// with gamma at its GLS solution (written to *gamma, its covariance to *cov when non-null). A
+// coefficient without information (its columns of M all ~0) is held at (*hold)[k] (0 if null),
+// its covariance row and column NaN.
 double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
-                       int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr);
+                       int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr,
+                       const std::vector<double>* hold = nullptr);
 
 // A Problem (fitting/problem.hpp) as a PatientModel: log_p are the values of the model
 // parameters `params` (random ones first, then shared), the others are those of p (the full

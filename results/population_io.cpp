@@ -1,5 +1,6 @@
 #include "results/population_io.hpp"
 
+#include <cstdio>
 #include <stdexcept>
 
 namespace cvsid::results {
@@ -123,6 +124,79 @@ void write_population(File& f, const PopulationTable& t) {
     }
   }
   f.flush();
+}
+
+namespace {
+std::string candidate_group(std::int64_t c) { return kPopulationProgress + "/candidate_" + std::to_string(c); }
+}  // namespace
+
+void write_population_checkpoint(File& f, const std::string& settings_hash, std::int64_t candidate,
+                                 const PopulationCheckpointTable& t) {
+  need(t.eta.size(), t.n_patients * t.omega.size(), "checkpoint eta");
+  need(t.outer_wall_s.size(), t.m2ll_trace.size(), "checkpoint outer_wall_s");
+  need(t.step_halvings.size(), t.m2ll_trace.size(), "checkpoint step_halvings");
+  if (!f.exists(kPopulationProgress)) {
+    f.create_group(kPopulationProgress);
+    f.write_attr_string(kPopulationProgress, "settings_hash", settings_hash);
+  } else if (f.read_attr_string(kPopulationProgress, "settings_hash") != settings_hash) {
+    throw std::invalid_argument("write_population_checkpoint: the file's progress is of other settings");
+  }
+  char name[32];
+  std::snprintf(name, sizeof name, "/iteration_%04lld%s", static_cast<long long>(t.outer_iterations),
+                t.finished ? "_end" : "");
+  std::string g = candidate_group(candidate) + name;
+  while (f.exists(g)) g += "+";  // a group a killed run left (without its marker) stays; sorts before the next
+  f.create_group(g);
+  f.write_doubles(g + "/beta", t.beta);
+  f.write_doubles(g + "/phi", t.phi);
+  f.write_doubles(g + "/omega", t.omega);
+  f.write_doubles(g + "/eta", t.eta, {t.n_patients, t.omega.size()});
+  f.write_doubles(g + "/m2ll_trace", t.m2ll_trace);
+  f.write_doubles(g + "/outer_wall_s", t.outer_wall_s);
+  f.write_ints(g + "/step_halvings", t.step_halvings);
+  f.write_attr_double(g, "sigma", t.sigma);
+  f.write_attr_int(g, "outer_iterations", t.outer_iterations);
+  f.write_attr_int(g, "finished", t.finished ? 1 : 0);
+  f.write_attr_int(g, "converged", t.converged ? 1 : 0);
+  f.write_attr_string(g, "message", t.message);
+  f.write_attr_int(g, "complete", 1);  // last: the commit marker
+  f.flush();
+}
+
+std::string population_progress_hash(const File& f) {
+  return f.exists(kPopulationProgress) ? f.read_attr_string(kPopulationProgress, "settings_hash") : std::string();
+}
+
+std::optional<PopulationCheckpointTable> read_population_checkpoint(const File& f, std::int64_t candidate) {
+  const std::string cg = candidate_group(candidate);
+  if (!f.exists(cg)) return std::nullopt;
+  std::vector<std::string> names = f.list(cg);  // sorted: iteration_0003 < iteration_0003+ < iteration_0003_end < iteration_0004
+  for (auto it = names.rbegin(); it != names.rend(); ++it) {
+    const std::string g = cg + "/" + *it;
+    bool complete = false;
+    try {
+      complete = f.read_attr_int(g, "complete") == 1;
+    } catch (const std::exception&) {  // no marker: cut off by a crash
+    }
+    if (!complete) continue;
+    PopulationCheckpointTable t;
+    t.beta = f.read_doubles(g + "/beta").data;
+    t.phi = f.read_doubles(g + "/phi").data;
+    t.omega = f.read_doubles(g + "/omega").data;
+    const auto eta = f.read_doubles(g + "/eta");
+    t.eta = eta.data;
+    t.n_patients = eta.dims.empty() ? 0 : eta.dims[0];
+    t.m2ll_trace = f.read_doubles(g + "/m2ll_trace").data;
+    t.outer_wall_s = f.read_doubles(g + "/outer_wall_s").data;
+    t.step_halvings = f.read_ints(g + "/step_halvings").data;
+    t.sigma = f.read_attr_double(g, "sigma");
+    t.outer_iterations = f.read_attr_int(g, "outer_iterations");
+    t.finished = f.read_attr_int(g, "finished") == 1;
+    t.converged = f.read_attr_int(g, "converged") == 1;
+    t.message = f.read_attr_string(g, "message");
+    return t;
+  }
+  return std::nullopt;
 }
 
 }  // namespace cvsid::results

@@ -8,6 +8,7 @@
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -59,5 +60,31 @@ struct PopulationTable {
 // Writes /population (replacing nothing: the group must not exist) and flushes.
 // std::invalid_argument when the table's shapes disagree.
 void write_population(File& f, const PopulationTable& t);
+
+// /population_progress (docs/schema.md): after every accepted outer iteration of each
+// candidate, the state `cvsid fit --population --resume` continues from, in OUT.part and then
+// in the finished file as the iteration history. A group `candidate_C/iteration_K` per
+// checkpoint, its attribute `complete` written last and flushed (a commit marker: a group a
+// killed run left without it is ignored).
+struct PopulationCheckpointTable {
+  std::int64_t outer_iterations = 0;
+  std::vector<double> beta, phi, omega;  // (B), (F), (R)
+  double sigma = 0;
+  std::vector<double> eta;               // (N, R)
+  std::size_t n_patients = 0;
+  std::vector<double> m2ll_trace, outer_wall_s;
+  std::vector<std::int64_t> step_halvings;
+  bool finished = false, converged = false;
+  std::string message;
+};
+inline const std::string kPopulationProgress = "/population_progress";
+// Writes candidate c's checkpoint; the group's attribute settings_hash is set on first use and
+// must match afterwards (std::invalid_argument otherwise).
+void write_population_checkpoint(File& f, const std::string& settings_hash, std::int64_t candidate,
+                                 const PopulationCheckpointTable& t);
+// The settings hash of the file's progress, empty if it has none.
+std::string population_progress_hash(const File& f);
+// Candidate c's last complete checkpoint, nullopt if none.
+std::optional<PopulationCheckpointTable> read_population_checkpoint(const File& f, std::int64_t candidate);
 
 }  // namespace cvsid::results

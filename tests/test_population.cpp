@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -22,7 +23,9 @@
 #include "core/models/closed_loop.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/population.hpp"
+#include "core/format.hpp"
 #include "results/h5file.hpp"
+#include "results/population_io.hpp"
 #include "test_util.hpp"
 
 using namespace cvsid;
@@ -222,6 +225,89 @@ TEST(Population, OvershootingStepIsHalvedUntilTheLaplaceObjectiveFalls) {
   ASSERT_FALSE(u.m2ll_trace.empty());
   EXPECT_GT(u.m2ll_trace.front(), r.m2ll_trace.front() + 100) << "the whole first step did not overshoot";
   EXPECT_GT(u.m2ll, r.m2ll + 1);
+}
+
+// A fit continued from the checkpoint of its second outer iteration ends where the
+// uninterrupted fit ends: the checkpoint's modes were converged, so the modes recomputed from
+// them are the same, and so is every later step.
+TEST(Population, FitResumedFromACheckpointEndsAsTheUninterruptedFit) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 40; ++i) {
+    const double k = std::exp(0.3 + 0.4 * z(rng));
+    std::vector<double> y;
+    for (int j = 0; j < 5; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.02 * z(rng));
+    pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
+  }
+  PopulationOptions o = linear_options();
+  o.omega0 = {0.2};
+  o.sigma0 = 0.05;
+  o.ll_tolerance = 1e-6;
+  std::vector<PopulationCheckpoint> cks;
+  o.on_checkpoint = [&](const PopulationCheckpoint& c) { cks.push_back(c); };
+  const PopulationResult full = fit_population(pts, o);
+  ASSERT_TRUE(full.converged) << full.message;
+  ASSERT_GE(cks.size(), 3u);  // iterations 1, 2, ... and the end
+  EXPECT_TRUE(cks.back().finished);
+  EXPECT_FALSE(cks[1].finished);
+  EXPECT_EQ(cks[1].outer_iterations, 2);
+  ASSERT_GT(full.outer_iterations, 2);
+
+  const PopulationCheckpoint at2 = cks[1];
+  o.resume = &at2;
+  cks.clear();
+  const PopulationResult resumed = fit_population(pts, o);
+  ASSERT_TRUE(resumed.converged) << resumed.message;
+  EXPECT_EQ(resumed.outer_iterations, full.outer_iterations);
+  ASSERT_EQ(resumed.m2ll_trace.size(), full.m2ll_trace.size());
+  EXPECT_EQ(resumed.m2ll_trace[0], full.m2ll_trace[0]);  // the history carried over
+  EXPECT_NEAR(resumed.m2ll, full.m2ll, 1e-6);
+  EXPECT_NEAR(resumed.beta[0], full.beta[0], 1e-6 * full.beta_se[0]);
+  EXPECT_NEAR(resumed.phi[0], full.phi[0], 1e-6 * full.phi_se[0]);
+  EXPECT_NEAR(resumed.omega[0], full.omega[0], 1e-6 * full.omega_se[0]);
+  for (size_t i = 0; i < pts.size(); ++i) EXPECT_NEAR(resumed.patients[i].eta[0], full.patients[i].eta[0], 1e-6) << i;
+
+  // Resumed from the end: no outer iteration, the outputs of the finished fit.
+  const PopulationCheckpoint end = cks.back();
+  o.resume = &end;
+  const PopulationResult again = fit_population(pts, o);
+  EXPECT_TRUE(again.converged);
+  EXPECT_EQ(again.outer_iterations, full.outer_iterations);
+  EXPECT_NEAR(again.m2ll, full.m2ll, 1e-6);
+  EXPECT_EQ(again.message, resumed.message);
+
+  // A checkpoint of another model is refused, naming what differs.
+  PopulationCheckpoint other = at2;
+  other.beta.push_back(0.0);
+  o.resume = &other;
+  EXPECT_NE(test_util::error_of([&] { fit_population(pts, o); })
+                .find("resume: the checkpoint holds 2 coefficients, 1 shared and 1 random parameters for 40 patients; the fit "
+                      "has 1, 1, 1 and 40"),
+            std::string::npos);
+}
+
+// A shared parameter the readings do not depend on (its Jacobian column is zero) stays at its
+// start with no standard error, and the message says so; the rest of the fit is unaffected.
+TEST(Population, SharedParameterWithoutInformationIsHeldAndFlagged) {
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 20; ++i) {
+    std::vector<double> y;
+    const double b = 1 + 0.5 * z(rng);
+    for (int j = 0; j < 3; ++j) y.push_back(b + 0.2 * z(rng));
+    pts.push_back({[y] { return std::make_unique<LinearModel>(std::vector<double>{0, 0, 0}, y); }, {1.0}});
+  }
+  PopulationOptions o = linear_options();
+  o.phi0 = {0.7};
+  const PopulationResult r = fit_population(pts, o);
+  ASSERT_TRUE(r.converged) << r.message;
+  EXPECT_EQ(r.phi[0], 0.7);
+  EXPECT_TRUE(std::isnan(r.phi_se[0]));
+  EXPECT_TRUE(std::isfinite(r.beta_se[0]));
+  EXPECT_NE(r.message.find("c: no information in the readings (held at its start, no standard error)"), std::string::npos)
+      << r.message;
 }
 
 TEST(Population, OptionsAreValidatedNamingTheField) {
@@ -453,7 +539,7 @@ TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
   std::filesystem::remove_all(dir);
   const std::string one = (dir / "one.h5").string(), two = (dir / "two.h5").string();
   const std::string args = std::string("fit --population --cohort '") + CVSID_SOURCE_DIR +
-                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed k_w --out ";
+                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed T1 --out ";
   const auto r1 = test_util::run_cvsid("--threads 2 " + args + "'" + one + "'", dir);
   ASSERT_EQ(r1.status, 0) << r1.err;
   const auto r2 = test_util::run_cvsid("--threads 1 " + args + "'" + two + "'", dir,
@@ -476,8 +562,11 @@ TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
         EXPECT_EQ(a.read_strings(p), b.read_strings(p)) << p;
       else if (ints.count(n))
         EXPECT_EQ(a.read_ints(p).data, b.read_ints(p).data) << p;
-      else
-        EXPECT_EQ(a.read_doubles(p).data, b.read_doubles(p).data) << p;
+      else {  // bit for bit (NaN, e.g. the se of a coefficient without information, included)
+        const auto x = a.read_doubles(p).data, y = b.read_doubles(p).data;
+        ASSERT_EQ(x.size(), y.size()) << p;
+        EXPECT_EQ(std::memcmp(x.data(), y.data(), x.size() * sizeof(double)), 0) << p;
+      }
     }
   }
   EXPECT_GE(compared, 35u);
@@ -488,3 +577,77 @@ TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
   EXPECT_EQ(a.read_attr_string("/population", "message"), b.read_attr_string("/population", "message"));
 }
 #endif
+
+// OUT.part holds a checkpoint after every outer iteration (/population_progress): `--resume`
+// continues from the last one and ends with the uninterrupted fit's estimates; on a finished
+// OUT it does nothing; on an OUT.part whose fit was finished (killed before the rename) it
+// renames; with other settings it refuses, naming the difference. The interrupted state is built
+// from the uninterrupted file's first checkpoint (the iteration a killed run would have left).
+TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_resume";
+  std::filesystem::remove_all(dir);
+  const std::string out = (dir / "p.h5").string(), part = out + ".part";
+  const std::string args = std::string("--threads 2 fit --population --cohort '") + CVSID_SOURCE_DIR +
+                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed T1 --out '" +
+                           out + "'";
+  const auto r1 = test_util::run_cvsid(args, dir);
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const auto full = results::File::open(out, results::Mode::ReadOnly);
+  const auto iters = full.read_attr_int("/population", "outer_iterations");
+  ASSERT_GE(iters, 2) << "the test needs a fit of two or more outer iterations";
+  const std::vector<std::string> groups = full.list("/population_progress/candidate_0");
+  ASSERT_EQ(groups.size(), static_cast<size_t>(iters));  // iterations 1 .. iters-1, then the end
+  EXPECT_EQ(groups.back(), "iteration_" + std::string(iters < 10 ? "000" : "00") + std::to_string(iters) + "_end");
+
+  // The .part a run killed after its first outer iteration leaves.
+  {
+    auto p = results::File::create(part, full.read_root_info());
+    const std::string g = "/population_progress/candidate_0/" + groups[0];
+    results::PopulationCheckpointTable t;
+    t.outer_iterations = 1;
+    t.beta = full.read_doubles(g + "/beta").data;
+    t.phi = full.read_doubles(g + "/phi").data;
+    t.omega = full.read_doubles(g + "/omega").data;
+    t.sigma = full.read_attr_double(g, "sigma");
+    t.eta = full.read_doubles(g + "/eta").data;
+    t.n_patients = 6;
+    t.m2ll_trace = full.read_doubles(g + "/m2ll_trace").data;
+    t.outer_wall_s = full.read_doubles(g + "/outer_wall_s").data;
+    t.step_halvings = full.read_ints(g + "/step_halvings").data;
+    results::write_population_checkpoint(p, full.read_attr_string("/population_progress", "settings_hash"), 0, t);
+  }
+  const std::string expect_m2ll = significant(full.read_attr_double("/population", "m2ll"), 8);
+  const std::vector<double> theta = full.read_doubles("/population/theta").data;
+  std::filesystem::rename(out, dir / "full.h5");
+  const auto r2 = test_util::run_cvsid(args + " --resume", dir);
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  EXPECT_NE(r2.err.find("--resume: K2,T1 continues from outer iteration 1"), std::string::npos) << r2.err;
+  EXPECT_NE(r2.err.find("iteration 2:"), std::string::npos) << r2.err;
+  EXPECT_EQ(r2.err.find("iteration 1:"), std::string::npos) << r2.err;
+  {
+    const auto f = results::File::open(out, results::Mode::ReadOnly);
+    EXPECT_EQ(f.read_attr_int("/population", "outer_iterations"), iters);
+    const std::vector<double> th = f.read_doubles("/population/theta").data;
+    const std::vector<double> se = f.read_doubles("/population/theta_se").data;
+    ASSERT_EQ(th.size(), theta.size());
+    for (size_t k = 0; k < th.size(); ++k) EXPECT_NEAR(th[k], theta[k], 1e-6 * se[k]) << k;
+    EXPECT_EQ(significant(f.read_attr_double("/population", "m2ll"), 8), expect_m2ll);
+  }
+  EXPECT_FALSE(std::filesystem::exists(part));
+
+  const auto r3 = test_util::run_cvsid(args + " --resume", dir);
+  EXPECT_EQ(r3.status, 0) << r3.err;
+  EXPECT_NE(r3.err.find("is complete, nothing to do"), std::string::npos) << r3.err;
+
+  std::filesystem::rename(out, part);  // as if killed between writing and renaming
+  const auto r4 = test_util::run_cvsid(args + " --resume", dir);
+  EXPECT_EQ(r4.status, 0) << r4.err;
+  EXPECT_NE(r4.err.find("was finished"), std::string::npos) << r4.err;
+  EXPECT_TRUE(std::filesystem::exists(out));
+
+  std::filesystem::rename(out, part);
+  const auto r5 = test_util::run_cvsid(args + " --resume --rtol 1e-6", dir);
+  EXPECT_EQ(r5.status, 2) << r5.err;
+  EXPECT_NE(r5.err.find("p.h5.part: --resume: settings differ: rtol"), std::string::npos) << r5.err;
+  EXPECT_TRUE(std::filesystem::exists(part));  // left as it was
+}
