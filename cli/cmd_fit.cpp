@@ -289,8 +289,8 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--out", a->out, "output HDF5 file (written as OUT.part until the fit completes)");
   sub->add_flag("--force", a->force, "replace --out even if it is not a fit results file");
   sub->add_flag("--resume", a->resume,
-                "continue an interrupted fit from OUT.part: fit only the patients not committed yet (refused if "
-                "settings, manifest or data files differ)");
+                "continue an interrupted fit from OUT.part: fit only the patients not committed yet, or (--population) "
+                "continue from the last outer iteration; refused if settings, manifest or data files differ");
   sub->add_flag("--population", a->population,
                 "population (mixed-effects) fit instead of per-patient fits: --random, --fixed, --covariates, "
                 "--candidates; writes /population (fitting/README.md)");
