@@ -141,9 +141,9 @@ class SaturatingModel final : public PatientModel {
  private:
   std::vector<double> y_;
 };
-}  // namespace
 
-TEST(Population, LaplaceAtTheModesEqualsTheLinearisedObjective) {
+// 40 patients of SaturatingModel: ln k ~ N(0.3, 0.4^2), c = 0.2, noise sd 0.02, 5 readings each.
+std::vector<PopulationPatient> saturating_population() {
   std::mt19937_64 rng(11);
   std::normal_distribution<double> z(0.0, 1.0);
   std::vector<PopulationPatient> pts;
@@ -153,17 +153,28 @@ TEST(Population, LaplaceAtTheModesEqualsTheLinearisedObjective) {
     for (int j = 0; j < 5; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.02 * z(rng));
     pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
   }
+  return pts;
+}
+
+PopulationOptions saturating_options() {
   PopulationOptions o = linear_options();
   o.omega0 = {0.2};
   o.sigma0 = 0.05;
   o.ll_tolerance = 1e-6;
+  return o;
+}
+}  // namespace
+
+TEST(Population, LaplaceAtTheModesEqualsTheLinearisedObjective) {
+  const std::vector<PopulationPatient> pts = saturating_population();
+  PopulationOptions o = saturating_options();
   const PopulationResult r = fit_population(pts, o);
   ASSERT_TRUE(r.converged) << r.message;
   // At converged modes the nonlinear Laplace objective and the linear-Gaussian -2LL of the
   // model linearised there agree to the stopping rule's precision.
   EXPECT_NEAR(r.m2ll, r.m2ll_linearised, 1e-3);
   EXPECT_EQ(r.m2ll, r.m2ll_trace.back());  // the trace ends at the reported values
-  for (size_t k = 1; k < r.m2ll_trace.size(); ++k) EXPECT_LE(r.m2ll_trace[k], r.m2ll_trace[k - 1] + 0.05) << k;
+  for (size_t k = 1; k < r.m2ll_trace.size(); ++k) EXPECT_LE(r.m2ll_trace[k], r.m2ll_trace[k - 1] + 1e-6 + 40 * 5e-4) << k;  // the accepted slack
   EXPECT_NEAR(r.beta[0], 0.3, 3 * r.beta_se[0]);
   EXPECT_NEAR(r.phi[0], 0.2, 3 * r.phi_se[0]);
 }
@@ -231,19 +242,8 @@ TEST(Population, OvershootingStepIsHalvedUntilTheLaplaceObjectiveFalls) {
 // uninterrupted fit ends: the checkpoint's modes were converged, so the modes recomputed from
 // them are the same, and so is every later step.
 TEST(Population, FitResumedFromACheckpointEndsAsTheUninterruptedFit) {
-  std::mt19937_64 rng(11);
-  std::normal_distribution<double> z(0.0, 1.0);
-  std::vector<PopulationPatient> pts;
-  for (int i = 0; i < 40; ++i) {
-    const double k = std::exp(0.3 + 0.4 * z(rng));
-    std::vector<double> y;
-    for (int j = 0; j < 5; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.02 * z(rng));
-    pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
-  }
-  PopulationOptions o = linear_options();
-  o.omega0 = {0.2};
-  o.sigma0 = 0.05;
-  o.ll_tolerance = 1e-6;
+  const std::vector<PopulationPatient> pts = saturating_population();
+  PopulationOptions o = saturating_options();
   std::vector<PopulationCheckpoint> cks;
   o.on_checkpoint = [&](const PopulationCheckpoint& c) { cks.push_back(c); };
   const PopulationResult full = fit_population(pts, o);
