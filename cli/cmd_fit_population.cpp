@@ -136,6 +136,7 @@ results::PopulationCheckpointTable to_table(const fitting::PopulationCheckpoint&
   t.beta = c.beta, t.phi = c.phi, t.omega = c.omega, t.sigma = c.sigma, t.eta = c.eta, t.n_patients = n_patients;
   t.m2ll_trace = c.m2ll_trace, t.outer_wall_s = c.outer_wall_s;
   t.step_halvings.assign(c.step_halvings.begin(), c.step_halvings.end());
+  t.step_extrapolation = c.step_extrapolation, t.last_step = c.last_step;
   t.finished = c.finished, t.converged = c.converged, t.message = c.message;
   return t;
 }
@@ -145,6 +146,7 @@ fitting::PopulationCheckpoint from_table(const results::PopulationCheckpointTabl
   c.beta = t.beta, c.phi = t.phi, c.omega = t.omega, c.sigma = t.sigma, c.eta = t.eta;
   c.m2ll_trace = t.m2ll_trace, c.outer_wall_s = t.outer_wall_s;
   c.step_halvings.assign(t.step_halvings.begin(), t.step_halvings.end());
+  c.step_extrapolation = t.step_extrapolation, c.last_step = t.last_step;
   c.finished = t.finished, c.converged = t.converged, c.message = t.message;
   return c;
 }
@@ -175,9 +177,12 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   o.resume = resume;
   o.on_checkpoint = std::move(on_checkpoint);
   if (lead)
-    o.on_iteration = [](int it, double m2ll, double change, int halvings, double wall) {
+    o.on_iteration = [](int it, double m2ll, double change, double factor, int halvings, double wall) {
+      std::string how;
+      if (factor != 1) how += ", step x" + significant(factor, 3);
+      if (halvings > 0) how += ", step halved " + std::to_string(halvings) + "x";
       std::fprintf(stderr, "cvsid fit --population: iteration %d: -2LL %.4f, largest change %.3g SE%s, %.1f s\n", it,
-                   m2ll, change, halvings > 0 ? (", step halved " + std::to_string(halvings) + "x").c_str() : "", wall);
+                   m2ll, change, how.c_str(), wall);
     };
   std::vector<fitting::PopulationPatient> patients;
   for (size_t i = 0; i < pts.size(); ++i) {
@@ -258,6 +263,7 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
   t.sigma_ci95_low = r.sigma * std::exp(-kZ95 * ss), t.sigma_ci95_high = r.sigma * std::exp(kZ95 * ss);
   t.m2ll_trace = r.m2ll_trace;
   t.step_halvings.assign(r.step_halvings.begin(), r.step_halvings.end());
+  t.step_extrapolation = r.step_extrapolation;
   t.outer_wall_s = r.outer_wall_s;
   const size_t T = t.theta.size();
   for (size_t i = 0; i < N; ++i) {

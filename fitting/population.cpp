@@ -33,7 +33,20 @@ constexpr double kLn2Pi = 1.8378770664093453;
 // (a factor e^10 between patients) no physiological parameter varies.
 constexpr double kLnOmegaLo = -9.210340371976182, kLnOmegaHi = 2.302585092994046;
 
-constexpr double kModeTolerance = 5e-4;
+// A mode is found when the Gauss-Newton step would lower its objective by less than x, a step of
+// sqrt(2 x) conditional standard errors. x is at most 5e-4 (the per-patient fit's statistical
+// rule, fitting/fit.hpp) and small enough that the remaining error, half the parameter
+// tolerance in conditional sds, cannot fake or hide a population change of that size (mode
+// errors enter the population step like data).
+constexpr double kModeToleranceMax = 5e-4;
+double mode_tolerance(const PopulationOptions& opt) {
+  return std::min(kModeToleranceMax, opt.param_tolerance * opt.param_tolerance / 8);
+}
+// Extrapolation of the outer step (fit_population): only when two successive steps point the
+// same way (cosine above this), and never more than this many steps ahead.
+constexpr double kExtrapolationCosine = 0.95, kMinExtrapolation = 0.2, kMaxExtrapolation = 5;
+// The rise of the Laplace -2LL an outer step may cause without being halved (fit_population).
+constexpr double kRiseAllowed = 1.0;
 
 using Mat = Eigen::MatrixXd;
 using Vec = Eigen::VectorXd;
@@ -111,6 +124,7 @@ std::vector<double> log_params(const Vec& psi, const Vec& phi) {
 // Step (a) for one patient: LM on eta for  |r|^2/sigma^2 + eta' Omega^-1 eta  from s.eta.
 void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOptions& opt) {
   const Eigen::Index R = pv.omega.size(), F = pv.phi.size();
+  const double mode_tol = mode_tolerance(opt);
   const Vec mu = s.X * pv.beta;
   const Vec lo = Eigen::Map<const Vec>(opt.psi_lo.data(), R), hi = Eigen::Map<const Vec>(opt.psi_hi.data(), R);
   const Vec w2 = pv.omega.array().square().inverse().matrix();  // Omega^-1 diagonal
@@ -151,15 +165,14 @@ void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOpti
     const Vec g = A.transpose() * r / s2 + w2.asDiagonal() * cur.eta;
     const Mat H = A.transpose() * A / s2 + Mat(w2.asDiagonal());
     // Stop when the undamped Gauss-Newton step would lower the objective (chi-square units) by
-    // less than kModeTolerance: the per-patient fit's statistical rule (fitting/fit.hpp), a step
-    // of at most sqrt(2 x) = 0.03 conditional standard errors.
+    // less than mode_tolerance() (see there).
     auto step = [&](double lam) {
       Mat Hl = H;
       Hl.diagonal() += lam * H.diagonal();
       return (clamp_eta(cur.eta - Hl.ldlt().solve(g)) - cur.eta).eval();
     };
     const Vec d0 = step(0.0);
-    if (!(-(2 * g.dot(d0) + d0.dot(H * d0)) > kModeTolerance) || d0.cwiseAbs().maxCoeff() < 1e-7) {
+    if (!(-(2 * g.dot(d0) + d0.dot(H * d0)) > mode_tol) || d0.cwiseAbs().maxCoeff() < 1e-7) {
       s.status = FitStatus::Converged;
       s.message.clear();
       break;
@@ -251,7 +264,7 @@ std::vector<char> pack(const PopulationCheckpoint& c) {
   w.pod<std::int32_t>(c.outer_iterations);
   for (const auto* v : {&c.beta, &c.phi, &c.omega}) w.vec(*v);
   w.pod(c.sigma);
-  for (const auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s}) w.vec(*v);
+  for (const auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s, &c.step_extrapolation, &c.last_step}) w.vec(*v);
   w.pod<std::uint64_t>(c.step_halvings.size());
   for (int h : c.step_halvings) w.pod<std::int32_t>(h);
   w.pod<std::uint8_t>(c.finished);
@@ -266,7 +279,7 @@ PopulationCheckpoint unpack_checkpoint(const std::vector<char>& b) {
   c.outer_iterations = rd.pod<std::int32_t>();
   for (auto* v : {&c.beta, &c.phi, &c.omega}) *v = rd.vec();
   c.sigma = rd.pod<double>();
-  for (auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s}) *v = rd.vec();
+  for (auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s, &c.step_extrapolation, &c.last_step}) *v = rd.vec();
   const auto nh = rd.pod<std::uint64_t>();
   if (nh > rd.left) rd.truncated();
   for (std::uint64_t k = 0; k < nh; ++k) c.step_halvings.push_back(rd.pod<std::int32_t>());
@@ -415,11 +428,15 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   }
 
   PopulationResult res;
+  // The last plain population step in standard errors (step (d)'s reference).
+  Vec last_step = ck ? Vec(Eigen::Map<const Vec>(ck->last_step.data(), static_cast<Eigen::Index>(ck->last_step.size())))
+                     : Vec();
   if (ck) {
     res.outer_iterations = ck->outer_iterations;
     res.m2ll_trace = ck->m2ll_trace;
     res.outer_wall_s = ck->outer_wall_s;
     res.step_halvings = ck->step_halvings;
+    res.step_extrapolation = ck->step_extrapolation;
     res.converged = ck->converged;
     if (ck->finished) res.message = ck->message;
   }
@@ -439,6 +456,8 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     c.m2ll_trace = res.m2ll_trace;
     c.outer_wall_s = res.outer_wall_s;
     c.step_halvings = res.step_halvings;
+    c.step_extrapolation = res.step_extrapolation;
+    c.last_step.assign(last_step.data(), last_step.data() + last_step.size());
     c.finished = finished;
     c.converged = res.converged;
     c.message = res.message;
@@ -533,6 +552,31 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     for (size_t k = 0; k < K; ++k) se_x[k] = (hf.info() == Eigen::Success && C(k, k) > 0) ? std::sqrt(C(k, k)) : kNaN;
     return m2ll;
   };
+  // The step from a to b in standard errors (beta, phi; ln omega, ln sigma): the coordinates of
+  // the extrapolation's direction and ratio. Coefficients without a standard error count 0.
+  auto scaled_step = [&](const PopValues& a, const PopValues& b) {
+    Vec d = Vec::Zero(G + static_cast<Eigen::Index>(se_x.size()));
+    auto put = [](double delta, double se) { return std::isfinite(se) && se > 0 ? delta / se : 0.0; };
+    for (Eigen::Index k = 0; k < B; ++k) d(k) = put(b.beta(k) - a.beta(k), se_gamma[k]);
+    for (Eigen::Index k = 0; k < F; ++k) d(B + k) = put(b.phi(k) - a.phi(k), se_gamma[B + k]);
+    for (Eigen::Index j = 0; j < R; ++j) d(G + j) = put(std::log(b.omega(j) / a.omega(j)), se_x[j]);
+    if (!sigma_known) d(G + R) = put(std::log(b.sigma / a.sigma), se_x[R]);
+    return d;
+  };
+  // a + w (b - a), the sds on the log scale and within their search box.
+  auto ahead = [&](const PopValues& a, const PopValues& b, double w) {
+    PopValues v;
+    v.beta = a.beta + w * (b.beta - a.beta);
+    v.phi = a.phi + w * (b.phi - a.phi);
+    v.omega = (a.omega.array().log() + w * (b.omega.array() / a.omega.array()).log())
+                  .cwiseMax(kLnOmegaLo)
+                  .cwiseMin(kLnOmegaHi)
+                  .exp()
+                  .matrix();
+    v.sigma = sigma_known ? opt.sigma : std::clamp(a.sigma * std::pow(b.sigma / a.sigma, w), 1e-3, 1e3);
+    return v;
+  };
+
   // The largest parameter change from a to b in standard errors.
   auto change = [&](const PopValues& a, const PopValues& b) {
     double rel = 0;
@@ -552,8 +596,16 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   PopValues acc_pv = pv;
   snapshot();
   // A rise of the Laplace -2LL within the modes' own precision (each mode's objective is
-  // within kModeTolerance of its minimum) is noise, not a failed step.
-  const double slack = opt.ll_tolerance + kModeTolerance * static_cast<double>(used);
+  // within mode_tolerance() of its minimum) is noise, not a failed step.
+  const double slack = opt.ll_tolerance + mode_tolerance(opt) * static_cast<double>(used);
+  // What step (c) lets pass: the alternation's fixed point is not exactly the minimum of the
+  // Laplace objective (the linearised step leaves out how the modes' Hessians move with the
+  // population values), so close to it a step may raise -2LL slightly (by tenths on the strongly
+  // nonlinear test models); a rise of more than one unit (a quarter of the 5 % likelihood-ratio
+  // threshold) is an overshoot.
+  // Measured from the lowest -2LL accepted so far, so that small rises cannot add up.
+  const double rise_allowed = slack + kRiseAllowed;
+  double L_best = L_acc;
   if (used == 0) res.message = "no patient could be evaluated";
   const bool finished_before = ck && ck->finished;
   for (int outer = res.outer_iterations + 1; outer <= opt.max_outer && used > 0 && !finished_before; ++outer) {
@@ -592,22 +644,44 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     next.phi = Eigen::Map<const Vec>(gamma.data() + B, F);
     next.omega = Eigen::Map<const Vec>(x.data(), R).array().exp().matrix();
     next.sigma = sigma_known ? opt.sigma : std::exp(x[R]);
+    // Extrapolation: once the alternation converges linearly along one line (successive steps
+    // parallel or antiparallel, the new one lambda times the last), its limit lies 1/(1 - lambda)
+    // steps ahead (Aitken's rule, as SQUAREM uses it for EM): a jump when it creeps (lambda near
+    // 1), a damped step when it oscillates (lambda near -1). Step (c) checks it like any step and
+    // falls back to the plain step if it raises -2LL.
+    const Vec d = scaled_step(acc_pv, next);
+    double factor = 1;
+    if (opt.extrapolate && last_step.size() == d.size() && d.norm() > 0 && last_step.norm() > 0) {
+      const double cosine = d.dot(last_step) / (d.norm() * last_step.norm());
+      const double lambda = cosine * d.norm() / last_step.norm();
+      if (std::abs(cosine) > kExtrapolationCosine && lambda < 1)
+        factor = std::clamp(1 / (1 - lambda), kMinExtrapolation, kMaxExtrapolation);
+    }
+    last_step = d;
     // (a) at the new values, warm-started at the linearised model's modes there; then (c).
-    for (auto& s : st) warm_start(s, acc_pv.phi, next);
-    pv = next;
-    modes(false);
-    double L = laplace_m2ll(st, pv);
+    auto evaluate = [&](const PopValues& v) {
+      restore();
+      for (auto& s : st) warm_start(s, acc_pv.phi, v);
+      pv = v;
+      modes(false);
+      return laplace_m2ll(st, pv);
+    };
+    double L = evaluate(factor != 1 ? ahead(acc_pv, next, factor) : next);
+    if (factor != 1 && !(L <= L_best + rise_allowed)) {
+      factor = 1;
+      L = evaluate(next);
+    }
     int halvings = 0;
-    for (; !(L <= L_acc + slack) && halvings < opt.max_halvings; ++halvings) {
+    for (; !(L <= L_best + rise_allowed) && halvings < opt.max_halvings; ++halvings) {
       pv = halfway(acc_pv, pv);
       restore();
       for (auto& s : st) warm_start(s, acc_pv.phi, pv);
       modes(false);
       L = laplace_m2ll(st, pv);
     }
-    if (!(L <= L_acc + slack) && opt.max_halvings > 0) {
-      res.message = "not converged: the population step raised the Laplace -2LL (to " + significant(L, 8) + " from " +
-                    significant(L_acc, 8) + ") even when halved " + std::to_string(halvings) +
+    if (!(L <= L_best + rise_allowed) && opt.max_halvings > 0) {
+      res.message = "not converged: the population step raised the Laplace -2LL (to " + significant(L, 8) +
+                    ", lowest so far " + significant(L_best, 8) + ") even when halved " + std::to_string(halvings) +
                     " times; the last accepted values are reported";
       pv = acc_pv;
       restore();
@@ -616,12 +690,14 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     const double rel = change(acc_pv, pv);
     res.m2ll_trace.push_back(L);
     res.step_halvings.push_back(halvings);
+    res.step_extrapolation.push_back(factor);
     res.outer_wall_s.push_back(seconds_since(t_iter));
     res.outer_iterations = outer;
-    if (opt.on_iteration) opt.on_iteration(outer, L, rel, halvings, res.outer_wall_s.back());
+    if (opt.on_iteration) opt.on_iteration(outer, L, rel, factor, halvings, res.outer_wall_s.back());
     // Changes of -2LL below the slack are below the resolution of the modes (see above).
     const bool settled = std::abs(L - L_acc) < slack && rel < opt.param_tolerance;
     L_acc = L;
+    L_best = std::min(L_best, L);
     acc_pv = pv;
     snapshot();
     if (settled) {

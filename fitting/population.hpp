@@ -33,6 +33,12 @@
 //       linearly, ln omega and ln sigma on the log scale), at most max_halvings times; if no
 //       halving lowers it, the fit stops at the accepted values (not converged). The linearised
 //       step can overshoot when the model is far from linear over the patients' spread.
+//   (d) extrapolation: the alternation converges linearly, slowly where shrinkage is high, and
+//       may oscillate. When successive population steps lie on one line (|cosine| > 0.95 in
+//       standard errors), the new one lambda < 1 times the last, the step tried first is
+//       1/(1 - lambda) times the plain one (within [0.2, 5]; Aitken's rule): longer when it
+//       creeps, shorter when it oscillates. If (c) finds that it raises -2LL by more than it
+//       allows, the plain step is tried instead.
 //   Stopped when the Laplace -2LL changes by less than ll_tolerance plus the modes' precision
 //   (kModeTolerance per patient) and every parameter by less than param_tolerance of its
 //   standard error. The reported values, modes and -2LL are those
@@ -102,6 +108,8 @@ struct PopulationCheckpoint {
   std::vector<double> eta;               // (N x R) row-major; NaN for excluded patients
   std::vector<double> m2ll_trace, outer_wall_s;
   std::vector<int> step_halvings;
+  std::vector<double> step_extrapolation;
+  std::vector<double> last_step;         // the last population step in standard errors (extrapolation)
   bool finished = false;                 // the fit had ended (converged or not): only its outputs remain
   bool converged = false;
   std::string message;                   // the ended fit's notes (limits, a stalled step)
@@ -123,6 +131,7 @@ struct PopulationOptions {
   double ll_tolerance = 0.01;             // |change of -2LL| to stop
   double param_tolerance = 1e-2;          // |change| / standard error of every parameter to stop
   int max_halvings = 5;                   // step (c); 0: every population step is taken whole
+  bool extrapolate = true;                // step (d)
   int threads = 1;                        // worker threads of this process
   PopulationComm* comm = nullptr;         // null: one process
   // Continue from this checkpoint instead of beta0/phi0/omega0/sigma0 and the zero modes (with
@@ -134,9 +143,10 @@ struct PopulationOptions {
   // to continue from. On every process.
   std::function<void(const PopulationCheckpoint&)> on_checkpoint;
   // Called after every outer iteration (e.g. a progress line): iteration (1-based), the Laplace
-  // -2LL at the accepted values, the largest parameter change in standard errors, the halvings
-  // step (c) took, the iteration's wall time (s). On every process.
-  std::function<void(int, double, double, int, double)> on_iteration;
+  // -2LL at the accepted values, the largest parameter change in standard errors, the
+  // extrapolation factor of step (d) (1: none), the halvings step (c) took, the iteration's wall
+  // time (s). On every process.
+  std::function<void(int, double, double, double, int, double)> on_iteration;
   // Throws InputError naming the field, its value and the rule.
   void validate() const;
 };
@@ -177,6 +187,7 @@ struct PopulationResult {
   double m2ll_linearised = 0;                          // linearised -2LL (step b) at the final modes
   std::vector<double> m2ll_trace;                      // Laplace -2LL after each outer iteration
   std::vector<int> step_halvings;                      // halvings of each outer iteration's step (c)
+  std::vector<double> step_extrapolation;              // factor of each outer iteration's step (d), 1: none
   std::vector<double> outer_wall_s;                    // wall time of each outer iteration, s
   std::vector<PopulationPatientResult> patients;       // (N) in input order
   long simulations = 0;

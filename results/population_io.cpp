@@ -32,6 +32,7 @@ void write_population(File& f, const PopulationTable& t) {
   need(t.reading_kind.size(), M, "reading_kind");
   need(t.outer_wall_s.size(), t.m2ll_trace.size(), "outer_wall_s");
   need(t.step_halvings.size(), t.m2ll_trace.size(), "step_halvings");
+  need(t.step_extrapolation.size(), t.m2ll_trace.size(), "step_extrapolation");
   for (const auto* v : {&t.candidate_m2ll, &t.candidate_aic, &t.candidate_aicc, &t.candidate_bic}) need(v->size(), C, "candidates");
   for (const auto* v : {&t.candidate_n_params, &t.candidate_n_obs}) need(v->size(), C, "candidates");
   need(t.candidate_message.size(), C, "candidate_message");
@@ -79,6 +80,7 @@ void write_population(File& f, const PopulationTable& t) {
   f.write_doubles(kG + "/m2ll_trace", t.m2ll_trace);
   f.write_doubles(kG + "/outer_wall_s", t.outer_wall_s);
   f.write_ints(kG + "/step_halvings", t.step_halvings);
+  f.write_doubles(kG + "/step_extrapolation", t.step_extrapolation);
 
   const std::string pg = kG + "/patients";
   f.write_strings(pg + "/patient_id", t.patient_id);
@@ -135,6 +137,7 @@ void write_population_checkpoint(File& f, const std::string& settings_hash, std:
   need(t.eta.size(), t.n_patients * t.omega.size(), "checkpoint eta");
   need(t.outer_wall_s.size(), t.m2ll_trace.size(), "checkpoint outer_wall_s");
   need(t.step_halvings.size(), t.m2ll_trace.size(), "checkpoint step_halvings");
+  need(t.step_extrapolation.size(), t.m2ll_trace.size(), "checkpoint step_extrapolation");
   if (!f.exists(kPopulationProgress)) {
     f.create_group(kPopulationProgress);
     f.write_attr_string(kPopulationProgress, "settings_hash", settings_hash);
@@ -154,6 +157,8 @@ void write_population_checkpoint(File& f, const std::string& settings_hash, std:
   f.write_doubles(g + "/m2ll_trace", t.m2ll_trace);
   f.write_doubles(g + "/outer_wall_s", t.outer_wall_s);
   f.write_ints(g + "/step_halvings", t.step_halvings);
+  f.write_doubles(g + "/step_extrapolation", t.step_extrapolation);
+  f.write_doubles(g + "/last_step", t.last_step);
   f.write_attr_double(g, "sigma", t.sigma);
   f.write_attr_int(g, "outer_iterations", t.outer_iterations);
   f.write_attr_int(g, "finished", t.finished ? 1 : 0);
@@ -189,6 +194,8 @@ std::optional<PopulationCheckpointTable> read_population_checkpoint(const File& 
     t.m2ll_trace = f.read_doubles(g + "/m2ll_trace").data;
     t.outer_wall_s = f.read_doubles(g + "/outer_wall_s").data;
     t.step_halvings = f.read_ints(g + "/step_halvings").data;
+    t.step_extrapolation = f.read_doubles(g + "/step_extrapolation").data;
+    t.last_step = f.read_doubles(g + "/last_step").data;
     t.sigma = f.read_attr_double(g, "sigma");
     t.outer_iterations = f.read_attr_int(g, "outer_iterations");
     t.finished = f.read_attr_int(g, "finished") == 1;

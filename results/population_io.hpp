@@ -17,7 +17,7 @@
 namespace cvsid::results {
 
 // 2: m2ll_trace holds the Laplace objective at each accepted outer iteration (1: the linearised
-// step's), step_halvings added.
+// step's), step_halvings and step_extrapolation added.
 inline constexpr std::int64_t kPopulationVersion = 2;
 
 struct PopulationTable {
@@ -36,6 +36,7 @@ struct PopulationTable {
   double sigma = 0, sigma_se = 0, sigma_ci95_low = 0, sigma_ci95_high = 0;    // mmHg
   std::vector<double> m2ll_trace, outer_wall_s;                               // (iterations)
   std::vector<std::int64_t> step_halvings;                                    // (iterations)
+  std::vector<double> step_extrapolation;                                     // (iterations)
   // patients (N)
   std::vector<std::string> patient_id, sex, patient_message;
   std::vector<double> age, rmse_mmHg;
@@ -74,6 +75,7 @@ struct PopulationCheckpointTable {
   std::size_t n_patients = 0;
   std::vector<double> m2ll_trace, outer_wall_s;
   std::vector<std::int64_t> step_halvings;
+  std::vector<double> step_extrapolation, last_step;
   bool finished = false, converged = false;
   std::string message;
 };

@@ -174,7 +174,7 @@ TEST(Population, LaplaceAtTheModesEqualsTheLinearisedObjective) {
   // model linearised there agree to the stopping rule's precision.
   EXPECT_NEAR(r.m2ll, r.m2ll_linearised, 1e-3);
   EXPECT_EQ(r.m2ll, r.m2ll_trace.back());  // the trace ends at the reported values
-  for (size_t k = 1; k < r.m2ll_trace.size(); ++k) EXPECT_LE(r.m2ll_trace[k], r.m2ll_trace[k - 1] + 1e-6 + 40 * 5e-4) << k;  // the accepted slack
+  for (size_t k = 1; k < r.m2ll_trace.size(); ++k) EXPECT_LE(r.m2ll_trace[k], r.m2ll_trace[k - 1] + 1e-6 + 1.0) << k;  // the rise step (c) lets pass
   EXPECT_NEAR(r.beta[0], 0.3, 3 * r.beta_se[0]);
   EXPECT_NEAR(r.phi[0], 0.2, 3 * r.phi_se[0]);
 }
@@ -308,6 +308,39 @@ TEST(Population, SharedParameterWithoutInformationIsHeldAndFlagged) {
   EXPECT_TRUE(std::isfinite(r.beta_se[0]));
   EXPECT_NE(r.message.find("c: no information in the readings (held at its start, no standard error)"), std::string::npos)
       << r.message;
+}
+
+// Extrapolation (step d): on a saturating model with four noisy readings per patient the plain
+// alternation oscillates (successive steps antiparallel, each about 0.99 times the last: after
+// 200 iterations it still moves by 0.1 standard errors); Aitken's rule damps the oscillation
+// and the fit converges to 1e-3 standard errors in a few tens of iterations, inside the band
+// the plain iteration swings in.
+TEST(Population, ExtrapolatedStepsConvergeWhereThePlainAlternationOscillates) {
+  std::mt19937_64 rng(21);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 60; ++i) {
+    const double k = std::exp(0.3 + 0.5 * z(rng));
+    std::vector<double> y;
+    for (int j = 0; j < 4; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.1 * z(rng));
+    pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
+  }
+  PopulationOptions o = saturating_options();
+  o.param_tolerance = 1e-3;
+  o.max_outer = 40;
+  const PopulationResult fast = fit_population(pts, o);
+  ASSERT_TRUE(fast.converged) << fast.message;
+  EXPECT_TRUE(std::any_of(fast.step_extrapolation.begin(), fast.step_extrapolation.end(), [](double f) { return f < 0.6; }));
+  o.extrapolate = false;
+  o.max_outer = 200;
+  std::vector<double> beta;
+  o.on_iteration = [&](int, double, double, double, int, double) {};
+  const PopulationResult slow = fit_population(pts, o);
+  EXPECT_FALSE(slow.converged) << "the plain alternation converged: the test no longer shows the oscillation";
+  EXPECT_GT(slow.outer_iterations, 4 * fast.outer_iterations);
+  EXPECT_NEAR(fast.beta[0], slow.beta[0], 0.3 * slow.beta_se[0]);
+  EXPECT_NEAR(fast.phi[0], slow.phi[0], 0.3 * slow.phi_se[0]);
+  EXPECT_NEAR(fast.m2ll, slow.m2ll, 0.5);  // the plain iteration's -2LL swings by +-0.25
 }
 
 TEST(Population, OptionsAreValidatedNamingTheField) {
@@ -539,7 +572,7 @@ TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
   std::filesystem::remove_all(dir);
   const std::string one = (dir / "one.h5").string(), two = (dir / "two.h5").string();
   const std::string args = std::string("fit --population --cohort '") + CVSID_SOURCE_DIR +
-                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed T1 --out ";
+                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed Emin_lv --out ";
   const auto r1 = test_util::run_cvsid("--threads 2 " + args + "'" + one + "'", dir);
   ASSERT_EQ(r1.status, 0) << r1.err;
   const auto r2 = test_util::run_cvsid("--threads 1 " + args + "'" + two + "'", dir,
@@ -588,7 +621,7 @@ TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
   std::filesystem::remove_all(dir);
   const std::string out = (dir / "p.h5").string(), part = out + ".part";
   const std::string args = std::string("--threads 2 fit --population --cohort '") + CVSID_SOURCE_DIR +
-                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed T1 --out '" +
+                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' --fixed Emin_lv --out '" +
                            out + "'";
   const auto r1 = test_util::run_cvsid(args, dir);
   ASSERT_EQ(r1.status, 0) << r1.err;
@@ -614,6 +647,8 @@ TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
     t.m2ll_trace = full.read_doubles(g + "/m2ll_trace").data;
     t.outer_wall_s = full.read_doubles(g + "/outer_wall_s").data;
     t.step_halvings = full.read_ints(g + "/step_halvings").data;
+    t.step_extrapolation = full.read_doubles(g + "/step_extrapolation").data;
+    t.last_step = full.read_doubles(g + "/last_step").data;
     results::write_population_checkpoint(p, full.read_attr_string("/population_progress", "settings_hash"), 0, t);
   }
   const std::string expect_m2ll = significant(full.read_attr_double("/population", "m2ll"), 8);
@@ -621,7 +656,7 @@ TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
   std::filesystem::rename(out, dir / "full.h5");
   const auto r2 = test_util::run_cvsid(args + " --resume", dir);
   ASSERT_EQ(r2.status, 0) << r2.err;
-  EXPECT_NE(r2.err.find("--resume: K2,T1 continues from outer iteration 1"), std::string::npos) << r2.err;
+  EXPECT_NE(r2.err.find("--resume: K2,Emin_lv continues from outer iteration 1"), std::string::npos) << r2.err;
   EXPECT_NE(r2.err.find("iteration 2:"), std::string::npos) << r2.err;
   EXPECT_EQ(r2.err.find("iteration 1:"), std::string::npos) << r2.err;
   {
