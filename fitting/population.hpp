@@ -28,11 +28,12 @@
 //       at the modes; gamma is its generalised-least-squares solution for given variances, so
 //       only ln omega_j and ln sigma are searched (NLopt BOBYQA), without any simulation.
 //   (c) safeguard: the modes are recomputed at the new values and the Laplace objective there
-//       (above) is compared with that of the last accepted values; while it is higher (beyond
-//       the modes' own precision), the step is halved toward the accepted values (beta, phi
-//       linearly, ln omega and ln sigma on the log scale), at most max_halvings times; if no
-//       halving lowers it, the fit stops at the accepted values (not converged). The linearised
-//       step can overshoot when the model is far from linear over the patients' spread.
+//       (above) is compared with the lowest accepted so far; while it is higher by more than one
+//       unit (plus the modes' precision), the step is halved toward the accepted values (beta,
+//       phi linearly, ln omega and ln sigma on the log scale), at most max_halvings times; if
+//       none passes, the fit stops at the accepted values (not converged). The linearised step
+//       can overshoot when the model is far from linear over the patients' spread; small rises
+//       pass because the alternation's fixed point is not exactly the Laplace minimum.
 //   (d) extrapolation: the alternation converges linearly, slowly where shrinkage is high, and
 //       may oscillate. When successive population steps lie on one line (|cosine| > 0.95 in
 //       standard errors), the new one lambda < 1 times the last, the step tried first is
