@@ -472,8 +472,9 @@ def read_population(path):
     (param, omega, omega_se, omega_ci95_low, omega_ci95_high, shrinkage), "patients" (one row
     per patient: patient_id, age, sex, status, message, rmse_mmHg, n_readings and per random
     parameter P: P (individual estimate), P_eta, P_eta_se, P_pop, P_pop_lo, P_pop_hi),
-    "readings" (patient_index, kind, time_s, observed, pred, ipred), "selection" and "lrt"
-    (empty without --candidates) — and "attrs" (the group's attributes, sigma_mmHg)."""
+    "readings" (patient_index, kind, time_s, observed, pred, ipred), "iterations" (one row per
+    outer iteration: m2ll, wall_s, halvings, extrapolation), "selection" and "lrt" (empty
+    without --candidates) — and "attrs" (the group's attributes, sigma_mmHg)."""
     with _open(path, "/population") as f:
         g = f["/population"]
         theta = pd.DataFrame({"name": _strs(g["theta_names"]), "kind": _strs(g["theta_kind"]),
@@ -496,6 +497,8 @@ def read_population(path):
         readings = pd.DataFrame({"patient_index": r["patient_index"][()], "kind": _strs(r["kind"]),
                                  "time_s": r["time_s"][()], "observed": r["observed"][()], "pred": r["pred"][()],
                                  "ipred": r["ipred"][()]})
+        iterations = pd.DataFrame({"m2ll": g["m2ll_trace"][()], "wall_s": g["outer_wall_s"][()],
+                                   "halvings": g["step_halvings"][()], "extrapolation": g["step_extrapolation"][()]})
         selection, lrt = pd.DataFrame(), pd.DataFrame()
         if "selection" in g:
             s = g["selection"]
@@ -509,5 +512,5 @@ def read_population(path):
                                     "p_value": s["lrt_p_value"][()]})
         attrs = {k: _attr(g, k) for k in g.attrs.keys()}
         attrs["sigma_mmHg"], attrs["sigma_se"] = (float(v) for v in g["sigma_mmHg"][()][:2])
-        return {"theta": theta, "random": random, "patients": patients, "readings": readings, "selection": selection,
-                "lrt": lrt, "attrs": attrs}
+        return {"theta": theta, "random": random, "patients": patients, "readings": readings,
+                "iterations": iterations, "selection": selection, "lrt": lrt, "attrs": attrs}

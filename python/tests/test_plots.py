@@ -7,6 +7,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import cvsid  # noqa: E402
@@ -182,3 +183,23 @@ def test_batch_figures_from_the_readers(tmp_path):
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert len(visible) == 6 and all(sum(p.get_height() for p in ax.patches) == 4 for ax in visible)
     plt.close(fig)
+
+
+def test_population_frames_and_figures(tmp_path):
+    # The bundled 6 synthetic patients, first 20 s: K2 random with an age term, Emin_lv shared.
+    out = str(tmp_path / "pop.h5")
+    run_exe("--threads", "2", "fit", "--population", "--cohort", os.path.join(SYNTHETIC, "patients.csv"), "--until",
+            "20", "--random", "K2", "--covariates", "K2: age", "--fixed", "Emin_lv", "--out", out)
+    pop = cvsid.read_population(out)
+    assert list(pop["theta"]["name"]) == ["K2:intercept", "K2:age", "Emin_lv"]
+    assert len(pop["patients"]) == 6 and set(pop["patients"]["sex"]) <= {"M", "F"}
+    assert set(pop["readings"]["kind"]) == {"SBP", "DBP"}
+    # one row per outer iteration, ending at the reported -2LL (docs/schema.md)
+    assert len(pop["iterations"]) == pop["attrs"]["outer_iterations"]
+    assert pop["iterations"]["m2ll"].iloc[-1] == pytest.approx(pop["attrs"]["m2ll"], abs=1e-9)
+    # individual estimate = population value x exp(eta)
+    p = pop["patients"]
+    assert (p["K2"] / p["K2_pop"]).tolist() == pytest.approx(list(np.exp(p["K2_eta"])), rel=1e-9)
+    from cvsid import population
+    assert names(population.figures(pop)) == ["population_K2_vs_age.png", "population_obs_vs_pred.png",
+                                              "population_residuals_vs_age.png"]
