@@ -313,14 +313,12 @@ void add_fit(CLI::App& app, Common& common) {
                                  std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
         if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");
     }
-    const ModelKind model =
-        population ? ModelKind::ClosedLoop : parse_model_kind(m.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
     MpiSession mpi;
     try {
       if (population)
         run_fit_population(m, common, mpi);
       else
-        run(m, model, common, mpi);
+        run(m, parse_model_kind(m.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller}), common, mpi);
     } catch (const std::exception& e) {
       if (mpi.size() <= 1) throw;  // main prints it and sets the exit code
       std::fprintf(stderr, "cvsid: error: rank %d: %s\n", mpi.rank(), e.what());

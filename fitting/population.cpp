@@ -606,6 +606,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
   // Measured from the lowest -2LL accepted so far, so that small rises cannot add up.
   const double rise_allowed = slack + kRiseAllowed;
   double L_best = L_acc;
+  double last_rel = std::numeric_limits<double>::infinity();  // the last accepted step, in standard errors
   if (used == 0) res.message = "no patient could be evaluated";
   const bool finished_before = ck && ck->finished;
   for (int outer = res.outer_iterations + 1; outer <= opt.max_outer && used > 0 && !finished_before; ++outer) {
@@ -680,14 +681,19 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       L = laplace_m2ll(st, pv);
     }
     if (!(L <= L_best + rise_allowed) && opt.max_halvings > 0) {
-      res.message = "not converged: the population step raised the Laplace -2LL (to " + significant(L, 8) +
-                    ", lowest so far " + significant(L_best, 8) + ") even when halved " + std::to_string(halvings) +
+      // Where the last accepted step already moved every parameter by less than the tolerance,
+      // the values have settled and the rise is the -2LL's own roughness at that scale.
+      res.converged = last_rel < opt.param_tolerance;
+      res.message = std::string(res.converged ? "parameters settled; " : "not converged: ") +
+                    "the next population step raised the Laplace -2LL (to " + significant(L, 8) + ", lowest so far " +
+                    significant(L_best, 8) + ") even when halved " + std::to_string(halvings) +
                     " times; the last accepted values are reported";
       pv = acc_pv;
       restore();
       break;
     }
     const double rel = change(acc_pv, pv);
+    last_rel = rel;
     res.m2ll_trace.push_back(L);
     res.step_halvings.push_back(halvings);
     res.step_extrapolation.push_back(factor);
