@@ -288,8 +288,11 @@ TEST(SafeImport, UciRefusesForeignFilesAndItsInputAndAFailureKeepsThePreviousImp
   EXPECT_EQ(r.status, 2) << r.err;
   const auto after = files_of(d);
   EXPECT_EQ(after.size(), with_input.size());
-  for (const auto& [name, bytes] : with_input)
-    if (name != "import_report.csv") EXPECT_EQ(after.at(name), bytes) << name;
+  for (const auto& [name, bytes] : with_input) {
+    if (name != "import_report.csv") {
+      EXPECT_EQ(after.at(name), bytes) << name;
+    }
+  }
   EXPECT_NE(after.at("import_report.csv").find("skipped"), std::string::npos);
 }
 
