@@ -673,13 +673,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       L = evaluate(next);
     }
     int halvings = 0;
-    for (; !(L <= L_best + rise_allowed) && halvings < opt.max_halvings; ++halvings) {
-      pv = halfway(acc_pv, pv);
-      restore();
-      for (auto& s : st) warm_start(s, acc_pv.phi, pv);
-      modes(false);
-      L = laplace_m2ll(st, pv);
-    }
+    for (; !(L <= L_best + rise_allowed) && halvings < opt.max_halvings; ++halvings) L = evaluate(halfway(acc_pv, pv));
     if (!(L <= L_best + rise_allowed) && opt.max_halvings > 0) {
       // Where the last accepted step already moved every parameter by less than the tolerance,
       // the values have settled and the rise is the -2LL's own roughness at that scale.
