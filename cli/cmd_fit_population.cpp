@@ -418,7 +418,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   // The output (rank 0 only): a fresh OUT.part, or the one --resume continues.
   std::optional<results::Output> output;
   std::optional<results::File> file;
-  bool complete = false;  // --resume found OUT finished
+  bool complete = false;  // --resume found OUT (or OUT.part) finished: nothing to fit on any rank
   if (lead) {
     output.emplace(spec);  // locks and checks --out before the (long) fit
     auto refuse_if_other = [&](const results::File& f) {
@@ -430,6 +430,12 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     if (a.resume && output->has_part()) {
       file.emplace(output->resume());
       refuse_if_other(*file);
+      if (file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
+        output->commit(*file);
+        std::fprintf(stderr, "cvsid fit --population: --resume: the fit in %s was finished -> %s\n",
+                     output->temp().c_str(), a.out.c_str());
+        complete = true;
+      }
     } else if (a.resume && std::filesystem::exists(output->target())) {
       refuse_if_other(results::File::open(output->target(), results::Mode::ReadOnly));
       std::fprintf(stderr, "cvsid fit --population: --resume: %s is complete, nothing to do\n", a.out.c_str());
@@ -450,12 +456,6 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   }
 #endif
   if (complete) return;
-  if (lead && file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
-    output->commit(*file);
-    std::fprintf(stderr, "cvsid fit --population: --resume: the fit in %s was finished -> %s\n", output->temp().c_str(),
-                 a.out.c_str());
-    return;
-  }
 
   const int threads = a.threads > 0 ? a.threads : common.threads;
   std::unique_ptr<fitting::PopulationComm> comm;
