@@ -1,14 +1,20 @@
-# One GoogleTest executable per unit; `cvsid_test(NAME LIBS...)` builds tests/NAME.cpp.
+# One GoogleTest executable per unit; `cvsid_test(NAME LIBS... [LABELS L...])` builds tests/NAME.cpp
+# and gives its tests the ctest labels L (`ctest -L reliability` runs the reliability suite).
 include(GoogleTest)
 function(cvsid_test name)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "LABELS")
   add_executable(${name} ${name}.cpp)
-  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock)
+  target_link_libraries(${name} PRIVATE ${arg_UNPARSED_ARGUMENTS} GTest::gtest_main GTest::gmock)
   add_dependencies(${name} cvsid)  # tests run the executable (CVSID_EXE)
   target_compile_definitions(${name} PRIVATE
     CVSID_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     CVSID_BINARY_DIR="${PROJECT_BINARY_DIR}"
     CVSID_EXE="$<TARGET_FILE:cvsid>")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  if(arg_LABELS)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 LABELS "${arg_LABELS}")
+  else()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  endif()
 endfunction()
 
 # --- core
@@ -44,7 +50,7 @@ if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid study vs one process
 endif()
 # --- cli
 cvsid_test(test_cli cvsid_core cvsid_results)
-cvsid_test(test_reliability cvsid_results)  # docs/limits.md, results/README.md: every probe through the executable
+cvsid_test(test_reliability cvsid_results LABELS reliability)  # docs/limits.md, results/README.md: every probe through the executable
 # scripts/test_plot.py (Debian's python3 with h5py + matplotlib); temp files and matplotlib's cache in the build tree.
 file(MAKE_DIRECTORY ${PROJECT_BINARY_DIR}/test_out/plot_script)
 add_test(NAME plot_script COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/test_plot.py)
