@@ -3,7 +3,8 @@
 # 10.8 M samples) written by an encoder of this script (numpy, independent of the reader):
 # format 212 (default) or 16.
 #   bench/wfdb_import.sh [--build DIR] [--hours H] [--format 212|16]
-# Prints the wall and CPU time of the import to a CSV (--out) and to a cohort (--cohort-dir).
+# Prints the wall and CPU time of the import to a CSV (--out), to a cohort (--cohort-dir), to a
+# signals file (--signals: every decoded sample and the judged beats, /record) and to both.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 src=$(dirname "$here")
@@ -68,4 +69,7 @@ run() {
 }
 run "import to CSV   " --out "$work/beats.csv"
 run "import to cohort" --cohort-dir "$work/cohort" --age 60 --sex M
+run "import to signals" --signals "$work/signals.h5"
+run "signals + CSV   " --signals "$work/signals2.h5" --out "$work/beats2.csv"
+echo "wfdb_import.sh: signals file $(stat -c %s "$work/signals.h5") bytes"
 echo "wfdb_import.sh: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg), $(date -u +%Y-%m-%d)"

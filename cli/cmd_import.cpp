@@ -1,7 +1,8 @@
 // `cvsid import wfdb RECORD [--channel NAME] [--out F.csv] [--cohort-dir DIR --age A --sex S
-// [--patient-id ID] [--protocol P | --workload-channel NAME]] [quality options]`: per-beat
-// SBP/DBP/MAP/HR of a WFDB record's arterial pressure channel (data/wfdb.hpp,
-// data/abp_beats.hpp) as a CSV, and/or a fittable cohort row (data/wfdb_import.hpp).
+// [--patient-id ID] [--protocol P | --workload-channel NAME]] [--signals S.h5] [quality options]`:
+// per-beat SBP/DBP/MAP/HR of a WFDB record's arterial pressure channel (data/wfdb.hpp,
+// data/abp_beats.hpp) as a CSV, and/or a fittable cohort row (data/wfdb_import.hpp), and/or
+// every decoded signal with the judged beats as /record (cli/wfdb_signals.hpp).
 // `cvsid import uci-heart FILE --out DIR [--database NAME]`: a cohort manifest + per-patient
 // inputs and measurements from a UCI heart 76-attribute file (data/uci_heart.hpp); skipped
 // patients and the reason for each are listed in DIR/import_report.csv.
@@ -14,12 +15,15 @@
 #include <optional>
 
 #include "cli/commands.hpp"
+#include "cli/wfdb_signals.hpp"
 #include "core/error.hpp"
 #include "data/output_files.hpp"
 #include "data/protocols.hpp"
 #include "data/uci_heart.hpp"
 #include "data/wfdb.hpp"
 #include "data/wfdb_import.hpp"
+#include "results/output_file.hpp"
+#include "results/schema.hpp"
 
 namespace cvsid::cli {
 
@@ -50,13 +54,13 @@ constexpr std::pair<const char*, const char*> kWfdbOptionOf[] = {
 
 }  // namespace
 
-void add_import(CLI::App& app, Common&) {
+void add_import(CLI::App& app, Common& common) {
   auto* sub = app.add_subcommand("import", "convert recorded data into cvsid's CSV formats");
   sub->require_subcommand(1);
 
   auto* w = sub->add_subcommand("wfdb", "per-beat SBP/DBP/MAP/HR from a WFDB record's arterial pressure channel");
   struct WfdbArgs {
-    std::string rec, out, cohort_dir, sex, protocol;
+    std::string rec, out, cohort_dir, sex, protocol, signals;
     data::WfdbImportOptions o;
   };
   auto a = std::make_shared<WfdbArgs>();
@@ -69,6 +73,9 @@ void add_import(CLI::App& app, Common&) {
   w->add_option("--out", a->out, "output CSV: time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm");
   w->add_option("--cohort-dir", a->cohort_dir,
                 "write <id>_measurements.csv, <id>_inputs.csv and append a row to DIR/patients.csv");
+  w->add_option("--signals", a->signals,
+                "also write every decoded signal (physical units, NaN = no data) and the judged beats to this "
+                "results file (/record)");
   w->add_option("--patient-id", o.patient_id, "manifest patient_id (default: the record name)");
   w->add_flag("--force", o.force, "replace output files that are not cvsid import outputs of their kind");
   w->add_option("--age", o.age, "patient age in years (required with --cohort-dir)");
@@ -90,8 +97,10 @@ void add_import(CLI::App& app, Common&) {
   w->add_option("--max-ddbp", q.max_delta_dbp_mmHg, "reject beat-to-beat DBP jumps above this, mmHg (default 20)");
   w->add_option("--max-dduration", q.max_delta_duration_s,
                 "reject beat-to-beat duration changes above this, s (default 0.667)");
-  w->callback([a] {
-    if (a->out.empty() && a->cohort_dir.empty()) throw InputError("import wfdb: give --out, --cohort-dir or both");
+  w->callback([a, &common] {
+    if (a->out.empty() && a->cohort_dir.empty() && a->signals.empty()) {
+      throw InputError("import wfdb: give --out, --cohort-dir, --signals or several");
+    }
     auto& o = a->o;
     try {
       o.beats.validate();
@@ -106,10 +115,13 @@ void add_import(CLI::App& app, Common&) {
       files.emplace(data::record_files(a->rec), o.force);
       tmp = files->stage(a->out, "time_s,sbp_mmHg,dbp_mmHg,map_mmHg,hr_bpm", true).string();
     }
-    data::BeatSeries b;
-    std::string channel;
-    std::vector<std::string> warnings;
-    if (!a->cohort_dir.empty()) {
+    std::optional<results::Output> signals;  // --signals: results::Output's rules, checked before reading too
+    if (!a->signals.empty()) {
+      signals.emplace(results::OutputSpec{a->signals, std::string(results::schema::kRecord), data::record_files(a->rec),
+                                          o.force});
+    }
+    data::InputSeries proto;
+    if (!a->cohort_dir.empty()) {  // the cohort's arguments are checked before the record is read
       if (std::isnan(o.age)) throw InputError("import wfdb: --age is required with --cohort-dir (the manifest needs it)");
       if (a->sex.empty()) throw InputError("import wfdb: --sex is required with --cohort-dir (the manifest needs it)");
       if (a->sex != "M" && a->sex != "F") throw InputError("import wfdb: --sex='" + a->sex + "' must be M or F");
@@ -117,11 +129,16 @@ void add_import(CLI::App& app, Common&) {
       if (!a->protocol.empty() && !o.workload_channel.empty()) {
         throw InputError("import wfdb: --protocol and --workload-channel are exclusive");
       }
-      data::InputSeries proto;
       if (!a->protocol.empty()) proto = data::protocol_by_name(a->protocol);
+    }
+    const data::WfdbRecord rec = data::read_wfdb(std::filesystem::path(a->rec), o.read);
+    data::BeatSeries b;
+    std::string channel;
+    std::vector<std::string> warnings;
+    if (!a->cohort_dir.empty()) {
       data::WfdbImportResult r;
       try {
-        r = data::import_wfdb_to_cohort(std::filesystem::path(a->rec), a->cohort_dir, o,
+        r = data::import_wfdb_to_cohort(rec, std::filesystem::path(a->rec), a->cohort_dir, o,
                                         a->protocol.empty() ? nullptr : &proto);
       } catch (const std::invalid_argument& e) {
         rethrow_option_error(e);
@@ -132,11 +149,19 @@ void add_import(CLI::App& app, Common&) {
       std::fprintf(stderr, "cvsid import wfdb: patient %s -> %s (%zu rows), %s, %s\n", r.patient_id.c_str(),
                    r.manifest.string().c_str(), r.manifest_rows, r.inputs.string().c_str(),
                    r.measurements.string().c_str());
+    } else if (!a->out.empty() || !(channel = signals_channel(rec, o.channel)).empty()) {
+      channel = data::pressure_channel(rec, o.channel).name;
+      b = data::record_beats(rec, channel, o.beats);
+      warnings = rec.warnings;
     } else {
-      const data::WfdbRecord r = data::read_wfdb(std::filesystem::path(a->rec), o.read);
-      channel = data::pressure_channel(r, o.channel).name;
-      b = data::record_beats(r, channel, o.beats);
-      warnings = r.warnings;
+      warnings = rec.warnings;
+      std::fprintf(stderr, "cvsid import wfdb: record %s has no arterial pressure channel in mmHg: signals only, "
+                           "no beats (choose one with --channel)\n", rec.name.c_str());
+    }
+    std::optional<results::File> signals_file;  // written now, renamed into place with the other outputs below
+    if (signals) {
+      signals_file = signals->create({CVSID_VERSION, common.command_line, record_config(a->rec, channel, o.beats), {}});
+      results::write_record(*signals_file, record_table(rec, channel.empty() ? nullptr : &b, channel));
     }
     for (const auto& x : warnings) std::fprintf(stderr, "cvsid: warning: %s\n", x.c_str());
     if (files) {
@@ -154,6 +179,12 @@ void add_import(CLI::App& app, Common&) {
       if (!os) throw LibraryError(tmp + ": write failed; " + a->out + " is unchanged");
       files->commit();
     }
+    if (signals) {
+      signals->commit(*signals_file);
+      std::fprintf(stderr, "cvsid import wfdb: %zu signals of record %s -> %s\n", rec.signals.size(), rec.name.c_str(),
+                   signals->target().c_str());
+    }
+    if (channel.empty()) return;
     const auto& x = b.rejected;
     std::fprintf(stderr,
                  "cvsid import wfdb: channel %s: %zu beats of %zu onsets; rejected %zu: clipped %zu, flat %zu, "

@@ -229,25 +229,29 @@ BeatSeries detect_beats(std::span<const double> p, double fs, const BeatOptions&
         const double sbp = *mx, dbp = *mn;
         const double map = std::accumulate(first, last - 1, 0.0) / static_cast<double>(e - a);
         std::size_t* reason = nullptr;
+        BeatVerdict verdict = BeatVerdict::kAccepted;
         if (any_in(clip_cum, a, e, clip_n)) {
-          reason = &rej.clipped;
+          reason = &rej.clipped, verdict = BeatVerdict::kClipped;
         } else if (any_in(flat_cum, a, e, flat_n)) {
-          reason = &rej.flat;
+          reason = &rej.flat, verdict = BeatVerdict::kFlat;
         } else if (dbp < o.min_pressure_mmHg || sbp > o.max_pressure_mmHg) {
-          reason = &rej.pressure;
+          reason = &rej.pressure, verdict = BeatVerdict::kPressure;
         } else if (sbp - dbp < o.min_pulse_mmHg || sbp - dbp > o.max_pulse_mmHg) {
-          reason = &rej.pulse;
+          reason = &rej.pulse, verdict = BeatVerdict::kPulse;
         } else if (hr < o.min_hr_bpm || hr > o.max_hr_bpm) {
-          reason = &rej.hr;
+          reason = &rej.hr, verdict = BeatVerdict::kHr;
         } else if (have_prev && (std::abs(sbp - prev_sbp) > o.max_delta_sbp_mmHg ||
                                  std::abs(dbp - prev_dbp) > o.max_delta_dbp_mmHg ||
                                  std::abs(dur - prev_dur) > o.max_delta_duration_s)) {
-          reason = &rej.jump;
+          reason = &rej.jump, verdict = BeatVerdict::kJump;
         }
         have_prev = true;
         prev_sbp = sbp;
         prev_dbp = dbp;
         prev_dur = dur;
+        auto at_s = [&](auto it) { return static_cast<double>(i + static_cast<std::size_t>(it - run.begin())) / fs; };
+        b.intervals.push_back({static_cast<double>(i + a) / fs, static_cast<double>(i + e) / fs, sbp, dbp, at_s(mx),
+                               at_s(mn), verdict});
         if (reason) {
           ++*reason;
           ++b.n_rejected;
@@ -264,6 +268,12 @@ BeatSeries detect_beats(std::span<const double> p, double fs, const BeatOptions&
     i = j;
   }
   return b;
+}
+
+const char* beat_verdict_name(BeatVerdict v) {
+  static constexpr const char* kNames[kBeatVerdicts] = {"accepted", "clipped", "flat", "pressure", "pulse", "hr", "jump"};
+  const auto k = static_cast<std::size_t>(v);
+  return k < kBeatVerdicts ? kNames[k] : "unknown";
 }
 
 BpReadings to_bp_readings(const BeatSeries& beats) {

@@ -77,7 +77,23 @@ struct BeatRejections {
   double gap_s = 0.0;  // s of NaN samples between finite runs
 };
 
-// All vectors have one entry per accepted beat.
+// Why an onset-to-onset interval was rejected (the first rule above it fails), kAccepted if none:
+// the one list of reasons, in rule order (beat_verdict_name gives the names used in files).
+enum class BeatVerdict : std::uint8_t { kAccepted = 0, kClipped, kFlat, kPressure, kPulse, kHr, kJump };
+inline constexpr std::size_t kBeatVerdicts = 7;
+// "accepted", "clipped", "flat", "pressure", "pulse", "hr", "jump".
+const char* beat_verdict_name(BeatVerdict v);
+
+// Every onset-to-onset interval the rules judged, accepted or not (for figures and checks): the
+// reading it gives and where its extremes lie.
+struct BeatInterval {
+  double onset_s = 0, end_s = 0;   // s, from sample 0
+  double sbp_mmHg = 0, dbp_mmHg = 0;
+  double sbp_s = 0, dbp_s = 0;     // s, a sample at the maximum (the last) / minimum (the first)
+  BeatVerdict verdict = BeatVerdict::kAccepted;
+};
+
+// The vectors onset_s ... hr_bpm have one entry per accepted beat; intervals one per judged interval.
 struct BeatSeries {
   std::string source;
   std::vector<double> onset_s;   // s, beat start (from sample 0 = t 0)
@@ -89,6 +105,7 @@ struct BeatSeries {
   std::size_t n_onsets = 0;      // onsets detected (all runs)
   std::size_t n_rejected = 0;    // onset-to-onset intervals rejected by the quality rules (not gaps)
   BeatRejections rejected;       // per reason
+  std::vector<BeatInterval> intervals;  // every judged interval in time order (n_rejected + accepted)
 };
 
 // p_mmHg: ABP samples at fs_hz (sample k at t = k / fs_hz); NaN/inf = missing. at_limit: empty

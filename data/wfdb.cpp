@@ -397,7 +397,21 @@ std::pair<double, double> adc_limits(const WfdbSignalSpec& s) {
 void add_adc_span(WfdbSignal& out, const WfdbSignalSpec& s, std::int64_t first, std::int64_t count) {
   if (s.format == 0 || count == 0) return;
   const auto [lo, hi] = adc_limits(s);
-  out.adc.push_back({first, count, lo, hi});
+  out.adc.push_back({first, count, lo, hi, s.gain, s.baseline, s.format});
+}
+
+WfdbSignal signal_of(const WfdbSignalSpec& s, double fs_hz, std::vector<double> samples) {
+  WfdbSignal out;
+  out.name = s.description;
+  out.units = s.units;
+  out.fs_hz = fs_hz * s.samples_per_frame;
+  out.samples_per_frame = s.samples_per_frame;
+  out.samples = std::move(samples);
+  out.gain = s.gain;
+  out.calibrated = s.calibrated;
+  out.baseline = s.baseline;
+  out.format = s.format;
+  return out;
 }
 
 class Reader {
@@ -432,11 +446,12 @@ class Reader {
     r.fs_hz = h.fs_hz;
     r.n_frames = d.n_frames;
     r.comments = h.comments;
+    r.base_time = h.base_time;
+    r.base_date = h.base_date;
     r.warnings = std::move(d.warnings);
     for (std::size_t i = 0; i < h.signals.size(); ++i) {
       const auto& s = h.signals[i];
-      r.signals.push_back({s.description, s.units, h.fs_hz * s.samples_per_frame,
-                           s.samples_per_frame, std::move(d.samples[i]), {}});
+      r.signals.push_back(signal_of(s, h.fs_hz, std::move(d.samples[i])));
       add_adc_span(r.signals.back(), s, 0, d.n_frames * s.samples_per_frame);
     }
     return r;
@@ -618,6 +633,8 @@ class Reader {
     r.name = m.record_name;
     r.fs_hz = m.fs_hz;
     r.comments = m.comments;
+    r.base_time = m.base_time;
+    r.base_date = m.base_date;
 
     const bool variable = m.segments.front().n_frames == 0;
     std::vector<SegmentData> segs(m.segments.size());
@@ -625,6 +642,7 @@ class Reader {
     for (std::size_t k = 0; k < m.segments.size(); ++k) {
       const auto& ref = m.segments[k];
       r.segment_names.push_back(ref.name);
+      r.segments.push_back({ref.name, total, ref.n_frames});
       if (ref.name == "~") {
         segs[k].n_frames = ref.n_frames;
       } else {
@@ -677,8 +695,8 @@ class Reader {
     }
     for (const auto& s : lay.signals) {
       check_size(m, 1, total, s.samples_per_frame, "");
-      r.signals.push_back({s.description, s.units, m.fs_hz * s.samples_per_frame, s.samples_per_frame,
-                           std::vector<double>(static_cast<std::size_t>(total * s.samples_per_frame), kNaN), {}});
+      r.signals.push_back(
+          signal_of(s, m.fs_hz, std::vector<double>(static_cast<std::size_t>(total * s.samples_per_frame), kNaN)));
     }
 
     std::int64_t frame0 = 0;

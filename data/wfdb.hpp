@@ -98,10 +98,15 @@ WfdbHeader parse_wfdb_header(std::string_view text, std::string source,
 
 // The physical values of a signal's ADC limits over a stretch of its samples (one per segment
 // that carries the signal): adc zero -/+ 2^(adcres-1), excluding the invalid code.
+// It also carries that stretch's calibration: physical = (adu - baseline) / gain, so
+// llround(physical * gain + baseline) gives back the stored digital value.
 struct WfdbAdcSpan {
   std::int64_t first = 0;         // first sample
   std::int64_t count = 0;         // samples
   double low = 0.0, high = 0.0;   // physical values of the lowest and highest valid ADC codes
+  double gain = 200.0;            // adu per unit of this stretch (WfdbSignalSpec::gain)
+  std::int64_t baseline = 0;
+  int format = 0;
 };
 
 struct WfdbSignal {
@@ -111,6 +116,17 @@ struct WfdbSignal {
   int samples_per_frame = 1;
   std::vector<double> samples;    // physical units, n_frames * samples_per_frame; NaN = invalid/null
   std::vector<WfdbAdcSpan> adc;   // ascending, non-overlapping; samples outside any span are NaN
+  // Calibration of the header's signal line (multi-segment: the layout's; the segments' own are
+  // in adc): gain (200 if uncalibrated), baseline, format (0 = null signal).
+  double gain = 200.0;
+  bool calibrated = false;
+  std::int64_t baseline = 0;
+  int format = 0;
+};
+
+struct WfdbSegmentSpan {
+  std::string name;               // "~" = null segment
+  std::int64_t first_frame = 0, n_frames = 0;
 };
 
 struct WfdbRecord {
@@ -118,7 +134,9 @@ struct WfdbRecord {
   double fs_hz = 0.0;             // frame frequency
   std::int64_t n_frames = 0;
   std::vector<WfdbSignal> signals;
+  std::string base_time, base_date;        // from the (master) record line, as written ("" if absent)
   std::vector<std::string> segment_names;  // multi-segment only, in order ("~" for null)
+  std::vector<WfdbSegmentSpan> segments;   // multi-segment only: the same, with their frames (layout: 0)
   std::vector<std::string> comments;       // from the (master) header
   std::vector<std::string> warnings;       // checksum mismatches etc., one line each
   // The signal whose description equals `name`, or nullptr.

@@ -121,11 +121,17 @@ InputSeries beat_inputs(const BeatSeries& b, double t_end, double dt, double smo
 WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, const std::filesystem::path& dir,
                                        const WfdbImportOptions& o, const InputSeries* protocol) {
   o.validate();
+  return import_wfdb_to_cohort(read_wfdb(record, o.read), record, dir, o, protocol);
+}
+
+WfdbImportResult import_wfdb_to_cohort(const WfdbRecord& rec, const std::filesystem::path& record,
+                                       const std::filesystem::path& dir, const WfdbImportOptions& o,
+                                       const InputSeries* protocol) {
+  o.validate();
   if (protocol && !o.workload_channel.empty()) {
     throw std::invalid_argument("WfdbImportOptions: workload_channel=" + o.workload_channel +
                                 " and a protocol are exclusive (one workload source)");
   }
-  const WfdbRecord rec = read_wfdb(record, o.read);
   WfdbImportResult res;
   res.warnings = rec.warnings;
   const WfdbSignal& sig = pressure_channel(rec, o.channel);

@@ -70,5 +70,9 @@ std::vector<std::string> record_files(const std::filesystem::path& record);
 // `protocol`: optional workload source (nullptr = none; exclusive with workload_channel).
 WfdbImportResult import_wfdb_to_cohort(const std::filesystem::path& record, const std::filesystem::path& dir,
                                        const WfdbImportOptions& options, const InputSeries* protocol = nullptr);
+// The same for a record already read from `record` (its files are the inputs no output may be).
+WfdbImportResult import_wfdb_to_cohort(const WfdbRecord& rec, const std::filesystem::path& record,
+                                       const std::filesystem::path& dir, const WfdbImportOptions& options,
+                                       const InputSeries* protocol = nullptr);
 
 }  // namespace cvsid::data

@@ -444,6 +444,10 @@ RootInfo File::read_root_info() const {
 
 void File::write_doubles(const std::string& dset, const std::vector<double>& data,
                          std::vector<std::size_t> dims) {
+  write_doubles_view(dset, data, std::move(dims));
+}
+
+void File::write_doubles_view(const std::string& dset, std::span<const double> data, std::vector<std::size_t> dims) {
   CVSID_FILE_GUARD(true);
   const Op op{path_, norm(dset), ""};
   write_dataset(id_, op, to_hsize(dims, data.size(), op), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,

@@ -25,6 +25,7 @@
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -75,6 +76,8 @@ class File {
   // --- datasets (whole-array write/read) ---
   void write_doubles(const std::string& dset, const std::vector<double>& data,
                      std::vector<std::size_t> dims = {});
+  // The same without a copy (a recorded signal of 10^7 samples).
+  void write_doubles_view(const std::string& dset, std::span<const double> data, std::vector<std::size_t> dims = {});
   void write_ints(const std::string& dset, const std::vector<std::int64_t>& data,
                   std::vector<std::size_t> dims = {});
   void write_strings(const std::string& dset, const std::vector<std::string>& data);  // 1-D

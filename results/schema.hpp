@@ -27,5 +27,6 @@ inline constexpr std::string_view kFit = "/fit";                // cvsid fit
 inline constexpr std::string_view kStudy = "/study";            // cvsid study
 inline constexpr std::string_view kTune = "/tune";              // cvsid tune
 inline constexpr std::string_view kPopulation = "/population";  // cvsid fit --population
+inline constexpr std::string_view kRecord = "/record";          // cvsid import wfdb --signals
 
 }  // namespace cvsid::results::schema

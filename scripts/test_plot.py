@@ -253,8 +253,40 @@ def write_tune(path, by_index=False):
         o["u"] = 0.97 * (95 + 10 * np.sin(t / 150))
 
 
-def run_plot(h5, out):
-    return subprocess.run([sys.executable, PLOT, h5, "--out", out], capture_output=True, text=True)
+def write_record(path, beats=True):
+    """/record of `cvsid import wfdb --signals`: ABP at 125 Hz for 150 s (75 bpm), ECG at 250 Hz, a
+    null stretch (NaN) in the ABP; beats judged with two rejected (pulse, flat)."""
+    fs, T = 125.0, 0.8
+    t = np.arange(int(150 * fs)) / fs
+    abp = semisine(t, T, 0.3, 120, 80)
+    abp[5000:5200] = np.nan
+    with new_file(path) as f:
+        g = f.create_group("record")
+        g.attrs.update({"name": "syn", "fs_hz": fs, "n_frames": t.size, "n_signals": 2, "base_time": "10:00:00"})
+        for k, (name, units, rate, y) in enumerate([("ABP", "mmHg", fs, abp),
+                                                    ("II", "mV", 2 * fs, np.sin(np.arange(2 * t.size) / 20))]):
+            d = g.create_dataset(f"signals/{k}", data=y)
+            d.attrs.update({"name": name, "units": units, "fs_hz": rate, "samples_per_frame": int(rate / fs),
+                            "gain": 20.0, "baseline": 0, "calibrated": 1, "format": 212})
+            for c, v in (("first_sample", [0]), ("count", [y.size]), ("gain", [20.0]), ("baseline", [0]),
+                         ("format", [212])):
+                g[f"calibration/{k}/{c}"] = np.array(v)
+        if beats:
+            on = np.arange(0.2, 149, T)
+            n = on.size
+            b = g.create_group("beats")
+            b.attrs.update({"channel": "ABP", "signal": 0, "n_onsets": n + 1, "gaps": 1, "gap_s": 1.6})
+            b["onset_s"], b["end_s"] = on, on + T
+            b["sbp_mmHg"], b["dbp_mmHg"] = np.full(n, 120.0), np.full(n, 80.0)
+            b["sbp_s"], b["dbp_s"] = on + 0.15, on
+            verdict = np.zeros(n, int)
+            verdict[[10, 100]] = [4, 2]  # pulse, flat
+            b["verdict"] = verdict
+            strings(b, "verdict_names", ["accepted", "clipped", "flat", "pressure", "pulse", "hr", "jump"])
+
+
+def run_plot(h5, out, args=()):
+    return subprocess.run([sys.executable, PLOT, h5, "--out", out, *args], capture_output=True, text=True)
 
 
 class Runner:
@@ -271,11 +303,11 @@ class Runner:
             self.failed += 1
             print(f"FAIL {name}: {detail}")
 
-    def kind(self, name, writer, expected, absent=(), **kw):
+    def kind(self, name, writer, expected, absent=(), plot_args=(), **kw):
         h5 = os.path.join(self.tmp, name + ".h5")
         out = os.path.join(self.tmp, "out_" + name)
         writer(h5, **kw)
-        r = run_plot(h5, out)
+        r = run_plot(h5, out, plot_args)
         self.check(f"{name}: exit 0", r.returncode == 0, f"rc={r.returncode} stderr={r.stderr.strip()}")
         self.check(f"{name}: no warnings", "warning" not in r.stderr.lower(), r.stderr.strip())
         printed = {os.path.basename(x) for x in r.stdout.split()}
@@ -344,6 +376,12 @@ def main():
                covariate_group=True)
         t.kind("tune", write_tune, ["tune_metrics.png", "tune_optimum_tracking.png"])
         t.kind("tune_by_index", write_tune, ["tune_metrics.png", "tune_optimum_tracking.png"], by_index=True)
+        t.kind("record", write_record, ["record_overview.png", "record_page_001.png", "record_page_002.png",
+                                        "record_page_003.png"], absent=["record_page_004.png"])
+        t.kind("record_window", write_record, ["record_overview.png", "record_window_30-45.5s.png"],
+               absent=["record_page_001.png"], plot_args=("--window", "30:45.5"))
+        t.kind("record_no_beats", write_record, ["record_overview.png", "record_page_001.png"],
+               absent=["record_page_002.png"], plot_args=("--page", "100", "--max-pages", "1"), beats=False)
 
         def killed_study(p):  # a killed run: outputs and status shorter than samples
             write_study(p)

@@ -29,7 +29,7 @@ cvsid_test(test_results cvsid_results)
 # --- data
 cvsid_test(test_data_validation cvsid_data)
 cvsid_test(test_data_protocols cvsid_data)
-cvsid_test(test_data_wfdb cvsid_data PkgConfig::FLAC)
+cvsid_test(test_data_wfdb cvsid_data cvsid_results PkgConfig::FLAC)  # results: reads the --signals files
 cvsid_test(test_data_uci cvsid_data)
 # --- fitting
 cvsid_test(test_fitting cvsid_fitting cvsid_results)

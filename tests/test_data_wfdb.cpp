@@ -38,6 +38,7 @@
 #include "data/protocols.hpp"
 #include "data/wfdb.hpp"
 #include "data/wfdb_import.hpp"
+#include "results/h5file.hpp"
 
 namespace fs = std::filesystem;
 using namespace cvsid::data;
@@ -1134,4 +1135,305 @@ TEST(DataWfdbImport, CommandLineImportsAppendsAndReportsReasons) {
     EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "not one line: " << r.err;
   }
   EXPECT_EQ(read_cohort(d / "c" / "patients.csv").patients.size(), 2u);
+}
+
+// ---------------------------------------------------------------- beats: every judged interval
+
+TEST(DataBeats, IntervalsListEveryJudgedBeatWithItsVerdict) {
+  const double fs = 125;
+  auto p = pulse_train(fs, 72, 120, 80, 60);
+  const BeatSeries ref = detect_beats(p, fs);
+  // A flat stretch in beat 20 and a 1.75x pulse in beat 30 (see QualityRulesRejectAndCountByReason).
+  const auto f0 = static_cast<std::size_t>(ref.onset_s[20] * fs) + 30;
+  for (std::size_t k = f0; k < f0 + static_cast<std::size_t>(1.5 * fs); ++k) p[k] = p[f0];
+  const auto j0 = static_cast<std::size_t>(ref.onset_s[30] * fs), j1 = static_cast<std::size_t>(ref.onset_s[31] * fs);
+  for (std::size_t k = j0; k < j1; ++k) p[k] = 80 + 1.75 * (p[k] - 80);
+  const BeatSeries b = detect_beats(p, fs);
+  ASSERT_EQ(b.intervals.size(), b.time_s.size() + b.n_rejected);
+  std::map<std::string, std::size_t> count;
+  std::size_t acc = 0;
+  for (std::size_t i = 0; i < b.intervals.size(); ++i) {
+    const BeatInterval& x = b.intervals[i];
+    ++count[beat_verdict_name(x.verdict)];
+    if (i > 0) {
+      EXPECT_EQ(x.onset_s, b.intervals[i - 1].end_s);  // one run: consecutive intervals
+    }
+    // The marks lie in the closed window and on the samples that give SBP and DBP.
+    EXPECT_GE(x.sbp_s, x.onset_s);
+    EXPECT_LE(x.sbp_s, x.end_s);
+    EXPECT_EQ(p[static_cast<std::size_t>(std::llround(x.sbp_s * fs))], x.sbp_mmHg);
+    EXPECT_EQ(p[static_cast<std::size_t>(std::llround(x.dbp_s * fs))], x.dbp_mmHg);
+    if (x.verdict == BeatVerdict::kAccepted) {
+      EXPECT_EQ(x.onset_s, b.onset_s[acc]);
+      EXPECT_EQ(x.end_s, b.time_s[acc]);
+      EXPECT_EQ(x.sbp_mmHg, b.sbp_mmHg[acc]);
+      EXPECT_EQ(x.dbp_mmHg, b.dbp_mmHg[acc]);
+      ++acc;
+    }
+  }
+  EXPECT_EQ(acc, b.time_s.size());
+  EXPECT_EQ(count["flat"], b.rejected.flat);
+  EXPECT_EQ(count["jump"], b.rejected.jump);
+  EXPECT_EQ(count["flat"] + count["jump"], b.n_rejected);
+  EXPECT_EQ(count["flat"], 1u);
+  EXPECT_EQ(count["jump"], 3u);  // after the flat one (duration) and both sides of the high pulse
+  EXPECT_STREQ(beat_verdict_name(BeatVerdict::kClipped), "clipped");
+  EXPECT_STREQ(beat_verdict_name(BeatVerdict::kHr), "hr");
+}
+
+// ---------------------------------------------------------------- import wfdb --signals (/record)
+
+namespace {
+
+namespace res = cvsid::results;
+
+// Quoted for the shell (append: GCC 12's false -Wrestrict on "'" + std::string).
+std::string q(const fs::path& p) { return std::string("'").append(p.string()).append("'"); }
+
+// The expected content of one signal dataset: digital values (nullopt = NaN) with the stretch
+// calibration each lies in, from the test's own encoders.
+struct Expected {
+  std::vector<std::optional<std::int64_t>> adu;
+  std::vector<double> gain;
+  std::vector<std::int64_t> base;
+};
+
+// /record/signals/<k> against `e`: the dataset's physical values give back the digital codes
+// exactly (round(x * gain + baseline), with the stretch's calibration from /record/calibration/<k>)
+// and equal (adu - baseline) / gain to 1e-12; NaN exactly where no valid code is.
+void expect_dataset(const res::File& f, std::size_t k, const Expected& e, const std::string& what) {
+  const std::string d = "/record/signals/" + std::to_string(k), c = "/record/calibration/" + std::to_string(k);
+  const auto x = f.read_doubles(d).data;
+  ASSERT_EQ(x.size(), e.adu.size()) << what;
+  const auto first = f.read_ints(c + "/first_sample").data, count = f.read_ints(c + "/count").data;
+  const auto gain = f.read_doubles(c + "/gain").data;
+  const auto base = f.read_ints(c + "/baseline").data;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    if (!e.adu[i]) {
+      EXPECT_TRUE(std::isnan(x[i])) << what << " sample " << i;
+      continue;
+    }
+    std::size_t s = 0;
+    while (s < first.size() && !(static_cast<std::int64_t>(i) >= first[s] && static_cast<std::int64_t>(i) < first[s] + count[s])) ++s;
+    ASSERT_LT(s, first.size()) << what << " sample " << i << " lies in no calibration stretch";
+    EXPECT_EQ(gain[s], e.gain[i]) << what << " sample " << i;
+    EXPECT_EQ(base[s], e.base[i]) << what << " sample " << i;
+    EXPECT_EQ(std::llround(x[i] * gain[s] + static_cast<double>(base[s])), *e.adu[i]) << what << " sample " << i;
+    EXPECT_NEAR(x[i], (static_cast<double>(*e.adu[i]) - static_cast<double>(e.base[i])) / e.gain[i], 1e-12)
+        << what << " sample " << i;
+  }
+}
+
+Expected expected_of(const std::vector<std::optional<std::int64_t>>& adu, double gain, std::int64_t base) {
+  return {adu, std::vector<double>(adu.size(), gain), std::vector<std::int64_t>(adu.size(), base)};
+}
+
+void append(Expected& e, const std::vector<std::optional<std::int64_t>>& adu, double gain, std::int64_t base) {
+  e.adu.insert(e.adu.end(), adu.begin(), adu.end());
+  e.gain.insert(e.gain.end(), adu.size(), gain);
+  e.base.insert(e.base.end(), adu.size(), base);
+}
+
+std::vector<std::optional<std::int64_t>> codes(const std::vector<int>& v, std::optional<int> invalid = std::nullopt) {
+  std::vector<std::optional<std::int64_t>> out;
+  for (int x : v) out.push_back(invalid && x == *invalid ? std::nullopt : std::optional<std::int64_t>(x));
+  return out;
+}
+
+}  // namespace
+
+TEST(DataWfdbSignals, EveryFormatRoundTripsIntoTheSignalsFile) {
+  const std::vector<double> gain{20, 200, 100};
+  const std::vector<std::int64_t> base{-1600, 3, 7};
+  for (const auto& fc : kFormatCases) {
+    const fs::path d = dir("sig" + std::to_string(fc.format));
+    const Built b = build_record(d, fc, 41, 43);  // spf 2, skew 2, byte offsets, the invalid code once
+    const fs::path out = d / "signals.h5";
+    const ExeRun r = cvsid_run(d, "import wfdb " + q(d / fname(fc.format)) + " --signals " + q(out));
+    ASSERT_EQ(r.status, 0) << fc.format << ": " << r.err;
+    // A, B, C carry no arterial pressure name: the signals alone, said so.
+    EXPECT_THAT(r.err, HasSubstr("no arterial pressure channel in mmHg: signals only"));
+    EXPECT_THAT(r.err, HasSubstr("3 signals of record " + fname(fc.format) + " -> " + out.string()));
+    const res::File f = res::File::open(out.string(), res::Mode::ReadOnly);
+    EXPECT_EQ(f.read_attr_string("/record", "name"), fname(fc.format));
+    EXPECT_EQ(f.read_attr_double("/record", "fs_hz"), 250);
+    EXPECT_EQ(f.read_attr_int("/record", "n_frames"), 41);
+    EXPECT_EQ(f.read_attr_int("/record", "n_signals"), 3);
+    EXPECT_FALSE(f.exists("/record/beats"));
+    EXPECT_FALSE(f.exists("/record/segments"));
+    const bool flac = fc.format > 500;
+    for (std::size_t k = 0; k < 3; ++k) {
+      const std::string ds = "/record/signals/" + std::to_string(k);
+      EXPECT_EQ(f.read_attr_string(ds, "name"), std::string(1, static_cast<char>('A' + k)));
+      EXPECT_EQ(f.read_attr_string(ds, "units"), k == 0 ? "mmHg" : "mV");  // B has no units: mV
+      const int spf = (k == 1 || flac) ? 2 : 1;
+      EXPECT_EQ(f.read_attr_int(ds, "samples_per_frame"), spf);
+      EXPECT_EQ(f.read_attr_double(ds, "fs_hz"), 250.0 * spf);
+      EXPECT_EQ(f.read_attr_double(ds, "gain"), gain[k]);
+      EXPECT_EQ(f.read_attr_int(ds, "baseline"), base[k]);
+      EXPECT_EQ(f.read_attr_int(ds, "calibrated"), k == 1 ? 0 : 1);
+      EXPECT_EQ(f.read_attr_int(ds, "format"), fc.format);
+      EXPECT_EQ(f.read_ints("/record/calibration/" + std::to_string(k) + "/format").data,
+                std::vector<std::int64_t>{fc.format});
+      expect_dataset(f, k, expected_of(b.expect[k], gain[k], base[k]),
+                     "format " + std::to_string(fc.format) + " signal " + std::to_string(k));
+    }
+  }
+}
+
+TEST(DataWfdbSignals, MultiSegmentFixedAndVariableLayoutsWithNullSegments) {
+  const fs::path d = dir("sigmulti");
+  // Fixed layout ABP, PAP: segment 1 in format 16 (ABP gain 10, PAP 2), a null segment of 2
+  // frames, segment 2 in format 212 with other calibrations (ABP 100(5), PAP 4(-3)).
+  const std::vector<int> abp1{1000, 1010, -32768}, pap1{20, 22, 24}, abp2{2000, -2048, 1990, 2047}, pap2{-3, 5, 6, 7};
+  std::vector<int> o1, o2;
+  for (int i = 0; i < 3; ++i) o1.insert(o1.end(), {abp1[i], pap1[i]});
+  for (int i = 0; i < 4; ++i) o2.insert(o2.end(), {abp2[i], pap2[i]});
+  write(d / "fx_1.dat", encode_format(16, o1));
+  write(d / "fx_1.hea", "fx_1 2 125 3\nfx_1.dat 16 10/mmHg 16 0 0 0 0 ABP\nfx_1.dat 16 2/mmHg 16 0 0 0 0 PAP\n");
+  write(d / "fx_2.dat", encode_format(212, o2));
+  write(d / "fx_2.hea", "fx_2 2 125 4\nfx_2.dat 212 100(5)/mmHg 12 0 0 0 0 ABP\nfx_2.dat 212 4(-3)/mmHg 12 0 0 0 0 PAP\n");
+  write(d / "fx.hea", "fx/3 2 125 9 10:20:30 01/02/2003\nfx_1 3\n~ 2\nfx_2 4\n");
+  const std::vector<std::optional<std::int64_t>> null2(2);
+  Expected abp = expected_of(codes(abp1, -32768), 10, 0), pap = expected_of(codes(pap1), 2, 0);
+  append(abp, null2, 0, 0), append(pap, null2, 0, 0);
+  append(abp, codes(abp2, -2048), 100, 5), append(pap, codes(pap2), 4, -3);
+  const fs::path out = d / "fx.h5";
+  ExeRun r = cvsid_run(d, "import wfdb " + q(d / "fx") + " --signals " + q(out));
+  ASSERT_EQ(r.status, 0) << r.err;
+  {
+    const res::File f = res::File::open(out.string(), res::Mode::ReadOnly);
+    EXPECT_EQ(f.read_attr_string("/record", "base_time"), "10:20:30");
+    EXPECT_EQ(f.read_attr_string("/record", "base_date"), "01/02/2003");
+    EXPECT_EQ(f.read_strings("/record/segments/name"), (std::vector<std::string>{"fx_1", "~", "fx_2"}));
+    EXPECT_EQ(f.read_ints("/record/segments/first_frame").data, (std::vector<std::int64_t>{0, 3, 5}));
+    EXPECT_EQ(f.read_ints("/record/segments/n_frames").data, (std::vector<std::int64_t>{3, 2, 4}));
+    expect_dataset(f, 0, abp, "fixed ABP");
+    expect_dataset(f, 1, pap, "fixed PAP");
+    EXPECT_EQ(f.read_ints("/record/calibration/0/first_sample").data, (std::vector<std::int64_t>{0, 5}));
+    EXPECT_EQ(f.read_ints("/record/calibration/0/format").data, (std::vector<std::int64_t>{16, 212}));
+    // The signal's own attributes are the layout's (the first segment's for a fixed layout).
+    EXPECT_EQ(f.read_attr_double("/record/signals/0", "gain"), 10);
+  }
+
+  // Variable layout ABP, PAP, ECG (spf 2): segment 1 (format 80) has ABP and ECG, then a null
+  // segment, segment 2 (format 311) all three with new calibrations, segment 3 (FLAC 516) PAP.
+  write(d / "vl_layout.hea", "vl_layout 3 125 0\n~ 0 1/mmHg 16 0 0 0 0 ABP\n~ 0 1/mmHg 16 0 0 0 0 PAP\n"
+                             "~ 0x2 100/mV 16 0 0 0 0 ECG\n");
+  const std::vector<int> a1{10, -128, 30}, e1{-5, 5, 0, 1, 2, 3};
+  std::vector<int> v1;
+  for (int i = 0; i < 3; ++i) v1.insert(v1.end(), {a1[i], e1[2 * i], e1[2 * i + 1]});
+  write(d / "vl_1.dat", encode_format(80, v1));
+  write(d / "vl_1.hea", "vl_1 2 125 3\nvl_1.dat 80 2(-4)/mmHg 8 0 0 0 0 ABP\nvl_1.dat 80x2 100/mV 8 0 0 0 0 ECG\n");
+  const std::vector<int> a2{500, 511}, p2{-1, -512}, e2{7, 8, 9, -511};
+  std::vector<int> v2;
+  for (int i = 0; i < 2; ++i) v2.insert(v2.end(), {a2[i], p2[i], e2[2 * i], e2[2 * i + 1]});
+  write(d / "vl_2.dat", encode_format(311, v2));
+  write(d / "vl_2.hea", "vl_2 3 125 2\nvl_2.dat 311 5/mmHg 10 0 0 0 0 ABP\nvl_2.dat 311 3(1)/mmHg 10 0 0 0 0 PAP\n"
+                        "vl_2.dat 311x2 200/mV 10 0 0 0 0 ECG\n");
+  const std::vector<int> p3{100, -32768, 300};
+  write(d / "vl_3.flac", encode_flac(16, {p3}));
+  write(d / "vl_3.hea", "vl_3 1 125 3\nvl_3.flac 516 10/mmHg 16 0 0 0 0 PAP\n");
+  write(d / "vl.hea", "vl/5 3 125 10\nvl_layout 0\nvl_1 3\n~ 2\nvl_2 2\nvl_3 3\n");
+  Expected va = expected_of(codes(a1, -128), 2, -4), vp = expected_of(std::vector<std::optional<std::int64_t>>(5), 0, 0);
+  Expected ve = expected_of(codes(e1, -128), 100, 0);
+  append(va, null2, 0, 0), append(ve, std::vector<std::optional<std::int64_t>>(4), 0, 0);
+  append(va, codes(a2, -512), 5, 0), append(vp, codes(p2, -512), 3, 1), append(ve, codes(e2, -512), 200, 0);
+  append(va, std::vector<std::optional<std::int64_t>>(3), 0, 0), append(vp, codes(p3, -32768), 10, 0);
+  append(ve, std::vector<std::optional<std::int64_t>>(6), 0, 0);
+  const fs::path vout = d / "vl.h5";
+  r = cvsid_run(d, "import wfdb " + q(d / "vl") + " --signals " + q(vout));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const res::File f = res::File::open(vout.string(), res::Mode::ReadOnly);
+  EXPECT_EQ(f.read_strings("/record/segments/name"), (std::vector<std::string>{"vl_layout", "vl_1", "~", "vl_2", "vl_3"}));
+  EXPECT_EQ(f.read_ints("/record/segments/n_frames").data, (std::vector<std::int64_t>{0, 3, 2, 2, 3}));
+  expect_dataset(f, 0, va, "variable ABP");
+  expect_dataset(f, 1, vp, "variable PAP");
+  expect_dataset(f, 2, ve, "variable ECG");
+  EXPECT_EQ(f.read_attr_double("/record/signals/2", "fs_hz"), 250);
+  EXPECT_EQ(f.read_ints("/record/calibration/1/format").data, (std::vector<std::int64_t>{311, 516}));
+  EXPECT_EQ(f.read_ints("/record/calibration/2/first_sample").data, (std::vector<std::int64_t>{0, 10}));
+}
+
+TEST(DataWfdbSignals, MimicRecordWithBeatsBesideTheCsv) {
+  const fs::path d = dir("sigmimic");
+  const fs::path out = d / "041s.h5", csv = d / "beats.csv";
+  const ExeRun r = cvsid_run(d, "import wfdb " + q(kMimic / "041s") + " --signals " + q(out) + " --out " + q(csv));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("channel ABP: 24 beats of 25 onsets"));
+  const WfdbRecord rec = read_wfdb(kMimic / "041s");
+  const BeatSeries beats = record_beats(rec);
+  const res::File f = res::File::open(out.string(), res::Mode::ReadOnly);
+  EXPECT_EQ(f.read_attr_string("/record", "base_time"), "8:26:04");
+  EXPECT_EQ(f.read_attr_string("/record", "base_date"), "26/10/1994");
+  EXPECT_EQ(f.read_attr_int("/record", "n_signals"), 7);
+  // Every signal equals the reader's, bit for bit (NaN where the reader has NaN).
+  for (std::size_t k = 0; k < rec.signals.size(); ++k) {
+    const auto x = f.read_doubles("/record/signals/" + std::to_string(k)).data;
+    ASSERT_EQ(x.size(), rec.signals[k].samples.size());
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      const double want = rec.signals[k].samples[i];
+      EXPECT_TRUE(x[i] == want || (std::isnan(x[i]) && std::isnan(want))) << k << " " << i;
+    }
+  }
+  // ABP: the header's first samples (initial values -242 and -715 adu, gain 20, baseline -1600).
+  const auto abp = f.read_doubles("/record/signals/3").data;
+  EXPECT_EQ(abp[0], (-242 + 1600) / 20.0);
+  EXPECT_EQ(abp[1000], (-715 + 1600) / 20.0);
+  EXPECT_EQ(f.read_attr_double("/record/signals/0", "fs_hz"), 500);  // 212x4
+  EXPECT_EQ(f.read_attr_string("/record/beats", "channel"), "ABP");
+  EXPECT_EQ(f.read_attr_int("/record/beats", "signal"), 3);
+  EXPECT_EQ(f.read_attr_int("/record/beats", "n_onsets"), 25);
+  const auto verdict = f.read_ints("/record/beats/verdict").data;
+  ASSERT_EQ(verdict.size(), 24u);
+  for (auto v : verdict) EXPECT_EQ(v, 0);
+  EXPECT_EQ(f.read_strings("/record/beats/verdict_names"),
+            (std::vector<std::string>{"accepted", "clipped", "flat", "pressure", "pulse", "hr", "jump"}));
+  EXPECT_EQ(f.read_doubles("/record/beats/end_s").data, beats.time_s);
+  EXPECT_EQ(f.read_doubles("/record/beats/sbp_mmHg").data, beats.sbp_mmHg);
+  EXPECT_EQ(f.read_doubles("/record/beats/dbp_mmHg").data, beats.dbp_mmHg);
+  const auto sbp_s = f.read_doubles("/record/beats/sbp_s").data;
+  for (std::size_t i = 0; i < sbp_s.size(); ++i) {
+    EXPECT_EQ(abp[static_cast<std::size_t>(std::llround(sbp_s[i] * 125))], beats.sbp_mmHg[i]);
+  }
+  EXPECT_THAT(f.read_root_info().command_line, HasSubstr("--signals"));
+  EXPECT_THAT(f.read_root_info().config, HasSubstr("channel = ABP\n"));
+  const std::string text = read_file_bytes(csv);  // a comment, the header and the 24 beats
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 26);
+}
+
+TEST(DataWfdbSignals, OutputRulesOfEveryCommand) {
+  const fs::path d = dir("sigrules");
+  for (const auto& e : fs::directory_iterator(kMimic)) fs::copy_file(e.path(), d / e.path().filename());
+  const std::string rec = "import wfdb " + q(d / "041s") + " --signals ";
+  auto expect_refused = [&](const std::string& args, const std::string& part) {
+    const ExeRun r = cvsid_run(d, args);
+    EXPECT_EQ(r.status, 2) << args << "\n" << r.err;
+    EXPECT_EQ(r.err.rfind("cvsid: error: ", 0), 0u) << r.err;
+    EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "not one line: " << r.err;
+    EXPECT_THAT(r.err, HasSubstr(part));
+  };
+  // An input of the run (a file of the record) is never an output, --force or not.
+  const std::string hea = read_file_bytes(d / "041s.hea");
+  expect_refused(rec + q(d / "041s.hea") + " --force", "041s.hea");
+  EXPECT_EQ(read_file_bytes(d / "041s.hea"), hea);
+  // A file that is not a cvsid results file, and a results file of another command, need --force.
+  write(d / "notes.h5", "my notes");
+  expect_refused(rec + q(d / "notes.h5"), "notes.h5");
+  EXPECT_EQ(read_file_bytes(d / "notes.h5"), "my notes");
+  ASSERT_EQ(cvsid_run(d, "simulate --model open-loop --beats 2 --out " + q(d / "sim.h5")).status, 0);
+  expect_refused(rec + q(d / "sim.h5"), "without /record");
+  EXPECT_EQ(cvsid_run(d, rec + q(d / "sim.h5") + " --force").status, 0);
+  EXPECT_TRUE(res::File::open((d / "sim.h5").string(), res::Mode::ReadOnly).exists("/record/signals/3"));
+  // A signals file is replaced by the next import; a failed import leaves it as it was.
+  ASSERT_EQ(cvsid_run(d, rec + q(d / "s.h5")).status, 0);
+  ASSERT_EQ(cvsid_run(d, rec + q(d / "s.h5")).status, 0);
+  const std::string before = read_file_bytes(d / "s.h5");
+  expect_refused(rec + q(d / "s.h5") + " --channel NOPE", "no signal named NOPE");
+  EXPECT_EQ(read_file_bytes(d / "s.h5"), before);
+  for (const auto& e : fs::directory_iterator(d)) {
+    const std::string n = e.path().filename().string();
+    EXPECT_TRUE(n.find(".tmp") == std::string::npos && n.find(".part") == std::string::npos) << "left behind: " << n;
+  }
+  expect_refused("import wfdb " + q(d / "041s"), "give --out, --cohort-dir, --signals or several");
 }

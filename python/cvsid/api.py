@@ -336,3 +336,15 @@ def study(config=None, *, text=None, out=None, force=False, threads=1, batch=0):
                                           dict(d["morris"]) if "morris" in d else None)
     return Study(model=d["model"], design=d["design"], config=d["config"], table=table, indices=indices)
 
+
+
+def read_wfdb(record, *, channel=None, beats=True, verify_checksums=True):
+    """A WFDB record ("dir/name", or "dir/name.hea"; multi-segment records included) decoded by
+    the reader of ``cvsid import wfdb``, as a :class:`cvsid.Recording` (signals per rate indexed
+    by time in s, physical units, NaN = invalid sample, gap or null segment), without writing a
+    file: the same content as ``cvsid.read_signals`` of ``cvsid import wfdb RECORD --signals F.h5``.
+
+    beats: detect the beats of the pressure channel (``channel``, or the first of ABP, ART, ...
+    in mmHg; none found = no beats) with the default quality rules; checksum mismatches are in
+    ``Recording.warnings``."""
+    return readers.Recording(_cvsid.read_wfdb(os.fspath(record), channel or "", bool(beats), bool(verify_checksums)))

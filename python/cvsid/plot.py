@@ -2,7 +2,7 @@
 the command behind `cvsid plot` (through scripts/plot.py).
 
 Usage:
-    /usr/bin/python3 -m cvsid.plot F.h5 --out DIR
+    /usr/bin/python3 -m cvsid.plot F.h5 --out DIR [--window T0:T1] [--page S] [--max-pages N]
 
 Prints the path of every PNG written, one per line, on stdout. Warnings (a figure skipped
 because its data are malformed) go to stderr. Exit codes: 0 success (also when F.h5 holds
@@ -24,6 +24,10 @@ Sections (each figure is skipped silently when its datasets are absent):
   /study        study_sobol_<output>, study_morris_<output>, study_<output>_vs_age,
                 study_scatter_<output>
   /tune         tune_metrics, tune_optimum_tracking
+  /record       record_overview (whole record; beat SBP/DBP, rejected beats by reason),
+                record_page_<n> (pressure channel with onsets, SBP/DBP marks, rejected beats shaded
+                by reason; pages of --page s, default 60, at most --max-pages, default 20) or
+                record_window_<t0>-<t1>s with --window T0:T1 (s)
 """
 import argparse
 import os
@@ -131,10 +135,11 @@ def load_unit_attrs(f):
 
 
 class Plotter:
-    def __init__(self, f, out, src):
+    def __init__(self, f, out, src, window=None, page_s=60.0, max_pages=20):
         self.f = f
         self.out = out
         self.src = src
+        self.window, self.page_s, self.max_pages = window, page_s, max_pages
         self.written = []
         self.failed = []
 
@@ -443,6 +448,41 @@ class Plotter:
         self.run("tune_metrics", self.fig_tune_metrics)
         self.run("tune_optimum_tracking", self.fig_tune_optimum)
 
+    # ------------------------------------------------------------------ /record
+    def record(self):
+        if node(self.f, "/record") is None:
+            return
+        from .readers import read_signals
+        rec = []
+        self.run("record", lambda: rec.append(read_signals(self.src)))
+        if not rec:
+            return
+        rec = rec[0]
+        if self.window is not None:
+            T = plots.record_duration(rec)
+            if self.window[0] >= T:
+                fail(f"{self.src}: --window {self.window[0]:g}:{self.window[1]:g} starts after the end of the "
+                     f"record ({T:g} s)")
+        self.run("record_overview", lambda: self.draw(plots.record_overview(rec)))
+        if self.window is None:
+            n = len(plots.record_windows(rec, self.page_s))
+            if n > self.max_pages:
+                sys.stderr.write(f"plot.py: {self.src}: record of {n} pages of {self.page_s:g} s: drew the first "
+                                 f"{self.max_pages} (--max-pages N, or --window T0:T1)\n")
+        self.run("record_pages", lambda: self.draw(plots.record_pages(rec, self.window, self.page_s, self.max_pages)))
+
+
+def parse_window(text):
+    """'T0:T1' (s, 0 <= T0 < T1) -> (T0, T1); None if malformed."""
+    parts = text.split(":")
+    try:
+        t0, t1 = (float(p) for p in parts) if len(parts) == 2 else (None, None)
+    except ValueError:
+        return None
+    if t0 is None or not (np.isfinite(t0) and np.isfinite(t1) and 0 <= t0 < t1):
+        return None
+    return t0, t1
+
 
 def fail(msg):
     sys.stderr.write(f"plot.py: {msg}\n")
@@ -453,7 +493,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="PNG figures of a cvsid results file (schema cvsid-results).")
     ap.add_argument("file", help="results file F.h5")
     ap.add_argument("--out", required=True, help="directory for the PNG files (created if missing)")
+    ap.add_argument("--window", help="a recording (/record): draw only T0:T1 (s) instead of pages")
+    ap.add_argument("--page", type=float, default=60.0, help="a recording: seconds per page (default 60)")
+    ap.add_argument("--max-pages", type=int, default=20, help="a recording: at most this many pages (default 20)")
     a = ap.parse_args(argv)
+    window = None
+    if a.window is not None:
+        window = parse_window(a.window)
+        if window is None:
+            fail(f"--window {a.window!r} must be T0:T1 in seconds with 0 <= T0 < T1")
+    if not (np.isfinite(a.page) and a.page > 0):
+        fail(f"--page {a.page:g} must be > 0 s")
+    if a.max_pages < 1:
+        fail(f"--max-pages {a.max_pages} must be >= 1")
 
     if not os.path.exists(a.file):
         fail(f"{a.file}: no such file")
@@ -483,18 +535,19 @@ def main(argv=None):
         except OSError as e:
             fail(f"{a.out}: cannot create output directory: {e}")
         load_unit_attrs(f)
-        p = Plotter(f, a.out, a.file)
+        p = Plotter(f, a.out, a.file, window, a.page, a.max_pages)
         p.simulation()
         p.batch()
         p.fit()
         p.population()
         p.study()
         p.tune()
+        p.record()
     if p.failed:
         sys.stderr.write(f"plot.py: {a.file}: {len(p.failed)} figure(s) failed: {', '.join(p.failed)}\n")
         return 1
     if not p.written:
-        sys.stderr.write(f"plot.py: {a.file}: nothing to plot (no /simulation, /batch, /fit, /population, /study or /tune data)\n")
+        sys.stderr.write(f"plot.py: {a.file}: nothing to plot (no /simulation, /batch, /fit, /population, /study, /tune or /record data)\n")
     return 0
 
 

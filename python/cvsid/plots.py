@@ -19,6 +19,9 @@ Figure), one per figure; save them with ``fig.savefig(name)`` or show them in a 
     study_sobol(indices), study_morris(indices)   Sobol bars, Morris mu*-sigma per output
     study_vs_age(table), study_scatter(table)     outputs against age by sex, against each factor
     tune_metrics(tune, alpha), tune_tracking(run, alpha)   controller tuning
+    record(rec, window, page_s)          a recording (cvsid.read_wfdb / read_signals): record_overview (whole
+                                         record, beats by verdict), record_pages (pressure with onsets, SBP/DBP
+                                         marks, rejected beats coloured by reason; pages or one window)
 """
 import math
 import os
@@ -988,3 +991,127 @@ def tune_tracking(run, alpha=None):
                  fontsize=12)
     fig.tight_layout()
     return [("tune_optimum_tracking.png", fig)]
+
+
+# ----------------------------------------------------------------------------- recordings
+# Rejected beats are coloured by the detector's reason (data/abp_beats.hpp; the names come
+# from the file, these are only their colours).
+VERDICT_COLOUR = {"clipped": "tab:red", "flat": "tab:gray", "pressure": "tab:purple", "pulse": "tab:orange",
+                  "hr": "tab:brown", "jump": "tab:pink"}
+
+
+def _verdict_colour(v):
+    return VERDICT_COLOUR.get(v, "tab:olive")
+
+
+def record_channel(rec):
+    """The signal k a recording's figures draw: the beats' channel, else the first in mmHg, else 0."""
+    if rec.beats is not None:
+        return int(rec.beats.attrs["signal"])
+    mmhg = [k for k, u in rec.channels["units"].items() if u == "mmHg"]
+    return mmhg[0] if mmhg else int(rec.channels.index[0])
+
+
+def record_duration(rec):
+    return float(rec.attrs["n_frames"]) / float(rec.attrs["fs_hz"])
+
+
+def record_windows(rec, page_s=60.0):
+    """(t0, t1) of the pages of page_s seconds that cover the recording."""
+    T = record_duration(rec)
+    n = max(1, math.ceil(T / page_s - 1e-9))
+    return [(i * page_s, min(T, (i + 1) * page_s)) for i in range(n)]
+
+
+def _record_title(rec, k):
+    ch = rec.channels.loc[k]
+    extra = f", {rec.attrs['base_date']} {rec.attrs.get('base_time', '')}" if rec.attrs.get("base_date") else ""
+    return f"record {rec.attrs['name']}: {ch['name']} ({ch['units']}, {ch['fs_hz']:g} Hz){extra}"
+
+
+def _beat_counts(beats):
+    return ", ".join(f"{v} {n}" for v, n in beats["verdict"].value_counts().items())
+
+
+def record_overview(rec):
+    """The whole recording: its pressure channel (a min/max envelope when long) and, when beats
+    were judged, every beat's SBP and DBP, the rejected ones coloured by their reason."""
+    k = record_channel(rec)
+    s = rec.signal(k)
+    rows = 2 if rec.beats is not None else 1
+    fig, axs = plt.subplots(rows, 1, figsize=(12, 3.4 * rows + 0.6), sharex=True, squeeze=False)
+    ax = axs[0][0]
+    series(ax, s.index.to_numpy(), s.to_numpy(), lw=0.6, color="tab:blue", label=rec.channels.loc[k, "name"])
+    ax.set_ylabel(f"{rec.channels.loc[k, 'name']} ({rec.channels.loc[k, 'units']})")
+    ax.legend(loc="upper right", fontsize=8)
+    if rec.beats is not None:
+        b = rec.beats
+        ax = axs[1][0]
+        ok = b["verdict"] == "accepted"
+        ax.plot(b.loc[ok, "end_s"], b.loc[ok, "sbp_mmHg"], ".", ms=2, color="black", label="SBP (accepted)")
+        ax.plot(b.loc[ok, "end_s"], b.loc[ok, "dbp_mmHg"], ".", ms=2, color="0.5", label="DBP (accepted)")
+        for v, grp in b[~ok].groupby("verdict"):
+            c = _verdict_colour(v)
+            ax.plot(grp["end_s"], grp["sbp_mmHg"], "x", ms=4, color=c, label=f"rejected: {v} ({len(grp)})")
+            ax.plot(grp["end_s"], grp["dbp_mmHg"], "x", ms=4, color=c)
+        ax.set_ylabel("beat SBP / DBP (mmHg)")
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+        ax.set_title(f"{len(b)} judged beats: {_beat_counts(b)}", fontsize=9)
+    axs[-1][0].set_xlabel("time (s)")
+    fig.suptitle(_record_title(rec, k), fontsize=10)
+    fig.tight_layout()
+    return [("record_overview.png", fig)]
+
+
+def _record_window(rec, k, t0, t1, name):
+    s = rec.signal(k)
+    fs = float(rec.channels.loc[k, "fs_hz"])
+    i0, i1 = max(0, int(math.ceil(t0 * fs - 1e-9))), min(len(s), int(math.floor(t1 * fs + 1e-9)) + 1)
+    fig, ax = plt.subplots(figsize=(14, 4.8))
+    t, y = s.index.to_numpy()[i0:i1], s.to_numpy()[i0:i1]
+    series(ax, t, y, lw=0.8, color="tab:blue", label=rec.channels.loc[k, "name"])
+    if rec.beats is not None:
+        b = rec.beats
+        b = b[(b["end_s"] >= t0) & (b["onset_s"] <= t1)]
+        ok = b["verdict"] == "accepted"
+        onsets = np.unique(np.concatenate([b["onset_s"].to_numpy(), b["end_s"].to_numpy()]))
+        onsets = onsets[(onsets >= t0) & (onsets <= t1)]
+        at = np.clip(np.round(onsets * fs).astype(int), 0, len(s) - 1)
+        ax.plot(onsets, s.to_numpy()[at], "o", ms=3.5, mfc="none", color="tab:green", label="beat onset")
+        ax.plot(b.loc[ok, "sbp_s"], b.loc[ok, "sbp_mmHg"], "v", ms=4, color="black", label="SBP")
+        ax.plot(b.loc[ok, "dbp_s"], b.loc[ok, "dbp_mmHg"], "^", ms=4, color="0.45", label="DBP")
+        seen = set()
+        for _, r in b[~ok].iterrows():
+            v = r["verdict"]
+            ax.axvspan(max(t0, r["onset_s"]), min(t1, r["end_s"]), color=_verdict_colour(v), alpha=0.25, lw=0,
+                       label=None if v in seen else f"rejected: {v}")
+            seen.add(v)
+        ax.set_title(f"{len(b)} beats in the window: {_beat_counts(b)}" if len(b) else "no beat in the window",
+                     fontsize=9)
+    ax.set_xlim(t0, t1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(f"{rec.channels.loc[k, 'name']} ({rec.channels.loc[k, 'units']})")
+    headroom(ax, 0.22)
+    ax.legend(loc="upper right", fontsize=8, ncol=4)
+    fig.suptitle(_record_title(rec, k) + f" — {t0:g} to {t1:g} s", fontsize=10)
+    fig.tight_layout()
+    return name, fig
+
+
+def record_pages(rec, window=None, page_s=60.0, max_pages=None):
+    """The pressure channel over time with beat onsets, the SBP / DBP marks of the accepted beats
+    and each rejected beat shaded in its reason's colour: one figure for window=(t0, t1) s, else
+    pages of page_s s over the whole recording (the first max_pages of them when given)."""
+    k = record_channel(rec)
+    if window is not None:
+        t0, t1 = float(window[0]), float(window[1])
+        return [_record_window(rec, k, t0, t1, f"record_window_{safe(f'{t0:g}')}-{safe(f'{t1:g}')}s.png")]
+    wins = record_windows(rec, page_s)
+    if max_pages is not None:
+        wins = wins[:max_pages]
+    return [_record_window(rec, k, t0, t1, f"record_page_{i + 1:03d}.png") for i, (t0, t1) in enumerate(wins)]
+
+
+def record(rec, window=None, page_s=60.0, max_pages=None):
+    """Every figure of a recording: record_overview and record_pages (or the one window)."""
+    return record_overview(rec) + record_pages(rec, window, page_s, max_pages)

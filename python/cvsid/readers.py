@@ -19,6 +19,7 @@ take either.
     read_study_indices(path)         /study/sobol and /study/morris: one row per (factor, output)
     read_tune(path)                  /tune grid: one row per candidate (parameters, metrics, stability)
     read_tune_optimum(path)          /tune/optimum: a dict (values, constraints, reference run frame)
+    read_signals(path)               /record: a Recording (signals per rate, channels, calibration, beats)
 
 Missing numbers are NaN as in the file; a row not committed yet (status -1 of an unfinished
 ``.part`` file) is kept, with its status.
@@ -514,3 +515,121 @@ def read_population(path):
         attrs["sigma_mmHg"], attrs["sigma_se"] = (float(v) for v in g["sigma_mmHg"][()][:2])
         return {"theta": theta, "random": random, "patients": patients, "readings": readings,
                 "iterations": iterations, "selection": selection, "lrt": lrt, "attrs": attrs}
+
+
+# ---- /record (cvsid import wfdb --signals; cvsid.read_wfdb)
+
+
+class Recording:
+    """A decoded recording: the signals of a signals file's /record group or of cvsid.read_wfdb.
+
+    attrs       record attributes: name, fs_hz (frames per second), n_frames, n_signals, and
+                base_time, base_date when the header gives them
+    channels    one row per signal k (its index): name, units, fs_hz, samples_per_frame, gain,
+                baseline, calibrated, format (the header's signal line; multi-segment: the layout's)
+    signals     {fs_hz: DataFrame}: one frame per sampling rate, indexed by time_s (sample i at
+                i / fs_hz), one column per signal at that rate (its name; "name#k" when two
+                signals share a name), physical units, NaN = invalid sample, gap or null segment
+    calibration {k: DataFrame}: one row per stretch of signal k coded with one calibration
+                (first_sample, count, gain, baseline, format); digital value =
+                round(physical * gain + baseline)
+    segments    multi-segment records: one row per segment (name, first_frame, n_frames), else None
+    beats       one row per onset-to-onset interval judged on the channel beats.attrs["channel"]:
+                onset_s, end_s, sbp_mmHg, dbp_mmHg, sbp_s, dbp_s, verdict ("accepted" or the
+                rule that rejected it: clipped, flat, pressure, pulse, hr, jump); None if no
+                pressure channel was analysed
+    comments, warnings   header comments; reader warnings (checksum mismatches)
+    """
+
+    def __init__(self, d):
+        self.attrs = dict(d["attrs"])
+        rows = []
+        for k, s in enumerate(d["signals"]):
+            rows.append({"k": k, **{c: s[c] for c in ("name", "units", "fs_hz", "samples_per_frame", "gain", "baseline",
+                                                     "calibrated", "format")}})
+        cols = ["name", "units", "fs_hz", "samples_per_frame", "gain", "baseline", "calibrated", "format"]
+        self.channels = pd.DataFrame(rows, columns=["k"] + cols).set_index("k")
+        names = [s["name"] for s in d["signals"]]
+        self.column = {k: (n if names.count(n) == 1 else f"{n}#{k}") for k, n in enumerate(names)}
+        by_rate = {}
+        for k, s in enumerate(d["signals"]):
+            by_rate.setdefault(float(s["fs_hz"]), []).append((self.column[k], np.asarray(s["samples"], dtype=float)))
+        self.signals = {}
+        for fs, cols_ in by_rate.items():
+            n = max(len(v) for _, v in cols_)
+            frame = pd.DataFrame({c: v for c, v in cols_}, index=pd.Index(np.arange(n) / fs, name="time_s"))
+            frame.attrs = {"fs_hz": fs, "units": {c: self.channels.loc[k, "units"] for k, c in self.column.items()
+                                                   if c in frame.columns}}
+            self.signals[fs] = frame
+        self.calibration = {k: pd.DataFrame({c: np.asarray(s["calibration"][c]) for c in
+                                             ("first_sample", "count", "gain", "baseline", "format")})
+                            for k, s in enumerate(d["signals"])}
+        seg = d.get("segments")
+        self.segments = None if seg is None else pd.DataFrame({c: list(seg[c]) if c == "name" else np.asarray(seg[c])
+                                                               for c in ("name", "first_frame", "n_frames")})
+        self.beats = None
+        b = d.get("beats")
+        if b is not None:
+            names_ = list(b["verdict_names"])
+            self.beats = pd.DataFrame({c: np.asarray(b[c], dtype=float) for c in
+                                       ("onset_s", "end_s", "sbp_mmHg", "dbp_mmHg", "sbp_s", "dbp_s")})
+            self.beats["verdict"] = [names_[int(v)] for v in np.asarray(b["verdict"])]
+            self.beats.attrs = {k: b[k] for k in ("channel", "signal", "n_onsets", "gaps", "gap_s")}
+        self.comments = list(d.get("comments") or [])
+        self.warnings = list(d.get("warnings") or [])
+
+    def signal(self, which):
+        """Signal k (int) or the signal named `which`, as a Series indexed by time_s."""
+        k = which if isinstance(which, (int, np.integer)) else None
+        if k is None:
+            ks = [i for i, n in self.channels["name"].items() if n == which]
+            if not ks:
+                raise KeyError(f"record {self.attrs.get('name')}: no signal {which!r} "
+                               f"(signals: {', '.join(self.channels['name'])})")
+            k = ks[0]
+        fs = float(self.channels.loc[k, "fs_hz"])
+        return self.signals[fs][self.column[k]]
+
+    def __repr__(self):
+        sig = ", ".join(f"{n} ({u}, {fs:g} Hz)" for n, u, fs in
+                        zip(self.channels["name"], self.channels["units"], self.channels["fs_hz"]))
+        nb = 0 if self.beats is None else int((self.beats["verdict"] == "accepted").sum())
+        return (f"Recording({self.attrs.get('name')}: {self.attrs.get('n_frames')} frames at "
+                f"{self.attrs.get('fs_hz'):g} Hz; {sig}; {nb} accepted beats)")
+
+
+def _record_dict(g):
+    """The dict cvsid._cvsid.read_wfdb returns, from an open /record group g (h5py)."""
+    def ds(path):
+        return g[path][()] if path in g else np.zeros(0)
+
+    attrs = {k: _attr(g, k) for k in g.attrs.keys()}
+    signals = []
+    for k in range(int(attrs.get("n_signals", len(g["signals"])))):
+        d = g[f"signals/{k}"]
+        s = {c: _attr(d, c) for c in ("name", "units", "fs_hz", "samples_per_frame", "gain", "baseline", "calibrated",
+                                      "format")}
+        s["samples"] = d[()]
+        s["calibration"] = {c: ds(f"calibration/{k}/{c}") for c in ("first_sample", "count", "gain", "baseline", "format")}
+        signals.append(s)
+    segments = None
+    if "segments" in g:
+        segments = {"name": _strs(g["segments/name"]), "first_frame": ds("segments/first_frame"),
+                    "n_frames": ds("segments/n_frames")}
+    beats = None
+    if "beats" in g:
+        b = g["beats"]
+        beats = {k: _attr(b, k) for k in b.attrs.keys()}
+        for c in ("onset_s", "end_s", "sbp_mmHg", "dbp_mmHg", "sbp_s", "dbp_s", "verdict"):
+            beats[c] = b[c][()]
+        beats["verdict_names"] = _strs(b["verdict_names"])
+    comments = _strs(g["comments"]) if "comments" in g else []
+    return {"attrs": attrs, "signals": signals, "segments": segments, "beats": beats, "comments": comments,
+            "warnings": []}
+
+
+def read_signals(path):
+    """The /record group of a signals file (``cvsid import wfdb RECORD --signals OUT.h5``) as a
+    :class:`Recording`: the same content cvsid.read_wfdb(RECORD) gives without a file."""
+    with _open(path, "/record") as f:
+        return Recording(_record_dict(f["/record"]))

@@ -61,5 +61,6 @@ class StopObserver final : public Observer {
 void add_simulate(pb::module_& m);
 void add_fit(pb::module_& m);
 void add_study(pb::module_& m);
+void add_wfdb(pb::module_& m);  // python/src/wfdb.cpp: read_wfdb
 
 }  // namespace cvsid::py

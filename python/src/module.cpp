@@ -128,4 +128,5 @@ PYBIND11_MODULE(_cvsid, m) {
   py::add_simulate(m);
   py::add_fit(m);
   py::add_study(m);
+  py::add_wfdb(m);
 }
