@@ -64,7 +64,7 @@ EOF
 run() {
   local label=$1
   shift
-  /usr/bin/time -f "$label: %e s wall, %U s user, %M KB max RSS" "$exe" import wfdb "$work/syn" "$@" 2>&1 |
+  /usr/bin/time -f "$label: %e s wall, %U s user, %S s sys, %M KB max RSS" "$exe" import wfdb "$work/syn" "$@" 2>&1 |
     grep -v "^cvsid import wfdb: patient"
 }
 run "import to CSV   " --out "$work/beats.csv"

@@ -414,6 +414,17 @@ WfdbSignal signal_of(const WfdbSignalSpec& s, double fs_hz, std::vector<double> 
   return out;
 }
 
+// The record-line fields of a (master) header.
+WfdbRecord record_of(const WfdbHeader& h) {
+  WfdbRecord r;
+  r.name = h.record_name;
+  r.fs_hz = h.fs_hz;
+  r.comments = h.comments;
+  r.base_time = h.base_time;
+  r.base_date = h.base_date;
+  return r;
+}
+
 class Reader {
  public:
   Reader(const WfdbLoader& load, const WfdbReadOptions& o, std::string_view display_dir)
@@ -441,13 +452,8 @@ class Reader {
  private:
   WfdbRecord read_single_record(const WfdbHeader& h) {
     SegmentData d = read_segment(h, 0, "");
-    WfdbRecord r;
-    r.name = h.record_name;
-    r.fs_hz = h.fs_hz;
+    WfdbRecord r = record_of(h);
     r.n_frames = d.n_frames;
-    r.comments = h.comments;
-    r.base_time = h.base_time;
-    r.base_date = h.base_date;
     r.warnings = std::move(d.warnings);
     for (std::size_t i = 0; i < h.signals.size(); ++i) {
       const auto& s = h.signals[i];
@@ -629,12 +635,7 @@ class Reader {
   }
 
   WfdbRecord read_multi(const WfdbHeader& m) {
-    WfdbRecord r;
-    r.name = m.record_name;
-    r.fs_hz = m.fs_hz;
-    r.comments = m.comments;
-    r.base_time = m.base_time;
-    r.base_date = m.base_date;
+    WfdbRecord r = record_of(m);
 
     const bool variable = m.segments.front().n_frames == 0;
     std::vector<SegmentData> segs(m.segments.size());

@@ -231,3 +231,15 @@ TEST(Cli, ClosedLoopBatchRunsOnTheLanesKernelByDefaultAndMatchesTightCvodesPerIn
 }
 
 }  // namespace
+
+// `cvsid plot --window/--page/--max-pages` (cli/cmd_plot.cpp): parsed before the plotting script
+// runs, so a bad value is the executable's own one-line error (exit 2), whatever the file.
+TEST(Cli, PlotRecordingOptionsAreCheckedBeforeTheScript) {
+  const std::string plot = "plot '" + h5("any.h5") + "' --out '" + (out_dir() / "png").string() + "' ";
+  for (const std::string w : {"9:3", "5", "a:b", "-1:4", "1:inf", "2:2", "1:2:3"}) {
+    expect_input_error(plot + "--window '" + w + "'", {"plot: --window '" + w + "' must be T0:T1 in seconds with 0 <= T0 < T1"});
+  }
+  expect_input_error(plot + "--page 0", {"plot: --page 0 must be > 0 s"});
+  expect_input_error(plot + "--max-pages 0", {"plot: --max-pages 0 must be >= 1"});
+  expect_input_error(plot + "--window 1:2", {"any.h5: no such results file"});  // a good window: the file's turn
+}
