@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <optional>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
@@ -61,25 +62,32 @@ void add_plot(CLI::App& app, Common&) {
   auto out = std::make_shared<std::string>();
   sub->add_option("file", *file, "results file (.h5) written by cvsid")->required();
   sub->add_option("--out", *out, "directory for the PNG files (created if missing)")->required();
+  // Given values only are passed on: the defaults are the plotting command's (python/cvsid/plot.py).
   struct RecordView {
     std::string window;
-    double page_s = 60;
-    int max_pages = 20;
+    std::optional<double> page_s;
+    std::optional<int> max_pages;
   };
   auto view = std::make_shared<RecordView>();
   sub->add_option("--window", view->window, "a recording (import wfdb --signals): draw only T0:T1 (s), e.g. 120:180");
   sub->add_option("--page", view->page_s, "a recording: seconds per page (default 60)");
   sub->add_option("--max-pages", view->max_pages, "a recording: at most this many pages (default 20)");
   sub->callback([file, out, view] {
-    std::string record_args = " --page " + shortest(view->page_s) + " --max-pages " + std::to_string(view->max_pages);
+    std::string record_args;
     if (!view->window.empty()) {
       const auto [t0, t1] = parse_window(view->window);
       record_args += " --window " + quote(shortest(t0) + ":" + shortest(t1));
     }
-    if (!(std::isfinite(view->page_s) && view->page_s > 0)) {
-      throw InputError("plot: --page " + shortest(view->page_s) + " must be > 0 s");
+    if (view->page_s) {
+      if (!(std::isfinite(*view->page_s) && *view->page_s > 0)) {
+        throw InputError("plot: --page " + shortest(*view->page_s) + " must be > 0 s");
+      }
+      record_args += " --page " + shortest(*view->page_s);
     }
-    if (view->max_pages < 1) throw InputError("plot: --max-pages " + std::to_string(view->max_pages) + " must be >= 1");
+    if (view->max_pages) {
+      if (*view->max_pages < 1) throw InputError("plot: --max-pages " + std::to_string(*view->max_pages) + " must be >= 1");
+      record_args += " --max-pages " + std::to_string(*view->max_pages);
+    }
     if (!std::filesystem::exists(*file)) throw InputError(*file + ": no such results file");
     // Refuses a file that is not HDF5, not cvsid's schema or of a schema_version this build does
     // not know, before the script guesses at its layout.

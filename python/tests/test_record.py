@@ -120,3 +120,11 @@ def test_cvsid_plot_of_a_signals_file(signals_file):
     assert sorted(os.listdir(d)) == ["record_overview.png", "record_page_001.png", "record_window_3-9s.png"]
     code, err = run_exe("plot", out, "--out", d, "--window", "9:3", check=False)
     assert code == 2 and err == "cvsid: error: plot: --window '9:3' must be T0:T1 in seconds with 0 <= T0 < T1\n"
+
+
+def test_cvsid_plot_pages_and_their_limit(signals_file):
+    out, tmp = signals_file
+    d = str(tmp / "pages")
+    _, err = run_exe("plot", out, "--out", d, "--page", "5", "--max-pages", "2")  # 16 s: 4 pages of 5 s
+    assert sorted(os.listdir(d)) == ["record_overview.png", "record_page_001.png", "record_page_002.png"]
+    assert "record of 4 pages of 5 s: drew the first 2 (--max-pages N, or --window T0:T1)" in err
