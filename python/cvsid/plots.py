@@ -1048,14 +1048,16 @@ def record_overview(rec):
         b = rec.beats
         ax = axs[1][0]
         ok = b["verdict"] == "accepted"
-        ax.plot(b.loc[ok, "end_s"], b.loc[ok, "sbp_mmHg"], ".", ms=2, color="black", label="SBP (accepted)")
-        ax.plot(b.loc[ok, "end_s"], b.loc[ok, "dbp_mmHg"], ".", ms=2, color="0.5", label="DBP (accepted)")
+        ms = 4 if len(b) <= 2000 else 1.5  # a day of beats would merge into bands
+        ax.plot(b.loc[ok, "end_s"], b.loc[ok, "sbp_mmHg"], ".", ms=ms, color="black", label="SBP (accepted)")
+        ax.plot(b.loc[ok, "end_s"], b.loc[ok, "dbp_mmHg"], ".", ms=ms, color="0.5", label="DBP (accepted)")
         for v, grp in b[~ok].groupby("verdict"):
             c = _verdict_colour(v)
             ax.plot(grp["end_s"], grp["sbp_mmHg"], "x", ms=4, color=c, label=f"rejected: {v} ({len(grp)})")
             ax.plot(grp["end_s"], grp["dbp_mmHg"], "x", ms=4, color=c)
         ax.set_ylabel("beat SBP / DBP (mmHg)")
-        ax.legend(loc="upper right", fontsize=8, ncol=2)
+        headroom(ax, 0.25)
+        ax.legend(loc="upper right", fontsize=8, ncol=4)
         ax.set_title(f"{len(b)} judged beats: {_beat_counts(b)}", fontsize=9)
     axs[-1][0].set_xlabel("time (s)")
     fig.suptitle(_record_title(rec, k), fontsize=10)
