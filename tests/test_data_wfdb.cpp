@@ -1437,3 +1437,35 @@ TEST(DataWfdbSignals, OutputRulesOfEveryCommand) {
   }
   expect_refused("import wfdb " + q(d / "041s"), "give --out, --cohort-dir, --signals or several");
 }
+
+TEST(DataWfdbSignals, BesideACohortFromOneReadOfTheRecord) {
+  const fs::path d = dir("sigcohort");
+  const std::string args = "import wfdb " + q(kMimic / "041s") + " --signals " + q(d / "s.h5") + " --cohort-dir " +
+                           q(d / "c");
+  // The cohort's arguments are checked before anything is read or written.
+  ExeRun r = cvsid_run(d, args + " --sex M");
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("--age is required with --cohort-dir"));
+  EXPECT_FALSE(fs::exists(d / "s.h5"));
+  EXPECT_FALSE(fs::exists(d / "c" / "patients.csv"));
+  r = cvsid_run(d, args + " --age 70 --sex M --max-hr 96");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const Cohort c = read_cohort(d / "c" / "patients.csv");
+  ASSERT_EQ(c.patients.size(), 1u);
+  const PatientData p = *load_patients(c)[0].data;
+  // The file's accepted beats are the cohort's measurements; the others carry the hr verdict.
+  const res::File f = res::File::open((d / "s.h5").string(), res::Mode::ReadOnly);
+  const auto end = f.read_doubles("/record/beats/end_s").data, sbp = f.read_doubles("/record/beats/sbp_mmHg").data;
+  const auto verdict = f.read_ints("/record/beats/verdict").data;
+  std::vector<double> accepted_end, accepted_sbp;
+  std::size_t hr = 0;
+  for (std::size_t i = 0; i < end.size(); ++i) {
+    if (verdict[i] == 0) accepted_end.push_back(end[i]), accepted_sbp.push_back(sbp[i]);
+    hr += verdict[i] == static_cast<std::int64_t>(BeatVerdict::kHr) ? 1 : 0;
+  }
+  EXPECT_EQ(accepted_end, p.measurements.time_s);
+  EXPECT_EQ(accepted_sbp, p.measurements.sbp_mmHg);
+  EXPECT_GT(hr, 0u);
+  EXPECT_EQ(hr + accepted_end.size(), end.size());
+  EXPECT_THAT(f.read_root_info().config, HasSubstr("max_hr_bpm = 96\n"));
+}
