@@ -8,6 +8,8 @@
 //   part 1      the bytes of every signal file the headers name
 //   part 2...   segment headers, handed out in the order the reader asks for them
 // The only acceptable failure is cvsid::InputError; anything else escapes to libFuzzer.
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <map>
@@ -64,6 +66,25 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         b = detect_beats(s.samples, s.fs_hz);
       }
       if (b.time_s.size() != b.sbp_mmHg.size() || b.time_s.size() != b.hr_bpm.size()) __builtin_trap();
+      // Every judged interval is listed once, accepted or with its reason (import wfdb --signals).
+      if (b.intervals.size() != b.time_s.size() + b.n_rejected) __builtin_trap();
+      for (const auto& x : b.intervals) {
+        if (!(x.onset_s < x.end_s && x.sbp_s >= x.onset_s && x.sbp_s <= x.end_s && x.dbp_mmHg <= x.sbp_mmHg)) {
+          __builtin_trap();
+        }
+      }
+      // Each stretch's calibration gives the digital codes back (round(x * gain + baseline)).
+      for (const auto& span : s.adc) {
+        const auto end = std::min<std::int64_t>(span.first + span.count, static_cast<std::int64_t>(s.samples.size()));
+        for (std::int64_t k = span.first; k < end; ++k) {
+          const double x = s.samples[static_cast<std::size_t>(k)];
+          if (std::isfinite(x) && std::abs(x * span.gain + static_cast<double>(span.baseline) -
+                                           std::round(x * span.gain + static_cast<double>(span.baseline))) > 1e-6 *
+                                      std::max(1.0, std::abs(x * span.gain))) {
+            __builtin_trap();
+          }
+        }
+      }
       if (!b.time_s.empty()) {
         const InputSeries in = beat_inputs(b, b.time_s.back(), 1.0, 10.0);
         for (double h : in.hr_bpm) {
