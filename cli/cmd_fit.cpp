@@ -302,12 +302,26 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--candidates", a->candidates,
                   "--population: candidate free sets separated by ';', each the --random parameters plus shared ones, "
                   "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
+  sub->add_option("--vpc", a->vpc,
+                  "--population: visual predictive check with N replicates simulated from the fitted model (0: none)")
+      ->check(CLI::Range(0, 100000));
+  sub->add_option("--vpc-strata", a->vpc_strata, "--population: stratify the VPC by a manifest column (sex, site)");
+  sub->add_option("--vpc-bins", a->vpc_bins,
+                  "--population: VPC bins: reading (the k-th reading of each patient, default) or time:N (N equal-count "
+                  "time bins)");
+  sub->add_option("--bootstrap", a->bootstrap,
+                  "--population: case-resampling bootstrap with B replicates, percentile intervals (0: none)")
+      ->check(CLI::Range(0, 100000));
+  sub->add_option("--seed", a->seed, "--population: seed of the VPC and bootstrap draws (default 1)")
+      ->check(CLI::Range(std::int64_t{0}, INT64_MAX));
   sub->callback([a, sub, &common] {
     std::vector<std::string> given;
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) given.push_back(o->get_name());
     const FitArgs m = a->config.empty() ? *a : merge_fit_args(read_fit_config(a->config), *a, given);
     const bool population = m.population || !m.candidates.empty();
+    if (!population && (m.vpc > 0 || m.bootstrap > 0 || !m.vpc_strata.empty()))
+      throw InputError("--vpc/--vpc-strata/--bootstrap: diagnose population fits; they need --population");
     if (!population) {
       for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
                                  std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})

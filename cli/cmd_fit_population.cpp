@@ -22,6 +22,7 @@
 #include "core/params.hpp"
 #include "data/cohort.hpp"
 #include "cli/fit_config.hpp"
+#include "cli/population_diagnostics.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/fit_job.hpp"
 #include "fitting/population.hpp"
@@ -151,9 +152,15 @@ fitting::PopulationCheckpoint from_table(const results::PopulationCheckpointTabl
   return c;
 }
 
-fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads, bool lead,
-                                   fitting::PopulationComm* comm, const fitting::PopulationCheckpoint* resume,
-                                   std::function<void(const fitting::PopulationCheckpoint&)> on_checkpoint) {
+// A candidate's patients and options, as fit_population takes them.
+struct SpecJob {
+  std::vector<fitting::PopulationPatient> patients;
+  fitting::PopulationOptions opt;
+};
+
+SpecJob make_job(const Spec& s, const Resolved& rs, const FitArgs& a, int threads, bool lead,
+                 fitting::PopulationComm* comm, const fitting::PopulationCheckpoint* resume,
+                 std::function<void(const fitting::PopulationCheckpoint&)> on_checkpoint) {
   const auto& pts = rs.cohort.patients;
   std::vector<int> idx = s.random;
   idx.insert(idx.end(), s.shared.begin(), s.shared.end());
@@ -206,7 +213,30 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
     };
     patients.push_back({make, std::move(X)});
   }
-  return fitting::fit_population(patients, o);
+  return {std::move(patients), std::move(o)};
+}
+
+fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads, bool lead,
+                                   fitting::PopulationComm* comm, const fitting::PopulationCheckpoint* resume,
+                                   std::function<void(const fitting::PopulationCheckpoint&)> on_checkpoint) {
+  const SpecJob job = make_job(s, rs, a, threads, lead, comm, resume, std::move(on_checkpoint));
+  return fitting::fit_population(job.patients, job.opt);
+}
+
+// What eta is plotted against: age and sex, then every other covariate term (its value).
+void covariate_table(const Spec& s, const Resolved& rs, DiagnosticsRun& run) {
+  run.covariate_names = {"age", "sex_female"};
+  std::vector<const Term*> extra;
+  for (const auto& terms : s.terms)
+    for (const auto& t : terms)
+      if (t.label != "age" && t.label != "sex" &&
+          std::find(run.covariate_names.begin(), run.covariate_names.end(), t.label) == run.covariate_names.end())
+        run.covariate_names.push_back(t.label), extra.push_back(&t);
+  for (const auto& p : rs.cohort.patients) {
+    const double vars[] = {p.age, p.sex == 'F' ? 1.0 : 0.0};
+    run.covariates.insert(run.covariates.end(), {vars[0], vars[1]});
+    for (const Term* t : extra) run.covariates.push_back(t->formula.eval(vars));
+  }
 }
 
 results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec& s, const Resolved& rs,
@@ -386,6 +416,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   }
   rs.cohort = data::read_cohort(a.cohort);
   const auto& pts = rs.cohort.patients;
+  check_diagnostics_args(a, rs.cohort);
 
   // The resolved configuration (a fit.toml that reruns this fit).
   std::ostringstream cfg;
@@ -395,6 +426,8 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
       << "\nintegrator = \"" << to_string(rs.integrator) << "\"\nrtol = " << shortest(rs.co.rtol)
       << "\natol = " << shortest(rs.co.atol) << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")
+      << "\nvpc = " << a.vpc << "\nvpc_strata = " << studies::toml_quoted(a.vpc_strata)
+      << "\nvpc_bins = " << studies::toml_quoted(a.vpc_bins) << "\nbootstrap = " << a.bootstrap << "\nseed = " << a.seed
       << "\n[bounds]\n";
   for (const Spec& s : specs)
     for (int i : s.random) cfg << rs.table[i].name << " = [" << shortest(rs.bounds[i].first) << ", " << shortest(rs.bounds[i].second) << "]\n";
@@ -485,11 +518,18 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
                    fits.back().aic, fits.back().message.c_str());
   }
-  if (!lead) return;  // every rank holds the same result; rank 0 writes it
-  size_t best = 0;
+  size_t best = 0;  // every rank holds the same results, so chooses the same
   for (size_t c = 1; c < fits.size(); ++c)
     if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  // Diagnostics of the chosen fit (fitting/population_diagnostics.hpp), on every rank.
+  const SpecJob job = make_job(specs[best], rs, a, threads, false, comm.get(), nullptr, nullptr);
+  DiagnosticsRun drun{&job.patients, &job.opt, &fits[best], &rs.cohort, {}, {}, threads, comm.get(), lead,
+                      lead ? &*file : nullptr, settings_hash};
+  covariate_table(specs[best], rs, drun);
+  const results::PopulationDiagnosticsTable diagnostics = run_population_diagnostics(a, drun);
+  if (!lead) return;  // rank 0 writes
   results::PopulationTable t = to_table(fits[best], specs[best], rs, a);
+  t.diagnostics = &diagnostics;
   if (!a.candidates.empty()) {
     t.selection_mode = "population";
     t.chosen = specs[best].name;

@@ -53,7 +53,7 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates"});
+                  "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -76,6 +76,11 @@ FitArgs read_fit_config(const std::string& path) {
   list("fixed", a.fixed, ',');
   list("candidates", a.candidates, ';');
   a.covariates = rd.string(t, "covariates", "covariates", "");
+  a.vpc = static_cast<int>(rd.integer(t, "vpc", "vpc", a.vpc, 0, 100000));
+  a.bootstrap = static_cast<int>(rd.integer(t, "bootstrap", "bootstrap", a.bootstrap, 0, 100000));
+  a.seed = rd.integer(t, "seed", "seed", a.seed, 0, INT64_MAX);
+  a.vpc_strata = rd.string(t, "vpc_strata", "vpc_strata", "");
+  a.vpc_bins = rd.string(t, "vpc_bins", "vpc_bins", a.vpc_bins);
   a.site = rd.string(t, "site", "site", "", {"ao", "sa", "manifest"});
   if (a.site == "manifest") a.site.clear();
   a.multistart = static_cast<int>(rd.integer(t, "multistart", "multistart", a.multistart, 1, 100000));
@@ -135,6 +140,8 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--warm-start", warm_pilots)
   CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)
   CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates)
+  CVSID_FLAG("--vpc", vpc) CVSID_FLAG("--vpc-strata", vpc_strata) CVSID_FLAG("--vpc-bins", vpc_bins)
+  CVSID_FLAG("--bootstrap", bootstrap) CVSID_FLAG("--seed", seed)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

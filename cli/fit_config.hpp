@@ -5,13 +5,14 @@
 // fit.toml keys are the flag names without "--" and with '_' for '-' (cohort, model, free, site,
 // multistart, global, profile, sigma, integrator, rtol, atol, sens_errcon, trial_runs, max_iterations,
 // function_tolerance, parameter_tolerance, until, warm_start, threads, out, resume; population,
-// random, fixed, covariates, candidates), plus the tables
+// random, fixed, covariates, candidates, vpc, vpc_strata, vpc_bins, bootstrap, seed), plus the tables
 // [params] NAME = VALUE (= --set NAME=VALUE) and [bounds] NAME = [LOW, HIGH] (= --bounds
 // NAME=LOW:HIGH). `free` is "K2,T1" or ["K2", "T1"]. A flag given on the command line overrides
 // the file's value (--set and --bounds per parameter name).
 #pragma once
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <vector>
@@ -39,6 +40,11 @@ struct FitArgs {
   // --random K2, --fixed k_w,k_v, --covariates "K2: age, sex", --candidates "K2,k_v; K2,k_w".
   bool population = false;
   std::string random, fixed, covariates, candidates;
+  // Diagnostics of the population fit (fitting/population_diagnostics.hpp): --vpc N replicates,
+  // --vpc-strata COLUMN, --vpc-bins reading|time:N, --bootstrap B replicates, --seed S.
+  int vpc = 0, bootstrap = 0;
+  std::string vpc_strata, vpc_bins = "reading";
+  std::int64_t seed = 1;
 };
 
 // --warm-start / warm_start: "none" -> 0, "pilot" -> kDefaultPilots, "pilot:N" (N >= 1) -> N.

@@ -9,5 +9,6 @@ target_link_libraries(cvsid_results PRIVATE HDF5::HDF5)
 target_sources(cvsid_results PRIVATE tune_io.cpp)  # /tune (cvsid tune)
 target_sources(cvsid_results PRIVATE fit_io.cpp)
 target_sources(cvsid_results PRIVATE population_io.cpp)  # /population (cvsid fit --population)
+target_sources(cvsid_results PRIVATE population_diagnostics_io.cpp)  # /population/diagnostics: VPC, GOF, bootstrap
 target_sources(cvsid_results PRIVATE batch_io.cpp)  # /batch (cvsid simulate --batch)
 target_sources(cvsid_results PRIVATE study_io.cpp)  # /study (cvsid study)

@@ -125,6 +125,7 @@ void write_population(File& f, const PopulationTable& t) {
       f.write_doubles(cg + "/lrt_p_value", t.lrt_p_value);
     }
   }
+  if (t.diagnostics) write_population_diagnostics(f, kG + "/diagnostics", *t.diagnostics);
   f.flush();
 }
 

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "results/h5file.hpp"
+#include "results/population_diagnostics_io.hpp"
 
 namespace cvsid::results {
 
@@ -56,6 +57,8 @@ struct PopulationTable {
   std::vector<std::string> lrt_smaller, lrt_larger;                         // (L)
   std::vector<std::int64_t> lrt_df;
   std::vector<double> lrt_statistic, lrt_p_value;
+  // /population/diagnostics (results/population_diagnostics_io.hpp); null: none written
+  const PopulationDiagnosticsTable* diagnostics = nullptr;
 };
 
 // Writes /population (replacing nothing: the group must not exist) and flushes.

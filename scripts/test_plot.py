@@ -253,6 +253,112 @@ def write_tune(path, by_index=False):
         o["u"] = 0.97 * (95 + 10 * np.sin(t / 150))
 
 
+def write_population(path, diagnostics=True):
+    """/population of 12 patients, K2 random with an age term, 2 readings each (rest, peak), and
+    /population/diagnostics with a VPC stratified by sex and a 5-replicate bootstrap."""
+    rng = np.random.default_rng(5)
+    n, m = 12, 24
+    sex = ["M" if i % 2 else "F" for i in range(n)]
+    age = np.linspace(30, 70, n)
+    eta = rng.normal(0, 0.3, (n, 1))
+    with new_file(path) as f:
+        g = f.create_group("population")
+        g.attrs["population_version"] = 2
+        g.attrs["outer_iterations"] = 3
+        g.attrs["m2ll"] = 100.0
+        strings(g, "theta_names", ["K2:intercept", "K2:age"])
+        strings(g, "theta_kind", ["covariate", "covariate"])
+        strings(g, "theta_param", ["K2", "K2"])
+        strings(g, "theta_term", ["intercept", "age - 40"])
+        for k, v in (("theta", [-0.7, -0.01]), ("theta_se", [0.05, 0.004]), ("theta_ci95_low", [-0.8, -0.018]),
+                     ("theta_ci95_high", [-0.6, -0.002])):
+            g[k] = np.array(v)
+        g["theta_cov"] = np.diag([0.0025, 1.6e-5])
+        strings(g, "random_names", ["K2"])
+        for k, v in (("omega", 0.3), ("omega_se", 0.05), ("omega_ci95_low", 0.2), ("omega_ci95_high", 0.4),
+                     ("shrinkage", 0.2)):
+            g[k] = np.array([v])
+        g["sigma_mmHg"] = np.array([5.0, 0.5, 4.1, 6.1])
+        g["m2ll_trace"] = np.array([120.0, 105.0, 100.0])
+        g["outer_wall_s"] = np.ones(3)
+        g["step_halvings"] = np.zeros(3, int)
+        g["step_extrapolation"] = np.ones(3)
+        p = g.create_group("patients")
+        strings(p, "patient_id", [f"P{i}" for i in range(n)])
+        p["age"] = age
+        strings(p, "sex", sex)
+        p["status"] = np.zeros(n, int)
+        strings(p, "message", [""] * n)
+        p["n_readings"] = np.full(n, 2)
+        p["n_simulations"] = np.full(n, 9)
+        p["rmse_mmHg"] = np.full(n, 4.0)
+        pop = np.exp(-0.7 - 0.01 * (age - 40))[:, None]
+        p["eta"] = eta
+        p["eta_se"] = np.full((n, 1), 0.1)
+        p["individual"] = pop * np.exp(eta)
+        p["population"] = pop
+        p["population_ci95_low"] = pop * 0.9
+        p["population_ci95_high"] = pop * 1.1
+        r = g.create_group("readings")
+        r["patient_index"] = np.repeat(np.arange(n), 2)
+        strings(r, "kind", ["SBP", "DBP"] * n)
+        r["time_s"] = np.tile([15.0, 60.0], n)
+        obs = np.tile([130.0, 80.0], n) + rng.normal(0, 5, m)
+        r["observed"] = obs
+        r["ipred"] = obs + rng.normal(0, 3, m)
+        r["pred"] = obs + rng.normal(0, 6, m)
+        if not diagnostics:
+            return
+        d = g.create_group("diagnostics")
+        d.attrs["diagnostics_version"] = 1
+        d.attrs["eps_shrinkage"] = 0.1
+        d["pred_sim"] = obs + rng.normal(0, 6, m)
+        d["cwres"] = rng.normal(0, 1, m)
+        d["iwres"] = rng.normal(0, 1, m)
+        strings(d, "patient_message", [""] * n)
+        strings(d, "covariate_names", ["age", "sex_female"])
+        d["covariates"] = np.column_stack([age, [1.0 if s == "F" else 0.0 for s in sex]])
+        d["eta_shrinkage_sd"] = np.array([0.2])
+        d["eta_shrinkage_var"] = np.array([0.36])
+        d["omega_rse"] = np.array([0.17])
+        d["theta_rse"] = np.array([0.07, 0.4])
+        # VPC: strata F, M x kinds DBP, SBP x 1 stage = 4 bins, 10 replicates
+        v = d.create_group("vpc")
+        v.attrs["replicates"] = 10
+        v.attrs["coverage90"] = 0.9
+        V = 4
+        strings(v, "stratum", ["F", "F", "M", "M"])
+        strings(v, "kind", ["DBP", "SBP"] * 2)
+        v["stage"] = np.zeros(V, int)
+        for k in ("time_s_low", "time_s_high", "time_s_median"):
+            v[k] = np.full(V, 15.0)
+        v["n_obs"] = np.full(V, 6)
+        v["inside90"] = np.full(V, 0.9)
+        base = np.array([[70.0, 80, 90], [120, 130, 140]] * 2)
+        v["observed"] = base + 1
+        v["simulated_low"] = base - 4
+        v["simulated_median"] = base
+        v["simulated_high"] = base + 4
+        v["replicate"] = base[:, None, :] + rng.normal(0, 2, (V, 10, 3))
+        d["vpc_bin"] = np.tile([0, 1], n)
+        b = d.create_group("bootstrap")
+        b.attrs["n_used"] = 5
+        names = ["K2:intercept", "K2:age", "omega:K2", "sigma"]
+        strings(b, "param_names", names)
+        b["estimate"] = np.array([-0.7, -0.01, 0.3, 5.0])
+        b["asymptotic_ci95_low"] = np.array([-0.8, -0.018, 0.2, 4.1])
+        b["asymptotic_ci95_high"] = np.array([-0.6, -0.002, 0.4, 6.1])
+        b["percentile_ci95_low"] = np.array([-0.82, -0.02, 0.18, 4.0])
+        b["median"] = np.array([-0.7, -0.01, 0.29, 5.0])
+        b["percentile_ci95_high"] = np.array([-0.61, 0.0, 0.41, 6.3])
+        b["replicate_index"] = np.arange(5)
+        b["replicate_converged"] = np.ones(5, int)
+        b["replicate_m2ll"] = np.full(5, 100.0)
+        strings(b, "replicate_message", ["converged"] * 5)
+        b["replicate_estimate"] = b["estimate"][()][None, :] + rng.normal(0, 0.01, (5, 4))
+        b["replicate_sample"] = rng.integers(0, n, (5, n))
+
+
 def run_plot(h5, out):
     return subprocess.run([sys.executable, PLOT, h5, "--out", out], capture_output=True, text=True)
 
@@ -343,6 +449,13 @@ def main():
         t.kind("study_covariates", write_study, ["study_peak_sbp_ao_vs_age.png", "study_sobol_mean_emax.png"],
                covariate_group=True)
         t.kind("tune", write_tune, ["tune_metrics.png", "tune_optimum_tracking.png"])
+        pop_figs = ["population_K2_vs_age.png", "population_obs_vs_pred.png", "population_residuals_vs_age.png"]
+        t.kind("population", write_population,
+               pop_figs + ["population_vpc_F_DBP.png", "population_vpc_F_SBP.png", "population_vpc_M_DBP.png",
+                           "population_vpc_M_SBP.png", "population_cwres.png", "population_eta_qq.png",
+                           "population_eta_vs_covariates.png", "population_bootstrap.png"])
+        t.kind("population_without_diagnostics", write_population, pop_figs,
+               absent=["population_cwres.png", "population_eta_qq.png"], diagnostics=False)
         t.kind("tune_by_index", write_tune, ["tune_metrics.png", "tune_optimum_tracking.png"], by_index=True)
 
         def killed_study(p):  # a killed run: outputs and status shorter than samples

@@ -589,7 +589,7 @@ TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
     ASSERT_EQ(names, b.list(g)) << g;
     for (const auto& n : names) {
       const std::string p = g + "/" + n;
-      if (n == "patients" || n == "readings" || n == "outer_wall_s") continue;
+      if (n == "patients" || n == "readings" || n == "diagnostics" || n == "outer_wall_s") continue;  // diagnostics: test_population_diagnostics
       ++compared;
       if (strings.count(n))
         EXPECT_EQ(a.read_strings(p), b.read_strings(p)) << p;

@@ -13,8 +13,8 @@ need only h5py, pandas and matplotlib, so they import without it.
 """
 from .readers import (SchemaError, read_batch, read_batch_readings, read_fit, read_fit_correlation,  # noqa: F401
                       read_fit_profiles, read_fit_starts, read_fit_traces, read_root, read_simulation,
-                      read_population, read_simulation_readings, read_study, read_study_indices, read_tune,
-                      read_tune_optimum)
+                      read_population, read_population_diagnostics, read_simulation_readings, read_study,
+                      read_study_indices, read_tune, read_tune_optimum)
 
 # The names of cvsid.api, which imports the compiled module: loaded on first use (PEP 562), so
 # `import cvsid` and the readers work where the module was not built (cvsid plot).

@@ -340,6 +340,9 @@ class Plotter:
             return
         from . import population, readers
         self.run("population", lambda: self.draw(population.figures(readers.read_population(self.src))))
+        if node(self.f, "/population/diagnostics") is not None:
+            self.run("population_diagnostics",
+                     lambda: self.draw(population.diagnostic_figures(readers.read_population_diagnostics(self.src))))
 
     # ------------------------------------------------------------------ /study
     def study_indices(self, group, keys):

@@ -514,3 +514,75 @@ def read_population(path):
         attrs["sigma_mmHg"], attrs["sigma_se"] = (float(v) for v in g["sigma_mmHg"][()][:2])
         return {"theta": theta, "random": random, "patients": patients, "readings": readings,
                 "iterations": iterations, "selection": selection, "lrt": lrt, "attrs": attrs}
+
+
+def read_population_diagnostics(path):
+    """/population/diagnostics (cvsid fit --population; docs/schema.md): a dict of DataFrames —
+    "readings" (/population/readings with pred_sim, cwres, iwres, vpc_bin), "patients"
+    (patient_id, sex, message, the covariates by name and per random parameter P: P_eta),
+    "random" (param, omega, eta_shrinkage_sd, eta_shrinkage_var, omega_rse), "theta" (name,
+    estimate, rse), "vpc" (one row per bin: stratum, kind, stage, time_s_low/high/median, n_obs,
+    inside90 and for q in p05, p50, p95: obs_q, sim_q_low, sim_q, sim_q_high; empty without
+    --vpc), "vpc_replicates" (bin, replicate, p05, p50, p95), "bootstrap" (param, estimate,
+    asymptotic_low/high, percentile_low, median, percentile_high; empty without --bootstrap),
+    "bootstrap_replicates" (index, converged, m2ll, message and one column per parameter) — and
+    "attrs" (the subgroup's attributes; vpc_* and bootstrap_* from their groups)."""
+    with _open(path, "/population") as f:
+        g = f["/population"]
+        if "diagnostics" not in g:
+            raise SchemaError(f"{path}: /population has no diagnostics group")
+        d = g["diagnostics"]
+        r = g["readings"]
+        readings = pd.DataFrame({"patient_index": r["patient_index"][()], "kind": _strs(r["kind"]),
+                                 "time_s": r["time_s"][()], "observed": r["observed"][()], "pred": r["pred"][()],
+                                 "ipred": r["ipred"][()], "pred_sim": d["pred_sim"][()], "cwres": d["cwres"][()],
+                                 "iwres": d["iwres"][()], "vpc_bin": d["vpc_bin"][()]})
+        p = g["patients"]
+        patients = pd.DataFrame({"patient_id": _strs(p["patient_id"]), "sex": _strs(p["sex"]),
+                                 "status": p["status"][()], "message": _strs(d["patient_message"])})
+        cov = np.atleast_2d(d["covariates"][()]) if len(patients) else np.zeros((0, 0))
+        for j, name in enumerate(_strs(d["covariate_names"])):
+            patients[name] = cov[:, j]
+        rn = _strs(g["random_names"])
+        eta = np.atleast_2d(p["eta"][()]) if len(patients) else np.zeros((0, len(rn)))
+        for j, name in enumerate(rn):
+            patients[f"{name}_eta"] = eta[:, j]
+        random = pd.DataFrame({"param": rn, "omega": g["omega"][()], "eta_shrinkage_sd": d["eta_shrinkage_sd"][()],
+                               "eta_shrinkage_var": d["eta_shrinkage_var"][()], "omega_rse": d["omega_rse"][()]})
+        theta = pd.DataFrame({"name": _strs(g["theta_names"]), "estimate": g["theta"][()], "rse": d["theta_rse"][()]})
+        attrs = {k: _attr(d, k) for k in d.attrs.keys()}
+        vpc, vpc_reps = pd.DataFrame(), pd.DataFrame()
+        if "vpc" in d:
+            v = d["vpc"]
+            attrs.update({f"vpc_{k}": _attr(v, k) for k in v.attrs.keys()})
+            vpc = pd.DataFrame({"stratum": _strs(v["stratum"]), "kind": _strs(v["kind"]), "stage": v["stage"][()],
+                                "time_s_low": v["time_s_low"][()], "time_s_high": v["time_s_high"][()],
+                                "time_s_median": v["time_s_median"][()], "n_obs": v["n_obs"][()],
+                                "inside90": v["inside90"][()]})
+            for q, tag in enumerate(("p05", "p50", "p95")):
+                vpc[f"obs_{tag}"] = v["observed"][()][:, q]
+                vpc[f"sim_{tag}_low"] = v["simulated_low"][()][:, q]
+                vpc[f"sim_{tag}"] = v["simulated_median"][()][:, q]
+                vpc[f"sim_{tag}_high"] = v["simulated_high"][()][:, q]
+            rep = v["replicate"][()]
+            nb, nk = rep.shape[0], rep.shape[1]
+            vpc_reps = pd.DataFrame({"bin": np.repeat(np.arange(nb), nk), "replicate": np.tile(np.arange(nk), nb),
+                                     "p05": rep[:, :, 0].ravel(), "p50": rep[:, :, 1].ravel(),
+                                     "p95": rep[:, :, 2].ravel()})
+        boot, boot_reps = pd.DataFrame(), pd.DataFrame()
+        if "bootstrap" in d:
+            b = d["bootstrap"]
+            attrs.update({f"bootstrap_{k}": _attr(b, k) for k in b.attrs.keys()})
+            names = _strs(b["param_names"])
+            boot = pd.DataFrame({"param": names, "estimate": b["estimate"][()],
+                                 "asymptotic_low": b["asymptotic_ci95_low"][()],
+                                 "asymptotic_high": b["asymptotic_ci95_high"][()],
+                                 "percentile_low": b["percentile_ci95_low"][()], "median": b["median"][()],
+                                 "percentile_high": b["percentile_ci95_high"][()]})
+            est = np.atleast_2d(b["replicate_estimate"][()])
+            boot_reps = pd.DataFrame({"index": b["replicate_index"][()], "converged": b["replicate_converged"][()],
+                                      "m2ll": b["replicate_m2ll"][()], "message": _strs(b["replicate_message"])})
+            for j, name in enumerate(names):
+                boot_reps[name] = est[:, j] if len(boot_reps) else []
+        return {"readings": readings, "patients": patients, "random": random, "theta": theta, "vpc": vpc,
+                "vpc_replicates": vpc_reps, "bootstrap": boot, "bootstrap_replicates": boot_reps, "attrs": attrs}

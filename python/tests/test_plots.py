@@ -203,3 +203,47 @@ def test_population_frames_and_figures(tmp_path):
     from cvsid import population
     assert names(population.figures(pop)) == ["population_K2_vs_age.png", "population_obs_vs_pred.png",
                                               "population_residuals_vs_age.png"]
+
+
+def test_population_diagnostics_frames_figures_and_bootstrap_resume(tmp_path):
+    # The 6 synthetic patients' first 20 s, K2 random: a VPC by sex and a 3-replicate bootstrap.
+    import h5py
+    out = str(tmp_path / "pop.h5")
+    args = ["--threads", "2", "fit", "--population", "--cohort", os.path.join(SYNTHETIC, "patients.csv"), "--until",
+            "20", "--random", "K2", "--vpc", "20", "--vpc-strata", "sex", "--bootstrap", "3", "--seed", "11"]
+    run_exe(*args, "--out", out)
+    pop = cvsid.read_population(out)
+    d = cvsid.read_population_diagnostics(out)
+    r = d["readings"]
+    assert len(r) == len(pop["readings"]) and np.isfinite(r["cwres"]).all() and np.isfinite(r["pred_sim"]).all()
+    # IWRES = (observed - IPRED) / sigma (docs/schema.md)
+    assert list(r["iwres"]) == pytest.approx(list((r["observed"] - r["ipred"]) / pop["attrs"]["sigma_mmHg"]), rel=1e-9)
+    v = d["vpc"]
+    assert set(v["stratum"]) == set(pop["patients"]["sex"]) and set(v["kind"]) == {"SBP", "DBP"}
+    assert v["n_obs"].sum() == len(r) and set(r["vpc_bin"]) == set(range(len(v)))
+    assert (v["sim_p05_low"] <= v["sim_p05_high"]).all() and (v["sim_p05"] <= v["sim_p95"]).all()
+    assert len(d["vpc_replicates"]) == 20 * len(v)
+    assert d["attrs"]["vpc_replicates"] == 20 and 0 <= d["attrs"]["vpc_coverage90"] <= 1
+    b = d["bootstrap"]
+    assert list(b["param"]) == ["K2:intercept", "omega:K2", "sigma"]
+    assert (b["percentile_low"] <= b["median"]).all() and (b["median"] <= b["percentile_high"]).all()
+    reps = d["bootstrap_replicates"]
+    assert list(reps["index"]) == [0, 1, 2]
+    from cvsid import population
+    assert names(population.diagnostic_figures(d)) == [
+        "population_vpc_F_DBP.png", "population_vpc_F_SBP.png", "population_vpc_M_DBP.png", "population_vpc_M_SBP.png",
+        "population_cwres.png", "population_eta_qq.png", "population_eta_vs_covariates.png", "population_bootstrap.png"]
+
+    # A run killed after two bootstrap replicates (its OUT.part has them, no /population yet):
+    # --resume runs only the third, and the file ends as the uninterrupted one.
+    part = out + ".part"
+    os.replace(out, part)
+    with h5py.File(part, "a") as f:
+        del f["population"]
+        del f["population_progress/bootstrap/replicate_000002"]
+    _, err = run_exe(*args, "--resume", "--out", out)
+    assert "2 bootstrap replicate(s) already done" in err and "bootstrap replicate 3/3" in err
+    assert "bootstrap replicate 1/3" not in err
+    again = cvsid.read_population_diagnostics(out)["bootstrap_replicates"]
+    for col in ("K2:intercept", "omega:K2", "sigma"):
+        assert list(again[col]) == pytest.approx(list(reps[col]), rel=1e-6)
