@@ -1,10 +1,4 @@
-// GCC 12's false -W(maybe-)uninitialized inside Eigen's AVX-512 packet code (GCC PR 105593),
-// silenced for Eigen only as in fitting/population.cpp; included first for the same reason.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#include <Eigen/Dense>
-#pragma GCC diagnostic pop
+#include "fitting/eigen.hpp"  // first: see there
 
 #include "fitting/population_diagnostics.hpp"
 
@@ -31,9 +25,7 @@ constexpr double kBandLow = 2.5, kBandHigh = 97.5;
 // Stream tags: a VPC draw and a bootstrap draw never share a stream for the same seed.
 constexpr std::uint32_t kVpcStream = 0x56504331, kBootstrapStream = 0x424f4f54;
 
-using Mat = Eigen::MatrixXd;
-using Vec = Eigen::VectorXd;
-using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using eigen::Mat, eigen::Vec, eigen::RowMat;
 
 std::mt19937_64 stream(std::uint64_t seed, std::uint32_t tag, std::uint64_t a, std::uint64_t b) {
   std::seed_seq seq{static_cast<std::uint32_t>(seed), static_cast<std::uint32_t>(seed >> 32), tag,
@@ -293,27 +285,27 @@ std::vector<double> omega_matrix(const PopulationResult& r) {
   return m;
 }
 
+namespace {
+// Sample sd (n - 1) of the finite entries of v; NaN for fewer than 2.
+double sample_sd(const std::vector<double>& v) {
+  double n = 0, mean = 0, ss = 0;
+  for (double x : v)
+    if (std::isfinite(x)) ++n, mean += x;
+  if (n < 2) return kNaN;
+  mean /= n;
+  for (double x : v)
+    if (std::isfinite(x)) ss += (x - mean) * (x - mean);
+  return std::sqrt(ss / (n - 1));
+}
+}  // namespace
+
 double eta_shrinkage(const std::vector<double>& etas, std::size_t R, std::size_t j, double omega) {
-  std::vector<double> v;
-  for (std::size_t i = 0; i * R + j < etas.size(); ++i)
-    if (std::isfinite(etas[i * R + j])) v.push_back(etas[i * R + j]);
-  if (v.size() < 2) return kNaN;
-  double mean = 0, ss = 0;
-  for (double x : v) mean += x / static_cast<double>(v.size());
-  for (double x : v) ss += (x - mean) * (x - mean);
-  return 1 - std::sqrt(ss / static_cast<double>(v.size() - 1)) / omega;
+  std::vector<double> col;
+  for (std::size_t i = 0; i * R + j < etas.size(); ++i) col.push_back(etas[i * R + j]);
+  return 1 - sample_sd(col) / omega;
 }
 
-double epsilon_shrinkage(const std::vector<double>& iwres) {
-  std::vector<double> v;
-  for (double x : iwres)
-    if (std::isfinite(x)) v.push_back(x);
-  if (v.size() < 2) return kNaN;
-  double mean = 0, ss = 0;
-  for (double x : v) mean += x / static_cast<double>(v.size());
-  for (double x : v) ss += (x - mean) * (x - mean);
-  return 1 - std::sqrt(ss / static_cast<double>(v.size() - 1));
-}
+double epsilon_shrinkage(const std::vector<double>& iwres) { return 1 - sample_sd(iwres); }
 
 double percentile(std::vector<double> v, double q) {
   v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return std::isnan(x); }), v.end());

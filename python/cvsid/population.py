@@ -29,6 +29,16 @@ from .plots import SEX_COLOUR, safe
 _SEXES = (("M", "men"), ("F", "women"))
 
 
+def _finish(fig, axes, name, legend=8):
+    """Grids every panel, a legend on the first (fontsize legend; None: none), tight layout."""
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if legend:
+        axes[0].legend(fontsize=legend)
+    fig.tight_layout()
+    return name, fig
+
+
 def vs_age(patients):
     """patients: read_population(...)["patients"] (columns age, sex, status and, per random
     parameter P, P, P_pop, P_pop_lo, P_pop_hi)."""
@@ -49,10 +59,7 @@ def vs_age(patients):
         ax.set_xlabel("age (years)")
         ax.set_ylabel(p)
         ax.set_title(f"Population fit: {p} vs age by sex (curve: typical value, band: 95 % CI)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        out.append((f"population_{safe(p)}_vs_age.png", fig))
+        out.append(_finish(fig, [ax], f"population_{safe(p)}_vs_age.png"))
     return out
 
 
@@ -70,11 +77,8 @@ def obs_vs_pred(readings):
         ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
         ax.set_xlabel(f"{title} (mmHg)")
         ax.set_title(f"observed vs {title}")
-        ax.grid(alpha=0.3)
     axes[0].set_ylabel("observed (mmHg)")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    return [("population_obs_vs_pred.png", fig)]
+    return [_finish(fig, axes, "population_obs_vs_pred.png")]
 
 
 def residuals_vs_age(readings, patients):
@@ -91,10 +95,7 @@ def residuals_vs_age(readings, patients):
     ax.set_xlabel("age (years)")
     ax.set_ylabel("observed - individual prediction (mmHg)")
     ax.set_title("Population fit: residuals vs age")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return [("population_residuals_vs_age.png", fig)]
+    return [_finish(fig, [ax], "population_residuals_vs_age.png")]
 
 
 _Q = (("p05", "5th"), ("p50", "50th"), ("p95", "95th"))
@@ -122,10 +123,7 @@ def vpc(diag):
         ax.set_ylabel(f"{kind} (mmHg)")
         ax.set_title(f"VPC, {kind}, stratum {stratum} ({diag['attrs'].get('vpc_replicates', '?')} replicates; "
                      f"90 % intervals cover {100 * cov:.1f} % overall)", fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        out.append((f"population_vpc_{safe(stratum)}_{kind}.png", fig))
+        out.append(_finish(fig, [ax], f"population_vpc_{safe(stratum)}_{kind}.png", legend=7))
     return out
 
 
@@ -143,11 +141,8 @@ def cwres(diag):
             ax.axhline(y, color="k", lw=0.8 if y == 0 else 0.5, ls="-" if y == 0 else ":")
         ax.set_xlabel(xlabel)
         ax.set_title(f"CWRES vs {xlabel.split(' ')[0]}")
-        ax.grid(alpha=0.3)
     axes[0].set_ylabel("CWRES")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    return [("population_cwres.png", fig)]
+    return [_finish(fig, axes, "population_cwres.png")]
 
 
 def _etas(diag):
@@ -171,10 +166,8 @@ def eta_qq(diag):
         ax.set_xlabel("standard normal quantile")
         ax.set_ylabel(f"eta {name}")
         ax.set_title(f"eta QQ: {name}")
-        ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    return [("population_eta_qq.png", fig)]
+    return [_finish(fig, axes[0], "population_eta_qq.png", legend=None)]
 
 
 def eta_vs_covariates(diag):
@@ -191,10 +184,8 @@ def eta_vs_covariates(diag):
             ax.axhline(0, color="k", lw=0.8)
             ax.set_xlabel(c)
             ax.set_ylabel(f"eta {name}")
-            ax.grid(alpha=0.3)
     fig.suptitle("Population fit: eta vs covariates")
-    fig.tight_layout()
-    return [("population_eta_vs_covariates.png", fig)]
+    return [_finish(fig, axes.ravel(), "population_eta_vs_covariates.png", legend=None)]
 
 
 def bootstrap(diag):
@@ -215,10 +206,7 @@ def bootstrap(diag):
     ax.set_yticks(y, b["param"])
     ax.set_xlabel("(value - estimate) / asymptotic half-width")
     ax.set_title(f"Population fit: 95 % intervals ({diag['attrs'].get('bootstrap_n_used', '?')} converged replicates)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return [("population_bootstrap.png", fig)]
+    return [_finish(fig, [ax], "population_bootstrap.png")]
 
 
 def diagnostic_figures(diag):
