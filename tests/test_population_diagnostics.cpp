@@ -231,6 +231,33 @@ TEST(PopulationDiagnostics, BootstrapRunsAndResumesAsTheUninterruptedRun) {
             std::string::npos);
 }
 
+// On 200 patients the sampling distribution of the estimates is close to normal, so the
+// bootstrap's percentile intervals should have about the asymptotic widths: within 30 % (the
+// 2.5th and 97.5th percentiles of some 50-100 converged replicates carry ~15 % sampling error
+// of their own). Only converged replicates count (fitting/README.md). About 5 s of CPU.
+TEST(PopulationDiagnostics, BootstrapIntervalsAgreeWithTheAsymptoticOnes) {
+  const auto pts = curve_population(200, 29);
+  const PopulationOptions fo = curve_options();
+  const PopulationResult r = fit_population(pts, fo);
+  ASSERT_EQ(r.n_patients_used, 200) << r.message;
+  BootstrapOptions bo;
+  bo.replicates = 100;
+  bo.seed = 3;
+  bo.threads = 2;
+  const auto reps = bootstrap_population(pts, fo, r, bo);
+  const BootstrapSummary s = summarise_bootstrap(reps, 4);
+  ASSERT_GE(s.n_used, 50);
+  std::printf("bootstrap: %d of %zu replicates converged\n", s.n_used, reps.size());
+  const double z = 1.959963984540054;
+  const double asym[4] = {2 * z * r.beta_se[0], 2 * z * r.phi_se[0], 2 * z * r.omega_se[0], 2 * z * r.sigma_se};
+  for (int p = 0; p < 4; ++p) {
+    const double width = s.high[p] - s.low[p];
+    std::printf("%s: bootstrap width %.4g, asymptotic %.4g (ratio %.3f)\n", bootstrap_param_names(fo)[p].c_str(), width,
+                asym[p], width / asym[p]);
+    EXPECT_NEAR(width / asym[p], 1.0, 0.3) << bootstrap_param_names(fo)[p];
+  }
+}
+
 TEST(PopulationDiagnostics, OptionsAreValidatedNamingTheField) {
   const auto pts = curve_population(3, 1);
   const PopulationResult r = fit_population(pts, curve_options());
