@@ -10,6 +10,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <random>
 
 #include "fitting/population.hpp"
@@ -267,6 +269,43 @@ TEST(PopulationDiagnostics, OptionsAreValidatedNamingTheField) {
   d.strata = {"M", "F"};
   EXPECT_NE(test_util::error_of([&] { diagnose_population(pts, r, d); }).find("vpc_strata: one label per patient (3)"),
             std::string::npos);
+}
+
+// Bad diagnostics settings are refused before the fit (exit 2, one line naming flag and rule),
+// from flags and from a fit.toml alike, and no file is left.
+TEST(PopulationDiagnosticsCli, BadSettingsAreRefusedNamingTheFlag) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_diagnostics_cli";
+  std::filesystem::remove_all(dir);
+  const std::string base = std::string("fit --population --random K2 --cohort '") + CVSID_SOURCE_DIR +
+                           "/data/sets/synthetic/patients.csv' --out '" + (dir / "p.h5").string() + "' ";
+  struct Case {
+    std::string args, message;
+  } cases[] = {
+      {"--vpc 10 --vpc-bins time:0", "cvsid: error: --vpc-bins time:0: must be reading or time:N with N >= 1"},
+      {"--vpc 10 --vpc-bins stage", "cvsid: error: --vpc-bins stage: must be reading or time:N"},
+      {"--vpc 10 --vpc-strata age", "cvsid: error: --vpc-strata age: not a manifest column the VPC can stratify by (sex, site)"},
+      {"--vpc 1", "cvsid: error: --vpc 1: a VPC needs at least 2 replicates"},
+      {"--vpc-strata sex", "cvsid: error: --vpc-strata sex: needs --vpc N"},
+  };
+  for (const auto& c : cases) {
+    const auto r = test_util::run_cvsid(base + c.args, dir);
+    EXPECT_EQ(r.status, 2) << c.args << ": " << r.err;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.args << ": " << r.err;
+  }
+  const auto r = test_util::run_cvsid(std::string("fit --model closed-loop --free K2 --vpc 10 --cohort '") +
+                                          CVSID_SOURCE_DIR + "/data/sets/synthetic/patients.csv' --out '" +
+                                          (dir / "p.h5").string() + "'",
+                                      dir);
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("--vpc/--vpc-strata/--bootstrap: diagnose population fits; they need --population"),
+            std::string::npos)
+      << r.err;
+  std::ofstream(dir / "pop.toml") << "vpc = 10\nvpc_strata = \"age\"\n";
+  const auto t = test_util::run_cvsid(base + "--config '" + (dir / "pop.toml").string() + "'", dir);
+  EXPECT_EQ(t.status, 2);
+  EXPECT_NE(t.err.find("--vpc-strata age: not a manifest column"), std::string::npos) << t.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "p.h5"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "p.h5.part"));
 }
 
 #ifdef CVSID_MPIEXEC

@@ -98,7 +98,7 @@ def residuals_vs_age(readings, patients):
     return [_finish(fig, [ax], "population_residuals_vs_age.png")]
 
 
-_Q = (("p05", "5th"), ("p50", "50th"), ("p95", "95th"))
+_Q = ("p05", "p50", "p95")
 
 
 def vpc(diag):
@@ -113,12 +113,14 @@ def vpc(diag):
         d = d.sort_values("stage")
         fig, ax = plt.subplots(figsize=(7, 4.5))
         x = d["time_s_median"].to_numpy()
-        for tag, name in _Q:
+        for tag in _Q:  # the outer percentiles blue, the median red; one legend entry each
             colour = "tab:red" if tag == "p50" else "tab:blue"
+            what = "median" if tag == "p50" else "5th / 95th percentile"
+            first = tag != "p95"
             ax.fill_between(x, d[f"sim_{tag}_low"], d[f"sim_{tag}_high"], color=colour, alpha=0.2, lw=0,
-                            label=f"simulated {name} percentile, 95 % band")
-            ax.plot(x, d[f"sim_{tag}"], "--", color=colour, lw=1)
-            ax.plot(x, d[f"obs_{tag}"], "o-", color=colour, ms=4, lw=1.5, label=f"observed {name} percentile")
+                            label=f"simulated {what}: 95 % band" if first else None)
+            ax.plot(x, d[f"sim_{tag}"], "--", color=colour, lw=1, label=f"simulated {what}" if first else None)
+            ax.plot(x, d[f"obs_{tag}"], "o-", color=colour, ms=4, lw=1.5, label=f"observed {what}" if first else None)
         ax.set_xlabel("time (s), median of the bin")
         ax.set_ylabel(f"{kind} (mmHg)")
         ax.set_title(f"VPC, {kind}, stratum {stratum} ({diag['attrs'].get('vpc_replicates', '?')} replicates; "
