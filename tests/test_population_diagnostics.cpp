@@ -93,6 +93,14 @@ DiagnosticsOptions diag_options(int replicates, int threads) {
   return d;
 }
 
+BootstrapOptions boot_options(int replicates, std::uint64_t seed) {
+  BootstrapOptions b;
+  b.replicates = replicates;
+  b.seed = seed;
+  b.threads = 2;
+  return b;
+}
+
 }  // namespace
 
 TEST(PopulationDiagnostics, ShrinkagePercentileAndConditionNumberOnHandCases) {
@@ -189,10 +197,7 @@ TEST(PopulationDiagnostics, BootstrapRunsAndResumesAsTheUninterruptedRun) {
   const PopulationOptions fo = curve_options();
   const PopulationResult r = fit_population(pts, fo);
   ASSERT_EQ(r.n_patients_used, 20) << r.message;
-  BootstrapOptions bo;
-  bo.replicates = 6;
-  bo.seed = 7;
-  bo.threads = 2;
+  BootstrapOptions bo = boot_options(6, 7);
   int called = 0;
   bo.on_replicate = [&](const BootstrapReplicate&) { ++called; };
   const auto all = bootstrap_population(pts, fo, r, bo);
@@ -242,10 +247,7 @@ TEST(PopulationDiagnostics, BootstrapIntervalsAgreeWithTheAsymptoticOnes) {
   const PopulationOptions fo = curve_options();
   const PopulationResult r = fit_population(pts, fo);
   ASSERT_EQ(r.n_patients_used, 200) << r.message;
-  BootstrapOptions bo;
-  bo.replicates = 100;
-  bo.seed = 3;
-  bo.threads = 2;
+  const BootstrapOptions bo = boot_options(100, 3);
   const auto reps = bootstrap_population(pts, fo, r, bo);
   const BootstrapSummary s = summarise_bootstrap(reps, 4);
   ASSERT_GE(s.n_used, 50);
