@@ -2,7 +2,7 @@
 // [--patient-id ID] [--protocol P | --workload-channel NAME]] [quality options]`: per-beat
 // SBP/DBP/MAP/HR of a WFDB record's arterial pressure channel (data/wfdb.hpp,
 // data/abp_beats.hpp) as a CSV, and/or a fittable cohort row (data/wfdb_import.hpp).
-// `cvsid import uci-heart FILE --out DIR [--database NAME]`: a cohort manifest + per-patient
+// `cvsid import uci-heart FILE --out DIR [--database NAME] [--missing-proto assume|skip]`: a cohort manifest + per-patient
 // inputs and measurements from a UCI heart 76-attribute file (data/uci_heart.hpp); skipped
 // patients and the reason for each are listed in DIR/import_report.csv.
 #include <cmath>
@@ -173,14 +173,19 @@ void add_import(CLI::App& app, Common&) {
                 "cleveland, hungarian, switzerland or long-beach-va: sets the id prefix UCI/HUN/SWI/VAL "
                 "(default: from the file name, else cleveland)")
       ->check(CLI::IsMember({"cleveland", "hungarian", "switzerland", "long-beach-va"}));
+  u->add_option("--missing-proto", uo->missing_proto,
+                "a record without proto: assume (the database's protocol, noted in the report; default) or skip")
+      ->check(CLI::IsMember({"assume", "skip"}));
   u->add_flag("--force", uo->force, "replace files in --out that are not cvsid import outputs of their kind");
   u->callback([file, dir, uo] {
     const data::UciImportSummary s = data::import_uci_heart(*file, *dir, *uo);
     std::string protos;
     for (const auto& [name, n] : s.by_protocol) protos += (protos.empty() ? "" : ", ") + name + " " + std::to_string(n);
-    std::fprintf(stderr, "cvsid import uci-heart: %s: %zu records, %zu imported (%s), %zu skipped (reasons in %s) -> %s\n",
+    std::fprintf(stderr,
+                 "cvsid import uci-heart: %s: %zu records, %zu imported (%s), %zu skipped (reasons in %s; notes on %zu "
+                 "imported) -> %s\n",
                  s.database.c_str(), s.records, s.imported, protos.c_str(), s.skipped, s.report.string().c_str(),
-                 s.manifest.string().c_str());
+                 s.notes.size(), s.manifest.string().c_str());
   });
 }
 

@@ -1,6 +1,8 @@
 #include "data/cohort.hpp"
 
+#include <algorithm>
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -47,11 +49,13 @@ Cohort parse_cohort(std::string_view text, std::string source,
                                                   {"site"},
                                                   {"sigma_mmHg", false},
                                                   {"p_ref_column", false}}};
-  const auto col = t.match_columns(kSpec);
+  std::vector<std::size_t> extra;
+  const auto col = t.match_columns(kSpec, &extra);
   if (t.row_count() == 0) t.fail_file("no patients (manifest has a header but no rows)");
 
   Cohort c;
   c.source = t.source();
+  for (std::size_t k : extra) c.extra_columns.push_back(t.header()[k]);
   std::map<std::string, std::size_t, std::less<>> seen;  // id -> line
   for (std::size_t r = 0; r < t.row_count(); ++r) {
     Patient p;
@@ -93,9 +97,40 @@ Cohort parse_cohort(std::string_view text, std::string source,
         t.fail(r, "p_ref_column='" + p.p_ref_column + "' must be sbp_mmHg, dbp_mmHg or map_mmHg");
       }
     }
+    for (std::size_t k : extra) p.extra.emplace_back(t.cell(r, k));
     c.patients.push_back(std::move(p));
   }
   return c;
+}
+
+std::vector<double> numeric_column(const Cohort& cohort, std::string_view name, std::string_view why) {
+  const auto it = std::find(cohort.extra_columns.begin(), cohort.extra_columns.end(), name);
+  if (it == cohort.extra_columns.end()) {
+    std::string known;
+    for (const auto& n : cohort.extra_columns) known += (known.empty() ? "" : ", ") + n;
+    fail_file(cohort.source, "column '" + std::string(name) + "' is not in the manifest (extra columns: " +
+                                 (known.empty() ? "none" : known) + ")");
+  }
+  const auto k = static_cast<std::size_t>(it - cohort.extra_columns.begin());
+  std::vector<double> out;
+  out.reserve(cohort.patients.size());
+  for (const Patient& p : cohort.patients) {
+    const std::string_view cell = p.extra.at(k);
+    if (cell.empty()) {
+      out.push_back(kNaN);
+      continue;
+    }
+    // The manifest reader's number rule (one leading '+' allowed, finite, the whole cell).
+    const std::string_view digits = cell.front() == '+' ? cell.substr(1) : cell;
+    double v = kNaN;
+    const auto r = std::from_chars(digits.data(), digits.data() + digits.size(), v);
+    if (r.ec != std::errc() || r.ptr != digits.data() + digits.size() || !std::isfinite(v)) {
+      fail_at(cohort.source, p.line, "column " + std::string(name) + "='" + std::string(cell) +
+                                         "' is not a number (" + std::string(why) + ")");
+    }
+    out.push_back(v);
+  }
+  return out;
 }
 
 Cohort read_cohort(const std::filesystem::path& manifest_path) {
@@ -227,21 +262,29 @@ void write_inputs(const std::filesystem::path& path, const InputSeries& s) {
   if (!out) fail_file(path.string(), "write error");
 }
 
-void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients) {
+void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients,
+                  const std::vector<std::string>& extra_columns) {
   bool sigma = false, pref = false;
   for (const auto& p : patients) {
     sigma = sigma || !std::isnan(p.sigma_mmHg);
     pref = pref || !p.p_ref_column.empty();
+    if (p.extra.size() != extra_columns.size()) {
+      throw std::invalid_argument("write_cohort: patient " + p.id + " has " + std::to_string(p.extra.size()) +
+                                  " extra cells for " + std::to_string(extra_columns.size()) + " extra columns");
+    }
   }
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) fail_file(path.string(), "cannot open file for writing");
   out << kManifestColumns << (sigma ? ",sigma_mmHg" : "")
-      << (pref ? ",p_ref_column" : "") << '\n';
+      << (pref ? ",p_ref_column" : "");
+  for (const auto& n : extra_columns) out << ',' << csv_quote(n);
+  out << '\n';
   for (const auto& p : patients) {
     out << p.id << ',' << shortest(p.age) << ',' << p.sex << ',' << csv_quote(p.inputs_path.string())
         << ',' << csv_quote(p.measurements_path.string()) << ',' << p.site;
     if (sigma) out << ',' << (std::isnan(p.sigma_mmHg) ? std::string() : shortest(p.sigma_mmHg));
     if (pref) out << ',' << p.p_ref_column;
+    for (const auto& cell : p.extra) out << ',' << csv_quote(cell);
     out << '\n';
   }
   out.close();

@@ -2,7 +2,10 @@
 //
 // Manifest (data/README.md): CSV (data/csv.hpp dialect) with the required columns
 //   patient_id,age,sex,inputs,measurements,site
-// and the optional columns sigma_mmHg, p_ref_column. Any other column is rejected by name.
+// and the optional columns sigma_mmHg, p_ref_column. Any other column is kept as an extra column
+// (Cohort::extra_columns, its text per patient in Patient::extra), e.g. a covariate of a
+// population fit (numeric_column) or a label such as the database an import came from; a column
+// whose name differs from one of the above only in case (Age, Sigma_mmHg) is refused as a typo.
 // Rules ("<manifest>:<line>: <rule>", cvsid::InputError):
 //   patient_id  non-empty, letters/digits/'_'/'-'/'.', not starting with '.', at most 64 chars
 //               (it becomes an HDF5 group name), unique in the manifest ("duplicate patient_id");
@@ -46,13 +49,20 @@ struct Patient {
   std::string site = "ao";                  // "ao" or "sa": where the readings were taken
   double sigma_mmHg = std::numeric_limits<double>::quiet_NaN();  // noise sd (mmHg); NaN if absent
   std::string p_ref_column;                 // "" if absent, else sbp_mmHg|dbp_mmHg|map_mmHg
+  std::vector<std::string> extra;           // cells of Cohort::extra_columns (trimmed text, "" = empty)
   std::size_t line = 0;                     // manifest line (1-based), for messages
 };
 
 struct Cohort {
-  std::string source;              // manifest path as given
-  std::vector<Patient> patients;   // manifest order, >= 1
+  std::string source;                       // manifest path as given
+  std::vector<Patient> patients;            // manifest order, >= 1
+  std::vector<std::string> extra_columns;   // names of the extra columns, header order
 };
+
+// The values of extra column `name`, one per patient in manifest order; NaN for an empty cell.
+// InputError "<manifest>: column '<name>' is not in the manifest (extra columns: ...)" or
+// "<manifest>:<line>: column <name>='<text>' is not a number (<why>)", `why` saying what needed it.
+std::vector<double> numeric_column(const Cohort& cohort, std::string_view name, std::string_view why);
 
 // Heart-rate / workload input series (model D inputs; piecewise linear in t between samples).
 struct InputSeries {
@@ -112,6 +122,9 @@ std::vector<PatientLoad> load_patients(const Cohort& cohort);
 inline constexpr const char* kInputsColumns = "time_s,hr_bpm,workload";
 inline constexpr const char* kManifestColumns = "patient_id,age,sex,inputs,measurements,site";
 void write_inputs(const std::filesystem::path& path, const InputSeries& s);
-void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients);
+// extra_columns: names written after the others, each patient's cells from Patient::extra (which
+// must have one per name; quoted as needed).
+void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients,
+                  const std::vector<std::string>& extra_columns = {});
 
 }  // namespace cvsid::data

@@ -219,7 +219,7 @@ void CsvTable::fail(std::size_t row, std::string_view what) const {
 void CsvTable::fail_file(std::string_view what) const { data::fail_file(source_, what); }
 
 std::vector<std::optional<std::size_t>> CsvTable::match_columns(
-    std::span<const CsvColumn> spec) const {
+    std::span<const CsvColumn> spec, std::vector<std::size_t>* extra) const {
   std::vector<std::optional<std::size_t>> idx(spec.size());
   std::vector<bool> used(header_.size(), false);
   for (std::size_t s = 0; s < spec.size(); ++s) {
@@ -241,8 +241,16 @@ std::vector<std::optional<std::size_t>> CsvTable::match_columns(
   for (std::size_t c = 0; c < header_.size(); ++c) {
     if (used[c]) continue;
     std::string p = "unexpected column '" + shown(header_[c]) + "'";
+    bool typo = false;
     for (const auto& col : spec) {
-      if (iequal(col.name, header_[c])) p += " (did you mean " + std::string(col.name) + "? names are case-sensitive)";
+      if (iequal(col.name, header_[c])) {
+        p += " (did you mean " + std::string(col.name) + "? names are case-sensitive)";
+        typo = true;
+      }
+    }
+    if (extra && !typo) {
+      extra->push_back(c);
+      continue;
     }
     add(p);
   }

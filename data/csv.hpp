@@ -78,7 +78,11 @@ class CsvTable {
   // unexpected columns and the expected set, e.g.
   //   "bp.csv:1: missing column dbp_mmHg, unexpected column 'dbp' (expected time_s,sbp_mmHg,dbp_mmHg)".
   // Column order is free; names are case-sensitive (a case-only mismatch gets a hint).
-  std::vector<std::optional<std::size_t>> match_columns(std::span<const CsvColumn> spec) const;
+  // With `extra` non-null, columns outside the schema are accepted and their indices appended
+  // to *extra (header order), except one whose name differs from a schema column only in case:
+  // that is a typo, refused with the hint.
+  std::vector<std::optional<std::size_t>> match_columns(std::span<const CsvColumn> spec,
+                                                        std::vector<std::size_t>* extra = nullptr) const;
 
   // The cell as a finite double. Errors: empty cell, non-numeric text, NaN/inf text, overflow.
   double number(std::size_t row, std::size_t col) const;

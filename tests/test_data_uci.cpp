@@ -1,5 +1,5 @@
-// UCI heart importer (data/uci_heart.hpp) on the real Cleveland file and on crafted records for
-// every skip reason.
+// UCI heart importer (data/uci_heart.hpp) on the real Cleveland, Hungarian and Switzerland files
+// and on crafted records for every skip reason and protocol rule.
 //
 // Reference numbers for data/sets/uci_heart/cleveland.data (a copy of shared/data/uci_heart):
 // 282 records (282 "name" terminators: grep -o -w name | wc -l), all 75 values + "name"; an
@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <sstream>
 
 #include <sys/wait.h>
@@ -377,4 +378,187 @@ TEST(DataUci, CommandLineDatabaseOption) {
   EXPECT_EQ(run("--out '" + (d / "x").string() + "' --database mars"), 2);
   EXPECT_EQ(run("--out '" + (d / "c").string() + "'"), 0);  // no database in the file name: Cleveland
   EXPECT_EQ(read_cohort(d / "c" / "patients.csv").patients[0].id, "UCI0001");
+}
+
+// ---------------------------------------------------------------- the real Hungarian and Swiss files
+
+namespace {
+
+const fs::path kSets = fs::path(CVSID_SOURCE_DIR) / "data/sets/uci_heart";
+
+// The extra manifest cells of patient `id` (kUciColumns order), empty if no such patient.
+std::vector<std::string> columns_of(const Cohort& c, const std::string& id) {
+  for (const auto& p : c.patients)
+    if (p.id == id) return p.extra;
+  return {};
+}
+
+std::size_t count_column(const Cohort& c, const std::string& column, const std::string& value) {
+  const auto k = std::find(c.extra_columns.begin(), c.extra_columns.end(), column) - c.extra_columns.begin();
+  return static_cast<std::size_t>(std::count_if(c.patients.begin(), c.patients.end(), [&](const Patient& p) {
+    return p.extra.at(static_cast<std::size_t>(k)) == value;
+  }));
+}
+
+}  // namespace
+
+// Reference counts from an independent Python tokenisation of the two files (split on blanks,
+// records end at "name", the line of a record = the line of its first token), applying the rules
+// of data/uci_heart.hpp: hungarian.data 294 records, 3 with a missing attribute other than proto
+// (ids 1294, 1029: thaldur; 1053: six), id 1132 twice (lines 1381 and 1391, ages 54 and 43: two
+// patients under one id; the second is skipped as a duplicate), 9 with proto missing only, 18
+// whose workload is not
+// 25 W x ceil(thaldur / 3); switzerland.data 123 records, 50 without proto of which 48 lack
+// nothing else, 3 with other attributes missing, id 4048 with thalach 60 < thalrest 63.
+TEST(DataUci, RealHungarianFileImportsAsBicycleTests) {
+  const fs::path d = out("hungarian_real");
+  const fs::path f = kSets / "hungarian.data";
+  const UciImportSummary s = import_uci_heart(f, d);
+  EXPECT_EQ(s.database, "hungarian");
+  EXPECT_EQ(s.records, 294u);
+  EXPECT_EQ(s.imported, 290u);
+  EXPECT_EQ(s.skipped, 4u);
+  EXPECT_EQ(s.by_mode, (std::map<std::string, std::size_t>{{"bicycle", 290}}));
+  EXPECT_EQ(s.notes.size(), 9u + 18u);
+  const std::string F = f.string();
+  ASSERT_EQ(s.skips.size(), 4u);
+  EXPECT_EQ(s.skips[0].patient_id, "HUN1294");
+  EXPECT_EQ(s.skips[0].reason, F + ":401: missing thaldur (attribute 29)");
+  EXPECT_EQ(s.skips[1].patient_id, "HUN1132");
+  EXPECT_EQ(s.skips[1].reason, F + ":1391: duplicate id 1132 (also at line 1381)");
+  EXPECT_EQ(s.skips[2].reason, F + ":2661: missing thaldur (attribute 29)");
+  EXPECT_EQ(s.skips[3].reason, F + ":2891: missing trestbps (attribute 10), thalach (attribute 32), thalrest (attribute 33), "
+                                   "tpeakbps (attribute 34), tpeakbpd (attribute 35), trestbpd (attribute 37)");
+  const Cohort c = read_cohort(s.manifest);
+  ASSERT_EQ(c.patients.size(), 290u);
+  EXPECT_EQ(c.extra_columns, (std::vector<std::string>(std::begin(kUciColumns), std::end(kUciColumns))));
+  EXPECT_EQ(count_column(c, "protocol_assumed", "1"), 9u);
+  EXPECT_EQ(count_column(c, "peak_load_W", ""), 9u);  // the assumed ones have no recorded load
+  for (const auto& l : load_patients(c)) ASSERT_TRUE(l.ok()) << l.error;
+
+  // The first record (line 1), raw: "1254 0 40 1 1 0 0 / -9 2 140 0 289 -9 -9 -9 / 0 -9 -9 0 12 16
+  // 84 0 / 0 0 0 0 150 18 -9 7 / 172 86 200 110 140 86 0 0 / ..." and attribute 58 (num) 0:
+  // age 40, male, trestbps 140, proto 150 W, thaldur 18, thalach 172, thalrest 86, peak 200/110,
+  // trestbpd 86. 150 W = 25 W x ceil(18 / 3): six 3 min stages, w = k/6 in stage k.
+  const Patient& p = c.patients[0];
+  EXPECT_EQ(p.id, "HUN1254");
+  EXPECT_EQ(p.age, 40);
+  EXPECT_EQ(p.sex, 'M');
+  // kUciColumns: database, protocol, exercise_mode, protocol_assumed, peak_load_W, thaldur,
+  // thalach, thalrest, num.
+  EXPECT_EQ(columns_of(c, "HUN1254"),
+            (std::vector<std::string>{"hungarian", "bike 25 W", "bicycle", "0", "150", "18", "172", "86", "0"}));
+  const PatientData pd = load_patient(p);
+  EXPECT_EQ(pd.measurements.time_s, (std::vector<double>{60, 1200}));  // peak at 120 s + 18 min
+  EXPECT_EQ(pd.measurements.sbp_mmHg, (std::vector<double>{140, 200}));
+  EXPECT_EQ(pd.measurements.dbp_mmHg, (std::vector<double>{86, 110}));
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 121, false), 1.0 / 6.0);    // 25 W of 150
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 300, false), 1.0 / 6.0);    // a boundary ends its stage
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 301, false), 2.0 / 6.0);    // 50 W
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 1200, false), 1.0);         // 150 W at peak
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 301, true), 86 + 86 * 2.0 / 6.0);
+
+  // The report: every record, notes on imported ones.
+  const CsvTable rep = read_csv(s.report);
+  ASSERT_EQ(rep.row_count(), 294u);
+  std::size_t noted = 0;
+  for (std::size_t r = 0; r < rep.row_count(); ++r) noted += rep.cell(r, 1) == "imported" && !rep.cell(r, 2).empty();
+  EXPECT_EQ(noted, 27u);
+  EXPECT_EQ(rep.cell(0, 2), "");
+}
+
+TEST(DataUci, RealSwissFileImportsAsArmErgometerTestsWithAssumedProtocols) {
+  const fs::path d = out("swiss_real");
+  const fs::path f = kSets / "switzerland.data";
+  const UciImportSummary s = import_uci_heart(f, d);
+  EXPECT_EQ(s.database, "switzerland");
+  EXPECT_EQ(s.records, 123u);
+  EXPECT_EQ(s.imported, 119u);
+  EXPECT_EQ(s.skipped, 4u);
+  EXPECT_EQ(s.by_mode, (std::map<std::string, std::size_t>{{"arm ergometer", 119}}));
+  const std::string F = f.string();
+  const std::vector<std::pair<std::string, std::string>> expected{
+      {"SWI3014", F + ":131: missing proto (attribute 28), tpeakbps (attribute 34), tpeakbpd (attribute 35)"},
+      {"SWI4006", F + ":551: missing trestbps (attribute 10), proto (attribute 28), thaldur (attribute 29), thalach "
+                      "(attribute 32), thalrest (attribute 33), tpeakbps (attribute 34), tpeakbpd (attribute 35), "
+                      "trestbpd (attribute 37)"},
+      {"SWI4048", F + ":971: peak HR thalach=60 is not above resting HR thalrest=63"},
+      {"SWI4063", F + ":1121: missing trestbps (attribute 10), tpeakbps (attribute 34), tpeakbpd (attribute 35), "
+                      "trestbpd (attribute 37)"}};
+  ASSERT_EQ(s.skips.size(), expected.size());
+  for (std::size_t i = 0; i < expected.size(); ++i) {
+    EXPECT_EQ(s.skips[i].patient_id, expected[i].first) << i;
+    EXPECT_EQ(s.skips[i].reason, expected[i].second) << i;
+  }
+  ASSERT_EQ(s.notes.size(), 48u);
+  EXPECT_EQ(s.notes[0].patient_id, "SWI3002");
+  EXPECT_EQ(s.notes[0].reason, F + ":11: proto missing (attribute 28): assumed arm ergometer (arm ergometer), the "
+                                   "protocol of every record of this database that has one");
+  const Cohort c = read_cohort(s.manifest);
+  EXPECT_EQ(count_column(c, "protocol_assumed", "1"), 48u);
+  // Record at line 11, raw: "3002 0 32 1 0 0 0 / -9 1 95 1 0 1 -9 -9 / -9 -9 -9 0 2 22 85 -9 /
+  // 1 -9 1 -9 -9 9 10.6 -9 / 127 74 160 75 95 65 0 0 / ..." and num (attribute 58) 1: age 32, male,
+  // trestbps 95, proto -9, thaldur 9, thalach 127, thalrest 74, peak 160/75, trestbpd 65.
+  EXPECT_EQ(columns_of(c, "SWI3002"), (std::vector<std::string>{"switzerland", "arm ergometer", "arm ergometer", "1",
+                                                                  "", "9", "127", "74", "1"}));
+  const auto it = std::find_if(c.patients.begin(), c.patients.end(), [](const Patient& x) { return x.id == "SWI3002"; });
+  ASSERT_NE(it, c.patients.end());
+  EXPECT_EQ(it->age, 32);
+  const PatientData pd = load_patient(*it);
+  EXPECT_EQ(pd.measurements.time_s, (std::vector<double>{60, 660}));
+  EXPECT_EQ(pd.measurements.sbp_mmHg, (std::vector<double>{95, 160}));
+  EXPECT_EQ(pd.measurements.dbp_mmHg, (std::vector<double>{65, 75}));
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 390, false), 0.5);  // the arm ergometer's ramp over 540 s
+  EXPECT_DOUBLE_EQ(value_at(pd.inputs, 390, true), 74 + 53 * 0.5);
+
+  // --missing-proto skip: the 48 are skipped with their reason instead.
+  UciImportOptions o;
+  o.missing_proto = "skip";
+  const UciImportSummary k = import_uci_heart(f, out("swiss_skip"), o);
+  EXPECT_EQ(k.imported, 71u);
+  EXPECT_EQ(k.skipped, 52u);
+  EXPECT_EQ(k.skips[0].reason, F + ":11: missing proto (attribute 28) (--missing-proto skip)");
+}
+
+TEST(DataUci, ProtocolRulesRefuseWhatTheyCannotMap) {
+  const auto base = parse_uci_records(kRecord1, "r1").at(0).values;  // thaldur 10.5, Bruce
+  auto rec = [&](double id, double proto, double num = 0) {
+    auto v = base;
+    v[0] = id;
+    v[27] = proto;
+    v[57] = num;
+    return render(v);
+  };
+  const fs::path d = out("protocol_rules");
+  // Hungarian: a workload above 400 W, a code, a workload that disagrees with thaldur (10.5 min
+  // of 3 min stages reach 100 W), an impossible num.
+  std::ofstream(d / "hungarian.data", std::ios::binary) << rec(1, 500) + rec(2, 3) + rec(3, 75) + rec(4, 100, 7);
+  const UciImportSummary h = import_uci_heart(d / "hungarian.data", d / "h");
+  const std::string H = (d / "hungarian.data").string();
+  ASSERT_EQ(h.skips.size(), 1u);
+  EXPECT_EQ(h.skips[0].reason, H + ":1: proto=500 W is outside the bicycle workloads 13-400 W");
+  EXPECT_EQ(h.by_protocol.at("McHenry"), 1u);  // codes keep their meaning
+  ASSERT_EQ(h.notes.size(), 2u);
+  EXPECT_EQ(h.notes[0].reason, H + ":17: proto=75 W but thaldur=10.5 min of 3 min 25 W stages reaches 100 W; the time "
+                                   "course follows thaldur");
+  EXPECT_EQ(h.notes[1].reason, H + ":25: num=7 is not a class 0-4: left empty");
+  EXPECT_EQ(columns_of(read_cohort(h.manifest), "HUN0004").at(8), "");  // num
+  // Long Beach VA has no default protocol; elsewhere a workload is not a code.
+  std::ofstream(d / "long-beach-va.data", std::ios::binary) << rec(1, -9) + rec(2, 1);
+  const UciImportSummary v = import_uci_heart(d / "long-beach-va.data", d / "v");
+  ASSERT_EQ(v.skips.size(), 1u);
+  EXPECT_EQ(v.skips[0].reason, (d / "long-beach-va.data").string() +
+                                   ":1: missing proto (attribute 28); the long-beach-va database has no default protocol");
+  std::ofstream(d / "switzerland.data", std::ios::binary) << rec(1, 75) + rec(2, 12);
+  const UciImportSummary w = import_uci_heart(d / "switzerland.data", d / "w");
+  ASSERT_EQ(w.skips.size(), 1u);
+  EXPECT_EQ(w.skips[0].reason, (d / "switzerland.data").string() + ":1: protocol proto=75 is not a UCI protocol code (1-12)");
+  UciImportOptions o;
+  o.missing_proto = "guess";
+  try {
+    import_uci_heart(d / "switzerland.data", d / "x", o);
+    ADD_FAILURE() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "UciImportOptions: missing_proto=guess must be assume or skip");
+  }
 }

@@ -357,9 +357,31 @@ std::string manifest_error(const std::string& name, const std::string& text) {
 }  // namespace
 
 TEST(DataCohort, UnknownColumn) {
-  EXPECT_EQ(manifest_error("m_unknown.csv", "patient_id,age,sex,inputs,measurements,site,weight\n"
+  // A further column is kept as an extra column (a covariate or a label), its cells as text.
+  const Cohort extra = read_cohort(write("m_extra.csv", "patient_id,age,sex,inputs,measurements,site,weight,ward\n"
+                                                       "P1,40,M,a.csv,b.csv,ao,80,north\nP2,50,F,a.csv,b.csv,ao,,south\n"));
+  EXPECT_EQ(extra.extra_columns, (std::vector<std::string>{"weight", "ward"}));
+  EXPECT_EQ(extra.patients[0].extra, (std::vector<std::string>{"80", "north"}));
+  EXPECT_EQ(extra.patients[1].extra, (std::vector<std::string>{"", "south"}));
+  const std::vector<double> w = numeric_column(extra, "weight", "test");
+  ASSERT_EQ(w.size(), 2u);
+  EXPECT_EQ(w[0], 80);
+  EXPECT_TRUE(std::isnan(w[1]));
+  EXPECT_EQ(error_of([&] { numeric_column(extra, "ward", "a covariate must be numeric"); }),
+            path_of("m_extra.csv") + ":2: column ward='north' is not a number (a covariate must be numeric)");
+  EXPECT_EQ(error_of([&] { numeric_column(extra, "height", ""); }),
+            path_of("m_extra.csv") + ": column 'height' is not in the manifest (extra columns: weight, ward)");
+  // Written back with the extra columns, read back the same.
+  const fs::path back = write("m_extra_back/patients.csv", "");
+  write_cohort(back, extra.patients, extra.extra_columns);
+  const Cohort again = read_cohort(back);
+  EXPECT_EQ(again.extra_columns, extra.extra_columns);
+  EXPECT_EQ(again.patients[1].extra, extra.patients[1].extra);
+  // A case-only variant of a known column is a typo, still refused.
+  EXPECT_EQ(manifest_error("m_unknown.csv", "patient_id,age,sex,inputs,measurements,site,Sigma_mmHg\n"
                                             "P1,40,M,a.csv,b.csv,ao,80\n"),
-            path_of("m_unknown.csv") + ":1: unexpected column 'weight' " + kManifestExpected);
+            path_of("m_unknown.csv") + ":1: unexpected column 'Sigma_mmHg' (did you mean sigma_mmHg? names are "
+                                       "case-sensitive) " + kManifestExpected);
   EXPECT_EQ(manifest_error("m_missing.csv", "patient_id,age,inputs,measurements,site\nP1,40,a.csv,b.csv,ao\n"),
             path_of("m_missing.csv") + ":1: missing column sex " + kManifestExpected);
 }
