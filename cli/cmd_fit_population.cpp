@@ -31,7 +31,7 @@
 #endif
 #include "results/population_io.hpp"
 #include "results/schema.hpp"
-#include "studies/covariates.hpp"
+#include "studies/population_covariates.hpp"
 #include "studies/toml_reader.hpp"
 
 namespace cvsid::cli {
@@ -39,35 +39,12 @@ namespace cvsid::cli {
 namespace {
 
 constexpr double kZ95 = 1.959963984540054;
-// Covariates are centred at age 40 (the reference age of docs/model.md's covariate model).
-constexpr double kAgeRef = 40;
 // Individual values are kept within [value/100, value*100] unless --bounds says otherwise: a
 // log-normal population spreads wider than one patient's fit box, and beyond that the model
 // leaves its physiological range.
 constexpr double kPopBoundFactor = 100;
 
-std::string trim(const std::string& s) {
-  const auto b = s.find_first_not_of(" \t"), e = s.find_last_not_of(" \t");
-  return b == std::string::npos ? "" : s.substr(b, e - b + 1);
-}
-
-// Splits at `sep` outside parentheses; trims; drops empty items.
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::string cur;
-  int depth = 0;
-  for (char c : s) {
-    depth += c == '(' ? 1 : c == ')' ? -1 : 0;
-    if (c == sep && depth == 0) {
-      if (!trim(cur).empty()) out.push_back(trim(cur));
-      cur.clear();
-    } else {
-      cur += c;
-    }
-  }
-  if (!trim(cur).empty()) out.push_back(trim(cur));
-  return out;
-}
+using studies::split_top_level;
 
 std::vector<int> param_indices(std::span<const ParamInfo> table, const std::vector<std::string>& names,
                                const std::string& flag, const std::string& model) {
@@ -81,43 +58,12 @@ std::vector<int> param_indices(std::span<const ParamInfo> table, const std::vect
   return out;
 }
 
-// One covariate term of a random parameter's log mean.
-struct Term {
-  std::string label;  // as given: "age", "sex" or the formula text
-  studies::Formula formula;
-};
-
 // The parsed population model of one candidate.
 struct Spec {
-  std::vector<int> random, shared;                  // table indices
-  std::vector<std::vector<Term>> terms;             // per random parameter
-  std::string name;                                 // "K2 | k_w,k_v" style label
+  std::vector<int> random, shared;           // table indices
+  const studies::PopulationCovariates* cov;  // the covariate terms and values (studies/population_covariates.hpp)
+  std::string name;                          // "K2 | k_w,k_v" style label
 };
-
-const std::vector<std::string> kVars = {"age", "sex_female"};
-
-// --covariates "K2: age, sex; T1: age": per random parameter its terms; "age" is age - 40,
-// "sex" is 1 for women; anything else is a formula over age and sex_female (studies/covariates.hpp).
-std::vector<std::vector<Term>> parse_covariates(const std::string& text, std::span<const ParamInfo> table,
-                                                const std::vector<int>& random, const std::string& random_flag) {
-  std::vector<std::vector<Term>> terms(random.size());
-  for (const auto& rule : split(text, ';')) {
-    const auto colon = rule.find(':');
-    if (colon == std::string::npos)
-      throw InputError("--covariates " + text + ": \"" + rule + "\": expected PARAM: term, term (e.g. K2: age, sex)");
-    const std::string name = trim(rule.substr(0, colon));
-    const int idx = find_param(table, name);
-    const auto it = std::find(random.begin(), random.end(), idx);
-    if (idx < 0 || it == random.end())
-      throw InputError("--covariates " + text + ": " + name + " is not a random-effect parameter (--random " + random_flag + ")");
-    auto& list = terms[it - random.begin()];
-    for (const auto& t : split(rule.substr(colon + 1), ',')) {
-      const std::string f = t == "age" ? "age - " + shortest(kAgeRef) : t == "sex" ? "sex_female" : t;
-      list.push_back({t, studies::Formula(f, kVars, "--covariates " + name)});
-    }
-  }
-  return terms;
-}
 
 struct Resolved {
   std::string model;
@@ -164,7 +110,7 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
     o.random_names.push_back(n);
     o.beta_names.push_back(n + ":intercept");
     o.beta0.push_back(std::log(rs.p0[s.random[j]]));
-    for (const auto& t : s.terms[j]) o.beta_names.push_back(n + ":" + t.label), o.beta0.push_back(0.0);
+    for (const auto& t : s.cov->terms(j)) o.beta_names.push_back(n + ":" + t.label), o.beta0.push_back(0.0);
     o.omega0.push_back(0.5);
     o.psi_lo.push_back(std::log(rs.bounds[s.random[j]].first));
     o.psi_hi.push_back(std::log(rs.bounds[s.random[j]].second));
@@ -187,14 +133,10 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   std::vector<fitting::PopulationPatient> patients;
   for (size_t i = 0; i < pts.size(); ++i) {
     // X_i: row j holds 1 and the terms of random parameter j in its block of beta.
-    std::vector<double> X(s.random.size() * B, 0.0);
-    const double vars[] = {pts[i].age, pts[i].sex == 'F' ? 1.0 : 0.0};
-    size_t col = 0;
-    for (size_t j = 0; j < s.random.size(); ++j) {
-      X[j * B + col++] = 1.0;
-      for (const auto& t : s.terms[j]) X[j * B + col++] = t.formula.eval(vars);
-    }
-    auto make = [&rs, &a, &pts, i, idx]() -> std::unique_ptr<fitting::PatientModel> {
+    std::vector<double> X = s.cov->design(i);
+    if (X.size() != s.random.size() * B) throw LibraryError("population design of " + pts[i].id + " has the wrong size");
+    auto make = [&rs, &a, &pts, i, idx, missing = s.cov->missing(i)]() -> std::unique_ptr<fitting::PatientModel> {
+      if (!missing.empty()) throw InputError(missing);  // excluded with this reason (no covariate value)
       std::unique_ptr<fitting::Problem> pb;
       if (rs.model == to_string(ModelKind::Controller)) {
         pb = fitting::make_controller_problem(pts[i], rs.co, a.until);
@@ -238,7 +180,7 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
     const std::string n = rs.table[s.random[j]].name;
     beta_of[j].push_back(b);
     add_theta(n + ":intercept", "covariate", n, "intercept", r.beta[b], r.beta_se[b]), ++b;
-    for (const auto& term : s.terms[j]) {
+    for (const auto& term : s.cov->terms(j)) {
       beta_of[j].push_back(b);
       add_theta(n + ":" + term.label, "covariate", n, term.formula.text(), r.beta[b], r.beta_se[b]), ++b;
     }
@@ -276,7 +218,6 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
     t.n_readings.push_back(pr.n);
     t.patient_simulations.push_back(pr.simulations);
     t.rmse_mmHg.push_back(pr.n > 0 ? pr.rmse_mmHg : NAN);
-    const double vars[] = {pts[i].age, pts[i].sex == 'F' ? 1.0 : 0.0};
     for (size_t j = 0; j < R; ++j) {
       t.eta.push_back(pr.eta[j]);
       t.eta_se.push_back(pr.eta_se[j]);
@@ -284,7 +225,7 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
       // typical value of a patient with these covariates, and its 95 % band from Cov(beta)
       std::vector<double> x(T, 0.0);
       x[beta_of[j][0]] = 1;
-      for (size_t k = 0; k < s.terms[j].size(); ++k) x[beta_of[j][k + 1]] = s.terms[j][k].formula.eval(vars);
+      for (size_t k = 0; k < s.cov->terms(j).size(); ++k) x[beta_of[j][k + 1]] = s.cov->value(i, j, k);
       double mu = 0, var = 0;
       for (size_t p = 0; p < T; ++p) {
         mu += x[p] * t.theta[p];
@@ -353,15 +294,20 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   rs.co.validate();
 
   // Candidates: each is the random parameters plus shared ones.
-  const std::vector<int> random = param_indices(rs.table, split(a.random, ','), "--random " + a.random, rs.model);
-  const auto terms = parse_covariates(a.covariates, rs.table, random, a.random);
+  const std::vector<int> random = param_indices(rs.table, split_top_level(a.random, ','), "--random " + a.random, rs.model);
+  // The manifest first: covariate terms may name its columns.
+  rs.cohort = data::read_cohort(a.cohort);
+  const auto& pts = rs.cohort.patients;
+  std::vector<std::string> random_names;
+  for (int i : random) random_names.emplace_back(rs.table[i].name);
+  const studies::PopulationCovariates cov(a.covariates, random_names, a.random, rs.cohort);
   std::vector<std::vector<int>> shared_sets;
   if (a.candidates.empty()) {
-    shared_sets.push_back(param_indices(rs.table, split(a.fixed, ','), "--fixed " + a.fixed, rs.model));
+    shared_sets.push_back(param_indices(rs.table, split_top_level(a.fixed, ','), "--fixed " + a.fixed, rs.model));
   } else {
     if (!a.fixed.empty()) throw InputError("--fixed " + a.fixed + ": not used with --candidates (each candidate names its set)");
-    for (const auto& c : split(a.candidates, ';')) {
-      const std::vector<int> all = param_indices(rs.table, split(c, ','), "--candidates \"" + c + "\"", rs.model);
+    for (const auto& c : split_top_level(a.candidates, ';')) {
+      const std::vector<int> all = param_indices(rs.table, split_top_level(c, ','), "--candidates \"" + c + "\"", rs.model);
       std::vector<int> shared;
       for (int i : all)
         if (std::find(random.begin(), random.end(), i) == random.end()) shared.push_back(i);
@@ -379,13 +325,11 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     for (int i : sh)
       if (std::find(random.begin(), random.end(), i) != random.end())
         throw InputError("--fixed: " + std::string(rs.table[i].name) + " is already a random-effect parameter (--random)");
-    Spec s{random, sh, terms, ""};
+    Spec s{random, sh, &cov, ""};
     for (int i : random) s.name += (s.name.empty() ? "" : ",") + std::string(rs.table[i].name);
     for (int i : sh) s.name += "," + std::string(rs.table[i].name);
     specs.push_back(std::move(s));
   }
-  rs.cohort = data::read_cohort(a.cohort);
-  const auto& pts = rs.cohort.patients;
 
   // The resolved configuration (a fit.toml that reruns this fit).
   std::ostringstream cfg;

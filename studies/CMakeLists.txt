@@ -12,6 +12,8 @@ target_link_libraries(cvsid_studies PRIVATE ${NLOPT_LIBRARIES} tomlplusplus::tom
 # parameter studies (designs, Sobol/Morris, covariate models; `cvsid study`): toml++ config, Boost.Random's
 # Joe-Kuo Sobol sequence and Boost.Math's normal quantile (header-only, libboost-dev)
 target_sources(cvsid_studies PRIVATE design.cpp sensitivity.cpp covariates.cpp study_config.cpp study.cpp)
+# population-fit covariates from the cohort manifest (`cvsid fit --population --covariates`)
+target_sources(cvsid_studies PRIVATE population_covariates.cpp)
 find_package(Boost 1.74 REQUIRED CONFIG)
 target_link_libraries(cvsid_studies PRIVATE Boost::headers)
 # the study runner (`cvsid study`: batches committed to the results file, resume, ranks): writes /study

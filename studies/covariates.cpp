@@ -1,5 +1,6 @@
 #include "studies/covariates.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
@@ -175,6 +176,11 @@ Formula::Formula(std::string text, std::span<const std::string> vars, const std:
     d += (op.code == Const || op.code == Var) ? 1 : (op.code == Cond ? -2 : (op.code <= Not || (op.code >= Exp && op.code <= Abs)) ? 0 : -1);
     depth_ = std::max(depth_, d);
   }
+}
+
+bool Formula::uses(std::size_t var) const {
+  return std::any_of(code_.begin(), code_.end(),
+                     [&](const Op& op) { return op.code == Var && static_cast<std::size_t>(op.value) == var; });
 }
 
 double Formula::eval(std::span<const double> vars) const {

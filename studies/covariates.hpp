@@ -42,6 +42,8 @@ class Formula {
   Formula(std::string text, std::span<const std::string> vars, const std::string& context);
   double eval(std::span<const double> vars) const;
   const std::string& text() const { return text_; }
+  // Whether the formula reads variable `var` (an index into the constructor's `vars`).
+  bool uses(std::size_t var) const;
 
   struct Op {
     int code;      // operation (see covariates.cpp)

@@ -35,6 +35,7 @@ cvsid_test(test_data_uci cvsid_data)
 cvsid_test(test_fitting cvsid_fitting cvsid_results)
 cvsid_test(test_fit_kernel cvsid_fitting cvsid_data OpenMP::OpenMP_CXX)
 cvsid_test(test_population cvsid_fitting cvsid_data cvsid_results)
+cvsid_test(test_population_covariates cvsid_studies cvsid_fitting cvsid_data cvsid_results)  # studies/population_covariates.hpp
 if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit --population vs one process
   target_compile_definitions(test_population PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")
 endif()
