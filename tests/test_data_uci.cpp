@@ -275,8 +275,8 @@ double value_at(const InputSeries& in, double t, bool hr) {
 }  // namespace
 
 TEST(DataUci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
-  // Real Hungarian, Switzerland and Long Beach VA files are not bundled: these files use their
-  // documented layout (the 76-attribute format of cleveland.data), written here.
+  // Every protocol code under each database's file name (the 76-attribute layout of
+  // cleveland.data, written here; the real Hungarian and Swiss files are tested below).
   const auto base = parse_uci_records(kRecord1, "r1").at(0).values;  // thalrest 60, thalach 150
   auto rec = [&](double id, double proto, double thaldur) {
     auto v = base;
@@ -393,6 +393,19 @@ std::vector<std::string> columns_of(const Cohort& c, const std::string& id) {
   return {};
 }
 
+// Imports data/sets/uci_heart/<file> into out(dir) and checks the summary's counts (all
+// imported patients of the one exercise mode).
+UciImportSummary import_counted(const std::string& file, const std::string& dir, const std::string& database,
+                                std::size_t records, std::size_t imported, const std::string& mode) {
+  const UciImportSummary s = import_uci_heart(kSets / file, out(dir));
+  EXPECT_EQ(s.database, database);
+  EXPECT_EQ(s.records, records);
+  EXPECT_EQ(s.imported, imported);
+  EXPECT_EQ(s.skipped, records - imported);
+  EXPECT_EQ(s.by_mode, (std::map<std::string, std::size_t>{{mode, imported}}));
+  return s;
+}
+
 std::size_t count_column(const Cohort& c, const std::string& column, const std::string& value) {
   const auto k = std::find(c.extra_columns.begin(), c.extra_columns.end(), column) - c.extra_columns.begin();
   return static_cast<std::size_t>(std::count_if(c.patients.begin(), c.patients.end(), [&](const Patient& p) {
@@ -411,14 +424,8 @@ std::size_t count_column(const Cohort& c, const std::string& column, const std::
 // 25 W x ceil(thaldur / 3); switzerland.data 123 records, 50 without proto of which 48 lack
 // nothing else, 3 with other attributes missing, id 4048 with thalach 60 < thalrest 63.
 TEST(DataUci, RealHungarianFileImportsAsBicycleTests) {
-  const fs::path d = out("hungarian_real");
   const fs::path f = kSets / "hungarian.data";
-  const UciImportSummary s = import_uci_heart(f, d);
-  EXPECT_EQ(s.database, "hungarian");
-  EXPECT_EQ(s.records, 294u);
-  EXPECT_EQ(s.imported, 290u);
-  EXPECT_EQ(s.skipped, 4u);
-  EXPECT_EQ(s.by_mode, (std::map<std::string, std::size_t>{{"bicycle", 290}}));
+  const UciImportSummary s = import_counted("hungarian.data", "hungarian_real", "hungarian", 294, 290, "bicycle");
   EXPECT_EQ(s.notes.size(), 9u + 18u);
   const std::string F = f.string();
   ASSERT_EQ(s.skips.size(), 4u);
@@ -468,14 +475,8 @@ TEST(DataUci, RealHungarianFileImportsAsBicycleTests) {
 }
 
 TEST(DataUci, RealSwissFileImportsAsArmErgometerTestsWithAssumedProtocols) {
-  const fs::path d = out("swiss_real");
   const fs::path f = kSets / "switzerland.data";
-  const UciImportSummary s = import_uci_heart(f, d);
-  EXPECT_EQ(s.database, "switzerland");
-  EXPECT_EQ(s.records, 123u);
-  EXPECT_EQ(s.imported, 119u);
-  EXPECT_EQ(s.skipped, 4u);
-  EXPECT_EQ(s.by_mode, (std::map<std::string, std::size_t>{{"arm ergometer", 119}}));
+  const UciImportSummary s = import_counted("switzerland.data", "swiss_real", "switzerland", 123, 119, "arm ergometer");
   const std::string F = f.string();
   const std::vector<std::pair<std::string, std::string>> expected{
       {"SWI3014", F + ":131: missing proto (attribute 28), tpeakbps (attribute 34), tpeakbpd (attribute 35)"},
@@ -521,12 +522,10 @@ TEST(DataUci, RealSwissFileImportsAsArmErgometerTestsWithAssumedProtocols) {
 }
 
 TEST(DataUci, ProtocolRulesRefuseWhatTheyCannotMap) {
-  const auto base = parse_uci_records(kRecord1, "r1").at(0).values;  // thaldur 10.5, Bruce
-  auto rec = [&](double id, double proto, double num = 0) {
-    auto v = base;
-    v[0] = id;
-    v[27] = proto;
-    v[57] = num;
+  // Record 1 (thaldur 10.5, Bruce) with id (attribute 1), proto (28) and num (58) replaced.
+  auto rec = [](double id, double proto, double num = 0) {
+    auto v = parse_uci_records(kRecord1, "r1").at(0).values;
+    for (auto [attr, value] : {std::pair{1, id}, std::pair{28, proto}, std::pair{58, num}}) v[attr - 1] = value;
     return render(v);
   };
   const fs::path d = out("protocol_rules");

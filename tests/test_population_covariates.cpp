@@ -90,16 +90,11 @@ TEST(PopulationCovariates, KnownSlopeOnAManifestColumnIsRecovered) {
     for (int j = 0; j < n; ++j) y.push_back(a + 0.2 * z(rng)), ybar[i] += y.back() / n;
     pts.push_back({[y] { return std::make_unique<MeanModel>(y); }, X});
   }
+  // One random parameter, no shared one; tight tolerances so the estimate meets the closed form.
   fitting::PopulationOptions o;
-  o.random_names = {"a"};
-  o.beta_names = {"a:intercept", "a:weight"};
-  o.beta0 = {0.0, 0.0};
-  o.omega0 = {1.0};
-  o.sigma0 = 1.0;
-  o.psi_lo = {-100};
-  o.psi_hi = {100};
-  o.param_tolerance = 1e-4;
-  o.ll_tolerance = 1e-8;
+  o.random_names = {"a"}, o.beta_names = {"a:intercept", "a:weight"}, o.beta0 = {0.0, 0.0};
+  o.omega0 = {1.0}, o.sigma0 = 1.0, o.psi_lo = {-100}, o.psi_hi = {100};
+  o.param_tolerance = 1e-4, o.ll_tolerance = 1e-8;
   const fitting::PopulationResult r = fitting::fit_population(pts, o);
   ASSERT_TRUE(r.converged) << r.message;
 
