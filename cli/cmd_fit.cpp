@@ -297,8 +297,9 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--random", a->random, "--population: parameters with log-normal random effects, e.g. K2");
   sub->add_option("--fixed", a->fixed, "--population: parameters shared by every patient (estimated), e.g. k_w,k_v");
   sub->add_option("--covariates", a->covariates,
-                  "--population: covariate models of the random parameters' log means, e.g. \"K2: age, sex\" (age: "
-                  "age - 40, sex: 1 for women, or a formula over age and sex_female); rules separated by ';'");
+                  "--population: covariate models of the random parameters' log means, e.g. \"K2: age, sex, thaldur\" "
+                  "(age: age - 40, sex: 1 for women, a numeric manifest column: centred at its median unless 0/1, or "
+                  "a formula over age, sex_female and the columns); rules separated by ';'");
   sub->add_option("--candidates", a->candidates,
                   "--population: candidate free sets separated by ';', each the --random parameters plus shared ones, "
                   "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");

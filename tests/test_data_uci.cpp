@@ -108,6 +108,10 @@ TEST(DataUci, RealFileCountsAndPatientOne) {
   EXPECT_EQ(p.site, "ao");
   EXPECT_EQ(p.inputs_path, d / "UCI0001_inputs.csv");
   const PatientData pd = load_patient(p);
+  // Manifest columns (kUciColumns): thaldur 10.5 (attribute 29), thalach 150 (32), thalrest 60
+  // (33), num 0 (attribute 58: the third value of the record's eighth line).
+  EXPECT_EQ(p.extra, (std::vector<std::string>{"cleveland", "Bruce", "treadmill", "0", "", "10.5", "150", "60", "0"}));
+  EXPECT_EQ(numeric_column(c, "thaldur", "a covariate").front(), 10.5);  // usable as a covariate
   EXPECT_EQ(pd.measurements.time_s, (std::vector<double>{60, 750}));  // peak at 120 s + 10.5 min
   EXPECT_EQ(pd.measurements.sbp_mmHg, (std::vector<double>{145, 190}));
   EXPECT_EQ(pd.measurements.dbp_mmHg, (std::vector<double>{85, 90}));
