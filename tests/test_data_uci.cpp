@@ -382,6 +382,16 @@ TEST(DataUci, CommandLineDatabaseOption) {
   EXPECT_EQ(run("--out '" + (d / "x").string() + "' --database mars"), 2);
   EXPECT_EQ(run("--out '" + (d / "c").string() + "'"), 0);  // no database in the file name: Cleveland
   EXPECT_EQ(read_cohort(d / "c" / "patients.csv").patients[0].id, "UCI0001");
+  // --missing-proto: record 1 without proto is assumed Bruce (Cleveland) or, with skip, not imported.
+  auto v = parse_uci_records(kRecord1, "r1").at(0).values;
+  v[27] = -9;
+  std::ofstream(d / "some.data", std::ios::binary | std::ios::trunc) << render(v);
+  EXPECT_EQ(run("--out '" + (d / "a").string() + "'"), 0) << read_file_bytes(d / "err.txt");
+  EXPECT_THAT(read_file_bytes(d / "err.txt"), HasSubstr("1 imported (Bruce 1), 0 skipped"));
+  EXPECT_THAT(read_file_bytes(d / "err.txt"), HasSubstr("notes on 1 imported"));
+  EXPECT_EQ(run("--out '" + (d / "s").string() + "' --missing-proto skip"), 2);  // nothing importable
+  EXPECT_THAT(read_file_bytes(d / "s" / "import_report.csv"), HasSubstr("missing proto (attribute 28) (--missing-proto skip)"));
+  EXPECT_EQ(run("--out '" + (d / "g").string() + "' --missing-proto guess"), 2);
 }
 
 // ---------------------------------------------------------------- the real Hungarian and Swiss files
