@@ -33,9 +33,11 @@ double median(std::vector<double> v) {
 }
 
 // The formula variables: age, sex_female, then the manifest's extra columns that can be named.
-std::vector<std::string> variables_of(const data::Cohort& c) {
+// A column sex_female matters only when there are covariates (a fit without them ignores it).
+std::vector<std::string> variables_of(const data::Cohort& c, bool any_term) {
   std::vector<std::string> v{"age", "sex_female"};
   for (const auto& n : c.extra_columns) {
+    if (n == "sex_female" && !any_term) continue;
     if (n == "sex_female") {
       throw InputError(c.source + ": column sex_female: an extra column may not be named like the built-in covariate "
                                   "sex_female (1 for women, from the sex column)");
@@ -67,7 +69,8 @@ std::vector<std::string> split_top_level(const std::string& s, char sep) {
 PopulationCovariates::PopulationCovariates(const std::string& text, const std::vector<std::string>& random,
                                            const std::string& random_flag, const data::Cohort& cohort)
     : terms_(random.size()) {
-  const std::vector<std::string> names = variables_of(cohort);
+  const std::vector<std::string> rules = split_top_level(text, ';');
+  const std::vector<std::string> names = variables_of(cohort, !rules.empty());
   const std::size_t N = cohort.patients.size();
   // Values of every variable a term uses, read once per column (NaN = empty cell).
   std::vector<std::vector<double>> column(names.size());
@@ -78,7 +81,7 @@ PopulationCovariates::PopulationCovariates(const std::string& text, const std::v
   auto read_column = [&](std::size_t v, const std::string& param) {
     if (column[v].empty()) column[v] = data::numeric_column(cohort, names[v], "a covariate of --covariates " + param + " must be numeric");
   };
-  for (const auto& rule : split_top_level(text, ';')) {
+  for (const auto& rule : rules) {
     const auto colon = rule.find(':');
     if (colon == std::string::npos)
       throw InputError("--covariates " + text + ": \"" + rule + "\": expected PARAM: term, term (e.g. K2: age, sex)");

@@ -21,7 +21,7 @@
 //     of a used column ("<manifest>:<line>: column database='cleveland' is not a number ...");
 //   - a term that takes one value in every patient that has it (a constant column, or a
 //     single-sex cohort with `sex`): its coefficient would not be identifiable;
-//   - a column named sex_female (it would shadow the built-in variable).
+//   - a column named sex_female when there are covariates (it would shadow the built-in variable).
 // An EMPTY cell of a used column is not an error: that patient has no covariate value and is
 // excluded from the fit with the reason missing(i) ("covariate thaldur: empty cell at
 // <manifest>:<line>"); the other patients are fitted.

@@ -169,6 +169,7 @@ TEST(PopulationCovariates, BadColumnsAreOneLineErrorsAndEmptyCellsExcludeThePati
   EXPECT_EQ(error_of([&] { studies::PopulationCovariates("K2: age", {"K2"}, "K2", manifest("sex_female", {"1", "0"})); }),
             "m.csv: column sex_female: an extra column may not be named like the built-in covariate sex_female (1 for "
             "women, from the sex column)");
+  EXPECT_EQ(studies::PopulationCovariates("", {"K2"}, "K2", manifest("sex_female", {"1", "0"})).n_coefficients(), 1u);
   EXPECT_NE(error_of([&] { manifest("Sigma_mmHg", {"1"}); }).find("m.csv:1: unexpected column 'Sigma_mmHg' (did you mean sigma_mmHg?"),
             std::string::npos);
 }
