@@ -1,7 +1,7 @@
 // UCI heart importer (data/uci_heart.hpp) on the real Cleveland, Hungarian and Switzerland files
 // and on crafted records for every skip reason and protocol rule.
 //
-// Reference numbers for data/sets/uci_heart/cleveland.data (a copy of shared/data/uci_heart):
+// Reference numbers for data/sets/uci_heart/cleveland.data (the UCI file, PROVENANCE.md there):
 // 282 records (282 "name" terminators: grep -o -w name | wc -l), all 75 values + "name"; an
 // independent Python tokenisation found every record with proto = 1 (Bruce), no -9 in any
 // attribute the importer uses, and every record within the importer's plausibility rules, so

@@ -261,7 +261,7 @@ TEST(DataFile, CsvQuoteRoundTrips) {
 }
 
 TEST(DataFile, ThesisSeriesRead) {
-  // data/sets/thesis (copied from shared/data/thesis): one reading a minute for 30 min; TMT every
+  // data/sets/thesis (provenance in its PROVENANCE.md): one reading a minute for 30 min; TMT every
   // 3 min. Ranges from thesis.txt (printed in each file's comment line).
   for (const char* name : {"rest", "walk", "run"}) {
     const BpReadings r = read_bp_readings(fs::path(CVSID_SOURCE_DIR) / "data/sets/thesis" / (std::string(name) + ".csv"));
@@ -307,7 +307,7 @@ TEST(DataInputs, ColumnsAndTimes) {
 }
 
 TEST(DataInputs, SyntheticInputsRead) {
-  // shared/data/synthetic P00100: 1 s grid over the 17 min protocol, 1021 rows.
+  // data/sets/synthetic P00100: 1 s grid over the 17 min protocol, 1021 rows.
   const InputSeries s = read_inputs(fs::path(CVSID_SOURCE_DIR) / "data/sets/synthetic/P00100_inputs.csv");
   ASSERT_EQ(s.time_s.size(), 1021u);
   EXPECT_EQ(s.time_s.back(), 1020);
@@ -479,7 +479,7 @@ TEST(DataCohort, MeasurementsOutsideInputSpan) {
 }
 
 TEST(DataCohort, SyntheticCohortLoads) {
-  // data/sets/synthetic (from shared/data/synthetic): 6 patients, beat readings every 5 s from
+  // data/sets/synthetic: 6 patients, beat readings every 5 s from
   // 10 s to 1020 s (203 rows), inputs on a 1 s grid to 1020 s. P00100 is 48, M (its _meta.json).
   for (const char* manifest : {"patients.csv", "patients_cuff.csv", "patients_clean.csv"}) {
     const Cohort c = read_cohort(fs::path(CVSID_SOURCE_DIR) / "data/sets/synthetic" / manifest);
