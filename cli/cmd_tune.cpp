@@ -52,7 +52,7 @@ void add_tune(CLI::App& app, Common& common) {
   sub->callback([config, out, force, &common] {
     const studies::TuneConfig cfg = studies::read_tune_config(*config);
     // Lock and check the output first: a refused --out fails before any work is done.
-    results::Output output({*out, std::string(results::schema::kTune), {*config}, *force});
+    results::Output output({*out, std::string(results::schema::kTune), {*config, cfg.reference_file}, *force});
     auto file = output.create({CVSID_VERSION, common.command_line, cfg.resolved, {}});
     const results::TuneTable res = tune_table(studies::run_tune(
         cfg, common.threads, [](const std::string& m) { std::fprintf(stderr, "cvsid tune: %s\n", m.c_str()); }));

@@ -19,6 +19,14 @@ inline constexpr double kPressureMaxMmHg = 400.0;
 // Input files (CSV, TOML, WFDB) larger than this are refused before reading.
 inline constexpr std::uintmax_t kMaxInputBytes = std::uintmax_t{1} << 30;  // 1 GiB
 
+// Nesting depth of a covariate formula (parentheses, function calls, ?:, prefix operators, ^):
+// the parser recurses once per level, and 10,000 levels would overflow the stack.
+inline constexpr int kMaxFormulaDepth = 100;
+
+// Points of a study sample's output grid (the protocol's duration / output_dt_s): each is an
+// evaluation of the window statistics, and 1e-300 s would loop for ever.
+inline constexpr double kMaxOutputPoints = 1e8;
+
 // Default of --max-output: the estimated size of one command's result in memory.
 inline constexpr double kDefaultMaxOutputGB = 4.0;
 

@@ -5,6 +5,7 @@
 #include <cstdlib>
 
 #include "core/error.hpp"
+#include "core/limits.hpp"
 
 namespace cvsid::studies {
 
@@ -34,7 +35,8 @@ class Parser {
 
  private:
   [[noreturn]] void fail(const std::string& why) const {
-    throw InputError(ctx_ + ": \"" + s_ + "\" at character " + std::to_string(i_ + 1) + ": " + why);
+    const std::string shown = s_.size() > 80 ? s_.substr(0, 77) + "..." : s_;  // one readable line
+    throw InputError(ctx_ + ": \"" + shown + "\" at character " + std::to_string(i_ + 1) + ": " + why);
   }
   void skip() {
     while (i_ < s_.size() && std::isspace(static_cast<unsigned char>(s_[i_]))) ++i_;
@@ -49,8 +51,20 @@ class Parser {
     return true;
   }
   void emit(int c, double v = 0) { code_.push_back({c, v}); }
+  // Every recursion passes ternary() or nested_unary(): one level each, bounded so that a deeply
+  // nested formula is an error instead of a stack overflow.
+  struct Level {
+    Parser& p;
+    explicit Level(Parser& q) : p(q) {
+      if (++p.depth_ > limits::kMaxFormulaDepth)
+        p.fail("nested deeper than " + std::to_string(limits::kMaxFormulaDepth) +
+               " levels (parentheses, function calls, ?:, prefix operators; docs/limits.md)");
+    }
+    ~Level() { --p.depth_; }
+  };
 
   void ternary() {
+    const Level level(*this);
     logic_or();
     if (eat("?")) {
       ternary();
@@ -102,14 +116,18 @@ class Parser {
     }
   }
   void unary() {
-    if (eat("-")) return unary(), emit(Neg);
-    if (eat("+")) return unary();
-    if (eat("!")) return unary(), emit(Not);
+    if (eat("-")) return nested_unary(), emit(Neg);
+    if (eat("+")) return nested_unary();
+    if (eat("!")) return nested_unary(), emit(Not);
     power();
+  }
+  void nested_unary() {
+    const Level level(*this);
+    unary();
   }
   void power() {
     primary();
-    if (eat("^")) unary(), emit(Pow);  // right-assoc: 2^-1 and 2^3^2 = 2^(3^2)
+    if (eat("^")) nested_unary(), emit(Pow);  // right-assoc: 2^-1 and 2^3^2 = 2^(3^2)
   }
   void primary() {
     skip();
@@ -156,6 +174,7 @@ class Parser {
   std::span<const std::string> vars_;
   const std::string& ctx_;
   std::size_t i_ = 0;
+  int depth_ = 0;
   std::vector<Formula::Op> code_;
 };
 

@@ -112,6 +112,7 @@ struct StudyConfig {
   ModelKind model = ModelKind::ClosedLoop;   // closed-loop | open-loop
   models::ValveMode valves = models::ValveMode::Timed;  // open-loop only
   std::string protocol;             // built-in name or the resolved inputs path
+  std::vector<std::string> files;   // every file the config names (the inputs path): inputs of the run, never --out
   // A built-in protocol's options as configured, defaults included (monostate: a file or open-loop).
   std::variant<std::monostate, data::RestOptions, data::SteadyExerciseOptions, data::BruceOptions> protocol_options;
   data::InputSeries inputs;         // closed-loop: HR and workload

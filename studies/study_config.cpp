@@ -14,6 +14,8 @@
 
 #include "core/batch/run_batch.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
+#include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/readings.hpp"
@@ -139,6 +141,7 @@ struct Builder {
       std::filesystem::path p = rd.string(*f, k + ".file");
       if (p.is_relative()) p = base_dir / p;
       c.protocol = p.lexically_normal().string();
+      c.files.push_back(c.protocol);
       c.inputs = data::read_inputs(c.protocol);
       const double end = c.inputs.time_s.back();
       if (const toml::node* s = t->get("stage_ends_s")) {
@@ -606,6 +609,11 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
   c.seed = static_cast<std::uint64_t>(rd.integer(root, "seed", "seed", 1, 0, INT64_MAX));
   rd.number(root, "output_dt_s", "output_dt_s", c.output_dt_s, [](double v) { return v > 0 && v <= 1; }, "must be within (0, 1] s");
   b.protocol(rd.table(root, "protocol", "protocol"));
+  if (const double points = c.t_end / c.output_dt_s; !(points <= limits::kMaxOutputPoints))
+    rd.fail(root.get("output_dt_s"), "output_dt_s",
+            shortest_float(c.output_dt_s) + " s gives " + significant(points, 3) + " output points over the protocol's " +
+                significant(c.t_end) + " s, above the limit of " + significant(limits::kMaxOutputPoints) +
+                " per sample (docs/limits.md); raise output_dt_s");
   b.solver(rd.table(root, "solver", "solver"));
   b.parameters(rd.table(root, "fixed", "fixed"), rd.table(root, "parameters", "parameters"));
   b.covariates(rd.table(root, "covariates", "covariates"), rd.table(root, "covariate_model", "covariate_model"));
