@@ -8,6 +8,7 @@
 
 #include "core/format.hpp"
 #include "core/error.hpp"
+#include "data/csv.hpp"
 #include "studies/toml_reader.hpp"
 
 namespace cvsid::cli {
@@ -44,7 +45,7 @@ FitArgs read_fit_config(const std::string& path) {
   const studies::TomlReader rd{path};
   toml::table t;
   try {
-    t = toml::parse_file(path);
+    t = toml::parse(data::read_file_bytes(path), path);  // checked a regular file before reading
   } catch (const toml::parse_error& e) {
     std::string where = path;
     if (e.source().begin.line > 0) where += ":" + std::to_string(e.source().begin.line);

@@ -45,6 +45,12 @@ constexpr std::uint64_t kFnvOffset = 1469598103934665603ull, kFnvPrime = 1099511
 }  // namespace
 
 std::string content_hash(const std::filesystem::path& p) {
+  // Checked before opening: a FIFO would block and a device such as /dev/zero never ends. The
+  // patient's load then fails with the reader's message (data/csv.hpp read_file_bytes).
+  std::error_code ec;
+  const auto st = std::filesystem::status(p, ec);
+  if (ec || !std::filesystem::exists(st)) return "missing";
+  if (!std::filesystem::is_regular_file(st)) return "not a regular file";
   std::ifstream in(p, std::ios::binary);
   if (!in) return "missing";
   std::uint64_t h = kFnvOffset;

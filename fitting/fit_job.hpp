@@ -131,7 +131,8 @@ class FitJob {
 // A patient's result as the plain /fit row results/fit_io.hpp writes (results/ takes plain types).
 results::FitRow fit_row(FitResult&& r);
 
-// FNV-1a 64 of a file's bytes ("missing" if it cannot be read) and of a text, as 16 hex digits.
+// FNV-1a 64 of a file's bytes ("missing" if it cannot be read, "not a regular file" without
+// reading a FIFO or device) and of a text, as 16 hex digits.
 std::string content_hash(const std::filesystem::path& p);
 std::string text_hash(const std::string& text);
 
