@@ -128,10 +128,27 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
       if (f.read_attr_string("/fit", "settings_hash") != layout.settings_hash)
         throw InputError(f.path() + ": --resume: the manifest " + a.cohort + " changed since the file was written");
     };
+    // A .part that a run killed (or failed on a full disk) while creating it holds no patient:
+    // --resume starts over instead of refusing for ever (a Slurm script always passes it).
+    std::string unusable;
     if (a.resume && output->has_part()) {
-      file = output->resume();
+      try {
+        file = output->resume();
+        if (!file->exists("/fit/status")) unusable = "it holds no /fit table yet: the run stopped while creating it";
+      } catch (const InputError& e) {
+        unusable = e.what();
+      }
+      if (!unusable.empty()) {
+        file.reset();
+        std::fprintf(stderr, "cvsid fit: --resume: %s cannot be continued (%s): starting the fit anew\n", part.c_str(),
+                     unusable.c_str());
+      }
+    }
+    if (file) {
       refuse_if_other(*file);
       status = results::read_fit_status(*file, layout);
+    } else if (!unusable.empty()) {
+      file.emplace(fit.create_output(*output, CVSID_VERSION, common.command_line));
     } else {
       if (a.resume && std::filesystem::exists(output->target())) {
         const results::File done = results::File::open(output->target(), results::Mode::ReadOnly);

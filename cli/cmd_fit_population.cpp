@@ -354,13 +354,17 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
 
   // Candidates: each is the random parameters plus shared ones.
   const std::vector<int> random = param_indices(rs.table, split(a.random, ','), "--random " + a.random, rs.model);
+  if (random.empty()) throw InputError("--random \"" + a.random + "\": names no parameter (e.g. --random K2)");
   const auto terms = parse_covariates(a.covariates, rs.table, random, a.random);
   std::vector<std::vector<int>> shared_sets;
   if (a.candidates.empty()) {
     shared_sets.push_back(param_indices(rs.table, split(a.fixed, ','), "--fixed " + a.fixed, rs.model));
   } else {
     if (!a.fixed.empty()) throw InputError("--fixed " + a.fixed + ": not used with --candidates (each candidate names its set)");
-    for (const auto& c : split(a.candidates, ';')) {
+    const std::vector<std::string> candidates = split(a.candidates, ';');
+    if (candidates.empty())
+      throw InputError("--candidates \"" + a.candidates + "\": names no candidate (free sets separated by ';', e.g. \"K2,k_v; K2,k_w\")");
+    for (const auto& c : candidates) {
       const std::vector<int> all = param_indices(rs.table, split(c, ','), "--candidates \"" + c + "\"", rs.model);
       std::vector<int> shared;
       for (int i : all)
@@ -427,10 +431,27 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       throw InputError(f.path() + ": --resume: " + (diff.empty() ? "the cohort's files changed" : "settings differ: " + diff) +
                        " since the file was written (rerun without --resume to start over)");
     };
+    // A .part without a checkpoint (the run stopped before its first outer iteration, or while
+    // creating the file) holds nothing to continue: --resume starts over rather than refusing.
+    std::string unusable;
     if (a.resume && output->has_part()) {
-      file.emplace(output->resume());
-      refuse_if_other(*file);
-      if (file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
+      try {
+        file.emplace(output->resume());
+        if (results::population_progress_hash(*file).empty() && !file->exists(std::string(results::schema::kPopulation)))
+          unusable = "it holds no checkpoint yet: the run stopped before its first outer iteration";
+      } catch (const InputError& e) {
+        unusable = e.what();
+      }
+      if (!unusable.empty()) {
+        file.reset();
+        std::fprintf(stderr, "cvsid fit --population: --resume: %s cannot be continued (%s): starting the fit anew\n",
+                     output->temp().c_str(), unusable.c_str());
+        file.emplace(output->create({CVSID_VERSION, common.command_line, cfg.str(), {}}));
+      }
+    }
+    if (file) {
+      if (unusable.empty()) refuse_if_other(*file);
+      if (unusable.empty() && file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
         output->commit(*file);
         std::fprintf(stderr, "cvsid fit --population: --resume: the fit in %s was finished -> %s\n",
                      output->temp().c_str(), a.out.c_str());
@@ -489,6 +510,15 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   size_t best = 0;
   for (size_t c = 1; c < fits.size(); ++c)
     if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  if (fits[best].n_patients_used == 0) {  // nothing to write: say why, and leave no .part to resume
+    std::string why;
+    for (size_t i = 0, shown = 0; i < pts.size() && shown < 3; ++i)
+      if (!fits[best].patients[i].message.empty())
+        why += (shown++ ? "; " : " (") + pts[i].id + ": " + fits[best].patients[i].message;
+    file->close();
+    std::filesystem::remove(output->temp());
+    throw InputError(a.cohort + ": no patient could be evaluated" + (why.empty() ? "" : why + ")") + "; nothing written");
+  }
   results::PopulationTable t = to_table(fits[best], specs[best], rs, a);
   if (!a.candidates.empty()) {
     t.selection_mode = "population";

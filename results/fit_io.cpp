@@ -39,6 +39,14 @@ void create_fit(File& f, const FitLayout& l) {
   const std::size_t N = l.N(), P = l.param_names.size(), K = l.profile_points, S = l.starts;
   if (P == 0 || l.age.size() != N || l.sex.size() != N || l.data_hash.size() != N || S == 0)
     throw std::invalid_argument("create_fit: patient_id, age, sex, data_hash must have N entries; P, S > 0");
+  {  // the row datasets at their final extent in whole chunks of 256 rows (uncompressed), the strings
+    auto chunks = [](std::size_t rows) { return (rows + 255) / 256 * 256; };
+    const std::size_t row_values = chunks(N) * (4 * P + 2 * P * P + P + 6 + 2 * P * K) + chunks(N * S) * (2 * P + 4);
+    std::size_t text = 0;
+    for (const auto* v : {&l.patient_id, &l.sex, &l.data_hash, &l.param_names})
+      for (const std::string& x : *v) text += x.size() + 16;
+    f.reserve(8 * row_values + 2 * (8 * N + text) + kMetadataReserve);
+  }
   f.create_group(kG);
   f.write_attr_string(kG, "model", l.model);
   f.write_attr_string(kG, "site", l.site);
@@ -120,6 +128,8 @@ std::vector<std::string> read_fit_data_hash(const File& f) {
 void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const FitRow& r) {
   const std::size_t P = l.param_names.size(), K = l.profile_points, S = l.starts;
   if (i >= l.N()) throw std::invalid_argument("commit_fit_patient: patient index out of range");
+  // The rows exist since create_fit (rewritten in place); new are the trace and its message.
+  f.reserve(2 * (5 * 8 * r.time_s.size() + r.message.size()) + kMetadataReserve);
   const std::vector<double>* per_param[] = {&r.estimate, &r.std_error, &r.ci95_low, &r.ci95_high};
   for (std::size_t k = 0; k < 4; ++k) f.write_rows(kG + "/" + kPerParam[k], i, sized(*per_param[k], P).data(), 1);
   f.write_rows(kG + "/covariance", i, sized(r.covariance, P * P).data(), 1);
@@ -167,8 +177,12 @@ void commit_fit_patient(File& f, const FitLayout& l, std::size_t i, const FitRow
 void finish_fit(File& f, const FitLayout& l) {
   const std::vector<std::int64_t> s = f.read_ints(kG + "/status").data;
   std::vector<std::string> msg(l.N());
-  for (std::size_t i = 0; i < l.N(); ++i)
+  std::size_t text = 0;
+  for (std::size_t i = 0; i < l.N(); ++i) {
     if (s[i] >= 0) msg[i] = f.read_attr_string(kG + "/traces/" + l.patient_id[i], "message");
+    text += msg[i].size() + 16;
+  }
+  f.reserve(2 * text + kMetadataReserve);
   f.write_strings(kG + "/message", msg);
   f.flush();
 }

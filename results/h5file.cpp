@@ -3,9 +3,13 @@
 // call, the file, the object and HDF5's innermost error description.
 #include "results/h5file.hpp"
 
+#include <fcntl.h>
 #include <hdf5.h>
+#include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstring>
 #include <ctime>
 #include <filesystem>
@@ -358,6 +362,28 @@ void File::flush() {
   if (id_ < 0) throw std::logic_error(path_ + ": flush on a closed results file");
   QuietErrors quiet;
   Op{path_, "/", ""}.check(H5Fflush(id_, H5F_SCOPE_LOCAL), "H5Fflush");
+}
+
+void File::reserve(std::size_t bytes) {
+  if (id_ < 0) throw std::logic_error(path_ + ": reserve on a closed results file");
+  QuietErrors quiet;
+  haddr_t eoa = 0;  // where HDF5 allocates next: every new object of the commit lands beyond it
+  Op{path_, "/", ""}.check(H5Fget_eoa(id_, &eoa), "H5Fget_eoa");
+  auto fail = [&](const std::string& why) {
+    throw LibraryError(path_ + ": cannot reserve " + std::to_string(bytes) + " bytes for the next write (" + why +
+                       "); the file is as its last commit left it");
+  };
+  // The file size limit (ulimit -f) applies to every write beyond it, allocated or not.
+  struct rlimit lim {};
+  if (::getrlimit(RLIMIT_FSIZE, &lim) == 0 && lim.rlim_cur != RLIM_INFINITY && eoa + bytes > lim.rlim_cur)
+    fail(std::string(std::strerror(EFBIG)) + ": the file size limit is " + std::to_string(lim.rlim_cur) + " bytes");
+  // The blocks beyond the end, without changing the file's size (HDF5 sees the same file).
+  const int fd = ::open(path_.c_str(), O_WRONLY | O_CLOEXEC);
+  if (fd < 0) fail(std::string("cannot open: ") + std::strerror(errno));
+  const int rc = ::fallocate(fd, FALLOC_FL_KEEP_SIZE, static_cast<off_t>(eoa), static_cast<off_t>(bytes));
+  const int e = errno;
+  ::close(fd);
+  if (rc != 0 && e != EOPNOTSUPP && e != ENOSYS) fail(std::strerror(e));  // no fallocate: nothing to reserve with
 }
 
 // Every public method starts with this: a closed File or a write to a read-only one is a bug.

@@ -22,6 +22,8 @@
 //   it holds in tests (600 randomized kills) because row chunks are uncompressed (fixed size,
 //   rewritten in place, never moved) and files use free-space strategy NONE. Other datasets
 //   written after the last flush may be lost. flush() does not fsync: power loss is not covered.
+//   A write failure (full disk, file size limit) in the middle of a commit may leave a file
+//   that does not open; commits that must survive one call reserve() first.
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -31,6 +33,10 @@
 namespace cvsid::results {
 
 enum class Mode { ReadOnly, ReadWrite };
+
+// What File::reserve adds for the metadata of one commit's new objects (object headers, B-tree
+// nodes, heaps: a few kB per dataset) on top of twice its data.
+inline constexpr std::size_t kMetadataReserve = std::size_t{256} << 10;
 enum class DType { Float64, Int64 };  // element type of a row dataset (create_rows)
 
 // Provenance written as root attributes by File::create.
@@ -66,6 +72,15 @@ class File {
 
   void close();  // idempotent; throws LibraryError if HDF5 fails to close the file
   void flush();  // H5Fflush: metadata and raw-data caches to the OS (see crash safety above)
+  // Allocates `bytes` on disk beyond the file's current end of allocation (fallocate with
+  // FALLOC_FL_KEEP_SIZE: the file's size and bytes stay as they are) and checks the file size
+  // limit (RLIMIT_FSIZE), before a commit writes anything. A full disk (ENOSPC) or the limit
+  // (EFBIG) then fails here, with the file exactly as its last flush left it (a --resume
+  // continues it), instead of in the middle of the commit's writes, where HDF5 may already have
+  // updated metadata in place that points to blocks never written (the file no longer opens).
+  // `bytes` must bound what the commit adds. LibraryError naming the file and the reason. A
+  // file system without fallocate reserves nothing (the limit is still checked).
+  void reserve(std::size_t bytes);
   const std::string& path() const { return path_; }
   bool writable() const { return writable_; }
   bool is_open() const { return id_ >= 0; }

@@ -38,6 +38,13 @@ void write_population(File& f, const PopulationTable& t) {
   need(t.candidate_message.size(), C, "candidate_message");
   need(t.lrt_larger.size(), L, "lrt");
   need(t.lrt_df.size(), L, "lrt");
+  {  // the table's values (8 bytes each, strings with their heap entries), twice over
+    std::size_t text = 0;
+    for (const auto* v : {&t.patient_message, &t.reading_kind, &t.candidate_message, &t.sex, &t.patient_id})
+      for (const std::string& x : *v) text += x.size() + 16;
+    const std::size_t values = T * (T + 8) + 5 * R + N * (6 * R + 8) + 8 * M + 4 * t.m2ll_trace.size() + 10 * C + 5 * L;
+    f.reserve(2 * (8 * values + text) + kMetadataReserve);
+  }
   need(t.lrt_statistic.size(), L, "lrt");
   need(t.lrt_p_value.size(), L, "lrt");
 
@@ -138,6 +145,9 @@ void write_population_checkpoint(File& f, const std::string& settings_hash, std:
   need(t.outer_wall_s.size(), t.m2ll_trace.size(), "checkpoint outer_wall_s");
   need(t.step_halvings.size(), t.m2ll_trace.size(), "checkpoint step_halvings");
   need(t.step_extrapolation.size(), t.m2ll_trace.size(), "checkpoint step_extrapolation");
+  f.reserve(2 * 8 * (t.beta.size() + t.phi.size() + t.omega.size() + t.eta.size() + 4 * t.m2ll_trace.size() +
+                     t.last_step.size()) +
+            2 * t.message.size() + kMetadataReserve);
   if (!f.exists(kPopulationProgress)) {
     f.create_group(kPopulationProgress);
     f.write_attr_string(kPopulationProgress, "settings_hash", settings_hash);

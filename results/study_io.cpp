@@ -36,6 +36,7 @@ void create_study(File& f, const StudyLayout& l) {
   f.write_attr_int(kG, "r", l.r);
   f.write_attr_int(kG, "levels", l.levels);
   f.write_attr_int(kG, "seed", l.seed);
+  f.reserve(8 * ((M + 255) / 256 * 256) * (P + Q + 1) + kMetadataReserve);  // the rows in whole chunks (uncompressed)
   f.create_rows(kG + "/samples", P, DType::Float64);
   f.create_rows(kG + "/outputs", Q, DType::Float64);
   f.create_rows(kG + "/status", 0, DType::Int64);
@@ -78,6 +79,7 @@ void write_study_rows(File& f, std::span<const std::size_t> rows, std::span<cons
                       std::span<const RowStatus> status, std::size_t Q) {
   if (outputs.size() != rows.size() * Q || status.size() != rows.size())
     throw std::invalid_argument("write_study_rows: outputs must be (rows, Q) and status (rows)");
+  f.reserve(std::size_t{16} << 10);  // the rows exist since create_study: rewritten in place, only bookkeeping may grow
   for_runs(rows, [&](std::size_t row, std::size_t k, std::size_t n) { f.write_rows(kG + "/outputs", row, &outputs[k * Q], n); });
   f.flush();
   std::vector<std::int64_t> codes;
@@ -88,6 +90,10 @@ void write_study_rows(File& f, std::span<const std::size_t> rows, std::span<cons
 
 void write_study_analysis(File& f, const StudyAnalysis& a, std::size_t P, std::size_t Q) {
   const std::vector<std::size_t> pq{P, Q};
+  std::size_t values = a.age.size() * 3;  // age, sex, and the values below
+  for (const auto& [name, v] : a.indices) values += v.size();
+  for (const auto& v : a.covariate_values) values += v.size();
+  f.reserve(2 * 8 * values + kMetadataReserve);
   for (const auto& [name, values] : a.indices) f.write_doubles(kG + "/" + name, values, pq);
   if (!a.age.empty()) {
     f.write_doubles(kG + "/covariates/age", a.age);

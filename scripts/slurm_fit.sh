@@ -7,7 +7,8 @@
 # only rank 0 writes: OUT's directory need only be visible to the node of rank 0. A job that hits
 # its time limit or loses a node is continued by submitting the same script again: --resume
 # refits only the patients not committed yet (any rank count), and refuses a changed fit.toml,
-# manifest or data file.
+# manifest or data file; an OUT.part with nothing committed yet (a job stopped while creating
+# it, or a population fit before its first checkpoint) is replaced by a fresh run.
 #SBATCH --job-name=cvsid-fit
 #SBATCH --nodes=4
 #SBATCH --ntasks-per-node=1

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <stdexcept>
 
@@ -22,11 +23,28 @@ namespace cvsid::studies {
 
 namespace {
 
+// The file at `path` opened to continue it, or nullopt with `why` when it holds nothing to
+// continue: a run stopped (killed, or on a full disk) while creating it left no /study table.
+std::optional<results::File> open_to_continue(const std::string& path, std::string& why) {
+  try {
+    results::File f = results::File::open(path, results::Mode::ReadWrite);
+    if (f.exists(std::string(results::schema::kStudy) + "/status")) return f;
+    why = "it holds no /study table yet: the run stopped while creating it";
+  } catch (const InputError& e) {
+    why = e.what();
+  }
+  return std::nullopt;
+}
+
 // Opens `path` to continue it (checking it holds this study), or creates it.
 results::File open_or_create(const std::string& path, bool resume, const StudyConfig& c, const results::StudyLayout& l,
-                             const results::RootInfo& info, int ranks, results::StudyProgress& p) {
-  if (resume && std::filesystem::exists(path)) {
-    results::File f = results::File::open(path, results::Mode::ReadWrite);
+                             const results::RootInfo& info, int ranks, results::StudyProgress& p,
+                             const std::function<void(const std::string&)>& report) {
+  std::string why;
+  std::optional<results::File> part = resume && std::filesystem::exists(path) ? open_to_continue(path, why) : std::nullopt;
+  if (!why.empty()) report("--resume: " + path + " cannot be continued (" + why + "): starting the study anew");
+  if (part) {
+    results::File f = std::move(*part);
     if (f.read_root_info().config != c.resolved)
       throw InputError(path + ": --resume: the file was written by a different configuration than " + c.source +
                        " (compare its `config` attribute; rerun without --resume to start over)");
@@ -84,8 +102,10 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
   // writes OUT.rank<k> and rank 0 merges them into OUT. The lead takes the lock and checks OUT
   // before any rank touches a file (a refusal aborts every rank at the barrier).
   std::optional<results::Output> output;
+  std::vector<std::string> inputs{a.config};  // the config and every file it names
+  inputs.insert(inputs.end(), cfg.files.begin(), cfg.files.end());
   if (lead)
-    output.emplace(results::OutputSpec{a.out, std::string(results::schema::kStudy), {a.config}, a.force,
+    output.emplace(results::OutputSpec{a.out, std::string(results::schema::kStudy), inputs, a.force,
                                        size > 1 ? results::OutputSpec::Kind::Whole : results::OutputSpec::Kind::Incremental});
   ranks.barrier();
   const std::string path = size > 1 ? rank_path(a.out, rank) : output->temp();
@@ -99,7 +119,7 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
     report("--resume: no " + path + " yet, starting the study");
   results::File f = [&] {
     try {
-      return open_or_create(path, a.resume, cfg, layout, info, size, prog);
+      return open_or_create(path, a.resume, cfg, layout, info, size, prog, report);
     } catch (...) {
       if (copied) std::filesystem::remove(path);  // the copy of a refused OUT is not a run to resume
       throw;
