@@ -254,6 +254,13 @@ TEST(Resume, CohortFitStoppedByTheFileSizeLimitContinues) {
   EXPECT_GE(n.most_resumed, 2u) << "no stopped run had committed patients to continue";
 }
 
+TEST(Resume, PopulationFitStoppedByTheFileSizeLimitContinues) {
+  const std::string m = manifest("pop3.csv", {"P00100", "P00101", "P00102"});
+  const LimitedRuns n =
+      run_under_limits("--threads 1 fit --population --cohort '" + m + "' " + kPopArgs, path("pop3.h5"), "/population/theta");
+  EXPECT_GT(n.stopped, 2);
+}
+
 TEST(Resume, StudyStoppedByTheFileSizeLimitContinues) {
   put(path("lim.toml"), "model = \"open-loop\"\n[protocol]\nduration_s = 2\n[parameters]\nK_Sao = [4e8, 5e8]\n"
                         "R_Sar = [1e8, 2e8]\n[design]\ntype = \"sobol\"\nN = 64\nbootstrap = 50\n[[outputs]]\nkind = \"peak_sbp\"\n");

@@ -42,7 +42,9 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   std::optional<results::Output> output;
   std::optional<results::File> file;
   if (!out.empty()) {
-    output.emplace(results::OutputSpec{out, std::string(results::schema::kStudy), {config}, force,
+    std::vector<std::string> inputs{config};  // the config and every file it names
+    inputs.insert(inputs.end(), cfg.files.begin(), cfg.files.end());
+    output.emplace(results::OutputSpec{out, std::string(results::schema::kStudy), inputs, force,
                                        results::OutputSpec::Kind::Incremental});
     file.emplace(output->create({CVSID_VERSION, command, cfg.resolved, {}}));
     results::create_study(*file, l);
