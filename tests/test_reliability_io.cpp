@@ -211,6 +211,7 @@ TEST(Resume, CohortFitPartWithoutItsTableStartsOver) {
 struct LimitedRuns {
   int stopped = 0;
   std::size_t most_resumed = 0;  // the largest count of rows/patients a --resume found committed
+  bool from_checkpoint = false;  // a population --resume continued from an outer iteration
 };
 LimitedRuns run_under_limits(const std::string& cmd, const std::string& out, const std::string& dataset) {
   fs::remove(out + ".ref");  // the run that never stops
@@ -241,6 +242,7 @@ LimitedRuns run_under_limits(const std::string& cmd, const std::string& out, con
     EXPECT_FALSE(fs::exists(out + ".part")) << limit;
     const std::size_t at = resumed.err.find("resuming: ");
     if (at != std::string::npos) n.most_resumed = std::max(n.most_resumed, std::stoul(resumed.err.substr(at + 10)));
+    n.from_checkpoint |= resumed.err.find("continues from outer iteration") != std::string::npos;
   }
   EXPECT_LT(hi, 16384) << "the run never finished under the largest limit";
   return n;
@@ -259,6 +261,7 @@ TEST(Resume, PopulationFitStoppedByTheFileSizeLimitContinues) {
   const LimitedRuns n =
       run_under_limits("--threads 1 fit --population --cohort '" + m + "' " + kPopArgs, path("pop3.h5"), "/population/theta");
   EXPECT_GT(n.stopped, 2);
+  EXPECT_TRUE(n.from_checkpoint) << "no stopped run had a checkpoint to continue from";
 }
 
 TEST(Resume, StudyStoppedByTheFileSizeLimitContinues) {
