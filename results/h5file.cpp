@@ -6,6 +6,7 @@
 #include <fcntl.h>
 #include <hdf5.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -329,7 +330,7 @@ File::File(std::int64_t id, std::string path, bool writable)
     : id_(id), path_(std::move(path)), writable_(writable) {}
 
 File::File(File&& o) noexcept
-    : id_(std::exchange(o.id_, -1)), path_(std::move(o.path_)), writable_(o.writable_) {}
+    : id_(std::exchange(o.id_, -1)), path_(std::move(o.path_)), writable_(o.writable_), reserved_(o.reserved_) {}
 
 File& File::operator=(File&& o) noexcept {
   if (this != &o) {
@@ -340,6 +341,7 @@ File& File::operator=(File&& o) noexcept {
     id_ = std::exchange(o.id_, -1);
     path_ = std::move(o.path_);
     writable_ = o.writable_;
+    reserved_ = o.reserved_;
   }
   return *this;
 }
@@ -356,6 +358,11 @@ void File::close() {
   QuietErrors quiet;
   const hid_t id = std::exchange(id_, -1);
   Op{path_, "/", ""}.check(H5Fclose(id), "H5Fclose");
+  // The blocks reserve() allocated beyond the end stay allocated (not counted in the size) until
+  // a truncate, also one to the same size (ext4, tmpfs): a finished file takes only its bytes.
+  struct stat st {};
+  if (reserved_ && (::stat(path_.c_str(), &st) != 0 || ::truncate(path_.c_str(), st.st_size) != 0))
+    throw LibraryError(path_ + ": cannot release the space reserved beyond its end (" + std::strerror(errno) + ")");
 }
 
 void File::flush() {
@@ -377,12 +384,14 @@ void File::reserve(std::size_t bytes) {
   struct rlimit lim {};
   if (::getrlimit(RLIMIT_FSIZE, &lim) == 0 && lim.rlim_cur != RLIM_INFINITY && eoa + bytes > lim.rlim_cur)
     fail(std::string(std::strerror(EFBIG)) + ": the file size limit is " + std::to_string(lim.rlim_cur) + " bytes");
+  if (bytes == 0) return;
   // The blocks beyond the end, without changing the file's size (HDF5 sees the same file).
   const int fd = ::open(path_.c_str(), O_WRONLY | O_CLOEXEC);
   if (fd < 0) fail(std::string("cannot open: ") + std::strerror(errno));
   const int rc = ::fallocate(fd, FALLOC_FL_KEEP_SIZE, static_cast<off_t>(eoa), static_cast<off_t>(bytes));
   const int e = errno;
   ::close(fd);
+  if (rc == 0) reserved_ = true;
   if (rc != 0 && e != EOPNOTSUPP && e != ENOSYS) fail(std::strerror(e));  // no fallocate: nothing to reserve with
 }
 

@@ -70,7 +70,7 @@ class File {
   File& operator=(const File&) = delete;
   ~File();  // closes; errors at close are swallowed — call close() to see them.
 
-  void close();  // idempotent; throws LibraryError if HDF5 fails to close the file
+  void close();  // idempotent; throws LibraryError if HDF5 fails to close the file or release reserved space
   void flush();  // H5Fflush: metadata and raw-data caches to the OS (see crash safety above)
   // Allocates `bytes` on disk beyond the file's current end of allocation (fallocate with
   // FALLOC_FL_KEEP_SIZE: the file's size and bytes stay as they are) and checks the file size
@@ -132,6 +132,7 @@ class File {
   std::int64_t id_ = -1;  // the hid_t of the open file (hid_t is int64_t in HDF5 >= 1.10)
   std::string path_;
   bool writable_ = false;
+  bool reserved_ = false;  // reserve() allocated blocks beyond the end: close() releases them
 };
 
 }  // namespace cvsid::results

@@ -219,6 +219,9 @@ LimitedRuns run_under_limits(const std::string& cmd, const std::string& out, con
   EXPECT_EQ(ref.status, 0) << ref.err;
   if (ref.status != 0) return {};
   const std::vector<double> want = File::open(out + ".ref", Mode::ReadOnly).read_doubles(dataset).data;
+  struct stat st {};  // the space reserved for commits beyond the end is released when the file is done
+  EXPECT_EQ(stat((out + ".ref").c_str(), &st), 0);
+  EXPECT_LT(st.st_blocks * 512, st.st_size + (64 << 10)) << out << ".ref keeps reserved blocks";
   LimitedRuns n;
   int lo = 16, hi = 16384;  // blocks of ulimit -f (512 bytes in dash)
   while (hi - lo > 1) {
