@@ -327,6 +327,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
 
   // Candidates: each is the random parameters plus shared ones.
   const std::vector<int> random = param_indices(rs.table, split_top_level(a.random, ','), "--random " + a.random, rs.model);
+  if (random.empty()) throw InputError("--random \"" + a.random + "\": names no parameter (e.g. --random K2)");
   // The manifest first: covariate terms may name its columns.
   rs.cohort = data::read_cohort(a.cohort);
   const auto& pts = rs.cohort.patients;
@@ -338,7 +339,10 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     shared_sets.push_back(param_indices(rs.table, split_top_level(a.fixed, ','), "--fixed " + a.fixed, rs.model));
   } else {
     if (!a.fixed.empty()) throw InputError("--fixed " + a.fixed + ": not used with --candidates (each candidate names its set)");
-    for (const auto& c : split_top_level(a.candidates, ';')) {
+    const std::vector<std::string> candidates = split_top_level(a.candidates, ';');
+    if (candidates.empty())
+      throw InputError("--candidates \"" + a.candidates + "\": names no candidate (free sets separated by ';', e.g. \"K2,k_v; K2,k_w\")");
+    for (const auto& c : candidates) {
       const std::vector<int> all = param_indices(rs.table, split_top_level(c, ','), "--candidates \"" + c + "\"", rs.model);
       std::vector<int> shared;
       for (int i : all)
@@ -406,10 +410,27 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       throw InputError(f.path() + ": --resume: " + (diff.empty() ? "the cohort's files changed" : "settings differ: " + diff) +
                        " since the file was written (rerun without --resume to start over)");
     };
+    // A .part without a checkpoint (the run stopped before its first outer iteration, or while
+    // creating the file) holds nothing to continue: --resume starts over rather than refusing.
+    std::string unusable;
     if (a.resume && output->has_part()) {
-      file.emplace(output->resume());
-      refuse_if_other(*file);
-      if (file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
+      try {
+        file.emplace(output->resume());
+        if (results::population_progress_hash(*file).empty() && !file->exists(std::string(results::schema::kPopulation)))
+          unusable = "it holds no checkpoint yet: the run stopped before its first outer iteration";
+      } catch (const InputError& e) {
+        unusable = e.what();
+      }
+      if (!unusable.empty()) {
+        file.reset();
+        std::fprintf(stderr, "cvsid fit --population: --resume: %s cannot be continued (%s): starting the fit anew\n",
+                     output->temp().c_str(), unusable.c_str());
+        file.emplace(output->create({CVSID_VERSION, common.command_line, cfg.str(), {}}));
+      }
+    }
+    if (file) {
+      if (unusable.empty()) refuse_if_other(*file);
+      if (unusable.empty() && file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
         output->commit(*file);
         std::fprintf(stderr, "cvsid fit --population: --resume: the fit in %s was finished -> %s\n",
                      output->temp().c_str(), a.out.c_str());
@@ -467,6 +488,17 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   size_t best = 0;  // every rank holds the same results, so chooses the same
   for (size_t c = 1; c < fits.size(); ++c)
     if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  if (fits[best].n_patients_used == 0) {  // nothing to write: say why, and leave no .part to resume
+    std::string why;
+    for (size_t i = 0, shown = 0; i < pts.size() && shown < 3; ++i)
+      if (!fits[best].patients[i].message.empty())
+        why += (shown++ ? "; " : " (") + pts[i].id + ": " + fits[best].patients[i].message;
+    if (lead) {
+      file->close();
+      std::filesystem::remove(output->temp());
+    }
+    throw InputError(a.cohort + ": no patient could be evaluated" + (why.empty() ? "" : why + ")") + "; nothing written");
+  }
   // Diagnostics of the chosen fit (fitting/population_diagnostics.hpp), on every rank.
   const SpecJob job = make_job(specs[best], rs, a, threads, false, comm.get(), nullptr, nullptr);
   DiagnosticsRun drun{&job.patients, &job.opt, &fits[best], &rs.cohort, {}, {}, threads, comm.get(), lead,
