@@ -12,8 +12,8 @@ ROOT=$(cd "$(dirname "$0")/.." && pwd)
 S=$ROOT/data/sets/synthetic
 OUT=${OUT:-$(mktemp -d)}
 UNTIL=${U:+--until $U}
-time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients.csv" --model closed-loop --free K2,T1,T2 --threads "$T" $UNTIL --out "$OUT/beat.h5"
-time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients_cuff.csv" --model closed-loop --free K2,T1,T2 ${PROFILE:+--profile} --threads "$T" $UNTIL --out "$OUT/cuff.h5"
+time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients.csv" --model closed-loop --parameter-set legacy-exercise --free K2,T1,T2 --threads "$T" $UNTIL --out "$OUT/beat.h5"
+time "$ROOT/$B/cli/cvsid" fit --cohort "$S/patients_cuff.csv" --model closed-loop --parameter-set legacy-exercise --free K2,T1,T2 ${PROFILE:+--profile} --threads "$T" $UNTIL --out "$OUT/cuff.h5"
 /usr/bin/python3 - "$S" "$OUT/beat.h5" "$OUT/cuff.h5" <<'PY'
 import sys, json, h5py, numpy as np
 S, beat, cuff = sys.argv[1:]

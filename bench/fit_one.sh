@@ -12,7 +12,7 @@ OUT=$(mktemp -d)
 printf 'patient_id,age,sex,inputs,measurements,site\nP00100,48,M,%s/data/sets/synthetic/P00100_inputs.csv,%s/data/sets/synthetic/P00100_beat.csv,ao\n' \
   "$ROOT" "$ROOT" > "$OUT/one.csv"
 OMP_NUM_THREADS=1 /usr/bin/time -f 'wall %e s, CPU %U s user + %S s system, max RSS %M kB' "$ROOT/$B/cli/cvsid" fit --cohort "$OUT/one.csv" \
-  --model closed-loop --free K2,T1,T2 --threads 1 "$@" --out "$OUT/one.h5"
+  --model closed-loop --parameter-set legacy-exercise --free K2,T1,T2 --threads 1 "$@" --out "$OUT/one.h5"
 /usr/bin/python3 - "$OUT/one.h5" <<'PY'
 import sys, h5py
 f = h5py.File(sys.argv[1], "r")["fit"]

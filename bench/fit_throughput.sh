@@ -12,7 +12,7 @@ ROOT=$(cd "$(dirname "$0")/.." && pwd)
 OUT=$(mktemp -d)
 for t in 1 2; do
   start=$(date +%s.%N)
-  "$ROOT/$B/cli/cvsid" fit --cohort "$ROOT/data/sets/synthetic/patients.csv" --model closed-loop --free K2,T1,T2 \
+  "$ROOT/$B/cli/cvsid" fit --cohort "$ROOT/data/sets/synthetic/patients.csv" --model closed-loop --parameter-set legacy-exercise --free K2,T1,T2 \
     --until "$U" --threads "$t" --out "$OUT/t$t.h5" 2> "$OUT/t$t.log"
   end=$(date +%s.%N)
   echo "$t $start $end" >> "$OUT/times"

@@ -71,6 +71,7 @@ fitting::FitSettings settings(const FitArgs& a, ModelKind model) {
   s.cohort = a.cohort;
   s.free = split(a.free, ',');
   s.sets = a.sets;
+  s.parameter_set = a.parameter_set;
   for (const auto& b : a.bounds) {  // NAME=LOW:HIGH
     const auto eq = b.find('='), colon = b.find(':');
     if (eq == std::string::npos || colon == std::string::npos || colon < eq)
@@ -258,6 +259,8 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_flag("--global", a->global, "NLopt DIRECT-L global search before the Ceres polish");
   sub->add_flag("--profile", a->profile, "profile likelihood of each free parameter (identifiability)");
   sub->add_option("--set", a->sets, "NAME=VALUE: fix a docs/model.md parameter (repeatable); also the start of free ones");
+  sub->add_option("--parameter-set", a->parameter_set,
+                  "named defaults --set starts from (docs/model.md \"Parameter sets\"): default or legacy-exercise");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
   sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
   add_choice(sub, "--integrator", a->integrator,

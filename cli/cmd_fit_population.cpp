@@ -19,6 +19,7 @@
 #include "core/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "core/params.hpp"
 #include "data/cohort.hpp"
 #include "cli/fit_config.hpp"
@@ -323,10 +324,10 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   const ModelKind kind = parse_model_kind(rs.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
   const bool controller = kind == ModelKind::Controller;
   rs.table = controller ? models::Controller::params() : models::ClosedLoop::params();
-  rs.p0 = default_params(rs.table);
+  const std::vector<double> base = models::set_defaults(rs.table, rs.model, a.parameter_set);
+  rs.p0 = base;
   apply_assignments(rs.table, a.sets, rs.p0, rs.model);
-  for (size_t i = 0; i < rs.table.size(); ++i)
-    rs.bounds.push_back({rs.table[i].value / kPopBoundFactor, rs.table[i].value * kPopBoundFactor});
+  for (size_t i = 0; i < rs.table.size(); ++i) rs.bounds.push_back({base[i] / kPopBoundFactor, base[i] * kPopBoundFactor});
   for (const auto& b : a.bounds) {
     const auto eq = b.find('='), colon = b.find(':');
     if (eq == std::string::npos || colon == std::string::npos || colon < eq)

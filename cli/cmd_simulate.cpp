@@ -10,6 +10,8 @@
 #include "core/error.hpp"
 #include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
+#include "core/models/parameter_sets.hpp"
+#include "core/models/controller.hpp"
 #include "core/models/open_loop.hpp"
 #include "data/cohort.hpp"
 #include "data/protocols.hpp"
@@ -37,6 +39,7 @@ struct SimulateArgs {
   double sample_every = 1e-3;
   Tolerances tol;  // --rtol, --atol
   std::vector<std::string> sets;
+  std::string parameter_set;  // --parameter-set NAME (core/models/parameter_sets.hpp): the defaults --set starts from
   std::string batch;  // --batch FILE.csv: many instances (cli/cmd_simulate_batch.cpp)
   bool force = false;  // --force: replace a file that is not a /simulation results file
   double max_output_gb = limits::kDefaultMaxOutputGB;  // --max-output GB
@@ -93,14 +96,15 @@ std::string resolved(const SimulateArgs& a, const std::vector<double>& p, std::s
   os.precision(17);
   os << "model = \"" << a.model << "\"\nvalves = \"" << to_string(a.valves) << "\"\nintegrator = \"" << to_string(a.integrator)
      << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol
-     << "\nsample_every = " << a.sample_every << "\n[params]\n";
+     << "\nsample_every = " << a.sample_every << "\nparameter_set = \"" << (a.parameter_set.empty() ? "default" : a.parameter_set)
+     << "\"\n[params]\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
   return os.str();
 }
 
 template <class M>
 void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
-  auto p = default_params(M::params());
+  auto p = models::set_defaults(M::params(), M::name, a.parameter_set);
   apply_assignments(M::params(), a.sets, p, std::string(M::name));
   const double T = M::beat_period(0.0, p.data(), nullptr);
   SimulationSpec spec;
@@ -160,7 +164,7 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   if (in.time_s.front() > 0)
     throw InputError(src + ": inputs start at " + std::to_string(in.time_s.front()) +
                      " s; they must start at 0 s (the simulation starts there)");
-  auto p = default_params(M::params());
+  auto p = models::set_defaults(M::params(), M::name, a.parameter_set);
   apply_assignments(M::params(), a.sets, p, std::string(M::name));
   InputSignals sig;
   sig.channels = {PiecewiseLinear{in.time_s, in.hr_bpm}, PiecewiseLinear{in.time_s, in.workload}};
@@ -234,6 +238,9 @@ void add_simulate(CLI::App& app, Common& common) {
   sub->add_option("--max-output", a->max_output_gb,
                   "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)");
   sub->add_option("--set", a->sets, "NAME=VALUE: set a docs/model.md parameter (repeatable); units as in docs/model.md");
+  sub->add_option("--parameter-set", a->parameter_set,
+                  "named defaults the --set values start from (docs/model.md \"Parameter sets\"): default, or for "
+                  "closed-loop legacy-exercise (the former exercise response)");
   sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
   sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
   sub->add_option("--batch", a->batch, "CSV with one row per instance: optional first column instance_id, then docs/model.md "
@@ -266,7 +273,7 @@ void add_simulate(CLI::App& app, Common& common) {
                                                                      : Integrator::batch;
       simulate_batch({*kind, a->valves, a->batch, integrator, a->inputs,
                       a->protocol, a->o_beats->count() > 0 ? a->beats : 0, a->o_duration->count() > 0 ? a->duration : 0.0,
-                      o_sample->count() > 0 ? a->sample_every : 0.0, a->tol, a->sets, a->out, a->force, a->max_output_gb,
+                      o_sample->count() > 0 ? a->sample_every : 0.0, a->tol, a->sets, a->parameter_set, a->out, a->force, a->max_output_gb,
                       steady_tol(*a), a->max_beats},
                      common);
       return;
@@ -289,6 +296,7 @@ void add_simulate(CLI::App& app, Common& common) {
       for (auto* o : {a->o_beats, a->o_steady})
         if (o->count() > 0) throw InputError(o->get_name() + ": not used by --model controller (use --duration S)");
       reject_unused({a->o_protocol, a->o_reading, a->o_valves, a->o_record, a->o_max_beats}, a->model);
+      models::set_defaults(models::Controller::params(), models::Controller::name, a->parameter_set);  // only "default"
       check_duration(*a);
       simulate_controller(a->inputs, a->sets, a->o_duration->count() ? a->duration : 0.0, o_sample->count() ? a->sample_every : 0.0,
                           a->tol, a->integrator, a->out, a->force, a->max_output_gb, common);

@@ -16,6 +16,7 @@
 #include "core/error.hpp"
 #include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/params.hpp"
 #include "core/readings.hpp"
@@ -64,6 +65,7 @@ std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_ev
      << "\nuntil_steady = " << a.steady_tol << "\nmax_beats = " << a.max_beats
      << "\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol << "\nt_end_s = " << t_end
      << "\nreading_every_s = " << reading_every << "\ninputs = \"" << a.inputs << "\"\nprotocol = \"" << a.protocol
+     << "\"\nparameter_set = \"" << (a.parameter_set.empty() ? "default" : a.parameter_set)
      << "\"\n[base_params]  # every row starts from these\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << base[i] << "  # " << table[i].unit << "\n";
   return os.str();
@@ -71,7 +73,7 @@ std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_ev
 
 template <class M>
 std::vector<double> base_params(const SimulateBatchArgs& a) {
-  auto base = default_params(M::params());
+  auto base = models::set_defaults(M::params(), M::name, a.parameter_set);
   apply_assignments(M::params(), a.sets, base, std::string(M::name));
   return base;
 }

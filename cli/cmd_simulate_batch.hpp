@@ -22,6 +22,7 @@ struct SimulateBatchArgs {
   double reading_every = 0;              // s (--sample-every); 0: one reading per base beat
   Tolerances tol;                        // --rtol, --atol
   std::vector<std::string> sets;         // --set NAME=VALUE: the base every row starts from
+  std::string parameter_set;             // --parameter-set NAME: the defaults --set starts from
   std::string out;
   bool force = false;                    // --force (results/output_file.hpp)
   double max_output_gb = 4;              // --max-output (core/limits.hpp)

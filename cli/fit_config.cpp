@@ -53,7 +53,7 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates"});
+                  "covariates", "candidates", "parameter_set"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -109,6 +109,7 @@ FitArgs read_fit_config(const std::string& path) {
     }
   }
   a.out = rd.string(t, "out", "out", "");
+  a.parameter_set = rd.string(t, "parameter_set", "parameter_set", "");
   if (const toml::table* p = rd.table(t, "params", "params"))
     for (auto&& [k, v] : *p) a.sets.push_back(std::string(k.str()) + "=" + shortest(rd.number(v, "params." + std::string(k.str()))));
   if (const toml::table* b = rd.table(t, "bounds", "bounds"))
@@ -135,6 +136,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--warm-start", warm_pilots)
   CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)
   CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates)
+  CVSID_FLAG("--parameter-set", parameter_set)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

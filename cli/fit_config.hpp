@@ -24,6 +24,7 @@ namespace cvsid::cli {
 
 struct FitArgs {
   std::string config, cohort, model, free, site, out;
+  std::string parameter_set;  // --parameter-set / parameter_set: the defaults --set starts from
   std::vector<std::string> sets, bounds;  // "NAME=VALUE", "NAME=LOW:HIGH"
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false, resume = false, force = false;  // force: command line only

@@ -15,5 +15,6 @@ target_link_libraries(cvsid_core PUBLIC SUNDIALS::cvodes SUNDIALS::nvecserial SU
 # target_sources(cvsid_core PRIVATE ...)
 target_sources(cvsid_core PRIVATE models/baroreflex.cpp)
 target_sources(cvsid_core PRIVATE models/closed_loop.cpp)
+target_sources(cvsid_core PRIVATE models/parameter_sets.cpp)
 target_sources(cvsid_core PRIVATE models/controller.cpp)
 target_sources(cvsid_core PRIVATE batch/options.cpp)  # batch integrator (header-only templates + options)

@@ -17,6 +17,7 @@
 #include <limits>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/dual.hpp"
@@ -36,6 +37,29 @@ int observable_index(const std::string& name) {
   for (auto n : names) known += std::string(known.empty() ? "" : ",") + n;
   throw InputError("unknown observable '" + name + "' for model " + std::string(M::name) + " (known: " + known + ")");
 }
+
+// Model D (inputs and a valve flow q_av): the observables whose beat means give the beat-wise
+// flows (docs/model.md "Observables"): mean q_av (ml/s), mean p_ra and p_ao (mmHg).
+template <class M>
+bool has_beat_flows() {
+  if constexpr (M::NU == 0) return false;
+  for (auto n : M::observable_names())
+    if (std::string_view(n) == "q_av") return true;
+  return false;
+}
+inline const std::vector<std::string> kBeatFlowSeries{"q_av", "p_ra", "p_ao"};
+
+// Beat-wise flows from the beat means of kBeatFlowSeries over the window [t_k - T, t_k]:
+// SV = mean q_av T (ml), CO = mean q_av 60/1000 (l/min), SVR = (mean p_ao - mean p_ra) / mean q_av
+// (mmHg s/ml; x 1333.2 for dyn s cm^-5). The window is one beat, so SV is the beat's ejection.
+struct BeatFlows {
+  std::vector<double> sv, co, svr;
+  void push(double q_mean, double p_ra_mean, double p_ao_mean, double T) {
+    sv.push_back(q_mean * T);
+    co.push_back(q_mean * 0.06);
+    svr.push_back((p_ao_mean - p_ra_mean) / q_mean);
+  }
+};
 
 struct ReadingSeries {
   std::string site;                       // "ao", "sa", ...
@@ -61,8 +85,8 @@ class BeatReadings final : public Observer {
                Extrema extrema = Extrema::Grid)
       : model_(model), p_(p.begin(), p.end()), inputs_(inputs), times_(std::move(times)), with_sens_(with_sens),
         exact_(extrema == Extrema::Exact) {
-    for (auto& s : sites) {
-      site_obs_.push_back(observable_index<M>("p_" + s));
+    for (auto& s : sites) {  // a site ("ao") reads p_<site>; a full observable name ("q_av") reads itself
+      site_obs_.push_back(observable_index<M>(s.find('_') == std::string::npos ? "p_" + s : s));
       series_.push_back(ReadingSeries{s, {}, {}, {}, {}, {}, {}});
     }
     const size_t R = times_.size();

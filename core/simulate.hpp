@@ -46,6 +46,7 @@ struct SimulationResult {
   std::vector<std::string> state_names, obs_names;
   std::vector<double> reading_time;  // (R)
   std::vector<ReadingSeries> readings;
+  BeatFlows flows;                   // model D: SV, CO, SVR per reading (R); empty otherwise
 };
 
 // Integrator: Cvodes<M> by default; any type with Cvodes' constructor (model, params, inputs,
@@ -68,15 +69,26 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
     for (long k = std::lround(std::ceil(a / T - 1e-9)) + 1; k * T <= b * (1 + 1e-12); ++k) v.push_back(k * T);
     return v;
   };
+  // The pressure sites, then (model D) the beat-flow series, read in one pass.
+  const size_t n_sites = spec.reading_sites.size();
+  std::vector<std::string> sites = spec.reading_sites;
+  if (has_beat_flows<M>()) sites.insert(sites.end(), kBeatFlowSeries.begin(), kBeatFlowSeries.end());
   auto append = [&](const BeatReadings<M>& br, size_t count) {
     if (res.readings.empty())
-      for (const auto& s : br.series()) res.readings.push_back(ReadingSeries{s.site, {}, {}, {}, {}, {}, {}});
+      for (size_t si = 0; si < n_sites; ++si) res.readings.push_back(ReadingSeries{br.series()[si].site, {}, {}, {}, {}, {}, {}});
+    const auto& ser = br.series();
     for (size_t k = 0; k < count; ++k) {
       res.reading_time.push_back(br.times()[k]);
-      for (size_t si = 0; si < br.series().size(); ++si) {
-        res.readings[si].sbp.push_back(br.series()[si].sbp[k]);
-        res.readings[si].dbp.push_back(br.series()[si].dbp[k]);
-        res.readings[si].map.push_back(br.series()[si].map[k]);
+      for (size_t si = 0; si < n_sites; ++si) {
+        res.readings[si].sbp.push_back(ser[si].sbp[k]);
+        res.readings[si].dbp.push_back(ser[si].dbp[k]);
+        res.readings[si].map.push_back(ser[si].map[k]);
+      }
+      if (ser.size() > n_sites) {
+        double u[M::NU > 0 ? M::NU : 1] = {};
+        if constexpr (M::NU > 0) inputs->eval(br.times()[k], u);
+        res.flows.push(ser[n_sites].map[k], ser[n_sites + 1].map[k], ser[n_sites + 2].map[k],
+                       M::beat_period(br.times()[k], p.data(), u));
       }
     }
   };
@@ -89,7 +101,7 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
   CancelCheck cancel(spec.cancel);  // stateless: one for both runs
   if (spec.steady_tol > 0) {
     SteadyState<M> ss(model, p, 0.0, spec.steady_tol);
-    BeatReadings<M> br(model, p, inputs, beat_ends(0.0, spec.t_end), spec.reading_sites, 0.0);
+    BeatReadings<M> br(model, p, inputs, beat_ends(0.0, spec.t_end), sites, 0.0);
     Observer* obs[] = {&ss, &br, &cancel};
     res.outcome = cv.run(0.0, x, spec.t_end, obs);
     cancel.throw_if_set();
@@ -104,7 +116,7 @@ SimulationResult simulate(const M& model, const std::vector<double>& p, const In
   const double rec_from = spec.record_span > 0 ? std::max(t0, t_end - spec.record_span) : t0;
   Sampler<M> sampler(model, p, inputs, rec_from, t_end, spec.sample_dt);
   std::vector<double> rtimes = spec.reading_times.empty() ? beat_ends(t0, t_end) : spec.reading_times;
-  BeatReadings<M> br(model, p, inputs, rtimes, spec.reading_sites, t0);
+  BeatReadings<M> br(model, p, inputs, rtimes, sites, t0);
   Observer* obs[] = {&sampler, &br, &cancel};
   SimOutcome o2 = cv.run(t0, x, t_end, obs);
   cancel.throw_if_set();

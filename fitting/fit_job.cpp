@@ -10,6 +10,7 @@
 #include "core/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "fitting/warm_start.hpp"
 #include "studies/toml_reader.hpp"
 
@@ -21,6 +22,7 @@ namespace {
 std::string setting(SettingNames names, std::string key) {
   if (names == SettingNames::keywords) {
     if (key == "set") return "params";
+    if (key == "parameter_set") return "parameter_set";
     if (key == "global") return "global_search";
     return key;
   }
@@ -86,11 +88,12 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
   if (!unknown.empty())
     throw InputError(opt("free") + " " + free + ": unknown parameter(s) " + joined(unknown) + " for model " + model +
                      " (known: " + param_names(table_) + ")");
-  p0_ = default_params(table_);
+  // Bounds: [default/10, default*10] of the parameter set's defaults unless given.
+  const std::vector<double> base = models::set_defaults(table_, model, s_.parameter_set, opt("parameter_set"));
+  p0_ = base;
   apply_assignments(table_, s_.sets, p0_, model, opt("set"));
-  // Bounds: [default/10, default*10] unless given.
   for (int i : fo_.free)
-    fo_.lower.push_back(table_[i].value / kDefaultBoundFactor), fo_.upper.push_back(table_[i].value * kDefaultBoundFactor);
+    fo_.lower.push_back(base[i] / kDefaultBoundFactor), fo_.upper.push_back(base[i] * kDefaultBoundFactor);
   for (const auto& [n, lh] : s_.bounds) {
     size_t k = 0;
     while (k < fo_.free.size() && n != table_[fo_.free[k]].name) ++k;

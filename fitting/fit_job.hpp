@@ -56,6 +56,7 @@ struct FitSettings {
   std::string cohort;                       // the manifest (data/README.md); empty: patients in memory
   std::vector<std::string> free;            // docs/model.md names of the fitted parameters
   std::vector<std::string> sets;            // "NAME=VALUE": fixed values, and the start of free ones
+  std::string parameter_set;                // the defaults sets start from (core/models/parameter_sets.hpp); "": default
   std::vector<std::pair<std::string, std::pair<double, double>>> bounds;  // a free parameter's (low, high)
   std::string site;                         // "ao" or "sa"; empty: each patient's manifest site
   int multistart = 1, max_iterations = 50;

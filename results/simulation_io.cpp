@@ -27,6 +27,11 @@ void write_simulation(File& f, const SimulationResult& r, const std::string& mod
     f.write_doubles(g + "/observables/dbp_" + s.site, s.dbp);
     f.write_doubles(g + "/observables/map_" + s.site, s.map);
   }
+  if (!r.flows.sv.empty()) {  // model D's beat-wise flows (docs/schema.md)
+    f.write_doubles(g + "/observables/sv", r.flows.sv);
+    f.write_doubles(g + "/observables/co", r.flows.co);
+    f.write_doubles(g + "/observables/svr", r.flows.svr);
+  }
 }
 
 }  // namespace cvsid::results

@@ -16,6 +16,7 @@
 #include "core/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "core/readings.hpp"
 #include "data/csv.hpp"
 #include "data/protocols.hpp"
@@ -188,9 +189,12 @@ struct Builder {
     rd.checked(t, k, [&] { batch::check_tolerances(s.integrator, s.tol); });
   }
 
-  void parameters(const toml::table* fixed, const toml::table* params) {
+  // `parameter_set` (core/models/parameter_sets.hpp) gives the defaults [fixed] starts from; the
+  // resolved config lists every value under [fixed], so it needs no parameter_set of its own.
+  void parameters(const toml::node* set, const toml::table* fixed, const toml::table* params) {
     const auto table = c.table();
-    c.base = default_params(table);
+    const std::string set_name = set ? rd.string(*set, "parameter_set") : "";
+    rd.checked(set, "parameter_set", [&] { c.base = models::set_defaults(table, model_name(), set_name, "parameter_set"); });
     if (fixed)
       for (auto&& [k, v] : *fixed) {
         const std::string key = "fixed." + std::string(k.str());
@@ -597,7 +601,7 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
     throw InputError(source + ":" + std::to_string(e.source().begin.line) + ": " + std::string(e.description()));
   }
   rd.only(root, "", {"model", "valves", "seed", "output_dt_s", "protocol", "solver", "parameters", "fixed", "covariates",
-                     "covariate_model", "design", "outputs"});
+                     "covariate_model", "design", "outputs", "parameter_set"});
   StudyConfig& c = b.c;
   c.source = source;
   c.model = rd.choice(root, "model", "model", c.model, {ModelKind::ClosedLoop, ModelKind::OpenLoop});
@@ -607,7 +611,7 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
   rd.number(root, "output_dt_s", "output_dt_s", c.output_dt_s, [](double v) { return v > 0 && v <= 1; }, "must be within (0, 1] s");
   b.protocol(rd.table(root, "protocol", "protocol"));
   b.solver(rd.table(root, "solver", "solver"));
-  b.parameters(rd.table(root, "fixed", "fixed"), rd.table(root, "parameters", "parameters"));
+  b.parameters(root.get("parameter_set"), rd.table(root, "fixed", "fixed"), rd.table(root, "parameters", "parameters"));
   b.covariates(rd.table(root, "covariates", "covariates"), rd.table(root, "covariate_model", "covariate_model"));
   b.design(rd.table(root, "design", "design"));
   b.outputs(root.get("outputs"));

@@ -17,6 +17,7 @@
 #include "core/cvodes.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "core/readings.hpp"
 #include "data/cohort.hpp"
 #include "fitting/fit.hpp"
@@ -30,11 +31,12 @@ namespace {
 
 const fs::path kSynth = fs::path(CVSID_SOURCE_DIR) / "data/sets/synthetic";
 
-// Truth of a synthetic patient (its _meta.json, written by the cohort generator).
+// Truth of a synthetic patient (its _meta.json, written by the cohort generator). The cohort's
+// independent solver ran the equations of the legacy-exercise set (docs/model.md "Parameter sets").
 std::vector<double> truth_params(const std::string& id) {
   std::ifstream f(kSynth / (id + "_meta.json"));
   const auto j = nlohmann::json::parse(f);
-  auto p = default_params(M::params());
+  auto p = models::set_defaults(M::params(), M::name, "legacy-exercise");
   for (const char* n : {"K1", "T1", "K2", "T2"}) p[find_param(M::params(), n)] = j["truth"][n].get<double>();
   return p;
 }

@@ -7,7 +7,8 @@ Run with Debian's interpreter (numpy, scipy):
     /usr/bin/python3 bench/peers/closed_loop_scipy.py --simulate-only --until 60 --reading-every 5 \\
         --K2 0.4325030956432231 --T1 3.082259447210881 --T2 10.93381201328887 --json
 
-What it computes (exactly docs/model.md "Model D", as core/models/closed_loop.hpp implements it):
+What it computes (exactly docs/model.md "Model D" with the legacy-exercise parameter set, as
+core/models/closed_loop.hpp implements it: exercise inotropy and muscle pump off):
   20 states in SI: V_ao V_sa V_sv V_ra V_pa V_par V_pv V_la (m^3), Q_ao Q_sa Q_sv Q_pa Q_par Q_pv
   (m^3/s), V_lv V_rv (m^3), Pbar (Pa), x1, S (-), phi (beats). Model A's circulation with
   elastance ventricles E(tau) = Emin + (Emax - Emin) sin(pi tau / Tsys) for tau < Tsys

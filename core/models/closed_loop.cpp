@@ -2,6 +2,7 @@
 #include "core/model_traits.hpp"
 
 #include "core/models/baroreflex.hpp"
+#include "core/models/parameter_sets.hpp"
 
 namespace cvsid::models {
 
@@ -24,12 +25,17 @@ static std::vector<ParamInfo> make_params() {
   v.insert(v.end(), Baroreflex::params().begin(), Baroreflex::params().end());
   for (int i : {ClosedLoop::K1, ClosedLoop::D0, ClosedLoop::L1}) v[static_cast<size_t>(i)].rule = Rule::Positive;
   const ParamInfo exercise[] = {
-      {"k_w", "-", 0.3, Rule::NonNegative, "workload vasodilation of R_Sar"},
+      {"k_w", "-", 3.25, Rule::NonNegative, "metabolic vasodilation of R_Sar with workload"},
       {"g_w", "-", 0.5, Rule::Fraction, "central-command reduction of G_h with workload"},
       {"k_v", "-", 1.0, Rule::NonNegative, "venous elastance increase with workload"},
       {"G_R", "ml/mmHg", 4.0, Rule::Any, "vasomotor gain on R_Sar (per mmHg/ml of sigma)"},
       {"sigma_0", "mmHg/ml", 0.12, Rule::Any, "sigma at which R_Sar equals its base value"},
+      {"k_e", "-", 5.5, Rule::NonNegative, "exercise inotropy: fractional rise of Emax and Emax_rv at workload 1"},
+      {"k_mp", "-", 0.5, Rule::NonNegative, "muscle pump: venous elastance rise it saturates at"},
+      {"w_mp", "-", 0.25, Rule::Positive, "muscle pump: workload scale of its saturation"},
   };
+  // k_w, k_e, k_mp: docs/model.md note (9), chosen so that the Bruce test meets the literature
+  // ranges of its reference table; legacy-exercise below holds the former values.
   v.insert(v.end(), std::begin(exercise), std::end(exercise));
   return v;
 }
@@ -37,6 +43,19 @@ static std::vector<ParamInfo> make_params() {
 std::span<const ParamInfo> ClosedLoop::params() {
   static const std::vector<ParamInfo> t = make_params();
   return t;
+}
+
+// docs/model.md "Parameter sets": legacy-exercise is the exercise response the defaults had
+// before note (9) (the synthetic cohort's truth, the conformance data): the exercise terms at
+// their former values, the terms of note (9) off, so the equations are exactly the former ones.
+std::span<const ParamSet> ClosedLoop::parameter_sets() {
+  static constexpr ParamValue legacy[] = {
+      {"k_w", 0.3}, {"g_w", 0.5}, {"k_v", 1.0}, {"G_R", 4.0}, {"sigma_0", 0.12}, {"k_e", 0.0}, {"k_mp", 0.0},
+  };
+  static const ParamSet sets[] = {
+      {"legacy-exercise", "model D's exercise terms before the physiological defaults (docs/model.md)", legacy},
+  };
+  return sets;
 }
 
 std::span<const char* const> ClosedLoop::state_names() {

@@ -23,6 +23,8 @@
 
 namespace cvsid::models {
 
+struct ParamSet;  // core/models/parameter_sets.hpp
+
 struct ClosedLoop {
   static constexpr std::string_view name = to_string(ModelKind::ClosedLoop);
   using A = OpenLoop;
@@ -37,13 +39,17 @@ struct ClosedLoop {
     // baroreflex (model B) and pressure sensing
     tau_map, P_mid, k_s, K1, T1, G_h, G_n, K2, T2, D0, L1, ESV,
     // effectors and exercise
-    k_w, g_w, k_v, G_R, sigma_0, NP
+    k_w, g_w, k_v, G_R, sigma_0,
+    // physiological exercise response (docs/model.md note (9)); k_e = k_mp = 0 in legacy-exercise
+    k_e, k_mp, w_mp, NP
   };
   static_assert(int(R_closed) == int(A::R_closed) && int(K_Svn) == int(A::K_Svn));
   static constexpr int NU = 2;  // HR (bpm), workload (-)
   static constexpr int NG = 6;  // kink locators: four valve dPs, phase wrap, end of systole
 
   static std::span<const ParamInfo> params();
+  // Named sets (core/models/parameter_sets.hpp): "legacy-exercise".
+  static std::span<const ParamSet> parameter_sets();
   static std::span<const char* const> state_names();
   static std::span<const char* const> observable_names();
   static double state_scale(int i) {
@@ -89,6 +95,16 @@ struct ClosedLoop {
   // index) are decided from the state (held == nullptr: diode valves, tau from frac(phi)) or
   // taken from `held` (the held-mode form below, for integrators that switch them only at
   // located events).
+  // Venous elastance K_Svn(t) = K_Svn (1 + k_v w + k_mp (1 - exp(-w / w_mp))): venous stiffening
+  // in proportion to the workload (note (7)) and the muscle pump, which moves venous blood to the
+  // heart from the onset of exercise and saturates once the working muscles' veins are emptied
+  // (note (9)). T_: the parameter type, V: the input's.
+  template <class T_, class V>
+  static T_ venous_elastance(const T_* p, const V& w) {
+    using std::exp;
+    return p[K_Svn] * (1.0 + p[k_v] * w + p[k_mp] * (1.0 - exp(-w / p[w_mp])));
+  }
+
   template <class T_, class V>
   Aux<T_> aux(const V& t, const T_* x, const T_* p, const V* u, const V* held = nullptr) const {
     (void)t;
@@ -97,8 +113,7 @@ struct ClosedLoop {
     using std::sqrt;
     Aux<T_> a;
     const V hr = u[0], w = u[1];
-    const T_ K_svn = p[K_Svn] * (1.0 + p[k_v] * w);
-    A::compartment_pressures(x, p, K_svn, a.c);
+    A::compartment_pressures(x, p, venous_elastance(p, w), a.c);
     // Cardiac phase: T = 60/HR, tau = frac(phi) T, Tsys = 0.34 s sqrt(T / 0.75 s).
     const V Tb = 60.0 / hr;
     const V Ts = 0.34 * sqrt(Tb / 0.75);
@@ -114,9 +129,12 @@ struct ClosedLoop {
     a.b_prime = baro::s_curve(x[Pbar] * (1.0 / units::mmHg), p[P_mid], p[k_s]);
     a.b_b = baro::baroreceptor_out(p[K1], a.b_prime, x[x1]);
     a.sigma = p[K2] * x[S];
-    a.emax = baro::emax_of(p[L1], p[D0], a.sigma);
+    // Exercise inotropy (note (9)): the sympathetic drive of exercise raises the contractility
+    // of both ventricles beyond the reflex's, in proportion to the workload.
+    const T_ inotropy = 1.0 + p[k_e] * w;
+    a.emax = baro::emax_of(p[L1], p[D0], a.sigma) * inotropy;
     a.E_lv = p[Emin_lv] + (a.emax - p[Emin_lv]) * act;  // mmHg/ml
-    a.E_rv = p[Emin_rv] + (p[Emax_rv] - p[Emin_rv]) * act;
+    a.E_rv = p[Emin_rv] + (p[Emax_rv] * inotropy - p[Emin_rv]) * act;
     const double to_pa = units::mmHg / units::ml;         // (mmHg/ml) * m^3 -> Pa
     a.c.P_lv = a.E_lv * x[V_lv] * to_pa;
     a.c.P_rv = a.E_rv * x[V_rv] * to_pa;
@@ -187,7 +205,7 @@ struct ClosedLoop {
   template <class V>
   auto in_plausible_band(const V* x, const V* p, const V* u) const {
     Aux<V> a;
-    A::compartment_pressures(x, p, p[K_Svn] * (1.0 + p[k_v] * u[1]), a.c);
+    A::compartment_pressures(x, p, venous_elastance(p, u[1]), a.c);
     const V lo(kPlausibleLow * units::mmHg), hi(kPlausibleHigh * units::mmHg);
     auto ok = (a.c.P_ao >= lo) & (a.c.P_ao <= hi);
     for (const V* P : {&a.c.P_sa, &a.c.P_sv, &a.c.P_ra, &a.c.P_pa, &a.c.P_par, &a.c.P_pv, &a.c.P_la})
@@ -196,7 +214,7 @@ struct ClosedLoop {
   }
   const char* implausible(const double* x, const double* p, const double* u) const {
     Aux<double> a;
-    A::compartment_pressures(x, p, p[K_Svn] * (1.0 + p[k_v] * u[1]), a.c);
+    A::compartment_pressures(x, p, venous_elastance(p, u[1]), a.c);
     const double* P[8] = {&a.c.P_ao, &a.c.P_sa, &a.c.P_sv, &a.c.P_ra, &a.c.P_pa, &a.c.P_par, &a.c.P_pv, &a.c.P_la};
     static constexpr const char* names[8] = {"p_ao", "p_sa", "p_sv", "p_ra", "p_pa", "p_par", "p_pv", "p_la"};
     for (int i = 0; i < 8; ++i) {
