@@ -1,6 +1,7 @@
 #!/usr/bin/python3
 """Fit the baroreflex gain K2 and time constants T1, T2 of model D to the bundled synthetic
-cohort (data/sets/synthetic: six patients whose true parameters are known), compare the
+exercise cohort (data/sets/synthetic_exercise: six patients whose true parameters are known,
+simulated with docs/model.md's defaults), compare the
 estimates with the truth, and plot the fits.
 
     python3 examples/fit_cohort.py [--until 60] [--threads 2] [--out fit_cohort]
@@ -22,7 +23,7 @@ import cvsid  # noqa: E402
 from cvsid import plots  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-COHORT = os.path.join(HERE, "..", "data", "sets", "synthetic", "patients.csv")
+COHORT = os.path.join(HERE, "..", "data", "sets", "synthetic_exercise", "patients.csv")
 
 
 def main():

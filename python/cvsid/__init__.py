@@ -18,7 +18,7 @@ from .readers import (SchemaError, read_batch, read_batch_readings, read_fit, re
 
 # The names of cvsid.api, which imports the compiled module: loaded on first use (PEP 562), so
 # `import cvsid` and the readers work where the module was not built (cvsid plot).
-_ENGINE = ("simulate", "simulate_batch", "fit", "study", "params", "load_cohort", "InputError", "LibraryError",
+_ENGINE = ("simulate", "simulate_batch", "fit", "study", "params", "parameter_set", "load_cohort", "InputError", "LibraryError",
            "Simulation", "Batch", "Fit", "Study", "MODELS", "__version__")
 
 

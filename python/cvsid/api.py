@@ -70,14 +70,23 @@ def _inputs(inputs):
     return t.tolist(), hr.tolist(), w.tolist()
 
 
-def _params(p):
+def parameter_set(model, name):
+    """Every parameter of ``model`` with the named parameter set applied (docs/model.md
+    "Parameter sets"), e.g. ``parameter_set("closed-loop", "legacy-exercise")``: a dict
+    {name: value}, the same values ``--parameter-set NAME`` starts from."""
+    return dict(_cvsid.parameter_set(model, name))
+
+
+def _params(p, model=None, set_name=None):
+    """The assignments to send: the named set's values (if any), then ``p`` over them."""
     if p is None:
-        return {}
+        p = {}
     if isinstance(p, pd.Series):
         p = p.to_dict()
     if not isinstance(p, dict):
         raise InputError("params: expected a dict {name: value} of docs/model.md parameters")
-    return {str(k): v for k, v in p.items()}
+    base = parameter_set(model, set_name) if set_name else {}
+    return {**base, **{str(k): v for k, v in p.items()}}
 
 
 def _steady(until_steady):
@@ -132,7 +141,7 @@ class Simulation:
 
 def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, beats=None, duration=None,
              until_steady=None, max_beats=None, record_beats=None, sample_every=None, reading_every=None,
-             rtol=1e-6, atol=1e-6, integrator=None, out=None, force=False):
+             rtol=1e-6, atol=1e-6, integrator=None, out=None, force=False, parameter_set=None):
     """One instance of model A (``"open-loop"``), C (``"controller"``) or D (``"closed-loop"``),
     as ``cvsid simulate``.
 
@@ -146,14 +155,16 @@ def simulate(model, params=None, *, protocol=None, inputs=None, valves=None, bea
     ``duration`` from its first time (default: to its end).
     integrator: None (default: "lanes", the fit kernel, for model D; "cvodes" otherwise), "lanes"
     (model D only), "cvodes" or "batch" (RODAS4). out: also write the /simulation file the
-    executable writes for the same settings. Returns a :class:`Simulation`.
+    executable writes for the same settings. parameter_set: named defaults ``params`` start from
+    (docs/model.md "Parameter sets"; model D: "legacy-exercise"). Model D's readings include the
+    beat-wise sv (ml), co (l/min) and svr (mmHg s/ml). Returns a :class:`Simulation`.
     """
     t = hr = w = rt = pref = None
     if model == "controller" and inputs is not None:
         rt, pref = (v.tolist() for v in _columns(inputs, ("time_s", "p_ref_mmHg"), "inputs"))
     else:
         t, hr, w = _inputs(inputs)
-    d = _cvsid.simulate(model, _params(params), t, hr, w, protocol or "", valves or "", beats, duration,
+    d = _cvsid.simulate(model, _params(params, model, parameter_set), t, hr, w, protocol or "", valves or "", beats, duration,
                         _steady(until_steady), max_beats, record_beats, sample_every, reading_every, float(rtol),
                         float(atol), integrator or "", os.fspath(out) if out else "", bool(force),
                         _command("simulate", model=model, protocol=protocol, beats=beats, duration=duration,
@@ -181,14 +192,15 @@ class Batch:
 
 def simulate_batch(model, params_table, *, params=None, protocol=None, inputs=None, valves=None, beats=None,
                    duration=None, sample_every=None, rtol=1e-6, atol=1e-6, integrator=None, threads=1, out=None,
-                   force=False):
+                   force=False, parameter_set=None):
     """Many instances at once, as ``cvsid simulate --batch``: one row of ``params_table`` (a
     DataFrame or dict of columns) per instance, with an optional column instance_id (default the
     1-based row number) and any docs/model.md parameter names; absent parameters keep the base
     values (defaults and ``params``). integrator "lanes" (the fit kernel, closed-loop only and its
     default: consecutive rows share a pack of SIMD lanes), "batch" (RODAS4 on SIMD lanes, the
     open-loop default) or "cvodes", on ``threads`` threads; readings every ``sample_every`` s (default every base beat;
-    closed-loop 5 s). Returns a :class:`Batch`; out: also write /batch."""
+    closed-loop 5 s). parameter_set: named defaults the base starts from (as :func:`simulate`).
+    Returns a :class:`Batch`; out: also write /batch."""
     frame = pd.DataFrame(params_table) if isinstance(params_table, dict) else params_table
     if not isinstance(frame, pd.DataFrame):
         raise InputError("params_table: expected a DataFrame or dict of columns (instance_id, parameter names)")
@@ -200,7 +212,7 @@ def simulate_batch(model, params_table, *, params=None, protocol=None, inputs=No
         cols = list(frame.columns)
     values = frame[cols].to_numpy(dtype=float).reshape(-1).tolist() if cols else []
     t, hr, w = _inputs(inputs)
-    d = _cvsid.simulate_batch(model, ids, [str(c) for c in cols], values, _params(params), t, hr, w, protocol or "",
+    d = _cvsid.simulate_batch(model, ids, [str(c) for c in cols], values, _params(params, model, parameter_set), t, hr, w, protocol or "",
                               valves or "", beats, duration, sample_every, float(rtol), float(atol), integrator or "",
                               int(threads), os.fspath(out) if out else "", bool(force),
                               _command("simulate_batch", model=model, protocol=protocol, integrator=integrator))
@@ -255,7 +267,7 @@ class Fit:
 def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, bounds=None, sigma=0.0, until=None,
         multistart=1, global_search=False, profile=False, max_iterations=50, function_tolerance=0.0,
         parameter_tolerance=1e-4, site=None, integrator=None, rtol=None, atol=None, sens_errcon="on",
-        trial_runs="plain", threads=1, out=None, force=False):
+        trial_runs="plain", threads=1, out=None, force=False, parameter_set=None):
     """Fits the free parameters of every patient, as ``cvsid fit``.
 
     cohort: a manifest path (data/README.md); or patients: in-memory data (a list of dicts with
@@ -263,7 +275,8 @@ def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, b
     measurements (time_s, sbp_mmHg, dbp_mmHg; NaN = not measured), e.g. from
     :func:`load_cohort`). free: parameter names (list or "K2,T1,T2"); bounds: {name: (low,
     high)}; until: fit readings up to this time (s). The other keywords are ``cvsid fit``'s
-    options. Returns a :class:`Fit`; out: also write /fit (as OUT.part until complete), with the
+    options; parameter_set: named defaults ``params`` start from, which also set the default
+    bounds (as ``--parameter-set``). Returns a :class:`Fit`; out: also write /fit (as OUT.part until complete), with the
     executable's configuration and hashes: ``cvsid fit --resume`` with the same settings
     continues an interrupted one.
     """
@@ -277,7 +290,8 @@ def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, b
                    site or "", integrator or "", rtol, atol, str(sens_errcon), str(trial_runs), int(threads),
                    os.fspath(out) if out else "", bool(force),
                    _command("fit", cohort=os.fspath(cohort) if cohort else None, model=model, free=",".join(free),
-                            until=until, multistart=multistart, profile=profile or None))
+                            until=until, multistart=multistart, profile=profile or None),
+                   parameter_set or "")
     names, ids, rs = list(d["param_names"]), list(d["patient_id"]), d["results"]
     P = len(names)
     stack = lambda k: np.array([r[k] for r in rs], dtype=float).reshape(len(rs), P)  # noqa: E731

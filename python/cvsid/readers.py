@@ -87,6 +87,12 @@ def read_root(path):
 # ---- /simulation
 
 
+def _is_reading(name):
+    """A beat-wise reading of /simulation/observables: sbp_<site>, dbp_<site>, map_<site> and
+    model D's sv, co, svr (docs/schema.md)."""
+    return name.startswith(("sbp_", "dbp_", "map_")) or name in ("sv", "co", "svr")
+
+
 def read_simulation(path, columns=None, t0=None, t1=None, states=False):
     """The sampled trajectory of /simulation: a DataFrame indexed by ``time_s``.
 
@@ -104,7 +110,7 @@ def simulation_frame(g, columns=None, t0=None, t1=None, states=False, path=""):
     lo = 0 if t0 is None else int(np.searchsorted(t, t0, side="left"))
     hi = len(t) if t1 is None else int(np.searchsorted(t, t1, side="right"))
     obs = g["observables"] if "observables" in g else {}
-    names = [k for k in obs.keys() if obs[k].shape == t.shape] if columns is None else list(columns)
+    names = [k for k in obs.keys() if obs[k].shape == t.shape and not _is_reading(k)] if columns is None else list(columns)
     data = {}
     for n in names:
         if n not in obs:
@@ -131,7 +137,7 @@ def simulation_readings_frame(g):
     obs = g["observables"] if "observables" in g else {}
     data = {"reading_time_s": rt}
     for n in sorted(obs.keys()):
-        if n.split("_")[0] in ("sbp", "dbp", "map") and obs[n].shape == rt.shape:
+        if _is_reading(n) and obs[n].shape == rt.shape:
             data[n] = obs[n][()]
     frame = pd.DataFrame(data)
     frame.attrs = {k: _attr(g, k) for k in g.attrs.keys()}

@@ -75,6 +75,7 @@ struct FitCall {
   bool global = false, profile = false, force = false;
   double function_tolerance = 0, parameter_tolerance = 1e-4;
   std::string site, integrator, out, command, sens_errcon = "on", trial_runs = "plain";
+  std::string parameter_set;  // core/models/parameter_sets.hpp; "": default
   std::optional<double> rtol, atol;
 };
 
@@ -126,6 +127,7 @@ pb::dict fit_py(const FitCall& a) {
   s.cohort = a.cohort;
   s.free = a.free;
   s.sets = assignments(a.params);
+  s.parameter_set = a.parameter_set;
   s.bounds.assign(a.bounds.begin(), a.bounds.end());
   s.site = a.site;
   s.multistart = a.multistart, s.max_iterations = a.max_iterations;
@@ -196,14 +198,14 @@ void add_fit(pb::module_& m) {
          int multistart, bool global, bool profile, int max_iterations, double function_tolerance,
          double parameter_tolerance, const std::string& site, const std::string& integrator, std::optional<double> rtol,
          std::optional<double> atol, const std::string& sens_errcon, const std::string& trial_runs, int threads,
-         const std::string& out, bool force, const std::string& command) {
+         const std::string& out, bool force, const std::string& command, const std::string& parameter_set) {
         FitCall a;
         a.model = model, a.cohort = cohort, a.free = std::move(free), a.params = params, a.bounds = std::move(bounds);
         a.sigma = sigma, a.until = until, a.multistart = multistart, a.global = global, a.profile = profile;
         a.max_iterations = max_iterations, a.function_tolerance = function_tolerance;
         a.parameter_tolerance = parameter_tolerance, a.site = site, a.integrator = integrator, a.rtol = rtol, a.atol = atol;
         a.sens_errcon = sens_errcon, a.trial_runs = trial_runs;
-        a.threads = threads, a.out = out, a.force = force, a.command = command;
+        a.threads = threads, a.out = out, a.force = force, a.command = command, a.parameter_set = parameter_set;
         for (const pb::handle h : patients) {
           const pb::dict d = h.cast<pb::dict>();
           MemPatient p;
@@ -223,7 +225,7 @@ void add_fit(pb::module_& m) {
       pb::arg("max_iterations"), pb::arg("function_tolerance"), pb::arg("parameter_tolerance"), pb::arg("site"),
       pb::arg("integrator"), pb::arg("rtol"), pb::arg("atol"), pb::arg("sens_errcon"), pb::arg("trial_runs"),
       pb::arg("threads"), pb::arg("out"), pb::arg("force"),
-      pb::arg("command"));
+      pb::arg("command"), pb::arg("parameter_set"));
 }
 
 }  // namespace cvsid::py

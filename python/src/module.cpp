@@ -9,6 +9,7 @@
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/open_loop.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "fitting/fit.hpp"
 #include "python/src/bindings.hpp"
 
@@ -125,6 +126,19 @@ PYBIND11_MODULE(_cvsid, m) {
   pb::register_exception<LibraryError>(m, "LibraryError", PyExc_RuntimeError);
   m.def("param_table", [](const std::string& model) { return py::param_table(py::table_of(model)); }, pb::arg("model"),
         "The parameter table of a model: dict of columns name, unit, default, rule, fit_lower, fit_upper, description");
+  m.def(
+      "parameter_set",
+      [](const std::string& model, const std::string& name) {
+        const auto table = py::table_of(model);
+        const std::vector<double> v = models::set_defaults(table, model, name, "parameter_set");
+        pb::dict d;
+        for (size_t i = 0; i < table.size(); ++i) d[pb::str(table[i].name)] = v[i];
+        return d;
+      },
+      pb::arg("model"), pb::arg("name"),
+      "Every parameter of a model with the named set applied (docs/model.md \"Parameter sets\"): dict name -> value");
+  m.def("parameter_set_names", [](const std::string& model) { py::table_of(model); return models::parameter_set_names(model); },
+        pb::arg("model"), "The parameter sets a model accepts, comma-separated (\"default,...\")");
   py::add_simulate(m);
   py::add_fit(m);
   py::add_study(m);

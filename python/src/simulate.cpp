@@ -104,6 +104,7 @@ pb::dict simulation_dict(const SimulationResult& r) {
     rd[pb::str("dbp_" + s.site)] = array(s.dbp);
     rd[pb::str("map_" + s.site)] = array(s.map);
   }
+  if (!r.flows.sv.empty()) rd["sv"] = array(r.flows.sv), rd["co"] = array(r.flows.co), rd["svr"] = array(r.flows.svr);
   d["readings"] = rd;
   d["status"] = static_cast<int>(r.outcome.status);
   d["message"] = r.outcome.message;
