@@ -96,8 +96,7 @@ std::string resolved(const SimulateArgs& a, const std::vector<double>& p, std::s
   os.precision(17);
   os << "model = \"" << a.model << "\"\nvalves = \"" << to_string(a.valves) << "\"\nintegrator = \"" << to_string(a.integrator)
      << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol
-     << "\nsample_every = " << a.sample_every << "\nparameter_set = \"" << (a.parameter_set.empty() ? "default" : a.parameter_set)
-     << "\"\n[params]\n";
+     << "\nsample_every = " << a.sample_every << "\n[params]\n";  // every value, --parameter-set's included
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
   return os.str();
 }

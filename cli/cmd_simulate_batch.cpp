@@ -65,8 +65,7 @@ std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_ev
      << "\nuntil_steady = " << a.steady_tol << "\nmax_beats = " << a.max_beats
      << "\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol << "\nt_end_s = " << t_end
      << "\nreading_every_s = " << reading_every << "\ninputs = \"" << a.inputs << "\"\nprotocol = \"" << a.protocol
-     << "\"\nparameter_set = \"" << (a.parameter_set.empty() ? "default" : a.parameter_set)
-     << "\"\n[base_params]  # every row starts from these\n";
+     << "\"\n[base_params]  # every row starts from these (--parameter-set and --set applied)\n";
   for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << base[i] << "  # " << table[i].unit << "\n";
   return os.str();
 }
