@@ -4,8 +4,12 @@
 // the legacy-exercise parameter set against the former equations' reference values.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -191,4 +195,45 @@ TEST(ExerciseResponse, UnknownParameterSetIsAnInputErrorNamingTheKnownSets) {
   const std::string e2 = test_util::error_of(
       [] { models::set_defaults(models::OpenLoop::params(), models::OpenLoop::name, "legacy-exercise", "--parameter-set"); });
   EXPECT_NE(e2.find("(known: default)"), std::string::npos) << e2;
+}
+
+// The one set name reaches every entry point: simulate, simulate --batch, fit (flag and config
+// key), fit --population, study (config key). A bad name is bad input (exit 2) naming the flag or
+// key and the known sets (docs/limits.md); the legacy set runs where the defaults run.
+TEST(ExerciseResponse, EveryEntryPointTakesTheParameterSet) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("cvsid_exercise_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const std::string synth = std::string(CVSID_SOURCE_DIR) + "/data/sets/synthetic/";
+  const std::string known = "(known: default,legacy-exercise)";
+  auto expect_bad = [&](const std::string& args, const std::string& what) {
+    const test_util::CliRun r = test_util::run_cvsid(args, dir);
+    EXPECT_EQ(r.status, 2) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find(what), std::string::npos) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find(known), std::string::npos) << args << "\n" << r.err;
+  };
+  const std::string out = " --out '" + (dir / "x.h5").string() + "' --force";
+  expect_bad("simulate --model closed-loop --protocol rest --duration 2 --parameter-set nope" + out, "--parameter-set nope");
+  {
+    std::ofstream(dir / "batch.csv") << "instance_id,K2\na,0.4\n";
+    expect_bad("simulate --model closed-loop --protocol rest --duration 2 --batch '" + (dir / "batch.csv").string() +
+                   "' --parameter-set nope" + out,
+               "--parameter-set nope");
+  }
+  const std::string cohort = " --cohort '" + synth + "patients.csv' --until 10";
+  expect_bad("fit --model closed-loop --free K2 --parameter-set nope" + cohort + out, "--parameter-set nope");
+  expect_bad("fit --population --random K2 --parameter-set nope" + cohort + out, "--parameter-set nope");
+  std::ofstream(dir / "fit.toml") << "free = \"K2\"\nparameter_set = \"nope\"\n";
+  expect_bad("fit --model closed-loop --config '" + (dir / "fit.toml").string() + "'" + cohort + out, "nope: unknown parameter set");
+  std::ofstream(dir / "study.toml") << "model = \"closed-loop\"\nparameter_set = \"nope\"\n[protocol]\nbuiltin = \"rest\"\n"
+                                       "duration_s = 5\n[parameters]\nK2 = [0.4, 0.5]\n[design]\ntype = \"lhs\"\nN = 2\n"
+                                       "[[outputs]]\nkind = \"sbp\"\nat_s = 4\n";
+  expect_bad("study --config '" + (dir / "study.toml").string() + "'" + out, "parameter_set");
+  // The legacy set runs: a 10 s fit of one patient from the conformance cohort.
+  const test_util::CliRun ok = test_util::run_cvsid(
+      "fit --model closed-loop --free K2 --parameter-set legacy-exercise --until 10 --cohort '" + synth +
+          "patients_clean.csv'" + out,
+      dir);
+  EXPECT_EQ(ok.status, 0) << ok.err;
+  fs::remove_all(dir);
 }

@@ -59,6 +59,28 @@ def test_closed_loop_protocol_batch_integrator_same_as_executable(tmp_path):
     assert np.array_equal(s.reading_time_s, np.arange(1, 11) * 2.0)
 
 
+def test_parameter_set_same_as_executable_and_beat_flows(tmp_path):
+    # --parameter-set and parameter_set= give the same file, sv/co/svr included; the set's values
+    # are docs/model.md's legacy-exercise row, and params apply on top of them.
+    a, b = str(tmp_path / "exe.h5"), str(tmp_path / "py.h5")
+    run_exe("simulate", "--model", "closed-loop", "--protocol", "bruce", "--duration", "150", "--integrator", "batch",
+            "--parameter-set", "legacy-exercise", "--set", "K2=0.4", "--out", a)
+    s = cvsid.simulate("closed-loop", protocol="bruce", duration=150, integrator="batch",
+                       parameter_set="legacy-exercise", params={"K2": 0.4}, out=b)
+    assert_same_group(a, b, "/simulation")
+    legacy = cvsid.parameter_set("closed-loop", "legacy-exercise")
+    assert {k: legacy[k] for k in ("k_w", "g_w", "k_v", "k_e", "k_mp")} == {"k_w": 0.3, "g_w": 0.5, "k_v": 1.0,
+                                                                           "k_e": 0.0, "k_mp": 0.0}
+    r = s.beat_readings
+    assert {"sv", "co", "svr"} <= set(r.columns)
+    # co = sv HR / 60 (l/min) with HR 80 at rest
+    rest = r[r.reading_time_s <= 120]
+    assert np.allclose(rest.co, rest.sv * 80 / 60 / 1000 * 60, rtol=1e-9)
+    assert sorted(cvsid.read_simulation_readings(b).columns) == sorted(r.columns)
+    with pytest.raises(cvsid.InputError, match=r"parameter_set nope: unknown parameter set for model closed-loop"):
+        cvsid.simulate("closed-loop", protocol="rest", duration=2, parameter_set="nope")
+
+
 def test_batch_same_as_executable(tmp_path):
     table = pd.DataFrame({"instance_id": ["a", "b", "c"], "R_Sar": [1.0e8, 1.267e8, 1.6e8], "K_Sao": [4e8, 4.44e8, 5e8]})
     csv = tmp_path / "batch.csv"
