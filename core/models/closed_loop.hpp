@@ -91,10 +91,6 @@ struct ClosedLoop {
     T_ emax, sigma, b_prime, b_b, R_sar, E_lv, E_rv;
   };
 
-  // Auxiliary quantities. The discrete states (valves open/closed, systole/diastole, beat
-  // index) are decided from the state (held == nullptr: diode valves, tau from frac(phi)) or
-  // taken from `held` (the held-mode form below, for integrators that switch them only at
-  // located events).
   // Venous elastance K_Svn(t) = K_Svn (1 + k_v w + k_mp (1 - exp(-w / w_mp))): venous stiffening
   // in proportion to the workload (note (7)) and the muscle pump, which moves venous blood to the
   // heart from the onset of exercise and saturates once the working muscles' veins are emptied
@@ -105,6 +101,10 @@ struct ClosedLoop {
     return p[K_Svn] * (1.0 + p[k_v] * w + p[k_mp] * (1.0 - exp(-w / p[w_mp])));
   }
 
+  // Auxiliary quantities. The discrete states (valves open/closed, systole/diastole, beat
+  // index) are decided from the state (held == nullptr: diode valves, tau from frac(phi)) or
+  // taken from `held` (the held-mode form below, for integrators that switch them only at
+  // located events).
   template <class T_, class V>
   Aux<T_> aux(const V& t, const T_* x, const T_* p, const V* u, const V* held = nullptr) const {
     (void)t;
