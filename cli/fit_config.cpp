@@ -54,7 +54,7 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed"});
+                  "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -115,6 +115,7 @@ FitArgs read_fit_config(const std::string& path) {
     }
   }
   a.out = rd.string(t, "out", "out", "");
+  a.parameter_set = rd.string(t, "parameter_set", "parameter_set", "");
   if (const toml::table* p = rd.table(t, "params", "params"))
     for (auto&& [k, v] : *p) a.sets.push_back(std::string(k.str()) + "=" + shortest(rd.number(v, "params." + std::string(k.str()))));
   if (const toml::table* b = rd.table(t, "bounds", "bounds"))
@@ -143,6 +144,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates)
   CVSID_FLAG("--vpc", vpc) CVSID_FLAG("--vpc-strata", vpc_strata) CVSID_FLAG("--vpc-bins", vpc_bins)
   CVSID_FLAG("--bootstrap", bootstrap) CVSID_FLAG("--seed", seed)
+  CVSID_FLAG("--parameter-set", parameter_set)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

@@ -18,6 +18,7 @@
 #include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
+#include "core/models/parameter_sets.hpp"
 #include "core/readings.hpp"
 #include "data/csv.hpp"
 #include "data/protocols.hpp"
@@ -191,9 +192,12 @@ struct Builder {
     rd.checked(t, k, [&] { batch::check_tolerances(s.integrator, s.tol); });
   }
 
-  void parameters(const toml::table* fixed, const toml::table* params) {
+  // `parameter_set` (core/models/parameter_sets.hpp) gives the defaults [fixed] starts from; the
+  // resolved config lists every value under [fixed], so it needs no parameter_set of its own.
+  void parameters(const toml::node* set, const toml::table* fixed, const toml::table* params) {
     const auto table = c.table();
-    c.base = default_params(table);
+    const std::string set_name = set ? rd.string(*set, "parameter_set") : "";
+    rd.checked(set, "parameter_set", [&] { c.base = models::set_defaults(table, model_name(), set_name, "parameter_set"); });
     if (fixed)
       for (auto&& [k, v] : *fixed) {
         const std::string key = "fixed." + std::string(k.str());
@@ -600,7 +604,7 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
     throw InputError(source + ":" + std::to_string(e.source().begin.line) + ": " + std::string(e.description()));
   }
   rd.only(root, "", {"model", "valves", "seed", "output_dt_s", "protocol", "solver", "parameters", "fixed", "covariates",
-                     "covariate_model", "design", "outputs"});
+                     "covariate_model", "design", "outputs", "parameter_set"});
   StudyConfig& c = b.c;
   c.source = source;
   c.model = rd.choice(root, "model", "model", c.model, {ModelKind::ClosedLoop, ModelKind::OpenLoop});
@@ -615,7 +619,7 @@ StudyConfig parse_study_config(std::string_view text, const std::string& source,
                 significant(c.t_end) + " s, above the limit of " + significant(limits::kMaxOutputPoints) +
                 " per sample (docs/limits.md); raise output_dt_s");
   b.solver(rd.table(root, "solver", "solver"));
-  b.parameters(rd.table(root, "fixed", "fixed"), rd.table(root, "parameters", "parameters"));
+  b.parameters(root.get("parameter_set"), rd.table(root, "fixed", "fixed"), rd.table(root, "parameters", "parameters"));
   b.covariates(rd.table(root, "covariates", "covariates"), rd.table(root, "covariate_model", "covariate_model"));
   b.design(rd.table(root, "design", "design"));
   b.outputs(root.get("outputs"));
