@@ -11,7 +11,7 @@ ROOT=$(cd "$(dirname "$0")/.." && pwd)
 OUT=$(mktemp -d)
 printf 'patient_id,age,sex,inputs,measurements,site\nP00100,48,M,%s/data/sets/synthetic/P00100_inputs.csv,%s/data/sets/synthetic/P00100_beat.csv,ao\n' \
   "$ROOT" "$ROOT" > "$OUT/one.csv"
-OMP_NUM_THREADS=1 /usr/bin/time -f 'wall %e s, CPU %U s user + %S s system, max RSS %M kB' "$ROOT/$B/cli/cvsid" fit --cohort "$OUT/one.csv" \
+OMP_NUM_THREADS=1 /usr/bin/time -f 'wall %e s, CPU %U s user + %S s system, max RSS %M kB' "$ROOT/$B/cli/cvsid" fit --cohort "$OUT/one.csv" --allow-outside-files \
   --model closed-loop --free K2,T1,T2 --threads 1 "$@" --out "$OUT/one.h5"
 /usr/bin/python3 - "$OUT/one.h5" <<'PY'
 import sys, h5py

@@ -23,7 +23,7 @@ printf 'patient_id,age,sex,inputs,measurements,site,sigma_mmHg\nP00100,48,M,%s/d
   "$ROOT" "$ROOT" > "$OUT/one.csv"
 
 echo "== cvsid fit (until $UNTIL s)" >&2
-OMP_NUM_THREADS=1 /usr/bin/time -f '%e' -o "$OUT/cvsid.time" "$ROOT/$B/cli/cvsid" fit --cohort "$OUT/one.csv" \
+OMP_NUM_THREADS=1 /usr/bin/time -f '%e' -o "$OUT/cvsid.time" "$ROOT/$B/cli/cvsid" fit --cohort "$OUT/one.csv" --allow-outside-files \
   --model closed-loop --free K2,T1,T2 --threads 1 --until "$UNTIL" --out "$OUT/one.h5"
 
 echo "== SciPy peer (until $UNTIL s) $PEER_ARGS" >&2

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "cli/commands.hpp"
+#include "cli/signals.hpp"
 #include "core/batch/rosenbrock.hpp"
 #include "core/error.hpp"
 #include "core/limits.hpp"
@@ -44,7 +45,6 @@ void run(const BaroreflexArgs& a, const Common& common) {
   using models::Baroreflex;
   auto p = default_params(Baroreflex::params());
   apply_assignments(Baroreflex::params(), a.sets, p, std::string(Baroreflex::name));
-  if (!(a.sample_every > 0)) throw InputError("--sample-every=" + std::to_string(a.sample_every) + ": must be > 0 s");
   const CvodesOptions opt{a.tol};
   opt.validate();
   const batch::BatchOptions bopt{a.tol};
@@ -54,11 +54,12 @@ void run(const BaroreflexArgs& a, const Common& common) {
     throw InputError(a.bp + ": model B needs at least two readings spanning a positive time (got 1)");
   const double samples = (bp.time_s.back() - bp.time_s.front()) / a.sample_every + 2;
   limits::check_bytes(8.0 * samples * (1 + Baroreflex::NX + Baroreflex::observable_names().size()), a.max_output_gb * 1e9,
-                      "--out " + a.out, std::to_string(static_cast<long long>(std::min(samples, 9e18))) + " samples",
+                      "--out " + a.out, limits::count_text(samples) + " samples",
                       "--max-output", "raise --sample-every");
   const PiecewiseLinear map = models::map_signal(bp.time_s, bp.sbp_mmHg, bp.dbp_mmHg);
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.bp}, a.force});
+  const SignalGuard on_signal(discard_on_signal("cvsid baroreflex", output.temp(), output.target()));
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p), {}});
   const SimulationResult r = a.integrator == Integrator::batch ? models::simulate_baroreflex(p, map, bopt, a.sample_every)
                                                       : models::simulate_baroreflex(p, map, opt, a.sample_every);
@@ -92,16 +93,15 @@ void add_baroreflex(CLI::App& app, Common& common) {
       ->required();
   sub->add_option("--set", a->sets,
                   "NAME=VALUE: set a docs/model.md parameter (repeatable): " + param_names(models::Baroreflex::params()));
-  sub->add_option("--sample-every", a->sample_every, "output grid spacing in s (default 1)");
+  sub->add_option("--sample-every", a->sample_every, "output grid spacing in s (default 1)")
+      ->check(number_rule(limits::interval_violation));
   sub->add_option("--rtol", a->tol.rtol, "relative tolerance (default 1e-8)");
   sub->add_option("--atol", a->tol.atol, "absolute tolerance of the dimensionless states (default 1e-10)");
   add_choice(sub, "--integrator", a->integrator, "cvodes (BDF, default) or batch (RODAS4 on one SIMD lane)",
              {Integrator::cvodes, Integrator::batch});
   sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
   sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
-  sub->add_option("--max-output", a->max_output_gb,
-                  "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)")
-      ->check(CLI::PositiveNumber);
+  add_max_output(sub, a->max_output_gb, "run");
   sub->callback([a, &common] { run(*a, common); });
 }
 

@@ -27,7 +27,9 @@
 #include "cli/commands.hpp"
 #include "cli/fit_config.hpp"
 #include "cli/mpi_session.hpp"
+#include "cli/signals.hpp"
 #include "core/error.hpp"
+#include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit_job.hpp"
 #include "fitting/warm_start.hpp"
@@ -40,13 +42,6 @@
 namespace cvsid::cli {
 
 namespace {
-
-std::atomic<bool> g_stop{false};
-volatile std::sig_atomic_t g_signal = 0;
-extern "C" void on_signal(int sig) {
-  g_signal = sig;
-  g_stop.store(true);
-}
 
 std::vector<std::string> split(const std::string& s, char sep) {
   std::vector<std::string> out;
@@ -75,8 +70,10 @@ fitting::FitSettings settings(const FitArgs& a, ModelKind model) {
     const auto eq = b.find('='), colon = b.find(':');
     if (eq == std::string::npos || colon == std::string::npos || colon < eq)
       throw InputError("--bounds " + b + ": expected NAME=LOW:HIGH");
-    s.bounds.push_back({b.substr(0, eq), {number(b.substr(eq + 1, colon - eq - 1), "--bounds " + b),
-                                          number(b.substr(colon + 1), "--bounds " + b)}});
+    const double low = number(b.substr(eq + 1, colon - eq - 1), "--bounds " + b), high = number(b.substr(colon + 1), "--bounds " + b);
+    if (const std::string why = fitting::bounds_violation(low, high); !why.empty())
+      throw InputError("--bounds " + b + ": " + why);
+    s.bounds.push_back({b.substr(0, eq), {low, high}});
   }
   s.site = a.site;
   s.multistart = a.multistart, s.max_iterations = a.max_iterations;
@@ -169,11 +166,7 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
   // others from the pilots' median in a second (fitting/warm_start.hpp); without it, one phase.
   const std::vector<std::vector<size_t>> phases = fitting::pilot_phases(pending, a.warm_pilots);
 
-  struct sigaction sa = {}, old_int = {}, old_term = {};
-  sa.sa_handler = on_signal;
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGINT, &sa, &old_int);
-  sigaction(SIGTERM, &sa, &old_term);
+  std::optional<SignalGuard> on_signal(std::in_place);  // stop mode: the runner finishes and commits, then we exit
   fitting::CohortOutcome outcome;
   for (size_t phase = 0; phase < phases.size(); ++phase) {
     if (phase == 1) {  // the pilots are committed (now or by the run --resume continues)
@@ -197,7 +190,7 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
     if (!src) src = std::make_unique<fitting::LocalSource>(phases[phase], commit);
     fitting::CohortOutcome o;
     try {
-      o = fit.run(*src, threads, &g_stop);
+      o = fit.run(*src, threads, on_signal->stop_flag());
     } catch (const std::exception&) {
       // E.g. the disk is full: say where the committed patients are before main reports the error.
       if (lead && file) std::fprintf(stderr, "cvsid fit: the committed patients stay in %s (--resume continues)\n", part.c_str());
@@ -209,7 +202,7 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
   }
   if (outcome.interrupted) {
     // Workers still run on `fit` (fitting/cohort_runner.hpp): close the file and end the process here.
-    const int code = 128 + static_cast<int>(g_signal);
+    const int sig = on_signal->signal(), code = 128 + sig;
     if (lead) {
       file->close();
       size_t committed = 0;
@@ -218,14 +211,14 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
       if (again.find(" --resume") == std::string::npos) again += " --resume";
       std::fprintf(stderr,
                    "cvsid fit: interrupted by signal %d: %zu of %zu patients committed in %s; continue with:\n  %s\n",
-                   static_cast<int>(g_signal), committed, N, part.c_str(), again.c_str());
+                   sig, committed, N, part.c_str(), again.c_str());
     }
     std::fflush(stderr);
+    output.reset();  // releases OUT.lock (Kind::Incremental: OUT.part stays for --resume)
     if (mpi.active()) mpi.abort(code);
     std::_Exit(code);
   }
-  sigaction(SIGINT, &old_int, nullptr);
-  sigaction(SIGTERM, &old_term, nullptr);
+  on_signal.reset();
   if (!lead || complete) return;
   results::finish_fit(*file, layout);
   output->commit(*file);
@@ -236,6 +229,9 @@ void run(const FitArgs& a, ModelKind model, const Common& common, const MpiSessi
   if (mpi.size() > 1)
     std::fprintf(stderr, "cvsid fit: this run fitted %zu patients on rank 0, %zu on the other ranks\n", outcome.fitted,
                  pending.size() - outcome.fitted);
+  // Nothing usable came out (as for a batch or a study): the statuses are written, the exit is not 0.
+  if (failed == N)
+    throw InputError("all " + std::to_string(N) + " patients failed; each one's reason is in " + a.out + " (/fit/message)");
 }
 
 }  // namespace
@@ -259,13 +255,16 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_flag("--profile", a->profile, "profile likelihood of each free parameter (identifiability)");
   sub->add_option("--set", a->sets, "NAME=VALUE: fix a docs/model.md parameter (repeatable); also the start of free ones");
   sub->add_option("--bounds", a->bounds, "NAME=LOW:HIGH bounds of a free parameter (default default/10:default*10)");
-  sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)");
+  sub->add_option("--sigma", a->sigma, "noise sd in mmHg for patients without sigma_mmHg (default: from the residuals)")
+      ->check(number_rule(limits::fit_sigma_violation));
   add_choice(sub, "--integrator", a->integrator,
              "lanes (default for closed-loop): the fit kernel, readings and their derivatives from one SIMD "
              "pass (fitting/README.md); cvodes: CVODES forward sensitivities, the reference path",
              {Integrator::lanes, Integrator::cvodes});
-  sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default: lanes 1e-5, cvodes 1e-6)");
-  sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default: as --rtol)");
+  sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default: lanes 1e-5, cvodes 1e-6)")
+      ->check(number_rule(finite_violation));
+  sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default: as --rtol)")
+      ->check(number_rule(finite_violation));
   add_choice(sub, "--sens-errcon", a->sens_errcon,
              "--integrator cvodes: whether the sensitivities take part in the integrator's error test "
              "(CVodeSetSensErrCon): on (default): in every run; off: in none; optimum: only in the run at the "
@@ -288,6 +287,9 @@ void add_fit(CLI::App& app, Common& common) {
       ->check(CLI::Range(1, 1024));
   sub->add_option("--out", a->out, "output HDF5 file (written as OUT.part until the fit completes)");
   sub->add_flag("--force", a->force, "replace --out even if it is not a fit results file");
+  sub->add_flag("--allow-outside-files", a->allow_outside_files,
+                "read patient files the manifest names outside its own folder (refused by default: a manifest "
+                "must not make the fit read any file of the machine)");
   sub->add_flag("--resume", a->resume,
                 "continue an interrupted fit from OUT.part: fit only the patients not committed yet, or (--population) "
                 "continue from the last outer iteration; refused if settings, manifest or data files differ");
@@ -307,12 +309,20 @@ void add_fit(CLI::App& app, Common& common) {
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) given.push_back(o->get_name());
     const FitArgs m = a->config.empty() ? *a : merge_fit_args(read_fit_config(a->config), *a, given);
-    const bool population = m.population || !m.candidates.empty();
+    const bool population = m.population;
     if (!population) {
+      // Population settings without --population would be ignored: a silently different fit.
+      for (auto [value, flag] : {std::pair{&m.candidates, "--candidates"}, std::pair{&m.random, "--random"},
+                                 std::pair{&m.fixed, "--fixed"}, std::pair{&m.covariates, "--covariates"}})
+        if (!value->empty())
+          throw InputError(std::string(flag) + ": needs --population (a per-patient fit has no random effects, shared " +
+                           "parameters, covariates or candidate sets)");
       for (auto [value, flag] : {std::pair{&m.cohort, "--cohort"}, std::pair{&m.model, "--model"},
                                  std::pair{&m.free, "--free"}, std::pair{&m.out, "--out"}})
         if (value->empty()) throw InputError(std::string(flag) + ": required (on the command line or in --config)");
     }
+    if (!m.cohort.empty() && !m.allow_outside_files)
+      data::require_files_inside(data::read_cohort(m.cohort), m.cohort, "--allow-outside-files");
     MpiSession mpi;
     try {
       if (population)

@@ -22,6 +22,7 @@
 #include "core/params.hpp"
 #include "data/cohort.hpp"
 #include "cli/fit_config.hpp"
+#include "cli/signals.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/fit_job.hpp"
 #include "fitting/population.hpp"
@@ -137,6 +138,7 @@ results::PopulationCheckpointTable to_table(const fitting::PopulationCheckpoint&
   t.m2ll_trace = c.m2ll_trace, t.outer_wall_s = c.outer_wall_s;
   t.step_halvings.assign(c.step_halvings.begin(), c.step_halvings.end());
   t.step_extrapolation = c.step_extrapolation, t.last_step = c.last_step;
+  t.patient_simulations.assign(c.patient_simulations.begin(), c.patient_simulations.end());
   t.finished = c.finished, t.converged = c.converged, t.message = c.message;
   return t;
 }
@@ -147,6 +149,7 @@ fitting::PopulationCheckpoint from_table(const results::PopulationCheckpointTabl
   c.m2ll_trace = t.m2ll_trace, c.outer_wall_s = t.outer_wall_s;
   c.step_halvings.assign(t.step_halvings.begin(), t.step_halvings.end());
   c.step_extrapolation = t.step_extrapolation, c.last_step = t.last_step;
+  c.patient_simulations.assign(t.patient_simulations.begin(), t.patient_simulations.end());
   c.finished = t.finished, c.converged = t.converged, c.message = t.message;
   return c;
 }
@@ -417,10 +420,12 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
 
   // The output (rank 0 only): a fresh OUT.part, or the one --resume continues.
   std::optional<results::Output> output;
+  std::optional<SignalGuard> on_signal;  // after the lock: a signal leaves OUT.part and says how to resume
   std::optional<results::File> file;
   bool complete = false;  // --resume found OUT (or OUT.part) finished: nothing to fit on any rank
   if (lead) {
     output.emplace(spec);  // locks and checks --out before the (long) fit
+    on_signal.emplace(resume_on_signal("cvsid fit --population", a.out, common.command_line));
     auto refuse_if_other = [&](const results::File& f) {
       if (results::population_progress_hash(f) == settings_hash) return;
       const std::string diff = config_differences(f.read_root_info().config, cfg.str());

@@ -7,7 +7,9 @@
 
 #include "cli/cmd_simulate_batch.hpp"
 #include "cli/commands.hpp"
+#include "cli/signals.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
@@ -61,13 +63,12 @@ void reject_unused(std::initializer_list<CLI::Option*> opts, const std::string& 
 
 // --duration must be a positive, finite time.
 void check_duration(const SimulateArgs& a) {
-  if (a.o_duration->count() > 0 && !(a.duration > 0 && std::isfinite(a.duration)))
-    throw InputError("--duration=" + std::to_string(a.duration) + ": must be > 0 s and finite");
+  if (a.o_duration->count() > 0 && !limits::interval_violation(a.duration).empty())
+    throw InputError("--duration=" + significant(a.duration) + ": " + limits::interval_violation(a.duration));
 }
 
 // The result's estimated size against --max-output, before any work.
 void check_output_size(const SimulateArgs& a, double bytes, const std::string& detail) {
-  if (!(a.max_output_gb > 0)) throw InputError("--max-output=" + std::to_string(a.max_output_gb) + ": must be > 0 GB");
   limits::check_bytes(bytes, a.max_output_gb * 1e9, "--out " + a.out, detail, "--max-output",
                       "lower --duration/--beats/--record-beats or raise --sample-every");
 }
@@ -84,7 +85,8 @@ double steady_tol(const SimulateArgs& a) {
   size_t used = 0;
   double tol = 0;
   try { tol = std::stod(v, &used); } catch (const std::exception&) { used = 0; }
-  if (used != v.size() || !(tol > 0)) throw InputError("--until-steady=" + v + ": must be a tolerance > 0 (mmHg, ml/s)");
+  if (used != v.size() || !limits::plausible_steady_tol(tol))
+    throw InputError("--until-steady=" + v + ": " + limits::kSteadyTolRule);
   return tol;
 }
 
@@ -122,10 +124,11 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   opt.validate();
   spec.validate();  // bad input is rejected before the output file exists
   check_output_size(a, spec.estimated_bytes(M::NX, M::observable_names().size(), T),
-                    std::to_string(std::lround(spec.t_end / T)) + " beats, window of " +
-                        std::to_string(std::min(spec.record_span, spec.t_end)) + " s every " + std::to_string(spec.sample_dt) + " s");
+                    limits::count_text(spec.t_end / T) + " beats, window of " +
+                        significant(std::min(spec.record_span, spec.t_end)) + " s every " + significant(spec.sample_dt) + " s");
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kSimulation), {}, a.force});
+  const SignalGuard on_signal(discard_on_signal("cvsid simulate", output.temp(), output.target()));
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
                            ? simulate<M, batch::Solo<M>>(model, p, nullptr, batch::BatchOptions{a.tol}, spec)
@@ -175,19 +178,21 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   }
   spec.record_span = 0;  // the whole protocol
   spec.sample_dt = sample_set ? a.sample_every : 0.01;
-  if (!(a.reading_every > 0)) throw InputError("--reading-every=" + std::to_string(a.reading_every) + ": must be > 0 s");
-  if (!(spec.sample_dt > 0)) throw InputError("--sample-every=" + std::to_string(spec.sample_dt) + ": must be > 0 s");
+  if (a.reading_every > spec.t_end)  // no reading time at all: not the per-beat readings of open-loop
+    throw InputError("--reading-every=" + significant(a.reading_every) + ": must be at most the run's length (" +
+                     significant(spec.t_end) + " s), or no reading is taken");
   {  // the estimate before the reading times are even listed
     const double n_readings = spec.t_end / a.reading_every;
     check_output_size(a, spec.estimated_bytes(M::NX, M::observable_names().size(), a.reading_every),
-                      std::to_string(std::llround(spec.t_end / spec.sample_dt)) + " samples, " +
-                          std::to_string(std::llround(n_readings)) + " readings");
+                      limits::count_text(spec.t_end / spec.sample_dt) + " samples, " +
+                          limits::count_text(n_readings) + " readings");
   }
   for (double t = a.reading_every; t <= spec.t_end + 1e-9; t += a.reading_every) spec.reading_times.push_back(t);
   const CvodesOptions opt{a.tol};
   opt.validate();
   spec.validate();
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.inputs}, a.force});
+  const SignalGuard on_signal(discard_on_signal("cvsid simulate", output.temp(), output.target()));
   auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
   const M model;
   // lanes: the fit kernel with held valve/phase modes (core/batch/group_solo.hpp); batch: RODAS4
@@ -212,13 +217,15 @@ void add_simulate(CLI::App& app, Common& common) {
   a->o_inputs = sub->add_option("--inputs", a->inputs, "closed-loop: input protocol CSV time_s,hr_bpm,workload; controller: reference CSV "
                   "time_s,p_ref_mmHg or BP readings time_s,sbp_mmHg,dbp_mmHg (P_ref = MAP)");
   a->o_protocol = sub->add_option("--protocol", a->protocol, "closed-loop: built-in protocol rest|walk|run|bruce (docs/model.md)");
-  a->o_reading = sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)");
+  a->o_reading = sub->add_option("--reading-every", a->reading_every, "closed-loop: beat-wise readings every S seconds (default 5)")
+                     ->check(number_rule(limits::interval_violation));
   a->o_valves = add_choice(sub, "--valves", a->valves, "valve mode of model A: timed (Table 3.2 timings) or pressure (diodes)");
   a->o_beats = sub->add_option("--beats", a->beats, "number of beats to simulate (default 40)");
   a->o_duration = sub->add_option("--duration", a->duration,
                                   "simulated time in s; closed-loop: at most the inputs' end; controller: at most the "
                                   "reference's span from its first sample (a one-sample reference is a constant set-point "
-                                  "held for S)");
+                                  "held for S)")
+                      ->check(number_rule(limits::interval_violation));
   a->o_steady = sub->add_option("--until-steady", a->until_steady,
                                 "run until one more beat changes no compartment pressure by more than TOL mmHg "
                                 "and no flow by more than TOL ml/s (TOL default 1e-3), then record")
@@ -228,11 +235,11 @@ void add_simulate(CLI::App& app, Common& common) {
   a->o_max_beats = sub->add_option("--max-beats", a->max_beats, "with --until-steady: give up after this many beats (default 2000)");
   a->o_record = sub->add_option("--record-beats", a->record_beats, "beats recorded at --sample-every at the end (default 3; 0 = all)");
   auto* o_sample = sub->add_option("--sample-every", a->sample_every,
-                                   "sampling interval of the recorded states in s (default 0.001; closed-loop 0.01)");
+                                   "sampling interval of the recorded states in s (default 0.001; closed-loop 0.01)")
+                      ->check(number_rule(limits::interval_violation));
   sub->add_option("--rtol", a->tol.rtol, "relative tolerance (default 1e-6)");
   sub->add_option("--atol", a->tol.atol, "absolute tolerance in ml and ml/s (default 1e-6)");
-  sub->add_option("--max-output", a->max_output_gb,
-                  "refuse a run whose result would exceed this many GB (estimated before it starts; default 4)");
+  add_max_output(sub, a->max_output_gb, "run");
   sub->add_option("--set", a->sets, "NAME=VALUE: set a docs/model.md parameter (repeatable); units as in docs/model.md");
   sub->add_option("--out", a->out, "output HDF5 file (written beside it, renamed into place when complete)")->required();
   sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
@@ -259,8 +266,6 @@ void add_simulate(CLI::App& app, Common& common) {
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");
       check_duration(*a);
       if (a->o_beats->count() > 0 && a->beats < 1) throw InputError("--beats=" + std::to_string(a->beats) + ": must be >= 1");
-      if (o_sample->count() > 0 && !(a->sample_every > 0))
-        throw InputError("--sample-every=" + std::to_string(a->sample_every) + ": must be > 0 s");
       const Integrator integrator = a->o_integrator->count() > 0      ? a->integrator
                                     : *kind == ModelKind::ClosedLoop ? Integrator::lanes
                                                                      : Integrator::batch;

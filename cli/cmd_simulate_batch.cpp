@@ -3,6 +3,7 @@
 // (results/batch_io.hpp batch_table). Wiring only: the numerics are core/batch (run_batch,
 // run_cvodes) and core/readings.hpp (BeatReadings).
 #include "cli/cmd_simulate_batch.hpp"
+#include "cli/signals.hpp"
 
 #include <atomic>
 #include <chrono>
@@ -111,6 +112,7 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
   batch::check_tolerances(a.integrator, a.tol);
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kBatch), {a.csv, a.inputs}, a.force});
+  const SignalGuard on_signal(discard_on_signal("cvsid simulate", output.temp(), output.target()));
   auto file = output.create(
       {CVSID_VERSION, common.command_line, resolved(a, t_end, reading_every, N, M::params(), base), {}});
 

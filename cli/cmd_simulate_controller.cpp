@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "cli/commands.hpp"
+#include "cli/signals.hpp"
 #include "core/batch/solo.hpp"
 #include "core/error.hpp"
 #include "core/limits.hpp"
@@ -30,7 +31,7 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
   const double dt = sample_every_s > 0 ? sample_every_s : 1.0;  // the model's default sampling: 1 s
   const double samples = (t_end - t0) / dt + 2;
   limits::check_bytes(8.0 * samples * (1 + Controller::NX + Controller::observable_names().size()), max_output_gb * 1e9,
-                      "--out " + out, std::to_string(static_cast<long long>(std::min(samples, 9e18))) + " samples",
+                      "--out " + out, limits::count_text(samples) + " samples",
                       "--max-output", "raise --sample-every or lower --duration");
   const CvodesOptions opt{tol};
   opt.validate();
@@ -44,6 +45,7 @@ void simulate_controller(const std::string& inputs, const std::vector<std::strin
     cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({out, std::string(results::schema::kSimulation), {inputs}, force});
+  const SignalGuard on_signal(discard_on_signal("cvsid simulate", output.temp(), output.target()));
   auto file = output.create({CVSID_VERSION, common.command_line, cfg.str(), {}});
   const PiecewiseLinear sig = studies::as_signal(ref);
   const SimulationResult r =

@@ -11,6 +11,7 @@
 
 #include "cli/commands.hpp"
 #include "cli/mpi_session.hpp"
+#include "cli/signals.hpp"
 #include "core/error.hpp"
 #include "studies/study_runner.hpp"
 
@@ -41,9 +42,7 @@ void add_study(CLI::App& app, Common& common) {
   sub->add_option("--out", a->out, "output HDF5 file, written as OUT.part and renamed onto OUT when complete (under mpirun: rank files OUT.rank<k>, merged into OUT)")->required();
   sub->add_flag("--resume", a->resume, "continue an interrupted study (OUT.part, or OUT itself): compute only the missing rows");
   sub->add_flag("--force", a->force, "replace --out even if it is not a results file of this command");
-  sub->add_option("--max-output", a->max_output_gb,
-                  "refuse a study whose tables would exceed this many GB (estimated before it starts; default 4)")
-      ->check(CLI::PositiveNumber);
+  add_max_output(sub, a->max_output_gb, "study");
   sub->add_option("--batch", a->batch, "samples per committed batch (default: a tenth of the study, within 1-16 x SIMD lanes x threads; changes no result)")
       ->check(CLI::Range(std::size_t{1}, std::size_t{100000000}));
   sub->callback([a, &common] {
@@ -54,6 +53,7 @@ void add_study(CLI::App& app, Common& common) {
       run.engine_version = CVSID_VERSION;
       run.command_line = common.command_line;
       run.progress = [](const std::string& line) { std::fprintf(stderr, "cvsid study: %s\n", line.c_str()); };
+      const SignalGuard on_signal(resume_on_signal("cvsid study", a->out, common.command_line));
       studies::run_study(run, MpiRanks(mpi));
     } catch (const std::exception& e) {
       if (mpi.size() <= 1) throw;  // main prints it and sets the exit code

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "cli/commands.hpp"
+#include "cli/signals.hpp"
 #include "core/error.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
@@ -53,6 +54,7 @@ void add_tune(CLI::App& app, Common& common) {
     const studies::TuneConfig cfg = studies::read_tune_config(*config);
     // Lock and check the output first: a refused --out fails before any work is done.
     results::Output output({*out, std::string(results::schema::kTune), {*config}, *force});
+    const SignalGuard on_signal(discard_on_signal("cvsid tune", output.temp(), output.target()));
     auto file = output.create({CVSID_VERSION, common.command_line, cfg.resolved, {}});
     const results::TuneTable res = tune_table(studies::run_tune(
         cfg, common.threads, [](const std::string& m) { std::fprintf(stderr, "cvsid tune: %s\n", m.c_str()); }));

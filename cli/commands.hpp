@@ -4,9 +4,12 @@
 // (main prints "cvsid: error: <msg>" and exits 2). cli/ holds argument parsing and wiring only.
 #pragma once
 #include <CLI/CLI.hpp>
+#include <cmath>
+#include <exception>
 #include <string>
 #include <vector>
 
+#include "core/limits.hpp"
 #include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 
@@ -32,6 +35,31 @@ CLI::Option* add_choice(CLI::App* sub, const std::string& name, Var& var, const 
 template <Named E>
 CLI::Option* add_choice(CLI::App* sub, const std::string& name, E& var, const std::string& help) {
   return add_choice<E>(sub, name, var, help, {});
+}
+
+// A CLI11 check from a rule on a number: `violation(v)` is "" when v is fine, else the rule's
+// text; the message names the option, the value and the rule ("--sigma: inf: must be ...").
+// Text that is not a number fails the same way.
+template <class Violation>
+CLI::Validator number_rule(Violation violation) {
+  return CLI::Validator(
+      [violation](std::string& text) -> std::string {
+        double v = 0;
+        std::size_t used = 0;
+        try { v = std::stod(text, &used); } catch (const std::exception&) { used = 0; }
+        if (used == 0 || used != text.size()) return text + ": must be a number";
+        const std::string why = violation(v);
+        return why.empty() ? std::string() : text + ": " + why;
+      },
+      "NUMBER");
+}
+// Finite: NaN and inf are refused (an option whose absence is its default may not be "nan").
+inline std::string finite_violation(double v) { return std::isfinite(v) ? "" : "must be finite"; }
+
+// --max-output GB, the same option and rule (core/limits.hpp) in every command that has it.
+inline CLI::Option* add_max_output(CLI::App* sub, double& gb, const std::string& what) {
+  return sub->add_option("--max-output", gb, "refuse a " + what + " whose result would exceed this many GB (estimated before it starts; default 4)")
+      ->check(number_rule(limits::max_output_violation));
 }
 
 void add_simulate(CLI::App& app, Common& common);

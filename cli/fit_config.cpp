@@ -8,6 +8,7 @@
 
 #include "core/format.hpp"
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "studies/toml_reader.hpp"
 
 namespace cvsid::cli {
@@ -91,7 +92,8 @@ FitArgs read_fit_config(const std::string& path) {
   a.sens_errcon = rd.choice(t, "sens_errcon", "sens_errcon", a.sens_errcon);
   a.trial_runs = rd.choice(t, "trial_runs", "trial_runs", a.trial_runs);
   auto any = [](double) { return true; };
-  rd.number(t, "sigma", "sigma", a.sigma, [](double v) { return v >= 0; }, "must be >= 0 mmHg");
+  rd.number(t, "sigma", "sigma", a.sigma, [](double v) { return limits::fit_sigma_violation(v).empty(); },
+            limits::fit_sigma_violation(1e300));
   rd.number(t, "rtol", "rtol", a.rtol, any, "");
   rd.number(t, "atol", "atol", a.atol, any, "");
   rd.number(t, "function_tolerance", "function_tolerance", a.function_tolerance, any, "");
@@ -116,6 +118,8 @@ FitArgs read_fit_config(const std::string& path) {
       const std::string key = "bounds." + std::string(k.str());
       const std::vector<double> lh = rd.numbers(v, key);
       if (lh.size() != 2 || !v.is_array()) rd.fail(&v, key, "must be [LOW, HIGH]");
+      if (const std::string why = fitting::bounds_violation(lh[0], lh[1]); !why.empty())
+        rd.fail(&v, key, "[" + significant(lh[0]) + ", " + significant(lh[1]) + "] " + why);
       a.bounds.push_back(std::string(k.str()) + "=" + shortest(lh[0]) + ":" + shortest(lh[1]));
     }
   return a;
@@ -140,6 +144,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   m.bounds = override_by_name(file.bounds, cli.bounds);
   m.config = cli.config;
   m.force = cli.force;
+  m.allow_outside_files = cli.allow_outside_files;
   return m;
 }
 

@@ -27,6 +27,7 @@ struct FitArgs {
   std::vector<std::string> sets, bounds;  // "NAME=VALUE", "NAME=LOW:HIGH"
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false, resume = false, force = false;  // force: command line only
+  bool allow_outside_files = false;  // command line only: manifest files outside its folder (data/cohort.hpp)
   std::optional<Integrator> integrator;  // lanes | cvodes; none: lanes for closed-loop, cvodes for controller
   fitting::SensErrcon sens_errcon = fitting::SensErrcon::on;
   fitting::TrialRuns trial_runs = fitting::TrialRuns::plain;

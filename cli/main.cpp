@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <exception>
 #include <string>
+#include <vector>
 
 #include "cli/commands.hpp"
 #include "core/error.hpp"
@@ -50,6 +51,17 @@ int main(int argc, char** argv) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
     // Bad command line: one line naming the option and the rule, exit 2 like any bad input.
+    // A word where the subcommand belongs that is none of them (CLI11 leaves it in remaining()
+    // and would only say "A subcommand is required"): name it and the known ones.
+    const std::vector<std::string> rest = app.remaining();
+    if (app.get_subcommands().empty() && !rest.empty() && !rest.front().empty() && rest.front().front() != '-') {
+      std::string known;
+      for (const CLI::App* s : app.get_subcommands([](CLI::App*) { return true; }))
+        known += (known.empty() ? "" : ", ") + s->get_name();
+      std::fprintf(stderr, "cvsid: error: %s: not a subcommand (known: %s; see cvsid --help)\n", rest.front().c_str(),
+                   known.c_str());
+      return 2;
+    }
     std::fprintf(stderr, "cvsid: error: %s (see cvsid --help)\n", e.what());
     return 2;
   } catch (const InputError& e) {

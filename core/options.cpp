@@ -19,12 +19,15 @@ void CvodesOptions::validate() const {
 
 }  // namespace cvsid
 
+#include "core/limits.hpp"
 #include "core/simulate.hpp"
 namespace cvsid {
 void SimulationSpec::validate() const {
   if (!(t_end > 0 && std::isfinite(t_end))) throw InputError("duration=" + significant(t_end) + ": must be finite and > 0 s");
-  if (!(steady_tol >= 0)) throw InputError("until-steady=" + significant(steady_tol) + ": must be > 0");
-  if (!(sample_dt > 0)) throw InputError("sample-every=" + significant(sample_dt) + ": must be > 0 s");
+  if (steady_tol != 0 && !limits::plausible_steady_tol(steady_tol))
+    throw InputError("until-steady=" + significant(steady_tol) + ": " + limits::kSteadyTolRule);
+  if (!limits::interval_violation(sample_dt).empty())
+    throw InputError("sample-every=" + significant(sample_dt) + ": " + limits::interval_violation(sample_dt));
   for (double t : reading_times)
     if (!std::isfinite(t)) throw InputError("reading time is not finite");
 }

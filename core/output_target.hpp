@@ -50,6 +50,8 @@ struct OutputRules {
 class OutputTarget {
  public:
   explicit OutputTarget(OutputRules rules) : rules_(std::move(rules)) {
+    // An empty name would become "<dir>/.tmp" and fail only at the rename, after the whole run.
+    if (rules_.path.empty()) throw InputError("--out \"\": must name a file");
     target_ = resolve_target(rules_.path);
     temp_ = target_ + (rules_.kind == OutputRules::Kind::Incremental ? ".part" : ".tmp");
     lock_path_ = target_ + ".lock";

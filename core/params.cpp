@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "core/error.hpp"
+#include "core/limits.hpp"
 
 namespace cvsid {
 
@@ -34,6 +35,9 @@ void check_param(const ParamInfo& info, double value, const std::string& context
     case Rule::Any:
       break;
   }
+  if (info.value != 0 && !(std::abs(value) <= limits::kMaxParamFactor * std::abs(info.value)))
+    throw InputError(head + "is implausible: at most " + significant(limits::kMaxParamFactor) + " x its default " +
+                     significant(info.value) + " in magnitude (" + info.what + ")");
 }
 
 void check_relations(std::span<const ParamInfo> table, std::span<const double> values, const std::string& context) {

@@ -77,7 +77,7 @@ void write_bp_readings(const std::filesystem::path& path, const BpReadings& r) {
         << '\n';
   }
   out.close();
-  if (!out) fail_file(path.string(), "write error");
+  if (!out) fail_write(path.string());
 }
 
 }  // namespace cvsid::data

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {
@@ -82,8 +83,8 @@ Cohort parse_cohort(std::string_view text, std::string source,
     p.sigma_mmHg = kNaN;
     if (col[6] && !t.cell(r, *col[6]).empty()) {
       p.sigma_mmHg = t.number(r, *col[6]);
-      if (!(p.sigma_mmHg > 0.0)) {
-        t.fail(r, "sigma_mmHg=" + std::string(t.cell(r, *col[6])) + " must be > 0 mmHg");
+      if (!limits::plausible_sigma(p.sigma_mmHg)) {
+        t.fail(r, "sigma_mmHg=" + std::string(t.cell(r, *col[6])) + " " + limits::kSigmaRule);
       }
     }
     if (col[7]) {
@@ -101,6 +102,20 @@ Cohort parse_cohort(std::string_view text, std::string source,
 Cohort read_cohort(const std::filesystem::path& manifest_path) {
   return parse_cohort(read_file_bytes(manifest_path), manifest_path.string(),
                       manifest_path.parent_path());
+}
+
+void require_files_inside(const Cohort& c, const std::filesystem::path& manifest_path, const std::string& opt_in) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path base = fs::weakly_canonical(fs::absolute(manifest_path, ec).parent_path(), ec);
+  for (const Patient& p : c.patients)
+    for (auto [column, file] : {std::pair{"inputs", &p.inputs_path}, std::pair{"measurements", &p.measurements_path}}) {
+      const fs::path real = fs::weakly_canonical(fs::absolute(*file, ec), ec);
+      const fs::path rel = real.lexically_relative(base);
+      if (rel.empty() || *rel.begin() == "..")
+        throw InputError(c.source + ":" + std::to_string(p.line) + ": " + column + "=" + file->string() +
+                         ": outside the manifest's folder " + base.string() + " (" + opt_in + " allows it)");
+    }
 }
 
 InputSeries parse_inputs(std::string_view text, std::string source) {
@@ -224,7 +239,7 @@ void write_inputs(const std::filesystem::path& path, const InputSeries& s) {
         << shortest(s.workload[i]) << '\n';
   }
   out.close();
-  if (!out) fail_file(path.string(), "write error");
+  if (!out) fail_write(path.string());
 }
 
 void write_cohort(const std::filesystem::path& path, const std::vector<Patient>& patients) {
@@ -245,7 +260,7 @@ void write_cohort(const std::filesystem::path& path, const std::vector<Patient>&
     out << '\n';
   }
   out.close();
-  if (!out) fail_file(path.string(), "write error");
+  if (!out) fail_write(path.string());
 }
 
 }  // namespace cvsid::data

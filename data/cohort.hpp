@@ -71,6 +71,11 @@ struct PrefSeries {
 
 // Manifest-level validation only (see above). Throws InputError.
 Cohort read_cohort(const std::filesystem::path& manifest_path);
+// Throws InputError "<manifest>:<line>: <column>=<path>: outside the manifest's folder ..." for
+// the first patient file that does not lie under the manifest's directory (after resolving
+// "..", symbolic links included): a manifest handed over by someone else must not make a run read,
+// hash and report on any file of the machine. `opt_in` names the flag that allows it.
+void require_files_inside(const Cohort& c, const std::filesystem::path& manifest_path, const std::string& opt_in);
 // In-memory manifest; relative patient paths are resolved against base_dir.
 Cohort parse_cohort(std::string_view text, std::string source,
                     const std::filesystem::path& base_dir);

@@ -1,6 +1,7 @@
 #include "data/csv.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -27,8 +28,21 @@ std::string_view trim(std::string_view s) {
 }
 
 // Cell text for a message: cut long cells (at a UTF-8 boundary) so the message stays readable.
+// A cell or header name as a message quotes it: names and numbers as they are (cut at 40
+// characters); anything else — a line of /etc/passwd that a manifest named as measurements,
+// binary bytes — is described, never echoed: a message must not carry a file's contents.
 std::string shown(std::string_view s) {
   constexpr std::size_t kMax = 40;
+  const bool name_like = std::all_of(s.begin(), s.end(), [](char ch) {
+    const auto u = static_cast<unsigned char>(ch);
+    return std::isalnum(u) || u >= 0x80 || (ch != 0 && std::strchr(" _.+-%()[]#", ch) != nullptr);
+  });
+  if (!name_like) {
+    std::string described = "<";
+    described += std::to_string(s.size());
+    described += " bytes, not a name or a number>";
+    return described;
+  }
   if (s.size() <= kMax) return std::string(s);
   std::size_t n = kMax;
   while (n > 0 && (static_cast<unsigned char>(s[n]) & 0xC0) == 0x80) --n;
@@ -133,6 +147,11 @@ void fail_file(std::string_view source, std::string_view what) {
   msg += ": ";
   msg += what;
   throw InputError(msg);
+}
+
+void fail_write(std::string_view path) {
+  const int e = errno;
+  throw LibraryError(std::string(path) + ": write error (" + (e ? std::strerror(e) : "unknown reason") + ")");
 }
 
 std::string read_file_bytes(const std::filesystem::path& path) {

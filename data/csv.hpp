@@ -38,6 +38,9 @@ namespace cvsid::data {
 [[noreturn]] void fail_at(std::string_view source, std::size_t line, std::string_view what);
 // Throws cvsid::InputError("<source>: <what>") for problems that have no single line.
 [[noreturn]] void fail_file(std::string_view source, std::string_view what);
+// Throws cvsid::LibraryError("<path>: write error (<errno text>)"): a failed write of an output
+// (a full disk, a file size limit) is an I/O failure (exit 3), not bad input.
+[[noreturn]] void fail_write(std::string_view path);
 
 // Whole file as bytes; InputError "<path>: cannot open file (<reason>)" if it cannot be read.
 std::string read_file_bytes(const std::filesystem::path& path);

@@ -125,7 +125,7 @@ void write_report(const std::filesystem::path& path,
         << csv_quote(reason) << '\n';
   }
   out.close();
-  if (!out) fail_file(path.string(), "write error");
+  if (!out) fail_write(path.string());
 }
 
 }  // namespace

@@ -51,7 +51,7 @@ void write_text(const std::filesystem::path& path, const std::string& text) {
   if (!out) fail_file(path.string(), "cannot open file for writing");
   out << text;
   out.close();
-  if (!out) fail_file(path.string(), "write error");
+  if (!out) fail_write(path.string());
 }
 
 }  // namespace

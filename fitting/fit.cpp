@@ -1,5 +1,7 @@
 #include "fitting/fit.hpp"
 
+#include "core/limits.hpp"
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <ceres/ceres.h>
@@ -213,11 +215,11 @@ void FitOptions::validate(int n_model_params) const {
   }
   if (!lower.empty() && lower.size() != free.size()) throw InputError("lower: must have one bound per free parameter");
   if (!upper.empty() && upper.size() != free.size()) throw InputError("upper: must have one bound per free parameter");
-  for (size_t i = 0; i < lower.size(); ++i)
-    if (!(lower[i] > 0)) throw InputError("lower=" + significant(lower[i]) + ": must be > 0 (log-space fit)");
-  for (size_t i = 0; i < upper.size() && i < lower.size(); ++i)
-    if (!(upper[i] > lower[i])) throw InputError("upper=" + significant(upper[i]) + ": must be > lower=" + significant(lower[i]));
-  if (!(sigma >= 0)) throw InputError("sigma=" + significant(sigma) + ": must be >= 0 mmHg (0 = estimate from residuals)");
+  for (size_t i = 0; i < lower.size() && i < upper.size(); ++i)
+    if (const std::string why = bounds_violation(lower[i], upper[i]); !why.empty())
+      throw InputError("bounds " + significant(lower[i]) + ":" + significant(upper[i]) + ": " + why);
+  if (const std::string why = limits::fit_sigma_violation(sigma); !why.empty())
+    throw InputError("sigma=" + significant(sigma) + ": " + why);
   if (multistart < 1) throw InputError("multistart=" + std::to_string(multistart) + ": must be >= 1");
   if (global_evals < 1) throw InputError("global_evals=" + std::to_string(global_evals) + ": must be >= 1");
   if (profile_points < 1) throw InputError("profile_points=" + std::to_string(profile_points) + ": must be >= 1");

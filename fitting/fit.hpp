@@ -39,6 +39,7 @@
 #pragma once
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <functional>
 #include <string>
 #include <vector>
@@ -56,6 +57,13 @@ enum class TrialRuns { plain, with_sensitivities };
 
 // Default bounds of a free parameter: [default / kDefaultBoundFactor, default * kDefaultBoundFactor].
 inline constexpr double kDefaultBoundFactor = 10;
+
+// The rule of a free parameter's bounds (--bounds NAME=LOW:HIGH, fit.toml [bounds], FitOptions):
+// "" when they hold, else the rule. The fit searches log(p), so both are positive.
+inline std::string bounds_violation(double low, double high) {
+  if (low > 0 && high > low && high < INFINITY) return "";
+  return "must be 0 < LOW < HIGH, both finite (the fit searches log(p) between them)";
+}
 
 struct FitOptions {
   std::vector<int> free;           // indices into the model's parameter table (>= 1)

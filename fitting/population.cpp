@@ -267,6 +267,8 @@ std::vector<char> pack(const PopulationCheckpoint& c) {
   for (const auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s, &c.step_extrapolation, &c.last_step}) w.vec(*v);
   w.pod<std::uint64_t>(c.step_halvings.size());
   for (int h : c.step_halvings) w.pod<std::int32_t>(h);
+  w.pod<std::uint64_t>(c.patient_simulations.size());
+  for (long s : c.patient_simulations) w.pod<std::int64_t>(s);
   w.pod<std::uint8_t>(c.finished);
   w.pod<std::uint8_t>(c.converged);
   w.str(c.message);
@@ -283,6 +285,9 @@ PopulationCheckpoint unpack_checkpoint(const std::vector<char>& b) {
   const auto nh = rd.pod<std::uint64_t>();
   if (nh > rd.left) rd.truncated();
   for (std::uint64_t k = 0; k < nh; ++k) c.step_halvings.push_back(rd.pod<std::int32_t>());
+  const auto ns = rd.pod<std::uint64_t>();
+  if (ns > rd.left) rd.truncated();
+  for (std::uint64_t k = 0; k < ns; ++k) c.patient_simulations.push_back(static_cast<long>(rd.pod<std::int64_t>()));
   c.finished = rd.pod<std::uint8_t>() != 0;
   c.converged = rd.pod<std::uint8_t>() != 0;
   c.message = rd.str();
@@ -425,6 +430,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
       for (Eigen::Index j = 0; j < R; ++j)
         if (std::isfinite(ck->eta[i * R + j])) st[i].eta(j) = ck->eta[i * R + j];
     st[i].psi = st[i].X * pv.beta + st[i].eta;
+    if (ck && ck->patient_simulations.size() == N) st[i].sims = ck->patient_simulations[i];  // the whole run's count
   }
 
   PopulationResult res;
@@ -458,6 +464,7 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     c.step_halvings = res.step_halvings;
     c.step_extrapolation = res.step_extrapolation;
     c.last_step.assign(last_step.data(), last_step.data() + last_step.size());
+    for (const PatientState& s : st) c.patient_simulations.push_back(s.sims);
     c.finished = finished;
     c.converged = res.converged;
     c.message = res.message;

@@ -111,6 +111,7 @@ struct PopulationCheckpoint {
   std::vector<int> step_halvings;
   std::vector<double> step_extrapolation;
   std::vector<double> last_step;         // the last population step in standard errors (extrapolation)
+  std::vector<long> patient_simulations;  // (N) each patient's simulations so far; empty: count from 0
   bool finished = false;                 // the fit had ended (converged or not): only its outputs remain
   bool converged = false;
   std::string message;                   // the ended fit's notes (limits, a stalled step)

@@ -379,20 +379,37 @@ File File::create(const std::string& path, const RootInfo& info) {
   Handle fcpl = op.own(H5Pcreate(H5P_FILE_CREATE), H5Pclose, "H5Pcreate(FILE_CREATE)");
   op.check(H5Pset_file_space_strategy(fcpl.get(), H5F_FSPACE_STRATEGY_NONE, 0, 1),
            "H5Pset_file_space_strategy");
+  std::error_code ec;
+  const bool existed = std::filesystem::exists(path, ec);
   const hid_t id = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl.get(), H5P_DEFAULT);
   if (id < 0) {
     std::string reason = h5_reason();
-    throw InputError(path + ": cannot create output file (" +
-                     (reason.empty() ? "unknown HDF5 error" : reason) + ")");
+    if (reason.empty()) reason = "unknown HDF5 error";
+    // The name could be created but not written (a full disk, a file size limit): an I/O failure,
+    // and the empty file it left is no results file (nor a state --resume could continue).
+    if (!existed && std::filesystem::exists(path, ec)) {
+      std::filesystem::remove(path, ec);
+      throw LibraryError(path + ": cannot write output file (" + reason + ")");
+    }
+    throw InputError(path + ": cannot create output file (" + reason + ")");
   }
   File f(id, path, true);
-  f.write_attr_string("/", std::string(schema::kAttrSchema), std::string(schema::kName));
-  f.write_attr_int("/", std::string(schema::kAttrSchemaVersion), schema::kVersion);
-  f.write_attr_string("/", std::string(schema::kAttrEngineVersion), info.engine_version);
-  f.write_attr_string("/", std::string(schema::kAttrCreatedUtc), utc_now_iso8601());
-  f.write_attr_string("/", std::string(schema::kAttrCommandLine), info.command_line);
-  f.write_attr_string("/", std::string(schema::kAttrConfig), info.config);
-  f.flush();  // a run killed before its first flush still leaves an openable file
+  try {
+    f.write_attr_string("/", std::string(schema::kAttrSchema), std::string(schema::kName));
+    f.write_attr_int("/", std::string(schema::kAttrSchemaVersion), schema::kVersion);
+    f.write_attr_string("/", std::string(schema::kAttrEngineVersion), info.engine_version);
+    f.write_attr_string("/", std::string(schema::kAttrCreatedUtc), utc_now_iso8601());
+    f.write_attr_string("/", std::string(schema::kAttrCommandLine), info.command_line);
+    f.write_attr_string("/", std::string(schema::kAttrConfig), info.config);
+    f.flush();  // a run killed before its first flush still leaves an openable file
+  } catch (const std::exception& e) {
+    try {
+      f.close();
+    } catch (const std::exception&) {  // the write error above is the one to report
+    }
+    std::filesystem::remove(path, ec);  // not a results file: nothing to resume from
+    throw LibraryError(path + ": cannot write output file (" + e.what() + ")");
+  }
   return f;
 }
 

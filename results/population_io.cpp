@@ -159,6 +159,7 @@ void write_population_checkpoint(File& f, const std::string& settings_hash, std:
   f.write_ints(g + "/step_halvings", t.step_halvings);
   f.write_doubles(g + "/step_extrapolation", t.step_extrapolation);
   f.write_doubles(g + "/last_step", t.last_step);
+  if (!t.patient_simulations.empty()) f.write_ints(g + "/n_simulations", t.patient_simulations);
   f.write_attr_double(g, "sigma", t.sigma);
   f.write_attr_int(g, "outer_iterations", t.outer_iterations);
   f.write_attr_int(g, "finished", t.finished ? 1 : 0);
@@ -196,6 +197,7 @@ std::optional<PopulationCheckpointTable> read_population_checkpoint(const File& 
     t.step_halvings = f.read_ints(g + "/step_halvings").data;
     t.step_extrapolation = f.read_doubles(g + "/step_extrapolation").data;
     t.last_step = f.read_doubles(g + "/last_step").data;
+    if (f.exists(g + "/n_simulations")) t.patient_simulations = f.read_ints(g + "/n_simulations").data;
     t.sigma = f.read_attr_double(g, "sigma");
     t.outer_iterations = f.read_attr_int(g, "outer_iterations");
     t.finished = f.read_attr_int(g, "finished") == 1;

@@ -76,6 +76,7 @@ struct PopulationCheckpointTable {
   std::vector<double> m2ll_trace, outer_wall_s;
   std::vector<std::int64_t> step_halvings;
   std::vector<double> step_extrapolation, last_step;
+  std::vector<std::int64_t> patient_simulations;  // (N) simulations so far; empty if the file has none
   bool finished = false, converged = false;
   std::string message;
 };

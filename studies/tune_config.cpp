@@ -8,6 +8,7 @@
 #include <toml++/toml.h>
 
 #include "core/error.hpp"
+#include "core/limits.hpp"
 #include "core/models/controller.hpp"
 #include "data/bp_csv.hpp"
 #include "data/csv.hpp"
@@ -252,6 +253,13 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
              });
   if (c.sample_every_s > c.duration_s)
     rd.fail(nullptr, "simulation.sample_every_s", significant(c.sample_every_s, 17) + " must be <= duration_s = " + significant(c.duration_s, 17));
+  {  // every evaluation samples its run on this grid (the optimum keeps 4 traces): the result-size rule
+    const double samples = c.duration_s / c.sample_every_s + 1;
+    limits::check_bytes(8.0 * 4.0 * samples, limits::kDefaultMaxOutputGB * 1e9,
+                        rd.source + ": simulation.sample_every_s = " + significant(c.sample_every_s),
+                        limits::count_text(samples) + " samples of 4 traces", "the result limit",
+                        "raise sample_every_s");
+  }
   c.resolved = resolved_toml(c);
   return c;
 }

@@ -19,11 +19,16 @@ foreach(f bin/cvsid share/cvsid/plot.py share/doc/cvsid/README.md share/doc/cvsi
     message(FATAL_ERROR "cmake --install did not install ${f}")
   endif()
 endforeach()
-run("${CMAKE_COMMAND}" -S "${SRC}/tests/consumer" -B "${WORK}/consumer" -DCMAKE_BUILD_TYPE=Release
-    "-DCMAKE_PREFIX_PATH=${prefix}")
-run("${CMAKE_COMMAND}" --build "${WORK}/consumer")
-run("${WORK}/consumer/consumer")
-message(STATUS "${out}")
+# Twice: a project with C and C++ enabled, and one declared `project(x CXX)` (the package's
+# dependency lookups must not need the C language).
+foreach(langs "C,CXX" "CXX")
+  string(REPLACE "," "_" tag "${langs}")
+  run("${CMAKE_COMMAND}" -S "${SRC}/tests/consumer" -B "${WORK}/consumer_${tag}" -DCMAKE_BUILD_TYPE=Release
+      "-DCMAKE_PREFIX_PATH=${prefix}" "-DCONSUMER_LANGUAGES=${langs}")
+  run("${CMAKE_COMMAND}" --build "${WORK}/consumer_${tag}")
+  run("${WORK}/consumer_${tag}/consumer")
+  message(STATUS "consumer (${langs}): ${out}")
+endforeach()
 run("${prefix}/bin/cvsid" --version)
 message(STATUS "installed cvsid --version: ${out}")
 # The installed `cvsid plot` runs the installed script, not the source tree's: with /bin/echo as

@@ -386,7 +386,7 @@ TEST(DataCohort, AgeSiteIdPathsSigmaPref) {
   EXPECT_EQ(manifest_error("m_path.csv", std::string(kManifestHeader) + "P1,40,M,,b.csv,ao\n"),
             path_of("m_path.csv") + ":2: empty inputs path");
   EXPECT_EQ(manifest_error("m_sigma.csv", "patient_id,age,sex,inputs,measurements,site,sigma_mmHg\nP1,40,M,a.csv,b.csv,ao,0\n"),
-            path_of("m_sigma.csv") + ":2: sigma_mmHg=0 must be > 0 mmHg");
+            path_of("m_sigma.csv") + ":2: sigma_mmHg=0 must be within (0, 450] mmHg (the width of the plausible pressure band)");
   EXPECT_EQ(manifest_error("m_pref.csv", "patient_id,age,sex,inputs,measurements,site,p_ref_column\nP1,40,M,a.csv,b.csv,ao,mean\n"),
             path_of("m_pref.csv") + ":2: p_ref_column='mean' must be sbp_mmHg, dbp_mmHg or map_mmHg");
   EXPECT_EQ(manifest_error("m_empty.csv", kManifestHeader),

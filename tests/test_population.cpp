@@ -507,7 +507,7 @@ TEST(PopulationCli, BadSettingsAreRefusedNamingTheFlag) {
       {"--random K2 --candidates 'k_w,k_v'", "must contain the random-effect parameter(s) K2"},
       {"--random K2 --fixed K2", "cvsid: error: --fixed: K2 is already a random-effect parameter (--random)"},
       {"--random K2 --free K2", "cvsid: error: --free K2: not used with --population (use --random and --fixed)"},
-      {"--random K2 --sigma -1", "cvsid: error: --sigma -1: must be >= 0 mmHg"},
+      {"--random K2 --sigma -1", "cvsid: error: --sigma: -1: must be within (0, 450] mmHg"},
   };
   for (const auto& c : cases) {
     const auto r = test_util::run_cvsid("fit --population" + cohort + out + " " + c.args, dir);

@@ -161,9 +161,9 @@ TEST(SafeOutput, OutputThatIsAnInputIsRefusedEvenWithForce) {
   fs::copy_file(synth + "P00100_beat.csv", meas, fs::copy_options::overwrite_existing);
   put(manifest, "patient_id,age,sex,inputs,measurements,site\nP1,48,M," + synth + "P00100_inputs.csv," + meas + ",ao\n");
   const std::string meas_before = slurp(meas);
-  expect_input_error("fit --cohort '" + manifest + "' --model closed-loop --free K2 --until 20 --out '" + meas + "' --force",
+  expect_input_error("fit --cohort '" + manifest + "' --allow-outside-files --model closed-loop --free K2 --until 20 --out '" + meas + "' --force",
                      {"is also an input of this run"});
-  expect_input_error("fit --cohort '" + manifest + "' --model closed-loop --free K2 --until 20 --out '" + manifest + "'",
+  expect_input_error("fit --cohort '" + manifest + "' --allow-outside-files --model closed-loop --free K2 --until 20 --out '" + manifest + "'",
                      {"is also an input of this run"});
   EXPECT_EQ(slurp(meas), meas_before);
   expect_no_leftovers(csv);
@@ -492,12 +492,12 @@ TEST(Plausibility, OptionsThatDoNotApplyAndInputsThatDoNotCover) {
   EXPECT_EQ(cvsid("simulate --model controller --inputs '" + one + "' --duration 5 --out '" + out + "'").status, 0);
 }
 
-// K_Sao = 1e300 drives the aortic pressure far outside the band: both integrators end the
+// K_Sao = 1e14 (within the parameter rule, 1e6 x the default) drives the aortic pressure far outside the band: both integrators end the
 // instance with status 6 (implausible state), the other instance is fine; with every instance
 // failing the run exits 2 and still writes the statuses.
 TEST(Plausibility, ImplausiblePressureFailsTheInstanceInBothIntegrators) {
   const std::string rows = path("k_sao_rows.csv");
-  put(rows, "instance_id,K_Sao\nnormal,4.44e8\nhuge,1e300\n");
+  put(rows, "instance_id,K_Sao\nnormal,4.44e8\nhuge,1e14\n");
   for (const std::string integ : {"batch", "cvodes"}) {
     const std::string out = path("implausible_" + integ + ".h5");
     const CliRun r = cvsid("simulate --model open-loop --beats 3 --integrator " + integ + " --batch '" + rows + "' --out '" +
@@ -513,13 +513,13 @@ TEST(Plausibility, ImplausiblePressureFailsTheInstanceInBothIntegrators) {
     EXPECT_LT(sbp.data[2], 140.0) << integ;
   }
   const std::string all_bad = path("all_bad_rows.csv");
-  put(all_bad, "instance_id,K_Sao\nx,1e300\ny,1e299\n");
+  put(all_bad, "instance_id,K_Sao\nx,1e14\ny,2e14\n");
   const std::string out = path("all_bad.h5");
   expect_final_error("simulate --model open-loop --beats 3 --batch '" + all_bad + "' --out '" + out + "'",
                      {"all 2 instances failed", "implausible state"});
   EXPECT_EQ(File::open(out, Mode::ReadOnly).read_ints("/batch/status").data, (std::vector<std::int64_t>{6, 6}));
   // One instance: CVODES (the default) reports it as a failed simulation.
-  expect_final_error("simulate --model open-loop --beats 3 --set K_Sao=1e300 --out '" + path("one_bad.h5") + "'",
+  expect_final_error("simulate --model open-loop --beats 3 --set K_Sao=1e14 --out '" + path("one_bad.h5") + "'",
                      {"simulation failed", "implausible state"});
 }
 

@@ -50,10 +50,14 @@ def assert_same_group(a, b, group, skip=()):
 
 
 def one_patient_manifest(tmp_path, patient="P00100"):
-    """A manifest of one bundled synthetic patient (absolute data paths)."""
+    """A manifest of one bundled synthetic patient, its files copied beside it (`cvsid fit` reads
+    only files inside the manifest's folder unless --allow-outside-files is given)."""
+    import shutil
+    for name in (f"{patient}_inputs.csv", f"{patient}_beat.csv"):
+        shutil.copyfile(f"{SYNTHETIC}/{name}", tmp_path / name)
     p = tmp_path / "one.csv"
     p.write_text("patient_id,age,sex,inputs,measurements,site\n"
-                 f"{patient},48,M,{SYNTHETIC}/{patient}_inputs.csv,{SYNTHETIC}/{patient}_beat.csv,ao\n")
+                 f"{patient},48,M,{patient}_inputs.csv,{patient}_beat.csv,ao\n")
     return str(p)
 
 
