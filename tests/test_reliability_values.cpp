@@ -223,9 +223,10 @@ TEST(Outputs, AFailedWriteIsExit3AndLeavesNoEmptyFile) {
                          "ulimit -f 1;");
   EXPECT_EQ(u.status, 3) << u.err;
   EXPECT_NE(last_line(u.err).find("write error"), std::string::npos) << u.err;
-  if (fs::exists(uci))
+  if (fs::exists(uci)) {
     for (const auto& e : fs::directory_iterator(uci))
       EXPECT_FALSE(e.is_regular_file() && fs::file_size(e.path()) == 0) << "empty file left: " << e.path();
+  }
 }
 
 // ---- manifests: files outside the folder, contents never echoed, all patients failing -------
