@@ -5,6 +5,7 @@
 #pragma once
 #include <CLI/CLI.hpp>
 #include <cmath>
+#include <cstdlib>
 #include <exception>
 #include <string>
 #include <vector>
@@ -44,10 +45,10 @@ template <class Violation>
 CLI::Validator number_rule(Violation violation) {
   return CLI::Validator(
       [violation](std::string& text) -> std::string {
-        double v = 0;
-        std::size_t used = 0;
-        try { v = std::stod(text, &used); } catch (const std::exception&) { used = 0; }
-        if (used == 0 || used != text.size()) return text + ": must be a number";
+        // strtod, not stod: a denormal such as 1e-320 is a number (stod throws out_of_range).
+        char* end = nullptr;
+        const double v = std::strtod(text.c_str(), &end);
+        if (text.empty() || end != text.c_str() + text.size()) return text + ": must be a number";
         const std::string why = violation(v);
         return why.empty() ? std::string() : text + ": " + why;
       },

@@ -76,7 +76,8 @@ inline std::string gb_text(double bytes) {
 // A count for messages ("2e+09 beats"): %g, so a count beyond any integer type stays readable.
 inline std::string count_text(double n) {
   char b[48];
-  std::snprintf(b, sizeof b, "%.4g", n);
+  if (n >= 0 && n < 1e15 && n == std::floor(n)) std::snprintf(b, sizeof b, "%.0f", n);  // exact
+  else std::snprintf(b, sizeof b, "%.4g", n);
   return b;
 }
 

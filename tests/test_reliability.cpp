@@ -399,10 +399,10 @@ TEST(Limits, EndlessOrHugeRunsAreRefusedWithTheEstimate) {
   const std::string out = previous_simulation("limits.h5");
   const std::string before = slurp(out);
   const std::string sim = "simulate --model open-loop --out '" + out + "' ";
-  expect_input_error(sim + "--duration inf", {"--duration=inf", "finite"});
+  expect_input_error(sim + "--duration inf", {"--duration: inf", "finite"});
   expect_input_error(sim + "--beats 2000000000", {"needs about", "GB", "2000000000 beats", "--max-output = 4 GB"});
   expect_input_error(sim + "--beats 40 --record-beats 0 --sample-every 1e-12", {"needs about", "--max-output"});
-  expect_input_error(sim + "--beats 40 --max-output 0.001 --record-beats 0", {"needs about", "--max-output = 0.001 GB"});
+  expect_input_error(sim + "--beats 40 --max-output 0.001 --record-beats 0", {"needs about", "--max-output = 1 MB"});
   expect_input_error("simulate --model closed-loop --protocol rest --reading-every 1e-15 --out '" + out + "'",
                      {"needs about", "readings"});
   const std::string bp = path("bp_readings.csv");

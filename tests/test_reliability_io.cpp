@@ -58,11 +58,16 @@ void expect_input_error(const std::string& args, std::initializer_list<std::stri
 }
 
 // A manifest of the bundled synthetic patients `ids` (their beat-wise readings).
+// The patients' files are copied beside the manifest: `cvsid fit` reads only files inside the
+// manifest's folder (without --allow-outside-files).
 std::string manifest(const std::string& name, const std::vector<std::string>& ids) {
   std::string text = "patient_id,age,sex,inputs,measurements,site\n";
   const char* ages[] = {"48,M", "59,F", "79,F", "65,M"};
-  for (std::size_t k = 0; k < ids.size(); ++k)
-    text += ids[k] + "," + ages[k % 4] + "," + kSynth + ids[k] + "_inputs.csv," + kSynth + ids[k] + "_beat.csv,ao\n";
+  for (std::size_t k = 0; k < ids.size(); ++k) {
+    for (const std::string& f : {ids[k] + "_inputs.csv", ids[k] + "_beat.csv"})
+      fs::copy_file(kSynth + f, dir() / f, fs::copy_options::overwrite_existing);
+    text += ids[k] + "," + ages[k % 4] + "," + ids[k] + "_inputs.csv," + ids[k] + "_beat.csv,ao\n";
+  }
   put(path(name), text);
   return path(name);
 }
@@ -142,7 +147,7 @@ TEST(NoHang, ManifestRowNamingADeviceOrAFifo) {
              "P00101_inputs.csv," + fifo + ",ao\n");
   const std::string out = path("special.h5");
   fs::remove(out);
-  const CliRun r = cvsid("fit --cohort '" + m + "' --model closed-loop --free K2 --until 20 --out '" + out + "'");
+  const CliRun r = cvsid("fit --cohort '" + m + "' --allow-outside-files --model closed-loop --free K2 --until 20 --out '" + out + "'");
   ASSERT_NE(r.status, 124) << "the fit hung on /dev/zero or the FIFO";
   ASSERT_TRUE(fs::exists(out)) << r.err;
   const File f = File::open(out, Mode::ReadOnly);
@@ -152,7 +157,8 @@ TEST(NoHang, ManifestRowNamingADeviceOrAFifo) {
     EXPECT_NE(f.read_strings("/fit/message")[i].find("not a regular file"), std::string::npos) << f.read_strings("/fit/message")[i];
   }
   // The population fit hashes the same files before it starts.
-  const CliRun p = cvsid("fit --population --cohort '" + m + "' --random K2 --until 20 --out '" + path("special_pop.h5") + "'");
+  const CliRun p = cvsid("fit --population --cohort '" + m + "' --allow-outside-files --random K2 --until 20 --out '" +
+                         path("special_pop.h5") + "'");
   EXPECT_NE(p.status, 124) << "the population fit hung on /dev/zero or the FIFO";
   EXPECT_EQ(p.status, 0) << p.err;
   // A fit.toml that is a FIFO.
