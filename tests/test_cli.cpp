@@ -90,9 +90,9 @@ TEST(Cli, NonNumericAndMalformedSetValues) {
 TEST(Cli, ZeroBeatsAndNonPositiveDurations) {
   expect_input_error(kSim + "--beats 0", {"--beats=0", "must be >= 1"});
   expect_input_error(kSim + "--beats -3", {"--beats=-3", "must be >= 1"});
-  expect_input_error(kSim + "--duration 0", {"--duration=", "must be > 0 s"});
-  expect_input_error(kSim + "--until-steady -1", {"--until-steady=-1", "must be a tolerance > 0"});
-  expect_input_error(kSim + "--until-steady x", {"--until-steady=x", "must be a tolerance > 0"});
+  expect_input_error(kSim + "--duration 0", {"--duration: 0", "must be finite and > 0 s"});
+  expect_input_error(kSim + "--until-steady -1", {"--until-steady=-1", "must be a tolerance within (0, 450]"});
+  expect_input_error(kSim + "--until-steady x", {"--until-steady=x", "must be a tolerance within (0, 450]"});
 }
 
 TEST(Cli, BadTolerancesAndRecording) {
@@ -102,7 +102,7 @@ TEST(Cli, BadTolerancesAndRecording) {
   // Rejected before the output file is created (no empty result file left behind).
   const std::string path = h5("never.h5");
   fs::remove(path);
-  expect_input_error("simulate --model open-loop --sample-every 0 --out '" + path + "'", {"sample-every=0", "must be > 0 s"});
+  expect_input_error("simulate --model open-loop --sample-every 0 --out '" + path + "'", {"--sample-every: 0", "must be finite and > 0 s"});
   EXPECT_FALSE(fs::exists(path));
 }
 
