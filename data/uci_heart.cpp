@@ -192,7 +192,7 @@ void write_report(const std::filesystem::path& path, const std::vector<ReportRow
     out << csv_quote(r.id) << ',' << (r.imported ? "imported" : "skipped") << ',' << csv_quote(r.reason) << '\n';
   }
   out.close();
-  if (!out) fail_file(path.string(), "write error");
+  if (!out) fail_write(path.string());
 }
 
 // Inputs on the grid: rest, the protocol's exercise, exponential recovery (see the header).
