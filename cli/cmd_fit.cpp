@@ -301,7 +301,11 @@ void add_fit(CLI::App& app, Common& common) {
                   "age - 40, sex: 1 for women, or a formula over age and sex_female); rules separated by ';'");
   sub->add_option("--candidates", a->candidates,
                   "--population: candidate free sets separated by ';', each the --random parameters plus shared ones, "
-                  "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
+                  "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\", or RANDOM | SHARED to vary the random set too, e.g. "
+                  "\"K2 | k_w,k_v; K2,k_w | k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
+  sub->add_option("--omega", a->omega,
+                  "--population: correlations of the random effects: diagonal (default: none), full (every pair), or "
+                  "block:K2,k_w;T1,K1 (within each block)");
   sub->callback([a, sub, &common] {
     std::vector<std::string> given;
     for (const CLI::Option* o : sub->get_options())

@@ -91,8 +91,35 @@ struct Term {
 struct Spec {
   std::vector<int> random, shared;                  // table indices
   std::vector<std::vector<Term>> terms;             // per random parameter
-  std::string name;                                 // "K2 | k_w,k_v" style label
+  std::string name;                                 // "K2,k_w,k_v" or "K2,k_w | k_v" (RANDOM | SHARED)
+  std::vector<int> omega_block;                     // per random parameter (fitting::PopulationOptions); empty: diagonal
 };
+
+// --omega: "diagonal", "full" or "block:K2,k_w;T1,K1", as block numbers of the random
+// parameters `random` (empty: diagonal). A block's parameters that are not random in this
+// candidate are left out of it there; a name that is random in no candidate is an error
+// (checked by the caller through `known`).
+std::vector<int> parse_omega(const std::string& text, std::span<const ParamInfo> table, const std::vector<int>& random,
+                             const std::vector<int>& known) {
+  if (text == "diagonal" || text.empty()) return {};
+  std::vector<int> block(random.size());
+  if (text == "full") return block;  // one block: every pair correlated
+  if (text.rfind("block:", 0) != 0)
+    throw InputError("--omega " + text + ": must be diagonal, full or block:A,B[;C,D] (random-effect parameters)");
+  for (size_t j = 0; j < random.size(); ++j) block[j] = -1 - static_cast<int>(j);  // alone unless listed
+  int b = 0;
+  for (const auto& group : split(text.substr(6), ';')) {
+    for (const auto& name : split(group, ',')) {
+      const int idx = find_param(table, name);
+      if (idx < 0 || std::find(known.begin(), known.end(), idx) == known.end())
+        throw InputError("--omega " + text + ": " + name + " is not a random-effect parameter");
+      const auto it = std::find(random.begin(), random.end(), idx);
+      if (it != random.end()) block[it - random.begin()] = b;
+    }
+    ++b;
+  }
+  return block;
+}
 
 const std::vector<std::string> kVars = {"age", "sex_female"};
 
@@ -134,6 +161,8 @@ results::PopulationCheckpointTable to_table(const fitting::PopulationCheckpoint&
   results::PopulationCheckpointTable t;
   t.outer_iterations = c.outer_iterations;
   t.beta = c.beta, t.phi = c.phi, t.omega = c.omega, t.sigma = c.sigma, t.eta = c.eta, t.n_patients = n_patients;
+  t.omega_corr = c.omega_corr;
+  t.step_newton.assign(c.step_newton.begin(), c.step_newton.end());
   t.m2ll_trace = c.m2ll_trace, t.outer_wall_s = c.outer_wall_s;
   t.step_halvings.assign(c.step_halvings.begin(), c.step_halvings.end());
   t.step_extrapolation = c.step_extrapolation, t.last_step = c.last_step;
@@ -144,6 +173,8 @@ fitting::PopulationCheckpoint from_table(const results::PopulationCheckpointTabl
   fitting::PopulationCheckpoint c;
   c.outer_iterations = static_cast<int>(t.outer_iterations);
   c.beta = t.beta, c.phi = t.phi, c.omega = t.omega, c.sigma = t.sigma, c.eta = t.eta;
+  c.omega_corr = t.omega_corr;
+  c.step_newton.assign(t.step_newton.begin(), t.step_newton.end());
   c.m2ll_trace = t.m2ll_trace, c.outer_wall_s = t.outer_wall_s;
   c.step_halvings.assign(t.step_halvings.begin(), t.step_halvings.end());
   c.step_extrapolation = t.step_extrapolation, c.last_step = t.last_step;
@@ -171,6 +202,7 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   }
   B = o.beta_names.size();
   for (int k : s.shared) o.shared_names.push_back(rs.table[k].name), o.phi0.push_back(std::log(rs.p0[k]));
+  o.omega_block = s.omega_block;
   o.sigma = a.sigma;
   o.threads = threads;
   o.comm = comm;
@@ -207,6 +239,12 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
     patients.push_back({make, std::move(X)});
   }
   return fitting::fit_population(patients, o);
+}
+
+std::string random_label(const Spec& s, const Resolved& rs) {
+  std::string out;
+  for (int i : s.random) out += (out.empty() ? "" : ",") + std::string(rs.table[i].name);
+  return out;
 }
 
 results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec& s, const Resolved& rs,
@@ -264,7 +302,12 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
   t.m2ll_trace = r.m2ll_trace;
   t.step_halvings.assign(r.step_halvings.begin(), r.step_halvings.end());
   t.step_extrapolation = r.step_extrapolation;
+  t.step_newton.assign(r.step_newton.begin(), r.step_newton.end());
   t.outer_wall_s = r.outer_wall_s;
+  t.omega_structure = s.omega_block.empty() ? "diagonal" : a.omega == "full" ? "full" : "block";
+  t.omega_matrix = r.omega_cov;
+  t.omega_correlation = r.omega_corr;
+  t.omega_correlation_se = r.omega_corr_se;
   const size_t T = t.theta.size();
   for (size_t i = 0; i < N; ++i) {
     const auto& pr = r.patients[i];
@@ -312,8 +355,11 @@ results::PopulationTable to_table(const fitting::PopulationResult& r, const Spec
 
 void run_fit_population(const FitArgs& a, const Common& common, const MpiSession& mpi) {
   const bool lead = mpi.rank() == 0;
+  // Candidates written RANDOM | SHARED name their own random sets: --random is then optional.
+  const bool random_in_candidates = !a.candidates.empty() && a.candidates.find('|') != std::string::npos;
   for (auto [value, flag] : {std::pair{&a.cohort, "--cohort"}, std::pair{&a.random, "--random"}, std::pair{&a.out, "--out"}})
-    if (value->empty()) throw InputError(std::string(flag) + ": required with --population (on the command line or in --config)");
+    if (value->empty() && !(value == &a.random && random_in_candidates))
+      throw InputError(std::string(flag) + ": required with --population (on the command line or in --config)");
   if (!a.population) throw InputError("--candidates: needs --population (the candidates are fitted as populations)");
   if (!a.free.empty()) throw InputError("--free " + a.free + ": not used with --population (use --random and --fixed)");
   if (a.multistart != 1 || a.global || a.profile)
@@ -352,36 +398,54 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   rs.co.atol = std::isnan(a.atol) ? def_tol : a.atol;
   rs.co.validate();
 
-  // Candidates: each is the random parameters plus shared ones.
+  // Candidates: each is the random parameters plus shared ones, or RANDOM | SHARED.
   const std::vector<int> random = param_indices(rs.table, split(a.random, ','), "--random " + a.random, rs.model);
-  const auto terms = parse_covariates(a.covariates, rs.table, random, a.random);
-  std::vector<std::vector<int>> shared_sets;
+  std::vector<std::pair<std::vector<int>, std::vector<int>>> sets;  // (random, shared) per candidate
   if (a.candidates.empty()) {
-    shared_sets.push_back(param_indices(rs.table, split(a.fixed, ','), "--fixed " + a.fixed, rs.model));
+    sets.emplace_back(random, param_indices(rs.table, split(a.fixed, ','), "--fixed " + a.fixed, rs.model));
   } else {
     if (!a.fixed.empty()) throw InputError("--fixed " + a.fixed + ": not used with --candidates (each candidate names its set)");
     for (const auto& c : split(a.candidates, ';')) {
-      const std::vector<int> all = param_indices(rs.table, split(c, ','), "--candidates \"" + c + "\"", rs.model);
+      const std::string where = "--candidates \"" + c + "\"";
+      const auto bar = c.find('|');
+      if (bar != std::string::npos) {
+        if (c.find('|', bar + 1) != std::string::npos) throw InputError(where + ": expected RANDOM | SHARED (one '|')");
+        const auto rnd = param_indices(rs.table, split(c.substr(0, bar), ','), where, rs.model);
+        if (rnd.empty()) throw InputError(where + ": at least one random-effect parameter before '|'");
+        sets.emplace_back(rnd, param_indices(rs.table, split(c.substr(bar + 1), ','), where, rs.model));
+        continue;
+      }
+      if (random.empty()) throw InputError(where + ": needs --random, or RANDOM | SHARED");
+      const std::vector<int> all = param_indices(rs.table, split(c, ','), where, rs.model);
       std::vector<int> shared;
       for (int i : all)
         if (std::find(random.begin(), random.end(), i) == random.end()) shared.push_back(i);
       for (int i : random)
         if (std::find(all.begin(), all.end(), i) == all.end())
-          throw InputError("--candidates \"" + c + "\": must contain the random-effect parameter(s) " + a.random);
-      shared_sets.push_back(shared);
+          throw InputError(where + ": must contain the random-effect parameter(s) " + a.random);
+      sets.emplace_back(random, shared);
     }
   }
-  for (int i : random)
+  // Every parameter random in some candidate: the covariate rules and --omega blocks may name it.
+  std::vector<int> any_random;
+  for (const auto& [rnd, sh] : sets)
+    for (int i : rnd)
+      if (std::find(any_random.begin(), any_random.end(), i) == any_random.end()) any_random.push_back(i);
+  const auto all_terms = parse_covariates(a.covariates, rs.table, any_random, a.random);
+  for (int i : any_random)
     if (!(rs.p0[i] >= rs.bounds[i].first && rs.p0[i] <= rs.bounds[i].second))
       throw InputError(std::string(rs.table[i].name) + "=" + shortest(rs.p0[i]) + ": start outside its bounds");
   std::vector<Spec> specs;
-  for (const auto& sh : shared_sets) {
+  for (const auto& [rnd, sh] : sets) {
     for (int i : sh)
-      if (std::find(random.begin(), random.end(), i) != random.end())
+      if (std::find(rnd.begin(), rnd.end(), i) != rnd.end())
         throw InputError("--fixed: " + std::string(rs.table[i].name) + " is already a random-effect parameter (--random)");
-    Spec s{random, sh, terms, ""};
-    for (int i : random) s.name += (s.name.empty() ? "" : ",") + std::string(rs.table[i].name);
-    for (int i : sh) s.name += "," + std::string(rs.table[i].name);
+    Spec s{rnd, sh, {}, "", parse_omega(a.omega, rs.table, rnd, any_random)};
+    for (int i : rnd) s.terms.push_back(all_terms[std::find(any_random.begin(), any_random.end(), i) - any_random.begin()]);
+    for (int i : rnd) s.name += (s.name.empty() ? "" : ",") + std::string(rs.table[i].name);
+    const bool own = rnd != random;  // RANDOM | SHARED written: the label shows the split
+    if (own) s.name += sh.empty() ? " |" : " | ";
+    for (size_t k = 0; k < sh.size(); ++k) s.name += (own && k == 0 ? "" : ",") + std::string(rs.table[sh[k]].name);
     specs.push_back(std::move(s));
   }
   rs.cohort = data::read_cohort(a.cohort);
@@ -392,6 +456,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   cfg << "model = " << studies::toml_quoted(rs.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
       << "\npopulation = true\nrandom = " << studies::toml_quoted(a.random) << "\nfixed = " << studies::toml_quoted(a.fixed)
       << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
+      << "\nomega = " << studies::toml_quoted(a.omega.empty() ? "diagonal" : a.omega)
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
       << "\nintegrator = \"" << to_string(rs.integrator) << "\"\nrtol = " << shortest(rs.co.rtol)
       << "\natol = " << shortest(rs.co.atol) << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")
@@ -469,7 +534,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     std::function<void(const fitting::PopulationCheckpoint&)> save;
     if (lead) {
       std::fprintf(stderr, "cvsid fit --population: %zu patients, model %s, free %s (random %s), %d thread(s)%s\n",
-                   pts.size(), rs.model.c_str(), s.name.c_str(), a.random.c_str(), threads,
+                   pts.size(), rs.model.c_str(), s.name.c_str(), random_label(s, rs).c_str(), threads,
                    mpi.size() > 1 ? (" x " + std::to_string(mpi.size()) + " MPI ranks").c_str() : "");
       if (const auto t = results::read_population_checkpoint(*file, static_cast<std::int64_t>(c))) {
         resume = from_table(*t);
@@ -503,13 +568,20 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       t.candidate_bic.push_back(fits[c].bic);
       t.candidate_message.push_back(fits[c].message);
     }
-    // Likelihood-ratio tests of every nested pair (the smaller's shared set inside the larger's).
+    // Likelihood-ratio tests of every nested pair: the smaller's random set inside the larger's,
+    // and its estimated parameters (random or shared) inside the larger's, fewer of them. A
+    // random effect the larger adds is tested on its variance's boundary (0): the chi-square p
+    // is then conservative (the true null distribution is a mixture with a point mass at 0).
+    auto inside = [](const std::vector<int>& x, const std::vector<int>& y) {
+      return std::all_of(x.begin(), x.end(), [&](int i) { return std::find(y.begin(), y.end(), i) != y.end(); });
+    };
     for (size_t p = 0; p < specs.size(); ++p)
       for (size_t q = 0; q < specs.size(); ++q) {
-        const auto& sp = specs[p].shared;
-        const auto& sq = specs[q].shared;
-        if (p == q || sp.size() >= sq.size()) continue;
-        if (!std::all_of(sp.begin(), sp.end(), [&](int i) { return std::find(sq.begin(), sq.end(), i) != sq.end(); })) continue;
+        std::vector<int> ap = specs[p].random, aq = specs[q].random;
+        ap.insert(ap.end(), specs[p].shared.begin(), specs[p].shared.end());
+        aq.insert(aq.end(), specs[q].shared.begin(), specs[q].shared.end());
+        if (p == q || fits[p].n_params >= fits[q].n_params || !inside(specs[p].random, specs[q].random) || !inside(ap, aq))
+          continue;
         const int df = fits[q].n_params - fits[p].n_params;
         const double stat = fits[p].m2ll - fits[q].m2ll;
         t.lrt_smaller.push_back(specs[p].name);

@@ -53,7 +53,7 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates"});
+                  "covariates", "candidates", "omega"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -76,6 +76,7 @@ FitArgs read_fit_config(const std::string& path) {
   list("fixed", a.fixed, ',');
   list("candidates", a.candidates, ';');
   a.covariates = rd.string(t, "covariates", "covariates", "");
+  a.omega = rd.string(t, "omega", "omega", "diagonal");
   a.site = rd.string(t, "site", "site", "", {"ao", "sa", "manifest"});
   if (a.site == "manifest") a.site.clear();
   a.multistart = static_cast<int>(rd.integer(t, "multistart", "multistart", a.multistart, 1, 100000));
@@ -134,7 +135,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
   CVSID_FLAG("--warm-start", warm_pilots)
   CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)
-  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates)
+  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates) CVSID_FLAG("--omega", omega)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

@@ -39,6 +39,8 @@ struct FitArgs {
   // --random K2, --fixed k_w,k_v, --covariates "K2: age, sex", --candidates "K2,k_v; K2,k_w".
   bool population = false;
   std::string random, fixed, covariates, candidates;
+  // --omega diagonal | full | block:K2,k_w[;T1,K1]: which random effects are correlated.
+  std::string omega = "diagonal";
 };
 
 // --warm-start / warm_start: "none" -> 0, "pilot" -> kDefaultPilots, "pilot:N" (N >= 1) -> N.

@@ -94,7 +94,8 @@ void broadcast_from_lead(std::vector<double>& v) {
 namespace {
 // Every rank's records to every rank: each rank's (index, record) pairs in one buffer, the
 // buffers' sizes by MPI_Allgather, the buffers by MPI_Allgatherv. Collective: every rank calls
-// share() at the same point of the fit (after each pass (a)).
+// share() at the same point of the fit (after each pass (a), whose patients work() handed out
+// on demand).
 class PopulationMpi final : public PopulationComm {
  public:
   PopulationMpi() {
@@ -130,6 +131,12 @@ class PopulationMpi final : public PopulationComm {
       records[i].assign(rd.p, rd.p + n);
       rd.p += n, rd.left -= n;
     }
+  }
+  // The cohort runner's sources: rank 0 hands the pass's patients out as its own and the other
+  // ranks' threads ask (the results it receives carry nothing: the states follow in share()).
+  std::unique_ptr<WorkSource> work(std::vector<std::size_t> pending) override {
+    if (rank_ == 0) return make_mpi_lead(std::move(pending), [](std::size_t, FitResult&&) {}, size_);
+    return make_mpi_worker();
   }
   void broadcast(std::vector<char>& bytes) override {
     std::uint64_t n = bytes.size();

@@ -29,8 +29,9 @@ std::unique_ptr<WorkSource> make_mpi_worker();
 // Rank 0's v to every rank (all ranks call it, with v of the same size): what the lead alone
 // knows between two phases of a run, e.g. the start from the pilots (fitting/warm_start.hpp).
 void broadcast_from_lead(std::vector<double>& v);
-// The processes of MPI_COMM_WORLD for a population fit (fitting/population.hpp): each rank
-// evaluates its share of the patients, every rank gets every patient's state.
+// The processes of MPI_COMM_WORLD for a population fit (fitting/population.hpp): inside each
+// pass the ranks take patients on demand from rank 0 (make_mpi_lead / make_mpi_worker), then
+// every rank gets every patient's state.
 std::unique_ptr<PopulationComm> make_mpi_population_comm();
 
 }  // namespace cvsid::fitting

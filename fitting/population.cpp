@@ -32,6 +32,9 @@ constexpr double kLn2Pi = 1.8378770664093453;
 // ln omega is searched within [ln 1e-4, ln 10]: below 1e-4 a log-normal effect is nil, above 10
 // (a factor e^10 between patients) no physiological parameter varies.
 constexpr double kLnOmegaLo = -9.210340371976182, kLnOmegaHi = 2.302585092994046;
+// The entries of Omega's Cholesky factor below the diagonal (log units) are searched within
+// +-10, the largest sd allowed.
+constexpr double kCholOffMax = 10;
 
 // A mode is found when the Gauss-Newton step would lower its objective by less than x, a step of
 // sqrt(2 x) conditional standard errors. x is at most 5e-4 (the per-patient fit's statistical
@@ -47,6 +50,13 @@ double mode_tolerance(const PopulationOptions& opt) {
 constexpr double kExtrapolationCosine = 0.95, kMinExtrapolation = 0.2, kMaxExtrapolation = 5;
 // The rise of the Laplace -2LL an outer step may cause without being halved (fit_population).
 constexpr double kRiseAllowed = 1.0;
+// Step (e): a rejected step shorter than this (largest change, standard errors) means the fit is
+// near the optimum, where halving the alternation's step does not help; the central differences
+// of the gradient go this far each way (standard errors: the -2LL changes by about 0.25 there,
+// far above the modes' noise, and the cubic terms are still small); the line search halves the
+// Newton step at most this many times.
+constexpr double kNewtonSE = 1.0, kNewtonH = 0.5;
+constexpr int kNewtonBacktracks = 4;
 
 using Mat = Eigen::MatrixXd;
 using Vec = Eigen::VectorXd;
@@ -109,10 +119,65 @@ void unpack(const std::vector<char>& b, PatientState& s) {
   if (rd.left != 0) throw std::runtime_error("population: patient state: trailing bytes");
 }
 
-// Population values of one outer iteration.
+// Omega = L L' (header comment): its search coordinates lx = (ln L_jj (R), then L_jk for the
+// pairs `off`, j > k in one block of correlated random effects).
+struct OmegaShape {
+  Eigen::Index R = 0;
+  std::vector<std::pair<Eigen::Index, Eigen::Index>> off;
+  Eigen::Index size() const { return R + static_cast<Eigen::Index>(off.size()); }
+  Mat chol(const Vec& lx) const {
+    Mat L = Mat::Zero(R, R);
+    for (Eigen::Index j = 0; j < R; ++j) L(j, j) = std::exp(lx(j));
+    for (size_t m = 0; m < off.size(); ++m) L(off[m].first, off[m].second) = lx(R + static_cast<Eigen::Index>(m));
+    return L;
+  }
+  Mat cov(const Vec& lx) const {
+    const Mat L = chol(lx);
+    return L * L.transpose();
+  }
+  // The sds and correlations of Omega(lx), (R) and (R x R).
+  void sd_corr(const Vec& lx, Vec& sd, Mat& corr) const {
+    const Mat W = cov(lx);
+    sd = W.diagonal().cwiseSqrt();
+    corr = sd.cwiseInverse().asDiagonal() * W * sd.cwiseInverse().asDiagonal();
+  }
+  // lx of Omega = diag(sd) C diag(sd) (C empty: identity), kept to the pattern of the blocks.
+  Vec from(const Vec& sd, const std::vector<double>& corr) const {
+    Mat C = Mat::Identity(R, R);
+    for (const auto& [j, k] : off)
+      if (!corr.empty()) C(j, k) = C(k, j) = corr[static_cast<size_t>(j * R + k)];
+    const Eigen::LLT<Mat> f(sd.asDiagonal() * C * sd.asDiagonal());
+    if (f.info() != Eigen::Success) throw InputError("omega_corr: the correlations are not a valid correlation matrix");
+    const Mat L = f.matrixL();
+    Vec lx(size());
+    for (Eigen::Index j = 0; j < R; ++j) lx(j) = std::log(L(j, j));
+    for (size_t m = 0; m < off.size(); ++m) lx(R + static_cast<Eigen::Index>(m)) = L(off[m].first, off[m].second);
+    return lx;
+  }
+};
+
+OmegaShape omega_shape(const PopulationOptions& opt) {
+  OmegaShape sh;
+  sh.R = static_cast<Eigen::Index>(opt.random_names.size());
+  if (!opt.omega_block.empty())
+    for (Eigen::Index j = 0; j < sh.R; ++j)
+      for (Eigen::Index k = 0; k < j; ++k)
+        if (opt.omega_block[static_cast<size_t>(j)] == opt.omega_block[static_cast<size_t>(k)]) sh.off.emplace_back(j, k);
+  return sh;
+}
+
+// Population values of one outer iteration; Winv and ln_det follow from lx (refresh()).
 struct PopValues {
-  Vec beta, phi, omega;  // (B), (F), (R)
+  Vec beta, phi, lx;  // (B), (F), (OmegaShape::size())
   double sigma = 1;
+  Mat Winv;           // Omega^-1
+  double ln_det = 0;  // ln |Omega|
+  void refresh(const OmegaShape& sh) {
+    const Mat L = sh.chol(lx);
+    const Mat Li = L.triangularView<Eigen::Lower>().solve(Mat::Identity(sh.R, sh.R));
+    Winv = Li.transpose() * Li;
+    ln_det = 2 * lx.head(sh.R).sum();
+  }
 };
 
 std::vector<double> log_params(const Vec& psi, const Vec& phi) {
@@ -123,11 +188,11 @@ std::vector<double> log_params(const Vec& psi, const Vec& phi) {
 
 // Step (a) for one patient: LM on eta for  |r|^2/sigma^2 + eta' Omega^-1 eta  from s.eta.
 void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOptions& opt) {
-  const Eigen::Index R = pv.omega.size(), F = pv.phi.size();
+  const Eigen::Index R = pv.Winv.rows(), F = pv.phi.size();
   const double mode_tol = mode_tolerance(opt);
   const Vec mu = s.X * pv.beta;
   const Vec lo = Eigen::Map<const Vec>(opt.psi_lo.data(), R), hi = Eigen::Map<const Vec>(opt.psi_hi.data(), R);
-  const Vec w2 = pv.omega.array().square().inverse().matrix();  // Omega^-1 diagonal
+  const Mat& W = pv.Winv;
   const double s2 = pv.sigma * pv.sigma;
   auto clamp_eta = [&](Vec eta) { return ((mu + eta).cwiseMax(lo).cwiseMin(hi) - mu).eval(); };
   struct Point {
@@ -141,7 +206,7 @@ void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOpti
     if (!s.model->eval(log_params(mu + eta, pv.phi), p.r, p.J, msg)) return false;
     double rss = 0;
     for (double v : p.r) rss += v * v;
-    p.obj = rss / s2 + eta.dot(w2.asDiagonal() * eta);
+    p.obj = rss / s2 + eta.dot(W * eta);
     return std::isfinite(p.obj);
   };
   Point cur;
@@ -162,8 +227,8 @@ void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOpti
     const Eigen::Map<const RowMat> J(cur.J.data(), n, R + F);
     const Eigen::Map<const Vec> r(cur.r.data(), n);
     const Mat A = J.leftCols(R);
-    const Vec g = A.transpose() * r / s2 + w2.asDiagonal() * cur.eta;
-    const Mat H = A.transpose() * A / s2 + Mat(w2.asDiagonal());
+    const Vec g = A.transpose() * r / s2 + W * cur.eta;
+    const Mat H = A.transpose() * A / s2 + W;
     // Stop when the undamped Gauss-Newton step would lower the objective (chi-square units) by
     // less than mode_tolerance() (see there).
     auto step = [&](double lam) {
@@ -222,24 +287,22 @@ struct AtMode {
   Mat A, H;
 };
 AtMode at_mode(const PatientState& s, const PopValues& pv) {
-  const Eigen::Index R = pv.omega.size(), F = pv.phi.size(), n = static_cast<Eigen::Index>(s.r.size());
+  const Eigen::Index R = pv.Winv.rows(), F = pv.phi.size(), n = static_cast<Eigen::Index>(s.r.size());
   AtMode m;
   m.A = Eigen::Map<const RowMat>(s.J.data(), n, R + F).leftCols(R);
-  m.H = m.A.transpose() * m.A / (pv.sigma * pv.sigma);
-  m.H.diagonal() += pv.omega.array().square().inverse().matrix();
+  m.H = m.A.transpose() * m.A / (pv.sigma * pv.sigma) + pv.Winv;
   return m;
 }
 
 // The FOCE-I/Laplace -2LL (header) over the patients used, at their current modes.
 double laplace_m2ll(const std::vector<PatientState>& st, const PopValues& pv) {
-  const Vec w2 = pv.omega.array().square().inverse().matrix();
-  const double s2 = pv.sigma * pv.sigma, ln_det_omega = 2 * pv.omega.array().log().sum();
+  const double s2 = pv.sigma * pv.sigma;
   double sum = 0;
   for (const auto& s : st) {
     if (!s.used || s.r.empty()) continue;
     const Eigen::Map<const Vec> r(s.r.data(), static_cast<Eigen::Index>(s.r.size()));
     sum += static_cast<double>(r.size()) * (kLn2Pi + std::log(s2)) + r.squaredNorm() / s2 +
-           s.eta.dot(w2.asDiagonal() * s.eta) + ln_det_omega + std::log(at_mode(s, pv).H.determinant());
+           s.eta.dot(pv.Winv * s.eta) + pv.ln_det + std::log(at_mode(s, pv).H.determinant());
   }
   return sum;
 }
@@ -248,7 +311,7 @@ double laplace_m2ll(const std::vector<PatientState>& st, const PopValues& pv) {
 // patient's current mode (taken with the shared values phi_lin).
 void warm_start(PatientState& s, const Vec& phi_lin, const PopValues& pv) {
   if (!s.used || s.r.empty()) return;
-  const Eigen::Index R = pv.omega.size(), F = pv.phi.size(), G = pv.beta.size() + F;
+  const Eigen::Index R = pv.Winv.rows(), F = pv.phi.size(), G = pv.beta.size() + F;
   const LinearisedPatient L = linearise(s, phi_lin, R, F);
   const Eigen::Map<const RowMat> M(L.M.data(), L.n, G);
   Vec gm(G);
@@ -262,11 +325,13 @@ void warm_start(PatientState& s, const Vec& phi_lin, const PopValues& pv) {
 std::vector<char> pack(const PopulationCheckpoint& c) {
   ByteWriter w;
   w.pod<std::int32_t>(c.outer_iterations);
-  for (const auto* v : {&c.beta, &c.phi, &c.omega}) w.vec(*v);
+  for (const auto* v : {&c.beta, &c.phi, &c.omega, &c.omega_corr}) w.vec(*v);
   w.pod(c.sigma);
   for (const auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s, &c.step_extrapolation, &c.last_step}) w.vec(*v);
-  w.pod<std::uint64_t>(c.step_halvings.size());
-  for (int h : c.step_halvings) w.pod<std::int32_t>(h);
+  for (const auto* v : {&c.step_halvings, &c.step_newton}) {
+    w.pod<std::uint64_t>(v->size());
+    for (int h : *v) w.pod<std::int32_t>(h);
+  }
   w.pod<std::uint8_t>(c.finished);
   w.pod<std::uint8_t>(c.converged);
   w.str(c.message);
@@ -277,27 +342,20 @@ PopulationCheckpoint unpack_checkpoint(const std::vector<char>& b) {
   ByteReader rd{b.data(), b.size(), "population: checkpoint"};
   PopulationCheckpoint c;
   c.outer_iterations = rd.pod<std::int32_t>();
-  for (auto* v : {&c.beta, &c.phi, &c.omega}) *v = rd.vec();
+  for (auto* v : {&c.beta, &c.phi, &c.omega, &c.omega_corr}) *v = rd.vec();
   c.sigma = rd.pod<double>();
   for (auto* v : {&c.eta, &c.m2ll_trace, &c.outer_wall_s, &c.step_extrapolation, &c.last_step}) *v = rd.vec();
-  const auto nh = rd.pod<std::uint64_t>();
-  if (nh > rd.left) rd.truncated();
-  for (std::uint64_t k = 0; k < nh; ++k) c.step_halvings.push_back(rd.pod<std::int32_t>());
+  for (auto* v : {&c.step_halvings, &c.step_newton}) {
+    const auto nh = rd.pod<std::uint64_t>();
+    if (nh > rd.left) rd.truncated();
+    for (std::uint64_t k = 0; k < nh; ++k) v->push_back(rd.pod<std::int32_t>());
+  }
   c.finished = rd.pod<std::uint8_t>() != 0;
   c.converged = rd.pod<std::uint8_t>() != 0;
   c.message = rd.str();
   return c;
 }
 
-// Halfway from a to b: beta and phi linearly, the sds on the log scale (as they are searched).
-PopValues halfway(const PopValues& a, const PopValues& b) {
-  PopValues h;
-  h.beta = (a.beta + b.beta) / 2;
-  h.phi = (a.phi + b.phi) / 2;
-  h.omega = (a.omega.array() * b.omega.array()).sqrt().matrix();
-  h.sigma = std::sqrt(a.sigma * b.sigma);
-  return h;
-}
 
 }  // namespace
 
@@ -309,6 +367,9 @@ void PopulationOptions::validate() const {
   if (omega0.size() != R) throw InputError("omega0: one start value per random-effect parameter");
   for (double w : omega0)
     if (!(w > 0 && w < 10)) throw InputError("omega0=" + significant(w, 4) + ": must be within (0, 10) (log units)");
+  if (!omega_block.empty() && omega_block.size() != R)
+    throw InputError("omega_block: " + std::to_string(omega_block.size()) + " block numbers for " + std::to_string(R) +
+                     " random-effect parameters (one each, or none for a diagonal Omega)");
   if (psi_lo.size() != R || psi_hi.size() != R) throw InputError("psi_lo/psi_hi: one bound per random-effect parameter");
   for (size_t j = 0; j < R; ++j)
     if (!(psi_lo[j] < psi_hi[j])) throw InputError(random_names[j] + ": lower bound must be below the upper one");
@@ -317,15 +378,18 @@ void PopulationOptions::validate() const {
   if (max_outer < 1) throw InputError("max_outer=" + std::to_string(max_outer) + ": must be >= 1");
   if (max_inner < 1) throw InputError("max_inner=" + std::to_string(max_inner) + ": must be >= 1");
   if (max_halvings < 0) throw InputError("max_halvings=" + std::to_string(max_halvings) + ": must be >= 0");
+  if (max_newton < 0) throw InputError("max_newton=" + std::to_string(max_newton) + ": must be >= 0");
   if (!(ll_tolerance > 0)) throw InputError("ll_tolerance=" + significant(ll_tolerance, 4) + ": must be > 0");
   if (!(param_tolerance > 0)) throw InputError("param_tolerance=" + significant(param_tolerance, 4) + ": must be > 0");
   if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
 }
 
-double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
-                       int n_gamma, std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold) {
-  const Eigen::Index R = static_cast<Eigen::Index>(omega.size()), G = n_gamma;
-  const Vec om2 = Eigen::Map<const Vec>(omega.data(), R).array().square().matrix();
+namespace {
+// at_gamma: evaluate there instead of at the GLS solution (the FOCE-I identity at given values).
+double linearised_m2ll_mat(const std::vector<LinearisedPatient>& pts, const Mat& Omega, double sigma, int n_gamma,
+                           std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold,
+                           const Vec* at_gamma = nullptr) {
+  const Eigen::Index R = Omega.rows(), G = n_gamma;
   const double s2 = sigma * sigma;
   // Pass 1: GLS normal equations; pass 2 would refactorise V_i, so keep the factors.
   Mat XtVX = Mat::Zero(G, G);
@@ -335,7 +399,7 @@ double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vec
   for (size_t i = 0; i < pts.size(); ++i) {
     const auto& p = pts[i];
     const Eigen::Map<const RowMat> A(p.A.data(), p.n, R), M(p.M.data(), p.n, G);
-    Mat V = A * om2.asDiagonal() * A.transpose();
+    Mat V = A * Omega * A.transpose();
     V.diagonal().array() += s2;
     fac[i].compute(V);
     if (fac[i].info() != Eigen::Success) return std::numeric_limits<double>::infinity();
@@ -362,7 +426,7 @@ double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vec
     XtVw(k) = h;
   }
   const Eigen::LDLT<Mat> nf(XtVX);
-  const Vec g = G > 0 ? Vec(nf.solve(XtVw)) : Vec();
+  const Vec g = at_gamma ? *at_gamma : G > 0 ? Vec(nf.solve(XtVw)) : Vec();
   double quad = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     const auto& p = pts[i];
@@ -379,375 +443,664 @@ double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vec
   }
   return nobs * kLn2Pi + logdet + quad;
 }
+}  // namespace
 
-PopulationResult fit_population(const std::vector<PopulationPatient>& patients, const PopulationOptions& opt) {
-  const auto t_start = std::chrono::steady_clock::now();
+double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
+                       int n_gamma, std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold) {
+  const Vec sd = Eigen::Map<const Vec>(omega.data(), static_cast<Eigen::Index>(omega.size()));
+  return linearised_m2ll_mat(pts, Mat(sd.array().square().matrix().asDiagonal()), sigma, n_gamma, gamma, cov, hold);
+}
+
+double linearised_m2ll_cov(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega_cov, double sigma,
+                           int n_gamma, std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold) {
+  const auto R = static_cast<Eigen::Index>(std::lround(std::sqrt(static_cast<double>(omega_cov.size()))));
+  if (static_cast<size_t>(R * R) != omega_cov.size()) throw InputError("omega_cov: must be a square matrix (R x R)");
+  return linearised_m2ll_mat(pts, Mat(Eigen::Map<const RowMat>(omega_cov.data(), R, R)), sigma, n_gamma, gamma, cov, hold);
+}
+
+namespace {
+
+// One population fit (fit_population): the patients' states, the population values and the
+// steps (a)-(e) of the header comment. Population values are moved as theta = (beta, phi, lx,
+// ln sigma if estimated); x = (lx, ln sigma) are the variance parameters step (b) searches.
+class PopulationFit {
+ public:
+  PopulationFit(const std::vector<PopulationPatient>& patients, const PopulationOptions& opt);
+  PopulationResult run();
+
+ private:
+  // Step (e)'s outcome: moved (a lower Laplace -2LL found, L), or not, and then whether the
+  // values count as converged; backtracks of the line search.
+  struct NewtonOutcome {
+    bool moved = false, converged = false;
+    double L = 0;
+    int backtracks = 0;
+    std::string note;
+  };
+  PopValues values(Vec beta, Vec phi, Vec lx, double sigma) const;
+  void start_state();
+  void modes(bool first);
+  void snapshot();
+  void restore();
+  void relinearise();
+  double m2ll_at(const std::vector<double>& x, std::vector<double>* gamma, std::vector<double>* cov);
+  std::vector<double> x_of(const PopValues& v) const;
+  double standard_errors(const std::vector<double>& x);
+  Vec theta_of(const PopValues& v) const;
+  PopValues from_theta(const Vec& th) const;
+  Vec theta_se() const;
+  Vec scaled_step(const PopValues& a, const PopValues& b) const;
+  PopValues ahead(const PopValues& a, const PopValues& b, double w) const;
+  double change(const PopValues& a, const PopValues& b) const;
+  double evaluate(const PopValues& v);
+  bool population_step(PopValues& next);
+  NewtonOutcome newton_step(double L0, double slack, double rise_allowed);
+  // beta, phi, the sds and the correlations (R x R, row-major) of v.
+  void as_vectors(const PopValues& v, std::vector<double>& beta, std::vector<double>& phi, std::vector<double>& sd,
+                  std::vector<double>& corr) const;
+  void checkpoint(bool finished);
+  void outputs();
+
+  const std::vector<PopulationPatient>& patients_;
+  const PopulationOptions& opt_;
+  const std::chrono::steady_clock::time_point t_start_ = std::chrono::steady_clock::now();
+  OmegaShape sh_;
+  Eigen::Index R_ = 0, F_ = 0, B_ = 0, G_ = 0, X_ = 0;  // X_: variance parameters (lx, ln sigma)
+  size_t N_ = 0, rank_ = 0;
+  bool sigma_known_ = false;
+  const PopulationCheckpoint* ck_ = nullptr;
+  PopulationCheckpoint received_;
+  PopValues pv_, acc_pv_;  // current and last accepted values
+  std::vector<PatientState> st_;
+  std::vector<std::vector<char>> accepted_;  // the accepted values' states
+  PopulationResult res_;
+  Vec last_step_;  // the last plain population step in standard errors (step (d)'s reference)
+  std::vector<LinearisedPatient> lin_;
+  std::vector<double> hold_;  // (beta, phi) of the linearisation: where uninformed coefficients stay
+  std::vector<double> se_gamma_, se_x_, gamma_, cov_;
+  Mat Hx_, cov_x_;  // Hessian of the profiled linearised -2LL over x and half its inverse
+};
+
+PopulationFit::PopulationFit(const std::vector<PopulationPatient>& patients, const PopulationOptions& opt)
+    : patients_(patients), opt_(opt) {
   opt.validate();
-  const Eigen::Index R = static_cast<Eigen::Index>(opt.random_names.size());
-  const Eigen::Index F = static_cast<Eigen::Index>(opt.shared_names.size());
-  const Eigen::Index B = static_cast<Eigen::Index>(opt.beta_names.size()), G = B + F;
-  const size_t N = patients.size();
-  const bool sigma_known = opt.sigma > 0;
-  const size_t rank = opt.comm ? static_cast<size_t>(opt.comm->rank()) : 0;
-  const size_t ranks = opt.comm ? static_cast<size_t>(opt.comm->size()) : 1;
-  for (size_t i = 0; i < N; ++i)
-    if (patients[i].design.size() != static_cast<size_t>(R * B))
-      throw InputError("patient " + std::to_string(i) + ": design must be " + std::to_string(R) + " x " +
-                       std::to_string(B));
-
+  sh_ = omega_shape(opt);
+  R_ = sh_.R;
+  F_ = static_cast<Eigen::Index>(opt.shared_names.size());
+  B_ = static_cast<Eigen::Index>(opt.beta_names.size());
+  G_ = B_ + F_;
+  N_ = patients.size();
+  sigma_known_ = opt.sigma > 0;
+  X_ = sh_.size() + (sigma_known_ ? 0 : 1);
+  rank_ = opt.comm ? static_cast<size_t>(opt.comm->rank()) : 0;
+  for (size_t i = 0; i < N_; ++i)
+    if (patients[i].design.size() != static_cast<size_t>(R_ * B_))
+      throw InputError("patient " + std::to_string(i) + ": design must be " + std::to_string(R_) + " x " +
+                       std::to_string(B_));
   // The checkpoint to continue from: rank 0's, on every rank.
-  const PopulationCheckpoint* ck = opt.resume;
-  PopulationCheckpoint received;
+  ck_ = opt.resume;
   if (opt.comm) {
-    std::vector<char> bytes = (rank == 0 && ck) ? pack(*ck) : std::vector<char>{};
+    std::vector<char> bytes = (rank_ == 0 && ck_) ? pack(*ck_) : std::vector<char>{};
     opt.comm->broadcast(bytes);
-    ck = bytes.empty() ? nullptr : &(received = unpack_checkpoint(bytes));
+    ck_ = bytes.empty() ? nullptr : &(received_ = unpack_checkpoint(bytes));
   }
-  if (ck && (ck->beta.size() != static_cast<size_t>(B) || ck->phi.size() != static_cast<size_t>(F) ||
-             ck->omega.size() != static_cast<size_t>(R) || ck->eta.size() != N * static_cast<size_t>(R)))
-    throw InputError("resume: the checkpoint holds " + std::to_string(ck->beta.size()) + " coefficients, " +
-                     std::to_string(ck->phi.size()) + " shared and " + std::to_string(ck->omega.size()) +
-                     " random parameters for " + std::to_string(ck->eta.size() / std::max<size_t>(ck->omega.size(), 1)) +
-                     " patients; the fit has " + std::to_string(B) + ", " + std::to_string(F) + ", " + std::to_string(R) +
-                     " and " + std::to_string(N));
+  if (ck_ && (ck_->beta.size() != static_cast<size_t>(B_) || ck_->phi.size() != static_cast<size_t>(F_) ||
+              ck_->omega.size() != static_cast<size_t>(R_) || ck_->eta.size() != N_ * static_cast<size_t>(R_) ||
+              !(ck_->omega_corr.empty() || ck_->omega_corr.size() == static_cast<size_t>(R_ * R_))))
+    throw InputError("resume: the checkpoint holds " + std::to_string(ck_->beta.size()) + " coefficients, " +
+                     std::to_string(ck_->phi.size()) + " shared and " + std::to_string(ck_->omega.size()) +
+                     " random parameters for " + std::to_string(ck_->eta.size() / std::max<size_t>(ck_->omega.size(), 1)) +
+                     " patients; the fit has " + std::to_string(B_) + ", " + std::to_string(F_) + ", " +
+                     std::to_string(R_) + " and " + std::to_string(N_));
+  se_gamma_.assign(static_cast<size_t>(G_), kNaN);
+  se_x_.assign(static_cast<size_t>(X_), kNaN);
+  start_state();
+}
 
-  PopValues pv;
-  pv.beta = Eigen::Map<const Vec>(ck ? ck->beta.data() : opt.beta0.data(), B);
-  pv.phi = Eigen::Map<const Vec>(ck ? ck->phi.data() : opt.phi0.data(), F);
-  pv.omega = Eigen::Map<const Vec>(ck ? ck->omega.data() : opt.omega0.data(), R);
-  pv.sigma = sigma_known ? opt.sigma : ck ? ck->sigma : opt.sigma0;
+PopValues PopulationFit::values(Vec beta, Vec phi, Vec lx, double sigma) const {
+  PopValues v;
+  v.beta = std::move(beta), v.phi = std::move(phi), v.lx = std::move(lx), v.sigma = sigma;
+  v.refresh(sh_);
+  return v;
+}
 
-  std::vector<PatientState> st(N);
-  for (size_t i = 0; i < N; ++i) {
-    st[i].X = Eigen::Map<const RowMat>(patients[i].design.data(), R, B);
-    st[i].eta = Vec::Zero(R);
-    if (ck)
-      for (Eigen::Index j = 0; j < R; ++j)
-        if (std::isfinite(ck->eta[i * R + j])) st[i].eta(j) = ck->eta[i * R + j];
-    st[i].psi = st[i].X * pv.beta + st[i].eta;
+void PopulationFit::start_state() {
+  const Vec sd = Eigen::Map<const Vec>(ck_ ? ck_->omega.data() : opt_.omega0.data(), R_);
+  pv_ = values(Eigen::Map<const Vec>(ck_ ? ck_->beta.data() : opt_.beta0.data(), B_),
+               Eigen::Map<const Vec>(ck_ ? ck_->phi.data() : opt_.phi0.data(), F_),
+               sh_.from(sd, ck_ ? ck_->omega_corr : std::vector<double>{}),
+               sigma_known_ ? opt_.sigma : ck_ ? ck_->sigma : opt_.sigma0);
+  st_.resize(N_);
+  accepted_.resize(N_);
+  for (size_t i = 0; i < N_; ++i) {
+    st_[i].X = Eigen::Map<const RowMat>(patients_[i].design.data(), R_, B_);
+    st_[i].eta = Vec::Zero(R_);
+    if (ck_)
+      for (Eigen::Index j = 0; j < R_; ++j)
+        if (std::isfinite(ck_->eta[i * R_ + j])) st_[i].eta(j) = ck_->eta[i * R_ + j];
+    st_[i].psi = st_[i].X * pv_.beta + st_[i].eta;
   }
-
-  PopulationResult res;
-  // The last plain population step in standard errors (step (d)'s reference).
-  Vec last_step = ck ? Vec(Eigen::Map<const Vec>(ck->last_step.data(), static_cast<Eigen::Index>(ck->last_step.size())))
-                     : Vec();
-  if (ck) {
-    res.outer_iterations = ck->outer_iterations;
-    res.m2ll_trace = ck->m2ll_trace;
-    res.outer_wall_s = ck->outer_wall_s;
-    res.step_halvings = ck->step_halvings;
-    res.step_extrapolation = ck->step_extrapolation;
-    res.converged = ck->converged;
-    if (ck->finished) res.message = ck->message;
+  if (ck_) {
+    last_step_ = Eigen::Map<const Vec>(ck_->last_step.data(), static_cast<Eigen::Index>(ck_->last_step.size()));
+    res_.outer_iterations = ck_->outer_iterations;
+    res_.m2ll_trace = ck_->m2ll_trace;
+    res_.outer_wall_s = ck_->outer_wall_s;
+    res_.step_halvings = ck_->step_halvings;
+    res_.step_extrapolation = ck_->step_extrapolation;
+    res_.step_newton = ck_->step_newton;
+    res_.step_newton.resize(res_.step_halvings.size(), 0);
+    res_.converged = ck_->converged;
+    if (ck_->finished) res_.message = ck_->message;
   }
-  // The state to continue from after an accepted iteration (res.message: the loop's notes).
-  auto checkpoint = [&](bool finished) {
-    if (!opt.on_checkpoint) return;
-    PopulationCheckpoint c;
-    c.outer_iterations = res.outer_iterations;
-    c.beta.assign(pv.beta.data(), pv.beta.data() + B);
-    c.phi.assign(pv.phi.data(), pv.phi.data() + F);
-    c.omega.assign(pv.omega.data(), pv.omega.data() + R);
-    c.sigma = pv.sigma;
-    c.eta.assign(N * static_cast<size_t>(R), kNaN);
-    for (size_t i = 0; i < N; ++i)
-      if (st[i].used)
-        for (Eigen::Index j = 0; j < R; ++j) c.eta[i * R + j] = st[i].eta(j);
-    c.m2ll_trace = res.m2ll_trace;
-    c.outer_wall_s = res.outer_wall_s;
-    c.step_halvings = res.step_halvings;
-    c.step_extrapolation = res.step_extrapolation;
-    c.last_step.assign(last_step.data(), last_step.data() + last_step.size());
-    c.finished = finished;
-    c.converged = res.converged;
-    c.message = res.message;
-    opt.on_checkpoint(c);
-  };
-  // Step (a) for this process's patients on the cohort runner's threads, then every patient's
-  // state to every process; the first pass builds the models.
-  auto modes = [&](bool first) {
-    std::vector<size_t> todo;
-    for (size_t i = rank; i < N; i += ranks)
-      if (first || st[i].used) todo.push_back(i);
-    LocalSource src(todo, [](size_t, FitResult&&) {});
-    run_cohort(src, opt.threads, [&](size_t i) {
-      PatientState& s = st[i];
-      try {
-        if (first) {
-          s.model = patients[i].make();
-          s.model->describe(s.kind, s.time_s, s.data);
-          s.used = true;
-        }
-        conditional_mode(s, pv, opt);
-      } catch (const std::exception& e) {
-        s.status = FitStatus::Failed;
-        s.message = e.what();
+}
+
+// The state to continue from after an accepted iteration (res_.message: the loop's notes).
+void PopulationFit::as_vectors(const PopValues& v, std::vector<double>& beta, std::vector<double>& phi,
+                               std::vector<double>& sd, std::vector<double>& corr) const {
+  beta.assign(v.beta.data(), v.beta.data() + B_);
+  phi.assign(v.phi.data(), v.phi.data() + F_);
+  Vec s;
+  Mat c;
+  sh_.sd_corr(v.lx, s, c);
+  sd.assign(s.data(), s.data() + R_);
+  const RowMat cr = c;
+  corr.assign(cr.data(), cr.data() + cr.size());
+}
+
+void PopulationFit::checkpoint(bool finished) {
+  if (!opt_.on_checkpoint) return;
+  PopulationCheckpoint c;
+  c.outer_iterations = res_.outer_iterations;
+  as_vectors(pv_, c.beta, c.phi, c.omega, c.omega_corr);
+  if (sh_.off.empty()) c.omega_corr.clear();
+  c.sigma = pv_.sigma;
+  c.eta.assign(N_ * static_cast<size_t>(R_), kNaN);
+  for (size_t i = 0; i < N_; ++i)
+    if (st_[i].used)
+      for (Eigen::Index j = 0; j < R_; ++j) c.eta[i * R_ + j] = st_[i].eta(j);
+  c.m2ll_trace = res_.m2ll_trace;
+  c.outer_wall_s = res_.outer_wall_s;
+  c.step_halvings = res_.step_halvings;
+  c.step_extrapolation = res_.step_extrapolation;
+  c.step_newton = res_.step_newton;
+  c.last_step.assign(last_step_.data(), last_step_.data() + last_step_.size());
+  c.finished = finished;
+  c.converged = res_.converged;
+  c.message = res_.message;
+  opt_.on_checkpoint(c);
+}
+
+// Step (a) on the cohort runner's threads, the patients handed out on demand (over the
+// processes too: PopulationComm::work), then every patient's state to every process. A
+// process builds a patient's model the first time it gets the patient; the first pass decides
+// which patients are used.
+void PopulationFit::modes(bool first) {
+  std::vector<size_t> todo;
+  for (size_t i = 0; i < N_; ++i)
+    if (first || st_[i].used) todo.push_back(i);
+  std::vector<char> mine(N_, 0);  // evaluated here (each element written by one worker)
+  std::unique_ptr<WorkSource> src =
+      opt_.comm ? opt_.comm->work(todo) : std::make_unique<LocalSource>(todo, [](size_t, FitResult&&) {});
+  run_cohort(*src, opt_.threads, [&](size_t i) {
+    PatientState& s = st_[i];
+    mine[i] = 1;
+    try {
+      if (!s.model) s.model = patients_[i].make();
+      if (first) {
+        s.model->describe(s.kind, s.time_s, s.data);
+        s.used = true;
       }
-      if (first && s.status == FitStatus::Failed) {
-        s.used = false;
-        s.message = "excluded: " + s.message;
-      }
-      return FitResult{};
-    });
-    if (!opt.comm) return;
-    std::vector<std::vector<char>> rec(N);
-    for (size_t i = rank; i < N; i += ranks) rec[i] = pack(st[i]);
-    opt.comm->share(rec);
-    for (size_t i = 0; i < N; ++i)
-      if (i % ranks != rank) unpack(rec[i], st[i]);
-  };
-  // The accepted values' states (step (c) returns to them); simulation counts keep running.
-  std::vector<std::vector<char>> accepted(N);
-  auto snapshot = [&] {
-    for (size_t i = 0; i < N; ++i) accepted[i] = pack(st[i]);
-  };
-  auto restore = [&] {
-    for (size_t i = 0; i < N; ++i) {
-      const long sims = st[i].sims;
-      unpack(accepted[i], st[i]);
-      st[i].sims = sims;
+      conditional_mode(s, pv_, opt_);
+    } catch (const std::exception& e) {
+      s.status = FitStatus::Failed;
+      s.message = e.what();
     }
-  };
+    if (first && s.status == FitStatus::Failed) {
+      s.used = false;
+      s.message = "excluded: " + s.message;
+    }
+    return FitResult{};
+  });
+  if (!opt_.comm) return;
+  std::vector<std::vector<char>> rec(N_);
+  for (size_t i = 0; i < N_; ++i)
+    if (mine[i]) rec[i] = pack(st_[i]);
+  opt_.comm->share(rec);
+  for (size_t i = 0; i < N_; ++i)
+    if (!mine[i] && !rec[i].empty()) unpack(rec[i], st_[i]);  // every process held the same state before
+}
 
-  // Profiled linearised -2LL over x = (ln omega (R), ln sigma if estimated).
-  std::vector<LinearisedPatient> lin;
-  std::vector<double> hold;  // (beta, phi) of the linearisation: where uninformed coefficients stay
-  auto relinearise = [&] {
-    hold.assign(pv.beta.data(), pv.beta.data() + B);
-    hold.insert(hold.end(), pv.phi.data(), pv.phi.data() + F);
-    lin.clear();
-    for (auto& s : st)
-      if (s.used && !s.r.empty()) lin.push_back(linearise(s, pv.phi, R, F));
-  };
-  auto m2ll_at = [&](const std::vector<double>& x, std::vector<double>* gamma, std::vector<double>* cov) {
-    std::vector<double> om(x.begin(), x.begin() + R);
-    for (double& v : om) v = std::exp(v);
-    const double sg = sigma_known ? opt.sigma : std::exp(x[R]);
-    return linearised_m2ll(lin, om, sg, static_cast<int>(G), gamma, cov, &hold);
-  };
-  auto x_of = [&](const PopValues& v) {
-    std::vector<double> x(R + (sigma_known ? 0 : 1));
-    for (Eigen::Index j = 0; j < R; ++j) x[j] = std::log(v.omega(j));
-    if (!sigma_known) x[R] = std::log(v.sigma);
-    return x;
-  };
-  std::vector<double> se_gamma(G, kNaN), se_x(x_of(pv).size(), kNaN), gamma, cov;
-  // Standard errors at x on the current linearisation: GLS for gamma, half the numerical
-  // Hessian of the profiled -2LL for x. Returns the linearised -2LL at x.
-  auto standard_errors = [&](const std::vector<double>& x) {
-    const double m2ll = m2ll_at(x, &gamma, &cov);
-    for (Eigen::Index k = 0; k < G; ++k) se_gamma[k] = std::sqrt(cov[k * G + k]);
-    const size_t K = x.size();
-    const double h = 1e-3;
-    Mat H(K, K);
-    auto fx = [&](std::vector<double> y) { return m2ll_at(y, nullptr, nullptr); };
-    for (size_t a = 0; a < K; ++a)
-      for (size_t b = a; b < K; ++b) {
-        std::vector<double> pp = x, pm = x, mp = x, mm = x;
-        pp[a] += h, pp[b] += h, pm[a] += h, pm[b] -= h, mp[a] -= h, mp[b] += h, mm[a] -= h, mm[b] -= h;
-        H(a, b) = H(b, a) = (fx(pp) - fx(pm) - fx(mp) + fx(mm)) / (4 * h * h);
-      }
-    const Eigen::LDLT<Mat> hf(H / 2);
-    const Mat C = hf.solve(Mat::Identity(K, K));
-    for (size_t k = 0; k < K; ++k) se_x[k] = (hf.info() == Eigen::Success && C(k, k) > 0) ? std::sqrt(C(k, k)) : kNaN;
-    return m2ll;
-  };
-  // The step from a to b in standard errors (beta, phi; ln omega, ln sigma): the coordinates of
-  // the extrapolation's direction and ratio. Coefficients without a standard error count 0.
-  auto scaled_step = [&](const PopValues& a, const PopValues& b) {
-    Vec d = Vec::Zero(G + static_cast<Eigen::Index>(se_x.size()));
-    auto put = [](double delta, double se) { return std::isfinite(se) && se > 0 ? delta / se : 0.0; };
-    for (Eigen::Index k = 0; k < B; ++k) d(k) = put(b.beta(k) - a.beta(k), se_gamma[k]);
-    for (Eigen::Index k = 0; k < F; ++k) d(B + k) = put(b.phi(k) - a.phi(k), se_gamma[B + k]);
-    for (Eigen::Index j = 0; j < R; ++j) d(G + j) = put(std::log(b.omega(j) / a.omega(j)), se_x[j]);
-    if (!sigma_known) d(G + R) = put(std::log(b.sigma / a.sigma), se_x[R]);
-    return d;
-  };
-  // a + w (b - a), the sds on the log scale and within their search box.
-  auto ahead = [&](const PopValues& a, const PopValues& b, double w) {
-    PopValues v;
-    v.beta = a.beta + w * (b.beta - a.beta);
-    v.phi = a.phi + w * (b.phi - a.phi);
-    v.omega = (a.omega.array().log() + w * (b.omega.array() / a.omega.array()).log())
-                  .cwiseMax(kLnOmegaLo)
-                  .cwiseMin(kLnOmegaHi)
-                  .exp()
-                  .matrix();
-    v.sigma = sigma_known ? opt.sigma : std::clamp(a.sigma * std::pow(b.sigma / a.sigma, w), 1e-3, 1e3);
-    return v;
-  };
+// The accepted values' states (step (c) returns to them); simulation counts keep running.
+void PopulationFit::snapshot() {
+  for (size_t i = 0; i < N_; ++i) accepted_[i] = pack(st_[i]);
+}
+void PopulationFit::restore() {
+  for (size_t i = 0; i < N_; ++i) {
+    const long sims = st_[i].sims;
+    unpack(accepted_[i], st_[i]);
+    st_[i].sims = sims;
+  }
+}
 
-  // The largest parameter change from a to b in standard errors.
-  auto change = [&](const PopValues& a, const PopValues& b) {
-    double rel = 0;
-    for (Eigen::Index k = 0; k < B; ++k) rel = std::max(rel, std::abs(b.beta(k) - a.beta(k)) / se_gamma[k]);
-    for (Eigen::Index k = 0; k < F; ++k) rel = std::max(rel, std::abs(b.phi(k) - a.phi(k)) / se_gamma[B + k]);
-    for (Eigen::Index j = 0; j < R; ++j)
-      if (std::isfinite(se_x[j]) && se_x[j] > 0) rel = std::max(rel, std::abs(std::log(b.omega(j) / a.omega(j))) / se_x[j]);
-    if (!sigma_known && std::isfinite(se_x[R]) && se_x[R] > 0)
-      rel = std::max(rel, std::abs(std::log(b.sigma / a.sigma)) / se_x[R]);
-    return std::isfinite(rel) ? rel : std::numeric_limits<double>::infinity();
-  };
+void PopulationFit::relinearise() {
+  hold_.assign(pv_.beta.data(), pv_.beta.data() + B_);
+  hold_.insert(hold_.end(), pv_.phi.data(), pv_.phi.data() + F_);
+  lin_.clear();
+  for (auto& s : st_)
+    if (s.used && !s.r.empty()) lin_.push_back(linearise(s, pv_.phi, R_, F_));
+}
 
+// Profiled linearised -2LL over x = (lx, ln sigma if estimated).
+double PopulationFit::m2ll_at(const std::vector<double>& x, std::vector<double>* gamma, std::vector<double>* cov) {
+  const Vec lx = Eigen::Map<const Vec>(x.data(), sh_.size());
+  const double sg = sigma_known_ ? opt_.sigma : std::exp(x[static_cast<size_t>(sh_.size())]);
+  return linearised_m2ll_mat(lin_, sh_.cov(lx), sg, static_cast<int>(G_), gamma, cov, &hold_);
+}
+
+std::vector<double> PopulationFit::x_of(const PopValues& v) const {
+  std::vector<double> x(v.lx.data(), v.lx.data() + v.lx.size());
+  if (!sigma_known_) x.push_back(std::log(v.sigma));
+  return x;
+}
+
+// Standard errors at x on the current linearisation: GLS for gamma, half the numerical
+// Hessian of the profiled -2LL for x. Returns the linearised -2LL at x.
+double PopulationFit::standard_errors(const std::vector<double>& x) {
+  const double m2ll = m2ll_at(x, &gamma_, &cov_);
+  for (Eigen::Index k = 0; k < G_; ++k) se_gamma_[k] = std::sqrt(cov_[k * G_ + k]);
+  const size_t K = x.size();
+  const double h = 1e-3;
+  Hx_.resize(K, K);
+  auto fx = [&](const std::vector<double>& y) { return m2ll_at(y, nullptr, nullptr); };
+  for (size_t a = 0; a < K; ++a)
+    for (size_t b = a; b < K; ++b) {
+      std::vector<double> pp = x, pm = x, mp = x, mm = x;
+      pp[a] += h, pp[b] += h, pm[a] += h, pm[b] -= h, mp[a] -= h, mp[b] += h, mm[a] -= h, mm[b] -= h;
+      Hx_(a, b) = Hx_(b, a) = (fx(pp) - fx(pm) - fx(mp) + fx(mm)) / (4 * h * h);
+    }
+  const Eigen::LDLT<Mat> hf(Hx_ / 2);
+  cov_x_ = hf.solve(Mat::Identity(K, K));
+  for (size_t k = 0; k < K; ++k)
+    se_x_[k] = (hf.info() == Eigen::Success && cov_x_(k, k) > 0) ? std::sqrt(cov_x_(k, k)) : kNaN;
+  return m2ll;
+}
+
+Vec PopulationFit::theta_of(const PopValues& v) const {
+  Vec th(G_ + X_);
+  th.head(B_) = v.beta;
+  th.segment(B_, F_) = v.phi;
+  th.segment(G_, sh_.size()) = v.lx;
+  if (!sigma_known_) th(G_ + X_ - 1) = std::log(v.sigma);
+  return th;
+}
+
+// The values at theta, the variance parameters within their search box.
+PopValues PopulationFit::from_theta(const Vec& th) const {
+  Vec lx = th.segment(G_, sh_.size());
+  lx.head(R_) = lx.head(R_).cwiseMax(kLnOmegaLo).cwiseMin(kLnOmegaHi);
+  lx.tail(lx.size() - R_) = lx.tail(lx.size() - R_).cwiseMax(-kCholOffMax).cwiseMin(kCholOffMax);
+  const double sigma = sigma_known_ ? opt_.sigma : std::clamp(std::exp(th(G_ + X_ - 1)), 1e-3, 1e3);
+  return values(th.head(B_), th.segment(B_, F_), lx, sigma);
+}
+
+// Standard errors of theta's coordinates (NaN: none).
+Vec PopulationFit::theta_se() const {
+  Vec s(G_ + X_);
+  for (Eigen::Index k = 0; k < G_; ++k) s(k) = se_gamma_[k];
+  for (Eigen::Index k = 0; k < X_; ++k) s(G_ + k) = se_x_[k];
+  return s;
+}
+
+// The step from a to b in standard errors: the coordinates of the extrapolation's direction
+// and ratio. Coefficients without a standard error count 0.
+Vec PopulationFit::scaled_step(const PopValues& a, const PopValues& b) const {
+  const Vec d = theta_of(b) - theta_of(a), s = theta_se();
+  Vec z = Vec::Zero(d.size());
+  for (Eigen::Index k = 0; k < d.size(); ++k)
+    if (std::isfinite(s(k)) && s(k) > 0) z(k) = d(k) / s(k);
+  return z;
+}
+
+// a + w (b - a) in theta (the sds on the log scale), within the search box.
+PopValues PopulationFit::ahead(const PopValues& a, const PopValues& b, double w) const {
+  const Vec ta = theta_of(a);
+  return from_theta(ta + w * (theta_of(b) - ta));
+}
+
+// The largest parameter change from a to b in standard errors (the coefficients' changes count
+// even without a finite se: infinite then).
+double PopulationFit::change(const PopValues& a, const PopValues& b) const {
+  const Vec d = theta_of(b) - theta_of(a), s = theta_se();
+  double rel = 0;
+  for (Eigen::Index k = 0; k < G_; ++k) rel = std::max(rel, std::abs(d(k)) / s(k));
+  for (Eigen::Index k = G_; k < d.size(); ++k)
+    if (std::isfinite(s(k)) && s(k) > 0) rel = std::max(rel, std::abs(d(k)) / s(k));
+  return std::isfinite(rel) ? rel : std::numeric_limits<double>::infinity();
+}
+
+// (a) at v, every patient warm-started from its accepted mode at the linearised model's mode
+// there; the Laplace -2LL.
+double PopulationFit::evaluate(const PopValues& v) {
+  restore();
+  for (auto& s : st_) warm_start(s, acc_pv_.phi, v);
+  pv_ = v;
+  modes(false);
+  return laplace_m2ll(st_, pv_);
+}
+
+// Step (b): the variances by BOBYQA on the profiled -2LL, gamma from its GLS solution; false
+// when the readings are too few for the parameters (res_.message says so).
+bool PopulationFit::population_step(PopValues& next) {
+  relinearise();
+  size_t nobs = 0;
+  for (const auto& l : lin_) nobs += l.n;
+  std::vector<double> x = x_of(pv_);
+  if (nobs <= static_cast<size_t>(G_) + x.size()) {
+    res_.message = "too few readings (" + std::to_string(nobs) + ") for the population parameters";
+    return false;
+  }
+  nlopt::opt nl(nlopt::LN_BOBYQA, static_cast<unsigned>(x.size()));
+  std::vector<double> lb(x.size(), -kCholOffMax), ub(x.size(), kCholOffMax);
+  for (Eigen::Index j = 0; j < R_; ++j) lb[j] = kLnOmegaLo, ub[j] = kLnOmegaHi;
+  if (!sigma_known_) lb.back() = std::log(1e-3), ub.back() = std::log(1e3);  // mmHg
+  for (size_t k = 0; k < x.size(); ++k) x[k] = std::clamp(x[k], lb[k], ub[k]);
+  nl.set_lower_bounds(lb);
+  nl.set_upper_bounds(ub);
+  nl.set_xtol_abs(1e-7);
+  nl.set_maxeval(4000);
+  nl.set_initial_step(0.1);
+  auto f = [](const std::vector<double>& xx, std::vector<double>&, void* data) -> double {
+    const double v = static_cast<PopulationFit*>(data)->m2ll_at(xx, nullptr, nullptr);
+    return std::isfinite(v) ? v : 1e300;
+  };
+  nl.set_min_objective(f, this);
+  double fmin = 0;
+  try {
+    nl.optimize(x, fmin);
+  } catch (const std::exception&) {  // roundoff-limited: x is the best point found
+  }
+  standard_errors(x);
+  Vec th(G_ + X_);
+  th.head(G_) = Eigen::Map<const Vec>(gamma_.data(), G_);
+  th.tail(X_) = Eigen::Map<const Vec>(x.data(), X_);
+  next = from_theta(th);
+  return true;
+}
+
+// Step (e) from the accepted values (pv_, their states): the gradient of the Laplace -2LL by
+// central differences in standard-error units, the Newton step on the linearised Hessian, a
+// backtracking line search. On return pv_ and the states are those of the point taken (moved)
+// or the accepted ones.
+PopulationFit::NewtonOutcome PopulationFit::newton_step(double L0, double slack, double rise_allowed) {
+  NewtonOutcome out;
+  relinearise();
+  standard_errors(x_of(acc_pv_));
+  const Vec th0 = theta_of(acc_pv_), se = theta_se();
+  const Eigen::Index P = th0.size();
+  std::vector<Eigen::Index> act;  // coordinates with a standard error (not at a limit)
+  for (Eigen::Index k = 0; k < P; ++k)
+    if (std::isfinite(se(k)) && se(k) > 0 && !(k >= G_ && k < G_ + R_ && th0(k) < kLnOmegaLo + 1e-3)) act.push_back(k);
+  const Eigen::Index A = static_cast<Eigen::Index>(act.size());
+  if (A == 0) {
+    out.converged = true;
+    return out;
+  }
+  // The linearised model's Hessian of -2LL in standard errors: 2 Cov(gamma)^-1 for (beta, phi),
+  // the profiled Hessian for the variance parameters (asymptotically uncorrelated with gamma).
+  const Mat Cg = Eigen::Map<const Mat>(cov_.data(), G_, G_);
+  Mat Hfull = Mat::Zero(P, P);
+  std::vector<Eigen::Index> ag;
+  for (Eigen::Index k : act)
+    if (k < G_) ag.push_back(k);
+  Mat Cga(ag.size(), ag.size());
+  for (size_t a = 0; a < ag.size(); ++a)
+    for (size_t b = 0; b < ag.size(); ++b) Cga(a, b) = Cg(ag[a], ag[b]);
+  const Mat Hga = 2 * Cga.ldlt().solve(Mat::Identity(Cga.rows(), Cga.cols()));
+  for (size_t a = 0; a < ag.size(); ++a)
+    for (size_t b = 0; b < ag.size(); ++b) Hfull(ag[a], ag[b]) = Hga(a, b);
+  Hfull.bottomRightCorner(X_, X_) = Hx_;
+  Mat H(A, A);
+  Vec g(A);
+  for (Eigen::Index a = 0; a < A; ++a)
+    for (Eigen::Index b = 0; b < A; ++b) H(a, b) = Hfull(act[a], act[b]) * se(act[a]) * se(act[b]);
+  for (Eigen::Index a = 0; a < A; ++a) {
+    Vec tp = th0, tm = th0;
+    tp(act[a]) += kNewtonH * se(act[a]);
+    tm(act[a]) -= kNewtonH * se(act[a]);
+    const double Lp = evaluate(from_theta(tp)), Lm = evaluate(from_theta(tm));
+    g(a) = (Lp - Lm) / (2 * kNewtonH);
+  }
+  // A Hessian that is not positive definite (far from the optimum) is shifted until it is.
+  Eigen::LLT<Mat> hf(H);
+  for (double mu = 1e-6; hf.info() != Eigen::Success && mu < 1e6; mu *= 10) hf.compute(H + mu * Mat::Identity(A, A));
+  const Vec dz = -hf.solve(g);
+  const double slope = g.dot(dz), predicted = -slope / 2;
+  Vec dth = Vec::Zero(P);
+  for (Eigen::Index a = 0; a < A; ++a) dth(act[a]) = dz(a) * se(act[a]);
+  const double step_se = dz.cwiseAbs().maxCoeff();
+  if (step_se < opt_.param_tolerance && predicted < slack) {
+    out.converged = true;
+    restore();
+    pv_ = acc_pv_;
+    return out;
+  }
+  for (double t = 1; out.backtracks <= kNewtonBacktracks; t /= 2, ++out.backtracks) {
+    const double L = evaluate(from_theta(th0 + t * dth));
+    if (L <= L0 + 1e-4 * t * slope) {
+      out.moved = true;
+      out.L = L;
+      out.converged = t * step_se < opt_.param_tolerance && std::abs(L - L0) < slack;
+      return out;
+    }
+  }
+  // No point along the Newton step is lower: the optimum is found to the objective's resolution
+  // when the decrease the step promised is below it.
+  out.converged = predicted < rise_allowed;
+  out.note = "the Newton step on the Laplace -2LL (predicted decrease " + significant(predicted, 3) +
+             ", largest change " + significant(step_se, 3) + " SE) found no lower point";
+  restore();
+  pv_ = acc_pv_;
+  return out;
+}
+
+PopulationResult PopulationFit::run() {
   modes(true);
   size_t used = 0;
-  for (const auto& s : st) used += s.used && !s.r.empty();
-  double L_acc = laplace_m2ll(st, pv);
-  PopValues acc_pv = pv;
+  for (const auto& s : st_) used += s.used && !s.r.empty();
+  double L_acc = laplace_m2ll(st_, pv_);
+  acc_pv_ = pv_;
   snapshot();
   // A rise of the Laplace -2LL within the modes' own precision (each mode's objective is
   // within mode_tolerance() of its minimum) is noise, not a failed step.
-  const double slack = opt.ll_tolerance + mode_tolerance(opt) * static_cast<double>(used);
+  const double slack = opt_.ll_tolerance + mode_tolerance(opt_) * static_cast<double>(used);
   // What step (c) lets pass: the alternation's fixed point is not exactly the minimum of the
-  // Laplace objective (the linearised step leaves out how the modes' Hessians move with the
-  // population values), so close to it a step may raise -2LL slightly (by tenths on the strongly
+  // Laplace objective, so close to it a step may raise -2LL slightly (by tenths on the strongly
   // nonlinear test models); a rise of more than one unit (a quarter of the 5 % likelihood-ratio
-  // threshold) is an overshoot.
-  // Measured from the lowest -2LL accepted so far, so that small rises cannot add up.
+  // threshold) is an overshoot. Measured from the lowest -2LL accepted so far, so that small
+  // rises cannot add up.
   const double rise_allowed = slack + kRiseAllowed;
   double L_best = L_acc;
   double last_rel = std::numeric_limits<double>::infinity();  // the last accepted step, in standard errors
-  if (used == 0) res.message = "no patient could be evaluated";
-  const bool finished_before = ck && ck->finished;
-  for (int outer = res.outer_iterations + 1; outer <= opt.max_outer && used > 0 && !finished_before; ++outer) {
+  if (used == 0) res_.message = "no patient could be evaluated";
+  const bool finished_before = ck_ && ck_->finished;
+  // Step (e) once entered stays (a resumed fit continues in it).
+  bool newton = !res_.step_newton.empty() && res_.step_newton.back() == 1;
+  for (int outer = res_.outer_iterations + 1; outer <= opt_.max_outer && used > 0 && !finished_before; ++outer) {
     const auto t_iter = std::chrono::steady_clock::now();
-    relinearise();
-    size_t nobs = 0;
-    for (const auto& l : lin) nobs += l.n;
-    std::vector<double> x = x_of(pv);
-    if (nobs <= static_cast<size_t>(G) + x.size()) {
-      res.message = "too few readings (" + std::to_string(nobs) + ") for the population parameters";
-      break;
-    }
-    // Step (b): the variances by BOBYQA on the profiled -2LL; gamma from its GLS solution.
-    nlopt::opt nl(nlopt::LN_BOBYQA, static_cast<unsigned>(x.size()));
-    std::vector<double> lb(x.size(), kLnOmegaLo), ub(x.size(), kLnOmegaHi);
-    if (!sigma_known) lb[R] = std::log(1e-3), ub[R] = std::log(1e3);  // mmHg
-    for (size_t k = 0; k < x.size(); ++k) x[k] = std::clamp(x[k], lb[k], ub[k]);
-    nl.set_lower_bounds(lb);
-    nl.set_upper_bounds(ub);
-    nl.set_xtol_abs(1e-7);
-    nl.set_maxeval(4000);
-    nl.set_initial_step(0.1);
-    auto f = [](const std::vector<double>& xx, std::vector<double>&, void* data) -> double {
-      const double v = (*static_cast<decltype(m2ll_at)*>(data))(xx, nullptr, nullptr);
-      return std::isfinite(v) ? v : 1e300;
-    };
-    nl.set_min_objective(f, &m2ll_at);
-    double fmin = 0;
-    try {
-      nl.optimize(x, fmin);
-    } catch (const std::exception&) {  // roundoff-limited: x is the best point found
-    }
-    standard_errors(x);
-    PopValues next;
-    next.beta = Eigen::Map<const Vec>(gamma.data(), B);
-    next.phi = Eigen::Map<const Vec>(gamma.data() + B, F);
-    next.omega = Eigen::Map<const Vec>(x.data(), R).array().exp().matrix();
-    next.sigma = sigma_known ? opt.sigma : std::exp(x[R]);
-    // Extrapolation: once the alternation converges linearly along one line (successive steps
-    // parallel or antiparallel, the new one lambda times the last), its limit lies 1/(1 - lambda)
-    // steps ahead (Aitken's rule, as SQUAREM uses it for EM): a jump when it creeps (lambda near
-    // 1), a damped step when it oscillates (lambda near -1). Step (c) checks it like any step and
-    // falls back to the plain step if it raises -2LL.
-    const Vec d = scaled_step(acc_pv, next);
-    double factor = 1;
-    if (opt.extrapolate && last_step.size() == d.size() && d.norm() > 0 && last_step.norm() > 0) {
-      const double cosine = d.dot(last_step) / (d.norm() * last_step.norm());
-      const double lambda = cosine * d.norm() / last_step.norm();
-      if (std::abs(cosine) > kExtrapolationCosine && lambda < 1)
-        factor = std::clamp(1 / (1 - lambda), kMinExtrapolation, kMaxExtrapolation);
-    }
-    last_step = d;
-    // (a) at the new values, warm-started at the linearised model's modes there; then (c).
-    auto evaluate = [&](const PopValues& v) {
-      restore();
-      for (auto& s : st) warm_start(s, acc_pv.phi, v);
-      pv = v;
-      modes(false);
-      return laplace_m2ll(st, pv);
-    };
-    double L = evaluate(factor != 1 ? ahead(acc_pv, next, factor) : next);
-    if (factor != 1 && !(L <= L_best + rise_allowed)) {
-      factor = 1;
-      L = evaluate(next);
-    }
+    double L = 0, factor = 1;
     int halvings = 0;
-    for (; !(L <= L_best + rise_allowed) && halvings < opt.max_halvings; ++halvings) L = evaluate(halfway(acc_pv, pv));
-    if (!(L <= L_best + rise_allowed) && opt.max_halvings > 0) {
-      // Where the last accepted step already moved every parameter by less than the tolerance,
-      // the values have settled and the rise is the -2LL's own roughness at that scale.
-      res.converged = last_rel < opt.param_tolerance;
-      res.message = std::string(res.converged ? "parameters settled; " : "not converged: ") +
-                    "the next population step raised the Laplace -2LL (to " + significant(L, 8) + ", lowest so far " +
-                    significant(L_best, 8) + ") even when halved " + std::to_string(halvings) +
-                    " times; the last accepted values are reported";
-      pv = acc_pv;
-      restore();
-      break;
+    bool settled = false;
+    if (!newton) {
+      PopValues next;
+      if (!population_step(next)) break;
+      // Extrapolation (d): once the alternation converges linearly along one line (successive
+      // steps parallel or antiparallel, the new one lambda times the last), its limit lies
+      // 1/(1 - lambda) steps ahead (Aitken's rule, as SQUAREM uses it for EM). Step (c) checks
+      // it like any step and falls back to the plain step if it raises -2LL.
+      const Vec d = scaled_step(acc_pv_, next);
+      if (opt_.extrapolate && last_step_.size() == d.size() && d.norm() > 0 && last_step_.norm() > 0) {
+        const double cosine = d.dot(last_step_) / (d.norm() * last_step_.norm());
+        const double lambda = cosine * d.norm() / last_step_.norm();
+        if (std::abs(cosine) > kExtrapolationCosine && lambda < 1)
+          factor = std::clamp(1 / (1 - lambda), kMinExtrapolation, kMaxExtrapolation);
+      }
+      last_step_ = d;
+      L = evaluate(factor != 1 ? ahead(acc_pv_, next, factor) : next);
+      if (factor != 1 && !(L <= L_best + rise_allowed)) {
+        factor = 1;
+        L = evaluate(next);
+      }
+      // (c), or (e) at once where the rejected step is short: near the optimum halving it only
+      // repeats the alternation's bias.
+      const bool near = change(acc_pv_, next) < kNewtonSE && opt_.max_newton > 0;
+      for (; !(L <= L_best + rise_allowed) && !near && halvings < opt_.max_halvings; ++halvings)
+        L = evaluate(ahead(acc_pv_, pv_, 0.5));
+      if (!(L <= L_best + rise_allowed) && opt_.max_halvings > 0) {
+        if (opt_.max_newton > 0) {
+          newton = true;
+          factor = 1;
+        } else {
+          // Where the last accepted step already moved every parameter by less than the
+          // tolerance, the values have settled and the rise is the -2LL's own roughness there.
+          res_.converged = last_rel < opt_.param_tolerance;
+          res_.message = std::string(res_.converged ? "parameters settled; " : "not converged: ") +
+                         "the next population step raised the Laplace -2LL (to " + significant(L, 8) +
+                         ", lowest so far " + significant(L_best, 8) + ") even when halved " + std::to_string(halvings) +
+                         " times; the last accepted values are reported";
+          pv_ = acc_pv_;
+          restore();
+          break;
+        }
+      } else {
+        settled = std::abs(L - L_acc) < slack && change(acc_pv_, pv_) < opt_.param_tolerance;
+      }
     }
-    const double rel = change(acc_pv, pv);
+    if (newton) {
+      pv_ = acc_pv_;  // (e) starts from the accepted values and their states
+      restore();
+      if (static_cast<int>(std::count(res_.step_newton.begin(), res_.step_newton.end(), 1)) >= opt_.max_newton) {
+        res_.message = "not converged: Newton step limit (" + std::to_string(opt_.max_newton) + ")";
+        pv_ = acc_pv_;
+        restore();
+        break;
+      }
+      const NewtonOutcome o = newton_step(L_acc, slack, rise_allowed);
+      if (!o.moved) {
+        res_.converged = o.converged;
+        if (!o.note.empty()) res_.message = std::string(o.converged ? "" : "not converged: ") + o.note;
+        break;
+      }
+      L = o.L;
+      halvings = o.backtracks;
+      settled = o.converged;
+      res_.converged = false;  // until a Newton step settles
+    }
+    const double rel = change(acc_pv_, pv_);
     last_rel = rel;
-    res.m2ll_trace.push_back(L);
-    res.step_halvings.push_back(halvings);
-    res.step_extrapolation.push_back(factor);
-    res.outer_wall_s.push_back(seconds_since(t_iter));
-    res.outer_iterations = outer;
-    if (opt.on_iteration) opt.on_iteration(outer, L, rel, factor, halvings, res.outer_wall_s.back());
-    // Changes of -2LL below the slack are below the resolution of the modes (see above).
-    const bool settled = std::abs(L - L_acc) < slack && rel < opt.param_tolerance;
+    res_.m2ll_trace.push_back(L);
+    res_.step_halvings.push_back(halvings);
+    res_.step_extrapolation.push_back(factor);
+    res_.step_newton.push_back(newton ? 1 : 0);
+    res_.outer_wall_s.push_back(seconds_since(t_iter));
+    res_.outer_iterations = outer;
+    if (opt_.on_iteration) opt_.on_iteration(outer, L, rel, factor, halvings, res_.outer_wall_s.back());
     L_acc = L;
     L_best = std::min(L_best, L);
-    acc_pv = pv;
+    acc_pv_ = pv_;
     snapshot();
+    if (settled && !newton && opt_.max_newton > 0) {
+      // The alternation has settled at its fixed point; (e) checks the gradient of the Laplace
+      // -2LL there and moves on to its minimum if that lies elsewhere. Converged already if the
+      // outer iteration limit leaves no room for the check.
+      res_.converged = true;
+      newton = true;
+      settled = false;
+    }
     if (settled) {
-      res.converged = true;
+      res_.converged = true;
       break;
     }
     checkpoint(false);
   }
   checkpoint(true);  // the loop's end: a resume only recomputes the outputs
-  // Standard errors at the reported values and modes.
+  outputs();
+  return res_;
+}
+
+// The result at the reported values and modes: standard errors from the model linearised
+// there, the sds and correlations of Omega by the delta method, per-patient outputs.
+void PopulationFit::outputs() {
   relinearise();
-  if (!lin.empty()) res.m2ll_linearised = standard_errors(x_of(pv));
-  res.beta.assign(pv.beta.data(), pv.beta.data() + B);
-  res.phi.assign(pv.phi.data(), pv.phi.data() + F);
-  res.omega.assign(pv.omega.data(), pv.omega.data() + R);
-  res.sigma = pv.sigma;
-  res.beta_se.assign(se_gamma.begin(), se_gamma.begin() + B);
-  res.phi_se.assign(se_gamma.begin() + B, se_gamma.end());
-  res.omega_se.resize(R);
-  for (Eigen::Index j = 0; j < R; ++j) {
-    res.omega_se[j] = pv.omega(j) * se_x[j];
-    if (std::log(pv.omega(j)) < kLnOmegaLo + 1e-3) {  // on the boundary: no curvature to read a SE from
+  if (!lin_.empty()) {
+    standard_errors(x_of(pv_));
+    const Vec th = theta_of(pv_);
+    const Vec gm = th.head(G_);
+    res_.m2ll_linearised = linearised_m2ll_mat(lin_, sh_.cov(pv_.lx), pv_.sigma, static_cast<int>(G_), nullptr, nullptr,
+                                               &hold_, &gm);
+  }
+  PopulationResult& res = res_;
+  as_vectors(pv_, res.beta, res.phi, res.omega, res.omega_corr);
+  const Vec sd = Eigen::Map<const Vec>(res.omega.data(), R_);
+  const RowMat W = sh_.cov(pv_.lx);
+  res.omega_cov.assign(W.data(), W.data() + W.size());
+  res.omega_corr_se.assign(static_cast<size_t>(R_ * R_), kNaN);
+  // Delta method: derivatives of (sd_j, corr_jk) in lx by central differences of the closed form.
+  const Eigen::Index S = sh_.size(), Q = R_ + static_cast<Eigen::Index>(sh_.off.size());
+  auto derived = [&](const Vec& lx) {
+    Vec s;
+    Mat c;
+    sh_.sd_corr(lx, s, c);
+    Vec q(Q);
+    q.head(R_) = s;
+    for (size_t m = 0; m < sh_.off.size(); ++m) q(R_ + static_cast<Eigen::Index>(m)) = c(sh_.off[m].first, sh_.off[m].second);
+    return q;
+  };
+  Mat D(Q, S);
+  for (Eigen::Index k = 0; k < S; ++k) {
+    Vec up = pv_.lx, dn = pv_.lx;
+    up(k) += 1e-6, dn(k) -= 1e-6;
+    D.col(k) = (derived(up) - derived(dn)) / 2e-6;
+  }
+  const Mat Cq = D * cov_x_.topLeftCorner(S, S) * D.transpose();
+  res.omega_se.resize(R_);
+  for (Eigen::Index j = 0; j < R_; ++j) {
+    res.omega_se[j] = Cq(j, j) > 0 ? std::sqrt(Cq(j, j)) : kNaN;
+    if (pv_.lx(j) < kLnOmegaLo + 1e-3) {  // on the boundary: no curvature to read a SE from
       res.omega_se[j] = kNaN;
-      res.message += (res.message.empty() ? "" : "; ") + opt.random_names[j] +
+      res.message += (res.message.empty() ? "" : "; ") + opt_.random_names[j] +
                      ": random-effect sd at its lower limit 1e-4 (no between-patient variation found)";
     }
   }
-  for (Eigen::Index k = 0; k < G; ++k)
-    if (!lin.empty() && std::isnan(se_gamma[k]))
-      res.message += (res.message.empty() ? "" : "; ") + (k < B ? opt.beta_names[k] : opt.shared_names[k - B]) +
+  for (size_t m = 0; m < sh_.off.size(); ++m) {
+    const Eigen::Index q = R_ + static_cast<Eigen::Index>(m), j = sh_.off[m].first, k = sh_.off[m].second;
+    res.omega_corr_se[j * R_ + k] = res.omega_corr_se[k * R_ + j] = Cq(q, q) > 0 ? std::sqrt(Cq(q, q)) : kNaN;
+  }
+  for (Eigen::Index k = 0; k < G_; ++k)
+    if (!lin_.empty() && std::isnan(se_gamma_[k]))
+      res.message += (res.message.empty() ? "" : "; ") + (k < B_ ? opt_.beta_names[k] : opt_.shared_names[k - B_]) +
                      ": no information in the readings (held at its start, no standard error)";
-  res.sigma_se = sigma_known ? 0.0 : pv.sigma * se_x[R];
-  res.gamma_cov = cov;
-  Mat etas(0, R);
-  res.patients.resize(N);
-  for (size_t i = 0; i < N; ++i) {
-    PatientState& s = st[i];
+  res.sigma = pv_.sigma;
+  res.beta_se.assign(se_gamma_.begin(), se_gamma_.begin() + B_);
+  res.phi_se.assign(se_gamma_.begin() + B_, se_gamma_.end());
+  res.sigma_se = sigma_known_ ? 0.0 : pv_.sigma * se_x_.back();
+  res.gamma_cov = cov_;
+  Mat etas(0, R_);
+  res.patients.resize(N_);
+  for (size_t i = 0; i < N_; ++i) {
+    PatientState& s = st_[i];
     PopulationPatientResult& out = res.patients[i];
     out.status = s.used ? s.status : FitStatus::Failed;
     out.message = s.message;
     out.simulations = s.sims;
     res.simulations += s.sims;
-    out.eta.assign(R, kNaN);
+    out.eta.assign(R_, kNaN);
     out.psi = out.eta_se = out.eta;
     if (!s.used || s.r.empty()) continue;
     const Eigen::Index n = static_cast<Eigen::Index>(s.r.size());
     const Eigen::Map<const Vec> r(s.r.data(), n);
-    const auto [A, H] = at_mode(s, pv);
-    const Mat Hi = H.ldlt().solve(Mat::Identity(R, R));
-    for (Eigen::Index j = 0; j < R; ++j) {
+    const auto [A, H] = at_mode(s, pv_);
+    const Mat Hi = H.ldlt().solve(Mat::Identity(R_, R_));
+    for (Eigen::Index j = 0; j < R_; ++j) {
       out.eta[j] = s.eta(j);
       out.psi[j] = s.psi(j);
       out.eta_se[j] = std::sqrt(Hi(j, j));
@@ -761,17 +1114,17 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     out.rmse_mmHg = std::sqrt(out.rss / n);
     res.n_obs += out.n;
     ++res.n_patients_used;
-    etas.conservativeResize(etas.rows() + 1, R);
+    etas.conservativeResize(etas.rows() + 1, R_);
     etas.row(etas.rows() - 1) = s.eta.transpose();
   }
-  res.shrinkage.assign(R, kNaN);
+  res.shrinkage.assign(R_, kNaN);
   if (etas.rows() > 1)
-    for (Eigen::Index j = 0; j < R; ++j) {
+    for (Eigen::Index j = 0; j < R_; ++j) {
       const Vec c = etas.col(j).array() - etas.col(j).mean();
-      res.shrinkage[j] = 1 - std::sqrt(c.squaredNorm() / (etas.rows() - 1)) / pv.omega(j);
+      res.shrinkage[j] = 1 - std::sqrt(c.squaredNorm() / (etas.rows() - 1)) / sd(j);
     }
-  res.n_params = static_cast<int>(G + R + (sigma_known ? 0 : 1));
-  res.m2ll = res.n_patients_used > 0 ? laplace_m2ll(st, pv) : kNaN;
+  res.n_params = static_cast<int>(G_ + X_);
+  res.m2ll = res.n_patients_used > 0 ? laplace_m2ll(st_, pv_) : kNaN;
   const double k = res.n_params, n = res.n_obs;
   res.aic = res.m2ll + 2 * k;
   res.aicc = n - k - 1 > 0 ? res.aic + 2 * k * (k + 1) / (n - k - 1) : kNaN;
@@ -781,16 +1134,23 @@ PopulationResult fit_population(const std::vector<PopulationPatient>& patients, 
     if (res.converged)
       res.message = "converged after " + std::to_string(res.outer_iterations) + " outer iterations";
     else if (notes.rfind("not converged", 0) != 0 && notes.rfind("too few", 0) != 0)
-      res.message = "not converged: outer iteration limit (" + std::to_string(opt.max_outer) + ")";
+      res.message = "not converged: outer iteration limit (" + std::to_string(opt_.max_outer) + ")";
     else
       res.message.clear();
     if (!notes.empty()) res.message += (res.message.empty() ? "" : "; ") + notes;
   }
-  const size_t excluded = N - static_cast<size_t>(res.n_patients_used);
+  const size_t excluded = N_ - static_cast<size_t>(res.n_patients_used);
   if (excluded > 0) res.message += "; " + std::to_string(excluded) + " patient(s) excluded";
-  res.wall_s = seconds_since(t_start);
-  return res;
+  res.wall_s = seconds_since(t_start_);
 }
+
+}  // namespace
+
+PopulationResult fit_population(const std::vector<PopulationPatient>& patients, const PopulationOptions& opt) {
+  PopulationFit fit(patients, opt);
+  return fit.run();
+}
+
 
 double chi2_survival(double x, int df) {
   if (df < 1) throw InputError("df=" + std::to_string(df) + ": must be >= 1");

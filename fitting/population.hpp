@@ -8,7 +8,8 @@
 //   psi_i = X_i beta + eta_i      log of the R random-effect parameters; X_i (R x B) the patient's
 //                                 covariate design (rows: one per random parameter), beta (B)
 //   phi                           log of the F shared parameters (fixed effects, the same for all)
-//   eta_i ~ N(0, Omega)           Omega = diag(omega_1^2 .. omega_R^2)
+//   eta_i ~ N(0, Omega)           Omega = diag(omega_1^2 .. omega_R^2), or with correlations
+//                                 within blocks of random effects (PopulationOptions::omega_block)
 //   y_i = f_i(exp psi_i, exp phi) + eps_i,   eps_i ~ N(0, sigma^2 I)   (additive, mmHg)
 //
 // Algorithm (alternating until the objective and the parameters settle):
@@ -26,7 +27,10 @@
 //         sum_i [ n_i ln(2 pi sigma^2) + RSS_i/sigma^2 + eta_i' Omega^-1 eta_i + ln|Omega|
 //                 + ln|A_i'A_i/sigma^2 + Omega^-1| ]
 //       at the modes; gamma is its generalised-least-squares solution for given variances, so
-//       only ln omega_j and ln sigma are searched (NLopt BOBYQA), without any simulation.
+//       only Omega and ln sigma are searched (NLopt BOBYQA), without any simulation. Omega =
+//       L L' with L lower triangular: the logs of L's diagonal (for a diagonal Omega the ln
+//       omega_j) and L's entries below it within a block (zero elsewhere: a block-diagonal Omega
+//       has a Cholesky factor of the same pattern), so every searched point is a valid Omega.
 //   (c) safeguard: the modes are recomputed at the new values and the Laplace objective there
 //       (above) is compared with the lowest accepted so far; while it is higher by more than one
 //       unit (plus the modes' precision), the step is halved toward the accepted values (beta,
@@ -40,18 +44,32 @@
 //       1/(1 - lambda) times the plain one (within [0.2, 5]; Aitken's rule): longer when it
 //       creeps, shorter when it oscillates. If (c) finds that it raises -2LL by more than it
 //       allows, the plain step is tried instead.
+//   (e) direct minimisation near the optimum: the alternation's fixed point is not exactly the
+//       Laplace minimum (the linearised step leaves out how A_i moves with the population
+//       values), so close to it the plain step may raise the Laplace -2LL. When a step that (c)
+//       rejects is shorter than kNewtonSE standard errors (or the halvings ran out), and once
+//       the alternation has settled (to check its fixed point), the fit switches to Newton
+//       steps on the Laplace -2LL itself: its gradient by central differences
+//       (half a standard error each way, every difference a pass (a) from the warm start), the
+//       Hessian of the linearised model (2 Cov(gamma)^-1 and the profiled Hessian of the
+//       variance parameters), a backtracking line search (Armijo), and a convergence test on
+//       the step in standard errors (below param_tolerance) and the predicted decrease (below
+//       the objective's resolution). No halving happens there.
 //   Stopped when the Laplace -2LL changes by less than ll_tolerance plus the modes' precision
 //   (kModeTolerance per patient) and every parameter by less than param_tolerance of its
 //   standard error. The reported values, modes and -2LL are those
 //   of the last accepted outer iteration; the standard errors are computed at its modes.
-// Uncertainty: Cov(gamma) = (sum_i M_i' V_i^-1 M_i)^-1 (GLS, at the ML variances); ln omega and
-// ln sigma from the inverse of half the numerical Hessian of the profiled -2LL.
+// Uncertainty: Cov(gamma) = (sum_i M_i' V_i^-1 M_i)^-1 (GLS, at the ML variances); the
+// variance parameters (L's entries, ln sigma) from the inverse of half the numerical Hessian of
+// the profiled -2LL, the sds omega_j = sqrt(Omega_jj) and the correlations by the delta method.
 //
 // Processes (MPI ranks): with PopulationOptions::comm every process runs fit_population on the
-// same patients and options; each evaluates the modes of the patients it owns (index % size ==
-// rank, models built only there), and after every pass (a) all processes receive every
-// patient's mode, residuals and Jacobian (bit-exact), so they take the same steps (b) and (c)
-// and return the same result as one process.
+// same patients and options; inside every pass (a) the patients are handed out on demand
+// (PopulationComm::work: the cohort runner's sources, fitting/cohort_runner.hpp), each process
+// builds the model of a patient the first time it gets it, and after the pass all processes
+// receive every patient's mode, residuals and Jacobian (bit-exact), so they take the same steps
+// and return the same result as one process, whatever the rank and thread counts: a mode
+// depends only on the patient and the population values, not on who computed it.
 //
 // Any patient whose model fails at the start is excluded (status 2 with the reason, counted);
 // one failing later keeps its last mode. The rest of the population is unaffected.
@@ -68,6 +86,8 @@
 #include "fitting/problem.hpp"
 
 namespace cvsid::fitting {
+
+class WorkSource;  // fitting/cohort_runner.hpp
 
 // One patient as the population fit sees it. eval: at the log parameters (the R random ones,
 // then the F shared ones) the residuals r = model - data (mmHg, measured readings only) and
@@ -93,9 +113,13 @@ class PopulationComm {
   virtual ~PopulationComm() = default;
   virtual int rank() const = 0;
   virtual int size() const = 0;
-  // On entry records[i] holds patient i's record for the patients this process owns (i % size
-  // == rank) and is empty for the others; on return every process holds every record.
+  // On entry records[i] holds patient i's record for the patients this process evaluated in
+  // the pass and is empty for the others; on return every process holds every record.
   virtual void share(std::vector<std::vector<char>>& records) = 0;
+  // The patients `pending` (the same list on every process) handed out on demand over the
+  // processes for one pass (a): rank 0 serves the list, the others ask it. Collective: every
+  // process runs the pass on its source, then calls share().
+  virtual std::unique_ptr<WorkSource> work(std::vector<std::size_t> pending) = 0;
   // Rank 0's bytes to every process.
   virtual void broadcast(std::vector<char>& bytes) = 0;
 };
@@ -105,11 +129,13 @@ class PopulationComm {
 struct PopulationCheckpoint {
   int outer_iterations = 0;
   std::vector<double> beta, phi, omega;  // (B), (F), (R): omega the sds
+  std::vector<double> omega_corr;        // (R x R) correlations of the random effects; empty: diagonal
   double sigma = 0;                      // mmHg
   std::vector<double> eta;               // (N x R) row-major; NaN for excluded patients
   std::vector<double> m2ll_trace, outer_wall_s;
   std::vector<int> step_halvings;
   std::vector<double> step_extrapolation;
+  std::vector<int> step_newton;          // 1 where the iteration was a Newton step on the Laplace -2LL (e)
   std::vector<double> last_step;         // the last population step in standard errors (extrapolation)
   bool finished = false;                 // the fit had ended (converged or not): only its outputs remain
   bool converged = false;
@@ -123,6 +149,10 @@ struct PopulationOptions {
   std::vector<double> beta0;              // (B) start of beta (log units)
   std::vector<double> phi0;               // (F) start of phi (log of the shared values)
   std::vector<double> omega0;             // (R) start of the random-effect sds (log units); > 0
+  // (R) or empty: random effects with the same block number are correlated (their block of
+  // Omega estimated in full, the correlations starting at 0); empty or all numbers different:
+  // Omega diagonal.
+  std::vector<int> omega_block;
   double sigma = 0;                       // > 0: known residual sd (mmHg); 0: estimated
   double sigma0 = 5;                      // start of the estimated residual sd (mmHg)
   // Individual log parameters are kept within psi_lo..psi_hi (R each; the model's range).
@@ -133,6 +163,7 @@ struct PopulationOptions {
   double param_tolerance = 1e-2;          // |change| / standard error of every parameter to stop
   int max_halvings = 5;                   // step (c); 0: every population step is taken whole
   bool extrapolate = true;                // step (d)
+  int max_newton = 8;                     // Newton steps of (e); 0: the alternation only (halvings until they run out)
   int threads = 1;                        // worker threads of this process
   PopulationComm* comm = nullptr;         // null: one process
   // Continue from this checkpoint instead of beta0/phi0/omega0/sigma0 and the zero modes (with
@@ -180,15 +211,18 @@ struct PopulationResult {
   std::vector<double> beta, beta_se;                   // (B)
   std::vector<double> phi, phi_se;                     // (F) log shared values
   std::vector<double> omega, omega_se;                 // (R) random-effect sds (log units) and their se
+  std::vector<double> omega_cov;                       // (R, R) Omega, row-major
+  std::vector<double> omega_corr, omega_corr_se;       // (R, R) correlations; se NaN where not estimated
   double sigma = 0, sigma_se = 0;                      // residual sd (mmHg); se 0 when known
   std::vector<double> gamma_cov;                       // (B+F, B+F) covariance of (beta, phi)
   double m2ll = 0, aic = 0, aicc = 0, bic = 0;         // at the estimate
   int n_params = 0, n_obs = 0, n_patients_used = 0;
   std::vector<double> shrinkage;                       // (R) 1 - sd(eta_hat) / omega
-  double m2ll_linearised = 0;                          // linearised -2LL (step b) at the final modes
+  double m2ll_linearised = 0;                          // linearised -2LL (step b) at the final modes and values
   std::vector<double> m2ll_trace;                      // Laplace -2LL after each outer iteration
   std::vector<int> step_halvings;                      // halvings of each outer iteration's step (c)
   std::vector<double> step_extrapolation;              // factor of each outer iteration's step (d), 1: none
+  std::vector<int> step_newton;                        // 1 where the iteration was a Newton step (e), 0: (b)-(d)
   std::vector<double> outer_wall_s;                    // wall time of each outer iteration, s
   std::vector<PopulationPatientResult> patients;       // (N) in input order
   long simulations = 0;
@@ -201,13 +235,17 @@ struct LinearisedPatient {
   std::vector<double> w, M, A;
   int n = 0;
 };
-// -2LL of the linearised model (header comment) at the variances omega (R sds) and sigma,
+// -2LL of the linearised model (header comment) at the variances omega (R sds; Omega diagonal) and sigma,
 // with gamma at its GLS solution (written to *gamma, its covariance to *cov when non-null). A
 // coefficient without information (its columns of M all ~0) is held at (*hold)[k] (0 if null),
 // its covariance row and column NaN.
 double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
                        int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr,
                        const std::vector<double>* hold = nullptr);
+// The same for a full Omega (R x R, row-major).
+double linearised_m2ll_cov(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega_cov, double sigma,
+                           int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr,
+                           const std::vector<double>* hold = nullptr);
 
 // A Problem (fitting/problem.hpp) as a PatientModel: log_p are the values of the model
 // parameters `params` (random ones first, then shared), the others are those of p (the full

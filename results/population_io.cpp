@@ -33,6 +33,8 @@ void write_population(File& f, const PopulationTable& t) {
   need(t.outer_wall_s.size(), t.m2ll_trace.size(), "outer_wall_s");
   need(t.step_halvings.size(), t.m2ll_trace.size(), "step_halvings");
   need(t.step_extrapolation.size(), t.m2ll_trace.size(), "step_extrapolation");
+  need(t.step_newton.size(), t.m2ll_trace.size(), "step_newton");
+  for (const auto* v : {&t.omega_matrix, &t.omega_correlation, &t.omega_correlation_se}) need(v->size(), R * R, "omega matrix");
   for (const auto* v : {&t.candidate_m2ll, &t.candidate_aic, &t.candidate_aicc, &t.candidate_bic}) need(v->size(), C, "candidates");
   for (const auto* v : {&t.candidate_n_params, &t.candidate_n_obs}) need(v->size(), C, "candidates");
   need(t.candidate_message.size(), C, "candidate_message");
@@ -76,11 +78,16 @@ void write_population(File& f, const PopulationTable& t) {
   f.write_doubles(kG + "/omega_ci95_low", t.omega_ci95_low);
   f.write_doubles(kG + "/omega_ci95_high", t.omega_ci95_high);
   f.write_doubles(kG + "/shrinkage", t.shrinkage);
+  f.write_attr_string(kG, "omega_structure", t.omega_structure);
+  f.write_doubles(kG + "/omega_matrix", t.omega_matrix, {R, R});
+  f.write_doubles(kG + "/omega_correlation", t.omega_correlation, {R, R});
+  f.write_doubles(kG + "/omega_correlation_se", t.omega_correlation_se, {R, R});
   f.write_doubles(kG + "/sigma_mmHg", {t.sigma, t.sigma_se, t.sigma_ci95_low, t.sigma_ci95_high});
   f.write_doubles(kG + "/m2ll_trace", t.m2ll_trace);
   f.write_doubles(kG + "/outer_wall_s", t.outer_wall_s);
   f.write_ints(kG + "/step_halvings", t.step_halvings);
   f.write_doubles(kG + "/step_extrapolation", t.step_extrapolation);
+  f.write_ints(kG + "/step_newton", t.step_newton);
 
   const std::string pg = kG + "/patients";
   f.write_strings(pg + "/patient_id", t.patient_id);
@@ -153,6 +160,8 @@ void write_population_checkpoint(File& f, const std::string& settings_hash, std:
   f.write_doubles(g + "/beta", t.beta);
   f.write_doubles(g + "/phi", t.phi);
   f.write_doubles(g + "/omega", t.omega);
+  if (!t.omega_corr.empty()) f.write_doubles(g + "/omega_corr", t.omega_corr, {t.omega.size(), t.omega.size()});
+  if (!t.step_newton.empty()) f.write_ints(g + "/step_newton", t.step_newton);
   f.write_doubles(g + "/eta", t.eta, {t.n_patients, t.omega.size()});
   f.write_doubles(g + "/m2ll_trace", t.m2ll_trace);
   f.write_doubles(g + "/outer_wall_s", t.outer_wall_s);
@@ -188,6 +197,8 @@ std::optional<PopulationCheckpointTable> read_population_checkpoint(const File& 
     t.beta = f.read_doubles(g + "/beta").data;
     t.phi = f.read_doubles(g + "/phi").data;
     t.omega = f.read_doubles(g + "/omega").data;
+    if (f.exists(g + "/omega_corr")) t.omega_corr = f.read_doubles(g + "/omega_corr").data;
+    if (f.exists(g + "/step_newton")) t.step_newton = f.read_ints(g + "/step_newton").data;
     const auto eta = f.read_doubles(g + "/eta");
     t.eta = eta.data;
     t.n_patients = eta.dims.empty() ? 0 : eta.dims[0];

@@ -17,8 +17,9 @@
 namespace cvsid::results {
 
 // 2: m2ll_trace holds the Laplace objective at each accepted outer iteration (1: the linearised
-// step's), step_halvings and step_extrapolation added.
-inline constexpr std::int64_t kPopulationVersion = 2;
+// step's), step_halvings and step_extrapolation added. 3: omega_matrix, omega_correlation (+ se),
+// the attribute omega_structure and step_newton added.
+inline constexpr std::int64_t kPopulationVersion = 3;
 
 struct PopulationTable {
   // attributes
@@ -33,10 +34,13 @@ struct PopulationTable {
   std::vector<double> theta_cov;                                              // (T, T)
   std::vector<std::string> random_names;                                      // (R)
   std::vector<double> omega, omega_se, omega_ci95_low, omega_ci95_high, shrinkage;  // (R)
+  std::string omega_structure = "diagonal";                                   // "diagonal" | "full" | "block"
+  std::vector<double> omega_matrix, omega_correlation, omega_correlation_se;  // (R, R) row-major
   double sigma = 0, sigma_se = 0, sigma_ci95_low = 0, sigma_ci95_high = 0;    // mmHg
   std::vector<double> m2ll_trace, outer_wall_s;                               // (iterations)
   std::vector<std::int64_t> step_halvings;                                    // (iterations)
   std::vector<double> step_extrapolation;                                     // (iterations)
+  std::vector<std::int64_t> step_newton;                                      // (iterations) 1: Newton step
   // patients (N)
   std::vector<std::string> patient_id, sex, patient_message;
   std::vector<double> age, rmse_mmHg;
@@ -70,12 +74,14 @@ void write_population(File& f, const PopulationTable& t);
 struct PopulationCheckpointTable {
   std::int64_t outer_iterations = 0;
   std::vector<double> beta, phi, omega;  // (B), (F), (R)
+  std::vector<double> omega_corr;        // (R, R) or empty (diagonal Omega)
   double sigma = 0;
   std::vector<double> eta;               // (N, R)
   std::size_t n_patients = 0;
   std::vector<double> m2ll_trace, outer_wall_s;
   std::vector<std::int64_t> step_halvings;
   std::vector<double> step_extrapolation, last_step;
+  std::vector<std::int64_t> step_newton;  // (iterations); older files: none (all 0)
   bool finished = false, converged = false;
   std::string message;
 };

@@ -328,6 +328,7 @@ TEST(Population, ExtrapolatedStepsConvergeWhereThePlainAlternationOscillates) {
   PopulationOptions o = saturating_options();
   o.param_tolerance = 1e-3;
   o.max_outer = 40;
+  o.max_newton = 0;  // both compare the alternation's fixed point, without step (e)
   const PopulationResult fast = fit_population(pts, o);
   ASSERT_TRUE(fast.converged) << fast.message;
   EXPECT_TRUE(std::any_of(fast.step_extrapolation.begin(), fast.step_extrapolation.end(), [](double f) { return f < 0.6; }));
@@ -343,6 +344,116 @@ TEST(Population, ExtrapolatedStepsConvergeWhereThePlainAlternationOscillates) {
   EXPECT_NEAR(fast.m2ll, slow.m2ll, 0.5);  // the plain iteration's -2LL swings by +-0.25
 }
 
+namespace {
+// y_j = E (1 - exp(-k t_j)), E = exp(psi_0), k = exp(psi_1): both random, readings from the rise
+// to the plateau, so each patient's data inform both.
+class RiseModel final : public PatientModel {
+ public:
+  explicit RiseModel(std::vector<double> y) : y_(std::move(y)) {}
+  static constexpr double kT[] = {0.25, 0.5, 1, 2, 4, 8};
+  bool eval(const std::vector<double>& p, std::vector<double>& r, std::vector<double>& jac, std::string&) const override {
+    r.clear();
+    jac.clear();
+    const double E = std::exp(p[0]), k = std::exp(p[1]);
+    for (size_t j = 0; j < y_.size(); ++j) {
+      const double e = std::exp(-k * kT[j]);
+      r.push_back(E * (1 - e) - y_[j]);
+      jac.push_back(E * (1 - e));        // d / d ln E
+      jac.push_back(E * e * k * kT[j]);  // d / d ln k
+    }
+    return true;
+  }
+
+ private:
+  std::vector<double> y_;
+};
+
+// N patients of RiseModel: (ln E, ln k) ~ N((0, 0), Omega), sds 0.3 and correlation 0.5, noise sd 0.02.
+std::vector<PopulationPatient> correlated_population(int N, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < N; ++i) {
+    const double z1 = z(rng), z2 = z(rng);
+    const double E = std::exp(0.3 * z1), k = std::exp(0.3 * (0.5 * z1 + std::sqrt(0.75) * z2));
+    std::vector<double> y;
+    for (double t : RiseModel::kT) y.push_back(E * (1 - std::exp(-k * t)) + 0.02 * z(rng));
+    pts.push_back({[y] { return std::make_unique<RiseModel>(y); }, {1, 0, 0, 1}});
+  }
+  return pts;
+}
+
+PopulationOptions correlated_options() {
+  PopulationOptions o;
+  o.random_names = {"E", "k"};
+  o.beta_names = {"E:intercept", "k:intercept"};
+  o.beta0 = {0.2, -0.2};
+  o.omega0 = {0.5, 0.5};
+  o.sigma0 = 0.05;
+  o.psi_lo = {-5, -5};
+  o.psi_hi = {5, 5};
+  o.param_tolerance = 1e-3;
+  o.ll_tolerance = 1e-6;
+  return o;
+}
+}  // namespace
+
+// Two random effects with sds 0.3 and correlation 0.5 (the truth of the simulation): with a full
+// Omega both sds and the correlation are recovered within their 95 % intervals, the sds within
+// 25 %; the diagonal fit of the same data is rejected by the likelihood-ratio test (df 1) and
+// reports no correlation.
+TEST(Population, CorrelatedRandomEffectsAreRecoveredWithAFullOmega) {
+  const auto pts = correlated_population(200, 20261222);
+  PopulationOptions o = correlated_options();
+  o.omega_block = {0, 0};
+  const PopulationResult r = fit_population(pts, o);
+  ASSERT_TRUE(r.converged) << r.message;
+  ASSERT_EQ(r.omega_corr.size(), 4u);
+  for (int j = 0; j < 2; ++j) {
+    EXPECT_NEAR(r.omega[j], 0.3, 1.96 * r.omega_se[j]) << j;
+    EXPECT_NEAR(r.omega[j], 0.3, 0.25 * 0.3) << j;
+    EXPECT_NEAR(r.omega_cov[j * 3], r.omega[j] * r.omega[j], 1e-12) << j;
+  }
+  EXPECT_NEAR(r.omega_corr[1], 0.5, 1.96 * r.omega_corr_se[1]);
+  EXPECT_GT(r.omega_corr_se[1], 0.01);
+  EXPECT_EQ(r.omega_corr[1], r.omega_corr[2]);
+  EXPECT_NEAR(r.omega_cov[1], r.omega_corr[1] * r.omega[0] * r.omega[1], 1e-12);
+  EXPECT_EQ(r.n_params, 6);  // 2 intercepts, 2 sds, 1 correlation, sigma
+  EXPECT_NEAR(r.sigma, 0.02, 0.003);
+  std::printf("omega %.3f (se %.3f), %.3f (se %.3f), correlation %.3f (se %.3f), sigma %.4f\n", r.omega[0],
+              r.omega_se[0], r.omega[1], r.omega_se[1], r.omega_corr[1], r.omega_corr_se[1], r.sigma);
+
+  o.omega_block.clear();
+  const PopulationResult d = fit_population(pts, o);
+  ASSERT_TRUE(d.converged) << d.message;
+  EXPECT_EQ(d.n_params, 5);
+  EXPECT_EQ(d.omega_corr[1], 0.0);
+  EXPECT_TRUE(std::isnan(d.omega_corr_se[1]));
+  EXPECT_LT(chi2_survival(d.m2ll - r.m2ll, 1), 0.05) << d.m2ll << " vs " << r.m2ll;
+}
+
+// The linearised -2LL with Omega given as a matrix equals the one with its sds when Omega is
+// diagonal, and changes with an off-diagonal element (the patients' A columns overlap).
+TEST(Population, LinearisedObjectiveOfAFullOmegaReducesToTheDiagonalOne) {
+  std::vector<LinearisedPatient> pts(3);
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> z(0.0, 1.0);
+  for (auto& p : pts) {
+    p.n = 4;
+    for (int k = 0; k < 4; ++k) {
+      p.w.push_back(z(rng));
+      p.M.push_back(1.0);
+      p.A.push_back(1.0 + 0.3 * z(rng));
+      p.A.push_back(0.5 * z(rng));
+    }
+  }
+  const double diag = linearised_m2ll(pts, {0.4, 0.7}, 0.5, 1);
+  EXPECT_NEAR(linearised_m2ll_cov(pts, {0.16, 0, 0, 0.49}, 0.5, 1), diag, 1e-12);
+  EXPECT_GT(std::abs(linearised_m2ll_cov(pts, {0.16, 0.14, 0.14, 0.49}, 0.5, 1) - diag), 1e-3);
+  EXPECT_NE(test_util::error_of([&] { linearised_m2ll_cov(pts, {0.16, 0, 0}, 0.5, 1); }).find("omega_cov: must be a square"),
+            std::string::npos);
+}
+
 TEST(Population, OptionsAreValidatedNamingTheField) {
   PopulationOptions o = linear_options();
   o.omega0 = {0.0};
@@ -356,6 +467,13 @@ TEST(Population, OptionsAreValidatedNamingTheField) {
   o = linear_options();
   o.max_halvings = -1;
   EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("max_halvings=-1: must be >= 0"), std::string::npos);
+  o = linear_options();
+  o.omega_block = {0, 0};
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("omega_block: 2 block numbers for 1 random-effect parameters"),
+            std::string::npos);
+  o = linear_options();
+  o.max_newton = -1;
+  EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("max_newton=-1: must be >= 0"), std::string::npos);
   o = linear_options();
   o.beta0 = {0.0, 1.0};
   EXPECT_NE(test_util::error_of([&] { o.validate(); }).find("beta0: one start value per population parameter (1)"),
@@ -508,6 +626,11 @@ TEST(PopulationCli, BadSettingsAreRefusedNamingTheFlag) {
       {"--random K2 --fixed K2", "cvsid: error: --fixed: K2 is already a random-effect parameter (--random)"},
       {"--random K2 --free K2", "cvsid: error: --free K2: not used with --population (use --random and --fixed)"},
       {"--random K2 --sigma -1", "cvsid: error: --sigma -1: must be >= 0 mmHg"},
+      {"--random K2 --omega bogus", "cvsid: error: --omega bogus: must be diagonal, full or block:A,B[;C,D]"},
+      {"--random K2 --omega 'block:K2,T1'", "cvsid: error: --omega block:K2,T1: T1 is not a random-effect parameter"},
+      {"--candidates 'K2 | k_w | k_v'", "cvsid: error: --candidates \"K2 | k_w | k_v\": expected RANDOM | SHARED (one '|')"},
+      {"--candidates ' | k_w'", "cvsid: error: --candidates \"| k_w\": at least one random-effect parameter before '|'"},
+      {"--candidates 'K2 | k_w; K2,k_w'", "cvsid: error: --candidates \"K2,k_w\": needs --random, or RANDOM | SHARED"},
   };
   for (const auto& c : cases) {
     const auto r = test_util::run_cvsid("fit --population" + cohort + out + " " + c.args, dir);
@@ -526,33 +649,41 @@ TEST(PopulationCli, BadSettingsAreRefusedNamingTheFlag) {
 }
 
 TEST(PopulationCli, CandidatesWriteTheSelectionTableAndTheChosenFit) {
-  // The bundled synthetic cohort (6 patients), beat readings of the first 20 s: two candidates,
-  // K2 random alone and with k_w shared; nested, so one likelihood-ratio test.
+  // The bundled synthetic cohort (6 patients), beat readings of the first 20 s: three candidates,
+  // K2 random alone, with k_w shared, and K2 and k_w both random and correlated (--omega full);
+  // each nested in the next, so three likelihood-ratio tests.
   const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_cli2";
   std::filesystem::remove_all(dir);
   const std::string out = (dir / "p.h5").string();
   const auto r = test_util::run_cvsid(std::string("--threads 2 fit --population --cohort '") + CVSID_SOURCE_DIR +
                                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --covariates 'K2: age' "
-                                          "--candidates 'K2; K2,k_w' --out '" + out + "'",
+                                          "--candidates 'K2; K2,k_w; K2,k_w |' --omega full --out '" + out + "'",
                                       dir);
   ASSERT_EQ(r.status, 0) << r.err;
   const auto f = results::File::open(out, results::Mode::ReadOnly);
-  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 2);  // docs/schema.md
+  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 3);  // docs/schema.md
   EXPECT_EQ(f.read_attr_int("/population", "n_patients"), 6);
-  EXPECT_EQ(f.read_strings("/population/selection/candidate"), (std::vector<std::string>{"K2", "K2,k_w"}));
+  const std::vector<std::string> names{"K2", "K2,k_w", "K2,k_w |"};
+  EXPECT_EQ(f.read_strings("/population/selection/candidate"), names);
   const auto m2ll = f.read_doubles("/population/selection/m2ll").data;
   const auto k = f.read_ints("/population/selection/n_params").data;
-  EXPECT_EQ(k, (std::vector<std::int64_t>{4, 5}));  // intercept, age, omega, sigma (+ k_w)
+  // K2's intercept and age term, omega, sigma; + k_w shared; or + k_w's intercept, omega and
+  // the correlation
+  EXPECT_EQ(k, (std::vector<std::int64_t>{4, 5, 7}));
   const auto aic = f.read_doubles("/population/selection/aic").data;
-  for (size_t c = 0; c < 2; ++c) EXPECT_NEAR(aic[c], m2ll[c] + 2 * k[c], 1e-9);
-  EXPECT_EQ(f.read_strings("/population/selection/lrt_smaller"), (std::vector<std::string>{"K2"}));
+  for (size_t c = 0; c < 3; ++c) EXPECT_NEAR(aic[c], m2ll[c] + 2 * k[c], 1e-9);
+  EXPECT_EQ(f.read_strings("/population/selection/lrt_smaller"), (std::vector<std::string>{"K2", "K2", "K2,k_w"}));
+  EXPECT_EQ(f.read_strings("/population/selection/lrt_larger"), (std::vector<std::string>{"K2,k_w", "K2,k_w |", "K2,k_w |"}));
+  EXPECT_EQ(f.read_ints("/population/selection/lrt_df").data, (std::vector<std::int64_t>{1, 3, 2}));
   const double stat = f.read_doubles("/population/selection/lrt_statistic").data.at(0);
   EXPECT_NEAR(stat, m2ll[0] - m2ll[1], 1e-9);
   EXPECT_NEAR(f.read_doubles("/population/selection/lrt_p_value").data.at(0), chi2_survival(std::max(stat, 0.0), 1), 1e-12);
-  const std::string chosen = f.read_attr_string("/population/selection", "chosen");
-  EXPECT_EQ(chosen, aic[0] <= aic[1] ? "K2" : "K2,k_w");
-  EXPECT_NEAR(f.read_attr_double("/population", "aic"), std::min(aic[0], aic[1]), 1e-9);
-  EXPECT_EQ(f.shape("/population/patients/individual"), (std::vector<std::size_t>{6, 1}));
+  const size_t best = std::min_element(aic.begin(), aic.end()) - aic.begin();
+  EXPECT_EQ(f.read_attr_string("/population/selection", "chosen"), names[best]);
+  EXPECT_NEAR(f.read_attr_double("/population", "aic"), aic[best], 1e-9);
+  const size_t R = best == 2 ? 2 : 1;
+  EXPECT_EQ(f.shape("/population/patients/individual"), (std::vector<std::size_t>{6, R}));
+  EXPECT_EQ(f.shape("/population/omega_correlation"), (std::vector<std::size_t>{R, R}));
   // readings: observed = the measured values, ipred - observed = the residuals (rmse per patient)
   const auto idx = f.read_ints("/population/readings/patient_index").data;
   const auto obs = f.read_doubles("/population/readings/observed").data;
@@ -582,7 +713,7 @@ TEST(PopulationCli, TwoMpiRanksGiveTheSingleProcessFile) {
   const auto a = results::File::open(one, results::Mode::ReadOnly), b = results::File::open(two, results::Mode::ReadOnly);
   const std::set<std::string> strings{"theta_names", "theta_kind", "theta_param", "theta_term", "random_names",
                                       "patient_id", "sex", "message", "kind"},
-      ints{"step_halvings", "status", "n_readings", "n_simulations", "patient_index"};
+      ints{"step_halvings", "step_newton", "status", "n_readings", "n_simulations", "patient_index"};
   size_t compared = 0;
   for (const std::string g : {"/population", "/population/patients", "/population/readings"}) {
     const auto names = a.list(g);
@@ -629,7 +760,11 @@ TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
   const auto iters = full.read_attr_int("/population", "outer_iterations");
   ASSERT_GE(iters, 2) << "the test needs a fit of two or more outer iterations";
   const std::vector<std::string> groups = full.list("/population_progress/candidate_0");
-  ASSERT_EQ(groups.size(), static_cast<size_t>(iters));  // iterations 1 .. iters-1, then the end
+  // Iterations 1 .. iters-1, iteration iters too when it was the alternation's last (its
+  // fixed point then checked by a Newton step that did not move), then the end.
+  const auto newton = full.read_ints("/population/step_newton").data;
+  ASSERT_EQ(newton.size(), static_cast<size_t>(iters));
+  ASSERT_EQ(groups.size(), static_cast<size_t>(iters) + (newton.back() == 0 ? 1 : 0));
   EXPECT_EQ(groups.back(), "iteration_" + std::string(iters < 10 ? "000" : "00") + std::to_string(iters) + "_end");
 
   // The .part a run killed after its first outer iteration leaves.
@@ -685,4 +820,70 @@ TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
   EXPECT_EQ(r5.status, 2) << r5.err;
   EXPECT_NE(r5.err.find("p.h5.part: --resume: settings differ: rtol"), std::string::npos) << r5.err;
   EXPECT_TRUE(std::filesystem::exists(part));  // left as it was
+}
+namespace {
+// y_j = exp(psi) t_j + c (j = 1..3): the patients' Jacobian exp(psi) t_j grows with the random
+// effect, so the Laplace objective's ln|A'A/sigma^2 + Omega^-1| moves with the population values
+// and the alternation's fixed point lies several -2LL units above the Laplace minimum.
+class ExpoModel final : public PatientModel {
+ public:
+  explicit ExpoModel(std::vector<double> y) : y_(std::move(y)) {}
+  bool eval(const std::vector<double>& p, std::vector<double>& r, std::vector<double>& jac, std::string&) const override {
+    r.clear();
+    jac.clear();
+    const double k = std::exp(p[0]);
+    for (size_t j = 0; j < y_.size(); ++j) {
+      const double t = 1.0 + j;
+      r.push_back(k * t + p[1] - y_[j]);
+      jac.push_back(k * t);
+      jac.push_back(1.0);
+    }
+    return true;
+  }
+
+ private:
+  std::vector<double> y_;
+};
+}  // namespace
+
+// 100 patients of ExpoModel, ln k ~ N(0, 0.6^2), c = 1, noise sd 0.3, started above the truth:
+// the alternation's steps toward its fixed point raise the Laplace -2LL by more than step (c)
+// allows, and halving them does not help (measured: "not converged" after 5 iterations, the
+// last step halved 5 times). The Newton steps on the Laplace -2LL (e) end converged, lower.
+TEST(Population, NewtonStepConvergesWhereTheHalvingsCannot) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 100; ++i) {
+    const double k = std::exp(0.6 * z(rng));
+    std::vector<double> y;
+    for (int j = 0; j < 3; ++j) y.push_back(k * (1.0 + j) + 1.0 + 0.3 * z(rng));
+    pts.push_back({[y] { return std::make_unique<ExpoModel>(y); }, {1.0}});
+  }
+  PopulationOptions o = linear_options();
+  o.beta0 = {0.8};
+  o.phi0 = {1.0};
+  o.omega0 = {0.5};
+  o.sigma0 = 0.5;
+  o.max_outer = 60;
+  o.param_tolerance = 1e-2;
+  o.ll_tolerance = 1e-2;
+  o.max_newton = 0;
+  const PopulationResult h = fit_population(pts, o);
+  EXPECT_FALSE(h.converged) << h.message;
+  EXPECT_EQ(h.message.rfind("not converged: the next population step raised the Laplace -2LL", 0), 0u) << h.message;
+  o.max_newton = 8;
+  const PopulationResult r = fit_population(pts, o);
+  ASSERT_TRUE(r.converged) << r.message;
+  EXPECT_LT(r.m2ll, h.m2ll - 1) << "the Newton steps did not find a lower Laplace -2LL";
+  ASSERT_EQ(r.step_newton.size(), r.m2ll_trace.size());
+  EXPECT_EQ(r.step_newton.back(), 1);
+  for (size_t k = 1; k < r.m2ll_trace.size(); ++k)
+    if (r.step_newton[k] == 1) {
+      EXPECT_LT(r.m2ll_trace[k], r.m2ll_trace[k - 1]) << k;  // the line search accepts only descent
+      EXPECT_LE(r.step_halvings[k], 4) << k;
+    }
+  EXPECT_NEAR(r.beta[0], 0.0, 1.96 * r.beta_se[0]);
+  EXPECT_NEAR(r.omega[0], 0.6, 1.96 * r.omega_se[0]);
+  EXPECT_NEAR(r.m2ll, r.m2ll_linearised, 1e-3);  // the FOCE-I identity at the final modes
 }

@@ -35,6 +35,7 @@ except ImportError as e:  # pragma: no cover - Debian's python3-h5py is a depend
 
 SCHEMA = "cvsid-results"
 SCHEMA_VERSION = 1
+Z95 = 1.959963984540054  # the 97.5 % normal quantile: 95 % intervals
 
 
 class SchemaError(ValueError):
@@ -473,8 +474,11 @@ def read_population(path):
     per patient: patient_id, age, sex, status, message, rmse_mmHg, n_readings and per random
     parameter P: P (individual estimate), P_eta, P_eta_se, P_pop, P_pop_lo, P_pop_hi),
     "readings" (patient_index, kind, time_s, observed, pred, ipred), "iterations" (one row per
-    outer iteration: m2ll, wall_s, halvings, extrapolation), "selection" and "lrt" (empty
-    without --candidates) — and "attrs" (the group's attributes, sigma_mmHg)."""
+    outer iteration: m2ll, wall_s, halvings, extrapolation, newton), "omega" (the random-effect
+    covariance matrix, rows and columns named by the random parameters), "correlations" (one row
+    per pair: param_a, param_b, correlation, se, ci95_low, ci95_high; se NaN where Omega is
+    diagonal there; population_version < 3: none), "selection" and "lrt" (empty without
+    --candidates) — and "attrs" (the group's attributes, sigma_mmHg)."""
     with _open(path, "/population") as f:
         g = f["/population"]
         theta = pd.DataFrame({"name": _strs(g["theta_names"]), "kind": _strs(g["theta_kind"]),
@@ -499,6 +503,20 @@ def read_population(path):
                                  "ipred": r["ipred"][()]})
         iterations = pd.DataFrame({"m2ll": g["m2ll_trace"][()], "wall_s": g["outer_wall_s"][()],
                                    "halvings": g["step_halvings"][()], "extrapolation": g["step_extrapolation"][()]})
+        iterations["newton"] = g["step_newton"][()] if "step_newton" in g else 0
+        if "omega_matrix" in g:
+            omega = pd.DataFrame(np.atleast_2d(g["omega_matrix"][()]), index=rn, columns=rn)
+            cor, cse = np.atleast_2d(g["omega_correlation"][()]), np.atleast_2d(g["omega_correlation_se"][()])
+        else:  # version < 3: a diagonal Omega
+            omega = pd.DataFrame(np.diag(g["omega"][()] ** 2), index=rn, columns=rn)
+            cor, cse = np.eye(len(rn)), np.full((len(rn), len(rn)), np.nan)
+        pairs = [(a, b) for a in range(len(rn)) for b in range(a)]
+        # Intervals on Fisher's z scale (atanh), as for any correlation, back-transformed.
+        z, zse = np.arctanh([cor[a, b] for a, b in pairs]), [cse[a, b] / (1 - cor[a, b] ** 2) for a, b in pairs]
+        correlations = pd.DataFrame({"param_a": [rn[a] for a, _ in pairs], "param_b": [rn[b] for _, b in pairs],
+                                     "correlation": [cor[a, b] for a, b in pairs], "se": [cse[a, b] for a, b in pairs],
+                                     "ci95_low": np.tanh(z - Z95 * np.asarray(zse, dtype=float)),
+                                     "ci95_high": np.tanh(z + Z95 * np.asarray(zse, dtype=float))})
         selection, lrt = pd.DataFrame(), pd.DataFrame()
         if "selection" in g:
             s = g["selection"]
@@ -513,4 +531,5 @@ def read_population(path):
         attrs = {k: _attr(g, k) for k in g.attrs.keys()}
         attrs["sigma_mmHg"], attrs["sigma_se"] = (float(v) for v in g["sigma_mmHg"][()][:2])
         return {"theta": theta, "random": random, "patients": patients, "readings": readings,
-                "iterations": iterations, "selection": selection, "lrt": lrt, "attrs": attrs}
+                "iterations": iterations, "omega": omega, "correlations": correlations, "selection": selection,
+                "lrt": lrt, "attrs": attrs}

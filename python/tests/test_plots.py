@@ -197,6 +197,11 @@ def test_population_frames_and_figures(tmp_path):
     # one row per outer iteration, ending at the reported -2LL (docs/schema.md)
     assert len(pop["iterations"]) == pop["attrs"]["outer_iterations"]
     assert pop["iterations"]["m2ll"].iloc[-1] == pytest.approx(pop["attrs"]["m2ll"], abs=1e-9)
+    assert set(pop["iterations"]["newton"]) <= {0, 1}
+    # one random effect: Omega is omega^2, no correlation to report (population_version 3)
+    assert pop["attrs"]["population_version"] == 3 and pop["attrs"]["omega_structure"] == "diagonal"
+    assert pop["omega"].loc["K2", "K2"] == pytest.approx(pop["random"]["omega"].iloc[0] ** 2, rel=1e-12)
+    assert len(pop["correlations"]) == 0
     # individual estimate = population value x exp(eta)
     p = pop["patients"]
     assert (p["K2"] / p["K2_pop"]).tolist() == pytest.approx(list(np.exp(p["K2_eta"])), rel=1e-9)
