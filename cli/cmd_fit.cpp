@@ -306,6 +306,9 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--omega", a->omega,
                   "--population: correlations of the random effects: diagonal (default: none), full (every pair), or "
                   "block:K2,k_w;T1,K1 (within each block)");
+  sub->add_flag("--laplace-check", a->laplace_check,
+                "--population: once the alternation has settled, Newton steps on the Laplace -2LL move its fixed point to "
+                "the Laplace minimum (2 model runs per patient and population parameter at least; fitting/README.md)");
   sub->callback([a, sub, &common] {
     std::vector<std::string> given;
     for (const CLI::Option* o : sub->get_options())

@@ -203,6 +203,7 @@ fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitA
   B = o.beta_names.size();
   for (int k : s.shared) o.shared_names.push_back(rs.table[k].name), o.phi0.push_back(std::log(rs.p0[k]));
   o.omega_block = s.omega_block;
+  o.newton_check = a.laplace_check;
   o.sigma = a.sigma;
   o.threads = threads;
   o.comm = comm;
@@ -457,6 +458,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       << "\npopulation = true\nrandom = " << studies::toml_quoted(a.random) << "\nfixed = " << studies::toml_quoted(a.fixed)
       << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
       << "\nomega = " << studies::toml_quoted(a.omega.empty() ? "diagonal" : a.omega)
+      << "\nlaplace_check = " << (a.laplace_check ? "true" : "false")
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
       << "\nintegrator = \"" << to_string(rs.integrator) << "\"\nrtol = " << shortest(rs.co.rtol)
       << "\natol = " << shortest(rs.co.atol) << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")

@@ -53,7 +53,7 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates", "omega"});
+                  "covariates", "candidates", "omega", "laplace_check"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -83,7 +83,7 @@ FitArgs read_fit_config(const std::string& path) {
   a.max_iterations = static_cast<int>(rd.integer(t, "max_iterations", "max_iterations", a.max_iterations, 1, 1000000));
   a.threads = static_cast<int>(rd.integer(t, "threads", "threads", a.threads, 1, 1024));
   for (auto [key, flag] : {std::pair{"global", &a.global}, std::pair{"profile", &a.profile}, std::pair{"resume", &a.resume},
-                            std::pair{"population", &a.population}})
+                            std::pair{"population", &a.population}, std::pair{"laplace_check", &a.laplace_check}})
     if (const toml::node* n = t.get(key)) {
       if (!n->is_boolean()) rd.fail(n, key, "must be true or false");
       *flag = *n->value<bool>();
@@ -135,7 +135,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
   CVSID_FLAG("--warm-start", warm_pilots)
   CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)
-  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates) CVSID_FLAG("--omega", omega)
+  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates) CVSID_FLAG("--omega", omega) CVSID_FLAG("--laplace-check", laplace_check)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

@@ -41,6 +41,8 @@ struct FitArgs {
   std::string random, fixed, covariates, candidates;
   // --omega diagonal | full | block:K2,k_w[;T1,K1]: which random effects are correlated.
   std::string omega = "diagonal";
+  // --laplace-check: Newton steps on the Laplace -2LL from the alternation's fixed point.
+  bool laplace_check = false;
 };
 
 // --warm-start / warm_start: "none" -> 0, "pilot" -> kDefaultPilots, "pilot:N" (N >= 1) -> N.

@@ -1008,7 +1008,7 @@ PopulationResult PopulationFit::run() {
     L_best = std::min(L_best, L);
     acc_pv_ = pv_;
     snapshot();
-    if (settled && !newton && opt_.max_newton > 0) {
+    if (settled && !newton && opt_.max_newton > 0 && opt_.newton_check) {
       // The alternation has settled at its fixed point; (e) checks the gradient of the Laplace
       // -2LL there and moves on to its minimum if that lies elsewhere. Converged already if the
       // outer iteration limit leaves no room for the check.

@@ -47,8 +47,8 @@
 //   (e) direct minimisation near the optimum: the alternation's fixed point is not exactly the
 //       Laplace minimum (the linearised step leaves out how A_i moves with the population
 //       values), so close to it the plain step may raise the Laplace -2LL. When a step that (c)
-//       rejects is shorter than kNewtonSE standard errors (or the halvings ran out), and once
-//       the alternation has settled (to check its fixed point), the fit switches to Newton
+//       rejects is shorter than kNewtonSE standard errors (or the halvings ran out), and with
+//       newton_check once the alternation has settled (its fixed point), the fit switches to Newton
 //       steps on the Laplace -2LL itself: its gradient by central differences
 //       (half a standard error each way, every difference a pass (a) from the warm start), the
 //       Hessian of the linearised model (2 Cov(gamma)^-1 and the profiled Hessian of the
@@ -164,6 +164,9 @@ struct PopulationOptions {
   int max_halvings = 5;                   // step (c); 0: every population step is taken whole
   bool extrapolate = true;                // step (d)
   int max_newton = 8;                     // Newton steps of (e); 0: the alternation only (halvings until they run out)
+  // (e) also once the alternation has settled, to move from its fixed point to the Laplace
+  // minimum where they differ (2 passes (a) per population parameter at least).
+  bool newton_check = false;
   int threads = 1;                        // worker threads of this process
   PopulationComm* comm = nullptr;         // null: one process
   // Continue from this checkpoint instead of beta0/phi0/omega0/sigma0 and the zero modes (with

@@ -454,6 +454,33 @@ TEST(Population, LinearisedObjectiveOfAFullOmegaReducesToTheDiagonalOne) {
             std::string::npos);
 }
 
+// newton_check (--laplace-check): on the saturating population of the extrapolation test the
+// alternation settles at a fixed point 1.6 -2LL units above the Laplace minimum (measured); the
+// Newton steps from there end converged at a lower -2LL, the FOCE-I identity holding there.
+TEST(Population, LaplaceCheckMovesTheFixedPointToTheLaplaceMinimum) {
+  std::mt19937_64 rng(21);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<PopulationPatient> pts;
+  for (int i = 0; i < 60; ++i) {
+    const double k = std::exp(0.3 + 0.5 * z(rng));
+    std::vector<double> y;
+    for (int j = 0; j < 4; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.1 * z(rng));
+    pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
+  }
+  PopulationOptions o = saturating_options();
+  o.param_tolerance = 1e-3;
+  o.max_outer = 40;
+  const PopulationResult plain = fit_population(pts, o);
+  ASSERT_TRUE(plain.converged) << plain.message;
+  EXPECT_TRUE(std::none_of(plain.step_newton.begin(), plain.step_newton.end(), [](int v) { return v == 1; }));
+  o.newton_check = true;
+  const PopulationResult checked = fit_population(pts, o);
+  ASSERT_TRUE(checked.converged) << checked.message;
+  EXPECT_EQ(checked.step_newton.back(), 1);
+  EXPECT_LT(checked.m2ll, plain.m2ll - 1);
+  EXPECT_NEAR(checked.m2ll, checked.m2ll_linearised, 1e-3);
+}
+
 TEST(Population, OptionsAreValidatedNamingTheField) {
   PopulationOptions o = linear_options();
   o.omega0 = {0.0};
@@ -760,11 +787,8 @@ TEST(PopulationCli, ResumeContinuesFromTheLastCheckpoint) {
   const auto iters = full.read_attr_int("/population", "outer_iterations");
   ASSERT_GE(iters, 2) << "the test needs a fit of two or more outer iterations";
   const std::vector<std::string> groups = full.list("/population_progress/candidate_0");
-  // Iterations 1 .. iters-1, iteration iters too when it was the alternation's last (its
-  // fixed point then checked by a Newton step that did not move), then the end.
-  const auto newton = full.read_ints("/population/step_newton").data;
-  ASSERT_EQ(newton.size(), static_cast<size_t>(iters));
-  ASSERT_EQ(groups.size(), static_cast<size_t>(iters) + (newton.back() == 0 ? 1 : 0));
+  ASSERT_EQ(groups.size(), static_cast<size_t>(iters));  // iterations 1 .. iters-1, then the end
+  EXPECT_EQ(full.read_ints("/population/step_newton").data, std::vector<std::int64_t>(iters, 0));
   EXPECT_EQ(groups.back(), "iteration_" + std::string(iters < 10 ? "000" : "00") + std::to_string(iters) + "_end");
 
   // The .part a run killed after its first outer iteration leaves.
