@@ -315,7 +315,10 @@ TEST(Population, SharedParameterWithoutInformationIsHeldAndFlagged) {
 // 200 iterations it still moves by 0.1 standard errors); Aitken's rule damps the oscillation
 // and the fit converges to 1e-3 standard errors in a few tens of iterations, inside the band
 // the plain iteration swings in.
-TEST(Population, ExtrapolatedStepsConvergeWhereThePlainAlternationOscillates) {
+namespace {
+// 60 patients of SaturatingModel with four noisy readings each: ln k ~ N(0.3, 0.5^2), c = 0.2,
+// noise sd 0.1.
+std::vector<PopulationPatient> oscillating_population() {
   std::mt19937_64 rng(21);
   std::normal_distribution<double> z(0.0, 1.0);
   std::vector<PopulationPatient> pts;
@@ -325,6 +328,12 @@ TEST(Population, ExtrapolatedStepsConvergeWhereThePlainAlternationOscillates) {
     for (int j = 0; j < 4; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.1 * z(rng));
     pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
   }
+  return pts;
+}
+}  // namespace
+
+TEST(Population, ExtrapolatedStepsConvergeWhereThePlainAlternationOscillates) {
+  const std::vector<PopulationPatient> pts = oscillating_population();
   PopulationOptions o = saturating_options();
   o.param_tolerance = 1e-3;
   o.max_outer = 40;
@@ -458,15 +467,7 @@ TEST(Population, LinearisedObjectiveOfAFullOmegaReducesToTheDiagonalOne) {
 // alternation settles at a fixed point 1.6 -2LL units above the Laplace minimum (measured); the
 // Newton steps from there end converged at a lower -2LL, the FOCE-I identity holding there.
 TEST(Population, LaplaceCheckMovesTheFixedPointToTheLaplaceMinimum) {
-  std::mt19937_64 rng(21);
-  std::normal_distribution<double> z(0.0, 1.0);
-  std::vector<PopulationPatient> pts;
-  for (int i = 0; i < 60; ++i) {
-    const double k = std::exp(0.3 + 0.5 * z(rng));
-    std::vector<double> y;
-    for (int j = 0; j < 4; ++j) y.push_back(k * 0.5 * (j + 1) / (1 + k * 0.5 * (j + 1)) + 0.2 + 0.1 * z(rng));
-    pts.push_back({[y] { return std::make_unique<SaturatingModel>(y); }, {1.0}});
-  }
+  const std::vector<PopulationPatient> pts = oscillating_population();
   PopulationOptions o = saturating_options();
   o.param_tolerance = 1e-3;
   o.max_outer = 40;
