@@ -324,7 +324,14 @@ void add_fit(CLI::App& app, Common& common) {
                   "a formula over age, sex_female and the columns); rules separated by ';'");
   sub->add_option("--candidates", a->candidates,
                   "--population: candidate free sets separated by ';', each the --random parameters plus shared ones, "
-                  "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
+                  "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\", or RANDOM | SHARED to vary the random set too, e.g. "
+                  "\"K2 | k_w,k_v; K2,k_w | k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
+  sub->add_option("--omega", a->omega,
+                  "--population: correlations of the random effects: diagonal (default: none), full (every pair), or "
+                  "block:K2,k_w;T1,K1 (within each block)");
+  sub->add_flag("--laplace-check", a->laplace_check,
+                "--population: once the alternation has settled, Newton steps on the Laplace -2LL move its fixed point to "
+                "the Laplace minimum (2 model runs per patient and population parameter at least; fitting/README.md)");
   sub->add_option("--vpc", a->vpc,
                   "--population: visual predictive check with N replicates simulated from the fitted model (0: none)")
       ->check(CLI::Range(0, 100000));

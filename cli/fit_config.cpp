@@ -55,7 +55,8 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set"});
+                  "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set",
+                  "omega", "laplace_check"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -83,13 +84,14 @@ FitArgs read_fit_config(const std::string& path) {
   a.seed = rd.integer(t, "seed", "seed", a.seed, 0, INT64_MAX);
   a.vpc_strata = rd.string(t, "vpc_strata", "vpc_strata", "");
   a.vpc_bins = rd.string(t, "vpc_bins", "vpc_bins", a.vpc_bins);
+  a.omega = rd.string(t, "omega", "omega", "diagonal");
   a.site = rd.string(t, "site", "site", "", {"ao", "sa", "manifest"});
   if (a.site == "manifest") a.site.clear();
   a.multistart = static_cast<int>(rd.integer(t, "multistart", "multistart", a.multistart, 1, 100000));
   a.max_iterations = static_cast<int>(rd.integer(t, "max_iterations", "max_iterations", a.max_iterations, 1, 1000000));
   a.threads = static_cast<int>(rd.integer(t, "threads", "threads", a.threads, 1, 1024));
   for (auto [key, flag] : {std::pair{"global", &a.global}, std::pair{"profile", &a.profile}, std::pair{"resume", &a.resume},
-                            std::pair{"population", &a.population}})
+                            std::pair{"population", &a.population}, std::pair{"laplace_check", &a.laplace_check}})
     if (const toml::node* n = t.get(key)) {
       if (!n->is_boolean()) rd.fail(n, key, "must be true or false");
       *flag = *n->value<bool>();
@@ -149,6 +151,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--vpc", vpc) CVSID_FLAG("--vpc-strata", vpc_strata) CVSID_FLAG("--vpc-bins", vpc_bins)
   CVSID_FLAG("--bootstrap", bootstrap) CVSID_FLAG("--seed", seed)
   CVSID_FLAG("--parameter-set", parameter_set)
+  CVSID_FLAG("--omega", omega) CVSID_FLAG("--laplace-check", laplace_check)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

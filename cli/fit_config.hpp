@@ -47,6 +47,10 @@ struct FitArgs {
   int vpc = 0, bootstrap = 0;
   std::string vpc_strata, vpc_bins = "reading";
   std::int64_t seed = 1;
+  // --omega diagonal | full | block:K2,k_w[;T1,K1]: which random effects are correlated.
+  std::string omega = "diagonal";
+  // --laplace-check: Newton steps on the Laplace -2LL from the alternation's fixed point.
+  bool laplace_check = false;
 };
 
 // --warm-start / warm_start: "none" -> 0, "pilot" -> kDefaultPilots, "pilot:N" (N >= 1) -> N.

@@ -280,6 +280,7 @@ void build_vpc(const PopulationResult& r, const std::vector<PatientRecord>& recs
 
 std::vector<double> omega_matrix(const PopulationResult& r) {
   const std::size_t R = r.omega.size();
+  if (r.omega_cov.size() == R * R) return r.omega_cov;  // the fitted Omega, correlations included
   std::vector<double> m(R * R, 0.0);
   for (std::size_t j = 0; j < R; ++j) m[j * R + j] = r.omega[j] * r.omega[j];
   return m;
