@@ -352,6 +352,8 @@ void add_fit(CLI::App& app, Common& common) {
     const bool population = m.population;
     if (!population && (m.vpc > 0 || m.bootstrap > 0 || !m.vpc_strata.empty()))
       throw InputError("--vpc/--vpc-strata/--bootstrap: diagnose population fits; they need --population");
+    if (!population && (m.omega != "diagonal" || m.laplace_check))
+      throw InputError("--omega/--laplace-check: shape population fits; they need --population");
     if (!population) {
       // Population settings without --population would be ignored: a silently different fit.
       for (auto [value, flag] : {std::pair{&m.candidates, "--candidates"}, std::pair{&m.random, "--random"},
