@@ -1068,7 +1068,9 @@ void PopulationFit::outputs() {
     up(k) += 1e-6, dn(k) -= 1e-6;
     D.col(k) = (derived(up) - derived(dn)) / 2e-6;
   }
-  const Mat Cq = D * cov_x_.topLeftCorner(S, S) * D.transpose();
+  // No patient evaluated: no standard errors of the variance parameters (cov_x_ was never formed).
+  const Mat Cq = cov_x_.rows() >= S && cov_x_.cols() >= S ? Mat(D * cov_x_.topLeftCorner(S, S) * D.transpose())
+                                                          : Mat(Mat::Constant(Q, Q, kNaN));
   res.omega_se.resize(R_);
   for (Eigen::Index j = 0; j < R_; ++j) {
     res.omega_se[j] = Cq(j, j) > 0 ? std::sqrt(Cq(j, j)) : kNaN;
@@ -1087,6 +1089,8 @@ void PopulationFit::outputs() {
       res.message += (res.message.empty() ? "" : "; ") + (k < B_ ? opt_.beta_names[k] : opt_.shared_names[k - B_]) +
                      ": no information in the readings (held at its start, no standard error)";
   res.sigma = pv_.sigma;
+  if (se_gamma_.size() < static_cast<size_t>(G_)) se_gamma_.assign(G_, kNaN);  // no patient evaluated
+  if (se_x_.empty()) se_x_.assign(std::max<Eigen::Index>(X_, 1), kNaN);
   res.beta_se.assign(se_gamma_.begin(), se_gamma_.begin() + B_);
   res.phi_se.assign(se_gamma_.begin() + B_, se_gamma_.end());
   res.sigma_se = sigma_known_ ? 0.0 : pv_.sigma * se_x_.back();

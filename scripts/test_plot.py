@@ -287,6 +287,8 @@ def write_record(path, beats=True):
 
 def run_plot(h5, out, args=()):
     return subprocess.run([sys.executable, PLOT, h5, "--out", out, *args], capture_output=True, text=True)
+
+
 def write_population(path, diagnostics=True):
     """/population of 12 patients, K2 random with an age term, 2 readings each (rest, peak), and
     /population/diagnostics with a VPC stratified by sex and a 5-replicate bootstrap."""
@@ -391,10 +393,6 @@ def write_population(path, diagnostics=True):
         strings(b, "replicate_message", ["converged"] * 5)
         b["replicate_estimate"] = b["estimate"][()][None, :] + rng.normal(0, 0.01, (5, 4))
         b["replicate_sample"] = rng.integers(0, n, (5, n))
-
-
-def run_plot(h5, out):
-    return subprocess.run([sys.executable, PLOT, h5, "--out", out], capture_output=True, text=True)
 
 
 class Runner:

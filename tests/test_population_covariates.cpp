@@ -190,7 +190,7 @@ TEST(PopulationCovariatesCli, ManifestColumnsReachTheFitAndBadOnesAreRefused) {
       m << r[0] << ',' << r[1] << ',' << r[2] << ',' << synth << r[0] << "_inputs.csv," << synth << r[0] << "_beat.csv,ao,"
         << r[3] << ",north\n";
   }
-  const std::string base = "fit --population --cohort '" + (dir / "patients.csv").string() + "' --until 20 --random K2 --out '" +
+  const std::string base = "fit --population --allow-outside-files --cohort '" + (dir / "patients.csv").string() + "' --until 20 --random K2 --out '" +
                            (dir / "p.h5").string() + "' --covariates ";
   const auto bad = test_util::run_cvsid(base + "'K2: ward'", dir);
   EXPECT_EQ(bad.status, 2) << bad.err;
