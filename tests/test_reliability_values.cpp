@@ -177,6 +177,10 @@ TEST(Options, PopulationOptionsWithoutPopulationAreErrors) {
     expect_refused("fit --cohort '" + m + "'" + kFitShort + " " + opt + " --out '" + path("no_pop.h5") + "'",
                    {flag + ": needs --population"});
   }
+  // The population fit's shape and diagnostics options likewise.
+  for (const std::string opt : {"--omega full", "--laplace-check", "--vpc 10", "--bootstrap 5"})
+    expect_refused("fit --cohort '" + m + "'" + kFitShort + " " + opt + " --out '" + path("no_pop.h5") + "'",
+                   {"--population"});
   EXPECT_FALSE(fs::exists(path("no_pop.h5")));
 }
 
