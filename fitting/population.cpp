@@ -642,12 +642,12 @@ void PopulationFit::checkpoint(bool finished) {
 // process builds a patient's model the first time it gets the patient; the first pass decides
 // which patients are used.
 void PopulationFit::modes(bool first) {
-  std::vector<size_t> todo;
+  std::vector<size_t> pending;
   for (size_t i = 0; i < N_; ++i)
-    if (first || st_[i].used) todo.push_back(i);
+    if (first || st_[i].used) pending.push_back(i);
   std::vector<char> mine(N_, 0);  // evaluated here (each element written by one worker)
   std::unique_ptr<WorkSource> src =
-      opt_.comm ? opt_.comm->work(todo) : std::make_unique<LocalSource>(todo, [](size_t, FitResult&&) {});
+      opt_.comm ? opt_.comm->work(pending) : std::make_unique<LocalSource>(pending, [](size_t, FitResult&&) {});
   run_cohort(*src, opt_.threads, [&](size_t i) {
     PatientState& s = st_[i];
     mine[i] = 1;

@@ -129,9 +129,9 @@ std::vector<PatientRecord> evaluate_all(const std::vector<PopulationPatient>& pa
   const std::vector<double> om = omega_matrix(r);
   const Mat root = covariance_root(Eigen::Map<const RowMat>(om.data(), static_cast<Eigen::Index>(R), static_cast<Eigen::Index>(R)));
   std::vector<PatientRecord> recs(N);
-  std::vector<std::size_t> todo;
-  for (std::size_t i = rank; i < N; i += ranks) todo.push_back(i);
-  LocalSource src(todo, [](std::size_t, FitResult&&) {});
+  std::vector<std::size_t> pending;
+  for (std::size_t i = rank; i < N; i += ranks) pending.push_back(i);
+  LocalSource src(pending, [](std::size_t, FitResult&&) {});
   run_cohort(src, opt.threads, [&](std::size_t i) {
     const PopulationPatientResult& pr = r.patients[i];
     if (pr.status == FitStatus::Failed || pr.n == 0) {
@@ -150,7 +150,7 @@ std::vector<PatientRecord> evaluate_all(const std::vector<PopulationPatient>& pa
   });
   if (!opt.comm) return recs;
   std::vector<std::vector<char>> bytes(N);
-  for (std::size_t i : todo) bytes[i] = pack(recs[i]);
+  for (std::size_t i : pending) bytes[i] = pack(recs[i]);
   opt.comm->share(bytes);
   for (std::size_t i = 0; i < N; ++i)
     if (i % ranks != rank) recs[i] = unpack_record(bytes[i]);
@@ -499,15 +499,15 @@ std::vector<BootstrapReplicate> bootstrap_population(const std::vector<Populatio
       if (b.index >= 0 && b.index < opt.replicates) have[b.index] = std::move(b);
     }
   }
-  std::vector<int> todo;
+  std::vector<int> pending;
   for (int b = 0; b < opt.replicates; ++b)
-    if (!have.count(b)) todo.push_back(b);
+    if (!have.count(b)) pending.push_back(b);
   // Rounds of one replicate per process; after each, every process gets every new replicate.
-  for (std::size_t start = 0; start < todo.size(); start += ranks) {
+  for (std::size_t start = 0; start < pending.size(); start += ranks) {
     std::vector<std::vector<char>> rec(ranks);
-    if (start + rank < todo.size()) rec[rank] = pack(run_replicate(todo[start + rank], patients, used, fit, r, opt));
+    if (start + rank < pending.size()) rec[rank] = pack(run_replicate(pending[start + rank], patients, used, fit, r, opt));
     if (opt.comm) opt.comm->share(rec);
-    for (std::size_t p = 0; p < ranks && start + p < todo.size(); ++p) {
+    for (std::size_t p = 0; p < ranks && start + p < pending.size(); ++p) {
       BootstrapReplicate b = unpack_replicate(rec[p]);
       if (rank == 0 && opt.on_replicate) opt.on_replicate(b);
       have[b.index] = std::move(b);
