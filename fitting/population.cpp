@@ -262,6 +262,13 @@ void conditional_mode(PatientState& s, const PopValues& pv, const PopulationOpti
   s.J = std::move(cur.J);
 }
 
+// The linearised population problem of step (b) for fixed modes: per patient w_i,
+// M_i = [A_i X_i, B_i] (n_i x (B+F), row-major) and A_i (n_i x R, row-major).
+struct LinearisedPatient {
+  std::vector<double> w, M, A;
+  int n = 0;
+};
+
 // The linearised problem at the current modes (header: w_i, M_i, A_i).
 LinearisedPatient linearise(const PatientState& s, const Vec& phi, Eigen::Index R, Eigen::Index F) {
   LinearisedPatient L;
@@ -448,22 +455,6 @@ double linearised_m2ll_mat(const std::vector<LinearisedPatient>& pts, const Mat&
   }
   return nobs * kLn2Pi + logdet + quad;
 }
-}  // namespace
-
-double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
-                       int n_gamma, std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold) {
-  const Vec sd = Eigen::Map<const Vec>(omega.data(), static_cast<Eigen::Index>(omega.size()));
-  return linearised_m2ll_mat(pts, Mat(sd.array().square().matrix().asDiagonal()), sigma, n_gamma, gamma, cov, hold);
-}
-
-double linearised_m2ll_cov(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega_cov, double sigma,
-                           int n_gamma, std::vector<double>* gamma, std::vector<double>* cov, const std::vector<double>* hold) {
-  const auto R = static_cast<Eigen::Index>(std::lround(std::sqrt(static_cast<double>(omega_cov.size()))));
-  if (static_cast<size_t>(R * R) != omega_cov.size()) throw InputError("omega_cov: must be a square matrix (R x R)");
-  return linearised_m2ll_mat(pts, Mat(Eigen::Map<const RowMat>(omega_cov.data(), R, R)), sigma, n_gamma, gamma, cov, hold);
-}
-
-namespace {
 
 // One population fit (fit_population): the patients' states, the population values and the
 // steps (a)-(e) of the header comment. Population values are moved as theta = (beta, phi, lx,

@@ -233,24 +233,6 @@ struct PopulationResult {
   double wall_s = 0;
 };
 
-// The linearised population problem of step (b) for fixed modes (exposed for tests): per
-// patient w_i, M_i = [A_i X_i, B_i] (n_i x (B+F), row-major) and A_i (n_i x R, row-major).
-struct LinearisedPatient {
-  std::vector<double> w, M, A;
-  int n = 0;
-};
-// -2LL of the linearised model (header comment) at the variances omega (R sds; Omega diagonal) and sigma,
-// with gamma at its GLS solution (written to *gamma, its covariance to *cov when non-null). A
-// coefficient without information (its columns of M all ~0) is held at (*hold)[k] (0 if null),
-// its covariance row and column NaN.
-double linearised_m2ll(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega, double sigma,
-                       int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr,
-                       const std::vector<double>* hold = nullptr);
-// The same for a full Omega (R x R, row-major).
-double linearised_m2ll_cov(const std::vector<LinearisedPatient>& pts, const std::vector<double>& omega_cov, double sigma,
-                           int n_gamma, std::vector<double>* gamma = nullptr, std::vector<double>* cov = nullptr,
-                           const std::vector<double>* hold = nullptr);
-
 // A Problem (fitting/problem.hpp) as a PatientModel: log_p are the values of the model
 // parameters `params` (random ones first, then shared), the others are those of p (the full
 // vector); residuals and Jacobian as fitting/fit.hpp residuals() with sigma 1 (mmHg).

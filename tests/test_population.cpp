@@ -441,26 +441,29 @@ TEST(Population, CorrelatedRandomEffectsAreRecoveredWithAFullOmega) {
   EXPECT_LT(chi2_survival(d.m2ll - r.m2ll, 1), 0.05) << d.m2ll << " vs " << r.m2ll;
 }
 
-// The linearised -2LL with Omega given as a matrix equals the one with its sds when Omega is
-// diagonal, and changes with an off-diagonal element (the patients' A columns overlap).
-TEST(Population, LinearisedObjectiveOfAFullOmegaReducesToTheDiagonalOne) {
-  std::vector<LinearisedPatient> pts(3);
-  std::mt19937_64 rng(9);
-  std::normal_distribution<double> z(0.0, 1.0);
-  for (auto& p : pts) {
-    p.n = 4;
-    for (int k = 0; k < 4; ++k) {
-      p.w.push_back(z(rng));
-      p.M.push_back(1.0);
-      p.A.push_back(1.0 + 0.3 * z(rng));
-      p.A.push_back(0.5 * z(rng));
-    }
-  }
-  const double diag = linearised_m2ll(pts, {0.4, 0.7}, 0.5, 1);
-  EXPECT_NEAR(linearised_m2ll_cov(pts, {0.16, 0, 0, 0.49}, 0.5, 1), diag, 1e-12);
-  EXPECT_GT(std::abs(linearised_m2ll_cov(pts, {0.16, 0.14, 0.14, 0.49}, 0.5, 1) - diag), 1e-3);
-  EXPECT_NE(test_util::error_of([&] { linearised_m2ll_cov(pts, {0.16, 0, 0}, 0.5, 1); }).find("omega_cov: must be a square"),
-            std::string::npos);
+// The objective with Omega as a full matrix reduces to the diagonal one where the correlation is
+// 0 (Omega = diag(sd^2) either way): the finished diagonal fit, given as the checkpoint a
+// full-Omega fit resumes from (outputs only), gives the same Laplace and linearised -2LL as the
+// diagonal fit resumed from it; with a correlation of 0.5 (the patients' A columns overlap) both change.
+TEST(Population, FullOmegaObjectiveAtZeroCorrelationIsTheDiagonalOne) {
+  const auto pts = correlated_population(40, 20261223);
+  PopulationOptions o = correlated_options();
+  PopulationCheckpoint end;
+  o.on_checkpoint = [&](const PopulationCheckpoint& c) { end = c; };
+  fit_population(pts, o);
+  ASSERT_TRUE(end.finished);
+  o.on_checkpoint = nullptr;
+  o.resume = &end;
+  const PopulationResult diag = fit_population(pts, o);
+  o.omega_block = {0, 0};
+  const PopulationResult full = fit_population(pts, o);
+  EXPECT_NEAR(full.m2ll, diag.m2ll, 1e-9 * std::abs(diag.m2ll));
+  EXPECT_NEAR(full.m2ll_linearised, diag.m2ll_linearised, 1e-9 * std::abs(diag.m2ll_linearised));
+  EXPECT_EQ(full.n_params, diag.n_params + 1);  // the correlation
+  end.omega_corr = {1, 0.5, 0.5, 1};
+  const PopulationResult corr = fit_population(pts, o);
+  EXPECT_GT(std::abs(corr.m2ll_linearised - diag.m2ll_linearised), 1e-3);
+  EXPECT_GT(std::abs(corr.m2ll - diag.m2ll), 1e-3);
 }
 
 // newton_check (--laplace-check): on the saturating population of the extrapolation test the
