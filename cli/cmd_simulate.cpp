@@ -20,6 +20,7 @@
 #include "core/batch/group_solo.hpp"
 #include "core/batch/solo.hpp"
 #include "core/simulate.hpp"
+#include "core/simulation_config.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
 #include "results/simulation_io.hpp"
@@ -93,14 +94,10 @@ double steady_tol(const SimulateArgs& a) {
   return tol;
 }
 
-std::string resolved(const SimulateArgs& a, const std::vector<double>& p, std::span<const ParamInfo> table) {
-  std::ostringstream os;
-  os.precision(17);
-  os << "model = \"" << a.model << "\"\nvalves = \"" << to_string(a.valves) << "\"\nintegrator = \"" << to_string(a.integrator)
-     << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol
-     << "\nsample_every = " << a.sample_every << "\n[params]\n";  // every value, --parameter-set's included
-  for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
-  return os.str();
+// The resolved configuration of the run (core/simulation_config.hpp, as cvsid.simulate records it).
+template <class M>
+std::string resolved(const SimulateArgs& a, const std::vector<double>& p, const SimulationSpec& spec) {
+  return simulation_config(*from_string<ModelKind>(M::name), a.valves, a.integrator, a.tol, spec.sample_dt, p, M::params());
 }
 
 template <class M>
@@ -132,7 +129,7 @@ void run_fixed_period(const SimulateArgs& a, M model, const Common& common) {
   // Lock and check the output first: a refused --out fails before any work is done.
   results::Output output({a.out, std::string(results::schema::kSimulation), {}, a.force});
   const SignalGuard on_signal(discard_on_signal("cvsid simulate", output.temp(), output.target()));
-  auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
+  auto file = output.create({CVSID_VERSION, common.command_line, resolved<M>(a, p, spec), {}});
   SimulationResult r = a.integrator == Integrator::batch  // --integrator batch: RODAS4 (core/batch/solo.hpp)
                            ? simulate<M, batch::Solo<M>>(model, p, nullptr, batch::BatchOptions{a.tol}, spec)
                            : simulate(model, p, nullptr, opt, spec);
@@ -196,7 +193,7 @@ void run_closed_loop(SimulateArgs& a, const Common& common, bool sample_set) {
   spec.validate();
   results::Output output({a.out, std::string(results::schema::kSimulation), {a.inputs}, a.force});
   const SignalGuard on_signal(discard_on_signal("cvsid simulate", output.temp(), output.target()));
-  auto file = output.create({CVSID_VERSION, common.command_line, resolved(a, p, M::params()), {}});
+  auto file = output.create({CVSID_VERSION, common.command_line, resolved<M>(a, p, spec), {}});
   const M model;
   // lanes: the fit kernel with held valve/phase modes (core/batch/group_solo.hpp); batch: RODAS4
   // with the state-decided right-hand side (core/batch/solo.hpp); cvodes: BDF.
@@ -265,8 +262,7 @@ void add_simulate(CLI::App& app, Common& common) {
     if (!kind)
       throw InputError("--model " + a->model + ": unknown model (known: " +
                        names_list<ModelKind>({ModelKind::OpenLoop, ModelKind::Controller, ModelKind::ClosedLoop}) + ")");
-    if (a->integrator == Integrator::lanes && *kind != ModelKind::ClosedLoop)
-      throw InputError("--integrator lanes: --model closed-loop only (use cvodes or batch here)");
+    check_lanes_applies(a->integrator, *kind, "--integrator");
     if (!a->batch.empty()) {  // many instances: cli/cmd_simulate_batch.cpp
       if (a->o_steady->count() > 0 && *kind != ModelKind::OpenLoop)
         throw InputError("--until-steady: --model open-loop only (model D follows its input protocol)");

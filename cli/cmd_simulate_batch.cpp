@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include "core/batch/run_batch.hpp"
+#include "core/simulation_config.hpp"
 #include "core/error.hpp"
 #include "core/limits.hpp"
 #include "core/models/closed_loop.hpp"
@@ -58,17 +59,12 @@ class Progress final : public Observer {
   bool counted_ = false;
 };
 
+// The resolved configuration of the run (core/simulation_config.hpp, as cvsid.simulate_batch records it).
 std::string resolved(const SimulateBatchArgs& a, double t_end, double reading_every, size_t n,
                      std::span<const ParamInfo> table, const std::vector<double>& base) {
-  std::ostringstream os;
-  os.precision(17);
-  os << "model = \"" << to_string(a.model) << "\"\nvalves = \"" << to_string(a.valves) << "\"\nbatch = \"" << a.csv << "\"\ninstances = " << n
-     << "\nuntil_steady = " << a.steady_tol << "\nmax_beats = " << a.max_beats
-     << "\nintegrator = \"" << to_string(a.integrator) << "\"\nrtol = " << a.tol.rtol << "\natol = " << a.tol.atol << "\nt_end_s = " << t_end
-     << "\nreading_every_s = " << reading_every << "\ninputs = \"" << a.inputs << "\"\nprotocol = \"" << a.protocol
-     << "\"\n[base_params]  # every row starts from these (--parameter-set and --set applied)\n";
-  for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << base[i] << "  # " << table[i].unit << "\n";
-  return os.str();
+  return batch_config({a.model, a.valves, a.csv, n, a.steady_tol, a.max_beats, a.integrator, a.tol, t_end, reading_every,
+                       a.inputs, a.protocol},
+                      base, table);
 }
 
 template <class M>
@@ -194,8 +190,7 @@ void run(const SimulateBatchArgs& a, const M& model, const InputSignals* sig, co
 }  // namespace
 
 void simulate_batch(const SimulateBatchArgs& a, const Common& common) {
-  if (a.integrator == Integrator::lanes && a.model != ModelKind::ClosedLoop)
-    throw InputError("--integrator lanes: --model closed-loop only (use cvodes or batch here)");
+  check_lanes_applies(a.integrator, a.model, "--integrator");
   if (a.model == ModelKind::OpenLoop) {
     models::OpenLoop m;
     m.valves = a.valves;

@@ -161,36 +161,4 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   return m;
 }
 
-std::string config_differences(const std::string& file, const std::string& now) {
-  // "section.key" -> value of every "key = value" line (comments after '#' outside strings are
-  // part of the value text, which is fine: both sides are written by the same code).
-  auto entries = [](const std::string& text) {
-    std::map<std::string, std::string> m;
-    std::istringstream in(text);
-    std::string section;
-    for (std::string line; std::getline(in, line);) {
-      if (line.size() > 1 && line.front() == '[') {
-        section = line.substr(1, line.find(']') - 1) + ".";
-        continue;
-      }
-      const auto eq = line.find(" = ");
-      if (eq != std::string::npos) m[section + line.substr(0, eq)] = line.substr(eq + 3);
-    }
-    return m;
-  };
-  const auto a = entries(file), b = entries(now);
-  std::string out;
-  auto add = [&](const std::string& k, const std::string& x, const std::string& y) {
-    out += (out.empty() ? "" : "; ") + k + " (file: " + x + ", now: " + y + ")";
-  };
-  for (const auto& [k, v] : a) {
-    const auto it = b.find(k);
-    if (it == b.end()) add(k, v, "not set");
-    else if (it->second != v) add(k, v, it->second);
-  }
-  for (const auto& [k, v] : b)
-    if (!a.count(k)) add(k, "not set", v);
-  return out;
-}
-
 }  // namespace cvsid::cli

@@ -38,7 +38,7 @@ struct FitArgs {
   // 0: the statistical rule (fitting/fit.hpp FitOptions)
   double function_tolerance = 0, parameter_tolerance = 1e-4;
   std::size_t warm_pilots = 0;  // --warm-start pilot:N (fitting/warm_start.hpp); 0: none
-  // Population fits (cli/cmd_fit_population.cpp, fitting/population.hpp): --population,
+  // Population fits (fitting/population_job.hpp, fitting/population.hpp): --population,
   // --random K2, --fixed k_w,k_v, --covariates "K2: age, sex", --candidates "K2,k_v; K2,k_w".
   bool population = false;
   std::string random, fixed, covariates, candidates;
@@ -66,8 +66,6 @@ FitArgs read_fit_config(const std::string& path);
 FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vector<std::string>& given);
 
 
-// The keys whose values differ between two resolved configurations, e.g.
-// "free (file: \"K2\", now: \"K2,T1\")"; empty if they are the same.
-std::string config_differences(const std::string& file, const std::string& now);
+using fitting::config_differences;  // fitting/fit_job.hpp
 
 }  // namespace cvsid::cli

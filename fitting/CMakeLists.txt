@@ -17,3 +17,8 @@ endif()
 # configuration, /fit layout, hashes and rows (fitting/fit_job.hpp); writes through cvsid_results.
 add_library(cvsid_fit_job STATIC fit_job.cpp)
 target_link_libraries(cvsid_fit_job PUBLIC cvsid_fitting cvsid_results PRIVATE tomlplusplus::tomlplusplus)
+# The population fit of `cvsid fit --population` and cvsid.fit_population from typed settings:
+# the population grammar, configuration, --resume rules, fits, diagnostics and /population
+# (fitting/population_job.hpp); covariates and TOML quoting from cvsid_studies.
+add_library(cvsid_population_job STATIC population_job.cpp)
+target_link_libraries(cvsid_population_job PUBLIC cvsid_fit_job cvsid_studies cvsid_results)

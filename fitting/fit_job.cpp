@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -11,25 +12,13 @@
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/parameter_sets.hpp"
+#include "core/simulation_config.hpp"
 #include "fitting/warm_start.hpp"
 #include "studies/toml_reader.hpp"
 
 namespace cvsid::fitting {
 
 namespace {
-
-// The name of setting `key` (the flag spelling with '_') in messages.
-std::string setting(SettingNames names, std::string key) {
-  if (names == SettingNames::keywords) {
-    if (key == "set") return "params";
-    if (key == "parameter_set") return "parameter_set";
-    if (key == "global") return "global_search";
-    return key;
-  }
-  for (char& c : key)
-    if (c == '_') c = '-';
-  return "--" + key;
-}
 
 std::string joined(const std::vector<std::string>& v) {
   std::string s;
@@ -45,6 +34,18 @@ std::string hex(std::uint64_t h) {
 constexpr std::uint64_t kFnvOffset = 1469598103934665603ull, kFnvPrime = 1099511628211ull;
 
 }  // namespace
+
+std::string setting(SettingNames names, std::string key) {
+  if (names == SettingNames::keywords) {
+    if (key == "set") return "params";
+    if (key == "parameter_set") return "parameter_set";
+    if (key == "global") return "global_search";
+    return key;
+  }
+  for (char& c : key)
+    if (c == '_') c = '-';
+  return "--" + key;
+}
 
 std::string content_hash(const std::filesystem::path& p) {
   // Checked before opening: a FIFO would block and a device such as /dev/zero never ends. The
@@ -128,9 +129,7 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
   integrator_ = s_.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
   if (integrator_ != Integrator::lanes && integrator_ != Integrator::cvodes)
     throw InputError(opt("integrator") + " " + std::string(to_string(integrator_)) + ": must be lanes or cvodes");
-  if (controller && integrator_ == Integrator::lanes)
-    throw InputError(opt("integrator") + " lanes: applies to " + opt("model") +
-                     " closed-loop only (model C is fitted with cvodes)");
+  check_lanes_applies(integrator_, s_.model, opt("integrator"));
   if (integrator_ == Integrator::lanes && (s_.sens_errcon != SensErrcon::on || s_.trial_runs != TrialRuns::plain))
     throw InputError(opt("sens_errcon") + "/" + opt("trial_runs") + ": apply to " + opt("integrator") +
                      " cvodes only (the lanes kernel's derivatives come with every run)");
@@ -260,6 +259,38 @@ results::FitRow fit_row(FitResult&& r) {
   w.sbp_model = std::move(r.sbp_model), w.dbp_model = std::move(r.dbp_model);
   w.message = s.message;
   return w;
+}
+
+std::string config_differences(const std::string& file, const std::string& now) {
+  // "section.key" -> value of every "key = value" line (comments after '#' outside strings are
+  // part of the value text, which is fine: both sides are written by the same code).
+  auto entries = [](const std::string& text) {
+    std::map<std::string, std::string> m;
+    std::istringstream in(text);
+    std::string section;
+    for (std::string line; std::getline(in, line);) {
+      if (line.size() > 1 && line.front() == '[') {
+        section = line.substr(1, line.find(']') - 1) + ".";
+        continue;
+      }
+      const auto eq = line.find(" = ");
+      if (eq != std::string::npos) m[section + line.substr(0, eq)] = line.substr(eq + 3);
+    }
+    return m;
+  };
+  const auto a = entries(file), b = entries(now);
+  std::string out;
+  auto add = [&](const std::string& k, const std::string& x, const std::string& y) {
+    out += (out.empty() ? "" : "; ") + k + " (file: " + x + ", now: " + y + ")";
+  };
+  for (const auto& [k, v] : a) {
+    const auto it = b.find(k);
+    if (it == b.end()) add(k, v, "not set");
+    else if (it->second != v) add(k, v, it->second);
+  }
+  for (const auto& [k, v] : b)
+    if (!a.count(k)) add(k, "not set", v);
+  return out;
 }
 
 }  // namespace cvsid::fitting

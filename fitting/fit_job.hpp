@@ -50,6 +50,9 @@ namespace cvsid::fitting {
 // How messages name a setting: the executable's flag ("--free", "--set") or the Python
 // keyword ("free", "params").
 enum class SettingNames { flags, keywords };
+// The name of setting `key` (the flag spelling with '_', e.g. "vpc_bins") in messages:
+// "--vpc-bins" or "vpc_bins" ("set" is the keyword "params", "global" is "global_search").
+std::string setting(SettingNames names, std::string key);
 
 struct FitSettings {
   ModelKind model = ModelKind::ClosedLoop;  // closed-loop or controller
@@ -136,5 +139,9 @@ results::FitRow fit_row(FitResult&& r);
 // reading a FIFO or device) and of a text, as 16 hex digits.
 std::string content_hash(const std::filesystem::path& p);
 std::string text_hash(const std::string& text);
+
+// The keys whose values differ between two resolved configurations, e.g.
+// "free (file: \"K2\", now: \"K2,T1\")"; empty if they are the same (the --resume check).
+std::string config_differences(const std::string& file, const std::string& now);
 
 }  // namespace cvsid::fitting

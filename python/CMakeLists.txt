@@ -22,9 +22,9 @@ set(CVSID_PYTHON_INSTALL_DIR "${cvsid_py_default}" CACHE STRING
 install(FILES ${CVSID_PY_FILES} DESTINATION ${CVSID_PYTHON_INSTALL_DIR}/cvsid)
 
 if(CVSID_PYTHON)
-  pybind11_add_module(cvsid_python MODULE src/module.cpp src/simulate.cpp src/fit.cpp src/study.cpp src/wfdb.cpp)
+  pybind11_add_module(cvsid_python MODULE src/module.cpp src/simulate.cpp src/fit.cpp src/population.cpp src/study.cpp src/wfdb.cpp)
   set_target_properties(cvsid_python PROPERTIES OUTPUT_NAME _cvsid LIBRARY_OUTPUT_DIRECTORY ${CVSID_PY_BUILD_DIR})
-  target_link_libraries(cvsid_python PRIVATE cvsid_core cvsid_data cvsid_results cvsid_fitting cvsid_fit_job cvsid_studies
+  target_link_libraries(cvsid_python PRIVATE cvsid_core cvsid_data cvsid_results cvsid_fitting cvsid_fit_job cvsid_population_job cvsid_studies
                         cvsid_record_signals
                         OpenMP::OpenMP_CXX)
   target_compile_definitions(cvsid_python PRIVATE CVSID_VERSION="${CVSID_VERSION_STRING}")

@@ -1,7 +1,7 @@
 // /population/diagnostics of docs/schema.md (cvsid fit --population): goodness of fit per
 // reading (CWRES, IWRES, the model's PRED), shrinkage, relative standard errors, the
 // covariance's condition number, the visual predictive check and the bootstrap, as plain tables
-// (cli/cmd_fit_population.cpp fills them from fitting/population_diagnostics.hpp). Written by
+// (fitting/population_job.cpp fills them from fitting/population_diagnostics.hpp). Written by
 // write_population inside /population when PopulationTable::diagnostics is set. The bootstrap's
 // replicates are also checkpointed to /population_progress/bootstrap (`--resume`).
 // Subgroup attribute `diagnostics_version` (kPopulationDiagnosticsVersion) versions the layout.

@@ -2,7 +2,7 @@
 // standard errors and intervals, random-effect sds, residual error, likelihood and information
 // criteria, per-patient empirical-Bayes estimates with shrinkage and status, the readings with
 // their population and individual predictions, and the free-set selection table. Plain tables
-// in (cli/cmd_fit_population.cpp fills them from fitting/population.hpp); written whole once
+// in (fitting/population_job.cpp fills them from fitting/population.hpp); written whole once
 // the fit is done. Group attribute `population_version` (kPopulationVersion) versions the
 // layout; not thread-safe (results::File).
 #pragma once

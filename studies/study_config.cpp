@@ -20,6 +20,7 @@
 #include "core/models/open_loop.hpp"
 #include "core/models/parameter_sets.hpp"
 #include "core/readings.hpp"
+#include "core/simulation_config.hpp"
 #include "data/csv.hpp"
 #include "data/protocols.hpp"
 #include "studies/study.hpp"
@@ -181,8 +182,8 @@ struct Builder {
       const Reader::Section sec = rd.section(*t, k);
       sec.only({"integrator", "rtol", "atol", "h_max", "max_steps"});
       s.integrator = sec.choice("integrator", s.integrator, {Integrator::batch, Integrator::cvodes, Integrator::lanes});
-      if (s.integrator == Integrator::lanes && c.model != ModelKind::ClosedLoop)
-        rd.fail(t->get("integrator"), k + ".integrator", "lanes (the fit kernel) needs model = \"closed-loop\"");
+      if (const std::string why = lanes_violation(s.integrator, to_string(c.model)); !why.empty())
+        rd.fail(t->get("integrator"), k + ".integrator", why);
       auto any = [](double) { return true; };
       sec.number("rtol", s.tol.rtol, any, "");
       sec.number("atol", s.tol.atol, any, "");

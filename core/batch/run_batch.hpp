@@ -25,6 +25,7 @@
 #include "core/batch/group_rodas.hpp"
 #include "core/batch/rosenbrock.hpp"
 #include "core/cvodes.hpp"
+#include "core/simulation_config.hpp"
 #include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 
@@ -197,8 +198,9 @@ template <class M>
 std::vector<SimOutcome> run_jobs(const M& model, std::span<const BatchJob> jobs, Integrator integrator, const Tolerances& tol,
                                  int threads = 1) {
   if (integrator == Integrator::lanes) {
+    check_lanes_applies(integrator, std::string_view(M::name), "integrator");
     if constexpr (HeldModeModel<M>) return run_lanes(model, jobs, BatchOptions{tol}, threads);
-    else throw InputError("integrator=lanes: model " + std::string(M::name) + " has no held-mode form (closed-loop only)");
+    else throw LibraryError("integrator lanes: model " + std::string(M::name) + " has no held-mode form");
   }
   return integrator == Integrator::cvodes ? run_cvodes(model, jobs, CvodesOptions{tol}, threads)
                                           : run_batch(model, jobs, BatchOptions{tol}, threads);

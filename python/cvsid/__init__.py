@@ -18,8 +18,8 @@ from .readers import (Recording, SchemaError, read_batch, read_batch_readings, r
 
 # The names of cvsid.api, which imports the compiled module: loaded on first use (PEP 562), so
 # `import cvsid` and the readers work where the module was not built (cvsid plot).
-_ENGINE = ("simulate", "simulate_batch", "fit", "study", "params", "parameter_set", "read_wfdb", "load_cohort",
-           "InputError", "LibraryError", "Simulation", "Batch", "Fit", "Study", "MODELS", "__version__")
+_ENGINE = ("simulate", "simulate_batch", "fit", "fit_population", "study", "params", "parameter_set", "read_wfdb", "load_cohort",
+           "InputError", "LibraryError", "Simulation", "Batch", "Fit", "Population", "Study", "MODELS", "__version__")
 
 
 def __getattr__(name):

@@ -1,4 +1,4 @@
-"""The engine from Python: simulations, batches, cohort fits and studies run by the C++
+"""The engine from Python: simulations, batches, cohort and population fits and studies run by the C++
 libraries (the compiled module cvsid._cvsid), results as numpy arrays and pandas DataFrames.
 
 The keywords are the executable's options (``--until-steady TOL`` is ``until_steady=TOL``,
@@ -11,7 +11,7 @@ The GIL is released while the engine runs. Ctrl-C (SIGINT) during a call raises
 KeyboardInterrupt: a single simulation stops within an integrator step, a batch stops its
 integrations at once, a cohort fit hands out no further patient and returns when the patients
 being fitted are done, a study stops after the current batch of samples (a fit's or study's
-rows up to there stay in OUT.part when out= is given). Nothing is written when a simulate or
+rows up to there stay in OUT.part when out= is given); a population fit raises it when it ends. Nothing is written when a simulate or
 batch call is interrupted.
 """
 import os
@@ -319,6 +319,62 @@ def fit(cohort=None, *, patients=None, free, model="closed-loop", params=None, b
     return Fit(model=model, param_names=names, table=table, traces=traces, starts=starts,
                profiles=readers.fit_profiles_frame(ids, prof), correlation=readers.fit_correlation_frame(names, ids, corr),
                covariance=np.array([r["covariance"] for r in rs]).reshape(len(rs), P, P))
+
+
+@dataclass
+class Population:
+    """A population fit (the /population group): the file and its frames as the readers give them."""
+
+    path: str                    # the results file (out=, or None when written to a temporary file)
+    config: str                  # the resolved configuration (fit.toml; `cvsid fit --config` reruns it)
+    population: dict             # cvsid.read_population: theta, random, patients, readings, ...
+    diagnostics: dict            # cvsid.read_population_diagnostics: GOF, shrinkage, VPC, bootstrap
+
+
+def _joined(v, sep):
+    """A list of names (or a string as given) in the executable's grammar."""
+    if v is None:
+        return ""
+    return v if isinstance(v, str) else sep.join(str(x) for x in v)
+
+
+def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidates=None, omega="diagonal",
+                   laplace_check=False, model="closed-loop", params=None, parameter_set=None, bounds=None,
+                   site=None, sigma=0.0, until=None, integrator=None, rtol=None, atol=None, vpc=0, vpc_strata=None,
+                   vpc_bins="reading", bootstrap=0, seed=1, threads=1, out=None, force=False, resume=False,
+                   progress=False):
+    """A population (mixed-effects, FOCE-I) fit of a cohort, as ``cvsid fit --population``.
+
+    cohort: a manifest path (data/README.md). random, fixed: parameter names (list or "K2,k_w");
+    covariates: the covariate rules ("K2: age, sex; k_w: age" or a list of rules); candidates:
+    free sets (list or "K2,k_v; K2 | k_w"); bounds: {name: (low, high)} of the individual values.
+    The other keywords are the executable's options (``--vpc-strata`` is ``vpc_strata``, ...).
+    Returns a :class:`Population`; out: where /population is written (as OUT.part until
+    complete, with the executable's configuration and hashes, so ``cvsid fit --population
+    --resume`` continues it and resume=True continues one the executable left); without out a
+    temporary file is read and removed. progress: the executable's progress lines on stderr.
+    """
+    import tempfile
+    tmp = None if out else tempfile.TemporaryDirectory(prefix="cvsid_population_")
+    path = os.fspath(out) if out else os.path.join(tmp.name, "population.h5")
+    try:
+        kw = {"model": model, "cohort": os.fspath(cohort), "random": _joined(random, ","), "fixed": _joined(fixed, ","),
+              "covariates": _joined(covariates, "; "), "candidates": _joined(candidates, "; "), "omega": omega,
+              "laplace_check": bool(laplace_check), "params": _params(params), "parameter_set": parameter_set or "",
+              "bounds": {str(k): (float(v[0]), float(v[1])) for k, v in (bounds or {}).items()}, "site": site or "",
+              "sigma": float(sigma), "until": float("inf") if until is None else float(until),
+              "integrator": integrator or "", "rtol": rtol, "atol": atol, "vpc": int(vpc),
+              "vpc_strata": vpc_strata or "", "vpc_bins": str(vpc_bins), "bootstrap": int(bootstrap), "seed": int(seed),
+              "threads": int(threads), "out": path, "force": bool(force), "resume": bool(resume),
+              "progress": bool(progress),
+              "command": _command("fit_population", cohort=os.fspath(cohort), random=_joined(random, ",") or None,
+                                  candidates=_joined(candidates, "; ") or None)}
+        d = _cvsid.fit_population(kw)
+        return Population(path=path if out else None, config=d["config"], population=readers.read_population(path),
+                          diagnostics=readers.read_population_diagnostics(path))
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
 
 
 @dataclass

@@ -60,6 +60,7 @@ class StopObserver final : public Observer {
 // The functions of each source file, registered on the module.
 void add_simulate(pb::module_& m);
 void add_fit(pb::module_& m);
+void add_population(pb::module_& m);  // python/src/population.cpp: fit_population
 void add_study(pb::module_& m);
 void add_wfdb(pb::module_& m);  // python/src/wfdb.cpp: read_wfdb
 

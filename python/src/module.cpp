@@ -141,6 +141,7 @@ PYBIND11_MODULE(_cvsid, m) {
         pb::arg("model"), "The parameter sets a model accepts, comma-separated (\"default,...\")");
   py::add_simulate(m);
   py::add_fit(m);
+  py::add_population(m);
   py::add_study(m);
   py::add_wfdb(m);
 }

@@ -18,6 +18,7 @@
 #include "core/models/open_loop.hpp"
 #include "core/readings.hpp"
 #include "core/simulate.hpp"
+#include "core/simulation_config.hpp"
 #include "data/cohort.hpp"
 #include "data/protocols.hpp"
 #include "python/src/bindings.hpp"
@@ -62,21 +63,16 @@ void reject(bool given, const std::string& keyword, const std::string& model) {
   if (given) throw InputError(keyword + ": does not apply to model " + model);
 }
 
-void check_integrator(const std::string& integrator) {
-  if (integrator != "cvodes" && integrator != "batch")
-    throw InputError("integrator=" + integrator + ": must be cvodes or batch");
+// "" is the executable's default (core/simulation_config.hpp simulation_integrator): lanes for
+// model D, else cvodes for one instance (`many`: batch).
+Integrator simulate_integrator(const std::string& integrator, ModelKind model, bool many = false) {
+  std::optional<Integrator> given;
+  if (!integrator.empty()) given = parse_integrator(integrator, "integrator");
+  return simulation_integrator(given, model, many, "integrator");
 }
 
-// "" is the executable's default: lanes for model D, else cvodes for one instance (`many`: batch);
-// lanes is for model D only, as `cvsid simulate --integrator lanes`.
-std::string simulate_integrator(const std::string& integrator, const std::string& model, bool many = false) {
-  if (integrator.empty()) return model == "closed-loop" ? "lanes" : many ? "batch" : "cvodes";
-  if (integrator == "lanes") {
-    if (model != "closed-loop") throw InputError("integrator=lanes: model closed-loop only (use cvodes or batch)");
-    return integrator;
-  }
-  check_integrator(integrator);
-  return integrator;
+ModelKind model_kind(const std::string& model, std::initializer_list<ModelKind> allowed) {
+  return parse_model_kind(model, "model", allowed);
 }
 
 void check_positive(const OptD& v, const std::string& keyword, const std::string& unit) {
@@ -115,24 +111,12 @@ pb::dict simulation_dict(const SimulationResult& r) {
   return d;
 }
 
-// The resolved configuration `cvsid simulate` records (cli/cmd_simulate.cpp), so a file written
-// from Python carries the same `config` attribute as the executable's for the same settings.
-std::string resolved(const std::string& model, const std::string& valves, const std::string& integrator, double rtol,
-                     double atol, double sample_every, const std::vector<double>& p, std::span<const ParamInfo> table) {
-  std::ostringstream os;
-  os.precision(17);
-  os << "model = \"" << model << "\"\nvalves = \"" << valves << "\"\nintegrator = \"" << integrator << "\"\nrtol = " << rtol
-     << "\natol = " << atol << "\nsample_every = " << sample_every << "\n[params]\n";
-  for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << p[i] << "  # " << table[i].unit << "\n";
-  return os.str();
-}
-
 template <class M>
-SimulationResult run_one(const M& model, const std::vector<double>& p, const InputSignals* sig, const std::string& integrator,
+SimulationResult run_one(const M& model, const std::vector<double>& p, const InputSignals* sig, Integrator integrator,
                          double rtol, double atol, const SimulationSpec& spec) {
   if constexpr (batch::HeldModeModel<M>)
-    if (integrator == "lanes") return simulate<M, batch::GroupSolo<M>>(model, p, sig, batch::BatchOptions{rtol, atol}, spec);
-  if (integrator == "batch") return simulate<M, batch::Solo<M>>(model, p, sig, batch::BatchOptions{rtol, atol}, spec);
+    if (integrator == Integrator::lanes) return simulate<M, batch::GroupSolo<M>>(model, p, sig, batch::BatchOptions{rtol, atol}, spec);
+  if (integrator == Integrator::batch) return simulate<M, batch::Solo<M>>(model, p, sig, batch::BatchOptions{rtol, atol}, spec);
   CvodesOptions opt;
   opt.rtol = rtol;
   opt.atol = atol;
@@ -151,8 +135,9 @@ struct SimArgs {
   OptI max_beats, record_beats;
   OptD sample_every, reading_every;
   double rtol = 1e-6, atol = 1e-6;
-  std::string integrator = "cvodes", out, command;
+  std::string integrator, out, command;  // integrator "": the default
   bool force = false;
+  Integrator integ = Integrator::cvodes;  // `integrator` resolved (simulate_integrator)
 };
 
 // Model C over a reference P_ref(t), as cli/cmd_simulate_controller.cpp: the reference arrays
@@ -180,14 +165,14 @@ pb::dict simulate_controller_py(const SimArgs& a) {
   opt.atol = a.atol;
   opt.validate();
   const batch::BatchOptions bopt{a.rtol, a.atol};
-  if (a.integrator == "batch") bopt.validate();
+  if (a.integ == Integrator::batch) bopt.validate();
   std::optional<results::Output> output;
   std::optional<results::File> file;
   if (!a.out.empty()) {
     std::ostringstream cfg;  // the executable's resolved configuration; inputs: the arrays
     cfg.precision(17);
     cfg << "model = \"controller\"\ninputs = \"(in memory)\"\nt0_s = " << t0 << "\nt_end_s = " << t_end
-        << "\nintegrator = \"" << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nsample_every = " << dt
+        << "\nintegrator = \"" << to_string(a.integ) << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nsample_every = " << dt
         << "\n[params]\n";
     for (size_t i = 0; i < p.size(); ++i)
       cfg << Controller::params()[i].name << " = " << p[i] << "  # " << Controller::params()[i].unit << "\n";
@@ -202,7 +187,7 @@ pb::dict simulate_controller_py(const SimArgs& a) {
       pb::gil_scoped_release nogil;
       const double from_ref = std::numeric_limits<double>::quiet_NaN();  // start at the steady state of P_ref(t0)
       try {
-        r = a.integrator == "batch"
+        r = a.integ == Integrator::batch
                 ? models::simulate_controller<batch::Solo<Controller>>(p, sig, t0, t_end, dt, bopt, from_ref, &Interrupt::flag())
                 : models::simulate_controller(p, sig, t0, t_end, dt, opt, from_ref, &Interrupt::flag());
       } catch (const Cancelled&) {  // raised below
@@ -221,22 +206,21 @@ pb::dict simulate_controller_py(const SimArgs& a) {
 
 pb::dict simulate_py(const SimArgs& args) {
   SimArgs a = args;
-  a.integrator = simulate_integrator(a.integrator, a.model);
+  const ModelKind kind = model_kind(a.model, {ModelKind::OpenLoop, ModelKind::ClosedLoop, ModelKind::Controller});
+  a.integ = simulate_integrator(a.integrator, kind);
   check_positive(a.duration, "duration", "s");
   check_positive(a.sample_every, "sample_every", "s");
   const std::vector<std::string> sets = assignments(a.params);
   SimulationSpec spec;
   std::vector<double> p;
   std::optional<data::InputSeries> in;
-  std::string valves = a.valves.empty() ? "timed" : a.valves;
+  const models::ValveMode valves = a.valves.empty() ? models::ValveMode::Timed : parse_valve_mode(a.valves, "valves");
   std::span<const ParamInfo> table;
-  std::vector<std::string> input_files;
-  if (a.model == "open-loop") {
+  if (kind == ModelKind::OpenLoop) {
     using M = models::OpenLoop;
     table = M::params();
     reject(a.inputs.given(), "inputs", a.model), reject(!a.protocol.empty(), "protocol", a.model);
     reject(a.reading_every.has_value(), "reading_every", a.model);
-    if (valves != "timed" && valves != "pressure") throw InputError("valves=" + valves + ": must be timed or pressure");
     if (a.max_beats && !a.until_steady) throw InputError("max_beats: applies with until_steady only");
     if ((a.beats ? 1 : 0) + (a.duration ? 1 : 0) + (a.until_steady ? 1 : 0) > 1)
       throw InputError("beats, duration, until_steady: give at most one");
@@ -261,7 +245,7 @@ pb::dict simulate_py(const SimArgs& args) {
     if (record == 0) record = 1 << 20;
     spec.record_span = record * T;
     spec.sample_dt = a.sample_every.value_or(1e-3);
-  } else if (a.model == "closed-loop") {
+  } else if (kind == ModelKind::ClosedLoop) {
     using M = models::ClosedLoop;
     table = M::params();
     reject(a.beats.has_value(), "beats", a.model), reject(a.until_steady.has_value(), "until_steady", a.model);
@@ -288,10 +272,8 @@ pb::dict simulate_py(const SimArgs& args) {
     const double every = a.reading_every.value_or(5.0);
     if (!(every > 0)) throw InputError("reading_every=" + shortest(every) + ": must be > 0 s");
     for (double t = every; t <= spec.t_end + 1e-9; t += every) spec.reading_times.push_back(t);
-  } else if (a.model == "controller") {
-    return simulate_controller_py(a);
   } else {
-    throw InputError("model " + a.model + ": cvsid.simulate runs open-loop, closed-loop or controller");
+    return simulate_controller_py(a);
   }
   spec.validate();
   std::optional<results::Output> output;
@@ -299,7 +281,8 @@ pb::dict simulate_py(const SimArgs& args) {
   if (!a.out.empty()) {  // lock and check the output before any work, as the executable does
     output.emplace(results::OutputSpec{a.out, std::string(results::schema::kSimulation), {}, a.force});
     file.emplace(output->create({CVSID_VERSION, a.command,
-                                 resolved(a.model, valves, a.integrator, a.rtol, a.atol, spec.sample_dt, p, table), {}}));
+                                 simulation_config(kind, valves, a.integ, Tolerances{a.rtol, a.atol}, spec.sample_dt, p, table),
+                                 {}}));
   }
   SimulationResult r;
   {
@@ -308,13 +291,13 @@ pb::dict simulate_py(const SimArgs& args) {
     {
       pb::gil_scoped_release nogil;
       try {
-        if (a.model == "open-loop") {
+        if (kind == ModelKind::OpenLoop) {
           models::OpenLoop m;
-          m.valves = valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
-          r = run_one(m, p, nullptr, a.integrator, a.rtol, a.atol, spec);
+          m.valves = valves;
+          r = run_one(m, p, nullptr, a.integ, a.rtol, a.atol, spec);
         } else {
           const InputSignals sig = signals(*in);
-          r = run_one(models::ClosedLoop{}, p, &sig, a.integrator, a.rtol, a.atol, spec);
+          r = run_one(models::ClosedLoop{}, p, &sig, a.integ, a.rtol, a.atol, spec);
         }
       } catch (const Cancelled&) {  // raised below, with the GIL
       }
@@ -338,6 +321,7 @@ struct BatchArgs {
   pb::dict params;             // the base every row starts from
   InputsArg inputs;
   std::string protocol, valves, integrator, out, command;  // integrator "": the default
+  Integrator integ = Integrator::batch;                     // `integrator` resolved (simulate_integrator)
   OptI beats;
   OptD duration, sample_every;
   double rtol = 1e-6, atol = 1e-6;
@@ -359,23 +343,19 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
   std::vector<double> times;
   for (long k = 1; k * every <= t_end * (1 + 1e-12); ++k) times.push_back(k * every);
   const size_t R = times.size();
-  const Integrator integrator = *from_string<Integrator>(a.integrator, {Integrator::lanes, Integrator::batch, Integrator::cvodes});
+  const Integrator integrator = a.integ;
   const Tolerances tol{a.rtol, a.atol};
   batch::check_tolerances(integrator, tol);
   if (a.threads < 1) throw InputError("threads=" + std::to_string(a.threads) + ": must be >= 1");
   std::optional<results::Output> output;
   std::optional<results::File> file;
   if (!a.out.empty()) {
-    std::ostringstream os;  // the executable's resolved configuration (cli/cmd_simulate_batch.cpp)
-    os.precision(17);
-    os << "model = \"" << a.model << "\"\nvalves = \"" << (a.valves.empty() ? "timed" : a.valves)
-       << "\"\nbatch = \"(in memory)\"\ninstances = " << N << "\nuntil_steady = 0\nmax_beats = 2000\nintegrator = \""
-       << a.integrator << "\"\nrtol = " << a.rtol << "\natol = " << a.atol << "\nt_end_s = " << t_end
-       << "\nreading_every_s = " << every << "\ninputs = \"" << (a.inputs.given() ? "(in memory)" : "")
-       << "\"\nprotocol = \"" << a.protocol << "\"\n[base_params]  # every row starts from these\n";
-    for (size_t i = 0; i < table.size(); ++i) os << table[i].name << " = " << base[i] << "  # " << table[i].unit << "\n";
+    const models::ValveMode valves = a.valves.empty() ? models::ValveMode::Timed : parse_valve_mode(a.valves, "valves");
+    const std::string config = batch_config({*from_string<ModelKind>(M::name), valves, "(in memory)", N, 0.0, 2000, integrator,
+                                             tol, t_end, every, a.inputs.given() ? "(in memory)" : "", a.protocol},
+                                            base, table);
     output.emplace(results::OutputSpec{a.out, std::string(results::schema::kBatch), {}, a.force});
-    file.emplace(output->create({CVSID_VERSION, a.command, os.str(), {}}));
+    file.emplace(output->create({CVSID_VERSION, a.command, config, {}}));
   }
   const std::vector<std::string> sites{"ao", "sa"};
   std::vector<std::unique_ptr<BeatReadings<M>>> readings(N);
@@ -418,18 +398,17 @@ pb::dict run_batch_py(const BatchArgs& a, const M& model, const InputSignals* si
 }
 
 pb::dict simulate_batch_py(BatchArgs a) {
-  a.integrator = simulate_integrator(a.integrator, a.model, true);
+  const ModelKind kind = model_kind(a.model, {ModelKind::OpenLoop, ModelKind::ClosedLoop});
+  a.integ = simulate_integrator(a.integrator, kind, true);
   check_positive(a.duration, "duration", "s");
   check_positive(a.sample_every, "sample_every", "s");
   const std::vector<std::string> sets = assignments(a.params);
-  if (a.model == "open-loop") {
+  if (kind == ModelKind::OpenLoop) {
     using M = models::OpenLoop;
     reject(a.inputs.given(), "inputs", a.model), reject(!a.protocol.empty(), "protocol", a.model);
-    const std::string valves = a.valves.empty() ? "timed" : a.valves;
-    if (valves != "timed" && valves != "pressure") throw InputError("valves=" + valves + ": must be timed or pressure");
     if (a.beats && a.duration) throw InputError("beats, duration: give at most one");
     M m;
-    m.valves = valves == "pressure" ? models::ValveMode::Pressure : models::ValveMode::Timed;
+    m.valves = a.valves.empty() ? models::ValveMode::Timed : parse_valve_mode(a.valves, "valves");
     auto base = default_params(M::params());
     apply_assignments(M::params(), sets, base, a.model, "params");
     const double T = M::beat_period(0.0, base.data(), nullptr);
@@ -437,7 +416,7 @@ pb::dict simulate_batch_py(BatchArgs a) {
     if (beats < 1) throw InputError("beats=" + std::to_string(beats) + ": must be >= 1");
     return run_batch_py(a, m, nullptr, base, a.duration.value_or(beats * T), a.sample_every.value_or(T));
   }
-  if (a.model == "closed-loop") {
+  {
     using M = models::ClosedLoop;
     reject(a.beats.has_value(), "beats", a.model), reject(!a.valves.empty(), "valves", a.model);
     if (a.inputs.given() == !a.protocol.empty())
@@ -448,7 +427,6 @@ pb::dict simulate_batch_py(BatchArgs a) {
     apply_assignments(M::params(), sets, base, a.model, "params");
     return run_batch_py(a, M{}, &sig, base, a.duration.value_or(s.time_s.back()), a.sample_every.value_or(5.0));
   }
-  throw InputError("model " + a.model + ": cvsid.simulate_batch runs open-loop or closed-loop");
 }
 
 }  // namespace

@@ -46,6 +46,9 @@ def test_closed_loop_inputs_frame_same_as_executable_file(tmp_path):
     s = cvsid.simulate("closed-loop", {"K2": 0.4}, inputs=pd.read_csv(inputs, comment="#"), duration=30, out=b)
     assert_same_group(a, b, "/simulation")
     with h5py.File(a, "r") as f:
+        # One configuration text for both, naming the run's sampling (closed-loop: 0.01 s by default).
+        assert f.attrs["config"] == cvsid.read_root(b)["config"]
+        assert "\nsample_every = 0.01\n" in f.attrs["config"]
         assert np.array_equal(s.reading_time_s, f["simulation/reading_time_s"][()])
         assert np.array_equal(s.readings["dbp_sa"], f["simulation/observables/dbp_sa"][()])
 
@@ -89,6 +92,8 @@ def test_batch_same_as_executable(tmp_path):
     run_exe("--threads", "2", "simulate", "--model", "open-loop", "--batch", str(csv), "--beats", "8", "--out", a)
     r = cvsid.simulate_batch("open-loop", table, beats=8, threads=2, out=b)
     assert_same_group(a, b, "/batch")
+    # One configuration text for both (the rows' source aside: a file there, arrays here).
+    assert cvsid.read_root(a)["config"].replace(f'batch = "{csv}"', 'batch = "(in memory)"') == cvsid.read_root(b)["config"]
     assert list(r.table["instance_id"]) == ["a", "b", "c"] and (r.table["status"] == 0).all()
     assert r.readings_arrays["sbp_ao"].shape == (3, 8)
     # the readings frame is the file's, one row per (instance, reading)

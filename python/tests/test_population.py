@@ -1,0 +1,72 @@
+"""cvsid.fit_population against `cvsid fit --population`: the same settings give the same
+/population (every dataset and attribute but the wall times, bit for bit, diagnostics included)
+and the same configuration and settings hash (the executable's --resume takes the Python file as
+its own), and the returned frames are the readers' of that file."""
+import shutil
+
+import numpy as np
+import pytest
+
+import cvsid
+from conftest import SYNTHETIC, assert_same_group, run_exe
+
+WALL = ("@wall_s", "outer_wall_s")  # measured times, the only values that differ between runs
+
+
+def four_patients(tmp_path):
+    """A manifest of the first four bundled synthetic patients, their files copied beside it."""
+    rows = open(f"{SYNTHETIC}/patients.csv").read().splitlines()
+    for row in rows[1:5]:
+        for name in row.split(",")[3:5]:
+            shutil.copyfile(f"{SYNTHETIC}/{name}", tmp_path / name)
+    p = tmp_path / "four.csv"
+    p.write_text("\n".join(rows[:5]) + "\n")
+    return str(p)
+
+
+def test_fit_population_same_as_executable(tmp_path):
+    cohort = four_patients(tmp_path)
+    a, b = str(tmp_path / "exe.h5"), str(tmp_path / "py.h5")
+    run_exe("--threads", "1", "fit", "--population", "--cohort", cohort, "--until", "20", "--random", "K2",
+            "--covariates", "K2: age", "--vpc", "2", "--seed", "3", "--out", a)
+    pop = cvsid.fit_population(cohort, random=["K2"], covariates="K2: age", until=20, vpc=2, seed=3, threads=1, out=b)
+    assert pop.path == b
+    assert_same_group(a, b, "/population", skip=WALL)
+    assert cvsid.read_root(a)["config"] == cvsid.read_root(b)["config"] == pop.config
+    # The executable's --resume finds the Python file (as its own OUT) complete: same settings hash.
+    shutil.copyfile(b, a)
+    _, err = run_exe("--threads", "1", "fit", "--population", "--cohort", cohort, "--until", "20", "--random", "K2",
+                     "--covariates", "K2: age", "--vpc", "2", "--seed", "3", "--out", a, "--resume")
+    assert "is complete, nothing to do" in err
+    # The frames are the readers' of the file.
+    ref = cvsid.read_population(b)
+    for key in ("theta", "random", "patients", "readings"):
+        assert ref[key].equals(pop.population[key]), key
+    assert cvsid.read_population_diagnostics(b)["readings"].equals(pop.diagnostics["readings"])
+    assert list(pop.population["patients"]["patient_id"]) == ["P00100", "P00101", "P00102", "P00103"]
+    assert np.isfinite(pop.population["theta"]["estimate"]).all()
+
+
+def test_fit_population_without_out_reads_a_temporary_file(tmp_path):
+    cohort = four_patients(tmp_path)
+    pop = cvsid.fit_population(cohort, random="K2", until=10, threads=1)
+    assert pop.path is None
+    assert list(pop.population["random"]["param"]) == ["K2"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["four.csv"] + [
+        n for r in open(cohort).read().splitlines()[1:] for n in r.split(",")[3:5]])
+
+
+def test_fit_population_bad_settings_name_the_keyword(tmp_path):
+    cohort = four_patients(tmp_path)
+    out = str(tmp_path / "p.h5")
+    with pytest.raises(cvsid.InputError, match=r"^random K9: unknown parameter K9 for model closed-loop \(known: "):
+        cvsid.fit_population(cohort, random="K9", out=out)
+    with pytest.raises(cvsid.InputError, match=r"^random: required"):
+        cvsid.fit_population(cohort, out=out)
+    with pytest.raises(cvsid.InputError, match=r"^omega bogus: must be diagonal, full or block:A,B\[;C,D\]"):
+        cvsid.fit_population(cohort, random="K2", omega="bogus", out=out)
+    with pytest.raises(cvsid.InputError, match=r"^bounds K2=1:0.1: must be 0 < LOW < HIGH$"):
+        cvsid.fit_population(cohort, random="K2", bounds={"K2": (1, 0.1)}, out=out)
+    with pytest.raises(cvsid.InputError, match=r"^vpc_bins time:0: must be reading or time:N with N >= 1$"):
+        cvsid.fit_population(cohort, random="K2", vpc=2, vpc_bins="time:0", out=out)
+    assert not (tmp_path / "p.h5").exists()
