@@ -3,9 +3,11 @@
 // written to results files are docs/schema.md's "Status codes".
 #include <gtest/gtest.h>
 
+#include <stdexcept>
 #include <string>
 
 #include "core/error.hpp"
+#include "core/simulation_config.hpp"
 #include "core/status.hpp"
 #include "core/vocabulary.hpp"
 
@@ -65,6 +67,31 @@ TEST(Vocabulary, StoredCodesAreTheSchemaTables) {  // docs/schema.md "Status cod
   EXPECT_EQ(static_cast<long>(row_status(SimStatus::Implausible)), 6);
   EXPECT_FALSE(computed(RowStatus::NotRun));
   EXPECT_TRUE(computed(RowStatus::Invalid));
+}
+
+// core/simulation_config.hpp: the fit kernel (lanes) applies to model D only, with one message
+// for every caller (docs/model.md: only model D has the held-mode form group_solo.hpp integrates);
+// the default integrator is lanes for D, batch for many instances of another model, else cvodes.
+TEST(SimulationSettings, LanesAppliesToClosedLoopOnlyWithOneMessage) {
+  for (const auto& [m, name] : Names<ModelKind>::all) {
+    const bool d = m == ModelKind::ClosedLoop;
+    EXPECT_EQ(lanes_violation(Integrator::lanes, name).empty(), d) << name;
+    EXPECT_TRUE(lanes_violation(Integrator::cvodes, name).empty()) << name;
+    EXPECT_TRUE(lanes_violation(Integrator::batch, name).empty()) << name;
+  }
+  std::string msg;
+  try {
+    check_lanes_applies(Integrator::lanes, ModelKind::OpenLoop, "--integrator");
+  } catch (const InputError& e) {
+    msg = e.what();
+  }
+  EXPECT_EQ(msg, "--integrator lanes: applies to model closed-loop only (the fit kernel integrates its held-mode form; "
+                 "model open-loop has none)");
+  EXPECT_EQ(simulation_integrator(std::nullopt, ModelKind::ClosedLoop, false, "integrator"), Integrator::lanes);
+  EXPECT_EQ(simulation_integrator(std::nullopt, ModelKind::OpenLoop, true, "integrator"), Integrator::batch);
+  EXPECT_EQ(simulation_integrator(std::nullopt, ModelKind::Controller, false, "integrator"), Integrator::cvodes);
+  EXPECT_EQ(simulation_integrator(Integrator::batch, ModelKind::ClosedLoop, false, "integrator"), Integrator::batch);
+  EXPECT_THROW(simulation_integrator(Integrator::lanes, ModelKind::Controller, false, "integrator"), InputError);
 }
 
 }  // namespace
