@@ -412,7 +412,7 @@ std::vector<std::string> strata_of(const std::string& column, const data::Cohort
   return out;
 }
 
-PopulationJob::PopulationJob(const PopulationSettings& settings, SettingNames names) : s_(settings) {
+PopulationJob::PopulationJob(const PopulationSettings& settings, SettingNames names) : s_(settings), names_(names) {
   resolve(names);
   read_candidates(names);
   record_config();
@@ -464,10 +464,10 @@ void PopulationJob::read_candidates(SettingNames names) {
   const std::vector<int> random = param_indices(table_, split_top_level(s_.random, ','), random_flag, model_);
   std::vector<std::pair<std::vector<int>, std::vector<int>>> sets;  // (random, shared) per candidate
   if (s_.candidates.empty()) {
-    if (random.empty()) throw InputError(opt("random") + " \"" + s_.random + "\": names no parameter (e.g. --random K2)");
+    if (random.empty()) throw InputError(opt("random") + " \"" + s_.random + "\": names no parameter (e.g. " + opt("random") + " K2)");
     sets.emplace_back(random, param_indices(table_, split_top_level(s_.fixed, ','), fixed_flag, model_));
   } else {
-    if (!s_.fixed.empty()) throw InputError(fixed_flag + ": not used with --candidates (each candidate names its set)");
+    if (!s_.fixed.empty()) throw InputError(fixed_flag + ": not used with " + opt("candidates") + " (each candidate names its set)");
     const std::vector<std::string> candidates = split_top_level(s_.candidates, ';');
     if (candidates.empty())
       throw InputError(opt("candidates") + " \"" + s_.candidates +
@@ -482,7 +482,7 @@ void PopulationJob::read_candidates(SettingNames names) {
         sets.emplace_back(rnd, param_indices(table_, split_top_level(c.substr(bar + 1), ','), where, model_));
         continue;
       }
-      if (random.empty()) throw InputError(where + ": needs --random, or RANDOM | SHARED");
+      if (random.empty()) throw InputError(where + ": needs " + opt("random") + ", or RANDOM | SHARED");
       const std::vector<int> all = param_indices(table_, split_top_level(c, ','), where, model_);
       std::vector<int> shared;
       for (int i : all)
@@ -544,7 +544,7 @@ void PopulationJob::read_candidates(SettingNames names) {
   strata_of(s_.vpc_strata, cohort_, opt("vpc_strata"));
   if (s_.vpc == 1)
     throw InputError(opt("vpc") + " 1: a VPC needs at least 2 replicates (its bands are spreads over replicates)");
-  if (!s_.vpc_strata.empty() && s_.vpc == 0) throw InputError(opt("vpc_strata") + " " + s_.vpc_strata + ": needs --vpc N");
+  if (!s_.vpc_strata.empty() && s_.vpc == 0) throw InputError(opt("vpc_strata") + " " + s_.vpc_strata + ": needs " + opt("vpc") + " N");
 }
 
 // The resolved configuration (a fit.toml that reruns this fit) and the hash of it with every
@@ -591,24 +591,25 @@ std::optional<results::File> PopulationJob::open(results::Output& output, bool r
   auto say = [&log](const std::string& s) {
     if (log) log(s);
   };
+  const std::string flag = setting(names_, "resume");  // --resume or resume
   const results::RootInfo root{engine_version, command_line, config_, {}};
   auto refuse_if_other = [&](const results::File& f) {
     if (results::population_progress_hash(f) == settings_hash_) return;
     const std::string diff = config_differences(f.read_root_info().config, config_);
-    throw InputError(f.path() + ": --resume: " + (diff.empty() ? "the cohort's files changed" : "settings differ: " + diff) +
-                     " since the file was written (rerun without --resume to start over)");
+    throw InputError(f.path() + ": " + flag + ": " + (diff.empty() ? "the cohort's files changed" : "settings differ: " + diff) +
+                     " since the file was written (rerun without " + flag + " to start over)");
   };
   if (!resume) {
-    if (output.has_part()) say("replacing " + output.temp() + " of an earlier run (--resume would continue it)");
+    if (output.has_part()) say("replacing " + output.temp() + " of an earlier run (" + flag + " would continue it)");
     return output.create(root);
   }
   if (!output.has_part()) {
     if (std::filesystem::exists(output.target())) {
       refuse_if_other(results::File::open(output.target(), results::Mode::ReadOnly));
-      say("--resume: " + output.target() + " is complete, nothing to do");
+      say(flag + ": " + output.target() + " is complete, nothing to do");
       return std::nullopt;
     }
-    say("--resume: no " + output.temp() + " yet, starting the fit");
+    say(flag + ": no " + output.temp() + " yet, starting the fit");
     return output.create(root);
   }
   // A .part without a checkpoint (the run stopped before its first outer iteration, or while
@@ -624,13 +625,13 @@ std::optional<results::File> PopulationJob::open(results::Output& output, bool r
   }
   if (!unusable.empty()) {
     file.reset();
-    say("--resume: " + output.temp() + " cannot be continued (" + unusable + "): starting the fit anew");
+    say(flag + ": " + output.temp() + " cannot be continued (" + unusable + "): starting the fit anew");
     return output.create(root);
   }
   refuse_if_other(*file);
   if (file->exists(std::string(results::schema::kPopulation))) {  // killed between writing and renaming
     output.commit(*file);
-    say("--resume: the fit in " + output.temp() + " was finished -> " + output.target());
+    say(flag + ": the fit in " + output.temp() + " was finished -> " + output.target());
     return std::nullopt;
   }
   return file;
@@ -701,7 +702,7 @@ void PopulationJob::run(const PopulationRun& run, results::Output* output, resul
           (run.ranks > 1 ? " x " + std::to_string(run.ranks) + " MPI ranks" : ""));
       if (const auto t = results::read_population_checkpoint(*file, static_cast<std::int64_t>(c))) {
         resume = from_table(*t);
-        say("--resume: " + s.name + " continues from outer iteration " + std::to_string(resume->outer_iterations) +
+        say(setting(names_, "resume") + ": " + s.name + " continues from outer iteration " + std::to_string(resume->outer_iterations) +
             (resume->finished ? " (finished: outputs only)" : ""));
       }
       o.on_checkpoint = [file, this, c, n = pts.size()](const PopulationCheckpoint& ck) {

@@ -118,6 +118,7 @@ class PopulationJob {
   std::vector<PopulationPatient> patients(const PopulationCandidate& c) const;
 
   PopulationSettings s_;
+  SettingNames names_;  // how messages name a setting
   std::string model_;  // to_string(s_.model)
   std::span<const ParamInfo> table_;
   std::vector<double> p0_;
