@@ -394,6 +394,7 @@ void PopulationOptions::validate() const {
   if (!(ll_tolerance > 0)) throw InputError("ll_tolerance=" + significant(ll_tolerance, 4) + ": must be > 0");
   if (!(param_tolerance > 0)) throw InputError("param_tolerance=" + significant(param_tolerance, 4) + ": must be > 0");
   if (threads < 1) throw InputError("threads=" + std::to_string(threads) + ": must be >= 1");
+  if (stop && comm) throw InputError("stop: one process only (with MPI ranks every rank would have to stop at once)");
 }
 
 namespace {
@@ -1019,6 +1020,11 @@ PopulationResult PopulationFit::run() {
       break;
     }
     checkpoint(false);
+    if (opt_.stop && opt_.stop->load(std::memory_order_relaxed)) {  // resumable from that checkpoint
+      res_.interrupted = true;
+      res_.message = "interrupted after outer iteration " + std::to_string(outer);
+      return res_;
+    }
   }
   checkpoint(true);  // the loop's end: a resume only recomputes the outputs
   outputs();

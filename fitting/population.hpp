@@ -77,6 +77,7 @@
 // patient from one thread at a time.
 #pragma once
 #include <cstddef>
+#include <atomic>
 #include <functional>
 #include <memory>
 #include <string>
@@ -183,6 +184,10 @@ struct PopulationOptions {
   // extrapolation factor of step (d) (1: none), the halvings step (c) took, the iteration's wall
   // time (s). On every process.
   std::function<void(int, double, double, double, int, double)> on_iteration;
+  // One process only (comm null): once set, the fit stops after the current outer iteration and
+  // its checkpoint, unfinished (PopulationResult::interrupted); `resume` from that checkpoint
+  // continues it.
+  const std::atomic<bool>* stop = nullptr;
   // Throws InputError naming the field, its value and the rule.
   void validate() const;
 };
@@ -209,6 +214,7 @@ struct PopulationPatientResult {
 };
 
 struct PopulationResult {
+  bool interrupted = false;  // PopulationOptions::stop ended it: only outer_iterations and message are set
   bool converged = false;
   int outer_iterations = 0;
   std::string message;

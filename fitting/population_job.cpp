@@ -685,7 +685,7 @@ std::vector<PopulationPatient> PopulationJob::patients(const PopulationCandidate
   return out;
 }
 
-void PopulationJob::run(const PopulationRun& run, results::Output* output, results::File* file) const {
+bool PopulationJob::run(const PopulationRun& run, results::Output* output, results::File* file) const {
   const auto& pts = cohort_.patients;
   const bool lead = run.lead;
   auto say = [&](const std::string& s) {
@@ -720,7 +720,9 @@ void PopulationJob::run(const PopulationRun& run, results::Output* output, resul
         };
     }
     o.resume = resume ? &*resume : nullptr;
+    o.stop = run.stop;
     fits.push_back(fit_population(patients(s), o));
+    if (fits.back().interrupted) return false;
     if (lead) {
       char line[64];
       std::snprintf(line, sizeof line, ": -2LL %.3f, AIC %.3f, ", fits.back().m2ll, fits.back().aic);
@@ -748,13 +750,14 @@ void PopulationJob::run(const PopulationRun& run, results::Output* output, resul
   const DiagnosticsRun drun{&chosen_patients, &chosen_options, &fits[best], &run, lead ? file : nullptr, settings_hash_};
   results::PopulationDiagnosticsTable diagnostics = run_diagnostics(s_, cohort_, drun);
   covariate_table(chosen, cohort_, diagnostics);
-  if (!lead) return;  // the lead writes
+  if (!lead) return true;  // the lead writes
   results::PopulationTable t = to_table(TableInput{fits[best], chosen, table_, cohort_, s_, model_});
   t.diagnostics = &diagnostics;
   if (!s_.candidates.empty()) selection_table(candidates_, fits, best, t);
   results::write_population(*file, t);
   output->commit(*file);
   say(std::to_string(t.n_patients_used) + " of " + std::to_string(pts.size()) + " patients used -> " + output->target());
+  return true;
 }
 
 }  // namespace cvsid::fitting

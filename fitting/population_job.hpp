@@ -78,6 +78,7 @@ struct PopulationRun {
   PopulationComm* comm = nullptr;
   bool lead = true;
   PopulationLog log;
+  const std::atomic<bool>* stop = nullptr;  // one process: set, the fit stops after its outer iteration (PopulationOptions)
 };
 
 class PopulationJob {
@@ -107,8 +108,9 @@ class PopulationJob {
                                     const std::string& command_line, const PopulationLog& log) const;
   // Fits every candidate, then the diagnostics of the one with the lowest AIC, on every rank;
   // the lead writes /population to `file` (from open()) and commits `output`. InputError if no
-  // patient could be evaluated (the lead then removes OUT.part).
-  void run(const PopulationRun& run, results::Output* output, results::File* file) const;
+  // patient could be evaluated (the lead then removes OUT.part). false: run.stop ended a fit
+  // (OUT.part holds its checkpoints; --resume continues it).
+  bool run(const PopulationRun& run, results::Output* output, results::File* file) const;
 
  private:
   void resolve(SettingNames names);

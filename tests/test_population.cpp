@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -285,6 +286,37 @@ TEST(Population, FitResumedFromACheckpointEndsAsTheUninterruptedFit) {
                 .find("resume: the checkpoint holds 2 coefficients, 1 shared and 1 random parameters for 40 patients; the fit "
                       "has 1, 1, 1 and 40"),
             std::string::npos);
+}
+
+// PopulationOptions::stop (SIGINT from Python): set during outer iteration 2, the fit ends after
+// it with its checkpoint unfinished; resumed from that checkpoint it ends as the uninterrupted fit.
+TEST(Population, StoppedFitResumesAsTheUninterruptedFit) {
+  const std::vector<PopulationPatient> pts = saturating_population();
+  PopulationOptions o = saturating_options();
+  const PopulationResult full = fit_population(pts, o);
+  ASSERT_TRUE(full.converged) << full.message;
+  ASSERT_GT(full.outer_iterations, 2);
+  std::atomic<bool> stop{false};
+  std::vector<PopulationCheckpoint> cks;
+  o.stop = &stop;
+  o.on_iteration = [&](int it, double, double, double, int, double) { stop = it >= 2; };
+  o.on_checkpoint = [&](const PopulationCheckpoint& c) { cks.push_back(c); };
+  const PopulationResult part = fit_population(pts, o);
+  EXPECT_TRUE(part.interrupted);
+  EXPECT_EQ(part.outer_iterations, 2);
+  ASSERT_EQ(cks.size(), 2u);
+  EXPECT_FALSE(cks.back().finished);
+  const PopulationCheckpoint at2 = cks.back();
+  stop = false;
+  o.on_iteration = nullptr;
+  o.resume = &at2;
+  const PopulationResult resumed = fit_population(pts, o);
+  EXPECT_FALSE(resumed.interrupted);
+  ASSERT_TRUE(resumed.converged) << resumed.message;
+  EXPECT_EQ(resumed.outer_iterations, full.outer_iterations);
+  EXPECT_NEAR(resumed.m2ll, full.m2ll, 1e-6);
+  EXPECT_NEAR(resumed.beta[0], full.beta[0], 1e-6 * full.beta_se[0]);
+  EXPECT_NEAR(resumed.omega[0], full.omega[0], 1e-6 * full.omega_se[0]);
 }
 
 // A shared parameter the readings do not depend on (its Jacobian column is zero) stays at its

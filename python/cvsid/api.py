@@ -11,7 +11,8 @@ The GIL is released while the engine runs. Ctrl-C (SIGINT) during a call raises
 KeyboardInterrupt: a single simulation stops within an integrator step, a batch stops its
 integrations at once, a cohort fit hands out no further patient and returns when the patients
 being fitted are done, a study stops after the current batch of samples (a fit's or study's
-rows up to there stay in OUT.part when out= is given); a population fit raises it when it ends. Nothing is written when a simulate or
+rows up to there stay in OUT.part when out= is given); a population fit stops after its current
+outer iteration, its checkpoints in OUT.part. Nothing is written when a simulate or
 batch call is interrupted.
 """
 import os

@@ -2,7 +2,8 @@
 // (fitting/population_job.hpp: grammar, configuration, hashes, --resume rules, fits, diagnostics
 // and /population), so the same settings give the same file from either front end and
 // `cvsid fit --population --resume` continues a file written here. One process, `threads`
-// worker threads; the population fit has no cancellation hook, so SIGINT waits for its end.
+// worker threads; SIGINT stops the fit after its current outer iteration, whose checkpoint
+// OUT.part keeps (KeyboardInterrupt; the diagnostics are not interrupted).
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -52,15 +53,23 @@ pb::dict fit_population_py(const PopulationCall& a) {
   fitting::PopulationLog log;
   if (a.progress) log = [](const std::string& line) { std::fprintf(stderr, "cvsid.fit_population: %s\n", line.c_str()); };
   results::Output output(job.output_spec(a.out, a.force));
+  bool done = true;
   {
-    pb::gil_scoped_release nogil;
-    std::optional<results::File> file = job.open(output, a.resume, CVSID_VERSION, a.command, log);
-    if (file) {
-      fitting::PopulationRun run;
-      run.threads = a.threads;
-      run.log = log;
-      job.run(run, &output, &*file);
+    Interrupt stop;
+    {
+      pb::gil_scoped_release nogil;
+      std::optional<results::File> file = job.open(output, a.resume, CVSID_VERSION, a.command, log);
+      if (file) {
+        fitting::PopulationRun run;
+        run.threads = a.threads;
+        run.log = log;
+        run.stop = &Interrupt::flag();
+        done = job.run(run, &output, &*file);
+      }
     }
+    stop.raise_if_requested(done ? "cvsid.fit_population interrupted after " + output.target() + " was written"
+                                 : "cvsid.fit_population interrupted: the fit's checkpoints are in " + output.temp() +
+                                       " (resume=True or cvsid fit --population --resume continues it)");
   }
   pb::dict d;
   d["path"] = output.target();

@@ -70,3 +70,28 @@ def test_fit_population_bad_settings_name_the_keyword(tmp_path):
     with pytest.raises(cvsid.InputError, match=r"^vpc_bins time:0: must be reading or time:N with N >= 1$"):
         cvsid.fit_population(cohort, random="K2", vpc=2, vpc_bins="time:0", out=out)
     assert not (tmp_path / "p.h5").exists()
+
+
+def test_keyboard_interrupt_keeps_the_checkpoints_the_executable_resumes(tmp_path):
+    # SIGINT during the fit: KeyboardInterrupt after the current outer iteration, whose
+    # checkpoint stays in OUT.part; the executable's --resume continues it to the estimates of an
+    # uninterrupted call (to the modes' precision: the resumed modes are recomputed from the etas).
+    import os
+    import signal
+    import threading
+    cohort = four_patients(tmp_path)
+    a, b = str(tmp_path / "resumed.h5"), str(tmp_path / "whole.h5")
+    args = dict(random="K2", candidates=["K2", "K2 | k_w"], until=60, threads=1)
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt, match=r"cvsid.fit_population interrupted: the fit's checkpoints are in .*resumed.h5.part"):
+        cvsid.fit_population(cohort, out=a, **args)
+    timer.join()
+    assert not os.path.exists(a) and os.path.exists(a + ".part")
+    _, err = run_exe("--threads", "1", "fit", "--population", "--cohort", cohort, "--until", "60", "--random", "K2",
+                     "--candidates", "K2; K2 | k_w", "--out", a, "--resume")
+    assert "continues from outer iteration" in err, err
+    whole, resumed = cvsid.fit_population(cohort, out=b, **args).population, cvsid.read_population(a)
+    assert np.allclose(resumed["theta"]["estimate"], whole["theta"]["estimate"], rtol=1e-5, atol=1e-6)
+    assert resumed["attrs"]["m2ll"] == pytest.approx(whole["attrs"]["m2ll"], abs=1e-4)
+    assert list(resumed["selection"]["candidate"]) == ["K2", "K2,k_w"]  # random set = random's: no split shown
