@@ -81,7 +81,7 @@ fitting::FitSettings settings(const FitArgs& a, ModelKind model) {
   s.global = a.global, s.profile = a.profile;
   s.sigma = a.sigma, s.until = a.until;
   s.integrator = a.integrator;
-  s.rtol = a.rtol, s.atol = a.atol;
+  s.rtol = a.rtol, s.atol = a.atol, s.envelope_tol = a.envelope_tol;
   s.sens_errcon = a.sens_errcon, s.trial_runs = a.trial_runs;
   s.function_tolerance = a.function_tolerance, s.parameter_tolerance = a.parameter_tolerance;
   s.warm_pilots = a.warm_pilots;
@@ -279,8 +279,13 @@ void add_fit(CLI::App& app, Common& common) {
       ->check(number_rule(limits::fit_sigma_violation));
   add_choice(sub, "--integrator", a->integrator,
              "lanes (default for closed-loop): the fit kernel, readings and their derivatives from one SIMD "
-             "pass (fitting/README.md); cvodes: CVODES forward sensitivities, the reference path",
-             {Integrator::lanes, Integrator::cvodes});
+             "pass (fitting/README.md); envelope: the same kernel integrating a few beats exactly and stepping "
+             "over the smooth stretches along the beats' envelope (core/batch/README.md); cvodes: CVODES forward "
+             "sensitivities, the reference path",
+             {Integrator::lanes, Integrator::envelope, Integrator::cvodes});
+  sub->add_option("--envelope-tol", a->envelope_tol,
+                  "--integrator envelope: extrapolation error allowed per jump in ml, ml/s, mmHg (default 0.002)")
+      ->check(number_rule(finite_violation));
   sub->add_option("--rtol", a->rtol, "integrator relative tolerance of the final iterations and covariance (default: lanes 1e-5, cvodes 1e-6)")
       ->check(number_rule(finite_violation));
   sub->add_option("--atol", a->atol, "integrator absolute tolerance in ml, ml/s (default: as --rtol)")

@@ -52,7 +52,7 @@ FitArgs read_fit_config(const std::string& path) {
     if (e.source().begin.line > 0) where += ":" + std::to_string(e.source().begin.line);
     throw InputError(where + ": " + std::string(e.description()));
   }
-  rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
+  rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "envelope_tol", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
                   "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set",
@@ -96,13 +96,15 @@ FitArgs read_fit_config(const std::string& path) {
       if (!n->is_boolean()) rd.fail(n, key, "must be true or false");
       *flag = *n->value<bool>();
     }
-  if (t.get("integrator")) a.integrator = rd.choice(t, "integrator", "integrator", Integrator::lanes, {Integrator::lanes, Integrator::cvodes});
+  if (t.get("integrator"))
+    a.integrator = rd.choice(t, "integrator", "integrator", Integrator::lanes, {Integrator::lanes, Integrator::envelope, Integrator::cvodes});
   a.sens_errcon = rd.choice(t, "sens_errcon", "sens_errcon", a.sens_errcon);
   a.trial_runs = rd.choice(t, "trial_runs", "trial_runs", a.trial_runs);
   auto any = [](double) { return true; };
   rd.number(t, "sigma", "sigma", a.sigma, [](double v) { return limits::fit_sigma_violation(v).empty(); },
             limits::fit_sigma_violation(1e300));
   rd.number(t, "rtol", "rtol", a.rtol, any, "");
+  rd.number(t, "envelope_tol", "envelope_tol", a.envelope_tol, any, "");
   rd.number(t, "atol", "atol", a.atol, any, "");
   rd.number(t, "function_tolerance", "function_tolerance", a.function_tolerance, any, "");
   rd.number(t, "parameter_tolerance", "parameter_tolerance", a.parameter_tolerance, any, "");
@@ -143,7 +145,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--out", out) CVSID_FLAG("--multistart", multistart) CVSID_FLAG("--max-iterations", max_iterations)
   CVSID_FLAG("--threads", threads) CVSID_FLAG("--profile", profile) CVSID_FLAG("--global", global)
   CVSID_FLAG("--resume", resume) CVSID_FLAG("--integrator", integrator) CVSID_FLAG("--sens-errcon", sens_errcon) CVSID_FLAG("--trial-runs", trial_runs)
-  CVSID_FLAG("--sigma", sigma) CVSID_FLAG("--rtol", rtol) CVSID_FLAG("--atol", atol) CVSID_FLAG("--until", until)
+  CVSID_FLAG("--sigma", sigma) CVSID_FLAG("--rtol", rtol) CVSID_FLAG("--atol", atol) CVSID_FLAG("--envelope-tol", envelope_tol) CVSID_FLAG("--until", until)
   CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
   CVSID_FLAG("--warm-start", warm_pilots)
   CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)

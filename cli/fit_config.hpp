@@ -30,7 +30,8 @@ struct FitArgs {
   int multistart = 1, max_iterations = 50, threads = 0;
   bool profile = false, global = false, resume = false, force = false;  // force: command line only
   bool allow_outside_files = false;  // command line only: manifest files outside its folder (data/cohort.hpp)
-  std::optional<Integrator> integrator;  // lanes | cvodes; none: lanes for closed-loop, cvodes for controller
+  std::optional<Integrator> integrator;  // lanes | envelope | cvodes; none: lanes for closed-loop, cvodes for controller
+  double envelope_tol = NAN;             // --integrator envelope only; NaN: its default
   fitting::SensErrcon sens_errcon = fitting::SensErrcon::on;
   fitting::TrialRuns trial_runs = fitting::TrialRuns::plain;
   // rtol/atol NaN: the integrator's default (lanes 1e-5, cvodes 1e-6; cli/cmd_fit.cpp)

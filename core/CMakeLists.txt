@@ -18,3 +18,4 @@ target_sources(cvsid_core PRIVATE models/closed_loop.cpp)
 target_sources(cvsid_core PRIVATE models/parameter_sets.cpp)
 target_sources(cvsid_core PRIVATE models/controller.cpp)
 target_sources(cvsid_core PRIVATE batch/options.cpp)  # batch integrator (header-only templates + options)
+target_sources(cvsid_core PRIVATE batch/envelope.cpp)  # envelope following on the fit kernel

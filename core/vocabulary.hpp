@@ -19,8 +19,9 @@ namespace cvsid {
 enum class ModelKind { OpenLoop, Baroreflex, Controller, ClosedLoop };
 
 // cvodes: SUNDIALS CVODES (BDF), one instance at a time; batch: RODAS4 on SIMD lanes
-// (core/batch); lanes: the fit kernel (RODAS4 with forward sensitivities on SIMD lanes).
-enum class Integrator { cvodes, batch, lanes };
+// (core/batch); lanes: the fit kernel (RODAS4 with forward sensitivities on SIMD lanes);
+// envelope: the fit kernel following model D's beats along their envelope (core/batch/envelope.hpp).
+enum class Integrator { cvodes, batch, lanes, envelope };
 
 namespace models {
 // Model A's valves: timed (Table 3.2 timings) or pressure (diodes). core/models/open_loop.hpp.
@@ -42,8 +43,10 @@ struct Names<ModelKind> {
 };
 template <>
 struct Names<Integrator> {
-  static constexpr std::array<std::pair<Integrator, std::string_view>, 3> all{
-      {{Integrator::cvodes, "cvodes"}, {Integrator::batch, "batch"}, {Integrator::lanes, "lanes"}}};
+  static constexpr std::array<std::pair<Integrator, std::string_view>, 4> all{{{Integrator::cvodes, "cvodes"},
+                                                                               {Integrator::batch, "batch"},
+                                                                               {Integrator::lanes, "lanes"},
+                                                                               {Integrator::envelope, "envelope"}}};
 };
 template <>
 struct Names<models::ValveMode> {

@@ -6,6 +6,7 @@
 #include <limits>
 #include <sstream>
 
+#include "core/batch/envelope_options.hpp"
 #include "core/error.hpp"
 #include "core/format.hpp"
 #include "core/models/closed_loop.hpp"
@@ -126,17 +127,23 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
   if (!(s_.until > 0)) throw InputError(opt("until") + " " + shortest(s_.until) + ": must be > 0 s");
   // The fit kernel (lanes) is model D's default; model C always runs on CVODES.
   integrator_ = s_.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
-  if (integrator_ != Integrator::lanes && integrator_ != Integrator::cvodes)
-    throw InputError(opt("integrator") + " " + std::string(to_string(integrator_)) + ": must be lanes or cvodes");
-  if (controller && integrator_ == Integrator::lanes)
-    throw InputError(opt("integrator") + " lanes: applies to " + opt("model") +
+  const bool kernel = integrator_ == Integrator::lanes || integrator_ == Integrator::envelope;
+  if (!kernel && integrator_ != Integrator::cvodes)
+    throw InputError(opt("integrator") + " " + std::string(to_string(integrator_)) + ": must be lanes, envelope or cvodes");
+  if (controller && kernel)
+    throw InputError(opt("integrator") + " " + std::string(to_string(integrator_)) + ": applies to " + opt("model") +
                      " closed-loop only (model C is fitted with cvodes)");
-  if (integrator_ == Integrator::lanes && (s_.sens_errcon != SensErrcon::on || s_.trial_runs != TrialRuns::plain))
+  if (!std::isnan(s_.envelope_tol) && integrator_ != Integrator::envelope)
+    throw InputError(opt("envelope_tol") + " " + shortest(s_.envelope_tol) + ": applies to " + opt("integrator") +
+                     " envelope only");
+  if (!std::isnan(s_.envelope_tol) && !(s_.envelope_tol > 0 && std::isfinite(s_.envelope_tol)))
+    throw InputError(opt("envelope_tol") + " " + shortest(s_.envelope_tol) + ": must be finite and > 0");
+  if (kernel && (s_.sens_errcon != SensErrcon::on || s_.trial_runs != TrialRuns::plain))
     throw InputError(opt("sens_errcon") + "/" + opt("trial_runs") + ": apply to " + opt("integrator") +
                      " cvodes only (the lanes kernel's derivatives come with every run)");
   // Default tolerances per integrator: the lanes kernel meets the accuracy CVODES needs 1e-6 for
   // at 1e-5 (readings within 2e-3 mmHg of rtol 1e-10, Jacobian within 4e-4: docs/benchmarks.md).
-  const double def_tol = integrator_ == Integrator::lanes ? 1e-5 : 1e-6;
+  const double def_tol = kernel ? 1e-5 : 1e-6;
   co_.rtol = std::isnan(s_.rtol) ? def_tol : s_.rtol;
   co_.atol = std::isnan(s_.atol) ? def_tol : s_.atol;
   co_.validate();
@@ -169,7 +176,9 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
       << "\"\nmultistart = " << s_.multistart << "\nglobal = " << (s_.global ? "true" : "false")
       << "\nprofile = " << (s_.profile ? "true" : "false") << "\nsigma = " << shortest(s_.sigma)
       << "\nintegrator = \"" << to_string(integrator_) << "\"\nrtol = " << shortest(co_.rtol)
-      << "\natol = " << shortest(co_.atol) << "\nsens_errcon = \"" << to_string(s_.sens_errcon)
+      << "\natol = " << shortest(co_.atol);
+  if (integrator_ == Integrator::envelope) cfg << "\nenvelope_tol = " << shortest(envelope_tol());
+  cfg << "\nsens_errcon = \"" << to_string(s_.sens_errcon)
       << "\"\ntrial_runs = \"" << to_string(s_.trial_runs) << "\"\nmax_iterations = " << s_.max_iterations
       << "\nfunction_tolerance = " << shortest(fo_.function_tolerance)
       << "\nparameter_tolerance = " << shortest(fo_.parameter_tolerance)
@@ -182,6 +191,8 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
   config_ = cfg.str();
 
   layout_.model = model;
+  layout_.integrator = std::string(to_string(integrator_));
+  if (integrator_ == Integrator::envelope) layout_.envelope_tol = envelope_tol();
   layout_.site = controller ? "sa" : (s_.site.empty() ? "manifest" : s_.site);
   for (int i : fo_.free) layout_.param_names.push_back(table_[i].name);
   std::string all_hashes = config_ + "manifest " + manifest_hash + "\n";
@@ -204,9 +215,13 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
     const data::Patient& p = cohort_.patients[i];
     if (controller) return make_controller_problem(p, co_, s_.until);
     const std::string& site = s_.site.empty() ? p.site : s_.site;
-    if (memory_[i]) return make_closed_loop_problem(*memory_[i], site, co_, s_.until, integrator_);
-    return make_closed_loop_problem(data::load_patient(p, cohort_.source), site, co_, s_.until, integrator_);
+    if (memory_[i]) return make_closed_loop_problem(*memory_[i], site, co_, s_.until, integrator_, envelope_tol());
+    return make_closed_loop_problem(data::load_patient(p, cohort_.source), site, co_, s_.until, integrator_, envelope_tol());
   };
+}
+
+double FitJob::envelope_tol() const {
+  return std::isnan(s_.envelope_tol) ? batch::EnvelopeOptions{}.tol : s_.envelope_tol;
 }
 
 results::OutputSpec FitJob::output_spec(const std::string& out, bool force, const std::string& config_file) const {

@@ -62,8 +62,9 @@ struct FitSettings {
   int multistart = 1, max_iterations = 50;
   bool global = false, profile = false;
   double sigma = 0, until = INFINITY;       // mmHg (0: from the residuals); s
-  std::optional<Integrator> integrator;     // lanes | cvodes; none: lanes for closed-loop, cvodes for controller
+  std::optional<Integrator> integrator;     // lanes | envelope | cvodes; none: lanes for closed-loop, cvodes for controller
   double rtol = NAN, atol = NAN;            // NaN: the integrator's default (lanes 1e-5, cvodes 1e-6)
+  double envelope_tol = NAN;                // --integrator envelope: its tolerance (NaN: EnvelopeOptions' default)
   SensErrcon sens_errcon = SensErrcon::on;  // --integrator cvodes only
   TrialRuns trial_runs = TrialRuns::plain;  // --integrator cvodes only
   double function_tolerance = 0, parameter_tolerance = 1e-4;  // 0: the statistical rule (FitOptions)
@@ -93,6 +94,8 @@ class FitJob {
   const data::Cohort& cohort() const { return cohort_; }
   std::size_t size() const { return cohort_.patients.size(); }
   Integrator integrator() const { return integrator_; }
+  // --integrator envelope's tolerance: the given one or the default (core/batch/envelope_options.hpp).
+  double envelope_tol() const;
   // The resolved configuration (fit.toml; cli/fit_config.hpp reads it back).
   const std::string& config() const { return config_; }
   // /fit's layout: names, patients, data hashes, settings hash, profile and start shapes.

@@ -4,7 +4,9 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <optional>
 
+#include "core/batch/envelope.hpp"
 #include "core/batch/group_rodas.hpp"
 #include "core/dual.hpp"
 #include "core/error.hpp"
@@ -86,8 +88,11 @@ class LanesBeatProblem final : public Problem {
   static constexpr double kCentral = 1e-4, kForward = 1e-6;  // relative perturbations
   static constexpr double kCoarsest = 1e-3;                   // loosest tolerance of a coarse stage
 
-  LanesBeatProblem(InputSignals in, double t0, Readings r, std::string site, const CvodesOptions& opt)
-      : in_(std::move(in)), t0_(t0), site_(std::move(site)) {
+  // envelope: the beats followed along their envelope (core/batch/envelope.hpp) instead of all
+  // integrated.
+  LanesBeatProblem(InputSignals in, double t0, Readings r, std::string site, const CvodesOptions& opt,
+                   std::optional<batch::EnvelopeOptions> envelope = std::nullopt)
+      : in_(std::move(in)), t0_(t0), site_(std::move(site)), envelope_(envelope) {
     data_ = std::move(r);
     if (data_.time_s.empty()) throw InputError("no readings to fit");
     if (data_.time_s.front() <= t0_) throw InputError("readings must start after the first input sample");
@@ -122,6 +127,8 @@ class LanesBeatProblem final : public Problem {
     bo.rtol = std::min(bo.rtol * run.tol_scale, std::max(bo.rtol, kCoarsest));
     bo.atol = std::min(bo.atol * run.tol_scale, std::max(bo.atol, kCoarsest));
     auto kernel = std::make_unique<Kernel>(model, bo);
+    std::unique_ptr<batch::EnvelopeRodas<M>> env;
+    if (envelope_) env = std::make_unique<batch::EnvelopeRodas<M>>(model, bo, *envelope_);
     for (size_t first = 0; first == 0 || first < ns; first += std::max<size_t>(per_group, 1)) {
       const size_t n_here = std::min(per_group, ns - first);
       std::vector<std::vector<double>> lanes(1, std::vector<double>(p.begin(), p.end()));
@@ -132,23 +139,12 @@ class LanesBeatProblem final : public Problem {
           lanes.back()[q] = p[q] * (1 + sgn * delta);
         }
       }
-      std::vector<std::unique_ptr<BeatReadings<M>>> br;
-      std::vector<std::vector<Observer*>> obs;
-      for (const auto& lp : lanes) {
-        br.push_back(std::make_unique<BeatReadings<M>>(model, lp, &in_, data_.time_s, std::vector<std::string>{site_}, t0_,
-                                                       1e-3, false, kExtrema));
-        obs.push_back({br.back().get()});
-      }
-      SimOutcome o = kernel->run(lanes, &in_, t0_, data_.time_s.back(), obs);
-      for (const auto& b : br)
-        if (o.ok() && !b->complete()) {
-          o.status = SimStatus::SolverError;
-          o.message = "run ended before the last reading";
-        }
+      std::vector<ReadingSeries> series;  // per lane
+      SimOutcome o = env ? env->run(lanes, &in_, t0_, data_.time_s, site_, series) : run_all_beats(*kernel, model, lanes, series);
       if (first == 0) {
         total = o;
-        out.sbp = br[0]->series()[0].sbp;
-        out.dbp = br[0]->series()[0].dbp;
+        out.sbp = series[0].sbp;
+        out.dbp = series[0].dbp;
       } else {
         total.steps += o.steps;
         if (!o.ok()) total = o;
@@ -157,8 +153,8 @@ class LanesBeatProblem final : public Problem {
       for (size_t j = 0; j < n_here; ++j) {
         const int q = sens[first + j];
         const size_t col = first + j;
-        const auto& up = br[1 + (central ? 2 * j : j)]->series()[0];
-        const auto& dn = central ? br[2 + 2 * j]->series()[0] : br[0]->series()[0];
+        const auto& up = series[1 + (central ? 2 * j : j)];
+        const auto& dn = central ? series[2 + 2 * j] : series[0];
         const double step = (central ? 2 : 1) * delta * p[q];
         for (size_t k = 0; k < R; ++k) {
           out.dsbp[k * ns + col] = (up.sbp[k] - dn.sbp[k]) / step;
@@ -171,10 +167,32 @@ class LanesBeatProblem final : public Problem {
   }
 
  private:
+  // Every beat integrated: each lane's readings from its own observer.
+  SimOutcome run_all_beats(Kernel& kernel, const M& model, const std::vector<std::vector<double>>& lanes,
+                           std::vector<ReadingSeries>& series) const {
+    std::vector<std::unique_ptr<BeatReadings<M>>> br;
+    std::vector<std::vector<Observer*>> obs;
+    for (const auto& lp : lanes) {
+      br.push_back(std::make_unique<BeatReadings<M>>(model, lp, &in_, data_.time_s, std::vector<std::string>{site_}, t0_,
+                                                     1e-3, false, kExtrema));
+      obs.push_back({br.back().get()});
+    }
+    SimOutcome o = kernel.run(lanes, &in_, t0_, data_.time_s.back(), obs);
+    for (const auto& b : br) {
+      if (o.ok() && !b->complete()) {
+        o.status = SimStatus::SolverError;
+        o.message = "run ended before the last reading";
+      }
+      series.push_back(b->series()[0]);
+    }
+    return o;
+  }
+
   InputSignals in_;
   double t0_;
   std::string site_;
   batch::BatchOptions bo_;
+  std::optional<batch::EnvelopeOptions> envelope_;
 };
 
 // Point values of one observable (and their sensitivities) at the reading times.
@@ -275,19 +293,26 @@ Readings truncate(Readings r, double until_s, const std::string& who) {
 
 std::unique_ptr<Problem> make_closed_loop_problem(const InputSignals& inputs, double t0, Readings r,
                                                   const std::string& site, const CvodesOptions& opt,
-                                                  FitIntegrator integrator) {
+                                                  FitIntegrator integrator, double envelope_tol) {
   if (integrator == FitIntegrator::lanes)
     return std::make_unique<LanesBeatProblem<models::ClosedLoop>>(inputs, t0, std::move(r), site, opt);
+  if (integrator == FitIntegrator::envelope) {
+    batch::EnvelopeOptions eo;
+    if (!std::isnan(envelope_tol)) eo.tol = envelope_tol;
+    eo.validate();
+    return std::make_unique<LanesBeatProblem<models::ClosedLoop>>(inputs, t0, std::move(r), site, opt, eo);
+  }
   return std::make_unique<BeatProblem<models::ClosedLoop>>(inputs, t0, std::move(r), site, opt);
 }
 
 std::unique_ptr<Problem> make_closed_loop_problem(const data::PatientData& d, const std::string& site,
-                                                  const CvodesOptions& opt, double until_s, FitIntegrator integrator) {
+                                                  const CvodesOptions& opt, double until_s, FitIntegrator integrator,
+                                                  double envelope_tol) {
   InputSignals in;
   in.channels = {PiecewiseLinear{d.inputs.time_s, d.inputs.hr_bpm}, PiecewiseLinear{d.inputs.time_s, d.inputs.workload}};
   Readings r{d.measurements.time_s, d.measurements.sbp_mmHg, d.measurements.dbp_mmHg};
   return make_closed_loop_problem(in, d.inputs.time_s.front(), truncate(std::move(r), until_s, d.measurements.source),
-                                  site, opt, integrator);
+                                  site, opt, integrator, envelope_tol);
 }
 
 std::unique_ptr<Problem> make_controller_problem(const PiecewiseLinear& p_ref, Readings r, const CvodesOptions& opt) {

@@ -20,6 +20,7 @@
 // own integrator, so one Problem may be evaluated from one thread at a time per call and
 // different Problems from different threads concurrently.
 #pragma once
+#include <cmath>
 #include <memory>
 #include <span>
 #include <string>
@@ -52,8 +53,11 @@ struct Prediction {
 //           perturbations in the SIMD lanes of one pack, sharing one step and event sequence;
 //           derivatives are central (forward when the lanes do not suffice) differences of the
 //           lanes, so a run with derivatives costs about what a run without them does.
+//   envelope  the fit kernel with the beats followed along their envelope
+//           (core/batch/envelope.hpp): a few exact beats, jumps over the smooth stretches;
+//           readings of skipped beats interpolated. Its tolerance: envelope_tol (NaN: default).
 //   cvodes  CVODES (BDF) with forward sensitivities: the reference path.
-using FitIntegrator = Integrator;  // lanes | cvodes (core/vocabulary.hpp)
+using FitIntegrator = Integrator;  // lanes | envelope | cvodes (core/vocabulary.hpp)
 
 // Settings a fit chooses per run.
 struct RunSettings {
@@ -96,11 +100,13 @@ Readings truncate(Readings r, double until_s, const std::string& who);
 // opt.rtol / opt.atol are the integrator's tolerances for either integrator.
 std::unique_ptr<Problem> make_closed_loop_problem(const data::PatientData& d, const std::string& site,
                                                   const CvodesOptions& opt, double until_s,
-                                                  FitIntegrator integrator = FitIntegrator::cvodes);
+                                                  FitIntegrator integrator = FitIntegrator::cvodes,
+                                                  double envelope_tol = NAN);
 // Model D from explicit series (tests, benchmarks).
 std::unique_ptr<Problem> make_closed_loop_problem(const InputSignals& inputs, double t0, Readings r,
                                                   const std::string& site, const CvodesOptions& opt,
-                                                  FitIntegrator integrator = FitIntegrator::cvodes);
+                                                  FitIntegrator integrator = FitIntegrator::cvodes,
+                                                  double envelope_tol = NAN);
 // Model C: P_ref(t) (mmHg, piecewise linear) and the measured p_sa readings.
 std::unique_ptr<Problem> make_controller_problem(const PiecewiseLinear& p_ref, Readings r, const CvodesOptions& opt);
 // Model C from a manifest row: inputs is a `time_s,p_ref_mmHg` CSV, or — when the manifest has

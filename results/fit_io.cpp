@@ -51,6 +51,8 @@ void create_fit(File& f, const FitLayout& l) {
   f.write_attr_string(kG, "model", l.model);
   f.write_attr_string(kG, "site", l.site);
   f.write_attr_string(kG, "settings_hash", l.settings_hash);
+  if (!l.integrator.empty()) f.write_attr_string(kG, "integrator", l.integrator);
+  if (!std::isnan(l.envelope_tol)) f.write_attr_double(kG, "envelope_tol", l.envelope_tol);
   f.write_strings(kG + "/param_names", l.param_names);
   f.write_strings(kG + "/patient_id", l.patient_id);
   f.write_doubles(kG + "/age", l.age);

@@ -16,11 +16,12 @@
 //   traces/<patient_id>/{time_s, sbp_model, dbp_model, sbp_data, dbp_data}, attribute message:
 //        written by the patient's commit
 //   /fit/message (N) str: written by finish_fit from the traces' message attributes
-//   attributes of /fit: model, site, settings_hash
+//   attributes of /fit: model, site, settings_hash; integrator; envelope_tol (envelope only)
 // commit_fit_patient writes everything of the patient, flushes, then writes its status and
 // flushes: a row whose status is >= 0 on disk had all its data flushed first (results/h5file.hpp,
 // crash safety). Not thread-safe (results::File): call from one thread.
 #pragma once
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -33,6 +34,8 @@ namespace cvsid::results {
 
 struct FitLayout {
   std::string model, site, settings_hash;  // attributes of /fit
+  std::string integrator;                  // attribute of /fit when set: lanes | envelope | cvodes
+  double envelope_tol = NAN;               // attribute of /fit when not NaN (--integrator envelope)
   std::vector<std::string> param_names;    // (P)
   std::vector<std::string> patient_id;     // (N)
   std::vector<double> age;                 // (N) years

@@ -34,6 +34,7 @@ cvsid_test(test_data_uci cvsid_data)
 # --- fitting
 cvsid_test(test_fitting cvsid_fitting cvsid_results)
 cvsid_test(test_fit_kernel cvsid_fitting cvsid_data OpenMP::OpenMP_CXX)
+cvsid_test(test_envelope cvsid_fitting cvsid_data cvsid_results)  # envelope following vs full integration (core/batch/envelope.hpp)
 cvsid_test(test_exercise cvsid_core cvsid_data)  # docs/model.md "Exercise response on the Bruce test"
 cvsid_test(test_population cvsid_fitting cvsid_data cvsid_results)
 cvsid_test(test_population_diagnostics cvsid_fitting cvsid_results)  # VPC, CWRES, shrinkage, bootstrap (fitting/population_diagnostics.hpp)

@@ -108,6 +108,11 @@ class GroupRodas {
   const std::vector<SimOutcome>& lane_outcomes() const { return lane_out_; }
 
   const GroupStats& stats() const { return stats_; }
+  // First step of the next runs (0: BatchOptions::h_init), and the step size the last run
+  // would have taken next: a caller that integrates one stretch after another (the envelope,
+  // core/batch/envelope.hpp) starts each where the last left off instead of at h_init again.
+  void set_first_step(double h) { first_step_ = h; }
+  double next_step() const { return next_step_; }
   // Structure found on the first run: Jacobian colours (dual evaluations per step), non-zeros
   // of J and of the filled LU factors (of NX * NX).
   int colours() const { return n_colours_; }
@@ -157,6 +162,7 @@ class GroupRodas {
   BatchOptions opt_;
   std::array<double, NX> atol_{};
   GroupStats stats_{};
+  double first_step_ = 0, next_step_ = 0;
   const InputSignals* inputs_ = nullptr;
   int n_lanes_ = 0;  // lanes holding an instance
   bool isolate_ = false;
@@ -590,7 +596,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
     return out;
   };
   jac_current_ = false;
-  double h = opt_.h_init, h_acc = 0, err_acc = 0;
+  double h = first_step_ > 0 ? std::max(first_step_, opt_.h_min) : opt_.h_init, h_acc = 0, err_acc = 0;
   bool have_history = false, last_rejected = false;
   int n_singular = 0;
   // Event the next attempt ends on: per-lane fractions of that attempt (event_c >= 0).
@@ -913,6 +919,7 @@ SimOutcome GroupRodas<M, Pack>::run(std::span<const std::vector<double>> lane_pa
       return fail(SimStatus::TooManySteps,
                   "step budget max_steps=" + std::to_string(opt_.max_steps) + " exhausted at t=" + significant(t_ref_, 9) + " s");
   }
+  next_step_ = h;
   out.t_reached = t_[0];
   out.x_end.resize(NX);
   for (int i = 0; i < NX; ++i) out.x_end[i] = x_[i][0];
