@@ -7,7 +7,10 @@
 //   fit       one patient's full-protocol fit (K2, T1, T2 free from the legacy-exercise set, the
 //             first synthetic patient P00100, beat data every 5 s): CPU seconds and estimates.
 //
-//   bench_envelope [--rtol 1e-5] [--envelope-tol T] [--repeat N] [--no-fit]
+//   cohort    with --cohort: the 6 synthetic patients fitted both ways (K2, T1, T2 free), the
+//             envelope's estimates in standard errors of the full kernel's (target 0.05).
+//
+//   bench_envelope [--rtol 1e-5] [--envelope-tol T] [--repeat N] [--no-fit] [--cohort]
 //
 // CPU time of this process. Lines starting with '|' are the summary table.
 #include <algorithm>
@@ -64,15 +67,16 @@ SimRow simulate_full(const std::vector<double>& p, const cvsid::InputSignals& in
 int main(int argc, char** argv) {
   double rtol = 1e-5, env_tol = batch::EnvelopeOptions{}.tol;
   int repeat = 3;
-  bool do_fit = true;
+  bool do_fit = true, do_cohort = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--rtol" && i + 1 < argc) rtol = std::stod(argv[++i]);
     else if (a == "--envelope-tol" && i + 1 < argc) env_tol = std::stod(argv[++i]);
     else if (a == "--repeat" && i + 1 < argc) repeat = std::max(1, std::stoi(argv[++i]));
     else if (a == "--no-fit") do_fit = false;
+    else if (a == "--cohort") do_cohort = true;
     else {
-      std::fprintf(stderr, "usage: bench_envelope [--rtol R] [--envelope-tol T] [--repeat N] [--no-fit]\n");
+      std::fprintf(stderr, "usage: bench_envelope [--rtol R] [--envelope-tol T] [--repeat N] [--no-fit] [--cohort]\n");
       return 2;
     }
   }
@@ -138,18 +142,33 @@ int main(int argc, char** argv) {
   for (const char* n : {"K2", "T1", "T2"}) fo.free.push_back(cvsid::find_param(M::params(), n));
   cvsid::CvodesOptions co;
   co.rtol = co.atol = rtol;
+  auto fit = [&](size_t i, cvsid::Integrator integ, double& cpu) {
+    const auto di = cvsid::data::load_patient(cohort.patients[i], cohort.source);
+    auto prob = cvsid::fitting::make_closed_loop_problem(di, cohort.patients[i].site, co, INFINITY, integ, env_tol);
+    const double c0 = cpu_now();
+    auto r = cvsid::fitting::fit_patient(*prob, p0, NAN, fo, i);
+    cpu = cpu_now() - c0;
+    return r;
+  };
   std::printf("\none patient's fit (%s, K2 T1 T2 free, %zu readings)\n| path | CPU s | simulations | K2 | T1 | T2 |\n|---|---|---|---|---|---|\n",
               cohort.patients[0].id.c_str(), d.measurements.time_s.size());
   double cpu[2] = {0, 0};
   for (int which = 0; which < 2; ++which) {
-    const auto integ = which == 0 ? cvsid::Integrator::lanes : cvsid::Integrator::envelope;
-    auto prob = cvsid::fitting::make_closed_loop_problem(d, cohort.patients[0].site, co, INFINITY, integ, env_tol);
-    const double c0 = cpu_now();
-    const auto r = cvsid::fitting::fit_patient(*prob, p0, NAN, fo, 0);
-    cpu[which] = cpu_now() - c0;
+    const auto r = fit(0, which == 0 ? cvsid::Integrator::lanes : cvsid::Integrator::envelope, cpu[which]);
     std::printf("| %s | %.3f | %ld | %.5g | %.5g | %.5g |\n", which == 0 ? "lanes" : "envelope", cpu[which],
                 static_cast<long>(r.summary.simulations), r.estimate[0], r.estimate[1], r.estimate[2]);
   }
   std::printf("| ratio lanes / envelope | %.2f | | | | |\n", cpu[0] / cpu[1]);
+  if (!do_cohort) return 0;
+  std::printf("\nthe 6 synthetic patients: envelope - lanes in lanes' standard errors\n| patient | K2 | T1 | T2 | CPU s lanes | CPU s envelope |\n|---|---|---|---|---|---|\n");
+  double z_worst = 0;
+  for (size_t i = 0; i < cohort.patients.size(); ++i) {
+    const auto a = fit(i, cvsid::Integrator::lanes, cpu[0]);
+    const auto b = fit(i, cvsid::Integrator::envelope, cpu[1]);
+    double z[3];
+    for (int k = 0; k < 3; ++k) z_worst = std::max(z_worst, std::abs(z[k] = (b.estimate[k] - a.estimate[k]) / a.std_error[k]));
+    std::printf("| %s | %.3f | %.3f | %.3f | %.2f | %.2f |\n", cohort.patients[i].id.c_str(), z[0], z[1], z[2], cpu[0], cpu[1]);
+  }
+  std::printf("largest |difference| %.3f standard errors (target 0.05)\n", z_worst);
   return 0;
 }

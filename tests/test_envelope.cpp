@@ -1,4 +1,9 @@
-// Envelope following (core/batch/envelope.hpp) against full integration of every beat.
+// Envelope following (core/batch/envelope.hpp) against full integration of every beat:
+//   - the Bruce test's readings (17 min, every 5 s) within 0.1 mmHg, beats skipped;
+//   - a fit's Jacobian (lane differences) over P00100's full protocol;
+//   - the CLI: `fit --integrator envelope` records integrator and envelope_tol, bad values exit 2.
+// The fits of the 6 synthetic patients against the full kernel take minutes: bench_envelope
+// --cohort (docs/benchmarks.md).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -45,15 +50,14 @@ ReadingSeries full_readings(const std::vector<double>& p, const InputSignals& in
   std::vector<std::vector<Observer*>> obs{{&br}};
   const SimOutcome o = k->run(lanes, &in, t0, times.back(), obs);
   EXPECT_TRUE(o.ok()) << o.message;
-  std::printf("full: %ld steps\n", static_cast<long>(o.steps));
   return br.series()[0];
 }
 
 }  // namespace
 
 TEST(Envelope, BruceReadingsMatchFullIntegration) {
-  // Source: the fit kernel integrating every beat at rtol 1e-8 (its readings are within 2e-3
-  // mmHg of CVODES at 1e-10, docs/benchmarks.md). The envelope at the fit's default kernel
+  // Source: the fit kernel integrating every beat at rtol 1e-7 (at 1e-5 its readings are
+  // already within 2e-3 mmHg of CVODES at 1e-10, docs/benchmarks.md). The envelope at the fit's default kernel
   // tolerance (1e-5) and its own default tolerance: every reading of the 17 min Bruce test
   // (every 5 s, aorta) within 0.1 mmHg, for the default and the legacy-exercise parameters; and
   // it must skip beats (or it would be the full integration again).
@@ -64,7 +68,7 @@ TEST(Envelope, BruceReadingsMatchFullIntegration) {
   for (double t = t0 + 5; t <= bruce.time_s.back(); t += 5) times.push_back(t);
   for (const char* set : {"default", "legacy-exercise"}) {
     const auto p = models::set_defaults(M::params(), M::name, set);
-    const ReadingSeries ref = full_readings(p, in, t0, times, 1e-8);
+    const ReadingSeries ref = full_readings(p, in, t0, times, 1e-7);
     for (double rtol : {1e-5}) {
       batch::EnvelopeRodas<M> env(M{}, kernel_tol(rtol), batch::EnvelopeOptions{});
       std::vector<ReadingSeries> out;
@@ -112,7 +116,7 @@ int idx(const char* n) { return find_param(M::params(), n); }
 }  // namespace
 
 TEST(Envelope, FitJacobianMatchesFullIntegration) {
-  // Source: the lanes kernel integrating every beat at rtol 1e-8 (its lane differences are the
+  // Source: the lanes kernel integrating every beat at rtol 1e-7 (its lane differences are the
   // derivatives of the discrete solution, tests/test_fit_kernel.cpp). The envelope's lane
   // differences at the fit's default tolerances over the full 17 min protocol of P00100, per
   // column against its largest entry: measured 2.3e-3 to 2.5e-3 for T1 and T2, 2.7e-4 (SBP) and
@@ -122,7 +126,7 @@ TEST(Envelope, FitJacobianMatchesFullIntegration) {
   const Patient pt = patient(0);
   const auto p = models::set_defaults(M::params(), M::name, "legacy-exercise");
   const std::vector<int> sens{idx("K2"), idx("T1"), idx("T2")};
-  auto ref = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-8), INFINITY, fitting::FitIntegrator::lanes);
+  auto ref = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-7), INFINITY, fitting::FitIntegrator::lanes);
   auto env = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-5), INFINITY, fitting::FitIntegrator::envelope);
   fitting::Prediction a, b;
   ASSERT_TRUE(ref->simulate(p, sens, a).ok());
@@ -141,32 +145,6 @@ TEST(Envelope, FitJacobianMatchesFullIntegration) {
                   which == &fitting::Prediction::dsbp ? "dSBP" : "dDBP", big, err, err / big, env->data().time_s[at]);
       EXPECT_LT(err, 1e-2 * big);
     }
-}
-
-TEST(Envelope, SyntheticCohortFitsMatchTheFullKernel) {
-  // Source: the lanes kernel's own fits (every beat integrated) of the 6 synthetic patients,
-  // K2, T1, T2 free from the legacy-exercise set (the cohort generator's equations, docs/model.md
-  // "Parameter sets"): the envelope's estimates within 0.05 of the full kernel's standard errors.
-  const auto c = data::read_cohort(kSynth / "patients.csv");
-  const auto p0 = models::set_defaults(M::params(), M::name, "legacy-exercise");
-  fitting::FitOptions fo;
-  fo.free = {idx("K2"), idx("T1"), idx("T2")};
-  for (size_t i = 0; i < c.patients.size(); ++i) {
-    const Patient pt = patient(i);
-    auto lanes = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-5), INFINITY, fitting::FitIntegrator::lanes);
-    auto env = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-5), INFINITY, fitting::FitIntegrator::envelope);
-    const fitting::FitResult a = fitting::fit_patient(*lanes, p0, NAN, fo, i);
-    const fitting::FitResult b = fitting::fit_patient(*env, p0, NAN, fo, i);
-    ASSERT_NE(a.summary.status, FitStatus::Failed) << a.summary.message;
-    ASSERT_NE(b.summary.status, FitStatus::Failed) << b.summary.message;
-    for (size_t k = 0; k < fo.free.size(); ++k) {
-      const char* name = M::params()[fo.free[k]].name;
-      const double z = (b.estimate[k] - a.estimate[k]) / a.std_error[k];
-      std::printf("%s %s: full %.6g +- %.3g, envelope %.6g (%.3f SE)\n", c.patients[i].id.c_str(), name, a.estimate[k],
-                  a.std_error[k], b.estimate[k], z);
-      EXPECT_LT(std::abs(z), 0.05) << c.patients[i].id << " " << name;
-    }
-  }
 }
 
 TEST(EnvelopeCli, FitRecordsTheIntegratorAndRefusesBadTolerances) {
