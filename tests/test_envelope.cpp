@@ -95,19 +95,11 @@ namespace {
 
 const std::filesystem::path kSynth = std::filesystem::path(CVSID_SOURCE_DIR) / "data/sets/synthetic";
 
-struct Patient {
-  data::PatientData d;
-  std::string site;
-};
-
-Patient patient(size_t i) {
-  const auto c = data::read_cohort(kSynth / "patients.csv");
-  return {data::load_patient(c.patients.at(i), c.source), c.patients.at(i).site};
-}
-
-CvodesOptions tol(double r) {
+// Kernel tolerances as a fit passes them (CvodesOptions' rtol and atol).
+CvodesOptions fit_tol(double r) {
   CvodesOptions o;
-  o.rtol = o.atol = r;
+  o.rtol = r;
+  o.atol = r;
   return o;
 }
 
@@ -123,11 +115,13 @@ TEST(Envelope, FitJacobianMatchesFullIntegration) {
   // 7.6e-3 (DBP) for K2. The bound is 1e-2: the 1e-3 the lanes kernel meets is NOT met (the
   // derivative's curvature in time is not part of the envelope's error estimate), which is why
   // the envelope is not the fits' default.
-  const Patient pt = patient(0);
+  const auto cohort = data::read_cohort(kSynth / "patients.csv");
+  const data::PatientData d = data::load_patient(cohort.patients.at(0), cohort.source);
+  const std::string& site = cohort.patients.at(0).site;
   const auto p = models::set_defaults(M::params(), M::name, "legacy-exercise");
   const std::vector<int> sens{idx("K2"), idx("T1"), idx("T2")};
-  auto ref = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-7), INFINITY, fitting::FitIntegrator::lanes);
-  auto env = fitting::make_closed_loop_problem(pt.d, pt.site, tol(1e-5), INFINITY, fitting::FitIntegrator::envelope);
+  auto ref = fitting::make_closed_loop_problem(d, site, fit_tol(1e-7), INFINITY, fitting::FitIntegrator::lanes);
+  auto env = fitting::make_closed_loop_problem(d, site, fit_tol(1e-5), INFINITY, fitting::FitIntegrator::envelope);
   fitting::Prediction a, b;
   ASSERT_TRUE(ref->simulate(p, sens, a).ok());
   ASSERT_TRUE(env->simulate(p, sens, b).ok());

@@ -133,7 +133,7 @@ pb::dict fit_py(const FitCall& a) {
   s.multistart = a.multistart, s.max_iterations = a.max_iterations;
   s.global = a.global, s.profile = a.profile;
   s.sigma = a.sigma, s.until = a.until;
-  if (!a.integrator.empty()) s.integrator = parse_integrator(a.integrator, "integrator", {Integrator::lanes, Integrator::cvodes});
+  if (!a.integrator.empty()) s.integrator = parse_integrator(a.integrator, "integrator", {Integrator::lanes, Integrator::envelope, Integrator::cvodes});
   s.rtol = a.rtol.value_or(NAN), s.atol = a.atol.value_or(NAN);
   s.sens_errcon = parse<fitting::SensErrcon>(a.sens_errcon, "sens_errcon");
   s.trial_runs = parse<fitting::TrialRuns>(a.trial_runs, "trial_runs");
