@@ -359,6 +359,11 @@ void add_fit(CLI::App& app, Common& common) {
       throw InputError("--vpc/--vpc-strata/--bootstrap: diagnose population fits; they need --population");
     if (!population && (m.omega != "diagonal" || m.laplace_check))
       throw InputError("--omega/--laplace-check: shape population fits; they need --population");
+    // The population path takes the kernel's default tolerances and records no envelope
+    // settings: the envelope is offered for per-patient fits only.
+    if (population && (m.integrator == Integrator::envelope || !std::isnan(m.envelope_tol)))
+      throw InputError("--integrator envelope/--envelope-tol: per-patient fits only (a --population fit integrates every "
+                       "beat: --integrator lanes or cvodes)");
     if (!population) {
       // Population settings without --population would be ignored: a silently different fit.
       for (auto [value, flag] : {std::pair{&m.candidates, "--candidates"}, std::pair{&m.random, "--random"},

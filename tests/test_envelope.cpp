@@ -166,3 +166,16 @@ TEST(EnvelopeCli, FitRecordsTheIntegratorAndRefusesBadTolerances) {
   EXPECT_NE(r.err.find("--envelope-tol 0: must be finite and > 0"), std::string::npos) << r.err;
   std::filesystem::remove_all(dir);
 }
+
+TEST(EnvelopeCli, PopulationFitsRefuseTheEnvelope) {
+  // Source: docs/limits.md (--envelope-tol: per-patient fits; bad input exits 2 with one line).
+  const auto dir = std::filesystem::temp_directory_path() / ("cvsid_envelope_pop_" + std::to_string(getpid()));
+  const std::string cohort = " --cohort '" + (kSynth / "patients.csv").string() + "' --until 20 --out '" +
+                             (dir / "pop.h5").string() + "' ";
+  for (const char* opt : {"--integrator envelope", "--envelope-tol 0.01"}) {
+    const auto r = test_util::run_cvsid("fit --population --model closed-loop --random K2" + cohort + opt, dir);
+    EXPECT_EQ(r.status, 2) << opt;
+    EXPECT_NE(r.err.find("--integrator envelope/--envelope-tol: per-patient fits only"), std::string::npos) << r.err;
+  }
+  std::filesystem::remove_all(dir);
+}

@@ -34,7 +34,7 @@ TEST(Vocabulary, TheCliAndFileSpellings) {  // docs/model.md model names; the --
   EXPECT_EQ(to_string(ModelKind::ClosedLoop), "closed-loop");
   EXPECT_EQ(to_string(Integrator::batch), "batch");
   EXPECT_EQ(to_string(models::ValveMode::Pressure), "pressure");
-  EXPECT_EQ(names_list<Integrator>(), "cvodes, batch, lanes");
+  EXPECT_EQ(names_list<Integrator>(), "cvodes, batch, lanes, envelope");
 }
 
 TEST(Vocabulary, WrongNameNamesFieldValueAndTheAllowedOnes) {
