@@ -19,12 +19,15 @@
 
 namespace cvsid {
 
-// The fit kernel (Integrator::lanes) integrates model D's held-mode form (core/batch/group_solo.hpp)
-// and no other model's: "" or why `integrator` does not apply to `model`.
+// The fit kernel (Integrator::lanes, and the envelope following on it) integrates model D's
+// held-mode form (core/batch/group_solo.hpp) and no other model's: "" or why `integrator` does
+// not apply to `model`.
 inline std::string lanes_violation(Integrator integrator, std::string_view model) {
-  if (integrator != Integrator::lanes || model == to_string(ModelKind::ClosedLoop)) return "";
-  return "lanes: applies to model closed-loop only (the fit kernel integrates its held-mode form; model " +
-         std::string(model) + " has none)";
+  const bool kernel = integrator == Integrator::lanes || integrator == Integrator::envelope;
+  if (!kernel || model == to_string(ModelKind::ClosedLoop)) return "";
+  return std::string(to_string(integrator)) +
+         ": applies to model closed-loop only (the fit kernel integrates its held-mode form; model " + std::string(model) +
+         " has none)";
 }
 // InputError "<setting> lanes: ..." (setting: "--integrator", "integrator", ...) where lanes_violation says so.
 inline void check_lanes_applies(Integrator integrator, std::string_view model, const std::string& setting) {
