@@ -40,17 +40,24 @@ constexpr std::pair<const char*, const char*> kWfdbOptionOf[] = {
     {"max_delta_duration_s", "--max-dduration"}, {"hr_smooth_s", "--hr-smooth"}, {"age", "--age"},
     {"sex", "--sex"},                     {"site", "--site"}};
 
-// "BeatOptions: max_hr_bpm=10 must be ..." -> "import wfdb: --max-hr=10 must be ...".
-[[noreturn]] void rethrow_option_error(const std::invalid_argument& e) {
-  std::string m = e.what();
-  if (const auto colon = m.find(": "); colon != std::string::npos) {
-    const std::string rest = m.substr(colon + 2);
-    for (const auto& [field, option] : kWfdbOptionOf) {
-      const std::string f = std::string(field) + "=";
-      if (rest.rfind(f, 0) == 0) throw InputError("import wfdb: " + std::string(option) + "=" + rest.substr(f.size()));
+// Runs an options struct's validate(); its message names the struct's field, which is translated
+// to the option the user typed: "BeatOptions: max_hr_bpm=10 must be ..." -> "import wfdb:
+// --max-hr=10 must be ...".
+template <class Options>
+void validate_as_options(const Options& o) {
+  try {
+    o.validate();
+  } catch (const InputError& e) {
+    std::string m = e.what();
+    if (const auto colon = m.find(": "); colon != std::string::npos) {
+      const std::string rest = m.substr(colon + 2);
+      for (const auto& [field, option] : kWfdbOptionOf) {
+        const std::string f = std::string(field) + "=";
+        if (rest.rfind(f, 0) == 0) throw InputError("import wfdb: " + std::string(option) + "=" + rest.substr(f.size()));
+      }
     }
+    throw InputError("import wfdb: " + m);
   }
-  throw InputError("import wfdb: " + m);
 }
 
 }  // namespace
@@ -103,11 +110,7 @@ void add_import(CLI::App& app, Common& common) {
       throw InputError("import wfdb: give --out, --cohort-dir, --signals or several");
     }
     auto& o = a->o;
-    try {
-      o.beats.validate();
-    } catch (const std::invalid_argument& e) {
-      rethrow_option_error(e);
-    }
+    validate_as_options(o.beats);
     // --out: locked and checked before the record is read; written beside it and renamed into place
     // when complete (data/output_files.hpp).
     std::optional<data::OutputFiles> files;
@@ -131,19 +134,15 @@ void add_import(CLI::App& app, Common& common) {
         throw InputError("import wfdb: --protocol and --workload-channel are exclusive");
       }
       if (!a->protocol.empty()) proto = data::protocol_by_name(a->protocol);
+      validate_as_options(o);
     }
     const data::WfdbRecord rec = data::read_wfdb(std::filesystem::path(a->rec), o.read);
     data::BeatSeries b;
     std::string channel;
     std::vector<std::string> warnings;
     if (!a->cohort_dir.empty()) {
-      data::WfdbImportResult r;
-      try {
-        r = data::import_wfdb_to_cohort(rec, std::filesystem::path(a->rec), a->cohort_dir, o,
-                                        a->protocol.empty() ? nullptr : &proto);
-      } catch (const std::invalid_argument& e) {
-        rethrow_option_error(e);
-      }
+      data::WfdbImportResult r = data::import_wfdb_to_cohort(rec, std::filesystem::path(a->rec), a->cohort_dir, o,
+                                                             a->protocol.empty() ? nullptr : &proto);
       b = std::move(r.beats);
       channel = r.channel;
       warnings = r.warnings;

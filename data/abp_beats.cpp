@@ -7,6 +7,7 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "core/error.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {
@@ -14,8 +15,7 @@ namespace cvsid::data {
 namespace {
 
 [[noreturn]] void bad(std::string_view field, double v, std::string_view rule) {
-  throw std::invalid_argument("BeatOptions: " + std::string(field) + "=" + shortest(v) +
-                              " " + std::string(rule));
+  throw InputError("BeatOptions: " + std::string(field) + "=" + shortest(v) + " " + std::string(rule));
 }
 
 struct Biquad {
@@ -164,9 +164,9 @@ BeatSeries detect_beats(std::span<const double> p, double fs, const BeatOptions&
                         std::span<const std::uint8_t> at_limit) {
   o.validate();
   if (!(std::isfinite(fs) && fs > 0.0)) {
-    throw std::invalid_argument("detect_beats: fs_hz=" + shortest(fs) + " must be finite and > 0");
+    throw InputError("detect_beats: fs_hz=" + shortest(fs) + " must be finite and > 0");
   }
-  if (!at_limit.empty() && at_limit.size() != p.size()) {
+  if (!at_limit.empty() && at_limit.size() != p.size()) {  // the caller's arrays, not the user's input
     throw std::invalid_argument("detect_beats: at_limit has " + std::to_string(at_limit.size()) +
                                 " flags for " + std::to_string(p.size()) + " samples");
   }

@@ -67,7 +67,7 @@ struct BeatOptions {
   double max_delta_sbp_mmHg = 20.0;    // beat-to-beat jump limits (Sun et al. 2006)
   double max_delta_dbp_mmHg = 20.0;
   double max_delta_duration_s = 2.0 / 3.0;
-  void validate() const;            // std::invalid_argument naming field, value and rule
+  void validate() const;            // cvsid::InputError naming field, value and rule
 };
 
 // Rejected onset-to-onset intervals per reason (see the rules above); gap = NaN stretches that
@@ -110,7 +110,8 @@ struct BeatSeries {
 
 // p_mmHg: ABP samples at fs_hz (sample k at t = k / fs_hz); NaN/inf = missing. at_limit: empty
 // (no clipping rule) or one flag per sample, non-zero where the sample is at an ADC limit.
-// Throws std::invalid_argument for bad options, fs_hz or an at_limit of the wrong length; never
+// Throws cvsid::InputError for bad options or fs_hz, std::invalid_argument for an at_limit of the
+// wrong length (the caller's arrays, a programming error); never
 // throws for odd waveforms (a flat or noisy signal gives few or no beats).
 BeatSeries detect_beats(std::span<const double> p_mmHg, double fs_hz,
                         const BeatOptions& options = {}, std::string source = "",

@@ -12,7 +12,7 @@ namespace cvsid::data {
 
 void BpReadOptions::validate() const {
   if (!std::isfinite(min_mmHg) || !std::isfinite(max_mmHg) || !(min_mmHg < max_mmHg)) {
-    throw std::invalid_argument("BpReadOptions: min_mmHg=" + shortest(min_mmHg) +
+    throw InputError("BpReadOptions: min_mmHg=" + shortest(min_mmHg) +
                                 ", max_mmHg=" + shortest(max_mmHg) +
                                 " must be finite with min_mmHg < max_mmHg");
   }
@@ -65,6 +65,7 @@ BpReadings read_bp_readings(const std::filesystem::path& path, const BpReadOptio
 }
 
 void write_bp_readings(const std::filesystem::path& path, const BpReadings& r) {
+  // Columns of unequal length are the caller's bug, not the user's input: std::invalid_argument.
   if (r.sbp_mmHg.size() != r.time_s.size() || r.dbp_mmHg.size() != r.time_s.size()) {
     throw std::invalid_argument("write_bp_readings: time_s, sbp_mmHg, dbp_mmHg differ in length");
   }

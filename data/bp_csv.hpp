@@ -32,7 +32,7 @@ struct BpReadOptions {
   bool allow_missing = false;  // empty sbp/dbp cells allowed (cohort measurement files)
   double min_mmHg = 0.0;       // inclusive plausibility range of a pressure reading
   double max_mmHg = 300.0;
-  // Throws std::invalid_argument naming the field, its value and the rule.
+  // Throws cvsid::InputError naming the field, its value and the rule.
   void validate() const;
 };
 

@@ -263,6 +263,7 @@ std::vector<PatientLoad> load_patients(const Cohort& cohort) {
 }
 
 void write_inputs(const std::filesystem::path& path, const InputSeries& s) {
+  // Columns of unequal length are the caller's bug, not the user's input: std::invalid_argument.
   if (s.hr_bpm.size() != s.time_s.size() || s.workload.size() != s.time_s.size()) {
     throw std::invalid_argument("write_inputs: time_s, hr_bpm, workload differ in length");
   }
@@ -283,7 +284,7 @@ void write_cohort(const std::filesystem::path& path, const std::vector<Patient>&
   for (const auto& p : patients) {
     sigma = sigma || !std::isnan(p.sigma_mmHg);
     pref = pref || !p.p_ref_column.empty();
-    if (p.extra.size() != extra_columns.size()) {
+    if (p.extra.size() != extra_columns.size()) {  // the caller's tables disagree: a programming error
       throw std::invalid_argument("write_cohort: patient " + p.id + " has " + std::to_string(p.extra.size()) +
                                   " extra cells for " + std::to_string(extra_columns.size()) + " extra columns");
     }

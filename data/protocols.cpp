@@ -11,8 +11,8 @@ namespace cvsid::data {
 namespace {
 
 [[noreturn]] void bad(std::string_view who, std::string_view field, double v, std::string_view rule) {
-  throw std::invalid_argument(std::string(who) + ": " + std::string(field) + "=" +
-                              shortest(v) + " " + std::string(rule));
+  throw InputError(std::string(who) + ": " + std::string(field) + "=" +
+                   shortest(v) + " " + std::string(rule));
 }
 
 void check_positive(std::string_view who, std::string_view field, double v) {
@@ -50,7 +50,7 @@ double lag_step(double y, double u, double dt, double tau) {
 
 void StagedProtocol::validate() const {
   const std::string who = "StagedProtocol '" + name + "'";
-  if (stages.empty()) throw std::invalid_argument(who + ": stages must not be empty");
+  if (stages.empty()) throw InputError(who + ": stages must not be empty");
   for (std::size_t k = 0; k < stages.size(); ++k) {
     const std::string f = "stages[" + std::to_string(k) + "].";
     check_positive(who, f + "duration_s", stages[k].duration_s);

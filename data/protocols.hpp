@@ -48,7 +48,7 @@ struct StagedProtocol {
   double hr_lag_s = 30.0;             // s, >= 0 (0 = no lag)
   double workload_lag_s = 20.0;       // s, >= 0
   double dt_s = 1.0;                  // s, > 0; total duration must be a multiple of it
-  void validate() const;              // std::invalid_argument naming field, value and rule
+  void validate() const;              // cvsid::InputError naming field, value and rule
 };
 
 // Samples a staged protocol with the exact lag (see above).

@@ -111,7 +111,7 @@ const Database& database_of(const std::string& option, const std::filesystem::pa
     for (const auto& d : kDatabases) {
       if (option == d.name) return d;
     }
-    throw std::invalid_argument("UciImportOptions: database=" + option +
+    throw InputError("UciImportOptions: database=" + option +
                                 " must be cleveland, hungarian, switzerland or long-beach-va");
   }
   std::string f = file.filename().string();
@@ -171,7 +171,7 @@ bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n'; 
 void check_multiple(std::string_view field, double v, double dt) {
   const double n = v / dt;
   if (std::abs(n - std::round(n)) > 1e-9 * std::max(1.0, n)) {
-    throw std::invalid_argument("UciImportOptions: " + std::string(field) + "=" + shortest(v) +
+    throw InputError("UciImportOptions: " + std::string(field) + "=" + shortest(v) +
                                 " must be a whole number of dt_s=" + shortest(dt));
   }
 }
@@ -262,7 +262,7 @@ std::string implausible(const UciRecord& r, double ramp) {
 void UciImportOptions::validate() const {
   auto pos = [](std::string_view f, double v) {
     if (!(std::isfinite(v) && v > 0.0)) {
-      throw std::invalid_argument("UciImportOptions: " + std::string(f) + "=" + shortest(v) +
+      throw InputError("UciImportOptions: " + std::string(f) + "=" + shortest(v) +
                                   " must be finite and > 0");
     }
   };
@@ -272,22 +272,22 @@ void UciImportOptions::validate() const {
   pos("workload_recovery_tau_s", workload_recovery_tau_s);
   pos("dt_s", dt_s);
   if (!(rest_reading_s >= 0.0 && rest_reading_s <= rest_s)) {
-    throw std::invalid_argument("UciImportOptions: rest_reading_s=" + shortest(rest_reading_s) +
+    throw InputError("UciImportOptions: rest_reading_s=" + shortest(rest_reading_s) +
                                 " must be within [0, rest_s=" + shortest(rest_s) + "]");
   }
   // Bounds keep the grid size sane (a day of rest or recovery at 1 ms is 8.6e7 samples).
   for (const auto& [f, v] : std::initializer_list<std::pair<const char*, double>>{{"rest_s", rest_s}, {"recovery_s", recovery_s}}) {
     if (v > 86400.0) {
-      throw std::invalid_argument("UciImportOptions: " + std::string(f) + "=" + shortest(v) + " must be <= 86400 s");
+      throw InputError("UciImportOptions: " + std::string(f) + "=" + shortest(v) + " must be <= 86400 s");
     }
   }
   if (dt_s < 1e-3) {
-    throw std::invalid_argument("UciImportOptions: dt_s=" + shortest(dt_s) + " must be >= 0.001 s");
+    throw InputError("UciImportOptions: dt_s=" + shortest(dt_s) + " must be >= 0.001 s");
   }
   check_multiple("rest_s", rest_s, dt_s);
   check_multiple("recovery_s", recovery_s, dt_s);
   if (missing_proto != "assume" && missing_proto != "skip") {
-    throw std::invalid_argument("UciImportOptions: missing_proto=" + missing_proto + " must be assume or skip");
+    throw InputError("UciImportOptions: missing_proto=" + missing_proto + " must be assume or skip");
   }
 }
 

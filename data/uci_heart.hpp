@@ -100,7 +100,7 @@ struct UciImportOptions {
   std::string database;                   // cleveland|hungarian|switzerland|long-beach-va; "" = by file name
   std::string missing_proto = "assume";   // assume|skip: a record without proto (see above)
   bool force = false;                     // replace files in out_dir that are not import outputs of their kind
-  void validate() const;                  // std::invalid_argument naming field, value and rule
+  void validate() const;                  // cvsid::InputError naming field, value and rule
 };
 
 struct UciSkip {

@@ -780,7 +780,7 @@ const WfdbSignal* WfdbRecord::find(std::string_view name) const {
 
 void WfdbReadOptions::validate() const {
   if (max_samples_per_signal < 1) {
-    throw std::invalid_argument("WfdbReadOptions: max_samples_per_signal=" +
+    throw InputError("WfdbReadOptions: max_samples_per_signal=" +
                                 std::to_string(max_samples_per_signal) + " must be >= 1");
   }
 }

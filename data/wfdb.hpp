@@ -150,7 +150,7 @@ using WfdbLoader = std::function<std::optional<std::string>(const std::string& f
 struct WfdbReadOptions {
   std::int64_t max_samples_per_signal = 200'000'000;  // refuse larger records (memory guard)
   bool verify_checksums = true;
-  void validate() const;  // std::invalid_argument naming field, value and rule
+  void validate() const;  // cvsid::InputError naming field, value and rule
 };
 
 // Reads record `record_name` (without ".hea") through `load`. `display_dir` is prefixed to file

@@ -15,8 +15,7 @@ namespace cvsid::data {
 namespace {
 
 [[noreturn]] void bad(std::string_view field, std::string_view value, std::string_view rule) {
-  throw std::invalid_argument("WfdbImportOptions: " + std::string(field) + "=" + std::string(value) + " " +
-                              std::string(rule));
+  throw InputError("WfdbImportOptions: " + std::string(field) + "=" + std::string(value) + " " + std::string(rule));
 }
 
 // Linear interpolation of (t, y) at x; y[0] before, 0 after the end (a protocol is over).
@@ -129,8 +128,8 @@ WfdbImportResult import_wfdb_to_cohort(const WfdbRecord& rec, const std::filesys
                                        const InputSeries* protocol) {
   o.validate();
   if (protocol && !o.workload_channel.empty()) {
-    throw std::invalid_argument("WfdbImportOptions: workload_channel=" + o.workload_channel +
-                                " and a protocol are exclusive (one workload source)");
+    throw InputError("WfdbImportOptions: workload_channel=" + o.workload_channel +
+                     " and a protocol are exclusive (one workload source)");
   }
   WfdbImportResult res;
   res.warnings = rec.warnings;

@@ -21,7 +21,7 @@
 // the directory as it was (never a row pointing at missing files).
 // Paths in the manifest are relative to dir. patient_id defaults to the record name.
 // Errors: InputError (bad record, no pressure channel, no accepted beat, bad manifest);
-// std::invalid_argument for bad options (naming field, value and rule).
+// cvsid::InputError for bad options (naming field, value and rule).
 #pragma once
 
 #include <filesystem>

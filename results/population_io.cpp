@@ -160,6 +160,7 @@ void write_population_checkpoint(File& f, const std::string& settings_hash, std:
     f.create_group(kPopulationProgress);
     f.write_attr_string(kPopulationProgress, "settings_hash", settings_hash);
   } else if (f.read_attr_string(kPopulationProgress, "settings_hash") != settings_hash) {
+    // The caller compares the settings before it resumes (population_progress_hash): a programming error.
     throw std::invalid_argument("write_population_checkpoint: the file's progress is of other settings");
   }
   char name[32];

@@ -1,5 +1,6 @@
 #include "studies/design.hpp"
 
+#include "core/error.hpp"
 #include "core/limits.hpp"
 
 #include <algorithm>
@@ -21,17 +22,22 @@ std::uint64_t mix(std::uint64_t z) {  // SplitMix64's finaliser
 constexpr std::size_t kMaxRows = 100000000;  // 1e8 rows: far beyond any study this engine runs
 
 // Before any allocation: the row cap, and the design's unit and scaled copies (m x P doubles
-// each) against the memory budget (core/limits.hpp).
-void check_rows(double m, const char* what, std::size_t P) {
-  if (m > static_cast<double>(kMaxRows))
-    throw std::invalid_argument(std::string(what) + " would have more than 1e8 samples");
+// each) against the memory budget (core/limits.hpp). The broken rule, or "" when m rows fit.
+std::string rows_rule(double m, const char* what, std::size_t P) {
+  if (m > static_cast<double>(kMaxRows)) return std::string(what) + " would have more than 1e8 samples";
   const double need = 2.0 * m * static_cast<double>(std::max<std::size_t>(P, 1)) * sizeof(double);
   if (need > limits::memory_budget_bytes())
-    throw std::invalid_argument(std::string(what) + " needs about " + limits::gb_text(need) + " (" +
-                                std::to_string(static_cast<long long>(m)) + " samples x " + std::to_string(P) +
-                                " factors, twice), above half the physical memory (" +
-                                limits::gb_text(limits::memory_budget_bytes()) + ")");
+    return std::string(what) + " needs about " + limits::gb_text(need) + " (" +
+           std::to_string(static_cast<long long>(m)) + " samples x " + std::to_string(P) +
+           " factors, twice), above half the physical memory (" + limits::gb_text(limits::memory_budget_bytes()) + ")";
+  return {};
 }
+// The building blocks are called with sizes make_design has checked (check_spec below), so a
+// size they refuse is the caller's bug: std::invalid_argument, not a user's InputError.
+void check_rows(double m, const char* what, std::size_t P) {
+  if (std::string rule = rows_rule(m, what, P); !rule.empty()) throw std::invalid_argument(rule);
+}
+constexpr int kMaxSobolDim = static_cast<int>(boost::random::detail::qrng_tables::sobol::max_dimension);
 }  // namespace
 
 // Keys are mixed one after the other so (seed, purpose, index) tuples that differ anywhere give
@@ -86,7 +92,7 @@ const char* design_name(DesignKind k) {
 }
 
 std::vector<double> sobol_points(std::size_t n, std::size_t dim) {
-  if (dim < 1 || dim > boost::random::detail::qrng_tables::sobol::max_dimension)
+  if (dim < 1 || dim > static_cast<std::size_t>(kMaxSobolDim))
     throw std::invalid_argument("Sobol sequence: dimension " + std::to_string(dim) + " must be within 1-3667");
   if (n >= (std::size_t{1} << 32)) throw std::invalid_argument("Sobol sequence: at most 2^32 - 1 points");
   // 32-bit engine: every coordinate is k / 2^32, exact in a double and < 1. Boost starts at
@@ -204,11 +210,48 @@ double design_rows(const DesignSpec& spec, std::span<const Factor> factors) {
   return 0;
 }
 
-Design make_design(const DesignSpec& spec, std::span<const Factor> factors) {
+namespace {
+// The user's spec against every rule the building blocks assume, before any allocation, in the
+// order the rules apply; InputError "<where>: <rule>".
+void check_spec(const DesignSpec& spec, std::span<const Factor> factors, std::string_view where) {
+  auto fail = [&](const std::string& rule) { throw InputError(std::string(where) + ": " + rule); };
+  const std::size_t P = factors.size();
+  if (P == 0) fail("a design needs at least one factor");
+  const char* what = "the grid design";
+  switch (spec.kind) {
+    case DesignKind::Grid:
+      for (const Factor& f : factors) {
+        const double l = f.dist == Dist::Categorical ? static_cast<double>(f.values.size())
+                                                     : (f.levels > 0 ? f.levels : spec.levels);
+        if (l < 1) fail("grid design: every factor needs >= 1 level");
+      }
+      break;
+    case DesignKind::Lhs:
+      if (spec.n < 1) fail("LHS design: N must be >= 1");
+      what = "the LHS design";
+      break;
+    case DesignKind::Saltelli:
+      if (spec.n < 2) fail("Sobol design: N must be >= 2");
+      what = "the Saltelli design";
+      break;
+    case DesignKind::Morris:
+      if (spec.r < 2) fail("Morris design: r must be >= 2");
+      if (spec.levels < 2 || spec.levels % 2 != 0)
+        fail("Morris design: levels=" + std::to_string(spec.levels) + " must be even and >= 2");
+      what = "the Morris design";
+      break;
+  }
+  if (std::string rule = rows_rule(design_rows(spec, factors), what, P); !rule.empty()) fail(rule);
+  if (spec.kind == DesignKind::Saltelli && 2 * P > static_cast<std::size_t>(kMaxSobolDim))
+    fail("Sobol sequence: dimension " + std::to_string(2 * P) + " must be within 1-3667");
+}
+}  // namespace
+
+Design make_design(const DesignSpec& spec, std::span<const Factor> factors, std::string_view where) {
+  check_spec(spec, factors, where);
   Design d;
   d.kind = spec.kind;
   d.P = factors.size();
-  if (d.P == 0) throw std::invalid_argument("a design needs at least one factor");
   switch (spec.kind) {
     case DesignKind::Grid: {
       std::vector<int> lv;
@@ -222,17 +265,14 @@ Design make_design(const DesignSpec& spec, std::span<const Factor> factors) {
       break;
     }
     case DesignKind::Lhs:
-      if (spec.n < 1) throw std::invalid_argument("LHS design: N must be >= 1");
       check_rows(static_cast<double>(spec.n), "the LHS design", d.P);
       d.unit = lhs_unit(static_cast<std::size_t>(spec.n), d.P, spec.seed);
       break;
     case DesignKind::Saltelli:
-      if (spec.n < 2) throw std::invalid_argument("Sobol design: N must be >= 2");
       d.N = spec.n;
       d.unit = saltelli_unit(static_cast<std::size_t>(spec.n), d.P);
       break;
     case DesignKind::Morris:
-      if (spec.r < 2) throw std::invalid_argument("Morris design: r must be >= 2");
       d.r = spec.r;
       d.levels = spec.levels;
       d.unit = morris_unit(static_cast<std::size_t>(spec.r), d.P, spec.levels, spec.seed);

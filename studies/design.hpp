@@ -30,6 +30,7 @@
 #pragma once
 #include <cstdint>
 #include <span>
+#include <string_view>
 #include <string>
 #include <vector>
 
@@ -87,9 +88,9 @@ struct Design {
   std::vector<double> values;  // (M, P) factor values
 };
 
-// The design of `spec` over `factors` (columns in the order given). std::invalid_argument
-// names the rule when the spec does not fit (e.g. odd Morris levels, more than 1e8 rows).
-Design make_design(const DesignSpec& spec, std::span<const Factor> factors);
+// The design of `spec` over `factors` (columns in the order given). cvsid::InputError
+// "<where>: <rule>" when the spec does not fit (e.g. odd Morris levels, more than 1e8 rows).
+Design make_design(const DesignSpec& spec, std::span<const Factor> factors, std::string_view where = "design");
 // The number of samples M make_design would produce, without building anything (as a double:
 // a grid's product of levels may exceed any integer type), for limits checked before work.
 double design_rows(const DesignSpec& spec, std::span<const Factor> factors);

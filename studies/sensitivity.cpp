@@ -51,6 +51,7 @@ double sample_sd(const std::vector<double>& v) {
 
 SobolIndices sobol_indices(std::span<const double> Y, std::size_t N, std::size_t P, std::size_t Q, int bootstrap,
                            double confidence, std::uint64_t seed) {
+  // The study config has checked N and confidence (study_config.cpp): these are the caller's bugs.
   if (Y.size() != N * (P + 2) * Q) throw std::invalid_argument("sobol_indices: Y must have N (P + 2) rows of Q outputs");
   if (!(confidence > 0 && confidence < 1)) throw std::invalid_argument("sobol_indices: confidence must be within (0, 1)");
   SobolIndices r;

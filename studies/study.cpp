@@ -267,6 +267,7 @@ std::size_t default_batch_size(const StudyConfig& c, int threads, std::size_t pe
 
 void evaluate_samples(const StudyConfig& c, const Design& d, std::span<const std::size_t> rows, int threads,
                       std::span<double> outputs, std::span<RowStatus> status) {
+  // Buffer sizes are the caller's, not the user's: std::invalid_argument (a programming error).
   if (outputs.size() < rows.size() * c.outputs.size() || status.size() < rows.size())
     throw std::invalid_argument("evaluate_samples: outputs/status too small");
   if (c.model == ModelKind::OpenLoop) {

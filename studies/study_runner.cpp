@@ -78,12 +78,7 @@ StudySummary run_study(const StudyRun& a, const Ranks& ranks) {
                             " factors + " + std::to_string(static_cast<long long>(Q)) + " outputs + status) doubles",
                         "--max-output", "lower the design's N, r or levels");
   }
-  Design design;
-  try {
-    design = make_design(cfg.design, cfg.factors);
-  } catch (const std::invalid_argument& e) {
-    throw InputError(a.config + ": design: " + e.what());
-  }
+  const Design design = make_design(cfg.design, cfg.factors, a.config + ": design");
   const results::StudyLayout layout = layout_of(cfg, design);
   const results::RootInfo info{a.engine_version, a.command_line, cfg.resolved, {}};
   const std::size_t M = design.M, Q = layout.output_names.size();

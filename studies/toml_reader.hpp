@@ -122,13 +122,11 @@ struct TomlReader {
     }
     return v;
   }
-  // Runs f(); a std::invalid_argument / InputError it throws becomes "<where>: <key>: <what>".
+  // Runs f(); an InputError it throws becomes "<where>: <key>: <what>".
   template <class F>
   void checked(const toml::node* n, const std::string& key, F&& f) const {
     try {
       f();
-    } catch (const std::invalid_argument& e) {
-      fail(n, key, e.what());
     } catch (const InputError& e) {
       fail(n, key, e.what());
     }

@@ -161,7 +161,7 @@ TEST(DataProtocols, OptionsValidate) {
   auto msg = [](const std::function<void()>& f) -> std::string {
     try {
       f();
-    } catch (const std::invalid_argument& e) {
+    } catch (const cvsid::InputError& e) {
       return e.what();
     }
     return "no throw";

@@ -251,7 +251,7 @@ TEST(DataUci, OptionsValidate) {
   try {
     o.validate();
     FAIL() << "no throw";
-  } catch (const std::invalid_argument& e) {
+  } catch (const cvsid::InputError& e) {
     EXPECT_STREQ(e.what(), "UciImportOptions: rest_reading_s=200 must be within [0, rest_s=120]");
   }
 }
@@ -314,7 +314,7 @@ TEST(DataUci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
   o.database = "long-beach-va";
   EXPECT_EQ(read_cohort(import_uci_heart(d / "cleveland.data", d / "cle_va", o).manifest).patients[0].id, "VAL0001");
   o.database = "mars";
-  EXPECT_THROW(import_uci_heart(d / "cleveland.data", d / "x", o), std::invalid_argument);
+  EXPECT_THROW(import_uci_heart(d / "cleveland.data", d / "x", o), cvsid::InputError);
   EXPECT_EQ(h.by_protocol.at("McHenry"), 1u);
   EXPECT_EQ(h.by_protocol.size(), 12u);
 
@@ -571,7 +571,7 @@ TEST(DataUci, ProtocolRulesRefuseWhatTheyCannotMap) {
   try {
     import_uci_heart(d / "switzerland.data", d / "x", o);
     ADD_FAILURE() << "no throw";
-  } catch (const std::invalid_argument& e) {
+  } catch (const cvsid::InputError& e) {
     EXPECT_STREQ(e.what(), "UciImportOptions: missing_proto=guess must be assume or skip");
   }
 }

@@ -169,7 +169,7 @@ TEST(DataBp, OptionsValidate) {
   try {
     o.validate();
     FAIL() << "no throw";
-  } catch (const std::invalid_argument& e) {
+  } catch (const cvsid::InputError& e) {
     EXPECT_STREQ(e.what(), "BpReadOptions: min_mmHg=10, max_mmHg=5 must be finite with min_mmHg < max_mmHg");
   }
 }

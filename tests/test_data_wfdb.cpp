@@ -539,10 +539,10 @@ TEST(DataBeats, GapsSplitRunsAndFlatSignalsGiveNoBeats) {
   const std::vector<double> flat(5000, 93.0);
   EXPECT_EQ(detect_beats(flat, 125).time_s.size(), 0u);
   EXPECT_EQ(detect_beats(std::vector<double>{}, 125).time_s.size(), 0u);
-  EXPECT_THROW(detect_beats(flat, 0), std::invalid_argument);
+  EXPECT_THROW(detect_beats(flat, 0), cvsid::InputError);
   BeatOptions o;
   o.threshold_fraction = 0;
-  EXPECT_THROW(detect_beats(flat, 125, o), std::invalid_argument);
+  EXPECT_THROW(detect_beats(flat, 125, o), cvsid::InputError);
 }
 
 // ---------------------------------------------------------------- every storage format, bit-exact
@@ -994,10 +994,10 @@ TEST(DataBeats, QualityRulesRejectAndCountByReason) {
 
   BeatOptions bad;
   bad.clip_samples = 0;
-  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  EXPECT_THROW(bad.validate(), cvsid::InputError);
   bad = {};
   bad.max_pulse_mmHg = 4;
-  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  EXPECT_THROW(bad.validate(), cvsid::InputError);
 }
 
 TEST(DataBeats, MimicRecordPassesTheQualityRules) {
@@ -1077,7 +1077,7 @@ TEST(DataWfdbImport, MimicRecordToCohortAppendsRows) {
 
   WfdbImportOptions bad = o;
   bad.sex = 'X';
-  EXPECT_THROW(import_wfdb_to_cohort(kMimic / "041s", d, bad), std::invalid_argument);
+  EXPECT_THROW(import_wfdb_to_cohort(kMimic / "041s", d, bad), cvsid::InputError);
   bad = o;
   bad.patient_id = "new";
   bad.channel = "PLETH";

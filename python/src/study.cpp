@@ -31,12 +31,7 @@ pb::dict study_py(const std::string& config, const std::string& text, const std:
   const studies::StudyConfig cfg = config.empty()
                                        ? studies::parse_study_config(text, "text", std::filesystem::current_path())
                                        : studies::read_study_config(config);
-  studies::Design design;
-  try {
-    design = studies::make_design(cfg.design, cfg.factors);
-  } catch (const std::invalid_argument& e) {
-    throw InputError(cfg.source + ": design: " + e.what());
-  }
+  const studies::Design design = studies::make_design(cfg.design, cfg.factors, cfg.source + ": design");
   const results::StudyLayout l = studies::layout_of(cfg, design);
   const size_t M = design.M, Q = l.output_names.size(), P = l.param_names.size();
   std::optional<results::Output> output;
