@@ -204,9 +204,8 @@ void add_import(CLI::App& app, Common& common) {
                 "cleveland, hungarian, switzerland or long-beach-va: sets the id prefix UCI/HUN/SWI/VAL "
                 "(default: from the file name, else cleveland)")
       ->check(CLI::IsMember({"cleveland", "hungarian", "switzerland", "long-beach-va"}));
-  u->add_option("--missing-proto", uo->missing_proto,
-                "a record without proto: assume (the database's protocol, noted in the report; default) or skip")
-      ->check(CLI::IsMember({"assume", "skip"}));
+  add_choice(u, "--missing-proto", uo->missing_proto,
+             "a record without proto: assume (the database's protocol, noted in the report; default) or skip");
   u->add_flag("--force", uo->force, "replace files in --out that are not cvsid import outputs of their kind");
   u->callback([file, dir, uo] {
     const data::UciImportSummary s = data::import_uci_heart(*file, *dir, *uo);

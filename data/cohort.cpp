@@ -82,7 +82,7 @@ Cohort parse_cohort(std::string_view text, std::string source,
     p.inputs_path = resolve(base_dir, t.cell(r, *col[3]));
     p.measurements_path = resolve(base_dir, t.cell(r, *col[4]));
     p.site = std::string(t.cell(r, *col[5]));
-    if (p.site != "ao" && p.site != "sa") t.fail(r, "site='" + p.site + "' must be ao or sa");
+    if (!is_site(p.site)) t.fail(r, "site='" + p.site + "' must be ao or sa");
 
     p.sigma_mmHg = kNaN;
     if (col[6] && !t.cell(r, *col[6]).empty()) {

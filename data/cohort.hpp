@@ -36,7 +36,22 @@
 #include <string_view>
 #include <vector>
 
+#include "core/vocabulary.hpp"
 #include "data/bp_csv.hpp"
+
+namespace cvsid::data {
+// Where a patient's readings were taken: the aorta or the systemic arteries (docs/model.md);
+// the name is the manifest's `site` cell and `--site`'s value.
+enum class Site { ao, sa };
+}  // namespace cvsid::data
+template <>
+struct cvsid::Names<cvsid::data::Site> {
+  static constexpr std::array<std::pair<data::Site, std::string_view>, 2> all{{{data::Site::ao, "ao"}, {data::Site::sa, "sa"}}};
+};
+namespace cvsid::data {
+// True when s names a Site.
+inline bool is_site(std::string_view s) { return from_string<Site>(s).has_value(); }
+}  // namespace cvsid::data
 
 namespace cvsid::data {
 

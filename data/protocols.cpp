@@ -1,6 +1,7 @@
 #include "data/protocols.hpp"
 
 #include <cmath>
+#include <optional>
 #include <stdexcept>
 
 #include "core/error.hpp"
@@ -184,16 +185,26 @@ InputSeries steady_exercise_protocol(const SteadyExerciseOptions& o, std::string
   return make_protocol(p);
 }
 
-InputSeries walk_protocol() { return steady_exercise_protocol(walk_defaults(), "walk"); }
-InputSeries run_protocol() { return steady_exercise_protocol(run_defaults(), "run"); }
+InputSeries walk_protocol() { return steady_exercise_protocol(walk_defaults(), std::string(to_string(Protocol::walk))); }
+InputSeries run_protocol() { return steady_exercise_protocol(run_defaults(), std::string(to_string(Protocol::run))); }
 InputSeries bruce_protocol(const BruceOptions& o) { return make_protocol(o.staged()); }
 
+InputSeries builtin_protocol(Protocol p) {
+  switch (p) {
+    case Protocol::rest: return rest_protocol();
+    case Protocol::walk: return walk_protocol();
+    case Protocol::run: return run_protocol();
+    case Protocol::bruce: return bruce_protocol();
+  }
+  return {};  // unreachable for a value of Protocol
+}
+
 InputSeries protocol_by_name(std::string_view name) {
-  if (name == "rest") return rest_protocol();
-  if (name == "walk") return walk_protocol();
-  if (name == "run") return run_protocol();
-  if (name == "bruce") return bruce_protocol();
-  throw InputError("unknown protocol '" + std::string(name) + "' (expected rest, walk, run or bruce)");
+  if (const std::optional<Protocol> p = from_string<Protocol>(name)) return builtin_protocol(*p);
+  std::string list;  // "rest, walk, run or bruce"
+  const auto& all = Names<Protocol>::all;
+  for (std::size_t i = 0; i < all.size(); ++i) list += (i == 0 ? "" : i + 1 < all.size() ? ", " : " or ") + std::string(all[i].second);
+  throw InputError("unknown protocol '" + std::string(name) + "' (expected " + list + ")");
 }
 
 }  // namespace cvsid::data

@@ -30,7 +30,21 @@
 #include <string_view>
 #include <vector>
 
+#include "core/vocabulary.hpp"
 #include "data/cohort.hpp"
+
+namespace cvsid::data {
+// The built-in protocols below; the name is the `--protocol` value and a study's [protocol] builtin.
+enum class Protocol { rest, walk, run, bruce };
+}  // namespace cvsid::data
+
+namespace cvsid {
+template <>
+struct Names<data::Protocol> {
+  static constexpr std::array<std::pair<data::Protocol, std::string_view>, 4> all{
+      {{data::Protocol::rest, "rest"}, {data::Protocol::walk, "walk"}, {data::Protocol::run, "run"}, {data::Protocol::bruce, "bruce"}}};
+};
+}  // namespace cvsid
 
 namespace cvsid::data {
 
@@ -95,7 +109,9 @@ InputSeries walk_protocol();
 InputSeries run_protocol();
 InputSeries bruce_protocol(const BruceOptions& o = {});
 
-// "rest", "walk", "run" or "bruce" with default options; cvsid::InputError otherwise.
+// A built-in protocol with its default options.
+InputSeries builtin_protocol(Protocol p);
+// The protocol named "rest", "walk", "run" or "bruce" with default options; cvsid::InputError otherwise.
 InputSeries protocol_by_name(std::string_view name);
 
 }  // namespace cvsid::data

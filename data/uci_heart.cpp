@@ -286,9 +286,6 @@ void UciImportOptions::validate() const {
   }
   check_multiple("rest_s", rest_s, dt_s);
   check_multiple("recovery_s", recovery_s, dt_s);
-  if (missing_proto != "assume" && missing_proto != "skip") {
-    throw InputError("UciImportOptions: missing_proto=" + missing_proto + " must be assume or skip");
-  }
 }
 
 std::vector<UciRecord> parse_uci_records(std::string_view text, std::string_view source) {
@@ -414,7 +411,7 @@ UciImportSummary import_uci_heart(const std::filesystem::path& data_file,
       skip("missing " + missing);
       continue;
     }
-    const ProtocolChoice proto = choose_protocol(r.attr(kProto), r.attr(kThaldur), db, o.missing_proto == "skip");
+    const ProtocolChoice proto = choose_protocol(r.attr(kProto), r.attr(kThaldur), db, o.missing_proto == MissingProto::skip);
     if (!proto.def) {
       skip(proto.why);
       continue;

@@ -73,6 +73,8 @@
 #include <string_view>
 #include <vector>
 
+#include "core/vocabulary.hpp"
+
 namespace cvsid::data {
 
 // One record as read (values of attributes 1..75; index 0 = attribute 1; -9 kept as -9).
@@ -90,6 +92,16 @@ std::vector<UciRecord> parse_uci_records(std::string_view text, std::string_view
 inline constexpr const char* kUciColumns[] = {"database", "protocol", "exercise_mode", "protocol_assumed",
                                               "peak_load_W", "thaldur", "thalach", "thalrest", "num"};
 
+// What the importer does with a record without proto (see above); the name is `--missing-proto`'s value.
+enum class MissingProto { assume, skip };
+}  // namespace cvsid::data
+template <>
+struct cvsid::Names<cvsid::data::MissingProto> {
+  static constexpr std::array<std::pair<data::MissingProto, std::string_view>, 2> all{
+      {{data::MissingProto::assume, "assume"}, {data::MissingProto::skip, "skip"}}};
+};
+namespace cvsid::data {
+
 struct UciImportOptions {
   double rest_s = 120.0;                  // initial rest (s)
   double recovery_s = 180.0;              // recovery after peak (s)
@@ -98,7 +110,7 @@ struct UciImportOptions {
   double rest_reading_s = 60.0;           // time of the resting reading (s), within [0, rest_s]
   double dt_s = 1.0;                      // grid (s); rest_s, recovery_s multiples of it
   std::string database;                   // cleveland|hungarian|switzerland|long-beach-va; "" = by file name
-  std::string missing_proto = "assume";   // assume|skip: a record without proto (see above)
+  MissingProto missing_proto = MissingProto::assume;  // a record without proto (see above)
   bool force = false;                     // replace files in out_dir that are not import outputs of their kind
   void validate() const;                  // cvsid::InputError naming field, value and rule
 };

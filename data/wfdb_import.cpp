@@ -58,7 +58,7 @@ void write_text(const std::filesystem::path& path, const std::string& text) {
 void WfdbImportOptions::validate() const {
   if (!(age >= 0.0 && age <= 120.0)) bad("age", shortest(age), "must be within 0-120 years (give --age)");
   if (sex != 'M' && sex != 'F') bad("sex", std::string(sex ? 1 : 0, sex), "must be M or F (give --sex)");
-  if (site != "ao" && site != "sa") bad("site", site, "must be ao or sa");
+  if (!is_site(site)) bad("site", site, "must be ao or sa");
   if (!(dt_s >= 1e-3 && dt_s <= 60.0)) bad("dt_s", shortest(dt_s), "must be within [0.001, 60] s");
   if (!(std::isfinite(hr_smooth_s) && hr_smooth_s >= dt_s)) {
     bad("hr_smooth_s", shortest(hr_smooth_s), "must be finite and >= dt_s=" + shortest(dt_s));

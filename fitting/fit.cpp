@@ -224,11 +224,17 @@ void FitOptions::validate(int n_model_params) const {
   if (global_evals < 1) throw InputError("global_evals=" + std::to_string(global_evals) + ": must be >= 1");
   if (profile_points < 1) throw InputError("profile_points=" + std::to_string(profile_points) + ": must be >= 1");
   if (max_iterations < 1) throw InputError("max_iterations=" + std::to_string(max_iterations) + ": must be >= 1");
-  for (auto [name, v] : {std::pair{"function_tolerance", function_tolerance}, std::pair{"gradient_tolerance", gradient_tolerance},
-                         std::pair{"parameter_tolerance", parameter_tolerance}})
-    if (!(v > 0 && v < 1) && !(v == 0 && std::string(name) == "function_tolerance"))
-      throw InputError(std::string(name) + "=" + significant(v) + ": must be within (0, 1)" +
-                       (std::string(name) == "function_tolerance" ? " (or 0: the statistical rule)" : ""));
+  struct Tolerance {
+    const char* name;
+    double v;
+    bool zero_ok;  // 0: the statistical rule (function_tolerance only)
+  };
+  for (const Tolerance& t : {Tolerance{"function_tolerance", function_tolerance, true},
+                             Tolerance{"gradient_tolerance", gradient_tolerance, false},
+                             Tolerance{"parameter_tolerance", parameter_tolerance, false}})
+    if (!(t.v > 0 && t.v < 1) && !(t.v == 0 && t.zero_ok))
+      throw InputError(std::string(t.name) + "=" + significant(t.v) + ": must be within (0, 1)" +
+                       (t.zero_ok ? " (or 0: the statistical rule)" : ""));
   if (!(coarse_tol_scale >= 0 && coarse_tol_scale <= 1e4))
     throw InputError("coarse_tol_scale=" + significant(coarse_tol_scale) + ": must be within [0, 1e4] (0 = automatic)");
   if (!(corr_threshold > 0 && corr_threshold < 1))

@@ -5,12 +5,15 @@
 #include <fstream>
 #include <limits>
 #include <sstream>
+#include <string_view>
+#include <utility>
 
 #include "core/error.hpp"
 #include "core/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/parameter_sets.hpp"
+#include "data/cohort.hpp"
 #include "fitting/warm_start.hpp"
 #include "studies/toml_reader.hpp"
 
@@ -18,12 +21,14 @@ namespace cvsid::fitting {
 
 namespace {
 
+// fit.toml / Python keywords that are not the flag's spelling with '_'.
+constexpr std::pair<std::string_view, std::string_view> kKeywordOfFlag[] = {{"set", "params"}, {"global", "global_search"}};
+
 // The name of setting `key` (the flag spelling with '_') in messages.
 std::string setting(SettingNames names, std::string key) {
   if (names == SettingNames::keywords) {
-    if (key == "set") return "params";
-    if (key == "parameter_set") return "parameter_set";
-    if (key == "global") return "global_search";
+    for (const auto& [flag, keyword] : kKeywordOfFlag)
+      if (key == flag) return std::string(keyword);
     return key;
   }
   for (char& c : key)
@@ -121,7 +126,7 @@ FitJob::FitJob(const FitSettings& settings, std::vector<MemoryPatient> patients,
     if (!(p0_[fo_.free[k]] >= fo_.lower[k] && p0_[fo_.free[k]] <= fo_.upper[k]))
       throw InputError(std::string(table_[fo_.free[k]].name) + "=" + shortest(p0_[fo_.free[k]]) +
                        ": start outside its bounds");
-  if (!s_.site.empty() && s_.site != "ao" && s_.site != "sa")
+  if (!s_.site.empty() && !data::is_site(s_.site))
     throw InputError(opt("site") + " " + s_.site + ": must be ao or sa");
   if (!(s_.until > 0)) throw InputError(opt("until") + " " + shortest(s_.until) + ": must be > 0 s");
   // The fit kernel (lanes) is model D's default; model C always runs on CVODES.

@@ -81,16 +81,6 @@ double Factor::value(double u) const {
   return NAN;
 }
 
-const char* design_name(DesignKind k) {
-  switch (k) {
-    case DesignKind::Grid: return "grid";
-    case DesignKind::Lhs: return "lhs";
-    case DesignKind::Saltelli: return "sobol";
-    case DesignKind::Morris: return "morris";
-  }
-  return "?";
-}
-
 std::vector<double> sobol_points(std::size_t n, std::size_t dim) {
   if (dim < 1 || dim > static_cast<std::size_t>(kMaxSobolDim))
     throw std::invalid_argument("Sobol sequence: dimension " + std::to_string(dim) + " must be within 1-3667");

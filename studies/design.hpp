@@ -34,6 +34,8 @@
 #include <string>
 #include <vector>
 
+#include "core/vocabulary.hpp"
+
 namespace cvsid::studies {
 
 // SplitMix64 (Steele, Lea & Flood, OOPSLA 2014) seeded by mixing (seed, purpose, index).
@@ -51,6 +53,15 @@ class Stream {
 enum StreamPurpose : std::uint64_t { kLhsPermutation = 1, kLhsJitter = 2, kMorrisTrajectory = 3, kBootstrap = 4 };
 
 enum class Dist { Uniform, LogUniform, Normal, LogNormal, Categorical };
+}  // namespace cvsid::studies
+template <>  // a study's [parameters] dist names; categorical factors are [covariates] (no dist key)
+struct cvsid::Names<cvsid::studies::Dist> {
+  static constexpr std::array<std::pair<studies::Dist, std::string_view>, 4> all{{{studies::Dist::Uniform, "uniform"},
+                                                                                  {studies::Dist::LogUniform, "log-uniform"},
+                                                                                  {studies::Dist::Normal, "normal"},
+                                                                                  {studies::Dist::LogNormal, "lognormal"}}};
+};
+namespace cvsid::studies {
 
 struct Factor {
   std::string name;             // model parameter (docs/model.md name), "age" or "sex"
@@ -69,7 +80,14 @@ struct Factor {
 };
 
 enum class DesignKind { Grid, Lhs, Saltelli, Morris };
-const char* design_name(DesignKind k);  // "grid", "lhs", "sobol", "morris"
+}  // namespace cvsid::studies
+template <>  // a study's [design] type and the /study design attribute
+struct cvsid::Names<cvsid::studies::DesignKind> {
+  static constexpr std::array<std::pair<studies::DesignKind, std::string_view>, 4> all{
+      {{studies::DesignKind::Grid, "grid"}, {studies::DesignKind::Lhs, "lhs"}, {studies::DesignKind::Saltelli, "sobol"},
+       {studies::DesignKind::Morris, "morris"}}};
+};
+namespace cvsid::studies {
 
 struct DesignSpec {
   DesignKind kind = DesignKind::Lhs;

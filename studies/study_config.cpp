@@ -58,6 +58,25 @@ constexpr OptionField<Bruce> kBruceFields[] = {
 // [[outputs]] kind of each OutputSpec::Kind in the resolved configuration.
 constexpr const char* kOutputKinds[] = {"max", "min", "mean", "sbp", "dbp", "map", "recovery_time"};
 
+// The [[outputs]] kinds a config may request (Names below): the window kinds first (up to
+// peak_sbp), then the readings, then recovery_time. One request gives one or more OutputSpecs.
+enum class Request { max, min, mean, range, peak_sbp, sbp, dbp, map, recovery_time };
+bool window_request(Request r) { return r <= Request::peak_sbp; }
+
+}  // namespace
+}  // namespace cvsid::studies
+
+template <>
+struct cvsid::Names<cvsid::studies::Request> {
+  using R = studies::Request;
+  static constexpr std::array<std::pair<R, std::string_view>, 9> all{
+      {{R::max, "max"}, {R::min, "min"}, {R::mean, "mean"}, {R::range, "range"}, {R::peak_sbp, "peak_sbp"},
+       {R::sbp, "sbp"}, {R::dbp, "dbp"}, {R::map, "map"}, {R::recovery_time, "recovery_time"}}};
+};
+
+namespace cvsid::studies {
+namespace {
+
 struct Builder {
   Reader rd;
   std::filesystem::path base_dir;
@@ -103,17 +122,18 @@ struct Builder {
       for (const auto& f : fields) rd.number(*t, f.key, k + "." + f.key, o.*f.member, [](double) { return true; }, "");
     };
     if (b) {
-      const std::string name = rd.string(*t, "builtin", k + ".builtin", "", {"rest", "walk", "run", "bruce"});
+      const data::Protocol proto = *rd.optional_choice<data::Protocol>(*t, "builtin", k + ".builtin");
+      const std::string name(to_string(proto));
       c.protocol = name;
-      if (name == "rest") {
+      if (proto == data::Protocol::rest) {
         rd.only(*t, k + ".", {"builtin", "end_s", "duration_s", "hr_bpm", "dt_s"});
         data::RestOptions& o = c.protocol_options.emplace<data::RestOptions>();
         opts(o, kRestFields);
         rd.checked(t, k, [&] { c.inputs = data::rest_protocol(o); });
         c.phases = {{"rest", 0, o.duration_s}};
-      } else if (name == "walk" || name == "run") {
+      } else if (proto == data::Protocol::walk || proto == data::Protocol::run) {
         rd.only(*t, k + ".", {"builtin", "end_s", "duration_s", "hr_rest_bpm", "hr_bpm", "workload", "hr_lag_s", "workload_lag_s", "dt_s"});
-        Exercise& o = c.protocol_options.emplace<Exercise>(name == "walk" ? data::walk_defaults() : data::run_defaults());
+        Exercise& o = c.protocol_options.emplace<Exercise>(proto == data::Protocol::walk ? data::walk_defaults() : data::run_defaults());
         opts(o, kExerciseFields);
         rd.checked(t, k, [&] { c.inputs = data::steady_exercise_protocol(o, name); });
         c.phases = {{"exercise", 0, o.duration_s}};
@@ -221,27 +241,25 @@ struct Builder {
         f.a = rd.number(*a->get(0), key);
         f.b = rd.number(*a->get(1), key);
       } else if (const toml::table* t = v->as_table()) {
-        const std::string d = rd.string(*t, "dist", key + ".dist", "uniform", {"uniform", "log-uniform", "normal", "lognormal"});
+        f.dist = rd.choice(*t, "dist", key + ".dist", Dist::Uniform);
+        const std::string d(to_string(f.dist));
         auto need = [&](const char* name, double& out) {
           const toml::node* n = t->get(name);
           if (!n) rd.fail(v, key + "." + name, "missing (a " + d + " distribution needs it)");
           out = rd.number(*n, key + "." + name);
         };
-        if (d == "uniform" || d == "log-uniform") {
+        if (f.dist == Dist::Uniform || f.dist == Dist::LogUniform) {
           rd.only(*t, key + ".", {"dist", "min", "max", "levels"});
-          f.dist = d == "uniform" ? Dist::Uniform : Dist::LogUniform;
           need("min", f.a);
           need("max", f.b);
           f.levels = static_cast<int>(rd.integer(*t, "levels", key + ".levels", 0, 1, 100000));
-        } else if (d == "normal") {
+        } else if (f.dist == Dist::Normal) {
           rd.only(*t, key + ".", {"dist", "mean", "sd"});
-          f.dist = Dist::Normal;
           need("mean", f.a);
           need("sd", f.b);
           if (!(f.b > 0)) rd.fail(v, key + ".sd", significant(f.b) + " must be > 0");
         } else {
           rd.only(*t, key + ".", {"dist", "median", "sigma_log"});
-          f.dist = Dist::LogNormal;
           need("median", f.a);
           need("sigma_log", f.b);
           if (!(f.a > 0)) rd.fail(v, key + ".median", significant(f.a) + " must be > 0");
@@ -328,57 +346,61 @@ struct Builder {
   void design(const toml::table* t) {
     const std::string k = "design";
     if (!t) rd.fail(nullptr, k, "missing table [design] (type = \"grid\"|\"lhs\"|\"sobol\"|\"morris\")");
-    const std::string type = rd.string(*t, "type", k + ".type", "", {"grid", "lhs", "sobol", "morris"});
-    if (type.empty()) rd.fail(t, k + ".type", "missing (\"grid\", \"lhs\", \"sobol\" or \"morris\")");
+    const std::optional<DesignKind> kind = rd.optional_choice<DesignKind>(*t, "type", k + ".type");
+    if (!kind) rd.fail(t, k + ".type", "missing (\"grid\", \"lhs\", \"sobol\" or \"morris\")");
+    const std::string type(to_string(*kind));
     DesignSpec& d = c.design;
     d.seed = c.seed;
+    d.kind = *kind;
     if (c.factors.empty()) rd.fail(t, k, "the study varies nothing: give [parameters] or varying [covariates]");
-    if (type == "grid") {
-      rd.only(*t, k + ".", {"type", "levels"});
-      d.kind = DesignKind::Grid;
-      d.levels = static_cast<int>(rd.integer(*t, "levels", k + ".levels", 3, 1, 100000));
-    } else if (type == "lhs") {
-      rd.only(*t, k + ".", {"type", "N"});
-      d.kind = DesignKind::Lhs;
-      d.n = rd.integer(*t, "N", k + ".N", 0, 1, 100000000);
-      if (!d.n) rd.fail(t, k + ".N", "missing (number of samples)");
-    } else if (type == "sobol") {
-      rd.only(*t, k + ".", {"type", "N", "bootstrap", "confidence"});
-      d.kind = DesignKind::Saltelli;
-      d.n = rd.integer(*t, "N", k + ".N", 0, 2, 100000000);
-      if (!d.n) rd.fail(t, k + ".N", "missing (base samples; the study runs N (P + 2) samples)");
-      c.bootstrap = static_cast<int>(rd.integer(*t, "bootstrap", k + ".bootstrap", c.bootstrap, 0, 100000));
-      rd.number(*t, "confidence", k + ".confidence", c.confidence, [](double v) { return v > 0 && v < 1; }, "must be within (0, 1)");
-    } else {
-      rd.only(*t, k + ".", {"type", "r", "levels"});
-      d.kind = DesignKind::Morris;
-      d.r = rd.integer(*t, "r", k + ".r", 0, 2, 10000000);
-      if (!d.r) rd.fail(t, k + ".r", "missing (number of trajectories)");
-      d.levels = static_cast<int>(rd.integer(*t, "levels", k + ".levels", 4, 2, 1000));
-      if (d.levels % 2) rd.fail(t->get("levels"), k + ".levels", std::to_string(d.levels) + " must be even (Morris' Delta = p / (2 (p - 1)))");
+    switch (d.kind) {
+      case DesignKind::Grid:
+        rd.only(*t, k + ".", {"type", "levels"});
+        d.levels = static_cast<int>(rd.integer(*t, "levels", k + ".levels", 3, 1, 100000));
+        break;
+      case DesignKind::Lhs:
+        rd.only(*t, k + ".", {"type", "N"});
+        d.n = rd.integer(*t, "N", k + ".N", 0, 1, 100000000);
+        if (!d.n) rd.fail(t, k + ".N", "missing (number of samples)");
+        break;
+      case DesignKind::Saltelli:
+        rd.only(*t, k + ".", {"type", "N", "bootstrap", "confidence"});
+        d.n = rd.integer(*t, "N", k + ".N", 0, 2, 100000000);
+        if (!d.n) rd.fail(t, k + ".N", "missing (base samples; the study runs N (P + 2) samples)");
+        c.bootstrap = static_cast<int>(rd.integer(*t, "bootstrap", k + ".bootstrap", c.bootstrap, 0, 100000));
+        rd.number(*t, "confidence", k + ".confidence", c.confidence, [](double v) { return v > 0 && v < 1; }, "must be within (0, 1)");
+        break;
+      case DesignKind::Morris:
+        rd.only(*t, k + ".", {"type", "r", "levels"});
+        d.r = rd.integer(*t, "r", k + ".r", 0, 2, 10000000);
+        if (!d.r) rd.fail(t, k + ".r", "missing (number of trajectories)");
+        d.levels = static_cast<int>(rd.integer(*t, "levels", k + ".levels", 4, 2, 1000));
+        if (d.levels % 2) rd.fail(t->get("levels"), k + ".levels", std::to_string(d.levels) + " must be even (Morris' Delta = p / (2 (p - 1)))");
+        break;
     }
     if (d.kind == DesignKind::Grid || d.kind == DesignKind::Morris)
       for (const Factor& f : c.factors)
         if (!f.bounded())
           rd.fail(t, k + ".type", "\"" + type + "\" needs bounded factors (uniform, log-uniform): " + f.name + " is " +
-                                      (f.dist == Dist::Normal ? "normal" : "lognormal") + " (use lhs or sobol)");
+                                      std::string(to_string(f.dist)) + " (use lhs or sobol)");
   }
 
   // One [[outputs]] entry -> one or more columns.
   void output(const toml::table& t, std::size_t idx) {
     const std::string k = "outputs[" + std::to_string(idx) + "]";
-    const std::string kind = rd.string(t, "kind", k + ".kind", "", {"max", "min", "mean", "range", "peak_sbp", "sbp", "dbp", "map", "recovery_time"});
-    if (kind.empty()) rd.fail(&t, k + ".kind", "missing (max, min, mean, range, peak_sbp, sbp, dbp, map, recovery_time)");
+    const std::optional<Request> request = rd.optional_choice<Request>(t, "kind", k + ".kind");
+    if (!request) rd.fail(&t, k + ".kind", "missing (" + names_list<Request>() + ")");
+    const Request req = *request;
+    const std::string kind(to_string(req));
     const std::string name = rd.string(t, "name", k + ".name", "");
-    const bool window_kind = kind == "max" || kind == "min" || kind == "mean" || kind == "range" || kind == "peak_sbp";
     const std::string site = rd.string(t, "site", k + ".site", "ao");
-    if (window_kind) {
-      if (kind == "peak_sbp")
+    if (window_request(req)) {
+      if (req == Request::peak_sbp)
         rd.only(t, k + ".", {"kind", "name", "site", "window", "from_s", "to_s"});
       else
         rd.only(t, k + ".", {"kind", "name", "observable", "window", "from_s", "to_s"});
       OutputSpec o;
-      if (kind == "peak_sbp") {
+      if (req == Request::peak_sbp) {
         o.observable = "p_" + site;
         o.obs = observable(t.get("site"), k + ".site", o.observable);
       } else {
@@ -418,20 +440,20 @@ struct Builder {
         o.name = nm;
         c.outputs.push_back(o);
       };
-      if (kind == "peak_sbp") add(Kind::Max, name.empty() ? "peak_sbp_" + site + suffix : name);
-      else if (kind == "range") {
+      if (req == Request::peak_sbp) add(Kind::Max, name.empty() ? "peak_sbp_" + site + suffix : name);
+      else if (req == Request::range) {
         const std::string base = name.empty() ? o.observable : name;
         add(Kind::Min, base + "_min" + (name.empty() ? suffix : ""));
         add(Kind::Max, base + "_max" + (name.empty() ? suffix : ""));
       } else {
-        const Kind kk = kind == "max" ? Kind::Max : kind == "min" ? Kind::Min : Kind::Mean;
+        const Kind kk = req == Request::max ? Kind::Max : req == Request::min ? Kind::Min : Kind::Mean;
         add(kk, name.empty() ? o.observable + "_" + kind + suffix : name);
       }
-    } else if (kind == "sbp" || kind == "dbp" || kind == "map") {
+    } else if (req != Request::recovery_time) {  // sbp, dbp, map
       rd.only(t, k + ".", {"kind", "name", "site", "at_s", "at"});
       observable(t.get("site"), k + ".site", "p_" + site);
       OutputSpec o;
-      o.kind = kind == "sbp" ? Kind::Sbp : kind == "dbp" ? Kind::Dbp : Kind::Map;
+      o.kind = req == Request::sbp ? Kind::Sbp : req == Request::dbp ? Kind::Dbp : Kind::Map;
       o.site = site;
       const toml::node* at_s = t.get("at_s");
       const toml::node* at = t.get("at");
@@ -523,15 +545,15 @@ void write_parameters(std::ostream& res, const StudyConfig& c) {
   for (std::size_t k = 0; k < c.factors.size(); ++k) {
     if (c.factor_param[k] < 0) continue;  // age, sex: [covariates]
     const Factor& f = c.factors[k];
-    res << f.name << " = { dist = ";
+    res << f.name << " = { dist = " << quoted(std::string(to_string(f.dist)));
     switch (f.dist) {
       case Dist::Uniform:
       case Dist::LogUniform:
-        res << (f.dist == Dist::Uniform ? "\"uniform\"" : "\"log-uniform\"") << ", min = " << shortest_float(f.a) << ", max = " << shortest_float(f.b);
+        res << ", min = " << shortest_float(f.a) << ", max = " << shortest_float(f.b);
         if (f.levels) res << ", levels = " << f.levels;
         break;
-      case Dist::Normal: res << "\"normal\", mean = " << shortest_float(f.a) << ", sd = " << shortest_float(f.b); break;
-      default: res << "\"lognormal\", median = " << shortest_float(f.a) << ", sigma_log = " << shortest_float(f.b); break;
+      case Dist::Normal: res << ", mean = " << shortest_float(f.a) << ", sd = " << shortest_float(f.b); break;
+      default: res << ", median = " << shortest_float(f.a) << ", sigma_log = " << shortest_float(f.b); break;
     }
     res << " }  # " << f.unit << "\n";
   }
@@ -562,7 +584,7 @@ void write_covariates(std::ostream& res, const StudyConfig& c) {
 
 void write_design(std::ostream& res, const StudyConfig& c) {
   const DesignSpec& d = c.design;
-  res << "\n[design]\ntype = " << quoted(design_name(d.kind)) << "\n";
+  res << "\n[design]\ntype = " << quoted(std::string(to_string(d.kind))) << "\n";
   switch (d.kind) {
     case DesignKind::Grid: res << "levels = " << d.levels << "\n"; break;
     case DesignKind::Lhs: res << "N = " << d.n << "\n"; break;

@@ -19,7 +19,7 @@ inline results::StudyLayout layout_of(const studies::StudyConfig& c, const studi
   l.output_names = studies::output_names(c);
   l.samples = d.values;
   l.model = std::string(to_string(c.model));
-  l.design = studies::design_name(d.kind);
+  l.design = std::string(to_string(d.kind));
   l.protocol = c.protocol;
   l.N = d.N, l.r = d.r, l.levels = d.levels, l.seed = static_cast<std::int64_t>(c.seed);
   return l;

@@ -105,12 +105,18 @@ struct TomlReader {
   // that is empty; def when absent.
   template <Named E>
   E choice(const toml::table& t, std::string_view k, const std::string& key, E def, std::initializer_list<E> allowed = {}) const {
+    return optional_choice<E>(t, k, key, allowed).value_or(def);
+  }
+  // As choice, nullopt when absent (a required key the caller reports with its own hint).
+  template <Named E>
+  std::optional<E> optional_choice(const toml::table& t, std::string_view k, const std::string& key,
+                                   std::initializer_list<E> allowed = {}) const {
     const toml::node* n = t.get(k);
-    if (!n) return def;
+    if (!n) return std::nullopt;
     const std::string v = string(*n, key);
     const std::optional<E> e = from_string<E>(v, allowed);
     if (!e) fail(n, key, "\"" + v + "\" must be one of " + names_list<E>(allowed));
-    return *e;
+    return e;
   }
   // A number or an array of numbers.
   std::vector<double> numbers(const toml::node& n, const std::string& key) const {

@@ -16,6 +16,17 @@
 #include "studies/tune_metrics.hpp"
 
 namespace cvsid::studies {
+// A [grid] axis' or a free parameter's scale.
+enum class Scale { linear, log };
+}  // namespace cvsid::studies
+
+template <>
+struct cvsid::Names<cvsid::studies::Scale> {
+  static constexpr std::array<std::pair<studies::Scale, std::string_view>, 2> all{
+      {{studies::Scale::linear, "linear"}, {studies::Scale::log, "log"}}};
+};
+
+namespace cvsid::studies {
 
 using models::Controller;
 using C = Controller;
@@ -25,6 +36,14 @@ namespace {
 
 // Config reader: TomlReader (studies/toml_reader.hpp) plus model C parameter look-ups.
 struct Reader : TomlReader {
+  // The scale `sc` names (linear when absent).
+  Scale scale(const toml::node* sc, const std::string& key) const {
+    if (!sc) return Scale::linear;
+    const std::string s = string(*sc, key);
+    const std::optional<Scale> v = from_string<Scale>(s);
+    if (!v) fail(sc, key, "'" + s + "' must be \"linear\" or \"log\"");
+    return *v;
+  }
   int param(const toml::node& n, std::string_view name, const std::string& key) const {
     const int i = find_param(C::params(), name);
     if (i < 0) fail(&n, key, "not a model C parameter (known: " + param_names(C::params()) + ")");
@@ -174,13 +193,11 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
         rd.number(*t, "from", key + ".from", from, [](double) { return true; }, "");
         rd.number(*t, "to", key + ".to", to, [](double) { return true; }, "");
         const int n = rd.integer(*t, "count", key + ".count", 0, 1, 1000000);
-        std::string scale = "linear";
-        if (const toml::node* sc = t->get("scale")) scale = rd.string(*sc, key + ".scale");
-        if (scale != "linear" && scale != "log") rd.fail(t->get("scale"), key + ".scale", "'" + scale + "' must be \"linear\" or \"log\"");
-        if (scale == "log" && !(from > 0 && to > 0)) rd.fail(&v, key, "a log axis needs from > 0 and to > 0");
+        const bool log = rd.scale(t->get("scale"), key + ".scale") == Scale::log;
+        if (log && !(from > 0 && to > 0)) rd.fail(&v, key, "a log axis needs from > 0 and to > 0");
         for (int j = 0; j < n; ++j) {
           const double w = n == 1 ? 0.0 : static_cast<double>(j) / (n - 1);
-          a.values.push_back(scale == "log" ? std::exp(std::log(from) + w * (std::log(to) - std::log(from)))
+          a.values.push_back(log ? std::exp(std::log(from) + w * (std::log(to) - std::log(from)))
                                             : from + w * (to - from));
         }
         if (n > 1) a.values.back() = to;  // exact end point
@@ -219,11 +236,7 @@ TuneConfig parse_tune_config(std::string_view text, const std::string& source, c
       rd.check_value(v, f.index, f.lower, key + ".lower");
       rd.check_value(v, f.index, f.upper, key + ".upper");
       if (!(f.lower < f.upper)) rd.fail(&v, key, "lower = " + significant(f.lower, 17) + " must be < upper = " + significant(f.upper, 17));
-      if (const toml::node* sc = t->get("scale")) {
-        const std::string s = rd.string(*sc, key + ".scale");
-        if (s != "linear" && s != "log") rd.fail(sc, key + ".scale", "'" + s + "' must be \"linear\" or \"log\"");
-        f.log_scale = s == "log";
-      }
+      f.log_scale = rd.scale(t->get("scale"), key + ".scale") == Scale::log;
       if (f.log_scale && !(f.lower > 0)) rd.fail(&v, key + ".lower", "a log-scaled parameter needs lower > 0");
       f.start = f.log_scale ? std::sqrt(f.lower * f.upper) : 0.5 * (f.lower + f.upper);
       rd.number(*t, "start", key + ".start", f.start, [&](double s) { return s >= f.lower && s <= f.upper; },

@@ -132,20 +132,21 @@ TuneOptimum optimise(const TuneConfig& c, const std::function<void(const std::st
   out.time_s = std::move(e.time_s), out.p_ref = std::move(e.p_ref), out.p_sa = std::move(e.p_sa), out.u = std::move(e.u);
   const int qm = metric_index(c.minimize);
   out.objective = qm >= 0 ? e.metrics[qm] : out.params[find_param(C::params(), c.minimize)];
-  auto add = [&](std::string name, std::string sense, double bound, double value) {
+  enum Sense { at_most, at_least };  // /tune's constraint_sense "<=", ">="
+  auto add = [&](std::string name, Sense sense, double bound, double value) {
     const double tol = c.active_tol * std::max(std::abs(bound), 1e-12);
-    const bool ok = sense == "<=" ? value <= bound + tol : value >= bound - tol;
+    const bool ok = sense == at_most ? value <= bound + tol : value >= bound - tol;
     out.feasible = out.feasible && ok;
-    out.constraint_names.push_back(std::move(name)), out.constraint_sense.push_back(std::move(sense));
+    out.constraint_names.push_back(std::move(name)), out.constraint_sense.push_back(sense == at_most ? "<=" : ">=");
     out.constraint_bounds.push_back(bound), out.constraint_values.push_back(value);
     out.active.push_back(std::abs(value - bound) <= tol ? 1 : 0);
   };
   out.feasible = e.stable && e.status == SimStatus::Ok;
-  for (const auto& k : c.constraints) add(k.metric, "<=", k.bound, e.metrics[k.index]);
-  add("max_pole_real_per_s", "<=", -c.min_decay_rate_per_s, e.max_pole_real);
+  for (const auto& k : c.constraints) add(k.metric, at_most, k.bound, e.metrics[k.index]);
+  add("max_pole_real_per_s", at_most, -c.min_decay_rate_per_s, e.max_pole_real);
   for (const auto& f : c.free) {
-    add(f.name + ":lower", ">=", f.lower, out.params[f.index]);
-    add(f.name + ":upper", "<=", f.upper, out.params[f.index]);
+    add(f.name + ":lower", at_least, f.lower, out.params[f.index]);
+    add(f.name + ":upper", at_most, f.upper, out.params[f.index]);
   }
   return out;
 }

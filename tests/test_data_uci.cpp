@@ -528,7 +528,7 @@ TEST(DataUci, RealSwissFileImportsAsArmErgometerTestsWithAssumedProtocols) {
 
   // --missing-proto skip: the 48 are skipped with their reason instead.
   UciImportOptions o;
-  o.missing_proto = "skip";
+  o.missing_proto = MissingProto::skip;
   const UciImportSummary k = import_uci_heart(f, out("swiss_skip"), o);
   EXPECT_EQ(k.imported, 71u);
   EXPECT_EQ(k.skipped, 52u);
@@ -566,12 +566,4 @@ TEST(DataUci, ProtocolRulesRefuseWhatTheyCannotMap) {
   const UciImportSummary w = import_uci_heart(d / "switzerland.data", d / "w");
   ASSERT_EQ(w.skips.size(), 1u);
   EXPECT_EQ(w.skips[0].reason, (d / "switzerland.data").string() + ":1: protocol proto=75 is not a UCI protocol code (1-12)");
-  UciImportOptions o;
-  o.missing_proto = "guess";
-  try {
-    import_uci_heart(d / "switzerland.data", d / "x", o);
-    ADD_FAILURE() << "no throw";
-  } catch (const cvsid::InputError& e) {
-    EXPECT_STREQ(e.what(), "UciImportOptions: missing_proto=guess must be assume or skip");
-  }
 }

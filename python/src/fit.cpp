@@ -37,7 +37,7 @@ fitting::MemoryPatient memory_patient(const MemPatient& p, size_t line) {
   mp.row.age = p.age;
   if (p.sex != "M" && p.sex != "F") throw InputError(who + "sex=" + p.sex + ": must be M or F");
   mp.row.sex = p.sex[0];
-  if (p.site != "ao" && p.site != "sa") throw InputError(who + "site=" + p.site + ": must be ao or sa");
+  if (!data::is_site(p.site)) throw InputError(who + "site=" + p.site + ": must be ao or sa");
   mp.row.site = p.site;
   mp.row.sigma_mmHg = p.sigma;
   mp.row.line = line;

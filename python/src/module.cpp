@@ -3,8 +3,10 @@
 // with the same one-line message.
 #include <charconv>
 #include <mutex>
+#include <optional>
 
 #include "core/error.hpp"
+#include "core/vocabulary.hpp"
 #include "core/models/baroreflex.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
@@ -48,10 +50,14 @@ const char* rule_text(Rule r) {
 }
 
 std::span<const ParamInfo> table_of(const std::string& model) {
-  if (model == "open-loop") return models::OpenLoop::params();
-  if (model == "closed-loop") return models::ClosedLoop::params();
-  if (model == "controller") return models::Controller::params();
-  if (model == "baroreflex") return models::Baroreflex::params();
+  if (const std::optional<ModelKind> k = from_string<ModelKind>(model)) {
+    switch (*k) {
+      case ModelKind::OpenLoop: return models::OpenLoop::params();
+      case ModelKind::ClosedLoop: return models::ClosedLoop::params();
+      case ModelKind::Controller: return models::Controller::params();
+      case ModelKind::Baroreflex: return models::Baroreflex::params();
+    }
+  }
   throw InputError("model " + model + ": unknown model (known: open-loop, baroreflex, controller, closed-loop)");
 }
 }  // namespace
