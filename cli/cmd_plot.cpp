@@ -1,6 +1,6 @@
 // `cvsid plot F.h5 --out DIR [--window T0:T1] [--page S] [--max-pages N]`: draws PNG figures of
 // whatever F.h5 holds with scripts/plot.py, which
-// runs the Python package's plotting command (python/cvsid/plot.py; Debian's /usr/bin/python3 with
+// runs the Python package's plotting command (python/cvsid/plot_command.py; Debian's /usr/bin/python3 with
 // matplotlib, h5py, pandas; CVSID_PYTHON / CVSID_PLOT_SCRIPT override).
 // The script is looked up beside an installed executable first (CVSID_PLOT_FROM_BIN, e.g.
 // ../share/cvsid/plot.py), then in the source tree the executable was built from.
@@ -62,7 +62,7 @@ void add_plot(CLI::App& app, Common&) {
   auto out = std::make_shared<std::string>();
   sub->add_option("file", *file, "results file (.h5) written by cvsid")->required();
   sub->add_option("--out", *out, "directory for the PNG files (created if missing)")->required();
-  // Given values only are passed on: the defaults are the plotting command's (python/cvsid/plot.py).
+  // Given values only are passed on: the defaults are the plotting command's (python/cvsid/plot_command.py).
   struct RecordView {
     std::string window;
     std::optional<double> page_s;

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """`cvsid plot`'s script: runs the plotting command of the Python package cvsid
-(python/cvsid/plot.py, `python3 -m cvsid.plot`), so the executable and Python share one
+(python/cvsid/plot_command.py, `python3 -m cvsid.plot_command`), so the executable and Python share one
 plotting code. Needs only h5py, numpy and matplotlib (not the compiled module).
 
 Usage:
@@ -14,7 +14,7 @@ import sys
 PACKAGE_DIR = "../python"
 
 sys.path.insert(0, os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), PACKAGE_DIR)))
-from cvsid.plot import main  # noqa: E402
+from cvsid.plot_command import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -8,7 +8,7 @@ study, params), readers of its HDF5 results into pandas DataFrames, and its plot
     fits.table[["patient_id", "K2", "K2_lo", "K2_hi", "status"]]
 
 API reference: python/README.md. The engine functions live in the compiled module
-cvsid._cvsid; the readers (cvsid.readers) and plots (cvsid.plots, `python3 -m cvsid.plot`)
+cvsid._cvsid; the readers (cvsid.readers) and plots (cvsid.plots, `python3 -m cvsid.plot_command`)
 need only h5py, pandas and matplotlib, so they import without it.
 """
 from .readers import (Recording, SchemaError, read_batch, read_batch_readings, read_fit, read_fit_correlation,  # noqa: F401

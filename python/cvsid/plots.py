@@ -1,7 +1,7 @@
 """Plots of cvsid results as functions of the readers' DataFrames (cvsid.readers, or the
 frames of cvsid.fit / cvsid.study results): each returns a list of (file name, matplotlib
 Figure), one per figure; save them with ``fig.savefig(name)`` or show them in a notebook.
-`cvsid plot` (cvsid.plot) draws files with these functions.
+`cvsid plot` (cvsid.plot_command) draws files with these functions.
 
     simulation(trajectory, readings)     every figure of a simulation by its model: ventricular_inputs,
                                          systemic_pulmonary, full_run (A), baroreflex, baroreflex_signals (B),

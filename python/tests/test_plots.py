@@ -1,5 +1,5 @@
 """cvsid.plots draws from the readers' frames and from the results of cvsid.fit / cvsid.study
-alike; `cvsid plot` draws through the package (scripts/plot.py runs cvsid.plot)."""
+alike; `cvsid plot` draws through the package (scripts/plot.py runs cvsid.plot_command)."""
 import os
 import subprocess
 
@@ -89,7 +89,7 @@ def test_cvsid_plot_draws_through_the_package(fitted, tmp_path):
     run_exe("plot", path, "--out", str(out))
     assert {"fit_traces_1.png", "fit_estimates.png", "fit_starts_1.png", "fit_correlation_1.png"} <= set(os.listdir(out))
     # The same command as a module of the package.
-    r = subprocess.run(["/usr/bin/python3", "-m", "cvsid.plot", path, "--out", str(tmp_path / "m")],
+    r = subprocess.run(["/usr/bin/python3", "-m", "cvsid.plot_command", path, "--out", str(tmp_path / "m")],
                        capture_output=True, text=True, env=dict(os.environ))
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path / "m")) == sorted(os.listdir(out))

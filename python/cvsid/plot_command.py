@@ -2,7 +2,7 @@
 the command behind `cvsid plot` (through scripts/plot.py).
 
 Usage:
-    /usr/bin/python3 -m cvsid.plot F.h5 --out DIR [--window T0:T1] [--page S] [--max-pages N]
+    /usr/bin/python3 -m cvsid.plot_command F.h5 --out DIR [--window T0:T1] [--page S] [--max-pages N]
 
 Prints the path of every PNG written, one per line, on stdout. Warnings (a figure skipped
 because its data are malformed) go to stderr. Exit codes: 0 success (also when F.h5 holds
