@@ -45,7 +45,7 @@ message(STATUS "installed cvsid plot runs ${prefix}/share/cvsid/plot.py")
 
 # The installed script runs the installed package (not the source tree's): a real plot of the file.
 unset(ENV{CVSID_PYTHON})
-foreach(f __init__.py plot.py readers.py plots.py)
+foreach(f __init__.py plot_command.py readers.py plots.py)
   if(NOT EXISTS "${prefix}/${PYDIR}/cvsid/${f}")
     message(FATAL_ERROR "cmake --install did not install ${PYDIR}/cvsid/${f}")
   endif()
