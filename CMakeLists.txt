@@ -68,6 +68,7 @@ if(CVSID_WITH_MPI)
   find_package(MPI REQUIRED COMPONENTS CXX)
 endif()
 
+add_subdirectory(base)
 add_subdirectory(core)
 add_subdirectory(data)
 add_subdirectory(results)

@@ -28,7 +28,7 @@
 #include "cli/fit_config.hpp"
 #include "cli/mpi_session.hpp"
 #include "cli/signals.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/cohort.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit_job.hpp"

@@ -16,8 +16,8 @@
 #include <optional>
 #include <sstream>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/parameter_sets.hpp"
@@ -36,7 +36,7 @@
 #include "results/population_io.hpp"
 #include "results/schema.hpp"
 #include "studies/population_covariates.hpp"
-#include "studies/toml_reader.hpp"
+#include "base/toml_reader.hpp"
 
 namespace cvsid::cli {
 

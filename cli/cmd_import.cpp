@@ -17,7 +17,7 @@
 
 #include "cli/commands.hpp"
 #include "cli/wfdb_signals.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/output_files.hpp"
 #include "data/protocols.hpp"
 #include "data/uci_heart.hpp"

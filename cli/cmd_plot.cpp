@@ -15,8 +15,8 @@
 #include <optional>
 
 #include "cli/commands.hpp"
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "results/h5file.hpp"
 
 namespace cvsid::cli {

@@ -14,8 +14,8 @@
 #include <sstream>
 
 #include "core/batch/run_batch.hpp"
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/parameter_sets.hpp"
 #include "core/models/open_loop.hpp"

@@ -25,7 +25,7 @@ struct SimulateBatchArgs {
   std::string parameter_set;             // --parameter-set NAME: the defaults --set starts from
   std::string out;
   bool force = false;                    // --force (results/output_file.hpp)
-  double max_output_gb = 4;              // --max-output (core/limits.hpp)
+  double max_output_gb = 4;              // --max-output (base/limits.hpp)
   double steady_tol = 0;                 // --until-steady TOL (open-loop): each instance runs to its own
   int max_beats = 2000;                  //   periodic steady state, at most max_beats of its own period
 };

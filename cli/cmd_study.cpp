@@ -12,7 +12,7 @@
 #include "cli/commands.hpp"
 #include "cli/mpi_session.hpp"
 #include "cli/signals.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "studies/study_runner.hpp"
 
 namespace cvsid::cli {

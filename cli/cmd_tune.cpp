@@ -5,7 +5,7 @@
 
 #include "cli/commands.hpp"
 #include "cli/signals.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
 #include "results/tune_io.hpp"

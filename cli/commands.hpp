@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "core/limits.hpp"
+#include "base/limits.hpp"
 #include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"
 
@@ -57,7 +57,7 @@ CLI::Validator number_rule(Violation violation) {
 // Finite: NaN and inf are refused (an option whose absence is its default may not be "nan").
 inline std::string finite_violation(double v) { return std::isfinite(v) ? "" : "must be finite"; }
 
-// --max-output GB, the same option and rule (core/limits.hpp) in every command that has it.
+// --max-output GB, the same option and rule (base/limits.hpp) in every command that has it.
 inline CLI::Option* add_max_output(CLI::App* sub, double& gb, const std::string& what) {
   return sub->add_option("--max-output", gb, "refuse a " + what + " whose result would exceed this many GB (estimated before it starts; default 4)")
       ->check(number_rule(limits::max_output_violation));

@@ -6,11 +6,11 @@
 #include <map>
 #include <sstream>
 
-#include "core/format.hpp"
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/format.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 #include "data/csv.hpp"
-#include "studies/toml_reader.hpp"
+#include "base/toml_reader.hpp"
 
 namespace cvsid::cli {
 

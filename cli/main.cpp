@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 // CVSID_PARSE_ONLY=1: parse and check the command line (options, types, ranges, requirements,
 // exclusions) but run no subcommand: the main app's parse-complete callback runs after every

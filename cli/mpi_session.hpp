@@ -5,7 +5,7 @@
 #include <cstdlib>
 #include <string>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 #ifdef CVSID_HAVE_MPI
 #include <mpi.h>

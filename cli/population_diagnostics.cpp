@@ -3,7 +3,7 @@
 #include <cmath>
 #include <cstdio>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "fitting/population_diagnostics.hpp"
 
 namespace cvsid::cli {

@@ -88,7 +88,7 @@ class SignalGuard {
   struct sigaction old_int_ = {}, old_term_ = {};
 };
 
-// The lock of an output --out (core/output_target.hpp names it "<target>.lock", the target being
+// The lock of an output --out (base/output_target.hpp names it "<target>.lock", the target being
 // the file a symbolic link points to).
 inline std::string lock_path_of(const std::string& out) {
   std::error_code ec;

@@ -1,7 +1,7 @@
 #include "cli/wfdb_signals.hpp"
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 
 namespace cvsid::cli {
 

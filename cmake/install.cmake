@@ -1,13 +1,13 @@
 # `cmake --install build [--prefix P]`: the executable, the plotting script `cvsid plot` runs, the
 # documentation, and the libraries as an exported CMake package:
 #   find_package(cvsid CONFIG REQUIRED)
-#   target_link_libraries(app PRIVATE cvsid::core)   # also cvsid::data, ::results, ::fitting, ::fit_job, ::studies
+#   target_link_libraries(app PRIVATE cvsid::core)   # also cvsid::base, ::data, ::results, ::fitting, ::fit_job, ::studies
 # Layout (GNUInstallDirs): bin/cvsid, share/cvsid/plot.py, lib/python3.<minor>/dist-packages/cvsid/ (the
 # Python package, python/CMakeLists.txt), share/doc/cvsid/, include/cvsid/<folder>/*.hpp,
 # lib/libcvsid_*.a, lib/cmake/cvsid/. tests/consumer/ is the project CI builds against it.
 include(CMakePackageConfigHelpers)
 
-set(CVSID_EXPORTED_LIBS cvsid_core cvsid_data cvsid_results cvsid_fitting cvsid_fit_job cvsid_studies)
+set(CVSID_EXPORTED_LIBS cvsid_base cvsid_core cvsid_data cvsid_results cvsid_fitting cvsid_fit_job cvsid_studies)
 set(CVSID_INSTALL_CMAKEDIR "${CMAKE_INSTALL_LIBDIR}/cmake/cvsid")
 foreach(lib IN LISTS CVSID_EXPORTED_LIBS)
   string(REPLACE "cvsid_" "" short "${lib}")
@@ -22,7 +22,7 @@ endforeach()
 install(TARGETS cvsid RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(TARGETS ${CVSID_EXPORTED_LIBS} EXPORT cvsidTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
-foreach(dir core data results fitting studies)
+foreach(dir base core data results fitting studies)
   install(DIRECTORY ${dir}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/cvsid/${dir}
           FILES_MATCHING PATTERN "*.hpp" PATTERN "sets" EXCLUDE PATTERN "examples" EXCLUDE)
 endforeach()

@@ -1,6 +1,6 @@
-# cvsid_core — models A–D as pure templated right-hand sides, the integrators (per-instance
-# SUNDIALS CVODES; the vectorized multi-instance batch integrator) and observables.
-# No I/O, no threads, no HDF5.
+# cvsid_core — the engine: models A–D as pure templated right-hand sides, the integrators
+# (per-instance SUNDIALS CVODES; the vectorized multi-instance batch integrator) and observables.
+# No I/O, no threads, no HDF5 (errors, names, formatting, limits and output files: base/).
 add_library(cvsid_core STATIC
   params.cpp
   sundials.cpp
@@ -8,7 +8,7 @@ add_library(cvsid_core STATIC
   models/open_loop.cpp
 )
 target_include_directories(cvsid_core PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(cvsid_core PUBLIC SUNDIALS::cvodes SUNDIALS::nvecserial SUNDIALS::sunlinsoldense
+target_link_libraries(cvsid_core PUBLIC cvsid_base SUNDIALS::cvodes SUNDIALS::nvecserial SUNDIALS::sunlinsoldense
   SUNDIALS::sunmatrixdense Eigen3::Eigen)
 
 # Each model / integrator adds its sources here, one line each.

@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "core/dual.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/inputs.hpp"
 #include "core/model_traits.hpp"
 #include "core/observer.hpp"

@@ -6,7 +6,7 @@
 #include <string>
 
 #include "core/dual.hpp"
-#include "core/limits.hpp"
+#include "base/limits.hpp"
 #include "core/units.hpp"
 
 namespace cvsid {
@@ -45,7 +45,7 @@ constexpr int n_roots() {
   if constexpr (requires { M::NG; }) return M::NG; else return 0;
 }
 
-// The plausibility rule of core/limits.hpp, the same for every integrator: for a model whose
+// The plausibility rule of base/limits.hpp, the same for every integrator: for a model whose
 // first eight states are model A's compartment volumes (V_ao..V_la, SI) with elastances
 // K_Sao..K_Pla, a message naming the first compartment whose pressure K V leaves the plausible
 // band; "" when all are inside it (or the model has no such compartments). Integrators call it

@@ -2,7 +2,7 @@
 #include <string>
 
 #include "core/cvodes.hpp"
-#include "core/format.hpp"
+#include "base/format.hpp"
 
 namespace cvsid {
 
@@ -19,7 +19,7 @@ void CvodesOptions::validate() const {
 
 }  // namespace cvsid
 
-#include "core/limits.hpp"
+#include "base/limits.hpp"
 #include "core/simulate.hpp"
 namespace cvsid {
 void SimulationSpec::validate() const {

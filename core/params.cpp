@@ -1,5 +1,5 @@
 #include "core/params.hpp"
-#include "core/format.hpp"
+#include "base/format.hpp"
 
 #include <charconv>
 #include <cmath>
@@ -7,8 +7,8 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 
 namespace cvsid {
 

@@ -8,6 +8,8 @@
 #include <utility>
 #include <vector>
 
+#include "base/instance_table.hpp"
+
 namespace cvsid {
 
 enum class Rule { Positive, NonNegative, Any, Fraction };  // Fraction: within [0, 1]
@@ -45,20 +47,6 @@ void apply_assignments(std::span<const ParamInfo> table, const std::vector<std::
 // Comma-separated list of the table's names (for messages and --help).
 std::string param_names(std::span<const ParamInfo> table);
 
-// Named parameter values of many instances, one row each: a `simulate --batch` CSV
-// (data/instances.hpp) or cvsid.simulate_batch's table.
-struct InstanceTable {
-  std::string source;                // the file, or e.g. "params_table": first part of every message
-  std::vector<std::string> ids;      // (N) instance ids
-  std::vector<std::string> columns;  // (C) parameter names
-  std::vector<double> values;        // (N, C) row-major
-  // From a file: the line of each row (N) and of the header, and whether column 1 is the id
-  // (messages name "<source>:<line>:<column>"). Empty lines: rows are named by index,
-  // "<source> row <r> (<id>)".
-  std::vector<std::size_t> lines;
-  std::size_t header_line = 0;
-  bool id_column = false;
-};
 
 // Each instance's full parameter vector: `base` with the row's columns set. Throws InputError
 // naming the row (and column) for an unknown column, an empty or duplicate id, a value that

@@ -1,17 +1,17 @@
-// The words of the interface as types: each enum's one table of names. Strings from the command
-// line and the config files are parsed into these once, at the edge (cli/, the TOML readers);
-// below that, code switches on the enum, and result files and resolved configs write
-// to_string(value). Adding a value here adds it to every parser, message and help text.
+// The engine's words as types, each enum with its one table of names (base/names.hpp: the
+// table machinery, parse/to_string). Strings from the command line and the config files are
+// parsed into these once, at the edge (cli/, the TOML readers); below that, code switches on the
+// enum, and result files and resolved configs write to_string(value). Adding a value here adds
+// it to every parser, message and help text.
 #pragma once
 #include <array>
 #include <cstdint>
 #include <initializer_list>
-#include <optional>
 #include <string>
 #include <string_view>
 #include <utility>
 
-#include "core/error.hpp"
+#include "base/names.hpp"
 
 namespace cvsid {
 
@@ -29,9 +29,6 @@ enum class ValveMode { Timed, Pressure };
 
 // Outcome of a fit, like Ceres' TerminationType. The integers are /fit/status in results files.
 enum class FitStatus : std::int32_t { Converged = 0, NotConverged = 1, Failed = 2 };
-
-template <class E>
-struct Names;  // Names<E>::all: every value of E with its name, in the order help texts list them
 
 template <>
 struct Names<ModelKind> {
@@ -55,47 +52,6 @@ struct Names<FitStatus> {
   static constexpr std::array<std::pair<FitStatus, std::string_view>, 3> all{
       {{FitStatus::Converged, "converged"}, {FitStatus::NotConverged, "not-converged"}, {FitStatus::Failed, "failed"}}};
 };
-
-template <class E>
-concept Named = requires { Names<E>::all; };
-
-template <Named E>
-constexpr std::string_view to_string(E e) {
-  for (const auto& [v, n] : Names<E>::all)
-    if (v == e) return n;
-  return "?";  // unreachable for a value of E's table
-}
-
-// The value named s, if it is one of `allowed` (empty: any value of E).
-template <Named E>
-constexpr std::optional<E> from_string(std::string_view s, std::initializer_list<E> allowed = {}) {
-  for (const auto& [v, n] : Names<E>::all)
-    if (n == s) {
-      if (allowed.size() == 0) return v;
-      for (E a : allowed)
-        if (a == v) return v;
-    }
-  return std::nullopt;
-}
-
-// "cvodes, batch" — the names of `allowed` (empty: all of E) for messages and help.
-template <Named E>
-std::string names_list(std::initializer_list<E> allowed = {}, std::string_view sep = ", ") {
-  std::string s;
-  for (const auto& [v, n] : Names<E>::all) {
-    bool ok = allowed.size() == 0;
-    for (E a : allowed) ok = ok || a == v;
-    if (ok) s += (s.empty() ? "" : std::string(sep)) + std::string(n);
-  }
-  return s;
-}
-
-// The value named s; InputError "<field>: "<s>" must be one of <names>" otherwise.
-template <Named E>
-E parse(std::string_view s, const std::string& field, std::initializer_list<E> allowed = {}) {
-  if (auto v = from_string<E>(s, allowed)) return *v;
-  throw InputError(field + ": \"" + std::string(s) + "\" must be one of " + names_list<E>(allowed));
-}
 
 inline ModelKind parse_model_kind(std::string_view s, const std::string& field, std::initializer_list<ModelKind> allowed = {}) {
   return parse<ModelKind>(s, field, allowed);

@@ -1,7 +1,5 @@
 # cvsid_data — reading and validating recorded data; see data/README.md.
-# No HDF5 and no core library: only core's header-only error.hpp (cvsid::InputError), limits.hpp,
-# output_target.hpp (import outputs), params.hpp's InstanceTable (a plain struct)
-# and format.hpp (numbers written to CSV).
+# No HDF5 and no engine: data/ builds on base/ only (errors, names, formatting, limits, output files).
 # FLAC signal files (WFDB formats 508/516/524) are decoded by Debian's libFLAC (libflac-dev).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(FLAC REQUIRED IMPORTED_TARGET GLOBAL flac)  # GLOBAL: the tests encode FLAC too
@@ -15,8 +13,8 @@ add_library(cvsid_data STATIC
   wfdb_decode.cpp
   wfdb_import.cpp
   uci_heart.cpp
-  instances.cpp  # simulate --batch instances (core/params.hpp InstanceTable: header only)
-  output_files.cpp)  # import outputs (core/output_target.hpp: header only)
+  instances.cpp  # simulate --batch instances (base/instance_table.hpp)
+  output_files.cpp)  # import outputs (base/output_target.hpp)
 target_include_directories(cvsid_data PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(cvsid_data PUBLIC cxx_std_20)
-target_link_libraries(cvsid_data PRIVATE PkgConfig::FLAC)
+target_link_libraries(cvsid_data PUBLIC cvsid_base PRIVATE PkgConfig::FLAC)

@@ -7,7 +7,7 @@
 #include <numeric>
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {

@@ -9,8 +9,8 @@
 #include <map>
 #include <stdexcept>
 
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {

@@ -36,7 +36,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/vocabulary.hpp"
+#include "base/names.hpp"
 #include "data/bp_csv.hpp"
 
 namespace cvsid::data {

@@ -12,8 +12,8 @@
 #include <sstream>
 #include <system_error>
 
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 
 namespace cvsid::data {
 

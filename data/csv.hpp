@@ -30,7 +30,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/format.hpp"
+#include "base/format.hpp"
 
 namespace cvsid::data {
 
@@ -49,7 +49,7 @@ std::string read_file_bytes(const std::filesystem::path& path);
 // UTF-8 sequence), returns the byte offset of the first offending byte.
 std::optional<std::size_t> find_binary_byte(std::string_view text);
 
-// Numbers written to CSV files: shortest(v) of core/format.hpp (reads back as exactly v);
+// Numbers written to CSV files: shortest(v) of base/format.hpp (reads back as exactly v);
 // "nan"/"inf" never occur in files we write because writers validate first.
 
 // `s` as a CSV field that parse_csv reads back as exactly `s`: quoted (with "" for quotes) when it

@@ -1,6 +1,6 @@
 #include "data/instances.hpp"
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {

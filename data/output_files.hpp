@@ -1,5 +1,5 @@
 // The CSV files one `cvsid import` run writes, replaced together when all are complete: each
-// under core/output_target.hpp's rules (the ones results::Output applies to HDF5 outputs), so
+// under base/output_target.hpp's rules (the ones results::Output applies to HDF5 outputs), so
 //   - the lock of the first file staged with lock = true (e.g. a cohort's patients.csv) is
 //     taken before anything is read or written, and a second import into it is refused;
 //   - no output may be one of the run's inputs, a directory, a FIFO or a device;
@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "core/output_target.hpp"
+#include "base/output_target.hpp"
 
 namespace cvsid::data {
 

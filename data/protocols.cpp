@@ -4,7 +4,7 @@
 #include <optional>
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {

@@ -30,7 +30,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/vocabulary.hpp"
+#include "base/names.hpp"
 #include "data/cohort.hpp"
 
 namespace cvsid::data {

@@ -9,7 +9,7 @@
 #include <map>
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/bp_csv.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"

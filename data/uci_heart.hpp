@@ -73,7 +73,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/vocabulary.hpp"
+#include "base/names.hpp"
 
 namespace cvsid::data {
 

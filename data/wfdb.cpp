@@ -8,7 +8,7 @@
 #include <map>
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/csv.hpp"
 #include "data/wfdb_decode.hpp"
 

@@ -7,7 +7,7 @@
 
 #include "fitting/bytes.hpp"
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 namespace cvsid::fitting {
 

@@ -12,7 +12,7 @@
 #include <stdexcept>
 #include <thread>
 
-#include "core/format.hpp"
+#include "base/format.hpp"
 #include "fitting/bytes.hpp"
 
 namespace cvsid::fitting {

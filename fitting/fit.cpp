@@ -1,6 +1,6 @@
 #include "fitting/fit.hpp"
 
-#include "core/limits.hpp"
+#include "base/limits.hpp"
 
 #include <Eigen/Dense>
 #include <algorithm>
@@ -16,8 +16,8 @@
 #include <span>
 #include <thread>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 
 namespace cvsid::fitting {
 

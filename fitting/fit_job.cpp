@@ -8,14 +8,14 @@
 #include <string_view>
 #include <utility>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/parameter_sets.hpp"
 #include "data/cohort.hpp"
 #include "fitting/warm_start.hpp"
-#include "studies/toml_reader.hpp"
+#include "base/toml_reader.hpp"
 
 namespace cvsid::fitting {
 

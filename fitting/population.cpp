@@ -17,8 +17,8 @@
 #include <limits>
 #include <nlopt.hpp>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "fitting/bytes.hpp"
 #include "fitting/cohort_runner.hpp"
 #include "fitting/fit.hpp"

@@ -9,8 +9,8 @@
 #include <random>
 #include <tuple>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "fitting/bytes.hpp"
 #include "fitting/cohort_runner.hpp"
 

@@ -7,7 +7,7 @@
 
 #include "core/batch/group_rodas.hpp"
 #include "core/dual.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/readings.hpp"

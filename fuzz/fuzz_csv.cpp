@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <string_view>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/bp_csv.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"

@@ -18,7 +18,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/abp_beats.hpp"
 #include "data/wfdb.hpp"
 #include "data/wfdb_import.hpp"

@@ -21,7 +21,7 @@ mkdir -p "$build/obj"
 objs=()
 for src in "$root"/data/*.cpp; do
   obj=$build/obj/$(basename "${src%.cpp}").o
-  if [ ! -f "$obj" ] || [ "$src" -nt "$obj" ] || [ -n "$(find "$root/data" "$root/core/error.hpp" -name '*.hpp' -newer "$obj" 2>/dev/null)" ]; then
+  if [ ! -f "$obj" ] || [ "$src" -nt "$obj" ] || [ -n "$(find "$root/data" "$root/base" -name '*.hpp' -newer "$obj" 2>/dev/null)" ]; then
     "$cxx" "${flags[@]}" "${flac_cflags[@]}" -fsanitize=fuzzer-no-link,address,undefined -c "$src" -o "$obj"
   fi
   objs+=("$obj")

@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <system_error>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 namespace cvsid::results {
 

@@ -19,7 +19,7 @@
 #include <type_traits>
 #include <utility>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "results/schema.hpp"
 
 static_assert(std::is_same_v<hid_t, std::int64_t>, "File stores hid_t as int64_t (HDF5 >= 1.10)");

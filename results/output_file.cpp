@@ -1,9 +1,9 @@
-// results/output_file.hpp: core/output_target.hpp's rules with the HDF5 ownership test.
+// results/output_file.hpp: base/output_target.hpp's rules with the HDF5 ownership test.
 #include "results/output_file.hpp"
 
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 namespace cvsid::results {
 

@@ -1,6 +1,6 @@
 // cvsid::results::Output — how a command replaces its --out file without ever losing results.
 //
-// Rules (core/output_target.hpp, which the CSV outputs of `cvsid import` share; checked by the
+// Rules (base/output_target.hpp, which the CSV outputs of `cvsid import` share; checked by the
 // constructor, before anything on disk is touched):
 // - An exclusive lock (flock on "<out>.lock", beside the target) is held for the Output's
 //   lifetime; a second run writing the same target is refused at once (InputError), and the
@@ -21,7 +21,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/output_target.hpp"
+#include "base/output_target.hpp"
 #include "results/h5file.hpp"
 
 namespace cvsid::results {
@@ -50,7 +50,7 @@ class Output {
   void commit(File& f);
 
  private:
-  OutputTarget target_;  // the rules above (core/output_target.hpp, shared with the CSV outputs)
+  OutputTarget target_;  // the rules above (base/output_target.hpp, shared with the CSV outputs)
 };
 
 }  // namespace cvsid::results

@@ -4,7 +4,7 @@
 #include <limits>
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 namespace cvsid::results {
 

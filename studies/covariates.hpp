@@ -9,23 +9,20 @@
 //               configured/docs/model.md value)
 //   <NAME>      any model parameter (docs/model.md name), also before the covariate model
 // so rules never see each other's results and their order does not matter.
-// Grammar (C-like precedence, lowest first):  c ? a : b  (right-assoc) | || | && | == != |
-// < <= > >= | + - | * / | unary - + ! | ^ (power, right-assoc, binds tighter than unary minus) |
-// number, name, name(args), (expr). Functions: exp log sqrt abs (1 argument), min max pow (2).
-// Comparisons and logic give 1 or 0; a value is true when != 0. Both branches of ?: are
-// evaluated (a formula is pure, so this only matters for the cost).
+// The formulas' grammar: base/formula.hpp.
 //
 // The default model is docs/model.md's "Age and sex" (Kardos 2001; Laitinen 1998):
 //   K2 = ref * exp(-0.03 * (age - 40)) * (sex_female == 1 && age < 50 ? 0.7 : 1)
 // i.e. K2(age, sex) = K2_ref exp(-0.03 (age - 40)) f_sex, f_sex = 0.7 for women under 50, else 1.
 //
-// Thread-safety: a compiled Formula / CovariateModel is immutable; eval/apply are pure.
+// Thread-safety: a CovariateModel is immutable; apply is pure.
 #pragma once
 #include <span>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "base/formula.hpp"
 #include "core/params.hpp"
 
 namespace cvsid::studies {
@@ -33,28 +30,6 @@ namespace cvsid::studies {
 inline constexpr const char* kDefaultCovariateParam = "K2";
 inline constexpr const char* kDefaultCovariateFormula =
     "ref * exp(-0.03 * (age - 40)) * (sex_female == 1 && age < 50 ? 0.7 : 1)";
-
-class Formula {
- public:
-  // Compiles `text` over the variables `vars` (eval takes their values in the same order).
-  // InputError "<context>: \"<text>\" at character k: <rule>" on a syntax error, an unknown
-  // name (the message lists the known ones) or a wrong number of function arguments.
-  Formula(std::string text, std::span<const std::string> vars, const std::string& context);
-  double eval(std::span<const double> vars) const;
-  const std::string& text() const { return text_; }
-  // Whether the formula reads variable `var` (an index into the constructor's `vars`).
-  bool uses(std::size_t var) const;
-
-  struct Op {
-    int code;      // operation (see covariates.cpp)
-    double value;  // constant, or variable index
-  };
-
- private:
-  std::string text_;
-  std::vector<Op> code_;  // postfix program
-  int depth_ = 0;         // stack depth it needs
-};
 
 struct CovariateRule {
   int param;        // index into the model's parameter table

@@ -1,7 +1,7 @@
 #include "studies/design.hpp"
 
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -22,7 +22,7 @@ std::uint64_t mix(std::uint64_t z) {  // SplitMix64's finaliser
 constexpr std::size_t kMaxRows = 100000000;  // 1e8 rows: far beyond any study this engine runs
 
 // Before any allocation: the row cap, and the design's unit and scaled copies (m x P doubles
-// each) against the memory budget (core/limits.hpp). The broken rule, or "" when m rows fit.
+// each) against the memory budget (base/limits.hpp). The broken rule, or "" when m rows fit.
 std::string rows_rule(double m, const char* what, std::size_t P) {
   if (m > static_cast<double>(kMaxRows)) return std::string(what) + " would have more than 1e8 samples";
   const double need = 2.0 * m * static_cast<double>(std::max<std::size_t>(P, 1)) * sizeof(double);

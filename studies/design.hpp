@@ -34,7 +34,7 @@
 #include <string>
 #include <vector>
 
-#include "core/vocabulary.hpp"
+#include "base/names.hpp"
 
 namespace cvsid::studies {
 

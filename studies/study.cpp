@@ -8,7 +8,7 @@
 #include <memory>
 
 #include "core/batch/run_batch.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/readings.hpp"

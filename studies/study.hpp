@@ -142,7 +142,7 @@ StudyConfig read_study_config(const std::filesystem::path& path);
 StudyConfig parse_study_config(std::string_view text, const std::string& source, const std::filesystem::path& base_dir);
 // The resolved configuration (StudyConfig::resolved): every key with its value, defaults
 // included, in the order of the keys above; numbers in the shortest text that reads back as the
-// same double (core/format.hpp).
+// same double (base/format.hpp).
 std::string to_toml(const StudyConfig& c);
 
 std::vector<std::string> factor_names(const StudyConfig& c);  // /study/param_names

@@ -13,9 +13,9 @@
 #include <toml++/toml.h>
 
 #include "core/batch/run_batch.hpp"
-#include "core/error.hpp"
-#include "core/format.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
+#include "base/limits.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/models/parameter_sets.hpp"
@@ -23,7 +23,7 @@
 #include "data/csv.hpp"
 #include "data/protocols.hpp"
 #include "studies/study.hpp"
-#include "studies/toml_reader.hpp"
+#include "base/toml_reader.hpp"
 
 namespace cvsid::studies {
 

@@ -11,8 +11,8 @@
 #include <optional>
 #include <stdexcept>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"
 #include "results/study_io.hpp"

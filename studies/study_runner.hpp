@@ -31,7 +31,7 @@
 #include <functional>
 #include <string>
 
-#include "core/limits.hpp"
+#include "base/limits.hpp"
 
 namespace cvsid::studies {
 

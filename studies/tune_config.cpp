@@ -7,12 +7,12 @@
 #include <sstream>
 #include <toml++/toml.h>
 
-#include "core/error.hpp"
-#include "core/limits.hpp"
+#include "base/error.hpp"
+#include "base/limits.hpp"
 #include "core/models/controller.hpp"
 #include "data/bp_csv.hpp"
 #include "data/csv.hpp"
-#include "studies/toml_reader.hpp"
+#include "base/toml_reader.hpp"
 #include "studies/tune_metrics.hpp"
 
 namespace cvsid::studies {
@@ -34,7 +34,7 @@ using namespace tune;
 
 namespace {
 
-// Config reader: TomlReader (studies/toml_reader.hpp) plus model C parameter look-ups.
+// Config reader: TomlReader (base/toml_reader.hpp) plus model C parameter look-ups.
 struct Reader : TomlReader {
   // The scale `sc` names (linear when absent).
   Scale scale(const toml::node* sc, const std::string& key) const {

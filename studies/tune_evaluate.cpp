@@ -6,7 +6,7 @@
 #include <limits>
 
 #include "core/batch/solo.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/controller.hpp"
 #include "studies/tune_metrics.hpp"
 

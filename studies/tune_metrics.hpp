@@ -4,7 +4,7 @@
 #pragma once
 #include <string_view>
 
-#include "core/format.hpp"
+#include "base/format.hpp"
 
 namespace cvsid::studies::tune {
 

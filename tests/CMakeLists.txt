@@ -59,7 +59,7 @@ cvsid_test(test_cli cvsid_core cvsid_results)
 cvsid_test(test_reliability cvsid_results LABELS reliability)  # docs/limits.md, results/README.md: every probe through the executable
 cvsid_test(test_reliability_values cvsid_results LABELS reliability)  # docs/limits.md: numeric options, messages, exit codes, signals
 cvsid_test(test_reliability_io cvsid_results LABELS reliability)  # docs/limits.md: inputs a config or manifest names, crashes, hangs, --resume after a stop
-cvsid_test(test_bad_input_exit cvsid_core)  # core/error.hpp: a bad value in each config and data reader exits 2 with one line
+cvsid_test(test_bad_input_exit cvsid_core)  # base/error.hpp: a bad value in each config and data reader exits 2 with one line
 # scripts/test_plot.py (Debian's python3 with h5py + matplotlib); temp files and matplotlib's cache in the build tree.
 file(MAKE_DIRECTORY ${PROJECT_BINARY_DIR}/test_out/plot_script)
 add_test(NAME plot_script COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/test_plot.py)

@@ -1,7 +1,7 @@
 // A bad value in each config reader (fit.toml, study TOML, tune TOML) and each data reader (bp
 // CSV, inputs CSV, cohort manifest, UCI heart file, WFDB header) ends `cvsid` with exit status 2
 // and one line "cvsid: error: <message>" naming the file, the field and the rule (docs/limits.md
-// "Exit codes"; core/error.hpp InputError). Every validator below cli/ throws InputError, so no
+// "Exit codes"; base/error.hpp InputError). Every validator below cli/ throws InputError, so no
 // caller has to convert another exception type; a std::invalid_argument reaching cli/main.cpp
 // would be reported as an internal error (exit 3). Inputs go to <build>/test_out/bad_input_exit/.
 #include <gtest/gtest.h>

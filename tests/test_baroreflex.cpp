@@ -16,7 +16,7 @@
 #include <string>
 
 #include "core/dual.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/baroreflex.hpp"
 #include "core/models/closed_loop.hpp"
 #include "data/bp_csv.hpp"

@@ -1,6 +1,6 @@
 // `cvsid simulate` run through the executable (CVSID_EXE): every bad-input path exits with
 // status 2 and one line "cvsid: error: <message>" naming the field and the rule (cli/main.cpp,
-// core/error.hpp); a good run writes /simulation whose beat-wise readings equal the library call
+// base/error.hpp); a good run writes /simulation whose beat-wise readings equal the library call
 // (core/simulate.hpp) bit for bit. Outputs go to <build>/test_out/cli/.
 #include <gtest/gtest.h>
 #include <unistd.h>

@@ -8,7 +8,7 @@
 #include <filesystem>
 #include <functional>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/cohort.hpp"
 #include "data/protocols.hpp"
 

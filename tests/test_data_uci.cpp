@@ -20,7 +20,7 @@
 #include <sys/wait.h>
 
 #include "tests/test_util.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"
 #include "data/uci_heart.hpp"

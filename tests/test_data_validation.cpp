@@ -11,7 +11,7 @@
 #include <string>
 
 #include "tests/test_util.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/bp_csv.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"

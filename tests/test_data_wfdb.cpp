@@ -32,7 +32,7 @@
 #include <FLAC/stream_encoder.h>
 
 #include "tests/test_util.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/abp_beats.hpp"
 #include "data/csv.hpp"
 #include "data/protocols.hpp"

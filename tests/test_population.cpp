@@ -23,7 +23,7 @@
 #include "core/models/closed_loop.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/population.hpp"
-#include "core/format.hpp"
+#include "base/format.hpp"
 #include "results/h5file.hpp"
 #include "results/population_io.hpp"
 #include "test_util.hpp"

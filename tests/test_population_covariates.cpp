@@ -16,8 +16,8 @@
 #include <random>
 #include <sstream>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "data/cohort.hpp"
 #include "fitting/population.hpp"
 #include "results/h5file.hpp"

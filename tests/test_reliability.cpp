@@ -18,8 +18,8 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "core/output_target.hpp"
+#include "base/error.hpp"
+#include "base/output_target.hpp"
 #include "results/h5file.hpp"
 #include "results/output_file.hpp"
 
@@ -193,7 +193,7 @@ TEST(SafeOutput, ReplacingAFileThatIsNotOursNeedsForce) {
   expect_no_leftovers(sim);
 }
 
-// `cvsid import` writes CSV files under the same rules (core/output_target.hpp, data/output_files.hpp).
+// `cvsid import` writes CSV files under the same rules (base/output_target.hpp, data/output_files.hpp).
 const std::string kMimic = std::string(CVSID_SOURCE_DIR) + "/data/sets/mimic_041/041s";
 const std::string kCleveland = std::string(CVSID_SOURCE_DIR) + "/data/sets/uci_heart/cleveland.data";
 

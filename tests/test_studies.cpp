@@ -27,7 +27,7 @@
 #include <set>
 #include <thread>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "studies/covariates.hpp"
 #include "studies/design.hpp"

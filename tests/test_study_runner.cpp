@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "results/h5file.hpp"
 #include "results/study_io.hpp"
 #include "studies/design.hpp"

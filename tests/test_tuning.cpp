@@ -11,7 +11,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/controller.hpp"
 #include "results/h5file.hpp"
 #include "studies/tuning.hpp"

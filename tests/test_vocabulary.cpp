@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/status.hpp"
 #include "core/vocabulary.hpp"
 

@@ -3,7 +3,7 @@
 #include <string>
 
 #include "core/batch/rosenbrock.hpp"
-#include "core/format.hpp"
+#include "base/format.hpp"
 
 namespace cvsid::batch {
 

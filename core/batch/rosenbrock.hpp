@@ -64,8 +64,8 @@
 
 #include "core/batch/lane_lu.hpp"
 #include "core/dual.hpp"
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "core/inputs.hpp"
 #include "core/math.hpp"
 #include "core/model_traits.hpp"

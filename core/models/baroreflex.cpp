@@ -7,7 +7,7 @@
 #include <limits>
 #include <string>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/readings.hpp"
 
 namespace cvsid::models {

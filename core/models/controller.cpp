@@ -13,7 +13,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/open_loop.hpp"
 #include "core/readings.hpp"
 

@@ -29,7 +29,7 @@
 #include <vector>
 
 #include "core/cvodes.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/inputs.hpp"
 #include "core/params.hpp"
 #include "core/simulate.hpp"

@@ -1,6 +1,6 @@
 #include "core/models/parameter_sets.hpp"
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/closed_loop.hpp"
 
 namespace cvsid::models {

@@ -8,7 +8,7 @@
 #include <memory>
 #include <optional>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/bp_csv.hpp"
 #include "data/cohort.hpp"
 #include "fitting/fit_job.hpp"

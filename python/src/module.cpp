@@ -5,7 +5,7 @@
 #include <mutex>
 #include <optional>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/vocabulary.hpp"
 #include "core/models/baroreflex.hpp"
 #include "core/models/closed_loop.hpp"

@@ -12,7 +12,7 @@
 #include "core/batch/run_batch.hpp"
 #include "core/batch/group_solo.hpp"
 #include "core/batch/solo.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/open_loop.hpp"

@@ -6,7 +6,7 @@
 #include <filesystem>
 #include <optional>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "python/src/bindings.hpp"
 #include "results/output_file.hpp"
 #include "results/schema.hpp"

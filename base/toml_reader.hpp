@@ -13,9 +13,9 @@
 #include <toml++/toml.h>
 #include <vector>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
-#include "core/vocabulary.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
+#include "base/names.hpp"
 
 namespace cvsid::studies {
 

@@ -8,7 +8,7 @@
 #include <cstdio>
 #include <string>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 
 namespace cvsid::limits {
 
