@@ -11,7 +11,7 @@
 
 #include "cli/fit_config.hpp"
 #include "cli/signals.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "fitting/population_job.hpp"
 #include "results/output_file.hpp"
 #ifdef CVSID_HAVE_MPI

@@ -12,7 +12,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/params.hpp"
 #include "core/tolerances.hpp"
 #include "core/vocabulary.hpp"

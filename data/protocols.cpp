@@ -1,9 +1,10 @@
 #include "data/protocols.hpp"
 
 #include <cmath>
+#include <optional>
 #include <stdexcept>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/csv.hpp"
 
 namespace cvsid::data {
@@ -11,8 +12,8 @@ namespace cvsid::data {
 namespace {
 
 [[noreturn]] void bad(std::string_view who, std::string_view field, double v, std::string_view rule) {
-  throw std::invalid_argument(std::string(who) + ": " + std::string(field) + "=" +
-                              shortest(v) + " " + std::string(rule));
+  throw InputError(std::string(who) + ": " + std::string(field) + "=" +
+                   shortest(v) + " " + std::string(rule));
 }
 
 void check_positive(std::string_view who, std::string_view field, double v) {
@@ -50,7 +51,7 @@ double lag_step(double y, double u, double dt, double tau) {
 
 void StagedProtocol::validate() const {
   const std::string who = "StagedProtocol '" + name + "'";
-  if (stages.empty()) throw std::invalid_argument(who + ": stages must not be empty");
+  if (stages.empty()) throw InputError(who + ": stages must not be empty");
   for (std::size_t k = 0; k < stages.size(); ++k) {
     const std::string f = "stages[" + std::to_string(k) + "].";
     check_positive(who, f + "duration_s", stages[k].duration_s);
@@ -184,16 +185,26 @@ InputSeries steady_exercise_protocol(const SteadyExerciseOptions& o, std::string
   return make_protocol(p);
 }
 
-InputSeries walk_protocol() { return steady_exercise_protocol(walk_defaults(), "walk"); }
-InputSeries run_protocol() { return steady_exercise_protocol(run_defaults(), "run"); }
+InputSeries walk_protocol() { return steady_exercise_protocol(walk_defaults(), std::string(to_string(Protocol::walk))); }
+InputSeries run_protocol() { return steady_exercise_protocol(run_defaults(), std::string(to_string(Protocol::run))); }
 InputSeries bruce_protocol(const BruceOptions& o) { return make_protocol(o.staged()); }
 
+InputSeries builtin_protocol(Protocol p) {
+  switch (p) {
+    case Protocol::rest: return rest_protocol();
+    case Protocol::walk: return walk_protocol();
+    case Protocol::run: return run_protocol();
+    case Protocol::bruce: return bruce_protocol();
+  }
+  return {};  // unreachable for a value of Protocol
+}
+
 InputSeries protocol_by_name(std::string_view name) {
-  if (name == "rest") return rest_protocol();
-  if (name == "walk") return walk_protocol();
-  if (name == "run") return run_protocol();
-  if (name == "bruce") return bruce_protocol();
-  throw InputError("unknown protocol '" + std::string(name) + "' (expected rest, walk, run or bruce)");
+  if (const std::optional<Protocol> p = from_string<Protocol>(name)) return builtin_protocol(*p);
+  std::string list;  // "rest, walk, run or bruce"
+  const auto& all = Names<Protocol>::all;
+  for (std::size_t i = 0; i < all.size(); ++i) list += (i == 0 ? "" : i + 1 < all.size() ? ", " : " or ") + std::string(all[i].second);
+  throw InputError("unknown protocol '" + std::string(name) + "' (expected " + list + ")");
 }
 
 }  // namespace cvsid::data

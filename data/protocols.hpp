@@ -30,7 +30,21 @@
 #include <string_view>
 #include <vector>
 
+#include "base/names.hpp"
 #include "data/cohort.hpp"
+
+namespace cvsid::data {
+// The built-in protocols below; the name is the `--protocol` value and a study's [protocol] builtin.
+enum class Protocol { rest, walk, run, bruce };
+}  // namespace cvsid::data
+
+namespace cvsid {
+template <>
+struct Names<data::Protocol> {
+  static constexpr std::array<std::pair<data::Protocol, std::string_view>, 4> all{
+      {{data::Protocol::rest, "rest"}, {data::Protocol::walk, "walk"}, {data::Protocol::run, "run"}, {data::Protocol::bruce, "bruce"}}};
+};
+}  // namespace cvsid
 
 namespace cvsid::data {
 
@@ -48,7 +62,7 @@ struct StagedProtocol {
   double hr_lag_s = 30.0;             // s, >= 0 (0 = no lag)
   double workload_lag_s = 20.0;       // s, >= 0
   double dt_s = 1.0;                  // s, > 0; total duration must be a multiple of it
-  void validate() const;              // std::invalid_argument naming field, value and rule
+  void validate() const;              // cvsid::InputError naming field, value and rule
 };
 
 // Samples a staged protocol with the exact lag (see above).
@@ -95,7 +109,9 @@ InputSeries walk_protocol();
 InputSeries run_protocol();
 InputSeries bruce_protocol(const BruceOptions& o = {});
 
-// "rest", "walk", "run" or "bruce" with default options; cvsid::InputError otherwise.
+// A built-in protocol with its default options.
+InputSeries builtin_protocol(Protocol p);
+// The protocol named "rest", "walk", "run" or "bruce" with default options; cvsid::InputError otherwise.
 InputSeries protocol_by_name(std::string_view name);
 
 }  // namespace cvsid::data

@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <system_error>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/csv.hpp"
 #include "data/output_files.hpp"
 
@@ -15,8 +15,7 @@ namespace cvsid::data {
 namespace {
 
 [[noreturn]] void bad(std::string_view field, std::string_view value, std::string_view rule) {
-  throw std::invalid_argument("WfdbImportOptions: " + std::string(field) + "=" + std::string(value) + " " +
-                              std::string(rule));
+  throw InputError("WfdbImportOptions: " + std::string(field) + "=" + std::string(value) + " " + std::string(rule));
 }
 
 // Linear interpolation of (t, y) at x; y[0] before, 0 after the end (a protocol is over).
@@ -59,7 +58,7 @@ void write_text(const std::filesystem::path& path, const std::string& text) {
 void WfdbImportOptions::validate() const {
   if (!(age >= 0.0 && age <= 120.0)) bad("age", shortest(age), "must be within 0-120 years (give --age)");
   if (sex != 'M' && sex != 'F') bad("sex", std::string(sex ? 1 : 0, sex), "must be M or F (give --sex)");
-  if (site != "ao" && site != "sa") bad("site", site, "must be ao or sa");
+  if (!is_site(site)) bad("site", site, "must be ao or sa");
   if (!(dt_s >= 1e-3 && dt_s <= 60.0)) bad("dt_s", shortest(dt_s), "must be within [0.001, 60] s");
   if (!(std::isfinite(hr_smooth_s) && hr_smooth_s >= dt_s)) {
     bad("hr_smooth_s", shortest(hr_smooth_s), "must be finite and >= dt_s=" + shortest(dt_s));
@@ -129,8 +128,8 @@ WfdbImportResult import_wfdb_to_cohort(const WfdbRecord& rec, const std::filesys
                                        const InputSeries* protocol) {
   o.validate();
   if (protocol && !o.workload_channel.empty()) {
-    throw std::invalid_argument("WfdbImportOptions: workload_channel=" + o.workload_channel +
-                                " and a protocol are exclusive (one workload source)");
+    throw InputError("WfdbImportOptions: workload_channel=" + o.workload_channel +
+                     " and a protocol are exclusive (one workload source)");
   }
   WfdbImportResult res;
   res.warnings = rec.warnings;

@@ -8,8 +8,8 @@
 #include <memory>
 #include <sstream>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
 #include "core/models/closed_loop.hpp"
 #include "core/models/controller.hpp"
 #include "core/models/parameter_sets.hpp"
@@ -18,7 +18,7 @@
 #include "results/population_diagnostics_io.hpp"
 #include "results/population_io.hpp"
 #include "results/schema.hpp"
-#include "studies/toml_reader.hpp"
+#include "base/toml_reader.hpp"
 
 namespace cvsid::fitting {
 

@@ -30,8 +30,11 @@
 #pragma once
 #include <cstdint>
 #include <span>
+#include <string_view>
 #include <string>
 #include <vector>
+
+#include "base/names.hpp"
 
 namespace cvsid::studies {
 
@@ -50,6 +53,15 @@ class Stream {
 enum StreamPurpose : std::uint64_t { kLhsPermutation = 1, kLhsJitter = 2, kMorrisTrajectory = 3, kBootstrap = 4 };
 
 enum class Dist { Uniform, LogUniform, Normal, LogNormal, Categorical };
+}  // namespace cvsid::studies
+template <>  // a study's [parameters] dist names; categorical factors are [covariates] (no dist key)
+struct cvsid::Names<cvsid::studies::Dist> {
+  static constexpr std::array<std::pair<studies::Dist, std::string_view>, 4> all{{{studies::Dist::Uniform, "uniform"},
+                                                                                  {studies::Dist::LogUniform, "log-uniform"},
+                                                                                  {studies::Dist::Normal, "normal"},
+                                                                                  {studies::Dist::LogNormal, "lognormal"}}};
+};
+namespace cvsid::studies {
 
 struct Factor {
   std::string name;             // model parameter (docs/model.md name), "age" or "sex"
@@ -68,7 +80,14 @@ struct Factor {
 };
 
 enum class DesignKind { Grid, Lhs, Saltelli, Morris };
-const char* design_name(DesignKind k);  // "grid", "lhs", "sobol", "morris"
+}  // namespace cvsid::studies
+template <>  // a study's [design] type and the /study design attribute
+struct cvsid::Names<cvsid::studies::DesignKind> {
+  static constexpr std::array<std::pair<studies::DesignKind, std::string_view>, 4> all{
+      {{studies::DesignKind::Grid, "grid"}, {studies::DesignKind::Lhs, "lhs"}, {studies::DesignKind::Saltelli, "sobol"},
+       {studies::DesignKind::Morris, "morris"}}};
+};
+namespace cvsid::studies {
 
 struct DesignSpec {
   DesignKind kind = DesignKind::Lhs;
@@ -87,9 +106,9 @@ struct Design {
   std::vector<double> values;  // (M, P) factor values
 };
 
-// The design of `spec` over `factors` (columns in the order given). std::invalid_argument
-// names the rule when the spec does not fit (e.g. odd Morris levels, more than 1e8 rows).
-Design make_design(const DesignSpec& spec, std::span<const Factor> factors);
+// The design of `spec` over `factors` (columns in the order given). cvsid::InputError
+// "<where>: <rule>" when the spec does not fit (e.g. odd Morris levels, more than 1e8 rows).
+Design make_design(const DesignSpec& spec, std::span<const Factor> factors, std::string_view where = "design");
 // The number of samples M make_design would produce, without building anything (as a double:
 // a grid's product of levels may exceed any integer type), for limits checked before work.
 double design_rows(const DesignSpec& spec, std::span<const Factor> factors);

@@ -20,7 +20,7 @@
 #include <sys/wait.h>
 
 #include "tests/test_util.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "data/cohort.hpp"
 #include "data/csv.hpp"
 #include "data/uci_heart.hpp"
@@ -251,7 +251,7 @@ TEST(DataUci, OptionsValidate) {
   try {
     o.validate();
     FAIL() << "no throw";
-  } catch (const std::invalid_argument& e) {
+  } catch (const cvsid::InputError& e) {
     EXPECT_STREQ(e.what(), "UciImportOptions: rest_reading_s=200 must be within [0, rest_s=120]");
   }
 }
@@ -314,7 +314,7 @@ TEST(DataUci, OtherDatabasesGetTheirOwnIdsAndEveryProtocolImports) {
   o.database = "long-beach-va";
   EXPECT_EQ(read_cohort(import_uci_heart(d / "cleveland.data", d / "cle_va", o).manifest).patients[0].id, "VAL0001");
   o.database = "mars";
-  EXPECT_THROW(import_uci_heart(d / "cleveland.data", d / "x", o), std::invalid_argument);
+  EXPECT_THROW(import_uci_heart(d / "cleveland.data", d / "x", o), cvsid::InputError);
   EXPECT_EQ(h.by_protocol.at("McHenry"), 1u);
   EXPECT_EQ(h.by_protocol.size(), 12u);
 
@@ -528,7 +528,7 @@ TEST(DataUci, RealSwissFileImportsAsArmErgometerTestsWithAssumedProtocols) {
 
   // --missing-proto skip: the 48 are skipped with their reason instead.
   UciImportOptions o;
-  o.missing_proto = "skip";
+  o.missing_proto = MissingProto::skip;
   const UciImportSummary k = import_uci_heart(f, out("swiss_skip"), o);
   EXPECT_EQ(k.imported, 71u);
   EXPECT_EQ(k.skipped, 52u);
@@ -566,12 +566,4 @@ TEST(DataUci, ProtocolRulesRefuseWhatTheyCannotMap) {
   const UciImportSummary w = import_uci_heart(d / "switzerland.data", d / "w");
   ASSERT_EQ(w.skips.size(), 1u);
   EXPECT_EQ(w.skips[0].reason, (d / "switzerland.data").string() + ":1: protocol proto=75 is not a UCI protocol code (1-12)");
-  UciImportOptions o;
-  o.missing_proto = "guess";
-  try {
-    import_uci_heart(d / "switzerland.data", d / "x", o);
-    ADD_FAILURE() << "no throw";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_STREQ(e.what(), "UciImportOptions: missing_proto=guess must be assume or skip");
-  }
 }

@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/simulation_config.hpp"
 #include "core/status.hpp"
 #include "core/vocabulary.hpp"

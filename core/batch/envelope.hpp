@@ -49,7 +49,7 @@
 
 #include "core/batch/envelope_options.hpp"
 #include "core/batch/group_rodas.hpp"
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "core/inputs.hpp"
 #include "core/readings.hpp"
 #include "core/status.hpp"

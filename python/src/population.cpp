@@ -9,7 +9,7 @@
 #include <map>
 #include <optional>
 
-#include "core/error.hpp"
+#include "base/error.hpp"
 #include "fitting/population_job.hpp"
 #include "python/src/bindings.hpp"
 

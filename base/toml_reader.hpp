@@ -13,9 +13,9 @@
 #include <toml++/toml.h>
 #include <vector>
 
-#include "core/error.hpp"
-#include "core/format.hpp"
-#include "core/vocabulary.hpp"
+#include "base/error.hpp"
+#include "base/format.hpp"
+#include "base/names.hpp"
 
 namespace cvsid::studies {
 
@@ -105,12 +105,18 @@ struct TomlReader {
   // that is empty; def when absent.
   template <Named E>
   E choice(const toml::table& t, std::string_view k, const std::string& key, E def, std::initializer_list<E> allowed = {}) const {
+    return optional_choice<E>(t, k, key, allowed).value_or(def);
+  }
+  // As choice, nullopt when absent (a required key the caller reports with its own hint).
+  template <Named E>
+  std::optional<E> optional_choice(const toml::table& t, std::string_view k, const std::string& key,
+                                   std::initializer_list<E> allowed = {}) const {
     const toml::node* n = t.get(k);
-    if (!n) return def;
+    if (!n) return std::nullopt;
     const std::string v = string(*n, key);
     const std::optional<E> e = from_string<E>(v, allowed);
     if (!e) fail(n, key, "\"" + v + "\" must be one of " + names_list<E>(allowed));
-    return *e;
+    return e;
   }
   // A number or an array of numbers.
   std::vector<double> numbers(const toml::node& n, const std::string& key) const {
@@ -122,13 +128,11 @@ struct TomlReader {
     }
     return v;
   }
-  // Runs f(); a std::invalid_argument / InputError it throws becomes "<where>: <key>: <what>".
+  // Runs f(); an InputError it throws becomes "<where>: <key>: <what>".
   template <class F>
   void checked(const toml::node* n, const std::string& key, F&& f) const {
     try {
       f();
-    } catch (const std::invalid_argument& e) {
-      fail(n, key, e.what());
     } catch (const InputError& e) {
       fail(n, key, e.what());
     }
