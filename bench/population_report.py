@@ -3,7 +3,10 @@
 docs/benchmarks.md: the free-set selection table, the population parameters with 95 %
 intervals, the random-effect sd and shrinkage, the median individual RMSE, and how the
 individual predictions follow the change from the first reading (rest) to the last (peak) of
-each patient, against the recorded change.
+each patient, against the recorded change, and the UCI targets of README "Fit a cohort":
+residual sd, the RMSE of the individual and population predictions per reading kind (rest/peak x
+SBP/DBP), the width of the predicted SBP response's 10-90 % range against the recorded one, the
+median DBP response, and (with --vpc) the VPC coverage per kind.
 
     /usr/bin/python3 bench/population_report.py uci_pop.h5
 """
@@ -59,6 +62,12 @@ def main():
         r = g["readings"]
         idx, kind, t = r["patient_index"][()], np.array(strings(r["kind"])), r["time_s"][()]
         obs, ipred, pred = r["observed"][()], r["ipred"][()], r["pred"][()]
+        vpc = None
+        if "diagnostics/vpc" in g:
+            d = g["diagnostics"]
+            vpc = (d["vpc_bin"][()], strings(d["vpc/kind"]), d["vpc/stage"][()], d["vpc/inside90"][()],
+                   d["vpc/n_obs"][()], d["vpc"].attrs["coverage90"], d["vpc"].attrs["replicates"])
+        sigma = sg[0]
     # Change from the first reading (rest) to the last (peak) of each patient.
     rows = {"SBP": [], "DBP": []}
     for i in np.unique(idx):
@@ -75,6 +84,44 @@ def main():
         q = lambda x: "%+.0f (%+.0f .. %+.0f)" % (np.median(x), np.percentile(x, 10), np.percentile(x, 90))
         print("| %s | %s | %s | %s | %d / %d of %d |" % (k, q(v[:, 0]), q(v[:, 1]), q(v[:, 2]), np.sum(v[:, 0] < 0),
                                                        np.sum(v[:, 1] < 0), len(v)))
+    targets(rows, idx, kind, t, obs, ipred, pred, sigma, vpc)
+
+
+def width(x):
+    return np.percentile(x, 90) - np.percentile(x, 10)
+
+
+def targets(rows, idx, kind, t, obs, ipred, pred, sigma, vpc):
+    """The UCI targets of README "Fit a cohort", each with its number and met / not met."""
+    sbp, dbp = np.array(rows["SBP"]), np.array(rows["DBP"])
+    spread = width(sbp[:, 1]) / width(sbp[:, 0])
+    dbp_gap = np.median(dbp[:, 1]) - np.median(dbp[:, 0])
+    met = lambda ok: "met" if ok else "not met"
+    print("\n| target | value | |")
+    print("|---|---|---|")
+    print("| residual sd <= 9 mmHg | %.1f mmHg | %s |" % (sigma, met(sigma <= 9)))
+    print("| SBP response 10-90 %% width, individual / recorded >= 0.8 | %.0f / %.0f mmHg = %.2f | %s |" % (
+        width(sbp[:, 1]), width(sbp[:, 0]), spread, met(spread >= 0.8)))
+    print("| DBP response median within 3 mmHg of the recorded | %+.1f vs %+.1f mmHg | %s |" % (
+        np.median(dbp[:, 1]), np.median(dbp[:, 0]), met(abs(dbp_gap) <= 3)))
+    # Rest: each patient's first reading time, peak: its last.
+    first = np.zeros(len(t), bool)
+    for i in np.unique(idx):
+        m = idx == i
+        first[m] = t[m] == t[m].min()
+    print("\n| reading | n | RMSE individual (mmHg) | RMSE population (mmHg) |")
+    print("|---|---|---|---|")
+    for stage, sel in (("rest", first), ("peak", ~first)):
+        for k in ("SBP", "DBP"):
+            m = sel & (kind == k) & np.isfinite(ipred)
+            rm = lambda p: math.sqrt(np.mean((p[m] - obs[m]) ** 2))
+            print("| %s %s | %d | %.1f | %.1f |" % (stage, k, m.sum(), rm(ipred), rm(pred)))
+    if vpc is not None:
+        vbin, vkind, vstage, inside, nobs, cover, reps = vpc
+        print("\nVPC (%d replicates): %.1f %% of the readings inside their 90 %% interval (target 85-95 %%: %s)" % (
+            reps, 100 * cover, met(0.85 <= cover <= 0.95)))
+        for b in range(len(vkind)):
+            print("  %s %s: %.1f %% of %d" % ("rest" if vstage[b] == 0 else "peak", vkind[b], 100 * inside[b], nobs[b]))
 
 
 if __name__ == "__main__":

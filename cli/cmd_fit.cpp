@@ -332,6 +332,9 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_flag("--laplace-check", a->laplace_check,
                 "--population: once the alternation has settled, Newton steps on the Laplace -2LL move its fixed point to "
                 "the Laplace minimum (2 model runs per patient and population parameter at least; fitting/README.md)");
+  sub->add_option("--predict-from", a->predict_from,
+                  "--population: evaluate this cohort at the population values of an earlier fit F.h5 (no refit: modes, "
+                  "-2LL, diagnostics, --vpc); the same --random, --fixed, --covariates as that fit");
   sub->add_option("--vpc", a->vpc,
                   "--population: visual predictive check with N replicates simulated from the fitted model (0: none)")
       ->check(CLI::Range(0, 100000));
@@ -357,7 +360,8 @@ void add_fit(CLI::App& app, Common& common) {
     if (!population) {
       // Population settings without --population would be ignored: a silently different fit.
       for (auto [value, flag] : {std::pair{&m.candidates, "--candidates"}, std::pair{&m.random, "--random"},
-                                 std::pair{&m.fixed, "--fixed"}, std::pair{&m.covariates, "--covariates"}})
+                                 std::pair{&m.fixed, "--fixed"}, std::pair{&m.covariates, "--covariates"},
+                                 std::pair{&m.predict_from, "--predict-from"}})
         if (!value->empty())
           throw InputError(std::string(flag) + ": needs --population (a per-patient fit has no random effects, shared " +
                            "parameters, covariates or candidate sets)");

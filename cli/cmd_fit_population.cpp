@@ -25,6 +25,7 @@
 #include "data/cohort.hpp"
 #include "cli/fit_config.hpp"
 #include "cli/population_diagnostics.hpp"
+#include "cli/population_predict.hpp"
 #include "cli/signals.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/fit_job.hpp"
@@ -199,7 +200,10 @@ SpecJob make_job(const Spec& s, const Resolved& rs, const FitArgs& a, int thread
 fitting::PopulationResult fit_spec(const Spec& s, const Resolved& rs, const FitArgs& a, int threads, bool lead,
                                    fitting::PopulationComm* comm, const fitting::PopulationCheckpoint* resume,
                                    std::function<void(const fitting::PopulationCheckpoint&)> on_checkpoint) {
-  const SpecJob job = make_job(s, rs, a, threads, lead, comm, resume, std::move(on_checkpoint));
+  SpecJob job = make_job(s, rs, a, threads, lead, comm, resume, std::move(on_checkpoint));
+  std::optional<fitting::PopulationCheckpoint> given;  // --predict-from: the file's values, not refitted
+  if (!a.predict_from.empty())
+    job.opt.resume = &given.emplace(predict_checkpoint(a.predict_from, job.opt, *s.cov, job.patients.size()));
   return fitting::fit_population(job.patients, job.opt);
 }
 
@@ -455,6 +459,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     specs.push_back(std::move(s));
   }
   check_diagnostics_args(a, rs.cohort);
+  check_predict_args(a);
 
   // The resolved configuration (a fit.toml that reruns this fit).
   std::ostringstream cfg;
@@ -463,6 +468,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
       << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
       << "\nomega = " << studies::toml_quoted(a.omega.empty() ? "diagonal" : a.omega)
       << "\nlaplace_check = " << (a.laplace_check ? "true" : "false")
+      << (a.predict_from.empty() ? "" : "\npredict_from = " + studies::toml_quoted(a.predict_from))
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
       << "\nintegrator = \"" << to_string(rs.integrator) << "\"\nrtol = " << shortest(rs.co.rtol)
       << "\natol = " << shortest(rs.co.atol) << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")

@@ -56,7 +56,7 @@ FitArgs read_fit_config(const std::string& path) {
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
                   "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set",
-                  "omega", "laplace_check"});
+                  "omega", "laplace_check", "predict_from"});
   FitArgs a;
   a.config = path;
   a.cohort = rd.string(t, "cohort", "cohort", "");
@@ -85,6 +85,7 @@ FitArgs read_fit_config(const std::string& path) {
   a.vpc_strata = rd.string(t, "vpc_strata", "vpc_strata", "");
   a.vpc_bins = rd.string(t, "vpc_bins", "vpc_bins", a.vpc_bins);
   a.omega = rd.string(t, "omega", "omega", "diagonal");
+  a.predict_from = rd.string(t, "predict_from", "predict_from", "");
   a.site = rd.string(t, "site", "site", "", {"ao", "sa", "manifest"});
   if (a.site == "manifest") a.site.clear();
   a.multistart = static_cast<int>(rd.integer(t, "multistart", "multistart", a.multistart, 1, 100000));
@@ -151,7 +152,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--vpc", vpc) CVSID_FLAG("--vpc-strata", vpc_strata) CVSID_FLAG("--vpc-bins", vpc_bins)
   CVSID_FLAG("--bootstrap", bootstrap) CVSID_FLAG("--seed", seed)
   CVSID_FLAG("--parameter-set", parameter_set)
-  CVSID_FLAG("--omega", omega) CVSID_FLAG("--laplace-check", laplace_check)
+  CVSID_FLAG("--omega", omega) CVSID_FLAG("--laplace-check", laplace_check) CVSID_FLAG("--predict-from", predict_from)
 #undef CVSID_FLAG
   m.sets = override_by_name(file.sets, cli.sets);
   m.bounds = override_by_name(file.bounds, cli.bounds);

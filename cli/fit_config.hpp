@@ -5,7 +5,7 @@
 // fit.toml keys are the flag names without "--" and with '_' for '-' (cohort, model, free, site,
 // multistart, global, profile, sigma, integrator, rtol, atol, sens_errcon, trial_runs, max_iterations,
 // function_tolerance, parameter_tolerance, until, warm_start, threads, out, resume; population,
-// random, fixed, covariates, candidates, vpc, vpc_strata, vpc_bins, bootstrap, seed), plus the tables
+// random, fixed, covariates, candidates, predict_from, vpc, vpc_strata, vpc_bins, bootstrap, seed), plus the tables
 // [params] NAME = VALUE (= --set NAME=VALUE) and [bounds] NAME = [LOW, HIGH] (= --bounds
 // NAME=LOW:HIGH). `free` is "K2,T1" or ["K2", "T1"]. A flag given on the command line overrides
 // the file's value (--set and --bounds per parameter name).
@@ -51,6 +51,8 @@ struct FitArgs {
   std::string omega = "diagonal";
   // --laplace-check: Newton steps on the Laplace -2LL from the alternation's fixed point.
   bool laplace_check = false;
+  // --predict-from F.h5: evaluate the cohort at F.h5's population values (cli/population_predict.hpp).
+  std::string predict_from;
 };
 
 // --warm-start / warm_start: "none" -> 0, "pilot" -> kDefaultPilots, "pilot:N" (N >= 1) -> N.
