@@ -30,7 +30,7 @@ fitting::PopulationSettings population_settings(const FitArgs& a) {
                             : parse_model_kind(a.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
   s.cohort = a.cohort;
   s.random = a.random, s.fixed = a.fixed, s.covariates = a.covariates, s.candidates = a.candidates;
-  s.omega = a.omega, s.laplace_check = a.laplace_check;
+  s.omega = a.omega, s.laplace_check = a.laplace_check, s.predict_from = a.predict_from;
   s.sets = a.sets, s.parameter_set = a.parameter_set;
   for (const auto& b : a.bounds) {
     const auto eq = b.find('='), colon = b.find(':');

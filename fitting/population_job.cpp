@@ -2,6 +2,7 @@
 // (the random parameters plus shared ones) is fitted as a population; the one with the lowest
 // AIC is written in full, every candidate in /population/selection.
 #include "fitting/population_job.hpp"
+#include "fitting/population_predict.hpp"
 
 #include <algorithm>
 #include <filesystem>
@@ -545,6 +546,7 @@ void PopulationJob::read_candidates(SettingNames names) {
   if (s_.vpc == 1)
     throw InputError(opt("vpc") + " 1: a VPC needs at least 2 replicates (its bands are spreads over replicates)");
   if (!s_.vpc_strata.empty() && s_.vpc == 0) throw InputError(opt("vpc_strata") + " " + s_.vpc_strata + ": needs " + opt("vpc") + " N");
+  check_predict_settings(s_, false, names_);
 }
 
 // The resolved configuration (a fit.toml that reruns this fit) and the hash of it with every
@@ -557,6 +559,7 @@ void PopulationJob::record_config() {
       << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
       << "\nomega = " << studies::toml_quoted(a.omega.empty() ? "diagonal" : a.omega)
       << "\nlaplace_check = " << (a.laplace_check ? "true" : "false")
+      << (a.predict_from.empty() ? "" : "\npredict_from = " + studies::toml_quoted(a.predict_from))
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
       << "\nintegrator = \"" << to_string(integrator_) << "\"\nrtol = " << shortest(co_.rtol)
       << "\natol = " << shortest(co_.atol) << "\nuntil = " << (std::isfinite(a.until) ? shortest(a.until) : "inf")
@@ -591,6 +594,7 @@ std::optional<results::File> PopulationJob::open(results::Output& output, bool r
   auto say = [&log](const std::string& s) {
     if (log) log(s);
   };
+  check_predict_settings(s_, resume, names_);
   const std::string flag = setting(names_, "resume");  // --resume or resume
   const results::RootInfo root{engine_version, command_line, config_, {}};
   auto refuse_if_other = [&](const results::File& f) {
@@ -719,6 +723,8 @@ bool PopulationJob::run(const PopulationRun& run, results::Output* output, resul
           run.log(line);
         };
     }
+    if (!s_.predict_from.empty())  // the file's values, not refitted: a finished checkpoint with every eta 0
+      resume = predict_checkpoint(s_.predict_from, o, *s.cov, pts.size(), setting(names_, "predict_from"));
     o.resume = resume ? &*resume : nullptr;
     o.stop = run.stop;
     fits.push_back(fit_population(patients(s), o));

@@ -45,6 +45,9 @@ struct PopulationSettings {
   std::string random, fixed, covariates, candidates;
   std::string omega = "diagonal";           // diagonal | full | block:K2,k_w[;T1,K1]
   bool laplace_check = false;               // Newton steps on the Laplace -2LL from the fixed point
+  // An earlier fit's file whose population values this cohort is evaluated at, without refitting
+  // them (fitting/population_predict.hpp); empty: fit.
+  std::string predict_from;
   std::vector<std::string> sets;            // "NAME=VALUE": fixed values, and the start of estimated ones
   std::string parameter_set;                // the defaults sets start from (core/models/parameter_sets.hpp)
   std::vector<std::pair<std::string, std::pair<double, double>>> bounds;  // an individual value's (low, high)

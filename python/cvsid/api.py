@@ -340,7 +340,7 @@ def _joined(v, sep):
 
 
 def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidates=None, omega="diagonal",
-                   laplace_check=False, model="closed-loop", params=None, parameter_set=None, bounds=None,
+                   laplace_check=False, predict_from=None, model="closed-loop", params=None, parameter_set=None, bounds=None,
                    site=None, sigma=0.0, until=None, integrator=None, rtol=None, atol=None, vpc=0, vpc_strata=None,
                    vpc_bins="reading", bootstrap=0, seed=1, threads=1, out=None, force=False, resume=False,
                    progress=False):
@@ -348,7 +348,9 @@ def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidat
 
     cohort: a manifest path (data/README.md). random, fixed: parameter names (list or "K2,k_w");
     covariates: the covariate rules ("K2: age, sex; k_w: age" or a list of rules); candidates:
-    free sets (list or "K2,k_v; K2 | k_w"); bounds: {name: (low, high)} of the individual values.
+    free sets (list or "K2,k_v; K2 | k_w"); bounds: {name: (low, high)} of the individual values;
+    predict_from: an earlier population fit's file whose values this cohort is evaluated at
+    without refitting them (``--predict-from``).
     The other keywords are the executable's options (``--vpc-strata`` is ``vpc_strata``, ...).
     Returns a :class:`Population`; out: where /population is written (as OUT.part until
     complete, with the executable's configuration and hashes, so ``cvsid fit --population
@@ -361,7 +363,8 @@ def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidat
     try:
         kw = {"model": model, "cohort": os.fspath(cohort), "random": _joined(random, ","), "fixed": _joined(fixed, ","),
               "covariates": _joined(covariates, "; "), "candidates": _joined(candidates, "; "), "omega": omega,
-              "laplace_check": bool(laplace_check), "params": _params(params), "parameter_set": parameter_set or "",
+              "laplace_check": bool(laplace_check),
+              "predict_from": os.fspath(predict_from) if predict_from else "", "params": _params(params), "parameter_set": parameter_set or "",
               "bounds": {str(k): (float(v[0]), float(v[1])) for k, v in (bounds or {}).items()}, "site": site or "",
               "sigma": float(sigma), "until": float("inf") if until is None else float(until),
               "integrator": integrator or "", "rtol": rtol, "atol": atol, "vpc": int(vpc),

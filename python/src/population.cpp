@@ -20,6 +20,7 @@ namespace {
 struct PopulationCall {
   std::string model = "closed-loop", cohort, random, fixed, covariates, candidates, omega = "diagonal";
   bool laplace_check = false;
+  std::string predict_from;
   pb::dict params;
   std::string parameter_set;
   std::map<std::string, std::pair<double, double>> bounds;
@@ -39,7 +40,7 @@ pb::dict fit_population_py(const PopulationCall& a) {
   s.model = parse_model_kind(a.model, "model", {ModelKind::ClosedLoop, ModelKind::Controller});
   s.cohort = a.cohort;
   s.random = a.random, s.fixed = a.fixed, s.covariates = a.covariates, s.candidates = a.candidates;
-  s.omega = a.omega, s.laplace_check = a.laplace_check;
+  s.omega = a.omega, s.laplace_check = a.laplace_check, s.predict_from = a.predict_from;
   s.sets = assignments(a.params);
   s.parameter_set = a.parameter_set;
   s.bounds.assign(a.bounds.begin(), a.bounds.end());
@@ -90,6 +91,7 @@ void add_population(pb::module_& m) {
         for (auto [k, v] : std::initializer_list<std::pair<const char*, std::string*>>{
                  {"model", &a.model}, {"cohort", &a.cohort}, {"random", &a.random}, {"fixed", &a.fixed},
                  {"covariates", &a.covariates}, {"candidates", &a.candidates}, {"omega", &a.omega},
+                 {"predict_from", &a.predict_from},
                  {"parameter_set", &a.parameter_set}, {"site", &a.site}, {"integrator", &a.integrator},
                  {"vpc_strata", &a.vpc_strata}, {"vpc_bins", &a.vpc_bins}, {"out", &a.out}, {"command", &a.command}})
           str(k, *v);
