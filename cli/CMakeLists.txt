@@ -9,6 +9,7 @@ target_sources(cvsid PRIVATE cmd_baroreflex.cpp)
 target_sources(cvsid PRIVATE cmd_fit.cpp fit_config.cpp)  # fit_config: flags + fit.toml (studies/toml_reader.hpp)
 target_sources(cvsid PRIVATE cmd_fit_population.cpp)  # cvsid fit --population
 target_sources(cvsid PRIVATE population_diagnostics.cpp)  # --vpc, --bootstrap, GOF of cvsid fit --population
+target_sources(cvsid PRIVATE population_scm.cpp)  # --scm: stepwise covariate modelling of cvsid fit --population
 target_link_libraries(cvsid PRIVATE tomlplusplus::tomlplusplus)
 target_link_libraries(cvsid PRIVATE cvsid_fitting cvsid_fit_job)  # cmd_fit.cpp: the shared fit job (fitting/fit_job.hpp)
 target_link_libraries(cvsid PRIVATE cvsid_data)

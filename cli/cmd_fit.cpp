@@ -326,6 +326,10 @@ void add_fit(CLI::App& app, Common& common) {
                   "--population: candidate free sets separated by ';', each the --random parameters plus shared ones, "
                   "e.g. \"K2,k_v; K2,k_w; K2,k_w,k_v\", or RANDOM | SHARED to vary the random set too, e.g. "
                   "\"K2 | k_w,k_v; K2,k_w | k_v\": each is fitted, AIC/AICc/BIC and likelihood-ratio tests written");
+  sub->add_option("--scm", a->scm,
+                  "--population: stepwise covariate modelling over candidate relations, e.g. \"K2: age, sex, thalach; "
+                  "k_w: age\" (terms as --covariates, added to it): forward inclusion p < 0.05, backward elimination "
+                  "p < 0.01 by likelihood ratio; every step in /population/scm, the final model in /population");
   sub->add_option("--omega", a->omega,
                   "--population: correlations of the random effects: diagonal (default: none), full (every pair), or "
                   "block:K2,k_w;T1,K1 (within each block)");
@@ -335,7 +339,8 @@ void add_fit(CLI::App& app, Common& common) {
   sub->add_option("--vpc", a->vpc,
                   "--population: visual predictive check with N replicates simulated from the fitted model (0: none)")
       ->check(CLI::Range(0, 100000));
-  sub->add_option("--vpc-strata", a->vpc_strata, "--population: stratify the VPC by a manifest column (sex, site)");
+  sub->add_option("--vpc-strata", a->vpc_strata, "--population: stratify the VPC by a manifest column: sex, site, age or any other column, "
+                  "numeric or text (at most 20 distinct values)");
   sub->add_option("--vpc-bins", a->vpc_bins,
                   "--population: VPC bins: reading (the k-th reading of each patient, default) or time:N (N equal-count "
                   "time bins)");
@@ -357,7 +362,8 @@ void add_fit(CLI::App& app, Common& common) {
     if (!population) {
       // Population settings without --population would be ignored: a silently different fit.
       for (auto [value, flag] : {std::pair{&m.candidates, "--candidates"}, std::pair{&m.random, "--random"},
-                                 std::pair{&m.fixed, "--fixed"}, std::pair{&m.covariates, "--covariates"}})
+                                 std::pair{&m.fixed, "--fixed"}, std::pair{&m.covariates, "--covariates"},
+                                 std::pair{&m.scm, "--scm"}})
         if (!value->empty())
           throw InputError(std::string(flag) + ": needs --population (a per-patient fit has no random effects, shared " +
                            "parameters, covariates or candidate sets)");

@@ -25,6 +25,7 @@
 #include "data/cohort.hpp"
 #include "cli/fit_config.hpp"
 #include "cli/population_diagnostics.hpp"
+#include "cli/population_scm.hpp"
 #include "cli/signals.hpp"
 #include "fitting/fit.hpp"
 #include "fitting/fit_job.hpp"
@@ -425,6 +426,9 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   };
   std::deque<studies::PopulationCovariates> covariates;  // stable addresses: Spec::cov points here
   covariates.emplace_back(a.covariates, names_of(any_random), a.random, rs.cohort);
+  const ScmSettings scm = parse_scm(a);  // --scm: every relation checked now, its exclusions in every model
+  const studies::PopulationCovariates* scm_all =
+      scm.candidates.empty() ? nullptr : &covariates.emplace_back(scm.full_text(), names_of(random), a.random, rs.cohort, "--scm");
   const auto covariates_of = [&](const std::vector<int>& rnd) -> const studies::PopulationCovariates* {
     if (rnd == any_random) return &covariates.front();
     const std::vector<std::string> names = names_of(rnd);
@@ -461,6 +465,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   cfg << "model = " << studies::toml_quoted(rs.model) << "\ncohort = " << studies::toml_quoted(a.cohort)
       << "\npopulation = true\nrandom = " << studies::toml_quoted(a.random) << "\nfixed = " << studies::toml_quoted(a.fixed)
       << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
+      << "\nscm = " << studies::toml_quoted(a.scm)
       << "\nomega = " << studies::toml_quoted(a.omega.empty() ? "diagonal" : a.omega)
       << "\nlaplace_check = " << (a.laplace_check ? "true" : "false")
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
@@ -555,8 +560,8 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   if (mpi.size() > 1) comm = fitting::make_mpi_population_comm();
 #endif
   std::vector<fitting::PopulationResult> fits;
-  for (size_t c = 0; c < specs.size(); ++c) {
-    const Spec& s = specs[c];
+  // Candidate (or --scm model) c: its checkpoints are candidate c's in OUT.part.
+  const auto fit_candidate = [&](const Spec& s, size_t c) -> const fitting::PopulationResult& {
     std::optional<fitting::PopulationCheckpoint> resume;
     std::function<void(const fitting::PopulationCheckpoint&)> save;
     if (lead) {
@@ -576,10 +581,28 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
     if (lead)
       std::fprintf(stderr, "cvsid fit --population: %s: -2LL %.3f, AIC %.3f, %s\n", s.name.c_str(), fits.back().m2ll,
                    fits.back().aic, fits.back().message.c_str());
-  }
+    return fits.back();
+  };
   size_t best = 0;  // every rank holds the same results, so chooses the same
-  for (size_t c = 1; c < fits.size(); ++c)
-    if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  std::optional<results::PopulationScmTable> scm_steps;
+  if (scm_all) {  // --scm (cli/population_scm.hpp): the models as the search asks for them; the final one written
+    const Spec base = specs.front();
+    specs.clear();  // specs[k], fits[k], texts[k]: the k-th model the search fitted
+    std::vector<std::string> texts;
+    const auto r = run_scm_search(scm, [&](const std::string& text, std::size_t k) -> const fitting::PopulationResult& {
+      auto& cov = covariates.emplace_back(text, names_of(random), a.random, rs.cohort);
+      cov.exclude_missing_of(*scm_all);
+      specs.push_back(base), specs.back().cov = &cov, texts.push_back(text);
+      specs.back().name += " with covariates \"" + text + "\"";
+      return fit_candidate(specs.back(), k);
+    }, lead);
+    scm_steps = scm_table(r, scm);
+    best = static_cast<size_t>(std::find(texts.begin(), texts.end(), scm_steps->final_model) - texts.begin());
+  } else {
+    for (size_t c = 0; c < specs.size(); ++c) fit_candidate(specs[c], c);
+    for (size_t c = 1; c < fits.size(); ++c)
+      if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  }
   if (fits[best].n_patients_used == 0) {  // nothing to write: say why, and leave no .part to resume
     std::string why;
     for (size_t i = 0, shown = 0; i < pts.size() && shown < 3; ++i)
@@ -600,6 +623,7 @@ void run_fit_population(const FitArgs& a, const Common& common, const MpiSession
   if (!lead) return;  // rank 0 writes
   results::PopulationTable t = to_table(fits[best], specs[best], rs, a);
   t.diagnostics = &diagnostics;
+  if (scm_steps) t.scm = &*scm_steps;
   if (!a.candidates.empty()) {
     t.selection_mode = "population";
     t.chosen = specs[best].name;

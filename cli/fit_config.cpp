@@ -55,7 +55,7 @@ FitArgs read_fit_config(const std::string& path) {
   rd.only(t, "", {"cohort", "model", "free", "site", "multistart", "global", "profile", "sigma", "integrator", "rtol", "atol",
                   "sens_errcon", "trial_runs", "max_iterations", "function_tolerance", "parameter_tolerance", "until",
                   "warm_start", "threads", "out", "resume", "params", "bounds", "population", "random", "fixed",
-                  "covariates", "candidates", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set",
+                  "covariates", "candidates", "scm", "vpc", "vpc_strata", "vpc_bins", "bootstrap", "seed", "parameter_set",
                   "omega", "laplace_check"});
   FitArgs a;
   a.config = path;
@@ -79,6 +79,7 @@ FitArgs read_fit_config(const std::string& path) {
   list("fixed", a.fixed, ',');
   list("candidates", a.candidates, ';');
   a.covariates = rd.string(t, "covariates", "covariates", "");
+  a.scm = rd.string(t, "scm", "scm", "");
   a.vpc = static_cast<int>(rd.integer(t, "vpc", "vpc", a.vpc, 0, 100000));
   a.bootstrap = static_cast<int>(rd.integer(t, "bootstrap", "bootstrap", a.bootstrap, 0, 100000));
   a.seed = rd.integer(t, "seed", "seed", a.seed, 0, INT64_MAX);
@@ -147,7 +148,7 @@ FitArgs merge_fit_args(const FitArgs& file, const FitArgs& cli, const std::vecto
   CVSID_FLAG("--function-tolerance", function_tolerance) CVSID_FLAG("--parameter-tolerance", parameter_tolerance)
   CVSID_FLAG("--warm-start", warm_pilots)
   CVSID_FLAG("--population", population) CVSID_FLAG("--random", random) CVSID_FLAG("--fixed", fixed)
-  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates)
+  CVSID_FLAG("--covariates", covariates) CVSID_FLAG("--candidates", candidates) CVSID_FLAG("--scm", scm)
   CVSID_FLAG("--vpc", vpc) CVSID_FLAG("--vpc-strata", vpc_strata) CVSID_FLAG("--vpc-bins", vpc_bins)
   CVSID_FLAG("--bootstrap", bootstrap) CVSID_FLAG("--seed", seed)
   CVSID_FLAG("--parameter-set", parameter_set)

@@ -5,7 +5,7 @@
 // fit.toml keys are the flag names without "--" and with '_' for '-' (cohort, model, free, site,
 // multistart, global, profile, sigma, integrator, rtol, atol, sens_errcon, trial_runs, max_iterations,
 // function_tolerance, parameter_tolerance, until, warm_start, threads, out, resume; population,
-// random, fixed, covariates, candidates, vpc, vpc_strata, vpc_bins, bootstrap, seed), plus the tables
+// random, fixed, covariates, candidates, scm, vpc, vpc_strata, vpc_bins, bootstrap, seed), plus the tables
 // [params] NAME = VALUE (= --set NAME=VALUE) and [bounds] NAME = [LOW, HIGH] (= --bounds
 // NAME=LOW:HIGH). `free` is "K2,T1" or ["K2", "T1"]. A flag given on the command line overrides
 // the file's value (--set and --bounds per parameter name).
@@ -42,6 +42,9 @@ struct FitArgs {
   // --random K2, --fixed k_w,k_v, --covariates "K2: age, sex", --candidates "K2,k_v; K2,k_w".
   bool population = false;
   std::string random, fixed, covariates, candidates;
+  // --scm "K2: age, sex; k_w: age": candidate relations of stepwise covariate modelling
+  // (fitting/population_scm.hpp) on top of --covariates.
+  std::string scm;
   // Diagnostics of the population fit (fitting/population_diagnostics.hpp): --vpc N replicates,
   // --vpc-strata COLUMN, --vpc-bins reading|time:N, --bootstrap B replicates, --seed S.
   int vpc = 0, bootstrap = 0;

@@ -1,9 +1,12 @@
 #include "cli/population_diagnostics.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <set>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "fitting/population_diagnostics.hpp"
 
 namespace cvsid::cli {
@@ -26,15 +29,43 @@ fitting::VpcBinning parse_bins(const std::string& text, int& n) {
   throw InputError("--vpc-bins " + text + ": must be reading or time:N with N >= 1");
 }
 
-// One stratum label per patient from a manifest column.
+// A VPC stratum needs enough patients for its percentiles; a continuous column has a value per
+// patient and belongs binned into a column of its own first.
+constexpr std::size_t kMaxStrata = 20;
+
+// One stratum label per patient from a manifest column: sex, site, age or any extra column. A
+// numeric column's label is its value's shortest text (1 and 1.0 are one stratum), a text
+// column's the cell; an empty cell is the stratum "missing".
 std::vector<std::string> strata_of(const std::string& column, const data::Cohort& cohort) {
   std::vector<std::string> out;
   if (column.empty()) return out;
-  for (const auto& p : cohort.patients) {
-    if (column == "sex") out.emplace_back(1, p.sex);
-    else if (column == "site") out.push_back(p.site);
-    else throw InputError("--vpc-strata " + column + ": not a manifest column the VPC can stratify by (sex, site)");
+  const auto& extra = cohort.extra_columns;
+  const auto it = std::find(extra.begin(), extra.end(), column);
+  if (column == "sex" || column == "site" || column == "age") {
+    for (const auto& p : cohort.patients)
+      out.push_back(column == "sex" ? std::string(1, p.sex) : column == "site" ? p.site : shortest(p.age));
+  } else if (it == extra.end()) {
+    std::string known = "sex, site, age";
+    for (const auto& c : extra) known += ", " + c;
+    throw InputError("--vpc-strata " + column + ": column '" + column + "' is not in the manifest " + cohort.source +
+                     " (columns to stratify by: " + known + ")");
+  } else {
+    const std::size_t k = static_cast<std::size_t>(it - extra.begin());
+    std::vector<double> value;
+    try {
+      value = data::numeric_column(cohort, column, "");
+    } catch (const InputError&) {  // a text column: its cells are the labels
+    }
+    for (std::size_t i = 0; i < cohort.patients.size(); ++i) {
+      const std::string& cell = cohort.patients[i].extra[k];
+      out.push_back(cell.empty() ? "missing" : value.empty() ? cell : shortest(value[i]));
+    }
   }
+  const std::set<std::string> distinct(out.begin(), out.end());
+  if (distinct.size() > kMaxStrata)
+    throw InputError("--vpc-strata " + column + ": " + std::to_string(distinct.size()) + " distinct values in " +
+                     cohort.source + ": at most " + std::to_string(kMaxStrata) +
+                     " strata (a stratum needs many patients; bin a continuous column into a column of its own)");
   return out;
 }
 

@@ -9,6 +9,7 @@ target_sources(cvsid_fitting PRIVATE cohort_runner.cpp)  # threads + on-demand h
 target_sources(cvsid_fitting PRIVATE warm_start.cpp)     # pilots first, the others from their median
 target_sources(cvsid_fitting PRIVATE population.cpp)  # population (mixed-effects) fits, FOCE-I
 target_sources(cvsid_fitting PRIVATE population_diagnostics.cpp)  # GOF, shrinkage, VPC, bootstrap of a population fit
+target_sources(cvsid_fitting PRIVATE population_scm.cpp)  # stepwise covariate modelling (forward/backward LRT)
 if(CVSID_WITH_MPI)  # the MPI work sources of `mpirun cvsid fit` (rank 0 hands out patients, commits results)
   add_library(cvsid_fitting_mpi STATIC cohort_mpi.cpp)
   target_link_libraries(cvsid_fitting_mpi PUBLIC cvsid_fitting PRIVATE MPI::MPI_CXX)

@@ -1080,6 +1080,19 @@ void PopulationFit::outputs() {
                      ": random-effect sd at its lower limit 1e-4 (no between-patient variation found)";
     }
   }
+  // A random effect the readings carry no information on (its column of every A_i ~ 0, e.g. an
+  // exercise parameter on readings at rest): its sd does not move the objective, so the value
+  // reported is where the search left it, not an estimate.
+  for (Eigen::Index j = 0; j < R_ && !lin_.empty(); ++j) {
+    double info = 0;  // sum_i |A_i e_j|^2 / sigma^2: the readings' information on eta_j
+    for (const auto& l : lin_)
+      for (int k = 0; k < l.n; ++k) info += l.A[static_cast<size_t>(k * R_ + j)] * l.A[static_cast<size_t>(k * R_ + j)];
+    if (info / (pv_.sigma * pv_.sigma) * sd(j) * sd(j) >= 1e-10) continue;
+    res.omega_se[j] = kNaN;
+    res.message += (res.message.empty() ? "" : "; ") + opt_.random_names[j] +
+                   ": random effect without information in the readings (they do not depend on it): its sd " +
+                   significant(sd(j), 3) + " is not an estimate (no standard error)";
+  }
   for (size_t m = 0; m < sh_.off.size(); ++m) {
     const Eigen::Index q = R_ + static_cast<Eigen::Index>(m), j = sh_.off[m].first, k = sh_.off[m].second;
     res.omega_corr_se[j * R_ + k] = res.omega_corr_se[k * R_ + j] = Cq(q, q) > 0 ? std::sqrt(Cq(q, q)) : kNaN;

@@ -13,6 +13,32 @@ void need(std::size_t got, std::size_t want, const char* what) {
     throw std::invalid_argument(std::string("write_population: ") + what + " has " + std::to_string(got) +
                                 " values, expected " + std::to_string(want));
 }
+void write_scm(File& f, const std::string& g, const PopulationScmTable& t) {
+  const std::size_t S = t.phase.size();
+  for (const auto* v : {&t.relation, &t.model, &t.message}) need(v->size(), S, "scm labels");
+  for (const auto* v : {&t.step, &t.df, &t.accepted, &t.usable}) need(v->size(), S, "scm steps");
+  for (const auto* v : {&t.m2ll_reference, &t.m2ll, &t.delta, &t.p_value}) need(v->size(), S, "scm values");
+  f.create_group(g);
+  f.write_attr_string(g, "candidates", t.candidates);
+  f.write_attr_string(g, "base", t.base);
+  f.write_attr_string(g, "forward_model", t.forward_model);
+  f.write_attr_string(g, "final_model", t.final_model);
+  f.write_attr_double(g, "p_forward", t.p_forward);
+  f.write_attr_double(g, "p_backward", t.p_backward);
+  f.write_attr_int(g, "models_fitted", t.models_fitted);
+  f.write_strings(g + "/phase", t.phase);
+  f.write_ints(g + "/step", t.step);
+  f.write_strings(g + "/relation", t.relation);
+  f.write_strings(g + "/model", t.model);
+  f.write_doubles(g + "/m2ll_reference", t.m2ll_reference);
+  f.write_doubles(g + "/m2ll", t.m2ll);
+  f.write_doubles(g + "/delta", t.delta);
+  f.write_ints(g + "/df", t.df);
+  f.write_doubles(g + "/p_value", t.p_value);
+  f.write_ints(g + "/accepted", t.accepted);
+  f.write_ints(g + "/usable", t.usable);
+  f.write_strings(g + "/message", t.message);
+}
 }  // namespace
 
 void write_population(File& f, const PopulationTable& t) {
@@ -44,7 +70,12 @@ void write_population(File& f, const PopulationTable& t) {
     std::size_t text = 0;
     for (const auto* v : {&t.patient_message, &t.reading_kind, &t.candidate_message, &t.sex, &t.patient_id})
       for (const std::string& x : *v) text += x.size() + 16;
-    const std::size_t values = T * (T + 8) + 5 * R + N * (6 * R + 8) + 8 * M + 4 * t.m2ll_trace.size() + 10 * C + 5 * L;
+    std::size_t values = T * (T + 8) + 5 * R + N * (6 * R + 8) + 8 * M + 4 * t.m2ll_trace.size() + 10 * C + 5 * L;
+    if (t.scm) {
+      values += 8 * t.scm->phase.size();
+      for (const auto* v : {&t.scm->phase, &t.scm->relation, &t.scm->model, &t.scm->message})
+        for (const std::string& x : *v) text += x.size() + 16;
+    }
     f.reserve(2 * (8 * values + text) + kMetadataReserve);
   }
   need(t.lrt_statistic.size(), L, "lrt");
@@ -139,6 +170,7 @@ void write_population(File& f, const PopulationTable& t) {
       f.write_doubles(cg + "/lrt_p_value", t.lrt_p_value);
     }
   }
+  if (t.scm) write_scm(f, kG + "/scm", *t.scm);
   if (t.diagnostics) write_population_diagnostics(f, kG + "/diagnostics", *t.diagnostics);
   f.flush();
 }

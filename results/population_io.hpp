@@ -19,8 +19,19 @@ namespace cvsid::results {
 
 // 2: m2ll_trace holds the Laplace objective at each accepted outer iteration (1: the linearised
 // step's), step_halvings and step_extrapolation added. 3: omega_matrix, omega_correlation (+ se),
-// the attribute omega_structure and step_newton added.
-inline constexpr std::int64_t kPopulationVersion = 3;
+// the attribute omega_structure and step_newton added. 4: the subgroup scm (stepwise covariate
+// modelling) added; nothing else changed.
+inline constexpr std::int64_t kPopulationVersion = 4;
+
+// /population/scm (docs/schema.md): every model stepwise covariate modelling tested (S steps).
+struct PopulationScmTable {
+  std::string candidates, base, forward_model, final_model;  // covariate texts ("K2: age; k_w: age")
+  double p_forward = 0, p_backward = 0;
+  std::int64_t models_fitted = 0;
+  std::vector<std::string> phase, relation, model, message;   // (S)
+  std::vector<std::int64_t> step, df, accepted, usable;       // (S)
+  std::vector<double> m2ll_reference, m2ll, delta, p_value;   // (S)
+};
 
 struct PopulationTable {
   // attributes
@@ -61,6 +72,8 @@ struct PopulationTable {
   std::vector<std::string> lrt_smaller, lrt_larger;                         // (L)
   std::vector<std::int64_t> lrt_df;
   std::vector<double> lrt_statistic, lrt_p_value;
+  // /population/scm; null: none written (no --scm)
+  const PopulationScmTable* scm = nullptr;
   // /population/diagnostics (results/population_diagnostics_io.hpp); null: none written
   const PopulationDiagnosticsTable* diagnostics = nullptr;
 };

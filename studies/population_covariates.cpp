@@ -66,8 +66,39 @@ std::vector<std::string> split_top_level(const std::string& s, char sep) {
   return out;
 }
 
+std::vector<CovariateRelation> covariate_relations(const std::string& text, const std::string& flag) {
+  std::vector<CovariateRelation> out;
+  for (const auto& rule : split_top_level(text, ';')) {
+    const auto colon = rule.find(':');
+    const std::string param = colon == std::string::npos ? "" : trim(rule.substr(0, colon));
+    const auto terms = colon == std::string::npos ? std::vector<std::string>{} : split_top_level(rule.substr(colon + 1), ',');
+    if (param.empty() || terms.empty())
+      throw InputError(flag + " " + text + ": \"" + rule + "\": expected PARAM: term, term (e.g. K2: age, sex)");
+    for (const auto& t : terms) {
+      CovariateRelation r{param, t};
+      if (std::find(out.begin(), out.end(), r) != out.end())
+        throw InputError(flag + " " + text + ": " + r.label() + " is listed twice");
+      out.push_back(std::move(r));
+    }
+  }
+  return out;
+}
+
+std::string covariate_text(const std::vector<CovariateRelation>& relations) {
+  std::vector<std::pair<std::string, std::string>> rules;  // (param, "term, term")
+  for (const auto& r : relations) {
+    auto it = std::find_if(rules.begin(), rules.end(), [&](const auto& x) { return x.first == r.param; });
+    if (it == rules.end()) rules.emplace_back(r.param, r.term);
+    else it->second += ", " + r.term;
+  }
+  std::string out;
+  for (const auto& [param, terms] : rules) out += (out.empty() ? "" : "; ") + param + ": " + terms;
+  return out;
+}
+
 PopulationCovariates::PopulationCovariates(const std::string& text, const std::vector<std::string>& random,
-                                           const std::string& random_flag, const data::Cohort& cohort)
+                                           const std::string& random_flag, const data::Cohort& cohort,
+                                           const std::string& flag)
     : terms_(random.size()) {
   const std::vector<std::string> rules = split_top_level(text, ';');
   const std::vector<std::string> names = variables_of(cohort, !rules.empty());
@@ -79,18 +110,18 @@ PopulationCovariates::PopulationCovariates(const std::string& text, const std::v
     column[1].push_back(cohort.patients[i].sex == 'F' ? 1.0 : 0.0);
   }
   auto read_column = [&](std::size_t v, const std::string& param) {
-    if (column[v].empty()) column[v] = data::numeric_column(cohort, names[v], "a covariate of --covariates " + param + " must be numeric");
+    if (column[v].empty()) column[v] = data::numeric_column(cohort, names[v], "a covariate of " + flag + " " + param + " must be numeric");
   };
   for (const auto& rule : rules) {
     const auto colon = rule.find(':');
     if (colon == std::string::npos)
-      throw InputError("--covariates " + text + ": \"" + rule + "\": expected PARAM: term, term (e.g. K2: age, sex)");
+      throw InputError(flag + " " + text + ": \"" + rule + "\": expected PARAM: term, term (e.g. K2: age, sex)");
     const std::string param = trim(rule.substr(0, colon));
     const auto it = std::find(random.begin(), random.end(), param);
     if (it == random.end())
-      throw InputError("--covariates " + text + ": " + param + " is not a random-effect parameter (--random " + random_flag + ")");
+      throw InputError(flag + " " + text + ": " + param + " is not a random-effect parameter (--random " + random_flag + ")");
     auto& list = terms_[static_cast<std::size_t>(it - random.begin())];
-    const std::string ctx = "--covariates " + param;
+    const std::string ctx = flag + " " + param;
     for (const auto& t : split_top_level(rule.substr(colon + 1), ',')) {
       std::string f = t;
       if (t == "age") {
@@ -141,10 +172,16 @@ PopulationCovariates::PopulationCovariates(const std::string& text, const std::v
         lo = std::min(lo, x), hi = std::max(hi, x), ++n;
       }
       if (n == 0 || !(hi > lo))
-        throw InputError("--covariates " + random[j] + ": term " + terms_[j][k].label + " (" + terms_[j][k].formula.text() +
+        throw InputError(flag + " " + random[j] + ": term " + terms_[j][k].label + " (" + terms_[j][k].formula.text() +
                          ") is constant" + (n ? " (" + shortest(lo) + " in all " + std::to_string(n) + " patients with a value" : " (no patient has a value") +
                          " in " + cohort.source + "): its coefficient cannot be estimated");
     }
+}
+
+void PopulationCovariates::exclude_missing_of(const PopulationCovariates& wider) {
+  if (wider.missing_.size() != missing_.size()) throw LibraryError("exclude_missing_of: covariates of another cohort");
+  for (std::size_t i = 0; i < missing_.size(); ++i)
+    if (missing_[i].empty()) missing_[i] = wider.missing_[i];
 }
 
 std::size_t PopulationCovariates::n_coefficients() const {

@@ -40,6 +40,19 @@ namespace cvsid::studies {
 // ("K2: age, max(age, 50)" at ',' -> "K2: age", "max(age, 50)").
 std::vector<std::string> split_top_level(const std::string& s, char sep);
 
+// One parameter-covariate relation of a covariate text: "K2: age, sex" holds (K2, age) and
+// (K2, sex). The relations of stepwise covariate modelling (`--scm`, fitting/population_scm.hpp).
+struct CovariateRelation {
+  std::string param, term;
+  std::string label() const { return param + ":" + term; }
+  bool operator==(const CovariateRelation&) const = default;
+};
+// The relations of "PARAM: term, term; PARAM: term" in order. InputError naming `flag`, the
+// text and the rule for a rule without ':' or terms, or a relation listed twice.
+std::vector<CovariateRelation> covariate_relations(const std::string& text, const std::string& flag);
+// The inverse: "K2: age, sex; k_w: age" (rules per parameter in order of first appearance).
+std::string covariate_text(const std::vector<CovariateRelation>& relations);
+
 struct CovariateTerm {
   std::string label;  // as given: "age", "sex", "thaldur" or the formula text
   Formula formula;    // what is evaluated (age - 40, sex_female, thaldur - 8.5, ...)
@@ -50,8 +63,9 @@ class PopulationCovariates {
   PopulationCovariates() = default;
   // random: the random parameters' names in --random order; random_flag: the --random text
   // (for messages). Reads the used columns of `cohort` (see the rules above).
+  // flag: the option the text came from, for messages.
   PopulationCovariates(const std::string& text, const std::vector<std::string>& random, const std::string& random_flag,
-                       const data::Cohort& cohort);
+                       const data::Cohort& cohort, const std::string& flag = "--covariates");
 
   std::size_t n_random() const { return terms_.size(); }
   const std::vector<CovariateTerm>& terms(std::size_t j) const { return terms_.at(j); }
@@ -61,6 +75,9 @@ class PopulationCovariates {
   double value(std::size_t i, std::size_t j, std::size_t k) const;
   // "" or why patient i has no covariate values (an empty cell); such a patient is excluded.
   const std::string& missing(std::size_t i) const { return missing_.at(i); }
+  // Excludes also the patients `wider` excludes (same cohort): models compared by their -2LL
+  // (stepwise covariate modelling) must be fitted to the same patients.
+  void exclude_missing_of(const PopulationCovariates& wider);
   // Patient i's design X_i (n_random x n_coefficients, row-major): row j holds 1 at j's
   // intercept and j's term values in its block; zeros for a patient with missing(i).
   std::vector<double> design(std::size_t i) const;

@@ -13,9 +13,11 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 
 #include "fitting/population.hpp"
 #include "fitting/population_diagnostics.hpp"
+#include "results/h5file.hpp"
 #include "test_util.hpp"
 
 using namespace cvsid;
@@ -289,7 +291,9 @@ TEST(PopulationDiagnosticsCli, BadSettingsAreRefusedNamingTheFlag) {
   } cases[] = {
       {"--vpc 10 --vpc-bins time:0", "cvsid: error: --vpc-bins time:0: must be reading or time:N with N >= 1"},
       {"--vpc 10 --vpc-bins stage", "cvsid: error: --vpc-bins stage: must be reading or time:N"},
-      {"--vpc 10 --vpc-strata age", "cvsid: error: --vpc-strata age: not a manifest column the VPC can stratify by (sex, site)"},
+      {"--vpc 10 --vpc-strata height", "cvsid: error: --vpc-strata height: column 'height' is not in the manifest " +
+                                           std::string(CVSID_SOURCE_DIR) + "/data/sets/synthetic/patients.csv (columns to "
+                                           "stratify by: sex, site, age)"},
       {"--vpc 1", "cvsid: error: --vpc 1: a VPC needs at least 2 replicates"},
       {"--vpc-strata sex", "cvsid: error: --vpc-strata sex: needs --vpc N"},
   };
@@ -306,12 +310,59 @@ TEST(PopulationDiagnosticsCli, BadSettingsAreRefusedNamingTheFlag) {
   EXPECT_NE(r.err.find("--vpc/--vpc-strata/--bootstrap: diagnose population fits; they need --population"),
             std::string::npos)
       << r.err;
-  std::ofstream(dir / "pop.toml") << "vpc = 10\nvpc_strata = \"age\"\n";
+  std::ofstream(dir / "pop.toml") << "vpc = 10\nvpc_strata = \"height\"\n";
   const auto t = test_util::run_cvsid(base + "--config '" + (dir / "pop.toml").string() + "'", dir);
   EXPECT_EQ(t.status, 2);
-  EXPECT_NE(t.err.find("--vpc-strata age: not a manifest column"), std::string::npos) << t.err;
+  EXPECT_NE(t.err.find("--vpc-strata height: column 'height' is not in the manifest"), std::string::npos) << t.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "p.h5"));
   EXPECT_FALSE(std::filesystem::exists(dir / "p.h5.part"));
+}
+
+// --vpc-strata on any manifest column: a numeric one (1 and 1.0 one stratum, an empty cell the
+// stratum "missing"), a text one (its cells), age; a column with more than 20 distinct values
+// is refused before the fit.
+TEST(PopulationDiagnosticsCli, VpcStrataOnAnyManifestColumn) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_diagnostics_strata";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string synth = std::string(CVSID_SOURCE_DIR) + "/data/sets/synthetic/";
+  const char* rows[][5] = {{"P00100", "48", "M", "1", "north"}, {"P00101", "59", "F", "1.0", "south"},
+                           {"P00102", "79", "F", "2", "north"}, {"P00103", "65", "M", "", "south"},
+                           {"P00104", "47", "M", "2", "north"}, {"P00105", "66", "M", "1", "north"}};
+  {
+    std::ofstream m(dir / "patients.csv");
+    m << "patient_id,age,sex,inputs,measurements,site,grade,ward\n";
+    for (const auto& r : rows)
+      m << r[0] << ',' << r[1] << ',' << r[2] << ',' << synth << r[0] << "_inputs.csv," << synth << r[0] << "_beat.csv,ao,"
+        << r[3] << ',' << r[4] << "\n";
+  }
+  const std::string base = "fit --population --allow-outside-files --cohort '" + (dir / "patients.csv").string() +
+                           "' --until 20 --random K2 --vpc 2 --seed 3 --vpc-strata ";
+  for (const auto& [column, want] : {std::pair<std::string, std::set<std::string>>{"grade", {"1", "2", "missing"}},
+                                     {"ward", {"north", "south"}}, {"age", {"47", "48", "59", "65", "66", "79"}}}) {
+    const std::string out = (dir / (column + ".h5")).string();
+    const auto r = test_util::run_cvsid(base + column + " --out '" + out + "'", dir);
+    ASSERT_EQ(r.status, 0) << column << ": " << r.err;
+    const auto f = results::File::open(out, results::Mode::ReadOnly);
+    const auto strata = f.read_strings("/population/diagnostics/vpc/stratum");
+    EXPECT_EQ(std::set<std::string>(strata.begin(), strata.end()), want) << column;
+    EXPECT_EQ(f.read_attr_string("/population/diagnostics/vpc", "strata"), column);
+  }
+  {
+    std::ofstream m(dir / "many.csv");
+    m << "patient_id,age,sex,inputs,measurements,site,grade\n";
+    for (int i = 0; i < 21; ++i)
+      m << "P" << i << ",50,M," << synth << "P00100_inputs.csv," << synth << "P00100_beat.csv,ao," << i << "\n";
+  }
+  const auto r = test_util::run_cvsid("fit --population --allow-outside-files --cohort '" + (dir / "many.csv").string() +
+                                          "' --random K2 --vpc 2 --vpc-strata grade --out '" + (dir / "many.h5").string() + "'",
+                                      dir);
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("cvsid: error: --vpc-strata grade: 21 distinct values in " + (dir / "many.csv").string() +
+                       ": at most 20 strata"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "many.h5"));
 }
 
 #ifdef CVSID_MPIEXEC

@@ -485,7 +485,10 @@ def read_population(path):
     covariance matrix, rows and columns named by the random parameters), "correlations" (one row
     per pair: param_a, param_b, correlation, se, ci95_low, ci95_high; se NaN where Omega is
     diagonal there; population_version < 3: none), "selection" and "lrt" (empty without
-    --candidates) — and "attrs" (the group's attributes, sigma_mmHg)."""
+    --candidates), "scm" (stepwise covariate modelling, one row per tested model: phase, step,
+    relation, model, m2ll_reference, m2ll, delta, df, p_value, accepted, usable, message; its
+    attrs candidates, base, forward_model, final_model, p_forward, p_backward, models_fitted;
+    empty without --scm) — and "attrs" (the group's attributes, sigma_mmHg)."""
     with _open(path, "/population") as f:
         g = f["/population"]
         theta = pd.DataFrame({"name": _strs(g["theta_names"]), "kind": _strs(g["theta_kind"]),
@@ -535,11 +538,20 @@ def read_population(path):
                 lrt = pd.DataFrame({"smaller": _strs(s["lrt_smaller"]), "larger": _strs(s["lrt_larger"]),
                                     "df": s["lrt_df"][()], "statistic": s["lrt_statistic"][()],
                                     "p_value": s["lrt_p_value"][()]})
+        scm = pd.DataFrame()
+        if "scm" in g:
+            s = g["scm"]
+            scm = pd.DataFrame({"phase": _strs(s["phase"]), "step": s["step"][()], "relation": _strs(s["relation"]),
+                                "model": _strs(s["model"]),
+                                **{k: s[k][()] for k in ("m2ll_reference", "m2ll", "delta", "df", "p_value")},
+                                "accepted": s["accepted"][()].astype(bool), "usable": s["usable"][()].astype(bool),
+                                "message": _strs(s["message"])})
+            scm.attrs.update({k: _attr(s, k) for k in s.attrs.keys()})
         attrs = {k: _attr(g, k) for k in g.attrs.keys()}
         attrs["sigma_mmHg"], attrs["sigma_se"] = (float(v) for v in g["sigma_mmHg"][()][:2])
         return {"theta": theta, "random": random, "patients": patients, "readings": readings,
                 "iterations": iterations, "omega": omega, "correlations": correlations, "selection": selection,
-                "lrt": lrt, "attrs": attrs}
+                "lrt": lrt, "scm": scm, "attrs": attrs}
 
 
 # ---- /record (cvsid import wfdb --signals; cvsid.read_wfdb)

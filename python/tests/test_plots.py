@@ -1,5 +1,6 @@
 """cvsid.plots draws from the readers' frames and from the results of cvsid.fit / cvsid.study
 alike; `cvsid plot` draws through the package (scripts/plot.py runs cvsid.plot)."""
+import math
 import os
 import subprocess
 
@@ -198,8 +199,9 @@ def test_population_frames_and_figures(tmp_path):
     assert len(pop["iterations"]) == pop["attrs"]["outer_iterations"]
     assert pop["iterations"]["m2ll"].iloc[-1] == pytest.approx(pop["attrs"]["m2ll"], abs=1e-9)
     assert set(pop["iterations"]["newton"]) <= {0, 1}
-    # one random effect: Omega is omega^2, no correlation to report (population_version 3)
-    assert pop["attrs"]["population_version"] == 3 and pop["attrs"]["omega_structure"] == "diagonal"
+    # one random effect: Omega is omega^2, no correlation to report (population_version 4)
+    assert pop["attrs"]["population_version"] == 4 and pop["attrs"]["omega_structure"] == "diagonal"
+    assert len(pop["scm"]) == 0  # no --scm
     assert pop["omega"].loc["K2", "K2"] == pytest.approx(pop["random"]["omega"].iloc[0] ** 2, rel=1e-12)
     assert len(pop["correlations"]) == 0
     # individual estimate = population value x exp(eta)
@@ -208,6 +210,26 @@ def test_population_frames_and_figures(tmp_path):
     from cvsid import population
     assert names(population.figures(pop)) == ["population_K2_vs_age.png", "population_obs_vs_pred.png",
                                               "population_residuals_vs_age.png"]
+
+
+def test_population_scm_frame(tmp_path):
+    # The 6 synthetic patients' first 20 s, K2 random, --scm over age: the base model, age tested
+    # forward and (when it entered) backward; every row's p-value is chi-square's (df 1) of its delta.
+    out = str(tmp_path / "scm.h5")
+    run_exe("--threads", "2", "fit", "--population", "--cohort", os.path.join(SYNTHETIC, "patients.csv"), "--until",
+            "20", "--random", "K2", "--scm", "K2: age", "--out", out)
+    pop = cvsid.read_population(out)
+    s = pop["scm"]
+    assert list(s["phase"][:2]) == ["base", "forward"] and list(s["relation"][:2]) == ["", "K2:age"]
+    assert s.attrs["candidates"] == "K2: age" and s.attrs["p_forward"] == 0.05 and s.attrs["p_backward"] == 0.01
+    tested = s[s["phase"] != "base"]
+    assert list(tested["p_value"]) == pytest.approx([math.erfc(math.sqrt(max(d, 0) / 2)) for d in tested["delta"]],
+                                                    rel=1e-9)
+    entered = bool(s["accepted"].iloc[1])
+    assert len(s) == (3 if entered else 2)
+    # the written model is the final one
+    final_terms = ["K2:intercept"] + (["K2:age"] if s.attrs["final_model"] == "K2: age" else [])
+    assert list(pop["theta"]["name"]) == final_terms
 
 
 def test_population_diagnostics_frames_figures_and_bootstrap_resume(tmp_path):
