@@ -150,6 +150,9 @@ void check_diagnostics_args(const FitArgs& a, const data::Cohort& cohort) {
   strata_of(a.vpc_strata, cohort);
   if (a.vpc == 1) throw InputError("--vpc 1: a VPC needs at least 2 replicates (its bands are spreads over replicates)");
   if (!a.vpc_strata.empty() && a.vpc == 0) throw InputError("--vpc-strata " + a.vpc_strata + ": needs --vpc N");
+  if (a.bootstrap > 0 && cohort.patients.size() < 2)
+    throw InputError("--bootstrap " + std::to_string(a.bootstrap) + ": cannot start, " + cohort.source +
+                     " has 1 patient (case resampling needs at least 2: every replicate would be the fit's own data)");
 }
 
 results::PopulationDiagnosticsTable run_population_diagnostics(const FitArgs& a, const DiagnosticsRun& run) {

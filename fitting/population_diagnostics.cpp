@@ -477,8 +477,11 @@ std::vector<BootstrapReplicate> bootstrap_population(const std::vector<Populatio
   std::vector<std::size_t> used;
   for (std::size_t i = 0; i < r.patients.size(); ++i)
     if (r.patients[i].status != FitStatus::Failed && r.patients[i].n > 0) used.push_back(i);
-  if (opt.replicates > 0 && used.empty())
-    throw InputError("bootstrap=" + std::to_string(opt.replicates) + ": cannot start, the fit used no patient");
+  // One patient resampled is always the fit's own data: intervals of width 0, not uncertainty.
+  if (opt.replicates > 0 && used.size() < 2)
+    throw InputError("bootstrap=" + std::to_string(opt.replicates) + ": cannot start, the fit used " +
+                     (used.empty() ? std::string("no patient") : "1 patient") +
+                     " (case resampling needs at least 2: every replicate would be the fit's own data)");
   const std::size_t rank = opt.comm ? static_cast<std::size_t>(opt.comm->rank()) : 0;
   const std::size_t ranks = opt.comm ? static_cast<std::size_t>(opt.comm->size()) : 1;
   std::map<int, BootstrapReplicate> have;

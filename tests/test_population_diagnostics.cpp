@@ -238,6 +238,11 @@ TEST(PopulationDiagnostics, BootstrapRunsAndResumesAsTheUninterruptedRun) {
   for (auto& p : none.patients) p.status = FitStatus::Failed;
   EXPECT_NE(test_util::error_of([&] { bootstrap_population(pts, fo, none, bo); }).find("bootstrap=6: cannot start"),
             std::string::npos);
+  // Nor one that used a single patient: every replicate would be its own data.
+  none.patients[0].status = r.patients[0].status;
+  EXPECT_EQ(test_util::error_of([&] { bootstrap_population(pts, fo, none, bo); }),
+            "bootstrap=6: cannot start, the fit used 1 patient (case resampling needs at least 2: every replicate would "
+            "be the fit's own data)");
 }
 
 // On 200 patients the sampling distribution of the estimates is close to normal, so the
@@ -363,6 +368,30 @@ TEST(PopulationDiagnosticsCli, VpcStrataOnAnyManifestColumn) {
             std::string::npos)
       << r.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "many.h5"));
+}
+
+// A bootstrap of a one-patient cohort cannot start (every replicate would be the fit's own
+// data): refused before the fit, exit 2, no file.
+TEST(PopulationDiagnosticsCli, BootstrapOfOnePatientCannotStart) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_diagnostics_one";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string synth = std::string(CVSID_SOURCE_DIR) + "/data/sets/synthetic/";
+  {
+    std::ofstream m(dir / "one.csv");
+    m << "patient_id,age,sex,inputs,measurements,site\nP1,50,M," << synth << "P00100_inputs.csv," << synth
+      << "P00100_beat.csv,ao\n";
+  }
+  const auto one = test_util::run_cvsid("fit --population --allow-outside-files --cohort '" + (dir / "one.csv").string() +
+                                            "' --random K2 --bootstrap 3 --out '" + (dir / "one.h5").string() + "'",
+                                        dir);
+  EXPECT_EQ(one.status, 2);
+  EXPECT_NE(one.err.find("cvsid: error: --bootstrap 3: cannot start, " + (dir / "one.csv").string() +
+                         " has 1 patient (case resampling needs at least 2"),
+            std::string::npos)
+      << one.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "one.h5"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "one.h5.part"));
 }
 
 #ifdef CVSID_MPIEXEC

@@ -214,22 +214,36 @@ def test_population_frames_and_figures(tmp_path):
 
 def test_population_scm_frame(tmp_path):
     # The 6 synthetic patients' first 20 s, K2 random, --scm over age: the base model, age tested
-    # forward and (when it entered) backward; every row's p-value is chi-square's (df 1) of its delta.
+    # forward (it enters: p 0.004 measured) and backward (kept: p < 0.01); every row's p-value is
+    # chi-square's (df 1) of its delta; the written model is the final one.
     out = str(tmp_path / "scm.h5")
     run_exe("--threads", "2", "fit", "--population", "--cohort", os.path.join(SYNTHETIC, "patients.csv"), "--until",
             "20", "--random", "K2", "--scm", "K2: age", "--out", out)
     pop = cvsid.read_population(out)
     s = pop["scm"]
-    assert list(s["phase"][:2]) == ["base", "forward"] and list(s["relation"][:2]) == ["", "K2:age"]
+    assert list(s["phase"]) == ["base", "forward", "backward"] and list(s["relation"]) == ["", "K2:age", "K2:age"]
+    assert list(s["accepted"]) == [False, True, False] and list(s["model"]) == ["", "K2: age", ""]
     assert s.attrs["candidates"] == "K2: age" and s.attrs["p_forward"] == 0.05 and s.attrs["p_backward"] == 0.01
+    assert s.attrs["final_model"] == "K2: age" and s.attrs["models_fitted"] == 2
     tested = s[s["phase"] != "base"]
     assert list(tested["p_value"]) == pytest.approx([math.erfc(math.sqrt(max(d, 0) / 2)) for d in tested["delta"]],
                                                     rel=1e-9)
-    entered = bool(s["accepted"].iloc[1])
-    assert len(s) == (3 if entered else 2)
-    # the written model is the final one
-    final_terms = ["K2:intercept"] + (["K2:age"] if s.attrs["final_model"] == "K2: age" else [])
-    assert list(pop["theta"]["name"]) == final_terms
+    assert list(pop["theta"]["name"]) == ["K2:intercept", "K2:age"]
+    assert pop["attrs"]["m2ll"] == s["m2ll"].iloc[1]
+
+    # Killed before writing /population: --resume takes every model from its checkpoints (each
+    # had ended) and the search ends as the uninterrupted one.
+    import h5py
+    part = out + ".part"
+    os.replace(out, part)
+    with h5py.File(part, "a") as f:
+        del f["population"]
+    _, err = run_exe("--threads", "2", "fit", "--population", "--cohort", os.path.join(SYNTHETIC, "patients.csv"),
+                     "--until", "20", "--random", "K2", "--scm", "K2: age", "--resume", "--out", out)
+    assert err.count("(finished: outputs only)") == 2
+    again = cvsid.read_population(out)["scm"]
+    assert list(again["accepted"]) == list(s["accepted"])
+    assert list(again["m2ll"]) == pytest.approx(list(s["m2ll"]), abs=0.01)
 
 
 def test_population_diagnostics_frames_figures_and_bootstrap_resume(tmp_path):
