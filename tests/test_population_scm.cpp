@@ -244,5 +244,11 @@ TEST(PopulationScmCli, BadSettingsAreRefusedNamingTheFlag) {
   const auto r = test_util::run_cvsid("fit" + cohort + out + " --model closed-loop --free K2 --scm 'K2: age'", dir);
   EXPECT_EQ(r.status, 2);
   EXPECT_NE(r.err.find("--scm: needs --population"), std::string::npos) << r.err;
+  // The same setting from a fit.toml (key scm): read, then refused alike.
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / "scm.toml") << "population = true\nrandom = \"K2\"\nscm = \"K2: age, age\"\n";
+  const auto t = test_util::run_cvsid("fit --config '" + (dir / "scm.toml").string() + "'" + cohort + out, dir);
+  EXPECT_EQ(t.status, 2);
+  EXPECT_NE(t.err.find("cvsid: error: --scm K2: age, age: K2:age is listed twice"), std::string::npos) << t.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "p.h5"));
 }
