@@ -689,7 +689,7 @@ TEST(PopulationCli, CandidatesWriteTheSelectionTableAndTheChosenFit) {
                                       dir);
   ASSERT_EQ(r.status, 0) << r.err;
   const auto f = results::File::open(out, results::Mode::ReadOnly);
-  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 3);  // docs/schema.md
+  EXPECT_EQ(f.read_attr_int("/population", "population_version"), 4);  // docs/schema.md
   EXPECT_EQ(f.read_attr_int("/population", "n_patients"), 6);
   const std::vector<std::string> names{"K2", "K2,k_w", "K2,k_w |"};
   EXPECT_EQ(f.read_strings("/population/selection/candidate"), names);
