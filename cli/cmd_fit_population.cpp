@@ -3,7 +3,9 @@
 // patients' problems are those of `cvsid fit` (fitting/problem.hpp), the estimation is
 // fitting/population.hpp and the file results/population_io.hpp. With --candidates each
 // candidate free set (the --random parameters plus shared ones) is fitted as a population; the
-// one with the lowest AIC is written in full, every candidate in /population/selection.
+// one with the lowest AIC is written in full, every candidate in /population/selection. With
+// --scm the covariate models are fitted as the stepwise search asks for them
+// (cli/population_scm.hpp); the final one is written in full, every step in /population/scm.
 #include "cli/cmd_fit_population.hpp"
 
 #include <algorithm>
