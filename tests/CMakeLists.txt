@@ -42,6 +42,9 @@ if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit --population --vpc --bootstrap vs o
 endif()
 cvsid_test(test_population_covariates cvsid_studies cvsid_fitting cvsid_data cvsid_results)  # studies/population_covariates.hpp
 cvsid_test(test_population_scm cvsid_fitting cvsid_data cvsid_results)  # fitting/population_scm.hpp, cvsid fit --population --scm
+if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit --population --scm vs one process
+  target_compile_definitions(test_population_scm PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+endif()
 cvsid_test(test_population_validation cvsid_fitting cvsid_data)  # model D: correlated K2 and k_w recovered (--omega full)
 if(CVSID_WITH_MPI)  # mpirun -np 2 cvsid fit --population vs one process
   target_compile_definitions(test_population PRIVATE CVSID_MPIEXEC="${MPIEXEC_EXECUTABLE}")

@@ -8,7 +8,8 @@
 //   - a small real run through the executable: 24 synthetic model D patients with a true age
 //     effect on ln K2 (-0.02 per year, ages 25-75) and a manifest column `noise` drawn
 //     independently of everything: age enters, noise does not, and the file holds the steps
-//     and the final model.
+//     and the final model;
+//   - with MPI, two ranks give the single process's search bit for bit.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -252,3 +253,31 @@ TEST(PopulationScmCli, BadSettingsAreRefusedNamingTheFlag) {
   EXPECT_NE(t.err.find("cvsid: error: --scm K2: age, age: K2:age is listed twice"), std::string::npos) << t.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "p.h5"));
 }
+
+#ifdef CVSID_MPIEXEC
+#include <cstring>
+
+// The search under `mpirun -np 2` takes the same steps and writes the single process's numbers
+// bit for bit (every rank fits the same models; fitting/README.md "Processes").
+TEST(PopulationScmCli, TwoMpiRanksGiveTheSingleProcessSearch) {
+  const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_scm_mpi";
+  std::filesystem::remove_all(dir);
+  const std::string one = (dir / "one.h5").string(), two = (dir / "two.h5").string();
+  const std::string args = std::string("fit --population --cohort '") + CVSID_SOURCE_DIR +
+                           "/data/sets/synthetic/patients.csv' --until 20 --random K2 --scm 'K2: age' --out ";
+  const auto r1 = test_util::run_cvsid("--threads 2 " + args + "'" + one + "'", dir);
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const auto r2 = test_util::run_cvsid("--threads 1 " + args + "'" + two + "'", dir,
+                                       std::string("'") + CVSID_MPIEXEC + "' --allow-run-as-root --oversubscribe -np 2");
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  const auto a = results::File::open(one, results::Mode::ReadOnly), b = results::File::open(two, results::Mode::ReadOnly);
+  for (const std::string p : {"/population/scm/m2ll", "/population/scm/delta", "/population/scm/p_value", "/population/theta"}) {
+    const auto x = a.read_doubles(p).data, y = b.read_doubles(p).data;
+    ASSERT_EQ(x.size(), y.size()) << p;
+    ASSERT_FALSE(x.empty()) << p;
+    EXPECT_EQ(std::memcmp(x.data(), y.data(), x.size() * sizeof(double)), 0) << p;
+  }
+  EXPECT_EQ(a.read_ints("/population/scm/accepted").data, b.read_ints("/population/scm/accepted").data);
+  EXPECT_EQ(a.read_attr_string("/population/scm", "final_model"), b.read_attr_string("/population/scm", "final_model"));
+}
+#endif
