@@ -1,11 +1,14 @@
 // The population fit job (fitting/population_job.hpp). With candidates each candidate free set
 // (the random parameters plus shared ones) is fitted as a population; the one with the lowest
-// AIC is written in full, every candidate in /population/selection.
+// AIC is written in full, every candidate in /population/selection. With scm the covariate
+// models are fitted as the stepwise search asks for them (fitting/population_scm.hpp); the final
+// one is written in full, every step in /population/scm.
 #include "fitting/population_job.hpp"
 
 #include <algorithm>
 #include <filesystem>
 #include <memory>
+#include <set>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -401,15 +404,55 @@ VpcBinning parse_vpc_bins(const std::string& text, int& n, const std::string& se
   throw InputError(setting + " " + text + ": must be reading or time:N with N >= 1");
 }
 
+// A VPC stratum needs enough patients for its percentiles; a continuous column has a value per
+// patient and belongs binned into a column of its own first.
+constexpr std::size_t kMaxStrata = 20;
+
+// A numeric column's label is its value's shortest text (1 and 1.0 are one stratum), a text
+// column's the cell; an empty cell is the stratum "missing".
 std::vector<std::string> strata_of(const std::string& column, const data::Cohort& cohort, const std::string& setting) {
   std::vector<std::string> out;
   if (column.empty()) return out;
-  for (const auto& p : cohort.patients) {
-    if (column == "sex") out.emplace_back(1, p.sex);
-    else if (column == "site") out.push_back(p.site);
-    else throw InputError(setting + " " + column + ": not a manifest column the VPC can stratify by (sex, site)");
+  const auto& extra = cohort.extra_columns;
+  const auto it = std::find(extra.begin(), extra.end(), column);
+  if (column == "sex" || column == "site" || column == "age") {
+    for (const auto& p : cohort.patients)
+      out.push_back(column == "sex" ? std::string(1, p.sex) : column == "site" ? p.site : shortest(p.age));
+  } else if (it == extra.end()) {
+    std::string known = "sex, site, age";
+    for (const auto& c : extra) known += ", " + c;
+    throw InputError(setting + " " + column + ": column '" + column + "' is not in the manifest " + cohort.source +
+                     " (columns to stratify by: " + known + ")");
+  } else {
+    const std::size_t k = static_cast<std::size_t>(it - extra.begin());
+    std::vector<double> value;
+    try {
+      value = data::numeric_column(cohort, column, "");
+    } catch (const InputError&) {  // a text column: its cells are the labels
+    }
+    for (std::size_t i = 0; i < cohort.patients.size(); ++i) {
+      const std::string& cell = cohort.patients[i].extra[k];
+      out.push_back(cell.empty() ? "missing" : value.empty() ? cell : shortest(value[i]));
+    }
   }
+  const std::set<std::string> distinct(out.begin(), out.end());
+  if (distinct.size() > kMaxStrata)
+    throw InputError(setting + " " + column + ": " + std::to_string(distinct.size()) + " distinct values in " +
+                     cohort.source + ": at most " + std::to_string(kMaxStrata) +
+                     " strata (a stratum needs many patients; bin a continuous column into a column of its own)");
   return out;
+}
+
+std::string ScmSettings::full_text() const {
+  std::vector<studies::CovariateRelation> all = base;
+  all.insert(all.end(), candidates.begin(), candidates.end());
+  return studies::covariate_text(all);
+}
+
+std::string ScmSettings::model_text(const std::vector<std::size_t>& included, bool with_base) const {
+  std::vector<studies::CovariateRelation> m = with_base ? base : std::vector<studies::CovariateRelation>{};
+  for (std::size_t k : included) m.push_back(candidates.at(k));
+  return studies::covariate_text(m);
 }
 
 PopulationJob::PopulationJob(const PopulationSettings& settings, SettingNames names) : s_(settings), names_(names) {
@@ -506,6 +549,7 @@ void PopulationJob::read_candidates(SettingNames names) {
     return out;
   };
   covariates_.emplace_back(s_.covariates, names_of(any_random), s_.random, cohort_);
+  read_scm(names, names_of(random));
   const auto covariates_of = [&](const std::vector<int>& rnd) -> const studies::PopulationCovariates* {
     if (rnd == any_random) return &covariates_.front();
     const std::vector<std::string> names = names_of(rnd);
@@ -545,6 +589,25 @@ void PopulationJob::read_candidates(SettingNames names) {
   if (s_.vpc == 1)
     throw InputError(opt("vpc") + " 1: a VPC needs at least 2 replicates (its bands are spreads over replicates)");
   if (!s_.vpc_strata.empty() && s_.vpc == 0) throw InputError(opt("vpc_strata") + " " + s_.vpc_strata + ": needs " + opt("vpc") + " N");
+  if (s_.bootstrap > 0 && cohort_.patients.size() < 2)
+    throw InputError(opt("bootstrap") + " " + std::to_string(s_.bootstrap) + ": cannot start, " + cohort_.source +
+                     " has 1 patient (case resampling needs at least 2: every replicate would be the fit's own data)");
+}
+
+// scm: every relation checked now against the manifest; its exclusions apply to every model.
+void PopulationJob::read_scm(SettingNames names, const std::vector<std::string>& random) {
+  if (s_.scm.empty()) return;
+  auto opt = [names](const char* key) { return setting(names, key); };
+  const std::string where = opt("scm") + " " + s_.scm;
+  if (!s_.candidates.empty())
+    throw InputError(where + ": not used with " + opt("candidates") + " (the search varies the covariates of one free set)");
+  scm_.base = studies::covariate_relations(s_.covariates, opt("covariates"));
+  scm_.candidates = studies::covariate_relations(s_.scm, opt("scm"));
+  for (const auto& r : scm_.candidates)
+    if (std::find(scm_.base.begin(), scm_.base.end(), r) != scm_.base.end())
+      throw InputError(where + ": " + r.label() + " is already in " + opt("covariates") + " (the base model): nothing to test");
+  scm_.options.validate();
+  scm_all_ = &covariates_.emplace_back(scm_.full_text(), random, s_.random, cohort_, opt("scm"));
 }
 
 // The resolved configuration (a fit.toml that reruns this fit) and the hash of it with every
@@ -555,6 +618,7 @@ void PopulationJob::record_config() {
   cfg << "model = " << studies::toml_quoted(model_) << "\ncohort = " << studies::toml_quoted(a.cohort)
       << "\npopulation = true\nrandom = " << studies::toml_quoted(a.random) << "\nfixed = " << studies::toml_quoted(a.fixed)
       << "\ncovariates = " << studies::toml_quoted(a.covariates) << "\ncandidates = " << studies::toml_quoted(a.candidates)
+      << "\nscm = " << studies::toml_quoted(a.scm)
       << "\nomega = " << studies::toml_quoted(a.omega.empty() ? "diagonal" : a.omega)
       << "\nlaplace_check = " << (a.laplace_check ? "true" : "false")
       << "\nsite = \"" << (a.site.empty() ? "manifest" : a.site) << "\"\nsigma = " << shortest(a.sigma)
@@ -685,6 +749,89 @@ std::vector<PopulationPatient> PopulationJob::patients(const PopulationCandidate
   return out;
 }
 
+namespace {
+
+// run.stop ended a model's fit within the stepwise search: unwinds run_scm.
+struct ScmStopped {};
+
+// What a covariate model's population fit tells the search.
+ScmFit scm_fit_of(const PopulationResult& r) {
+  ScmFit f;
+  f.ok = r.n_patients_used > 0 && std::isfinite(r.m2ll);
+  f.m2ll = r.m2ll, f.n_params = r.n_params, f.n_obs = r.n_obs, f.converged = r.converged;
+  f.message = f.ok ? r.message : "no patient could be evaluated" + (r.message.empty() ? "" : ": " + r.message);
+  return f;
+}
+
+results::PopulationScmTable scm_table(const ScmResult& r, const ScmSettings& s) {
+  results::PopulationScmTable t;
+  std::vector<std::size_t> all(s.candidates.size());
+  for (std::size_t k = 0; k < all.size(); ++k) all[k] = k;
+  t.candidates = s.model_text(all, false);
+  t.base = studies::covariate_text(s.base);
+  t.forward_model = s.model_text(r.forward_model);
+  t.final_model = s.model_text(r.final_model);
+  t.p_forward = s.options.p_forward, t.p_backward = s.options.p_backward;
+  t.models_fitted = r.models_fitted;
+  for (const auto& st : r.steps) {
+    t.phase.emplace_back(to_string(st.phase));
+    t.step.push_back(st.step);
+    t.relation.push_back(st.relation < 0 ? "" : s.candidates[static_cast<std::size_t>(st.relation)].label());
+    t.model.push_back(s.model_text(st.model));
+    t.m2ll_reference.push_back(st.m2ll_reference), t.m2ll.push_back(st.m2ll), t.delta.push_back(st.delta);
+    t.df.push_back(st.df), t.p_value.push_back(st.p_value);
+    t.accepted.push_back(st.accepted ? 1 : 0), t.usable.push_back(st.usable ? 1 : 0);
+    t.message.push_back(st.message);
+  }
+  return t;
+}
+
+}  // namespace
+
+bool PopulationJob::fit_candidate(const PopulationCandidate& s, std::size_t c, const PopulationRun& run, results::File* file,
+                                  std::vector<PopulationResult>& fits) const {
+  const auto& pts = cohort_.patients;
+  const bool lead = run.lead;
+  auto say = [&](const std::string& line) {
+    if (lead && run.log) run.log(line);
+  };
+  PopulationOptions o = options(s, run);
+  std::optional<PopulationCheckpoint> resume;
+  if (lead) {
+    say(std::to_string(pts.size()) + " patients, model " + model_ + ", free " + s.name + " (random " +
+        random_label(s, table_) + "), " + std::to_string(run.threads) + " thread(s)" +
+        (run.ranks > 1 ? " x " + std::to_string(run.ranks) + " MPI ranks" : ""));
+    if (const auto t = results::read_population_checkpoint(*file, static_cast<std::int64_t>(c))) {
+      resume = from_table(*t);
+      say(setting(names_, "resume") + ": " + s.name + " continues from outer iteration " + std::to_string(resume->outer_iterations) +
+          (resume->finished ? " (finished: outputs only)" : ""));
+    }
+    o.on_checkpoint = [file, this, c, n = pts.size()](const PopulationCheckpoint& ck) {
+      results::write_population_checkpoint(*file, settings_hash_, static_cast<std::int64_t>(c), to_table(ck, n));
+    };
+    if (run.log)
+      o.on_iteration = [&run](int it, double m2ll, double change, double factor, int halvings, double wall) {
+        std::string how;
+        if (factor != 1) how += ", step x" + significant(factor, 3);
+        if (halvings > 0) how += ", step halved " + std::to_string(halvings) + "x";
+        char line[200];
+        std::snprintf(line, sizeof line, "iteration %d: -2LL %.4f, largest change %.3g SE%s, %.1f s", it, m2ll, change,
+                      how.c_str(), wall);
+        run.log(line);
+      };
+  }
+  o.resume = resume ? &*resume : nullptr;
+  o.stop = run.stop;
+  fits.push_back(fit_population(patients(s), o));
+  if (fits.back().interrupted) return false;
+  if (lead) {
+    char line[64];
+    std::snprintf(line, sizeof line, ": -2LL %.3f, AIC %.3f, ", fits.back().m2ll, fits.back().aic);
+    say(s.name + line + fits.back().message);
+  }
+  return true;
+}
+
 bool PopulationJob::run(const PopulationRun& run, results::Output* output, results::File* file) const {
   const auto& pts = cohort_.patients;
   const bool lead = run.lead;
@@ -692,46 +839,48 @@ bool PopulationJob::run(const PopulationRun& run, results::Output* output, resul
     if (lead && run.log) run.log(s);
   };
   std::vector<PopulationResult> fits;
-  for (size_t c = 0; c < candidates_.size(); ++c) {
-    const PopulationCandidate& s = candidates_[c];
-    PopulationOptions o = options(s, run);
-    std::optional<PopulationCheckpoint> resume;
-    if (lead) {
-      say(std::to_string(pts.size()) + " patients, model " + model_ + ", free " + s.name + " (random " +
-          random_label(s, table_) + "), " + std::to_string(run.threads) + " thread(s)" +
-          (run.ranks > 1 ? " x " + std::to_string(run.ranks) + " MPI ranks" : ""));
-      if (const auto t = results::read_population_checkpoint(*file, static_cast<std::int64_t>(c))) {
-        resume = from_table(*t);
-        say(setting(names_, "resume") + ": " + s.name + " continues from outer iteration " + std::to_string(resume->outer_iterations) +
-            (resume->finished ? " (finished: outputs only)" : ""));
-      }
-      o.on_checkpoint = [file, this, c, n = pts.size()](const PopulationCheckpoint& ck) {
-        results::write_population_checkpoint(*file, settings_hash_, static_cast<std::int64_t>(c), to_table(ck, n));
-      };
-      if (run.log)
-        o.on_iteration = [&run](int it, double m2ll, double change, double factor, int halvings, double wall) {
-          std::string how;
-          if (factor != 1) how += ", step x" + significant(factor, 3);
-          if (halvings > 0) how += ", step halved " + std::to_string(halvings) + "x";
-          char line[200];
-          std::snprintf(line, sizeof line, "iteration %d: -2LL %.4f, largest change %.3g SE%s, %.1f s", it, m2ll, change,
-                        how.c_str(), wall);
-          run.log(line);
-        };
-    }
-    o.resume = resume ? &*resume : nullptr;
-    o.stop = run.stop;
-    fits.push_back(fit_population(patients(s), o));
-    if (fits.back().interrupted) return false;
-    if (lead) {
-      char line[64];
-      std::snprintf(line, sizeof line, ": -2LL %.3f, AIC %.3f, ", fits.back().m2ll, fits.back().aic);
-      say(s.name + line + fits.back().message);
-    }
-  }
+  // With scm, models[k], fits[k] and texts[k] are the k-th model the search fitted.
+  std::deque<studies::PopulationCovariates> scm_cov;  // stable addresses: models point here
+  std::deque<PopulationCandidate> models;
+  std::vector<std::string> texts;
+  std::optional<results::PopulationScmTable> scm_steps;
   size_t best = 0;  // every rank holds the same results, so chooses the same
-  for (size_t c = 1; c < fits.size(); ++c)
-    if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  if (scm_all_) {
+    std::vector<std::string> random;  // scm goes with one candidate: the random parameters
+    for (int i : candidates_.front().random) random.emplace_back(table_[i].name);
+    const auto one = [&](const std::vector<std::size_t>& included) {
+      const std::string text = scm_.model_text(included);
+      auto& cov = scm_cov.emplace_back(text, random, s_.random, cohort_);
+      cov.exclude_missing_of(*scm_all_);
+      models.push_back(candidates_.front());
+      models.back().cov = &cov, models.back().name += " with covariates \"" + text + "\"";
+      texts.push_back(text);
+      if (!fit_candidate(models.back(), models.size() - 1, run, file, fits)) throw ScmStopped{};
+      return scm_fit_of(fits.back());
+    };
+    ScmResult r;
+    try {
+      r = run_scm(scm_.candidates.size(), one, scm_.options);
+    } catch (const ScmStopped&) {
+      return false;
+    }
+    if (lead && run.log)
+      for (const auto& st : r.steps)
+        if (st.accepted) {
+          char line[160];
+          std::snprintf(line, sizeof line, " step %d: %s %s (delta -2LL %.3f, df %d, p %.3g)", st.step,
+                        st.phase == ScmPhase::forward ? "added" : "removed",
+                        scm_.candidates[static_cast<std::size_t>(st.relation)].label().c_str(), st.delta, st.df, st.p_value);
+          run.log(setting(names_, "scm") + " " + to_string(st.phase) + line);
+        }
+    scm_steps = scm_table(r, scm_);
+    best = static_cast<size_t>(std::find(texts.begin(), texts.end(), scm_steps->final_model) - texts.begin());
+  } else {
+    for (size_t c = 0; c < candidates_.size(); ++c)
+      if (!fit_candidate(candidates_[c], c, run, file, fits)) return false;
+    for (size_t c = 1; c < fits.size(); ++c)
+      if (fits[c].aic < fits[best].aic || !std::isfinite(fits[best].aic)) best = c;
+  }
   if (fits[best].n_patients_used == 0) {  // nothing to write: say why, and leave no .part to resume
     std::string why;
     for (size_t i = 0, shown = 0; i < pts.size() && shown < 3; ++i)
@@ -744,7 +893,7 @@ bool PopulationJob::run(const PopulationRun& run, results::Output* output, resul
     throw InputError(s_.cohort + ": no patient could be evaluated" + (why.empty() ? "" : why + ")") + "; nothing written");
   }
   // Diagnostics of the chosen fit (fitting/population_diagnostics.hpp), on every rank.
-  const PopulationCandidate& chosen = candidates_[best];
+  const PopulationCandidate& chosen = scm_steps ? models[best] : candidates_[best];
   const std::vector<PopulationPatient> chosen_patients = patients(chosen);
   const PopulationOptions chosen_options = options(chosen, run);
   const DiagnosticsRun drun{&chosen_patients, &chosen_options, &fits[best], &run, lead ? file : nullptr, settings_hash_};
@@ -753,6 +902,7 @@ bool PopulationJob::run(const PopulationRun& run, results::Output* output, resul
   if (!lead) return true;  // the lead writes
   results::PopulationTable t = to_table(TableInput{fits[best], chosen, table_, cohort_, s_, model_});
   t.diagnostics = &diagnostics;
+  if (scm_steps) t.scm = &*scm_steps;
   if (!s_.candidates.empty()) selection_table(candidates_, fits, best, t);
   results::write_population(*file, t);
   output->commit(*file);

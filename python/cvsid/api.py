@@ -339,7 +339,7 @@ def _joined(v, sep):
     return v if isinstance(v, str) else sep.join(str(x) for x in v)
 
 
-def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidates=None, omega="diagonal",
+def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidates=None, scm=None, omega="diagonal",
                    laplace_check=False, model="closed-loop", params=None, parameter_set=None, bounds=None,
                    site=None, sigma=0.0, until=None, integrator=None, rtol=None, atol=None, vpc=0, vpc_strata=None,
                    vpc_bins="reading", bootstrap=0, seed=1, threads=1, out=None, force=False, resume=False,
@@ -348,7 +348,9 @@ def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidat
 
     cohort: a manifest path (data/README.md). random, fixed: parameter names (list or "K2,k_w");
     covariates: the covariate rules ("K2: age, sex; k_w: age" or a list of rules); candidates:
-    free sets (list or "K2,k_v; K2 | k_w"); bounds: {name: (low, high)} of the individual values.
+    free sets (list or "K2,k_v; K2 | k_w"); scm: candidate relations of stepwise covariate
+    modelling on top of covariates ("K2: age, sex; k_w: age" or a list of rules; every tested model
+    in ``population["scm"]``); bounds: {name: (low, high)} of the individual values.
     The other keywords are the executable's options (``--vpc-strata`` is ``vpc_strata``, ...).
     Returns a :class:`Population`; out: where /population is written (as OUT.part until
     complete, with the executable's configuration and hashes, so ``cvsid fit --population
@@ -360,7 +362,8 @@ def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidat
     path = os.fspath(out) if out else os.path.join(tmp.name, "population.h5")
     try:
         kw = {"model": model, "cohort": os.fspath(cohort), "random": _joined(random, ","), "fixed": _joined(fixed, ","),
-              "covariates": _joined(covariates, "; "), "candidates": _joined(candidates, "; "), "omega": omega,
+              "covariates": _joined(covariates, "; "), "candidates": _joined(candidates, "; "),
+              "scm": _joined(scm, "; "), "omega": omega,
               "laplace_check": bool(laplace_check), "params": _params(params), "parameter_set": parameter_set or "",
               "bounds": {str(k): (float(v[0]), float(v[1])) for k, v in (bounds or {}).items()}, "site": site or "",
               "sigma": float(sigma), "until": float("inf") if until is None else float(until),
@@ -369,7 +372,7 @@ def fit_population(cohort, *, random=None, fixed=None, covariates=None, candidat
               "threads": int(threads), "out": path, "force": bool(force), "resume": bool(resume),
               "progress": bool(progress),
               "command": _command("fit_population", cohort=os.fspath(cohort), random=_joined(random, ",") or None,
-                                  candidates=_joined(candidates, "; ") or None)}
+                                  candidates=_joined(candidates, "; ") or None, scm=_joined(scm, "; ") or None)}
         d = _cvsid.fit_population(kw)
         return Population(path=path if out else None, config=d["config"], population=readers.read_population(path),
                           diagnostics=readers.read_population_diagnostics(path))

@@ -18,7 +18,7 @@ namespace cvsid::py {
 namespace {
 
 struct PopulationCall {
-  std::string model = "closed-loop", cohort, random, fixed, covariates, candidates, omega = "diagonal";
+  std::string model = "closed-loop", cohort, random, fixed, covariates, candidates, scm, omega = "diagonal";
   bool laplace_check = false;
   pb::dict params;
   std::string parameter_set;
@@ -38,7 +38,7 @@ pb::dict fit_population_py(const PopulationCall& a) {
   fitting::PopulationSettings s;
   s.model = parse_model_kind(a.model, "model", {ModelKind::ClosedLoop, ModelKind::Controller});
   s.cohort = a.cohort;
-  s.random = a.random, s.fixed = a.fixed, s.covariates = a.covariates, s.candidates = a.candidates;
+  s.random = a.random, s.fixed = a.fixed, s.covariates = a.covariates, s.candidates = a.candidates, s.scm = a.scm;
   s.omega = a.omega, s.laplace_check = a.laplace_check;
   s.sets = assignments(a.params);
   s.parameter_set = a.parameter_set;
@@ -89,7 +89,7 @@ void add_population(pb::module_& m) {
         };
         for (auto [k, v] : std::initializer_list<std::pair<const char*, std::string*>>{
                  {"model", &a.model}, {"cohort", &a.cohort}, {"random", &a.random}, {"fixed", &a.fixed},
-                 {"covariates", &a.covariates}, {"candidates", &a.candidates}, {"omega", &a.omega},
+                 {"covariates", &a.covariates}, {"candidates", &a.candidates}, {"scm", &a.scm}, {"omega", &a.omega},
                  {"parameter_set", &a.parameter_set}, {"site", &a.site}, {"integrator", &a.integrator},
                  {"vpc_strata", &a.vpc_strata}, {"vpc_bins", &a.vpc_bins}, {"out", &a.out}, {"command", &a.command}})
           str(k, *v);
