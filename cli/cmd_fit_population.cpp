@@ -29,7 +29,7 @@ fitting::PopulationSettings population_settings(const FitArgs& a) {
   s.model = a.model.empty() ? ModelKind::ClosedLoop
                             : parse_model_kind(a.model, "--model", {ModelKind::ClosedLoop, ModelKind::Controller});
   s.cohort = a.cohort;
-  s.random = a.random, s.fixed = a.fixed, s.covariates = a.covariates, s.candidates = a.candidates;
+  s.random = a.random, s.fixed = a.fixed, s.covariates = a.covariates, s.candidates = a.candidates, s.scm = a.scm;
   s.omega = a.omega, s.laplace_check = a.laplace_check, s.predict_from = a.predict_from;
   s.sets = a.sets, s.parameter_set = a.parameter_set;
   for (const auto& b : a.bounds) {

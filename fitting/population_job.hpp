@@ -27,6 +27,7 @@
 #include "fitting/fit_job.hpp"  // SettingNames, content_hash, text_hash
 #include "fitting/population.hpp"
 #include "fitting/population_diagnostics.hpp"
+#include "fitting/population_scm.hpp"
 #include "results/output_file.hpp"
 #include "studies/population_covariates.hpp"
 
@@ -43,6 +44,9 @@ struct PopulationSettings {
   // The population model's grammar (`cvsid fit --help`, fitting/README.md): "K2,k_w" random
   // parameters, "k_v" shared ones, "K2: age, sex" covariate rules, "K2,k_v; K2 | k_w" candidates.
   std::string random, fixed, covariates, candidates;
+  // Stepwise covariate modelling: candidate relations "K2: age, sex; k_w: age" tested on top of
+  // `covariates` (empty: none; not with `candidates`).
+  std::string scm;
   std::string omega = "diagonal";           // diagonal | full | block:K2,k_w[;T1,K1]
   bool laplace_check = false;               // Newton steps on the Laplace -2LL from the fixed point
   // An earlier fit's file whose population values this cohort is evaluated at, without refitting
@@ -68,6 +72,19 @@ struct PopulationCandidate {
   const studies::PopulationCovariates* cov;  // the covariate terms and values of its random set
   std::string name;                          // "K2,k_w,k_v" or "K2,k_w | k_v" (RANDOM | SHARED)
   std::vector<int> omega_block;              // per random parameter (PopulationOptions); empty: diagonal
+};
+
+// The stepwise covariate search's relations, resolved from `covariates` and `scm`.
+struct ScmSettings {
+  std::vector<studies::CovariateRelation> base;        // covariates: in every model
+  std::vector<studies::CovariateRelation> candidates;  // scm: tested
+  ScmOptions options;
+  // The base and every candidate. Read once against the manifest before anything is fitted
+  // (the column rules), and its exclusions (empty cells) apply to every model: the -2LLs the
+  // search compares must be over the same patients.
+  std::string full_text() const;
+  // The covariates of the model with the candidates `included`; `with_base` false: those only.
+  std::string model_text(const std::vector<std::size_t>& included, bool with_base = true) const;
 };
 
 // Progress lines (without a prefix or newline); empty: silent.
@@ -109,7 +126,8 @@ class PopulationJob {
   // checkpoint). std::nullopt: OUT (or a finished OUT.part, then committed) is complete.
   std::optional<results::File> open(results::Output& output, bool resume, const std::string& engine_version,
                                     const std::string& command_line, const PopulationLog& log) const;
-  // Fits every candidate, then the diagnostics of the one with the lowest AIC, on every rank;
+  // Fits every candidate (with scm: the covariate models as the search asks for them), then the
+  // diagnostics of the one with the lowest AIC (the search's final model), on every rank;
   // the lead writes /population to `file` (from open()) and commits `output`. InputError if no
   // patient could be evaluated (the lead then removes OUT.part). false: run.stop ended a fit
   // (OUT.part holds its checkpoints; --resume continues it).
@@ -121,6 +139,11 @@ class PopulationJob {
   void record_config();
   PopulationOptions options(const PopulationCandidate& c, const PopulationRun& run) const;
   std::vector<PopulationPatient> patients(const PopulationCandidate& c) const;
+  void read_scm(SettingNames names, const std::vector<std::string>& random);
+  // Fits candidate c (its checkpoints are candidate c's in OUT.part) and logs its result;
+  // false: run.stop ended it.
+  bool fit_candidate(const PopulationCandidate& s, std::size_t c, const PopulationRun& run, results::File* file,
+                     std::vector<PopulationResult>& fits) const;
 
   PopulationSettings s_;
   SettingNames names_;  // how messages name a setting
@@ -133,12 +156,15 @@ class PopulationJob {
   data::Cohort cohort_;
   std::deque<studies::PopulationCovariates> covariates_;  // stable addresses: candidates point here
   std::vector<PopulationCandidate> candidates_;
+  ScmSettings scm_;                                      // candidates empty: no search
+  const studies::PopulationCovariates* scm_all_ = nullptr;  // the base and every scm relation (in covariates_)
   std::string config_, settings_hash_;
 };
 
 // --vpc-bins: "reading" or "time:N" (N >= 1), as the diagnostics' binning; n is N.
 VpcBinning parse_vpc_bins(const std::string& text, int& n, const std::string& setting = "--vpc-bins");
-// One stratum label per patient from a manifest column (empty column: none).
+// One stratum label per patient from a manifest column: sex, site, age or any extra column, at
+// most 20 distinct values (empty column: none).
 std::vector<std::string> strata_of(const std::string& column, const data::Cohort& cohort,
                                    const std::string& setting = "--vpc-strata");
 

@@ -15,6 +15,8 @@ void check_predict_settings(const PopulationSettings& s, bool resume, SettingNam
   const std::string flag = setting(names, "predict_from") + " " + s.predict_from;
   if (!s.candidates.empty())
     throw InputError(flag + ": the file holds one fitted model; " + setting(names, "candidates") + " would select among fits");
+  if (!s.scm.empty())
+    throw InputError(flag + ": " + setting(names, "scm") + " fits one model per step; a prediction keeps the file's model");
   if (s.bootstrap > 0)
     throw InputError(flag + ": " + setting(names, "bootstrap") + " refits the population; a prediction keeps the file's values");
   if (s.laplace_check)

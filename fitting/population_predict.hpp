@@ -20,7 +20,7 @@ namespace cvsid::fitting {
 struct PopulationSettings;
 
 // Refuses settings that contradict a prediction (InputError naming the setting as `names` says,
-// and the rule): candidates (nothing is selected), bootstrap (it refits), laplace check, resume
+// and the rule): candidates (nothing is selected), scm (it fits models), bootstrap (it refits), laplace check, resume
 // (`resume`: the caller asks to continue a stopped run).
 void check_predict_settings(const PopulationSettings& s, bool resume, SettingNames names);
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cvsid
-from conftest import SYNTHETIC, assert_same_group, run_exe
+from conftest import SYNTHETIC, assert_same_group, one_patient_manifest, run_exe
 
 WALL = ("@wall_s", "outer_wall_s")  # measured times, the only values that differ between runs
 
@@ -47,6 +47,26 @@ def test_fit_population_same_as_executable(tmp_path):
     assert np.isfinite(pop.population["theta"]["estimate"]).all()
 
 
+def test_fit_population_scm_same_as_executable(tmp_path):
+    # The stepwise covariate search runs in the job: the keyword scm gives the executable's
+    # /population/scm (every tested model, bit for bit) and the same final model around it.
+    cohort = four_patients(tmp_path)
+    a, b = str(tmp_path / "exe.h5"), str(tmp_path / "py.h5")
+    run_exe("--threads", "1", "fit", "--population", "--cohort", cohort, "--until", "20", "--random", "K2",
+            "--scm", "K2: age, sex", "--out", a)
+    pop = cvsid.fit_population(cohort, random="K2", scm=["K2: age, sex"], until=20, threads=1, out=b)
+    assert_same_group(a, b, "/population", skip=WALL)
+    assert cvsid.read_root(a)["config"] == cvsid.read_root(b)["config"] == pop.config
+    assert 'scm = "K2: age, sex"' in pop.config
+    scm = pop.population["scm"]
+    assert scm.equals(cvsid.read_population(a)["scm"])
+    assert scm.attrs["candidates"] == "K2: age, sex" and scm.attrs["base"] == ""
+    assert list(scm["phase"][:3]) == ["base", "forward", "forward"]
+    assert list(scm["relation"][1:3]) == ["K2:age", "K2:sex"]
+    final = ["K2:intercept"] + ["K2:" + t for t in ("age", "sex") if t in scm.attrs["final_model"]]
+    assert list(pop.population["theta"]["name"]) == final
+
+
 def test_fit_population_without_out_reads_a_temporary_file(tmp_path):
     cohort = four_patients(tmp_path)
     pop = cvsid.fit_population(cohort, random="K2", until=10, threads=1)
@@ -69,6 +89,16 @@ def test_fit_population_bad_settings_name_the_keyword(tmp_path):
         cvsid.fit_population(cohort, random="K2", bounds={"K2": (1, 0.1)}, out=out)
     with pytest.raises(cvsid.InputError, match=r"^vpc_bins time:0: must be reading or time:N with N >= 1$"):
         cvsid.fit_population(cohort, random="K2", vpc=2, vpc_bins="time:0", out=out)
+    with pytest.raises(cvsid.InputError, match=r"^scm K2: age: not used with candidates \(the search varies"):
+        cvsid.fit_population(cohort, random="K2", candidates="K2; K2,k_w", scm="K2: age", out=out)
+    with pytest.raises(cvsid.InputError, match=r"^scm K2: age: K2:age is already in covariates \(the base model\)"):
+        cvsid.fit_population(cohort, random="K2", covariates="K2: age", scm="K2: age", out=out)
+    with pytest.raises(cvsid.InputError, match=r"^vpc_strata height: column 'height' is not in the manifest .*four.csv "
+                       r"\(columns to stratify by: sex, site, age\)$"):
+        cvsid.fit_population(cohort, random="K2", vpc=2, vpc_strata="height", out=out)
+    one = one_patient_manifest(tmp_path)
+    with pytest.raises(cvsid.InputError, match=r"^bootstrap 3: cannot start, .*one.csv has 1 patient \(case resampling"):
+        cvsid.fit_population(one, random="K2", bootstrap=3, out=out)
     assert not (tmp_path / "p.h5").exists()
 
 
