@@ -30,15 +30,10 @@ namespace cvsid::cli {
 
 namespace {
 
-// BeatOptions / WfdbImportOptions field -> the `import wfdb` option that sets it, so that a rule
-// violation names what the user typed.
+// WfdbImportOptions field -> the `import wfdb` option that sets it (the beat-quality rules are
+// data::kBeatRules), so that a rule violation names what the user typed.
 constexpr std::pair<const char*, const char*> kWfdbOptionOf[] = {
-    {"min_hr_bpm", "--min-hr"},           {"max_hr_bpm", "--max-hr"},         {"min_pulse_mmHg", "--min-pulse"},
-    {"max_pulse_mmHg", "--max-pulse"},    {"min_pressure_mmHg", "--min-dbp"}, {"max_pressure_mmHg", "--max-sbp"},
-    {"flat_s", "--flat"},                 {"flat_range_mmHg", "--flat-range"}, {"clip_samples", "--clip-samples"},
-    {"max_delta_sbp_mmHg", "--max-dsbp"}, {"max_delta_dbp_mmHg", "--max-ddbp"},
-    {"max_delta_duration_s", "--max-dduration"}, {"hr_smooth_s", "--hr-smooth"}, {"age", "--age"},
-    {"sex", "--sex"},                     {"site", "--site"}};
+    {"hr_smooth_s", "--hr-smooth"}, {"age", "--age"}, {"sex", "--sex"}, {"site", "--site"}};
 
 // Runs an options struct's validate(); its message names the struct's field, which is translated
 // to the option the user typed: "BeatOptions: max_hr_bpm=10 must be ..." -> "import wfdb:
@@ -56,7 +51,8 @@ void validate_as_options(const Options& o) {
         if (rest.rfind(f, 0) == 0) throw InputError("import wfdb: " + std::string(option) + "=" + rest.substr(f.size()));
       }
     }
-    throw InputError("import wfdb: " + m);
+    throw InputError(data::beat_rule_message(m, "import wfdb: ",
+                                             [](const data::BeatRule& r) { return "--" + std::string(r.option); }));
   }
 }
 
@@ -92,19 +88,8 @@ void add_import(CLI::App& app, Common& common) {
   w->add_option("--protocol", a->protocol, "workload from a built-in protocol (rest, walk, run, bruce) from t = 0");
   w->add_option("--workload-channel", o.workload_channel, "workload from a signal of the record (values in [0,1])");
   w->add_option("--hr-smooth", o.hr_smooth_s, "HR moving-average window of the inputs file in s (default 10)");
-  w->add_option("--min-hr", q.min_hr_bpm, "reject beats below this HR, bpm (default 20)");
-  w->add_option("--max-hr", q.max_hr_bpm, "reject beats above this HR, bpm (default 250)");
-  w->add_option("--min-pulse", q.min_pulse_mmHg, "reject beats with SBP-DBP below this, mmHg (default 5)");
-  w->add_option("--max-pulse", q.max_pulse_mmHg, "reject beats with SBP-DBP above this, mmHg (default 150)");
-  w->add_option("--min-dbp", q.min_pressure_mmHg, "reject beats with DBP below this, mmHg (default 0)");
-  w->add_option("--max-sbp", q.max_pressure_mmHg, "reject beats with SBP above this, mmHg (default 300)");
-  w->add_option("--flat", q.flat_s, "reject beats with a flat stretch this long, s (default 0.5)");
-  w->add_option("--flat-range", q.flat_range_mmHg, "'flat' = pressure range at most this, mmHg (default 0.5)");
-  w->add_option("--clip-samples", q.clip_samples, "reject beats with this many samples in a row at an ADC limit (default 3)");
-  w->add_option("--max-dsbp", q.max_delta_sbp_mmHg, "reject beat-to-beat SBP jumps above this, mmHg (default 20)");
-  w->add_option("--max-ddbp", q.max_delta_dbp_mmHg, "reject beat-to-beat DBP jumps above this, mmHg (default 20)");
-  w->add_option("--max-dduration", q.max_delta_duration_s,
-                "reject beat-to-beat duration changes above this, s (default 0.667)");
+  for (const data::BeatRule& r : data::kBeatRules)
+    std::visit([&](auto member) { w->add_option("--" + std::string(r.option), q.*member, std::string(r.help)); }, r.member);
   w->callback([a, &common] {
     if (a->out.empty() && a->cohort_dir.empty() && a->signals.empty()) {
       throw InputError("import wfdb: give --out, --cohort-dir, --signals or several");

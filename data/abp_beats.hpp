@@ -39,6 +39,8 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <string_view>
+#include <variant>
 #include <vector>
 
 #include "data/bp_csv.hpp"
@@ -69,6 +71,49 @@ struct BeatOptions {
   double max_delta_duration_s = 2.0 / 3.0;
   void validate() const;            // cvsid::InputError naming field, value and rule
 };
+
+// The quality rules a user sets, by the name `cvsid import wfdb --<option>` gives them (the
+// cvsid.read_wfdb keyword is the option with '_' for '-'), the BeatOptions member each sets and
+// the field name validate() reports: one table for both front ends and their messages.
+struct BeatRule {
+  std::string_view option;  // "min-hr"
+  std::string_view field;   // "min_hr_bpm"
+  std::variant<double BeatOptions::*, int BeatOptions::*> member;
+  std::string_view help;
+};
+inline constexpr BeatRule kBeatRules[] = {
+    {"min-hr", "min_hr_bpm", &BeatOptions::min_hr_bpm, "reject beats below this HR, bpm (default 20)"},
+    {"max-hr", "max_hr_bpm", &BeatOptions::max_hr_bpm, "reject beats above this HR, bpm (default 250)"},
+    {"min-pulse", "min_pulse_mmHg", &BeatOptions::min_pulse_mmHg, "reject beats with SBP-DBP below this, mmHg (default 5)"},
+    {"max-pulse", "max_pulse_mmHg", &BeatOptions::max_pulse_mmHg, "reject beats with SBP-DBP above this, mmHg (default 150)"},
+    {"min-dbp", "min_pressure_mmHg", &BeatOptions::min_pressure_mmHg, "reject beats with DBP below this, mmHg (default 0)"},
+    {"max-sbp", "max_pressure_mmHg", &BeatOptions::max_pressure_mmHg, "reject beats with SBP above this, mmHg (default 300)"},
+    {"flat", "flat_s", &BeatOptions::flat_s, "reject beats with a flat stretch this long, s (default 0.5)"},
+    {"flat-range", "flat_range_mmHg", &BeatOptions::flat_range_mmHg, "'flat' = pressure range at most this, mmHg (default 0.5)"},
+    {"clip-samples", "clip_samples", &BeatOptions::clip_samples,
+     "reject beats with this many samples in a row at an ADC limit (default 3)"},
+    {"max-dsbp", "max_delta_sbp_mmHg", &BeatOptions::max_delta_sbp_mmHg,
+     "reject beat-to-beat SBP jumps above this, mmHg (default 20)"},
+    {"max-ddbp", "max_delta_dbp_mmHg", &BeatOptions::max_delta_dbp_mmHg,
+     "reject beat-to-beat DBP jumps above this, mmHg (default 20)"},
+    {"max-dduration", "max_delta_duration_s", &BeatOptions::max_delta_duration_s,
+     "reject beat-to-beat duration changes above this, s (default 0.667)"},
+};
+
+// validate()'s message "BeatOptions: <field>=<value> ..." with the field named as the user set it:
+// `prefix` + name_of(rule) + "=<value> ...", where name_of gives "--min-hr" or "min_hr"; any other
+// message is returned as prefix + message.
+template <class NameOf>
+std::string beat_rule_message(const std::string& message, const std::string& prefix, NameOf name_of) {
+  if (const auto colon = message.find(": "); colon != std::string::npos) {
+    const std::string rest = message.substr(colon + 2);
+    for (const BeatRule& r : kBeatRules) {
+      const std::string f = std::string(r.field) + "=";
+      if (rest.rfind(f, 0) == 0) return prefix + name_of(r) + "=" + rest.substr(f.size());
+    }
+  }
+  return prefix + message;
+}
 
 // Rejected onset-to-onset intervals per reason (see the rules above); gap = NaN stretches that
 // interrupt the waveform (each costs the beat that would span it).

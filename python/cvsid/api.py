@@ -416,13 +416,15 @@ def study(config=None, *, text=None, out=None, force=False, threads=1, batch=0):
 
 
 
-def read_wfdb(record, *, channel=None, beats=True, verify_checksums=True):
+def read_wfdb(record, *, channel=None, beats=True, verify_checksums=True, quality=None):
     """A WFDB record ("dir/name", or "dir/name.hea"; multi-segment records included) decoded by
     the reader of ``cvsid import wfdb``, as a :class:`cvsid.Recording` (signals per rate indexed
     by time in s, physical units, NaN = invalid sample, gap or null segment), without writing a
     file: the same content as ``cvsid.read_signals`` of ``cvsid import wfdb RECORD --signals F.h5``.
 
     beats: detect the beats of the pressure channel (``channel``, or the first of ABP, ART, ...
-    in mmHg; none found = no beats) with the default quality rules; checksum mismatches are in
-    ``Recording.warnings``."""
-    return readers.Recording(_cvsid.read_wfdb(os.fspath(record), channel or "", bool(beats), bool(verify_checksums)))
+    in mmHg; none found = no beats) with the quality rules of ``cvsid import wfdb``: their defaults,
+    or ``quality={"min_pulse": 10, "max_hr": 200, ...}`` with each option's name (``--min-pulse``
+    is ``min_pulse``); checksum mismatches are in ``Recording.warnings``."""
+    return readers.Recording(_cvsid.read_wfdb(os.fspath(record), channel or "", bool(beats), bool(verify_checksums),
+                                              dict(quality or {})))

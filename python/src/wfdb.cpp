@@ -1,9 +1,14 @@
 // cvsid._cvsid.read_wfdb: a WFDB record decoded by the reader behind `cvsid import wfdb`, as the
 // nested dict that cvsid.readers builds from a signals file's /record group (one source for the
 // content: cli/wfdb_signals.hpp's table, which the executable writes).
+#include <algorithm>
 #include <filesystem>
+#include <type_traits>
+#include <variant>
 
+#include "base/error.hpp"
 #include "cli/wfdb_signals.hpp"
+#include "data/abp_beats.hpp"
 #include "data/wfdb.hpp"
 #include "python/src/bindings.hpp"
 
@@ -74,12 +79,52 @@ pb::dict record_dict(const results::RecordTable& t, const std::vector<std::strin
   return d;
 }
 
+// quality={"min_hr": 30, ...}: the beat-quality rules of `cvsid import wfdb` (data::kBeatRules),
+// each keyword the option with '_' for '-'; a rule violation names the keyword.
+data::BeatOptions beat_options(const pb::dict& quality) {
+  data::BeatOptions o;
+  const auto keyword = [](const data::BeatRule& r) {
+    std::string k(r.option);
+    std::replace(k.begin(), k.end(), '-', '_');
+    return k;
+  };
+  for (const auto& [key, value] : quality) {
+    const std::string k = pb::str(key);
+    const data::BeatRule* rule = nullptr;
+    for (const data::BeatRule& r : data::kBeatRules)
+      if (keyword(r) == k) rule = &r;
+    if (!rule) {
+      std::string known;
+      for (const data::BeatRule& r : data::kBeatRules) known += (known.empty() ? "" : ", ") + keyword(r);
+      throw InputError("read_wfdb: quality " + k + ": not a beat-quality rule (rules: " + known + ")");
+    }
+    std::visit(
+        [&](auto member) {
+          using T = std::remove_reference_t<decltype(o.*member)>;
+          try {
+            o.*member = value.cast<T>();
+          } catch (const pb::cast_error&) {
+            throw InputError("read_wfdb: quality " + k + "=" + std::string(pb::str(value)) + ": must be a number");
+          }
+        },
+        rule->member);
+  }
+  try {
+    o.validate();
+  } catch (const InputError& e) {
+    throw InputError(data::beat_rule_message(e.what(), "read_wfdb: quality ", keyword));
+  }
+  return o;
+}
+
 }  // namespace
 
 void add_wfdb(pb::module_& m) {
   m.def(
       "read_wfdb",
-      [](const std::string& record, const std::string& channel, bool beats, bool verify_checksums) {
+      [](const std::string& record, const std::string& channel, bool beats, bool verify_checksums,
+         const pb::dict& quality) {
+        const data::BeatOptions bo = beat_options(quality);
         data::WfdbReadOptions ro;
         ro.verify_checksums = verify_checksums;
         data::WfdbRecord rec;
@@ -89,11 +134,12 @@ void add_wfdb(pb::module_& m) {
           pb::gil_scoped_release free;
           rec = data::read_wfdb(std::filesystem::path(record), ro);
           if (beats) ch = cli::signals_channel(rec, channel);
-          if (!ch.empty()) b = data::record_beats(rec, ch);
+          if (!ch.empty()) b = data::record_beats(rec, ch, bo);
         }
         return record_dict(cli::record_table(rec, ch.empty() ? nullptr : &b, ch), rec.warnings);
       },
       pb::arg("record"), pb::arg("channel") = "", pb::arg("beats") = true, pb::arg("verify_checksums") = true,
+      pb::arg("quality") = pb::dict(),
       "A WFDB record decoded (physical units, NaN = no data) with the beats of its pressure channel, as a dict; "
       "cvsid.read_wfdb wraps it");
 }

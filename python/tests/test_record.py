@@ -128,3 +128,27 @@ def test_cvsid_plot_pages_and_their_limit(signals_file):
     _, err = run_exe("plot", out, "--out", d, "--page", "5", "--max-pages", "2")  # 16 s: 4 pages of 5 s
     assert sorted(os.listdir(d)) == ["record_overview.png", "record_page_001.png", "record_page_002.png"]
     assert "record of 4 pages of 5 s: drew the first 2 (--max-pages N, or --window T0:T1)" in err
+
+
+def test_read_wfdb_quality_rules_are_the_import_options(signals_file):
+    """quality={...} sets the rules `cvsid import wfdb` sets with --min-hr etc.: the same verdicts
+    as the executable's signals file written with those options."""
+    _, tmp = signals_file
+    out = str(tmp / "041s_strict.h5")
+    run_exe("import", "wfdb", MIMIC, "--signals", out, "--min-pulse", "60", "--clip-samples", "2")
+    mem = cvsid.read_wfdb(MIMIC, quality={"min_pulse": 60, "clip_samples": 2})
+    disk = cvsid.read_signals(out)
+    pd.testing.assert_frame_equal(mem.beats, disk.beats, check_exact=True)
+    default = cvsid.read_wfdb(MIMIC).beats
+    # A 60 mmHg pulse-pressure floor rejects beats the default 5 mmHg floor accepts.
+    assert (mem.beats["verdict"] == "pulse").sum() > 0
+    assert (mem.beats["verdict"] == "accepted").sum() < (default["verdict"] == "accepted").sum() == 24
+
+
+def test_read_wfdb_quality_errors_name_the_keyword():
+    with pytest.raises(cvsid.InputError, match=r"read_wfdb: quality min_pulse=-1 must be finite and >= 0"):
+        cvsid.read_wfdb(MIMIC, quality={"min_pulse": -1})
+    with pytest.raises(cvsid.InputError, match=r"quality min_pulse_mmHg: not a beat-quality rule \(rules: min_hr, "):
+        cvsid.read_wfdb(MIMIC, quality={"min_pulse_mmHg": 10})
+    with pytest.raises(cvsid.InputError, match=r"quality flat=abc: must be a number"):
+        cvsid.read_wfdb(MIMIC, quality={"flat": "abc"})
