@@ -395,35 +395,24 @@ TEST(PopulationDiagnosticsCli, BootstrapOfOnePatientCannotStart) {
 }
 
 #ifdef CVSID_MPIEXEC
-#include <cstring>
-#include <filesystem>
-
-#include "results/h5file.hpp"
+#include "mpi_compare.hpp"
 
 // The diagnostics of `mpirun -np 2 cvsid fit --population --vpc --bootstrap` (patients of the
 // VPC split over ranks, bootstrap replicates as jobs of the ranks) equal one process's bit for bit.
 TEST(PopulationDiagnosticsCli, TwoMpiRanksGiveTheSingleProcessDiagnostics) {
   const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_diagnostics_mpi";
   std::filesystem::remove_all(dir);
-  const std::string one = (dir / "one.h5").string(), two = (dir / "two.h5").string();
   const std::string args = std::string("fit --population --cohort '") + CVSID_SOURCE_DIR +
                            "/data/sets/synthetic/patients.csv' --until 20 --random K2 --vpc 10 --vpc-strata sex "
                            "--bootstrap 3 --seed 5 --out ";
-  const auto r1 = test_util::run_cvsid("--threads 2 " + args + "'" + one + "'", dir);
-  ASSERT_EQ(r1.status, 0) << r1.err;
-  const auto r2 = test_util::run_cvsid("--threads 1 " + args + "'" + two + "'", dir,
-                                       std::string("'") + CVSID_MPIEXEC + "' --allow-run-as-root --oversubscribe -np 2");
-  ASSERT_EQ(r2.status, 0) << r2.err;
-  const auto a = results::File::open(one, results::Mode::ReadOnly), b = results::File::open(two, results::Mode::ReadOnly);
+  ASSERT_TRUE(test_util::run_one_and_two_ranks(args, dir));
+  const auto a = results::File::open((dir / "one.h5").string(), results::Mode::ReadOnly);
+  const auto b = results::File::open((dir / "two.h5").string(), results::Mode::ReadOnly);
   const std::string g = "/population/diagnostics";
-  for (const std::string p : {"/cwres", "/iwres", "/pred_sim", "/eta_shrinkage_sd", "/vpc/observed", "/vpc/simulated_low",
-                              "/vpc/simulated_high", "/vpc/replicate", "/bootstrap/replicate_estimate",
-                              "/bootstrap/percentile_ci95_low", "/bootstrap/percentile_ci95_high"}) {
-    const auto x = a.read_doubles(g + p).data, y = b.read_doubles(g + p).data;
-    ASSERT_EQ(x.size(), y.size()) << p;
-    ASSERT_FALSE(x.empty()) << p;
-    EXPECT_EQ(std::memcmp(x.data(), y.data(), x.size() * sizeof(double)), 0) << p;
-  }
+  test_util::expect_same_doubles(a, b, {g + "/cwres", g + "/iwres", g + "/pred_sim", g + "/eta_shrinkage_sd",
+                                        g + "/vpc/observed", g + "/vpc/simulated_low", g + "/vpc/simulated_high",
+                                        g + "/vpc/replicate", g + "/bootstrap/replicate_estimate",
+                                        g + "/bootstrap/percentile_ci95_low", g + "/bootstrap/percentile_ci95_high"});
   EXPECT_EQ(a.read_ints(g + "/bootstrap/replicate_sample").data, b.read_ints(g + "/bootstrap/replicate_sample").data);
   EXPECT_EQ(a.read_attr_double(g + "/vpc", "coverage90"), b.read_attr_double(g + "/vpc", "coverage90"));
 }

@@ -255,28 +255,20 @@ TEST(PopulationScmCli, BadSettingsAreRefusedNamingTheFlag) {
 }
 
 #ifdef CVSID_MPIEXEC
-#include <cstring>
+#include "mpi_compare.hpp"
 
 // The search under `mpirun -np 2` takes the same steps and writes the single process's numbers
 // bit for bit (every rank fits the same models; fitting/README.md "Processes").
 TEST(PopulationScmCli, TwoMpiRanksGiveTheSingleProcessSearch) {
   const std::filesystem::path dir = std::filesystem::path(CVSID_BINARY_DIR) / "test_population_scm_mpi";
   std::filesystem::remove_all(dir);
-  const std::string one = (dir / "one.h5").string(), two = (dir / "two.h5").string();
   const std::string args = std::string("fit --population --cohort '") + CVSID_SOURCE_DIR +
                            "/data/sets/synthetic/patients.csv' --until 20 --random K2 --scm 'K2: age' --out ";
-  const auto r1 = test_util::run_cvsid("--threads 2 " + args + "'" + one + "'", dir);
-  ASSERT_EQ(r1.status, 0) << r1.err;
-  const auto r2 = test_util::run_cvsid("--threads 1 " + args + "'" + two + "'", dir,
-                                       std::string("'") + CVSID_MPIEXEC + "' --allow-run-as-root --oversubscribe -np 2");
-  ASSERT_EQ(r2.status, 0) << r2.err;
-  const auto a = results::File::open(one, results::Mode::ReadOnly), b = results::File::open(two, results::Mode::ReadOnly);
-  for (const std::string p : {"/population/scm/m2ll", "/population/scm/delta", "/population/scm/p_value", "/population/theta"}) {
-    const auto x = a.read_doubles(p).data, y = b.read_doubles(p).data;
-    ASSERT_EQ(x.size(), y.size()) << p;
-    ASSERT_FALSE(x.empty()) << p;
-    EXPECT_EQ(std::memcmp(x.data(), y.data(), x.size() * sizeof(double)), 0) << p;
-  }
+  ASSERT_TRUE(test_util::run_one_and_two_ranks(args, dir));
+  const auto a = results::File::open((dir / "one.h5").string(), results::Mode::ReadOnly);
+  const auto b = results::File::open((dir / "two.h5").string(), results::Mode::ReadOnly);
+  test_util::expect_same_doubles(a, b, {"/population/scm/m2ll", "/population/scm/delta", "/population/scm/p_value",
+                                        "/population/theta"});
   EXPECT_EQ(a.read_ints("/population/scm/accepted").data, b.read_ints("/population/scm/accepted").data);
   EXPECT_EQ(a.read_attr_string("/population/scm", "final_model"), b.read_attr_string("/population/scm", "final_model"));
 }
