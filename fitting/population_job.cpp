@@ -487,7 +487,7 @@ void PopulationJob::resolve(SettingNames names) {
     if (!(lh.first > 0 && lh.second > lh.first)) throw InputError(what + ": must be 0 < LOW < HIGH");
     bounds_[i] = lh;
   }
-  if (!s_.site.empty() && s_.site != "ao" && s_.site != "sa") throw InputError(opt("site") + " " + s_.site + ": must be ao or sa");
+  if (!s_.site.empty() && !data::is_site(s_.site)) throw InputError(opt("site") + " " + s_.site + ": must be ao or sa");
   if (!(s_.until > 0)) throw InputError(opt("until") + ": must be > 0 s");
   if (!(s_.sigma >= 0)) throw InputError(opt("sigma") + " " + shortest(s_.sigma) + ": must be >= 0 mmHg (0 = estimated)");
   integrator_ = s_.integrator.value_or(controller ? Integrator::cvodes : Integrator::lanes);
